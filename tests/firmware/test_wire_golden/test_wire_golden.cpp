@@ -1,0 +1,282 @@
+// Every frame type against shared/golden/frames.tsv, whose bytes were built by
+// tools/make_golden.py with Python's struct, binascii.crc_hqx and the PyPI cobs package:
+// decoding the golden bytes gives the golden fields, and encoding the fields gives the bytes.
+#include <gtest/gtest.h>
+
+#include "../golden_vectors.h"
+#include "link.h"
+#include "wire_format.h"
+
+using namespace pneumarc;
+
+namespace {
+
+int64_t one(const GoldenVector& v, const char* key) {
+  auto it = v.fields.find(key);
+  EXPECT_TRUE(it != v.fields.end() && it->second.size() == 1) << v.name << ": " << key;
+  return it == v.fields.end() || it->second.empty() ? 0 : it->second[0];
+}
+
+template <typename T, size_t N>
+void many(const GoldenVector& v, const char* key, T (&dst)[N]) {
+  auto it = v.fields.find(key);
+  ASSERT_TRUE(it != v.fields.end() && it->second.size() == N) << v.name << ": " << key;
+  for (size_t i = 0; i < N; ++i) dst[i] = static_cast<T>(it->second[i]);
+}
+
+// Fills the payload struct of the vector's type from its fields; returns the payload size.
+size_t fillPayload(const GoldenVector& v, uint8_t type, uint8_t* payload) {
+  switch (static_cast<wire::FrameType>(type)) {
+    case wire::FrameType::kTelemetry: {
+      wire::Telemetry f{};
+      many(v, "dac_code", f.dacCode);
+      many(v, "adc_counts", f.adcCounts);
+      f.thetaMdeg = static_cast<int32_t>(one(v, "theta_mdeg"));
+      f.status = static_cast<uint16_t>(one(v, "status"));
+      f.faults = static_cast<uint16_t>(one(v, "faults"));
+      wire::encode(f, payload);
+      return wire::kTelemetryPayloadSize;
+    }
+    case wire::FrameType::kInfo: {
+      wire::Info f{};
+      many(v, "firmware_version", f.firmwareVersion);
+      f.protocolVersion = static_cast<uint8_t>(one(v, "protocol_version"));
+      f.board = static_cast<uint8_t>(one(v, "board"));
+      f.tickHz = static_cast<uint16_t>(one(v, "tick_hz"));
+      f.tickBudgetOk = static_cast<uint8_t>(one(v, "tick_budget_ok"));
+      f.acquisitionUs = static_cast<uint16_t>(one(v, "acquisition_us"));
+      f.readoutLags = static_cast<uint8_t>(one(v, "readout_lags"));
+      f.readoutSensorMask = static_cast<uint8_t>(one(v, "readout_sensor_mask"));
+      f.weightsFormat = static_cast<uint8_t>(one(v, "weights_format"));
+      f.weightsHash = static_cast<uint32_t>(one(v, "weights_hash"));
+      many(v, "pouch_map", f.pouchMap);
+      many(v, "adc_address", f.adcAddress);
+      f.adcPga = static_cast<uint8_t>(one(v, "adc_pga"));
+      f.adcDataRate = static_cast<uint8_t>(one(v, "adc_data_rate"));
+      many(v, "dac_address", f.dacAddress);
+      f.hostTimeoutMs = static_cast<uint16_t>(one(v, "host_timeout_ms"));
+      many(v, "max_pressure_mpsi", f.maxPressureMpsi);
+      wire::encode(f, payload);
+      return wire::kInfoPayloadSize;
+    }
+    case wire::FrameType::kAck: {
+      wire::Ack f{};
+      f.cmdType = static_cast<uint8_t>(one(v, "cmd_type"));
+      f.cmdSeq = static_cast<uint16_t>(one(v, "cmd_seq"));
+      f.cmdTimeUs = static_cast<uint32_t>(one(v, "cmd_time_us"));
+      wire::encode(f, payload);
+      return wire::kAckPayloadSize;
+    }
+    case wire::FrameType::kError: {
+      wire::Error f{};
+      f.cmdType = static_cast<uint8_t>(one(v, "cmd_type"));
+      f.cmdSeq = static_cast<uint16_t>(one(v, "cmd_seq"));
+      f.code = static_cast<uint8_t>(one(v, "code"));
+      f.detail = static_cast<uint32_t>(one(v, "detail"));
+      wire::encode(f, payload);
+      return wire::kErrorPayloadSize;
+    }
+    case wire::FrameType::kStats: {
+      wire::Stats f{};
+      f.rxFrames = static_cast<uint32_t>(one(v, "rx_frames"));
+      f.rxCrcErrors = static_cast<uint32_t>(one(v, "rx_crc_errors"));
+      f.rxFramingErrors = static_cast<uint32_t>(one(v, "rx_framing_errors"));
+      f.rxLengthErrors = static_cast<uint32_t>(one(v, "rx_length_errors"));
+      f.rxTypeErrors = static_cast<uint32_t>(one(v, "rx_type_errors"));
+      f.ticks = static_cast<uint32_t>(one(v, "ticks"));
+      f.ticksLate = static_cast<uint32_t>(one(v, "ticks_late"));
+      f.ticksOverrun = static_cast<uint32_t>(one(v, "ticks_overrun"));
+      f.ticksMissed = static_cast<uint32_t>(one(v, "ticks_missed"));
+      f.adcNacks = static_cast<uint32_t>(one(v, "adc_nacks"));
+      f.adcTimeouts = static_cast<uint32_t>(one(v, "adc_timeouts"));
+      f.dacNacks = static_cast<uint32_t>(one(v, "dac_nacks"));
+      f.txDropped = static_cast<uint32_t>(one(v, "tx_dropped"));
+      f.hostTimeouts = static_cast<uint32_t>(one(v, "host_timeouts"));
+      wire::encode(f, payload);
+      return wire::kStatsPayloadSize;
+    }
+    case wire::FrameType::kEvent: {
+      wire::Event f{};
+      f.code = static_cast<uint8_t>(one(v, "code"));
+      f.arg = static_cast<uint32_t>(one(v, "arg"));
+      wire::encode(f, payload);
+      return wire::kEventPayloadSize;
+    }
+    case wire::FrameType::kStartWaveform: {
+      wire::StartWaveform f{};
+      f.waveform = static_cast<uint8_t>(one(v, "waveform"));
+      f.pmaxMpsi = static_cast<uint16_t>(one(v, "pmax_mpsi"));
+      f.durationMs = static_cast<uint32_t>(one(v, "duration_ms"));
+      f.periodMs = static_cast<uint32_t>(one(v, "period_ms"));
+      wire::encode(f, payload);
+      return wire::kStartWaveformPayloadSize;
+    }
+    case wire::FrameType::kSetPressures: {
+      wire::SetPressures f{};
+      many(v, "pressure_mpsi", f.pressureMpsi);
+      f.durationMs = static_cast<uint32_t>(one(v, "duration_ms"));
+      wire::encode(f, payload);
+      return wire::kSetPressuresPayloadSize;
+    }
+    case wire::FrameType::kPing:
+    case wire::FrameType::kGetInfo:
+    case wire::FrameType::kStop:
+    case wire::FrameType::kGetStats:
+      return 0;
+  }
+  ADD_FAILURE() << v.name << ": type " << int(type) << " has no case in this test";
+  return 0;
+}
+
+FrameReader::Result feedAll(FrameReader& r, const std::vector<uint8_t>& bytes, size_t* results) {
+  FrameReader::Result last = FrameReader::Result::kNone;
+  for (uint8_t b : bytes) {
+    const FrameReader::Result res = r.feed(b);
+    if (res != FrameReader::Result::kNone) {
+      ++*results;
+      last = res;
+    }
+  }
+  return last;
+}
+
+}  // namespace
+
+TEST(WireGolden, FileHasVectorsForEveryFrameType) {
+  const auto vectors = loadGoldenVectors();
+  ASSERT_GE(vectors.size(), 12u) << "could not read " << goldenPath();
+  for (uint8_t type : {1, 2, 3, 4, 5, 6, 129, 130, 131, 132, 133, 134}) {
+    bool found = false;
+    for (const auto& v : vectors) found |= v.expect == "ok" && one(v, "type") == type;
+    EXPECT_TRUE(found) << "no golden vector for frame type " << int(type);
+  }
+}
+
+TEST(WireGolden, EncodingFieldsGivesGoldenBytes) {
+  for (const auto& v : loadGoldenVectors()) {
+    if (v.expect != "ok") continue;
+    wire::Header h{static_cast<uint8_t>(one(v, "type")), static_cast<uint16_t>(one(v, "seq")),
+                   static_cast<uint32_t>(one(v, "time_us"))};
+    uint8_t payload[wire::kMaxFrameBytes];
+    const size_t n = fillPayload(v, h.type, payload);
+    uint8_t out[kMaxWireFrameBytes];
+    const size_t len = buildFrame(h, payload, n, out);
+    EXPECT_EQ(std::vector<uint8_t>(out, out + len), v.wire) << v.name;
+  }
+}
+
+TEST(WireGolden, DecodingGoldenBytesGivesFields) {
+  for (const auto& v : loadGoldenVectors()) {
+    if (v.expect != "ok") continue;
+    const uint8_t type = static_cast<uint8_t>(one(v, "type"));
+    FrameReader reader(wire::isHostFrame(type));
+    size_t results = 0;
+    ASSERT_EQ(feedAll(reader, v.wire, &results), FrameReader::Result::kFrame)
+        << v.name << ": " << frameErrorName(reader.error());
+    EXPECT_EQ(results, 1u);
+    const ParsedFrame& f = reader.frame();
+    EXPECT_EQ(f.header.type, type) << v.name;
+    EXPECT_EQ(f.header.seq, one(v, "seq")) << v.name;
+    EXPECT_EQ(f.header.timeUs, static_cast<uint32_t>(one(v, "time_us"))) << v.name;
+    // Field by field: the payload decoded by the generated codec, re-encoded from the
+    // golden fields, must be the same bytes as received.
+    uint8_t expected[wire::kMaxFrameBytes];
+    const size_t n = fillPayload(v, type, expected);
+    ASSERT_EQ(f.payloadLen, n) << v.name;
+    EXPECT_EQ(std::vector<uint8_t>(f.payload, f.payload + n), std::vector<uint8_t>(expected, expected + n)) << v.name;
+  }
+}
+
+TEST(WireGolden, TelemetryFieldsDecodeToTheirValues) {
+  for (const auto& v : loadGoldenVectors()) {
+    if (v.name != "telemetry_extremes") continue;
+    FrameReader reader(false);
+    size_t results = 0;
+    ASSERT_EQ(feedAll(reader, v.wire, &results), FrameReader::Result::kFrame);
+    wire::Telemetry t;
+    wire::decode(reader.frame().payload, &t);
+    EXPECT_EQ(t.dacCode[1], 4095);
+    EXPECT_EQ(t.adcCounts[0], -32768);
+    EXPECT_EQ(t.adcCounts[2], -1);
+    EXPECT_EQ(t.thetaMdeg, INT32_MIN);
+    EXPECT_EQ(t.faults, 0x07FF);
+    return;
+  }
+  FAIL() << "telemetry_extremes missing";
+}
+
+TEST(WireGolden, CorruptFramesAreRejectedWithTheirReason) {
+  const std::map<std::string, FrameError> reasons = {{"crc", FrameError::kCrc},
+                                                     {"length", FrameError::kLength},
+                                                     {"type", FrameError::kType},
+                                                     {"framing", FrameError::kFraming}};
+  size_t checked = 0;
+  for (const auto& v : loadGoldenVectors()) {
+    if (v.expect == "ok") continue;
+    FrameReader reader(true);
+    size_t results = 0;
+    EXPECT_EQ(feedAll(reader, v.wire, &results), FrameReader::Result::kError) << v.name;
+    EXPECT_EQ(reader.error(), reasons.at(v.expect)) << v.name;
+    ++checked;
+  }
+  EXPECT_GE(checked, 5u);
+}
+
+TEST(WireGolden, DeviceRejectsDeviceFramesAndHostRejectsHostFrames) {
+  for (const auto& v : loadGoldenVectors()) {
+    if (v.expect != "ok") continue;
+    const bool host = wire::isHostFrame(static_cast<uint8_t>(one(v, "type")));
+    FrameReader wrongSide(!host);
+    size_t results = 0;
+    EXPECT_EQ(feedAll(wrongSide, v.wire, &results), FrameReader::Result::kError) << v.name;
+    EXPECT_EQ(wrongSide.error(), FrameError::kType) << v.name;
+  }
+}
+
+TEST(FrameReader, ResynchronisesAfterGarbageAndOverlongFrames) {
+  std::vector<uint8_t> stream(200, 0x55);  // overlong garbage with no delimiter
+  stream.push_back(0x00);
+  std::vector<uint8_t> ping;
+  for (const auto& v : loadGoldenVectors()) {
+    if (v.name == "ping") ping = v.wire;
+  }
+  ASSERT_FALSE(ping.empty());
+  stream.insert(stream.end(), ping.begin(), ping.end());
+  FrameReader reader(true);
+  std::vector<FrameReader::Result> results;
+  for (uint8_t b : stream) {
+    const auto r = reader.feed(b);
+    if (r != FrameReader::Result::kNone) results.push_back(r);
+  }
+  ASSERT_EQ(results.size(), 2u);
+  EXPECT_EQ(results[0], FrameReader::Result::kError);
+  EXPECT_EQ(results[1], FrameReader::Result::kFrame);
+  EXPECT_EQ(reader.frame().header.type, 129);
+}
+
+TEST(TxQueue, QueuesWholeFramesOrNone) {
+  TxQueue<8> q;
+  const uint8_t a[] = {1, 2, 3, 4, 5};
+  EXPECT_TRUE(q.push(a, 5));
+  EXPECT_FALSE(q.push(a, 5));
+  EXPECT_EQ(q.size(), 5u);
+  struct Sink : ByteSink {
+    std::vector<uint8_t> got;
+    size_t room = 3;
+    size_t availableForWrite() override { return room; }
+    size_t write(const uint8_t* d, size_t n) override {
+      got.insert(got.end(), d, d + n);
+      room -= n;
+      return n;
+    }
+  } sink;
+  q.drain(sink);
+  EXPECT_EQ(sink.got, (std::vector<uint8_t>{1, 2, 3}));
+  EXPECT_TRUE(q.push(a, 5));  // wraps around the end of the buffer
+  sink.room = 100;
+  q.drain(sink);
+  EXPECT_EQ(sink.got, (std::vector<uint8_t>{1, 2, 3, 4, 5, 1, 2, 3, 4, 5}));
+  EXPECT_EQ(q.size(), 0u);
+}
+
+#include "../gtest_main.inc"
