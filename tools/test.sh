@@ -1,0 +1,151 @@
+#!/usr/bin/env bash
+# The project's test command:  bash tools/test.sh
+#
+# Runs tools/setup.sh, then every suite in SUITES below. Each suite prints its own summary;
+# the last line is the total, `N passed, N failed` (a googletest case, a pytest test, a build
+# and a lint run each count as one test). Exits non-zero if anything failed.
+#
+#   PNEUMARC_PIO_ONLINE=1     use the stock PlatformIO envs (native, uno, megaatmega2560) and
+#                             the registry, instead of the offline_* twins
+#   PNEUMARC_FORMAT_STRICT=1  count clang-format differences as failures (default: report only)
+set -uo pipefail
+cd "$(dirname "$0")/.."
+
+LOG_DIR=.pio/test-logs
+mkdir -p "$LOG_DIR"
+now() { echo "${EPOCHREALTIME/./}"; }  # microseconds
+secs() { local us=$(($(now) - $1)); printf '%d.%d s' $((us / 1000000)) $((us / 100000 % 10)); }
+
+if ! bash tools/setup.sh; then
+  echo "setup failed"
+  echo "0 passed, 1 failed"
+  exit 1
+fi
+if [ -x .venv/bin/python ]; then export PATH="$PWD/.venv/bin:$PATH"; fi
+
+if [ "${PNEUMARC_PIO_ONLINE:-0}" = 1 ]; then
+  PIO=(python3 -m platformio) ENV_PREFIX=""
+else
+  PIO=(python3 tools/pio_offline.py) ENV_PREFIX="offline_"
+fi
+
+TOTAL_PASSED=0 TOTAL_FAILED=0 TOTAL_SKIPPED=0
+SUMMARY=()
+# record SUITE PASSED FAILED [NOTE]: one suite's result, counted into the totals.
+record() {
+  TOTAL_PASSED=$((TOTAL_PASSED + $2)) TOTAL_FAILED=$((TOTAL_FAILED + $3))
+  local line
+  line=$(printf '%-21s %3d passed, %d failed  %s' "$1" "$2" "$3" "${4:-}")
+  SUMMARY+=("$line")
+  echo "--> $line"
+}
+# note SUITE TEXT: a summary line that counts nothing (a suite with nothing to run yet).
+note() {
+  SUMMARY+=("$(printf '%-21s %s' "$1" "$2")")
+  echo "--> ${SUMMARY[-1]}"
+}
+
+# ---- suites: each one calls `record` once per result line it wants in the summary ----------
+
+suite_native() {  # googletest programs in tests/firmware/test_*, on the host
+  local env=${ENV_PREFIX}native report=$LOG_DIR/native.json t
+  t=$(now)
+  rm -f "$report"
+  "${PIO[@]}" test -e "$env" --json-output-path "$report"
+  local rc=$?
+  if [ ! -s "$report" ]; then
+    record native 0 1 "pio test -e $env wrote no report (exit $rc), $(secs "$t")"
+    return
+  fi
+  local counts
+  counts=$(python3 -c 'import json, sys
+r = json.load(open(sys.argv[1]))
+bad = r["failure_nums"] + r["error_nums"]
+print(r["testcase_nums"] - bad - r["skipped_nums"], bad, r["skipped_nums"])' "$report")
+  read -r passed failed skipped <<<"$counts"
+  if [ "$rc" -ne 0 ] && [ "$failed" -eq 0 ]; then failed=1; fi  # pio failed outside any test case
+  TOTAL_SKIPPED=$((TOTAL_SKIPPED + skipped))
+  record native "$passed" "$failed" "pio test -e $env, $skipped skipped, $(secs "$t")"
+}
+
+suite_avr() {  # firmware builds; the flash/RAM lines are PlatformIO's checkprogsize output
+  local board env log t
+  for board in megaatmega2560 uno; do
+    env=${ENV_PREFIX}$board log=$LOG_DIR/build_$board.log t=$(now)
+    if "${PIO[@]}" run -e "$env" 2>&1 | tee "$log"; then
+      record "build $board" 1 0 "$(grep -E '^(Flash|RAM):' "$log" | sed 's/ \[.*\] */ /' | tr -s ' ' | paste -sd';'), $(secs "$t")"
+    else
+      record "build $board" 0 1 "pio run -e $env failed, $(secs "$t")"
+    fi
+  done
+}
+
+suite_clang_format() {  # Google style, 120 columns (.clang-format)
+  local f bad=()
+  while IFS= read -r f; do
+    clang-format --dry-run -Werror "$f" >/dev/null 2>&1 || bad+=("$f")
+  done < <(find firmware tests/firmware -type f \( -name '*.[ch]' -o -name '*.[ch]pp' -o -name '*.cc' -o -name '*.inc' \) | sort)
+  if ((${#bad[@]})); then
+    printf '  needs clang-format: %s\n' "${bad[@]}"
+    if [ "${PNEUMARC_FORMAT_STRICT:-0}" = 1 ]; then
+      record clang-format 0 1 "${#bad[@]} file(s) differ"
+    else
+      note clang-format "report only: ${#bad[@]} file(s) differ (not counted; PNEUMARC_FORMAT_STRICT=1 counts them)"
+    fi
+  else
+    record clang-format 1 0 "all files formatted"
+  fi
+}
+
+suite_ruff() {  # lint with bugbear (ruff.toml)
+  local dirs=() d
+  for d in tools host tests; do [ -d "$d" ] && dirs+=("$d"); done
+  if [ -z "$(find "${dirs[@]}" -name '*.py' -print -quit 2>/dev/null)" ]; then
+    note ruff "no Python files"
+    return
+  fi
+  if python3 -m ruff check "${dirs[@]}"; then record ruff 1 0 "${dirs[*]}"; else record ruff 0 1 "${dirs[*]}"; fi
+}
+
+suite_pytest() {  # host-side tests in tests/host
+  local log=$LOG_DIR/pytest.log t rc
+  t=$(now)
+  [ -d tests/host ] || { note pytest "no tests/host"; return; }
+  python3 -m pytest -q tests/host 2>&1 | tee "$log"
+  rc=${PIPESTATUS[0]}
+  if [ "$rc" -eq 5 ]; then  # pytest: no tests collected
+    note pytest "no tests collected in tests/host"
+    return
+  fi
+  local last passed failed
+  last=$(grep -E '[0-9]+ (passed|failed|errors?)' "$log" | tail -n 1)  # "3 passed, 1 failed in 0.2s"
+  count() { grep -oE "[0-9]+ $1" <<<"$last" | grep -oE '^[0-9]+' || echo 0; }
+  passed=$(count passed)
+  failed=$(($(count failed) + $(count 'errors?')))
+  if [ "$rc" -ne 0 ] && [ "$failed" -eq 0 ]; then failed=1; fi
+  record pytest "$passed" "$failed" "$(secs "$t")"
+}
+
+# simavr suites (firmware ELF under simulation) go here: define suite_simavr_<name>() above
+# and add it to this list.
+SUITES=(native avr clang_format ruff pytest)
+
+# ---- run ----------------------------------------------------------------------------------
+for suite in "${SUITES[@]}"; do
+  echo
+  echo "==> suite: $suite"
+  start=$(now)
+  "suite_$suite"
+  us=$(($(now) - start))
+  if ((us > 45000000)); then echo "!! suite $suite took $(secs "$start"): did PlatformIO try the registry?"; fi
+done
+
+echo
+echo "==> summary"
+printf '  %s\n' "${SUMMARY[@]}"
+if ((TOTAL_SKIPPED)); then
+  echo "$TOTAL_PASSED passed, $TOTAL_FAILED failed, $TOTAL_SKIPPED skipped"
+else
+  echo "$TOTAL_PASSED passed, $TOTAL_FAILED failed"
+fi
+((TOTAL_FAILED == 0))
