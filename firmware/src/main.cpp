@@ -1,15 +1,26 @@
-// Placeholder sketch so the AVR builds have something to link; the Arduino layer replaces it.
-// It touches Serial, Wire and the portable core so the build proves all three are found.
+// The Arduino sketch: wires the portable firmware to Wire, Serial and micros().
+// Everything the firmware does lives in firmware/lib/pneumarc_core (no Arduino.h there).
 #include <Arduino.h>
-#include <Wire.h>
 
-#include "crc16.h"
+#include "arduino_io.h"
+#include "firmware.h"
+
+namespace {
+pneumarc::WireBus bus;
+pneumarc::SerialSink link(Serial);
+pneumarc::MicrosClock clock;
+pneumarc::Firmware firmware(bus, clock, link);
+}  // namespace
 
 void setup() {
-  Serial.begin(115200);
-  Wire.begin();
-  const uint8_t hello[] = {'P', 'R', 'C'};
-  Serial.println(pneumarc::crc16(hello, sizeof(hello)), HEX);
+  Serial.begin(pneumarc::wire::kBaudRate);
+  bus.begin();
+  // A bad configuration keeps the outputs at zero and is reported in the boot event and
+  // the info frame; there is nothing more useful to do with the status here.
+  (void)firmware.begin();
 }
 
-void loop() {}
+void loop() {
+  while (Serial.available() > 0) firmware.onRxByte(static_cast<uint8_t>(Serial.read()));
+  firmware.poll();
+}

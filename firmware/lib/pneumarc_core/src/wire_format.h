@@ -9,6 +9,7 @@ namespace pneumarc {
 namespace wire {
 
 constexpr uint8_t kProtocolVersion = 1;
+constexpr uint32_t kBaudRate = 115200;  // 8N1
 constexpr size_t kHeaderSize = 7;
 constexpr size_t kCrcSize = 2;
 constexpr size_t kMaxFrameBytes = 80;  // header + payload + CRC, before COBS

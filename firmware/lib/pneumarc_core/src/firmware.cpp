@@ -1,0 +1,373 @@
+#include "firmware.h"
+
+namespace pneumarc {
+
+namespace {
+
+// Reserved in every tick for the DAC writes and the CPU work after the acquisition round
+// (readout, telemetry): the start-up check fails a configuration whose worst-case round
+// leaves less than this.
+constexpr uint32_t kTickReserveUs = 1000;
+constexpr uint16_t kMaxTickHz = 1000;
+
+static_assert(static_cast<uint8_t>(WaveformKind::kTriangular) == static_cast<uint8_t>(wire::Waveform::kTriangular) &&
+                  static_cast<uint8_t>(WaveformKind::kCount) == wire::kWaveformMax + 1,
+              "the wire's waveform ids must be the generator's kinds");
+static_assert(kPouchCount == kMaxSensors, "the readout indexes the sampler's pouches");
+
+uint32_t saturatingAdd(uint32_t a, uint32_t b) { return a > UINT32_MAX - b ? UINT32_MAX : a + b; }
+
+}  // namespace
+
+Firmware::Firmware(I2cBus& bus, Clock& clock, ByteSink& link, const FirmwareConfig& config)
+    : clock_(clock),
+      link_(link),
+      config_(config),
+      adc0_(bus, clock, config.adcAddress[0], config.adcPga, config.adcDataRate),
+      adc1_(bus, clock, config.adcAddress[1], config.adcPga, config.adcDataRate),
+      sampler_(adc0_, adc1_),
+      dac_{Mcp4725(bus, config.dacAddress[0]), Mcp4725(bus, config.dacAddress[1]), Mcp4725(bus, config.dacAddress[2])},
+      watchdog_(config.hostTimeoutMs),
+      reader_(true) {}
+
+Status Firmware::begin() {
+  const uint32_t now = clock_.nowUs();
+  configOk_ = config_.tickHz >= 1 && config_.tickHz <= kMaxTickHz && sampler_.setMap(config_.pouchMap) == Status::kOk &&
+              readout_.configure(defaultReadoutModel()) == Status::kOk &&
+              acquisitionWorstCaseUs(config_.pouchMap, config_.adcDataRate, config_.i2cTiming, &acquisitionUs_) ==
+                  Status::kOk;
+  for (uint8_t i = 0; i < kRegulatorChannels; ++i) {
+    configOk_ = configOk_ && regulator_.setCalibration(i, config_.regulator[i]) == Status::kOk;
+  }
+  const uint16_t zeros[kRegulatorChannels] = {0, 0, 0};
+  (void)writeDacs(zeros);  // a failure is latched in dacFault_ and reported
+  const uint32_t periodUs = config_.tickHz ? 1000000u / config_.tickHz : 1000000u;
+  const bool budgetOk = configOk_ && acquisitionUs_ + kTickReserveUs <= periodUs;
+  statsEveryTicks_ = config_.tickHz ? config_.tickHz : 1;
+  scheduler_.begin(now, periodUs);
+  watchdog_.feed(now);
+
+  const ReadoutModel& model = readout_.model();
+  info_.firmwareVersion[0] = kFirmwareVersion[0];
+  info_.firmwareVersion[1] = kFirmwareVersion[1];
+  info_.firmwareVersion[2] = kFirmwareVersion[2];
+  info_.protocolVersion = wire::kProtocolVersion;
+  info_.board = static_cast<uint8_t>(kBuildBoard);
+  info_.tickHz = config_.tickHz;
+  info_.tickBudgetOk = budgetOk ? 1 : 0;
+  info_.acquisitionUs = static_cast<uint16_t>(acquisitionUs_ > UINT16_MAX ? UINT16_MAX : acquisitionUs_);
+  info_.readoutLags = model.lags;
+  info_.readoutSensorMask = 0;
+  for (uint8_t i = 0; i < model.sensorCount; ++i) info_.readoutSensorMask |= static_cast<uint8_t>(1u << model.sensors[i]);
+  info_.weightsFormat = kReadoutFormatVersion;
+  info_.weightsHash = readoutModelHash(model);
+  for (uint8_t p = 0; p < kPouchCount; ++p) {
+    const PouchChannel& c = config_.pouchMap.pouch[p];
+    info_.pouchMap[p] = static_cast<uint8_t>((c.adc << 4) | c.channel);
+  }
+  info_.adcAddress[0] = config_.adcAddress[0];
+  info_.adcAddress[1] = config_.adcAddress[1];
+  info_.adcPga = static_cast<uint8_t>(config_.adcPga);
+  info_.adcDataRate = static_cast<uint8_t>(config_.adcDataRate);
+  for (uint8_t i = 0; i < kRegulatorChannels; ++i) {
+    info_.dacAddress[i] = config_.dacAddress[i];
+    info_.maxPressureMpsi[i] = config_.regulator[i].maxPressureMpsi;
+  }
+  info_.hostTimeoutMs = watchdog_.timeoutMs();
+
+  sendEvent(wire::EventCode::kBoot, configOk_ ? 0 : 1);
+  sendInfo();
+  if (!budgetOk) sendEvent(wire::EventCode::kTickBudgetExceeded, acquisitionUs_);
+  tx_.drain(link_);
+  return configOk_ ? Status::kOk : Status::kInvalidArgument;
+}
+
+void Firmware::onRxByte(uint8_t byte) {
+  switch (reader_.feed(byte)) {
+    case FrameReader::Result::kNone:
+      return;
+    case FrameReader::Result::kFrame: {
+      const uint32_t now = clock_.nowUs();
+      stats_.rxFrames = saturatingAdd(stats_.rxFrames, 1);
+      watchdog_.feed(now);
+      hostTimedOut_ = false;
+      handleFrame(reader_.frame());
+      return;
+    }
+    case FrameReader::Result::kError:
+      break;
+  }
+  pendingFaults_ |= wire::faults_bit::kRxError;
+  switch (reader_.error()) {
+    case FrameError::kCrc:
+      stats_.rxCrcErrors = saturatingAdd(stats_.rxCrcErrors, 1);
+      break;
+    case FrameError::kLength:
+      stats_.rxLengthErrors = saturatingAdd(stats_.rxLengthErrors, 1);
+      break;
+    case FrameError::kType:
+      stats_.rxTypeErrors = saturatingAdd(stats_.rxTypeErrors, 1);
+      break;
+    default:
+      stats_.rxFramingErrors = saturatingAdd(stats_.rxFramingErrors, 1);
+      break;
+  }
+}
+
+void Firmware::handleFrame(const ParsedFrame& frame) {
+  const wire::Header& h = frame.header;
+  switch (static_cast<wire::FrameType>(h.type)) {
+    case wire::FrameType::kPing:
+      sendAck(h);
+      break;
+    case wire::FrameType::kGetInfo:
+      sendInfo();
+      break;
+    case wire::FrameType::kGetStats:
+      sendStats();
+      break;
+    case wire::FrameType::kStop:
+      enterSafeState();
+      sendAck(h);
+      break;
+    case wire::FrameType::kStartWaveform: {
+      wire::StartWaveform cmd;
+      wire::decode(frame.payload, &cmd);
+      handleStartWaveform(h, cmd);
+      break;
+    }
+    case wire::FrameType::kSetPressures: {
+      wire::SetPressures cmd;
+      wire::decode(frame.payload, &cmd);
+      handleSetPressures(h, cmd);
+      break;
+    }
+    default:  // parseFrame lets only host types through; nothing else to do
+      break;
+  }
+}
+
+uint32_t Firmware::msToTicks(uint32_t ms) const {
+  const uint32_t whole = ms / 1000u;
+  const uint32_t part = (ms % 1000u) * config_.tickHz;
+  if (part % 1000u != 0 || whole > UINT32_MAX / config_.tickHz) return 0;
+  return whole * config_.tickHz + part / 1000u;
+}
+
+void Firmware::handleStartWaveform(const wire::Header& h, const wire::StartWaveform& cmd) {
+  if (!configOk_ || dacFault_) return sendError(h, wire::ErrorCode::kOutputFault, 0);
+  if (cmd.waveform > wire::kWaveformMax) return sendError(h, wire::ErrorCode::kUnknownWaveform, cmd.waveform);
+  if (cmd.waveform == static_cast<uint8_t>(wire::Waveform::kIdle)) {
+    enterSafeState();
+    return sendAck(h);
+  }
+  uint16_t pmaxLimit = UINT16_MAX;
+  for (uint8_t i = 0; i < kRegulatorChannels; ++i) {
+    if (config_.regulator[i].maxPressureMpsi < pmaxLimit) pmaxLimit = config_.regulator[i].maxPressureMpsi;
+  }
+  if (cmd.pmaxMpsi == 0 || cmd.pmaxMpsi > pmaxLimit) return sendError(h, wire::ErrorCode::kPmaxOutOfRange, pmaxLimit);
+  const uint32_t periodTicks = msToTicks(cmd.periodMs);
+  if (periodTicks < kMinPeriodTicks || periodTicks > kMaxPeriodTicks) {
+    return sendError(h, wire::ErrorCode::kPeriodOutOfRange, cmd.periodMs);
+  }
+  const uint32_t durationTicks = msToTicks(cmd.durationMs);
+  if (cmd.durationMs != 0 && durationTicks == 0) {
+    return sendError(h, wire::ErrorCode::kDurationOutOfRange, cmd.durationMs);
+  }
+  if (waveform_.start(static_cast<WaveformKind>(cmd.waveform), cmd.pmaxMpsi, static_cast<uint16_t>(periodTicks)) !=
+      Status::kOk) {
+    return sendError(h, wire::ErrorCode::kPeriodOutOfRange, cmd.periodMs);
+  }
+  mode_ = Mode::kWaveform;
+  bounded_ = cmd.durationMs != 0;
+  ticksLeft_ = durationTicks;
+  sendAck(h);
+}
+
+void Firmware::handleSetPressures(const wire::Header& h, const wire::SetPressures& cmd) {
+  if (!configOk_ || dacFault_) return sendError(h, wire::ErrorCode::kOutputFault, 0);
+  for (uint8_t i = 0; i < kRegulatorChannels; ++i) {
+    if (cmd.pressureMpsi[i] > config_.regulator[i].maxPressureMpsi) {
+      return sendError(h, wire::ErrorCode::kPressureOutOfRange, config_.regulator[i].maxPressureMpsi);
+    }
+  }
+  const uint32_t durationTicks = msToTicks(cmd.durationMs);
+  if (cmd.durationMs != 0 && durationTicks == 0) {
+    return sendError(h, wire::ErrorCode::kDurationOutOfRange, cmd.durationMs);
+  }
+  waveform_.stop();
+  for (uint8_t i = 0; i < kRegulatorChannels; ++i) constantMpsi_[i] = cmd.pressureMpsi[i];
+  mode_ = Mode::kConstant;
+  bounded_ = cmd.durationMs != 0;
+  ticksLeft_ = durationTicks;
+  sendAck(h);
+}
+
+void Firmware::enterSafeState() {
+  mode_ = Mode::kIdle;
+  waveform_.stop();
+  bounded_ = false;
+  ticksLeft_ = 0;
+  const uint16_t zeros[kRegulatorChannels] = {0, 0, 0};
+  (void)writeDacs(zeros);
+}
+
+bool Firmware::writeDacs(const uint16_t codes[kRegulatorChannels]) {
+  bool ok = true;
+  for (uint8_t i = 0; i < kRegulatorChannels; ++i) {
+    const Status s = dac_[i].write(codes[i]);
+    if (s == Status::kOk) continue;
+    ok = false;
+    stats_.dacNacks = saturatingAdd(stats_.dacNacks, 1);
+  }
+  const bool newFault = !ok && !dacFault_;
+  dacFault_ = !ok;
+  if (!ok && mode_ != Mode::kIdle) enterSafeState();  // mode is idle afterwards: no recursion
+  if (newFault) sendEvent(wire::EventCode::kDacFault, 0);
+  return ok;
+}
+
+void Firmware::poll() {
+  const uint32_t now = clock_.nowUs();
+  if (configOk_) {
+    if (mode_ != Mode::kIdle && watchdog_.expired(now)) {
+      enterSafeState();
+      hostTimedOut_ = true;
+      stats_.hostTimeouts = saturatingAdd(stats_.hostTimeouts, 1);
+      sendEvent(wire::EventCode::kHostTimeout, watchdog_.timeoutMs());
+    }
+    if (roundRunning_ && sampler_.poll(now) != Status::kNotReady) finishTick();
+    if (scheduler_.due(now)) {
+      if (roundRunning_) {
+        sampler_.abort(now);
+        scheduler_.countOverrun();
+        tickStatus_ |= wire::status_bit::kTickOverrun;
+        finishTick();
+      }
+      startTick(now);
+    }
+  }
+  tx_.drain(link_);
+}
+
+void Firmware::startTick(uint32_t nowUs) {
+  const TickStart t = scheduler_.start(nowUs);
+  tickStatus_ = t.late ? wire::status_bit::kTickLate : 0;
+  if (mode_ != Mode::kIdle && bounded_) {
+    if (ticksLeft_ == 0) {  // the trial's last tick was the previous one
+      enterSafeState();
+      sendEvent(wire::EventCode::kTrialDone, 0);
+    } else {
+      --ticksLeft_;
+    }
+  }
+  uint16_t pressure[kRegulatorChannels] = {0, 0, 0};
+  if (mode_ == Mode::kWaveform) {
+    waveform_.next(pressure);
+    tickStatus_ |= wire::status_bit::kWaveformActive;
+  } else if (mode_ == Mode::kConstant) {
+    for (uint8_t i = 0; i < kRegulatorChannels; ++i) pressure[i] = constantMpsi_[i];
+    tickStatus_ |= wire::status_bit::kConstantActive;
+  }
+  DacCommand cmd[kRegulatorChannels];
+  regulator_.toDacCodes(pressure, cmd);
+  uint16_t codes[kRegulatorChannels];
+  for (uint8_t i = 0; i < kRegulatorChannels; ++i) codes[i] = cmd[i].code;
+  if (!writeDacs(codes)) {
+    for (uint8_t i = 0; i < kRegulatorChannels; ++i) codes[i] = 0;  // what the safe state asked for
+  }
+  for (uint8_t i = 0; i < kRegulatorChannels; ++i) telemetry_.dacCode[i] = codes[i];
+  telemetry_.status = 0;
+  slotUs_ = t.slotUs;
+  roundRunning_ = sampler_.start(nowUs) == Status::kOk;
+  if (!roundRunning_) finishTick();
+}
+
+void Firmware::finishTick() {
+  roundRunning_ = false;
+  int16_t raw[kPouchCount];
+  for (uint8_t p = 0; p < kPouchCount; ++p) {
+    raw[p] = sampler_.count(p);
+    telemetry_.adcCounts[p] = raw[p];
+  }
+  uint16_t faults = static_cast<uint16_t>(sampler_.staleMask() & 0x1Fu);
+  for (uint8_t a = 0; a < kAdcCount; ++a) {
+    const Status s = sampler_.adcStatus(a);
+    if (s == Status::kTimeout) {
+      faults |= wire::faults_bit::kAdcTimeout;
+    } else if (s != Status::kOk) {
+      faults |= a == 0 ? wire::faults_bit::kAdc0Error : wire::faults_bit::kAdc1Error;
+    }
+  }
+  if (dacFault_) faults |= wire::faults_bit::kDacError;
+  faults |= pendingFaults_;
+  pendingFaults_ = 0;
+
+  ReadoutResult r{};
+  uint16_t status = tickStatus_;
+  if (readout_.update(raw, &r) == Status::kOk) {
+    if (r.warming) status |= wire::status_bit::kReadoutWarming;
+    if (r.saturated) status |= wire::status_bit::kReadoutSaturated;
+  }
+  bool allZero = true;
+  for (uint8_t i = 0; i < kRegulatorChannels; ++i) allZero = allZero && telemetry_.dacCode[i] == 0;
+  if (allZero) status |= wire::status_bit::kOutputsZero;
+  if (hostTimedOut_) status |= wire::status_bit::kHostTimeout;
+  if (!info_.tickBudgetOk) status |= wire::status_bit::kTickBudgetExceeded;
+  telemetry_.thetaMdeg = r.thetaMdeg;
+  telemetry_.status = status;
+  telemetry_.faults = faults;
+  send(wire::FrameType::kTelemetry, telemetry_, wire::kTelemetryPayloadSize, slotUs_);
+  if (++ticksSinceStats_ >= statsEveryTicks_) {
+    ticksSinceStats_ = 0;
+    sendStats();
+  } else {
+    refreshStats();
+  }
+}
+
+template <typename Frame>
+void Firmware::send(wire::FrameType type, const Frame& frame, size_t payloadSize, uint32_t timeUs) {
+  uint8_t payload[wire::kMaxFrameBytes];
+  wire::encode(frame, payload);
+  const wire::Header h{static_cast<uint8_t>(type), txSeq_++, timeUs};
+  uint8_t out[kMaxWireFrameBytes];
+  const size_t n = buildFrame(h, payload, payloadSize, out);
+  if (n == 0 || !tx_.push(out, n)) {
+    stats_.txDropped = saturatingAdd(stats_.txDropped, 1);
+    pendingFaults_ |= wire::faults_bit::kTxOverflow;
+  }
+}
+
+void Firmware::sendAck(const wire::Header& cmd) {
+  const wire::Ack a{cmd.type, cmd.seq, cmd.timeUs};
+  send(wire::FrameType::kAck, a, wire::kAckPayloadSize, clock_.nowUs());
+}
+
+void Firmware::sendError(const wire::Header& cmd, wire::ErrorCode code, uint32_t detail) {
+  const wire::Error e{cmd.type, cmd.seq, static_cast<uint8_t>(code), detail};
+  send(wire::FrameType::kError, e, wire::kErrorPayloadSize, clock_.nowUs());
+}
+
+void Firmware::sendEvent(wire::EventCode code, uint32_t arg) {
+  const wire::Event e{static_cast<uint8_t>(code), arg};
+  send(wire::FrameType::kEvent, e, wire::kEventPayloadSize, clock_.nowUs());
+}
+
+void Firmware::sendInfo() { send(wire::FrameType::kInfo, info_, wire::kInfoPayloadSize, clock_.nowUs()); }
+
+void Firmware::sendStats() {
+  refreshStats();
+  send(wire::FrameType::kStats, stats_, wire::kStatsPayloadSize, clock_.nowUs());
+}
+
+void Firmware::refreshStats() {
+  stats_.ticks = scheduler_.ticks();
+  stats_.ticksLate = scheduler_.lateTicks();
+  stats_.ticksOverrun = scheduler_.overruns();
+  stats_.ticksMissed = scheduler_.missedSlots();
+  stats_.adcNacks = sampler_.totalNacks();
+  stats_.adcTimeouts = sampler_.totalTimeouts();
+}
+
+}  // namespace pneumarc

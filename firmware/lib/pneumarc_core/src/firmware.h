@@ -1,0 +1,117 @@
+// The firmware as one object: the tick, the commands, the safe state. It owns the drivers
+// and talks to the world only through the I2C bus, the clock and the byte sink it is
+// given, so the same code runs on the Arduino, on the PC in tests and in the virtual rig.
+//
+// One tick, every 1/tickHz s on a fixed grid:
+//   1. write the three DAC codes for this tick (the waveform's value, a constant, or 0);
+//   2. start the acquisition round of the five pouches (non-blocking, both ADCs at once);
+//   3. when the round completes (polled from loop()): push the counts into the readout's
+//      history, evaluate the readout, queue the telemetry frame.
+// If the next slot comes while a round is still running, the round is cut short (its
+// unread pouches are stale), the overrun is counted and flagged, and its frame is sent.
+#pragma once
+
+#include <stdint.h>
+
+#include "ads1115.h"
+#include "byte_sink.h"
+#include "clock.h"
+#include "firmware_config.h"
+#include "host_watchdog.h"
+#include "i2c_bus.h"
+#include "link.h"
+#include "mcp4725.h"
+#include "readout.h"
+#include "regulator.h"
+#include "sampler.h"
+#include "tick_scheduler.h"
+#include "waveform.h"
+#include "wire_format.h"
+
+namespace pneumarc {
+
+#ifndef PNEUMARC_READOUT_LAGS
+#define PNEUMARC_READOUT_LAGS 20
+#endif
+
+class Firmware {
+ public:
+  // Room for a tick's telemetry plus the replies one tick can cause (info, stats, ack).
+  static constexpr size_t kTxQueueBytes = 192;
+
+  Firmware(I2cBus& bus, Clock& clock, ByteSink& link, const FirmwareConfig& config = kDefaultFirmwareConfig);
+
+  // Zeroes every DAC, checks the configuration, sends the boot event and the info frame.
+  // kInvalidArgument for a configuration that cannot run (the firmware then stays in the
+  // safe state and says so in its info frame and event).
+  Status begin() PNEUMARC_NODISCARD;
+  // One received link byte. Valid frames are acted on; invalid ones are counted and dropped.
+  void onRxByte(uint8_t byte);
+  // Runs whatever is due: the watchdog, the acquisition, the next tick, the transmit queue.
+  void poll();
+
+  // For tests and the virtual rig.
+  const wire::Stats& stats() const { return stats_; }
+  const wire::Info& info() const { return info_; }
+  bool outputsActive() const { return mode_ != Mode::kIdle; }
+  uint32_t acquisitionUs() const { return acquisitionUs_; }
+
+ private:
+  enum class Mode : uint8_t { kIdle, kWaveform, kConstant };
+
+  void startTick(uint32_t nowUs);
+  void finishTick();
+  void handleFrame(const ParsedFrame& frame);
+  void handleStartWaveform(const wire::Header& h, const wire::StartWaveform& cmd);
+  void handleSetPressures(const wire::Header& h, const wire::SetPressures& cmd);
+  void enterSafeState();
+  bool writeDacs(const uint16_t codes[kRegulatorChannels]);
+  // 0 when `ms` is not a whole number of ticks or would not fit.
+  uint32_t msToTicks(uint32_t ms) const;
+
+  void sendAck(const wire::Header& cmd);
+  void sendError(const wire::Header& cmd, wire::ErrorCode code, uint32_t detail);
+  void sendEvent(wire::EventCode code, uint32_t arg);
+  void sendInfo();
+  void sendStats();
+  void refreshStats();  // copies the drivers' and the scheduler's counters into stats_
+  template <typename Frame>
+  void send(wire::FrameType type, const Frame& frame, size_t payloadSize, uint32_t timeUs);
+
+  Clock& clock_;
+  ByteSink& link_;
+  FirmwareConfig config_;
+
+  Ads1115 adc0_;
+  Ads1115 adc1_;
+  Sampler sampler_;
+  Mcp4725 dac_[kRegulatorChannels];
+  RegulatorMap regulator_;
+  WaveformGenerator waveform_;
+  Readout<PNEUMARC_READOUT_LAGS> readout_;
+  TickScheduler scheduler_;
+  HostWatchdog watchdog_;
+  FrameReader reader_;
+  TxQueue<kTxQueueBytes> tx_;
+
+  Mode mode_ = Mode::kIdle;
+  uint16_t constantMpsi_[kRegulatorChannels] = {0, 0, 0};
+  bool bounded_ = false;    // the trial has a duration (else it runs until stop)
+  uint32_t ticksLeft_ = 0;  // ticks of the trial still to output
+  bool roundRunning_ = false;
+  bool configOk_ = false;
+  bool hostTimedOut_ = false;  // latched until the next valid host frame
+  bool dacFault_ = false;      // the last DAC write failed: outputs uncertain
+  uint16_t pendingFaults_ = 0;  // link faults since the previous telemetry frame
+  uint16_t tickStatus_ = 0;     // lateness/overrun flags of the tick in progress
+  uint16_t statsEveryTicks_ = 100;
+  uint16_t ticksSinceStats_ = 0;
+  uint32_t acquisitionUs_ = 0;
+  uint32_t slotUs_ = 0;  // grid time of the tick in progress
+  uint16_t txSeq_ = 0;
+  wire::Telemetry telemetry_{};
+  wire::Info info_{};
+  wire::Stats stats_{};
+};
+
+}  // namespace pneumarc

@@ -1,0 +1,57 @@
+// Build-time configuration of the firmware. Every value has a default for the lab's rig;
+// a board build may override the macros (platformio.ini build_flags) or hand a different
+// FirmwareConfig to Firmware.
+#pragma once
+
+#include <stdint.h>
+
+#include "ads1115.h"
+#include "host_watchdog.h"
+#include "regulator.h"
+#include "sampler.h"
+#include "wire_format.h"
+
+#ifndef PNEUMARC_TICK_HZ
+#define PNEUMARC_TICK_HZ 100  // the paper's rate: commands and sensor readings at 100 Hz
+#endif
+
+namespace pneumarc {
+
+constexpr uint8_t kFirmwareVersion[3] = {0, 1, 0};
+
+#if defined(__AVR_ATmega2560__)
+constexpr wire::Board kBuildBoard = wire::Board::kMegaatmega2560;
+#elif defined(__AVR_ATmega328P__)
+constexpr wire::Board kBuildBoard = wire::Board::kUno;
+#else
+constexpr wire::Board kBuildBoard = wire::Board::kNative;
+#endif
+
+struct FirmwareConfig {
+  uint16_t tickHz;
+  uint8_t adcAddress[kAdcCount];       // ADS1115 ADDR pin: GND 0x48, VDD 0x49, SDA 0x4A, SCL 0x4B
+  PouchMap pouchMap;                   // which ADC channel reads which pouch
+  Ads1115Pga adcPga;
+  Ads1115DataRate adcDataRate;
+  uint8_t dacAddress[kRegulatorChannels];  // MCP4725 for segments 2, 3, 4
+  ChannelCalibration regulator[kRegulatorChannels];
+  uint16_t hostTimeoutMs;              // outputs to zero after this long without a valid host frame
+  I2cTiming i2cTiming;                 // for the start-up check that a tick fits the acquisition
+};
+
+// The lab's rig: P1..P4 on the ADS1115 at 0x48 (AIN0..AIN3), P5 on the one at 0x49 (AIN0);
+// +/-6.144 V range (the transducers span 0.5-4.5 V) at 860 SPS; DACs for segments 2, 3, 4
+// at 0x60 and 0x61 (MCP4725A0, A0 pin low/high) and 0x62 (MCP4725A1, A0 low).
+constexpr FirmwareConfig kDefaultFirmwareConfig = {
+    PNEUMARC_TICK_HZ,
+    {0x48, 0x49},
+    kDefaultPouchMap,
+    Ads1115Pga::kFsr6144mV,
+    Ads1115DataRate::kSps860,
+    {0x60, 0x61, 0x62},
+    {kDefaultChannelCalibration, kDefaultChannelCalibration, kDefaultChannelCalibration},
+    HostWatchdog::kDefaultTimeoutMs,
+    kDefaultI2cTiming,
+};
+
+}  // namespace pneumarc
