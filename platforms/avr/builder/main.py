@@ -44,7 +44,7 @@ AlwaysBuild(env.Alias("size", elf, env.VerboseAction("$SIZETOOL -A -d $SOURCES",
 
 def _no_upload(target, source, env):
     pioenv = env.subst("$PIOENV")
-    stock = pioenv[len("offline_"):] if pioenv.startswith("offline_") else pioenv
+    stock = pioenv.removeprefix("offline_")
     sys.stderr.write(f"Error: {pioenv} only builds (no upload tool offline); use `pio run -e {stock} -t upload`\n")
     return 1
 
