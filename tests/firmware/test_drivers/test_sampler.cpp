@@ -1,0 +1,349 @@
+// The acquisition round over two ADS1115 models on one fake bus: parallel conversions, the
+// pouch mapping, faults on one ADC (stale flags, counters, the other ADC unaffected) and the
+// worst-case timing model, checked against hand arithmetic and against a simulated round.
+#include <gtest/gtest.h>
+
+#include <vector>
+
+#include "../fake_ads1115.h"
+#include "../fake_clock.h"
+#include "../fake_i2c_bus.h"
+#include "sampler.h"
+
+using pneumarc::Ads1115;
+using pneumarc::Ads1115DataRate;
+using pneumarc::Ads1115Pga;
+using pneumarc::I2cTiming;
+using pneumarc::kDefaultPouchMap;
+using pneumarc::PouchMap;
+using pneumarc::Sampler;
+using pneumarc::Status;
+using pneumarc::fake::FakeAds1115;
+using pneumarc::fake::FakeClock;
+using pneumarc::fake::FakeI2cBus;
+using pneumarc::fake::I2cTransaction;
+
+namespace {
+
+constexpr uint8_t kAdc0 = 0x48;
+constexpr uint8_t kAdc1 = 0x49;
+
+struct Rig {
+  explicit Rig(Ads1115DataRate dr = Ads1115DataRate::kSps860, uint32_t startUs = 5000)
+      : clock(startUs),
+        dev0(clock),
+        dev1(clock),
+        adc0(bus, clock, kAdc0, Ads1115Pga::kFsr6144mV, dr),
+        adc1(bus, clock, kAdc1, Ads1115Pga::kFsr6144mV, dr),
+        sampler(adc0, adc1) {
+    bus.attach(kAdc0, &dev0);
+    bus.attach(kAdc1, &dev1);
+    for (uint8_t ch = 0; ch < 4; ++ch) {
+      dev0.setInput(ch, static_cast<int16_t>(1000 + ch));   // ADC 0 AINx reads 100x
+      dev1.setInput(ch, static_cast<int16_t>(-2000 - ch));  // ADC 1 AINx reads -200x
+    }
+  }
+  void probed() {
+    ASSERT_EQ(adc0.probe(), Status::kOk);
+    ASSERT_EQ(adc1.probe(), Status::kOk);
+    bus.clearLog();
+  }
+  // Polls every `stepUs` until the round completes; returns its final status.
+  Status runRound(uint32_t stepUs = 1, uint32_t limitUs = 2000000) {
+    EXPECT_EQ(sampler.start(clock.nowUs()), Status::kOk);
+    for (uint32_t waited = 0; waited < limitUs; waited += stepUs) {
+      const Status s = sampler.poll(clock.nowUs());
+      if (s != Status::kNotReady) return s;
+      clock.advance(stepUs);
+    }
+    return Status::kNotReady;
+  }
+  FakeClock clock;
+  FakeI2cBus bus;
+  FakeAds1115 dev0, dev1;
+  Ads1115 adc0, adc1;
+  Sampler sampler;
+};
+
+// Index of the first transaction matching the predicate, or -1.
+template <typename Pred>
+int firstIndex(const std::vector<I2cTransaction>& log, Pred pred) {
+  for (size_t i = 0; i < log.size(); ++i) {
+    if (pred(log[i])) return static_cast<int>(i);
+  }
+  return -1;
+}
+
+}  // namespace
+
+TEST(Sampler, DefaultRoundReadsAllFivePouchesWithBothAdcsInParallel) {
+  Rig r;
+  r.probed();
+  const uint32_t t0 = r.clock.nowUs();
+  ASSERT_EQ(r.sampler.start(t0), Status::kOk);
+  EXPECT_TRUE(r.sampler.running());
+  // Both ADCs were started at once: ADC 0 on AIN0 (C1E3h) and ADC 1 on AIN0 (C1E3h).
+  ASSERT_EQ(r.bus.log().size(), 2u);
+  EXPECT_EQ(r.bus.log()[0], pneumarc::fake::wr(kAdc0, {0x01, 0xC1, 0xE3}));
+  EXPECT_EQ(r.bus.log()[1], pneumarc::fake::wr(kAdc1, {0x01, 0xC1, 0xE3}));
+  EXPECT_TRUE(r.dev0.converting());
+  EXPECT_TRUE(r.dev1.converting());
+
+  EXPECT_EQ(r.sampler.poll(r.clock.nowUs()), Status::kNotReady);
+  // Each conversion takes 1422 us (earliest ready at 860 SPS); the clock does not move during
+  // bus transfers here, so conversion k of ADC 0 completes at t0 + 1422 k.
+  for (int k = 1; k <= 4; ++k) {
+    r.clock.set(t0 + 1422u * k - 1);
+    EXPECT_EQ(r.sampler.poll(r.clock.nowUs()), Status::kNotReady) << k;
+    r.clock.set(t0 + 1422u * k);
+    const Status s = r.sampler.poll(r.clock.nowUs());
+    EXPECT_EQ(s, k < 4 ? Status::kNotReady : Status::kOk) << k;
+    if (k == 1) {
+      EXPECT_EQ(r.sampler.adcStatus(1), Status::kOk) << "P5 done after one conversion";
+      EXPECT_EQ(r.sampler.adcStatus(0), Status::kNotReady);
+    }
+  }
+  EXPECT_FALSE(r.sampler.running());
+  const int16_t expected[5] = {1000, 1001, 1002, 1003, -2000};
+  for (uint8_t p = 0; p < 5; ++p) {
+    EXPECT_EQ(r.sampler.count(p), expected[p]) << "P" << p + 1;
+    EXPECT_FALSE(r.sampler.stale(p)) << "P" << p + 1;
+  }
+  EXPECT_EQ(r.sampler.staleMask(), 0u);
+  EXPECT_EQ(r.sampler.lastRoundUs(), 4u * 1422);
+  EXPECT_EQ(r.sampler.rounds(), 1u);
+  EXPECT_EQ(r.sampler.faultedRounds(), 0u);
+  EXPECT_EQ(r.sampler.adcCounters(0).conversions, 4u);
+  EXPECT_EQ(r.sampler.adcCounters(1).conversions, 1u);
+  // 5 conversions x (1 start + 4 collect transactions), nothing else.
+  EXPECT_EQ(r.bus.log().size(), 25u);
+  EXPECT_EQ(r.dev0.protocolErrors() + r.dev1.protocolErrors(), 0);
+  // Completed rounds report the same status until the next start.
+  EXPECT_EQ(r.sampler.poll(r.clock.nowUs()), Status::kOk);
+}
+
+TEST(Sampler, ConversionsOverlapOnTheBus) {
+  Rig r;
+  r.probed();
+  r.bus.modelTransferTime(&r.clock, 400000, 10);
+  ASSERT_EQ(r.runRound(), Status::kOk);
+  const auto& log = r.bus.log();
+  // ADC 1 is started before ADC 0's first conversion is collected.
+  const int adc1Start = firstIndex(log, [](const I2cTransaction& t) { return t.addr == kAdc1 && t.bytes.size() == 3; });
+  const int adc0FirstRead =
+      firstIndex(log, [](const I2cTransaction& t) { return t.addr == kAdc0 && t.kind == I2cTransaction::Kind::kRead; });
+  ASSERT_GE(adc1Start, 0);
+  ASSERT_GE(adc0FirstRead, 0);
+  EXPECT_LT(adc1Start, adc0FirstRead);
+}
+
+TEST(Sampler, FollowsACustomMapping) {
+  Rig r;
+  r.probed();
+  // P1 -> ADC1 AIN3, P2 -> ADC0 AIN0, P3 -> ADC1 AIN1, P4 -> ADC0 AIN2, P5 -> ADC1 AIN0.
+  const PouchMap map = {{{1, 3}, {0, 0}, {1, 1}, {0, 2}, {1, 0}}};
+  ASSERT_EQ(r.sampler.setMap(map), Status::kOk);
+  ASSERT_EQ(r.runRound(), Status::kOk);
+  const int16_t expected[5] = {-2003, 1000, -2001, 1002, -2000};
+  for (uint8_t p = 0; p < 5; ++p) EXPECT_EQ(r.sampler.count(p), expected[p]) << "P" << p + 1;
+  EXPECT_EQ(r.sampler.staleMask(), 0u);
+  EXPECT_EQ(r.sampler.adcCounters(0).conversions, 2u);
+  EXPECT_EQ(r.sampler.adcCounters(1).conversions, 3u);
+  // ADC 1 walks its pouches in pouch order: AIN3 (F1E3h), AIN1 (D1E3h), AIN0 (C1E3h).
+  std::vector<uint8_t> adc1Starts;
+  for (const I2cTransaction& t : r.bus.log()) {
+    if (t.addr == kAdc1 && t.bytes.size() == 3) adc1Starts.push_back(t.bytes[1]);
+  }
+  EXPECT_EQ(adc1Starts, (std::vector<uint8_t>{0xF1, 0xD1, 0xC1}));
+}
+
+TEST(Sampler, RejectsInvalidMappings) {
+  Rig r;
+  const PouchMap badAdc = {{{0, 0}, {0, 1}, {0, 2}, {0, 3}, {2, 0}}};
+  const PouchMap badChannel = {{{0, 0}, {0, 1}, {0, 2}, {0, 4}, {1, 0}}};
+  const PouchMap duplicate = {{{0, 0}, {0, 1}, {0, 2}, {0, 1}, {1, 0}}};
+  for (const PouchMap* m : {&badAdc, &badChannel, &duplicate}) {
+    EXPECT_EQ(pneumarc::validatePouchMap(*m), Status::kInvalidArgument);
+    EXPECT_EQ(r.sampler.setMap(*m), Status::kInvalidArgument);
+  }
+  EXPECT_EQ(pneumarc::validatePouchMap(kDefaultPouchMap), Status::kOk);
+  EXPECT_EQ(r.sampler.map().pouch[4].adc, 1) << "mapping unchanged";
+}
+
+TEST(Sampler, OneAdcNackingLeavesItsPouchesStaleAndTheOthersFresh) {
+  Rig r;
+  r.probed();
+  ASSERT_EQ(r.runRound(), Status::kOk);  // a good round first: P5 = -2000
+  r.dev0.setInput(0, 1500);
+  r.dev1.setInput(0, -1500);
+  r.bus.nackAddress(kAdc1);  // ADC 1 (P5) stops answering
+  EXPECT_EQ(r.runRound(), Status::kNack);
+  EXPECT_EQ(r.sampler.adcStatus(0), Status::kOk);
+  EXPECT_EQ(r.sampler.adcStatus(1), Status::kNack);
+  EXPECT_EQ(r.sampler.staleMask(), 0x10u) << "only P5";
+  EXPECT_TRUE(r.sampler.stale(4));
+  EXPECT_EQ(r.sampler.count(4), -2000) << "a stale pouch keeps its last good value, never 0";
+  EXPECT_EQ(r.sampler.count(0), 1500) << "ADC 0's pouches are fresh";
+  EXPECT_FALSE(r.sampler.stale(0));
+  EXPECT_EQ(r.sampler.adcCounters(1).nacks, 1u);
+  EXPECT_EQ(r.sampler.adcCounters(0).nacks, 0u);
+  EXPECT_EQ(r.sampler.totalNacks(), 1u);
+  EXPECT_EQ(r.sampler.faultedRounds(), 1u);
+  // It recovers when the device answers again (after an idle check).
+  r.bus.nackAddress(kAdc1, false);
+  EXPECT_EQ(r.runRound(), Status::kOk);
+  EXPECT_EQ(r.sampler.count(4), -1500);
+  EXPECT_EQ(r.sampler.staleMask(), 0u);
+}
+
+TEST(Sampler, NackDuringACollectMidRound) {
+  Rig r;
+  r.probed();
+  ASSERT_EQ(r.runRound(), Status::kOk);
+  r.dev0.setInput(1, 1111);
+  // ADC 0's second collect: NACK on its Conversion read. The transactions so far this round:
+  // start0, start1, then ADC 0 collect (4) + start (1), ADC 1 collect (4); ADC 0's second
+  // collect begins at index 2 + 5 + 4 = 11, its Conversion read is 11 + 3 = 14.
+  r.bus.failTransaction(r.bus.transactionCount() + 14, Status::kNack);
+  EXPECT_EQ(r.runRound(), Status::kNack);
+  EXPECT_EQ(r.sampler.staleMask(), 0x0Eu) << "P2 (failed), P3, P4 (not attempted) stale";
+  EXPECT_EQ(r.sampler.count(1), 1001) << "previous value kept";
+  EXPECT_FALSE(r.sampler.stale(0));
+  EXPECT_FALSE(r.sampler.stale(4));
+  EXPECT_EQ(r.sampler.adcCounters(0).nacks, 1u);
+}
+
+TEST(Sampler, TimeoutOnOneAdcIsCountedAndTheOtherFinishes) {
+  Rig r;
+  r.probed();
+  r.dev0.setStuck(true);
+  EXPECT_EQ(r.runRound(10), Status::kTimeout);
+  EXPECT_EQ(r.sampler.adcStatus(0), Status::kTimeout);
+  EXPECT_EQ(r.sampler.adcStatus(1), Status::kOk);
+  EXPECT_EQ(r.sampler.staleMask(), 0x0Fu);
+  EXPECT_FALSE(r.sampler.stale(4));
+  EXPECT_EQ(r.sampler.count(4), -2000);
+  EXPECT_EQ(r.sampler.adcCounters(0).timeouts, 1u);
+  EXPECT_EQ(r.sampler.totalTimeouts(), 1u);
+  // Ended at ADC 0's deadline, 3326 us after its start (polled every 10 us).
+  EXPECT_GE(r.sampler.lastRoundUs(), 3326u);
+  EXPECT_LT(r.sampler.lastRoundUs(), 3326u + 10);
+}
+
+TEST(Sampler, BothAdcsAbsentEndsTheRoundAtOnce) {
+  Rig r;
+  r.bus.nackAddress(kAdc0);
+  r.bus.nackAddress(kAdc1);
+  ASSERT_EQ(r.sampler.start(r.clock.nowUs()), Status::kOk);
+  EXPECT_FALSE(r.sampler.running());
+  EXPECT_EQ(r.sampler.poll(r.clock.nowUs()), Status::kNack);
+  EXPECT_EQ(r.sampler.staleMask(), 0x1Fu);
+  for (uint8_t p = 0; p < 5; ++p) EXPECT_EQ(r.sampler.count(p), 0) << "never read: 0, and flagged stale";
+  EXPECT_EQ(r.sampler.totalNacks(), 2u);
+}
+
+TEST(Sampler, BusyWhileRunningAndPollBeforeStart) {
+  Rig r;
+  r.probed();
+  EXPECT_EQ(r.sampler.poll(r.clock.nowUs()), Status::kInvalidArgument);
+  ASSERT_EQ(r.sampler.start(r.clock.nowUs()), Status::kOk);
+  EXPECT_EQ(r.sampler.start(r.clock.nowUs()), Status::kBusy);
+  EXPECT_EQ(r.sampler.setMap(kDefaultPouchMap), Status::kBusy);
+}
+
+TEST(Sampler, AbortEndsTheRoundWithUnreadPouchesStale) {
+  Rig r;
+  r.probed();
+  ASSERT_EQ(r.sampler.start(r.clock.nowUs()), Status::kOk);
+  r.clock.advance(1422);
+  ASSERT_EQ(r.sampler.poll(r.clock.nowUs()), Status::kNotReady);  // P1 and P5 read, P2 started
+  r.sampler.abort(r.clock.nowUs());
+  EXPECT_FALSE(r.sampler.running());
+  EXPECT_FALSE(r.adc0.pending());
+  EXPECT_EQ(r.sampler.poll(r.clock.nowUs()), Status::kBusy);
+  EXPECT_EQ(r.sampler.staleMask(), 0x0Eu);
+  EXPECT_EQ(r.sampler.adcCounters(0).nacks + r.sampler.adcCounters(0).timeouts, 0u) << "not a device fault";
+  // The next round waits for the abandoned conversion (idle check) and then succeeds.
+  r.clock.advance(1422);
+  EXPECT_EQ(r.runRound(), Status::kOk);
+  EXPECT_EQ(r.sampler.staleMask(), 0u);
+}
+
+TEST(Sampler, RoundDurationIsWrapSafe) {
+  Rig r(Ads1115DataRate::kSps860, 0xFFFFFFFFu - 3000);
+  r.probed();
+  ASSERT_EQ(r.runRound(), Status::kOk);
+  EXPECT_EQ(r.sampler.lastRoundUs(), 4u * 1422);
+}
+
+// ---- the timing model --------------------------------------------------------------------
+
+TEST(AcquisitionModel, BusTimes) {
+  // 400 kHz: 2.5 us per SCL period, 9 periods per byte.
+  const I2cTiming bare = {400000, 0, 0};
+  EXPECT_EQ(pneumarc::ads1115StartBusUs(bare), 90u);      // 4 bytes x 9 x 2.5 us
+  EXPECT_EQ(pneumarc::ads1115CollectBusUs(bare), 225u);   // 10 bytes x 9 x 2.5 us
+  EXPECT_EQ(pneumarc::mcp4725FastWriteBusUs(bare), 68u);  // 3 bytes: 67.5 us, rounded up
+  const I2cTiming def = pneumarc::kDefaultI2cTiming;      // + 10 us per transaction
+  EXPECT_EQ(pneumarc::ads1115StartBusUs(def), 100u);
+  EXPECT_EQ(pneumarc::ads1115CollectBusUs(def), 265u);
+  const I2cTiming slow = {100000, 10, 0};  // 10 us per SCL period
+  EXPECT_EQ(pneumarc::ads1115StartBusUs(slow), 370u);
+  EXPECT_EQ(pneumarc::ads1115CollectBusUs(slow), 940u);
+}
+
+TEST(AcquisitionModel, WorstCaseRoundForKnownMappings) {
+  // step = start + ready + pollLatency + collect; round = n0 * step + n1 * (start + collect).
+  const PouchMap threeTwo = {{{0, 0}, {0, 1}, {0, 2}, {1, 0}, {1, 1}}};
+  struct {
+    const char* name;
+    const PouchMap* map;
+    Ads1115DataRate dr;
+    I2cTiming timing;
+    uint32_t us;
+  } const cases[] = {
+      // Default map, 400 kHz + 10 us: 4 * (100 + 1422 + 265) + 1 * 365 = 7148 + 365.
+      {"4+1 860 SPS", &kDefaultPouchMap, Ads1115DataRate::kSps860, {400000, 10, 0}, 7513},
+      // 4 * (100 + 2470 + 265) + 365 = 11340 + 365: more than a 10 ms tick.
+      {"4+1 475 SPS", &kDefaultPouchMap, Ads1115DataRate::kSps475, {400000, 10, 0}, 11705},
+      // Bare wire time only: 4 * (90 + 1422 + 225) + 315.
+      {"4+1 860 SPS bare", &kDefaultPouchMap, Ads1115DataRate::kSps860, {400000, 0, 0}, 7263},
+      {"4+1 475 SPS bare", &kDefaultPouchMap, Ads1115DataRate::kSps475, {400000, 0, 0}, 11455},
+      // 250 us between polls: 4 * (1787 + 250) + 365.
+      {"4+1 860 SPS poll 250", &kDefaultPouchMap, Ads1115DataRate::kSps860, {400000, 10, 250}, 8513},
+      // 100 kHz: 4 * (370 + 1422 + 940) + 1310.
+      {"4+1 860 SPS 100 kHz", &kDefaultPouchMap, Ads1115DataRate::kSps860, {100000, 10, 0}, 12238},
+      // 3+2 at 475 SPS: max(3 * 2835 + 2 * 365, 2 * 2835 + 3 * 365) = 8505 + 730.
+      {"3+2 475 SPS", &threeTwo, Ads1115DataRate::kSps475, {400000, 10, 0}, 9235},
+  };
+  for (const auto& c : cases) {
+    uint32_t us = 0;
+    ASSERT_EQ(pneumarc::acquisitionWorstCaseUs(*c.map, c.dr, c.timing, &us), Status::kOk) << c.name;
+    EXPECT_EQ(us, c.us) << c.name;
+  }
+  uint32_t us = 0;
+  EXPECT_EQ(pneumarc::acquisitionWorstCaseUs(kDefaultPouchMap, Ads1115DataRate::kSps860, {0, 10, 0}, &us),
+            Status::kInvalidArgument);
+  const PouchMap dup = {{{0, 0}, {0, 0}, {0, 2}, {0, 3}, {1, 0}}};
+  EXPECT_EQ(pneumarc::acquisitionWorstCaseUs(dup, Ads1115DataRate::kSps860, {400000, 10, 0}, &us),
+            Status::kInvalidArgument);
+}
+
+TEST(AcquisitionModel, BoundsASimulatedRoundOfSlowestDevices) {
+  // Devices at the datasheet's slow limit, the bus costing its transfer time, poll() called
+  // every microsecond: the measured round must fit the model, and not by a wide margin.
+  for (Ads1115DataRate dr : {Ads1115DataRate::kSps860, Ads1115DataRate::kSps475, Ads1115DataRate::kSps128}) {
+    Rig r(dr);
+    r.dev0.setSlowest(true);
+    r.dev1.setSlowest(true);
+    r.probed();
+    r.bus.modelTransferTime(&r.clock, 400000, 10);
+    ASSERT_EQ(r.runRound(), Status::kOk) << pneumarc::ads1115DataRateName(dr);
+    EXPECT_EQ(r.bus.log().size(), 25u) << "one OS check per conversion suffices";
+    uint32_t modelUs = 0;
+    ASSERT_EQ(pneumarc::acquisitionWorstCaseUs(kDefaultPouchMap, dr, pneumarc::kDefaultI2cTiming, &modelUs),
+              Status::kOk);
+    EXPECT_LE(r.sampler.lastRoundUs(), modelUs) << pneumarc::ads1115DataRateName(dr);
+    EXPECT_GE(r.sampler.lastRoundUs(), modelUs * 9 / 10) << pneumarc::ads1115DataRateName(dr);
+  }
+}
