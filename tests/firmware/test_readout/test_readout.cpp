@@ -369,6 +369,38 @@ TEST(ReadoutFinish, RoundsHalfUpAndSaturatesAtInt32Limits) {
   }
 }
 
+TEST(ReadoutRoundShift, FloorOfYPlusHalfOverPowerOfTwo) {
+  struct Case {
+    int64_t y;
+    uint8_t shift;
+    int64_t expected;
+  } const cases[] = {
+      {12345, 0, 12345},
+      {-12345, 0, -12345},
+      {1, 1, 1},                                   // 0.5 -> 1
+      {-1, 1, 0},                                  // -0.5 -> 0
+      {-3, 1, -1},                                 // -1.5 -> -1
+      {32767, 16, 0},                              // 0.49998 -> 0
+      {32768, 16, 1},                              // 0.5 -> 1
+      {-32768, 16, 0},                             // -0.5 -> 0
+      {-32769, 16, -1},                            // -0.50002 -> -1
+      {(1LL << 46) + (1LL << 39) - 1, 30, 66048},  // 2^16 + 2^9 + 0.49999...
+      {-(1LL << 46) - (1LL << 39) + 1, 30, -66048},
+      {(1LL << 29), 30, 1},  // exactly 0.5
+      {-(1LL << 29), 30, 0},
+      {(1LL << 29) - 1, 30, 0},
+      {-(1LL << 29) - 1, 30, -1},
+      {(1LL << 61) + 12345, 62, 1},  // large y, large shift
+  };
+  for (const Case& c : cases) {
+    EXPECT_EQ(pneumarc::readoutRoundShiftPortable(c.y, c.shift), c.expected) << c.y << " >> " << int(c.shift);
+    __int128 q = static_cast<__int128>(c.y) + (c.shift ? (static_cast<__int128>(1) << (c.shift - 1)) : 0);
+    const __int128 d = static_cast<__int128>(1) << c.shift;
+    q = q >= 0 ? q / d : -((-q + d - 1) / d);  // floor division, written without >>
+    EXPECT_EQ(static_cast<int64_t>(q), c.expected) << "the table itself: " << c.y << " >> " << int(c.shift);
+  }
+}
+
 // ---------------------------------------------------------------------------------------------
 // The dot product over any int16 inputs, against __int128
 

@@ -101,10 +101,16 @@ int64_t readoutDotPortable(const int16_t* weights, const int16_t* samples, uint8
   return acc;
 }
 
+int64_t readoutRoundShiftPortable(int64_t y, uint8_t shift) {
+  if (shift == 0) return y;
+  // floor((y + 2^(s-1)) / 2^s) == floor((floor(y / 2^(s-1)) + 1) / 2): the same rounding with
+  // one variable 64-bit shift instead of two. `>>` of a negative value is an arithmetic shift
+  // (floor) in GCC, as its manual documents.
+  return ((y >> (shift - 1)) + 1) >> 1;
+}
+
 int32_t readoutFinish(int64_t acc, int64_t bias, uint8_t shift, bool* saturated) {
-  int64_t y = acc + bias;                                      // |y| < 2^39 + 2^46: no overflow
-  if (shift > 0) y += static_cast<int64_t>(1) << (shift - 1);  // round half up
-  y >>= shift;  // arithmetic shift (floor); GCC documents >> of a negative value as sign-extending
+  const int64_t y = readoutRoundShift(acc + bias, shift);  // |acc + bias| < 2^39 + 2^46: no overflow
   *saturated = false;
   if (y > kInt32Max) {
     *saturated = true;

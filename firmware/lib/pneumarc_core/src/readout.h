@@ -100,6 +100,17 @@ inline int64_t readoutDot(const int16_t* weights, const int16_t* samples, uint8_
 }
 #endif
 
+// floor((y + 2^(shift-1)) / 2^shift) (round half up) for shift 1..63 and |y| < 2^62; y for shift 0.
+int64_t readoutRoundShiftPortable(int64_t y, uint8_t shift);
+
+#if defined(__AVR__)
+// Hand-written AVR version (readout_avr.S), bit-identical to readoutRoundShiftPortable.
+extern "C" int64_t pneumarcRoundShiftAvr(int64_t y, uint8_t shift);
+inline int64_t readoutRoundShift(int64_t y, uint8_t shift) { return pneumarcRoundShiftAvr(y, shift); }
+#else
+inline int64_t readoutRoundShift(int64_t y, uint8_t shift) { return readoutRoundShiftPortable(y, shift); }
+#endif
+
 // theta = saturate_int32((acc + bias + rounding) >> shift); sets *saturated when clipped.
 // Requires |acc| < 2^39, |bias| < 2^46, shift <= 30 (what validateReadoutModel enforces).
 int32_t readoutFinish(int64_t acc, int64_t bias, uint8_t shift, bool* saturated);
