@@ -54,15 +54,16 @@ for mcu in "${BOARDS[@]}"; do
 done
 
 echo
-printf '%-11s %-5s %-11s %8s %9s %9s\n' board case what cycles "us@16MHz" "% of tick"
+printf '%-11s %-13s %-11s %8s %9s %9s\n' board case what cycles "us@16MHz" "% of tick"
 for mcu in "${BOARDS[@]}"; do
   [ -f "$OUT/bench_$mcu.log" ] || continue
   awk -v mcu="$mcu" -v tick="$TICK_CYCLES" '$1 == "cycles" {
-    printf "%-11s %-5s %-11s %8d %9.1f %8.2f%%\n", mcu, $2, $3, $4, $4 / 16.0, 100.0 * $4 / tick }' \
+    printf "%-11s %-13s %-11s %8d %9.1f %8.2f%%\n", mcu, $2, $3, $4, $4 / 16.0, 100.0 * $4 / tick }' \
     "$OUT/bench_$mcu.log"
 done
-echo "(estimate = the whole readout: kernel + bias, rounding, shift, saturation; push = clamp, centre and store one"
-echo " tick; kernel = the AVR multiply-accumulate alone; portable_c = the int64 C loop, for comparison)"
+echo "(estimate = the whole readout: kernel + bias, rounding, shift (16 unless the case says), saturation;"
+echo " push = clamp, centre and store one tick; kernel = the AVR multiply-accumulate alone;"
+echo " portable_c = the same sum as a plain int64 C loop, for comparison)"
 echo
 echo "$PASSED passed, $FAILED failed"
 [ "$FAILED" -eq 0 ]

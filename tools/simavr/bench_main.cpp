@@ -330,12 +330,14 @@ void label(const char* flashCase, const char* flashWhat) {
   putChar(' ');
 }
 
+// The rounding shift is the only data-dependent part of the cost (the kernel has no data
+// branches): shift 16 is typical, shift 24 the slowest (two byte moves and seven bit shifts).
 template <uint8_t kLags>
-void bench(const char* flashCase, uint8_t sensorCount, const uint8_t* sensors) {
+void bench(const char* flashCase, uint8_t sensorCount, const uint8_t* sensors, uint8_t shift = 16) {
   static const int16_t kCentres[kMaxSensors] = {2667, 2667, 2667, 2667, 2667};
   Readout<kLags> r;
   fill(gWeights, static_cast<uint16_t>(sensorCount) * kLags, 0, 0x1234567u);
-  const ReadoutModel model = {sensorCount, kLags, sensors, kCentres, gWeights, 1000, 16};
+  const ReadoutModel model = {sensorCount, kLags, sensors, kCentres, gWeights, 1000, shift};
   if (r.configure(model) != Status::kOk) {
     P("FAIL bench configure\n");
     ++gFailed;
@@ -384,6 +386,7 @@ int main() {
   bench<20>(PSTR("3x20"), 3, kThree);
   bench<20>(PSTR("1x20"), 1, kOne);
   bench<10>(PSTR("5x10"), 5, kAll);
+  bench<20>(PSTR("5x20,shift24"), 5, kAll, 24);
 
   for (const KernelCase& c : kKernelCases) verdict(runKernelCase(&c));
 #if PNEUMARC_BENCH_BIG
