@@ -161,28 +161,16 @@ constexpr uint32_t ads1115FullScaleUv(Ads1115Pga pga) {
   }
 }
 
-// Nominal output data rate, samples per second; 0 for an invalid value.
+// Nominal output data rate, samples per second; 0 for an invalid value. DR 000..100 are 8, 16,
+// 32, 64, 128 SPS (8 << DR), then 101, 110, 111 are 250, 475, 860. Written without a switch,
+// which avr-gcc turns into a lookup table in RAM.
 constexpr uint16_t ads1115SamplesPerSecond(Ads1115DataRate dr) {
-  switch (dr) {
-    case Ads1115DataRate::kSps8:
-      return 8;
-    case Ads1115DataRate::kSps16:
-      return 16;
-    case Ads1115DataRate::kSps32:
-      return 32;
-    case Ads1115DataRate::kSps64:
-      return 64;
-    case Ads1115DataRate::kSps128:
-      return 128;
-    case Ads1115DataRate::kSps250:
-      return 250;
-    case Ads1115DataRate::kSps475:
-      return 475;
-    case Ads1115DataRate::kSps860:
-      return 860;
-    default:
-      return 0;
-  }
+  const uint8_t code = static_cast<uint8_t>(dr);
+  if (code <= static_cast<uint8_t>(Ads1115DataRate::kSps128)) return static_cast<uint16_t>(8u << code);
+  if (dr == Ads1115DataRate::kSps250) return 250;
+  if (dr == Ads1115DataRate::kSps475) return 475;
+  if (dr == Ads1115DataRate::kSps860) return 860;
+  return 0;
 }
 
 // Nominal conversion time 1/DR, rounded up to whole microseconds (1163 us at 860 SPS).
