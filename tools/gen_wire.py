@@ -73,6 +73,9 @@ def render(spec: dict) -> str:
     w(f"constexpr size_t kHeaderSize = {hsize};")
     w("constexpr size_t kCrcSize = 2;")
     w(f"constexpr size_t kMaxFrameBytes = {spec['max_frame_bytes']};  // header + payload + CRC, before COBS")
+    for side in ("host", "device"):
+        longest = max(hsize + payload_size(f["fields"]) + 2 for f in spec["frames"] if f["direction"] == side)
+        w(f"constexpr size_t kMax{side.capitalize()}FrameBytes = {longest};  // longest {side} frame, before COBS")
     w("")
     w("namespace detail {")
     w("// avr-libc ships no <type_traits>: the unsigned twin of each field type, spelled out.")

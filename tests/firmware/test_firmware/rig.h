@@ -50,7 +50,7 @@ class LinkCapture : public ByteSink {
   size_t availableForWrite() override { return room; }
   size_t write(const uint8_t* data, size_t len) override {
     for (size_t i = 0; i < len; ++i) {
-      if (reader_.feed(data[i]) == FrameReader::Result::kFrame) {
+      if (reader_.feed(data[i]) == FrameReader<>::Result::kFrame) {
         const ParsedFrame& f = reader_.frame();
         frames.push_back({f.header, std::vector<uint8_t>(f.payload, f.payload + f.payloadLen)});
       } else if (data[i] == 0) {
@@ -80,7 +80,7 @@ class LinkCapture : public ByteSink {
   int bad = 0;
 
  private:
-  FrameReader reader_{false};
+  FrameReader<> reader_{false};
 };
 
 class Rig {

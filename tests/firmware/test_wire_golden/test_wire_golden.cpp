@@ -128,11 +128,11 @@ size_t fillPayload(const GoldenVector& v, uint8_t type, uint8_t* payload) {
   return 0;
 }
 
-FrameReader::Result feedAll(FrameReader& r, const std::vector<uint8_t>& bytes, size_t* results) {
-  FrameReader::Result last = FrameReader::Result::kNone;
+FrameReader<>::Result feedAll(FrameReader<>& r, const std::vector<uint8_t>& bytes, size_t* results) {
+  FrameReader<>::Result last = FrameReader<>::Result::kNone;
   for (uint8_t b : bytes) {
-    const FrameReader::Result res = r.feed(b);
-    if (res != FrameReader::Result::kNone) {
+    const FrameReader<>::Result res = r.feed(b);
+    if (res != FrameReader<>::Result::kNone) {
       ++*results;
       last = res;
     }
@@ -169,9 +169,9 @@ TEST(WireGolden, DecodingGoldenBytesGivesFields) {
   for (const auto& v : loadGoldenVectors()) {
     if (v.expect != "ok") continue;
     const uint8_t type = static_cast<uint8_t>(one(v, "type"));
-    FrameReader reader(wire::isHostFrame(type));
+    FrameReader<> reader(wire::isHostFrame(type));
     size_t results = 0;
-    ASSERT_EQ(feedAll(reader, v.wire, &results), FrameReader::Result::kFrame)
+    ASSERT_EQ(feedAll(reader, v.wire, &results), FrameReader<>::Result::kFrame)
         << v.name << ": " << frameErrorName(reader.error());
     EXPECT_EQ(results, 1u);
     const ParsedFrame& f = reader.frame();
@@ -190,9 +190,9 @@ TEST(WireGolden, DecodingGoldenBytesGivesFields) {
 TEST(WireGolden, TelemetryFieldsDecodeToTheirValues) {
   for (const auto& v : loadGoldenVectors()) {
     if (v.name != "telemetry_extremes") continue;
-    FrameReader reader(false);
+    FrameReader<> reader(false);
     size_t results = 0;
-    ASSERT_EQ(feedAll(reader, v.wire, &results), FrameReader::Result::kFrame);
+    ASSERT_EQ(feedAll(reader, v.wire, &results), FrameReader<>::Result::kFrame);
     wire::Telemetry t;
     wire::decode(reader.frame().payload, &t);
     EXPECT_EQ(t.dacCode[1], 4095);
@@ -213,9 +213,9 @@ TEST(WireGolden, CorruptFramesAreRejectedWithTheirReason) {
   size_t checked = 0;
   for (const auto& v : loadGoldenVectors()) {
     if (v.expect == "ok") continue;
-    FrameReader reader(true);
+    FrameReader<> reader(true);
     size_t results = 0;
-    EXPECT_EQ(feedAll(reader, v.wire, &results), FrameReader::Result::kError) << v.name;
+    EXPECT_EQ(feedAll(reader, v.wire, &results), FrameReader<>::Result::kError) << v.name;
     EXPECT_EQ(reader.error(), reasons.at(v.expect)) << v.name;
     ++checked;
   }
@@ -226,9 +226,9 @@ TEST(WireGolden, DeviceRejectsDeviceFramesAndHostRejectsHostFrames) {
   for (const auto& v : loadGoldenVectors()) {
     if (v.expect != "ok") continue;
     const bool host = wire::isHostFrame(static_cast<uint8_t>(one(v, "type")));
-    FrameReader wrongSide(!host);
+    FrameReader<> wrongSide(!host);
     size_t results = 0;
-    EXPECT_EQ(feedAll(wrongSide, v.wire, &results), FrameReader::Result::kError) << v.name;
+    EXPECT_EQ(feedAll(wrongSide, v.wire, &results), FrameReader<>::Result::kError) << v.name;
     EXPECT_EQ(wrongSide.error(), FrameError::kType) << v.name;
   }
 }
@@ -242,15 +242,15 @@ TEST(FrameReader, ResynchronisesAfterGarbageAndOverlongFrames) {
   }
   ASSERT_FALSE(ping.empty());
   stream.insert(stream.end(), ping.begin(), ping.end());
-  FrameReader reader(true);
-  std::vector<FrameReader::Result> results;
+  FrameReader<> reader(true);
+  std::vector<FrameReader<>::Result> results;
   for (uint8_t b : stream) {
     const auto r = reader.feed(b);
-    if (r != FrameReader::Result::kNone) results.push_back(r);
+    if (r != FrameReader<>::Result::kNone) results.push_back(r);
   }
   ASSERT_EQ(results.size(), 2u);
-  EXPECT_EQ(results[0], FrameReader::Result::kError);
-  EXPECT_EQ(results[1], FrameReader::Result::kFrame);
+  EXPECT_EQ(results[0], FrameReader<>::Result::kError);
+  EXPECT_EQ(results[1], FrameReader<>::Result::kFrame);
   EXPECT_EQ(reader.frame().header.type, 129);
 }
 

@@ -17,7 +17,8 @@ constexpr size_t cobsMaxEncodedSize(size_t n) { return n + n / 254 + 1; }
 size_t cobsEncode(const uint8_t* in, size_t len, uint8_t* out, size_t cap);
 
 // Decodes one frame (delimiter already removed) into `out`. Accepts both encodings of a
-// 254-byte run (with and without a trailing 0x01 code). Returns kInvalidArgument for a zero
+// 254-byte run (with and without a trailing 0x01 code). `out` may equal `in` (decoding in
+// place): the output never overtakes the input. Returns kInvalidArgument for a zero
 // byte inside the frame, a code running past the end, or an output longer than `cap`.
 Status cobsDecode(const uint8_t* in, size_t len, uint8_t* out, size_t cap, size_t* outLen) PNEUMARC_NODISCARD;
 

@@ -42,51 +42,23 @@ Status Firmware::begin() {
   const uint16_t zeros[kRegulatorChannels] = {0, 0, 0};
   (void)writeDacs(zeros);  // a failure is latched in dacFault_ and reported
   const uint32_t periodUs = config_.tickHz ? 1000000u / config_.tickHz : 1000000u;
-  const bool budgetOk = configOk_ && acquisitionUs_ + kTickReserveUs <= periodUs;
+  budgetOk_ = configOk_ && acquisitionUs_ + kTickReserveUs <= periodUs;
   statsEveryTicks_ = config_.tickHz ? config_.tickHz : 1;
   scheduler_.begin(now, periodUs);
   watchdog_.feed(now);
 
-  const ReadoutModel& model = readout_.model();
-  info_.firmwareVersion[0] = kFirmwareVersion[0];
-  info_.firmwareVersion[1] = kFirmwareVersion[1];
-  info_.firmwareVersion[2] = kFirmwareVersion[2];
-  info_.protocolVersion = wire::kProtocolVersion;
-  info_.board = static_cast<uint8_t>(kBuildBoard);
-  info_.tickHz = config_.tickHz;
-  info_.tickBudgetOk = budgetOk ? 1 : 0;
-  info_.acquisitionUs = static_cast<uint16_t>(acquisitionUs_ > UINT16_MAX ? UINT16_MAX : acquisitionUs_);
-  info_.readoutLags = model.lags;
-  info_.readoutSensorMask = 0;
-  for (uint8_t i = 0; i < model.sensorCount; ++i) info_.readoutSensorMask |= static_cast<uint8_t>(1u << model.sensors[i]);
-  info_.weightsFormat = kReadoutFormatVersion;
-  info_.weightsHash = readoutModelHash(model);
-  for (uint8_t p = 0; p < kPouchCount; ++p) {
-    const PouchChannel& c = config_.pouchMap.pouch[p];
-    info_.pouchMap[p] = static_cast<uint8_t>((c.adc << 4) | c.channel);
-  }
-  info_.adcAddress[0] = config_.adcAddress[0];
-  info_.adcAddress[1] = config_.adcAddress[1];
-  info_.adcPga = static_cast<uint8_t>(config_.adcPga);
-  info_.adcDataRate = static_cast<uint8_t>(config_.adcDataRate);
-  for (uint8_t i = 0; i < kRegulatorChannels; ++i) {
-    info_.dacAddress[i] = config_.dacAddress[i];
-    info_.maxPressureMpsi[i] = config_.regulator[i].maxPressureMpsi;
-  }
-  info_.hostTimeoutMs = watchdog_.timeoutMs();
-
   sendEvent(wire::EventCode::kBoot, configOk_ ? 0 : 1);
   sendInfo();
-  if (!budgetOk) sendEvent(wire::EventCode::kTickBudgetExceeded, acquisitionUs_);
+  if (!budgetOk_) sendEvent(wire::EventCode::kTickBudgetExceeded, acquisitionUs_);
   tx_.drain(link_);
   return configOk_ ? Status::kOk : Status::kInvalidArgument;
 }
 
 void Firmware::onRxByte(uint8_t byte) {
   switch (reader_.feed(byte)) {
-    case FrameReader::Result::kNone:
+    case ReadResult::kNone:
       return;
-    case FrameReader::Result::kFrame: {
+    case ReadResult::kFrame: {
       const uint32_t now = clock_.nowUs();
       stats_.rxFrames = saturatingAdd(stats_.rxFrames, 1);
       watchdog_.feed(now);
@@ -94,7 +66,7 @@ void Firmware::onRxByte(uint8_t byte) {
       handleFrame(reader_.frame());
       return;
     }
-    case FrameReader::Result::kError:
+    case ReadResult::kError:
       break;
   }
   pendingFaults_ |= wire::faults_bit::kRxError;
@@ -313,11 +285,11 @@ void Firmware::finishTick() {
   for (uint8_t i = 0; i < kRegulatorChannels; ++i) allZero = allZero && telemetry_.dacCode[i] == 0;
   if (allZero) status |= wire::status_bit::kOutputsZero;
   if (hostTimedOut_) status |= wire::status_bit::kHostTimeout;
-  if (!info_.tickBudgetOk) status |= wire::status_bit::kTickBudgetExceeded;
+  if (!budgetOk_) status |= wire::status_bit::kTickBudgetExceeded;
   telemetry_.thetaMdeg = r.thetaMdeg;
   telemetry_.status = status;
   telemetry_.faults = faults;
-  send(wire::FrameType::kTelemetry, telemetry_, wire::kTelemetryPayloadSize, slotUs_);
+  send(wire::FrameType::kTelemetry, telemetry_, slotUs_);
   if (++ticksSinceStats_ >= statsEveryTicks_) {
     ticksSinceStats_ = 0;
     sendStats();
@@ -327,12 +299,16 @@ void Firmware::finishTick() {
 }
 
 template <typename Frame>
-void Firmware::send(wire::FrameType type, const Frame& frame, size_t payloadSize, uint32_t timeUs) {
-  uint8_t payload[wire::kMaxFrameBytes];
-  wire::encode(frame, payload);
+void Firmware::send(wire::FrameType type, const Frame& frame, uint32_t timeUs) {
+  // Sized for the longest device frame, not the protocol maximum: this is the deepest stack
+  // use of the tick, and the Uno has about 300 bytes of stack.
+  uint8_t body[wire::kMaxDeviceFrameBytes];
   const wire::Header h{static_cast<uint8_t>(type), txSeq_++, timeUs};
-  uint8_t out[kMaxWireFrameBytes];
-  const size_t n = buildFrame(h, payload, payloadSize, out);
+  wire::encodeHeader(h, body);
+  wire::encode(frame, body + wire::kHeaderSize);
+  uint8_t out[cobsMaxEncodedSize(wire::kMaxDeviceFrameBytes) + 1];
+  const size_t n =
+      finishFrame(body, wire::kHeaderSize + static_cast<size_t>(wire::payloadSize(h.type)), out, sizeof out);
   if (n == 0 || !tx_.push(out, n)) {
     stats_.txDropped = saturatingAdd(stats_.txDropped, 1);
     pendingFaults_ |= wire::faults_bit::kTxOverflow;
@@ -341,24 +317,52 @@ void Firmware::send(wire::FrameType type, const Frame& frame, size_t payloadSize
 
 void Firmware::sendAck(const wire::Header& cmd) {
   const wire::Ack a{cmd.type, cmd.seq, cmd.timeUs};
-  send(wire::FrameType::kAck, a, wire::kAckPayloadSize, clock_.nowUs());
+  send(wire::FrameType::kAck, a, clock_.nowUs());
 }
 
 void Firmware::sendError(const wire::Header& cmd, wire::ErrorCode code, uint32_t detail) {
   const wire::Error e{cmd.type, cmd.seq, static_cast<uint8_t>(code), detail};
-  send(wire::FrameType::kError, e, wire::kErrorPayloadSize, clock_.nowUs());
+  send(wire::FrameType::kError, e, clock_.nowUs());
 }
 
 void Firmware::sendEvent(wire::EventCode code, uint32_t arg) {
   const wire::Event e{static_cast<uint8_t>(code), arg};
-  send(wire::FrameType::kEvent, e, wire::kEventPayloadSize, clock_.nowUs());
+  send(wire::FrameType::kEvent, e, clock_.nowUs());
 }
 
-void Firmware::sendInfo() { send(wire::FrameType::kInfo, info_, wire::kInfoPayloadSize, clock_.nowUs()); }
+wire::Info Firmware::info() const {
+  wire::Info info{};
+  const ReadoutModel& model = readout_.model();
+  for (uint8_t i = 0; i < 3; ++i) info.firmwareVersion[i] = kFirmwareVersion[i];
+  info.protocolVersion = wire::kProtocolVersion;
+  info.board = static_cast<uint8_t>(kBuildBoard);
+  info.tickHz = config_.tickHz;
+  info.tickBudgetOk = budgetOk_ ? 1 : 0;
+  info.acquisitionUs = static_cast<uint16_t>(acquisitionUs_ > UINT16_MAX ? UINT16_MAX : acquisitionUs_);
+  info.readoutLags = model.lags;
+  for (uint8_t i = 0; i < model.sensorCount; ++i) info.readoutSensorMask |= static_cast<uint8_t>(1u << model.sensors[i]);
+  info.weightsFormat = kReadoutFormatVersion;
+  info.weightsHash = readoutModelHash(model);
+  for (uint8_t p = 0; p < kPouchCount; ++p) {
+    const PouchChannel& c = config_.pouchMap.pouch[p];
+    info.pouchMap[p] = static_cast<uint8_t>((c.adc << 4) | c.channel);
+  }
+  for (uint8_t a = 0; a < kAdcCount; ++a) info.adcAddress[a] = config_.adcAddress[a];
+  info.adcPga = static_cast<uint8_t>(config_.adcPga);
+  info.adcDataRate = static_cast<uint8_t>(config_.adcDataRate);
+  for (uint8_t i = 0; i < kRegulatorChannels; ++i) {
+    info.dacAddress[i] = config_.dacAddress[i];
+    info.maxPressureMpsi[i] = config_.regulator[i].maxPressureMpsi;
+  }
+  info.hostTimeoutMs = watchdog_.timeoutMs();
+  return info;
+}
+
+void Firmware::sendInfo() { send(wire::FrameType::kInfo, info(), clock_.nowUs()); }
 
 void Firmware::sendStats() {
   refreshStats();
-  send(wire::FrameType::kStats, stats_, wire::kStatsPayloadSize, clock_.nowUs());
+  send(wire::FrameType::kStats, stats_, clock_.nowUs());
 }
 
 void Firmware::refreshStats() {

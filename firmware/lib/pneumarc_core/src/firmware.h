@@ -36,9 +36,17 @@ namespace pneumarc {
 
 class Firmware {
  public:
-  // Room for a tick's telemetry plus the replies one tick can cause (info, stats, ack).
+  // Room for a tick's telemetry (35 bytes on the wire) plus what one tick can add (stats 67,
+  // an ack 17, info 48). The UART's own 63-byte buffer comes on top. The Uno gets less: it
+  // has 2 KB of RAM, and a dropped frame is counted and flagged, never half-sent.
+#if defined(__AVR_ATmega328P__)
+  static constexpr size_t kTxQueueBytes = 128;
+#else
   static constexpr size_t kTxQueueBytes = 192;
+#endif
 
+  // `config` is kept by reference (it is 59 bytes of the Uno's 2 KB): it must outlive the
+  // firmware, as a global or a constant does.
   Firmware(I2cBus& bus, Clock& clock, ByteSink& link, const FirmwareConfig& config = kDefaultFirmwareConfig);
 
   // Zeroes every DAC, checks the configuration, sends the boot event and the info frame.
@@ -52,7 +60,7 @@ class Firmware {
 
   // For tests and the virtual rig.
   const wire::Stats& stats() const { return stats_; }
-  const wire::Info& info() const { return info_; }
+  wire::Info info() const;
   bool outputsActive() const { return mode_ != Mode::kIdle; }
   uint32_t acquisitionUs() const { return acquisitionUs_; }
 
@@ -76,11 +84,11 @@ class Firmware {
   void sendStats();
   void refreshStats();  // copies the drivers' and the scheduler's counters into stats_
   template <typename Frame>
-  void send(wire::FrameType type, const Frame& frame, size_t payloadSize, uint32_t timeUs);
+  void send(wire::FrameType type, const Frame& frame, uint32_t timeUs);
 
   Clock& clock_;
   ByteSink& link_;
-  FirmwareConfig config_;
+  const FirmwareConfig& config_;
 
   Ads1115 adc0_;
   Ads1115 adc1_;
@@ -91,7 +99,7 @@ class Firmware {
   Readout<PNEUMARC_READOUT_LAGS> readout_;
   TickScheduler scheduler_;
   HostWatchdog watchdog_;
-  FrameReader reader_;
+  FrameReader<wire::kMaxHostFrameBytes> reader_;
   TxQueue<kTxQueueBytes> tx_;
 
   Mode mode_ = Mode::kIdle;
@@ -100,6 +108,7 @@ class Firmware {
   uint32_t ticksLeft_ = 0;  // ticks of the trial still to output
   bool roundRunning_ = false;
   bool configOk_ = false;
+  bool budgetOk_ = false;     // the worst-case acquisition round fits in a tick
   bool hostTimedOut_ = false;  // latched until the next valid host frame
   bool dacFault_ = false;      // the last DAC write failed: outputs uncertain
   uint16_t pendingFaults_ = 0;  // link faults since the previous telemetry frame
@@ -110,7 +119,6 @@ class Firmware {
   uint32_t slotUs_ = 0;  // grid time of the tick in progress
   uint16_t txSeq_ = 0;
   wire::Telemetry telemetry_{};
-  wire::Info info_{};
   wire::Stats stats_{};
 };
 

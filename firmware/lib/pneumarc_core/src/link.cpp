@@ -29,40 +29,21 @@ FrameError parseFrame(const uint8_t* frame, size_t len, bool acceptHostTypes, Pa
   return FrameError::kOk;
 }
 
-FrameReader::Result FrameReader::feed(uint8_t byte) {
-  if (byte != 0) {
-    if (len_ < kEncodedCap) {
-      encoded_[len_++] = byte;
-    } else {
-      overflow_ = true;
-    }
-    return Result::kNone;
-  }
-  // Delimiter: judge what came before it. An empty frame (two delimiters) is line noise.
-  const size_t n = len_;
-  const bool overflowed = overflow_;
-  len_ = 0;
-  overflow_ = false;
-  if (n == 0 && !overflowed) return Result::kNone;
-  size_t decodedLen = 0;
-  if (overflowed || cobsDecode(encoded_, n, decoded_, sizeof decoded_, &decodedLen) != Status::kOk) {
-    error_ = FrameError::kFraming;
-    return Result::kError;
-  }
-  error_ = parseFrame(decoded_, decodedLen, acceptHostTypes_, &frame_);
-  return error_ == FrameError::kOk ? Result::kFrame : Result::kError;
-}
-
 size_t buildFrame(const wire::Header& header, const uint8_t* payload, size_t payloadLen, uint8_t* out) {
   uint8_t body[wire::kMaxFrameBytes];
   const size_t bodyLen = wire::kHeaderSize + payloadLen;
   if (bodyLen + wire::kCrcSize > sizeof body) return 0;
   wire::encodeHeader(header, body);
   for (size_t i = 0; i < payloadLen; ++i) body[wire::kHeaderSize + i] = payload[i];
+  return finishFrame(body, bodyLen, out, kMaxWireFrameBytes);
+}
+
+size_t finishFrame(uint8_t* body, size_t bodyLen, uint8_t* out, size_t outCap) {
+  if (bodyLen + wire::kCrcSize > wire::kMaxFrameBytes || outCap == 0) return 0;
   const uint16_t crc = crc16(body, bodyLen);
   body[bodyLen] = static_cast<uint8_t>(crc & 0xFF);
   body[bodyLen + 1] = static_cast<uint8_t>(crc >> 8);
-  const size_t n = cobsEncode(body, bodyLen + wire::kCrcSize, out, kMaxWireFrameBytes - 1);
+  const size_t n = cobsEncode(body, bodyLen + wire::kCrcSize, out, outCap - 1);
   if (n == 0) return 0;
   out[n] = 0;
   return n + 1;

@@ -33,33 +33,66 @@ struct ParsedFrame {
 FrameError parseFrame(const uint8_t* frame, size_t len, bool acceptHostTypes, ParsedFrame* out);
 
 // Accumulates link bytes until a 0x00 delimiter, then decodes and checks the frame.
+// `kMaxDecoded` is the longest frame accepted (longer ones are framing errors): the firmware
+// takes host frames only, so it needs room for wire::kMaxHostFrameBytes and no more.
+enum class ReadResult : uint8_t { kNone, kFrame, kError };
+
+template <size_t kMaxDecoded = wire::kMaxFrameBytes>
 class FrameReader {
  public:
   explicit FrameReader(bool acceptHostTypes) : acceptHostTypes_(acceptHostTypes) {}
 
-  enum class Result : uint8_t { kNone, kFrame, kError };
+  using Result = ReadResult;
   // Feeds one byte. kFrame: `frame()` holds a valid frame. kError: `error()` says why one
   // was dropped. Bytes after an overlong frame are discarded up to the next delimiter.
-  Result feed(uint8_t byte);
+  Result feed(uint8_t byte) {
+    if (byte != 0) {
+      if (len_ < kEncodedCap) {
+        buf_[len_++] = byte;
+      } else {
+        overflow_ = true;
+      }
+      return Result::kNone;
+    }
+    // Delimiter: judge what came before it. An empty frame (two delimiters) is line noise.
+    const size_t n = len_;
+    const bool overflowed = overflow_;
+    len_ = 0;
+    overflow_ = false;
+    if (n == 0 && !overflowed) return Result::kNone;
+    size_t decodedLen = 0;
+    // COBS decodes in place: the output never overtakes the input.
+    if (overflowed || cobsDecode(buf_, n, buf_, kMaxDecoded, &decodedLen) != Status::kOk) {
+      error_ = FrameError::kFraming;
+      return Result::kError;
+    }
+    error_ = parseFrame(buf_, decodedLen, acceptHostTypes_, &frame_);
+    return error_ == FrameError::kOk ? Result::kFrame : Result::kError;
+  }
   const ParsedFrame& frame() const { return frame_; }
   FrameError error() const { return error_; }
 
  private:
-  static constexpr size_t kEncodedCap = cobsMaxEncodedSize(wire::kMaxFrameBytes);
-  uint8_t encoded_[kEncodedCap];
-  uint8_t decoded_[wire::kMaxFrameBytes];
-  size_t len_ = 0;
+  static constexpr size_t kEncodedCap = cobsMaxEncodedSize(kMaxDecoded);
+  uint8_t buf_[kEncodedCap];
+  uint8_t len_ = 0;
   bool overflow_ = false;
   bool acceptHostTypes_;
   ParsedFrame frame_{};
   FrameError error_ = FrameError::kOk;
+  static_assert(kEncodedCap < 256, "len_ is a uint8_t");
 };
 
 // Largest wire size of one frame: COBS of the longest frame plus the delimiter.
 constexpr size_t kMaxWireFrameBytes = cobsMaxEncodedSize(wire::kMaxFrameBytes) + 1;
 
-// Builds one wire frame into `out` (capacity at least kMaxWireFrameBytes). Returns its size.
+// Builds one wire frame into `out` (capacity at least kMaxWireFrameBytes). Returns its size,
+// or 0 when header + payload + CRC would exceed wire::kMaxFrameBytes.
 size_t buildFrame(const wire::Header& header, const uint8_t* payload, size_t payloadLen, uint8_t* out);
+// The same for a frame whose header and payload are already in `body`, which has room for
+// `bodyLen` + 2 bytes: appends the CRC there and COBS-encodes into `out` (capacity `outCap`,
+// at least cobsMaxEncodedSize(bodyLen + 2) + 1). Returns the wire size, or 0 if it won't fit.
+size_t finishFrame(uint8_t* body, size_t bodyLen, uint8_t* out, size_t outCap);
 
 // Outgoing bytes wait here until the serial port can take them, so the tick never blocks on
 // the UART. Frames are queued whole or not at all (dropped and counted).

@@ -13,6 +13,8 @@ constexpr uint32_t kBaudRate = 115200;  // 8N1
 constexpr size_t kHeaderSize = 7;
 constexpr size_t kCrcSize = 2;
 constexpr size_t kMaxFrameBytes = 80;  // header + payload + CRC, before COBS
+constexpr size_t kMaxHostFrameBytes = 20;  // longest host frame, before COBS
+constexpr size_t kMaxDeviceFrameBytes = 65;  // longest device frame, before COBS
 
 namespace detail {
 // avr-libc ships no <type_traits>: the unsigned twin of each field type, spelled out.
