@@ -138,9 +138,32 @@ suite_pytest() {  # host-side tests in tests/host
   record pytest "$passed" "$failed" "$(secs "$t")"
 }
 
-# simavr suites (firmware ELF under simulation) go here: define suite_simavr_<name>() above
-# and add it to this list.
-SUITES=(native avr clang_format ruff pytest)
+suite_generated() {  # generated files must be what their generators make from shared/ today
+  local gen ok=0 bad=0
+  for gen in "python3 tools/gen_wire.py --check" "python3 tools/make_golden.py --check" \
+    "python3 tools/gen_sine_table.py --check firmware/lib/pneumarc_core/src/sine_table.h"; do
+    if $gen; then ok=$((ok + 1)); else bad=$((bad + 1)); fi
+  done
+  record generated "$ok" "$bad" "wire codec and docs, golden vectors, sine table"
+}
+
+suite_simavr() {  # the AVR images under simavr: readout bit-exactness vs a Python reference
+  local log=$LOG_DIR/simavr.log t line
+  t=$(now)
+  bash tools/simavr/bench.sh 2>&1 | tee "$log"
+  local rc=${PIPESTATUS[0]}
+  line=$(grep -E '^[0-9]+ passed, [0-9]+ failed' "$log" | tail -n 1)
+  if [ -z "$line" ]; then
+    record simavr 0 1 "tools/simavr/bench.sh printed no summary (exit $rc), $(secs "$t")"
+    return
+  fi
+  local passed failed
+  read -r passed _ failed _ <<<"$line"
+  if [ "$rc" -ne 0 ] && [ "$failed" -eq 0 ]; then failed=1; fi
+  record simavr "$passed" "$failed" "tools/simavr/bench.sh, $(secs "$t")"
+}
+
+SUITES=(generated native avr simavr clang_format ruff pytest)
 
 # ---- run ----------------------------------------------------------------------------------
 for suite in "${SUITES[@]}"; do
