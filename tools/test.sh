@@ -95,6 +95,8 @@ suite_avr() {  # firmware builds; the flash/RAM lines are PlatformIO's checkprog
 suite_clang_format() {  # Google style, 120 columns (.clang-format)
   local f bad=()
   while IFS= read -r f; do
+    # Generated files are checked against their generator (suite_generated), not restyled.
+    head -n 3 "$f" | grep -q 'GENERATED' && continue
     clang-format --dry-run -Werror "$f" >/dev/null 2>&1 || bad+=("$f")
   done < <(find firmware tests/firmware -type f \( -name '*.[ch]' -o -name '*.[ch]pp' -o -name '*.cc' -o -name '*.inc' \) | sort)
   if ((${#bad[@]})); then

@@ -1,7 +1,6 @@
 // CRC-16/CCITT-FALSE against its published check value, COBS against the published example
 // encodings (Cheshire & Baker 1999; the table the PyPI `cobs` package tests against).
 #include <gtest/gtest.h>
-
 #include <string.h>
 
 #include <vector>

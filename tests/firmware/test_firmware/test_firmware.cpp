@@ -4,7 +4,6 @@
 // paper's Eq. 4 evaluated here in double precision, with the default regulator calibration
 // (4095 codes over 0-30 psi, shared/calibration.md).
 #include <gtest/gtest.h>
-
 #include <math.h>
 
 #include "rig.h"
@@ -206,7 +205,7 @@ TEST(Firmware, SetPressuresHoldsConstantCodesAndRejectsTooHigh) {
   const wire::SetPressures ok{{2000, 0, 10000}, 0};
   rig.sendBytes(rig.frameBytes(wire::FrameType::kSetPressures, ok, wire::kSetPressuresPayloadSize));
   rig.runWithHost(100000);
-  EXPECT_EQ(rig.dac[0].code, 273);   // 2 psi x 136.5 codes/psi = 273
+  EXPECT_EQ(rig.dac[0].code, 273);  // 2 psi x 136.5 codes/psi = 273
   EXPECT_EQ(rig.dac[1].code, 0);
   EXPECT_EQ(rig.dac[2].code, 1365);  // 10 psi x 136.5 = 1365
   const wire::SetPressures tooHigh{{0, 12500, 0}, 0};

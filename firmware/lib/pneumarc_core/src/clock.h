@@ -16,8 +16,6 @@ class Clock {
 
 // True once `now` has reached or passed `deadline`, correct across the 2^32 wrap as long as
 // the two are less than 2^31 us (35 min) apart.
-inline bool reached(uint32_t now, uint32_t deadline) {
-  return static_cast<int32_t>(now - deadline) >= 0;
-}
+inline bool reached(uint32_t now, uint32_t deadline) { return static_cast<int32_t>(now - deadline) >= 0; }
 
 }  // namespace pneumarc

@@ -32,10 +32,10 @@ Firmware::Firmware(I2cBus& bus, Clock& clock, ByteSink& link, const FirmwareConf
 
 Status Firmware::begin() {
   const uint32_t now = clock_.nowUs();
-  configOk_ = config_.tickHz >= 1 && config_.tickHz <= kMaxTickHz && sampler_.setMap(config_.pouchMap) == Status::kOk &&
-              readout_.configure(defaultReadoutModel()) == Status::kOk &&
-              acquisitionWorstCaseUs(config_.pouchMap, config_.adcDataRate, config_.i2cTiming, &acquisitionUs_) ==
-                  Status::kOk;
+  configOk_ =
+      config_.tickHz >= 1 && config_.tickHz <= kMaxTickHz && sampler_.setMap(config_.pouchMap) == Status::kOk &&
+      readout_.configure(defaultReadoutModel()) == Status::kOk &&
+      acquisitionWorstCaseUs(config_.pouchMap, config_.adcDataRate, config_.i2cTiming, &acquisitionUs_) == Status::kOk;
   for (uint8_t i = 0; i < kRegulatorChannels; ++i) {
     configOk_ = configOk_ && regulator_.setCalibration(i, config_.regulator[i]) == Status::kOk;
   }
@@ -340,7 +340,8 @@ wire::Info Firmware::info() const {
   info.tickBudgetOk = budgetOk_ ? 1 : 0;
   info.acquisitionUs = static_cast<uint16_t>(acquisitionUs_ > UINT16_MAX ? UINT16_MAX : acquisitionUs_);
   info.readoutLags = model.lags;
-  for (uint8_t i = 0; i < model.sensorCount; ++i) info.readoutSensorMask |= static_cast<uint8_t>(1u << model.sensors[i]);
+  for (uint8_t i = 0; i < model.sensorCount; ++i)
+    info.readoutSensorMask |= static_cast<uint8_t>(1u << model.sensors[i]);
   info.weightsFormat = kReadoutFormatVersion;
   info.weightsHash = readoutModelHash(model);
   for (uint8_t p = 0; p < kPouchCount; ++p) {

@@ -108,9 +108,9 @@ class Firmware {
   uint32_t ticksLeft_ = 0;  // ticks of the trial still to output
   bool roundRunning_ = false;
   bool configOk_ = false;
-  bool budgetOk_ = false;     // the worst-case acquisition round fits in a tick
-  bool hostTimedOut_ = false;  // latched until the next valid host frame
-  bool dacFault_ = false;      // the last DAC write failed: outputs uncertain
+  bool budgetOk_ = false;       // the worst-case acquisition round fits in a tick
+  bool hostTimedOut_ = false;   // latched until the next valid host frame
+  bool dacFault_ = false;       // the last DAC write failed: outputs uncertain
   uint16_t pendingFaults_ = 0;  // link faults since the previous telemetry frame
   uint16_t tickStatus_ = 0;     // lateness/overrun flags of the tick in progress
   uint16_t statsEveryTicks_ = 100;

@@ -29,14 +29,14 @@ constexpr wire::Board kBuildBoard = wire::Board::kNative;
 
 struct FirmwareConfig {
   uint16_t tickHz;
-  uint8_t adcAddress[kAdcCount];       // ADS1115 ADDR pin: GND 0x48, VDD 0x49, SDA 0x4A, SCL 0x4B
-  PouchMap pouchMap;                   // which ADC channel reads which pouch
+  uint8_t adcAddress[kAdcCount];  // ADS1115 ADDR pin: GND 0x48, VDD 0x49, SDA 0x4A, SCL 0x4B
+  PouchMap pouchMap;              // which ADC channel reads which pouch
   Ads1115Pga adcPga;
   Ads1115DataRate adcDataRate;
   uint8_t dacAddress[kRegulatorChannels];  // MCP4725 for segments 2, 3, 4
   ChannelCalibration regulator[kRegulatorChannels];
-  uint16_t hostTimeoutMs;              // outputs to zero after this long without a valid host frame
-  I2cTiming i2cTiming;                 // for the start-up check that a tick fits the acquisition
+  uint16_t hostTimeoutMs;  // outputs to zero after this long without a valid host frame
+  I2cTiming i2cTiming;     // for the start-up check that a tick fits the acquisition
 };
 
 // The lab's rig: P1..P4 on the ADS1115 at 0x48 (AIN0..AIN3), P5 on the one at 0x49 (AIN0);

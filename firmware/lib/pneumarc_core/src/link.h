@@ -16,8 +16,8 @@ enum class FrameError : uint8_t {
   kOk = 0,
   kFraming,  // bad COBS, or longer than wire::kMaxFrameBytes
   kCrc,
-  kLength,   // shorter than a header + CRC, or payload length not that of its type
-  kType,     // unknown type, or a type the receiver does not accept
+  kLength,  // shorter than a header + CRC, or payload length not that of its type
+  kType,    // unknown type, or a type the receiver does not accept
   kCount
 };
 const char* frameErrorName(FrameError e);

@@ -10,11 +10,11 @@ namespace pneumarc {
 
 enum class Status : uint8_t {
   kOk = 0,
-  kNack,          // the I2C device did not acknowledge its address or a data byte
-  kBusError,      // arbitration lost, bus stuck, or any other bus failure
-  kTimeout,       // a wait passed its deadline
-  kBusy,          // the operation cannot start until the previous one finishes
-  kNotReady,      // nothing to collect yet; call again later
+  kNack,      // the I2C device did not acknowledge its address or a data byte
+  kBusError,  // arbitration lost, bus stuck, or any other bus failure
+  kTimeout,   // a wait passed its deadline
+  kBusy,      // the operation cannot start until the previous one finishes
+  kNotReady,  // nothing to collect yet; call again later
   kInvalidArgument,
   kCount
 };

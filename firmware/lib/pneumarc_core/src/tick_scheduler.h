@@ -10,10 +10,10 @@
 namespace pneumarc {
 
 struct TickStart {
-  uint32_t slotUs;   // the grid time this tick stands for (telemetry's time_us)
-  uint32_t lateUs;   // how long after its slot the tick started
-  uint32_t missed;   // slots skipped before this one
-  bool late;         // lateUs above the lateness threshold
+  uint32_t slotUs;  // the grid time this tick stands for (telemetry's time_us)
+  uint32_t lateUs;  // how long after its slot the tick started
+  uint32_t missed;  // slots skipped before this one
+  bool late;        // lateUs above the lateness threshold
 };
 
 class TickScheduler {
