@@ -18,7 +18,7 @@
 
 namespace pneumarc {
 
-// MCP4725: 12-bit DAC (datasheet DS22039, Section 6.0), codes 0..4095.
+// MCP4725: 12-bit DAC, codes 0..4095 (Microchip DS22039D; mcp4725.h's kMaxCode).
 constexpr uint16_t kDacMaxCode = 4095;
 
 // Number of regulator channels: one per driven segment (2, 3, 4).
