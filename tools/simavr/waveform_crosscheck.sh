@@ -25,7 +25,8 @@ fail() {
   exit 1
 }
 
-cc -O2 -Wall -Wextra -Werror -o "$OUT/sim_run" tools/simavr/sim_run.c -lsimavr || fail "cannot build sim_run (libsimavr-dev)"
+cc -O2 -Wall -Wextra -Werror -o "$OUT/sim_run" tools/simavr/sim_run.c -lsimavr ||
+  fail "cannot build sim_run (libsimavr-dev)"
 g++ -std=gnu++14 -O2 -Wall -Wextra -Werror -I"$CORE" -o "$OUT/waveform_crosscheck_native" "${SOURCES[@]}" ||
   fail "native build failed"
 "$OUT/waveform_crosscheck_native" >"$OUT/waveform_crosscheck_native.txt" || fail "native run failed"
