@@ -165,7 +165,18 @@ suite_simavr() {  # the AVR images under simavr: readout bit-exactness vs a Pyth
   record simavr "$passed" "$failed" "tools/simavr/bench.sh, $(secs "$t")"
 }
 
-SUITES=(generated native avr simavr clang_format ruff pytest)
+suite_simavr_waveform() {  # the waveform generator on both AVRs gives the PC's values bit for bit
+  local log=$LOG_DIR/simavr_waveform.log t
+  t=$(now)
+  if bash tools/simavr/waveform_crosscheck.sh >"$log" 2>&1; then
+    record "simavr waveform" 1 0 "AVR == PC on every case, $(secs "$t")"
+  else
+    tail -n 20 "$log"
+    record "simavr waveform" 0 1 "tools/simavr/waveform_crosscheck.sh failed (log: $log), $(secs "$t")"
+  fi
+}
+
+SUITES=(generated native avr simavr simavr_waveform clang_format ruff pytest)
 
 # ---- run ----------------------------------------------------------------------------------
 for suite in "${SUITES[@]}"; do
