@@ -7,9 +7,8 @@
 #
 #   PNEUMARC_PIO_ONLINE=1     use the stock PlatformIO envs (native, uno, megaatmega2560) and
 #                             the registry, instead of the offline_* twins
-#   PNEUMARC_LINT_STRICT=1    count clang-format and ruff findings as failures. The default is
-#                             report only, because code committed before .clang-format and
-#                             ruff.toml existed does not pass them yet; make 1 the default once it does.
+#   PNEUMARC_LINT_STRICT=0    report clang-format and ruff findings without counting them as
+#                             failures (the default, 1, counts them: style is part of the tests)
 set -uo pipefail
 cd "$(dirname "$0")/.." || exit 1
 
@@ -45,10 +44,10 @@ record() {
 lint_result() {
   if [ "$2" = 1 ]; then
     record "$1" 1 0 "$3"
-  elif [ "${PNEUMARC_LINT_STRICT:-0}" = 1 ]; then
+  elif [ "${PNEUMARC_LINT_STRICT:-1}" = 1 ]; then
     record "$1" 0 1 "$3"
   else
-    note "$1" "report only: $3 (not counted; PNEUMARC_LINT_STRICT=1 counts it)"
+    note "$1" "report only: $3 (not counted: PNEUMARC_LINT_STRICT=0)"
   fi
 }
 # note SUITE TEXT: a summary line that counts nothing (a suite with nothing to run yet).
