@@ -10,8 +10,8 @@
 //             ADS1115's +/-6.144 V range (187.5 uV per count); a plausible resting baseline
 //   shift:    16 (any value works with zero weights)
 //
-// Include this header only where its constants are needed; only readout.cpp takes the address
-// of its arrays, so they exist once in the image (in RAM on AVR, where the kernel reads them).
+// Include this header only where its constants are needed; only readout.cpp uses its arrays at
+// run time. It copies the weights into program memory on AVR, so this array takes no RAM there.
 #pragma once
 
 #include <stdint.h>

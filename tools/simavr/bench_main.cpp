@@ -5,18 +5,21 @@
 //   GPIOR1  console: one character per write
 //   GPIOR2  exit status: the harness stops the simulation on the first write
 //
-// Correctness: kernel cases run pneumarcReadoutDotAvr on inputs filled from a seeded
-// xorshift32 stream and compare with the int64 that the Python reference computed
-// (bench_vectors.h, made by gen_bench_vectors.py); round cases do the same for
+// Correctness: kernel cases run pneumarcReadoutDotAvr on samples filled from a seeded xorshift32
+// stream and weights in flash (on AVR a model's weights are in program memory, readout.h), and
+// compare with the int64 that the Python reference computed (bench_vectors.h, made by
+// gen_bench_vectors.py, which also writes the weight arrays); round cases do the same for
 // pneumarcRoundShiftAvr at every rounding edge of shifts 0..30; readout cases run
 // Readout<L>::update() tick by tick against the reference's theta, warming and saturated
 // flags; cross-check cases compare both AVR routines with the portable C versions compiled
-// by avr-gcc, on random inputs.
+// by avr-gcc, on random inputs (weights from a flash pool, one row per value mode, at a random
+// offset).
 // Prints `N passed, N failed` and exits 0 only when nothing failed.
 //
 // Fill rule (shared with gen_bench_vectors.py): one xorshift32 output x per element, drawn
-// whatever the mode; element j of a weight or sample array is VALUE_MODES[mode](j, x); raw tick
-// t, pouch p is RAW_MODES[mode](t, x), five pouches per tick.
+// whatever the mode; element j of a sample array is VALUE_MODES[mode](j, x); raw tick t, pouch p
+// is RAW_MODES[mode](t, x), five pouches per tick. The generator fills the weight arrays by the
+// same rule.
 #include <avr/io.h>
 #include <avr/pgmspace.h>
 #include <stdint.h>
@@ -40,14 +43,13 @@ using pneumarc::Status;
 namespace {
 
 #if PNEUMARC_BENCH_BIG
-constexpr uint16_t kWeightsCap = 512;
 constexpr uint16_t kSamplesCap = 512;
 #else
-constexpr uint16_t kWeightsCap = 300;  // atmega328p: 2 KB of RAM in all
-constexpr uint16_t kSamplesCap = 300;
+constexpr uint16_t kSamplesCap = 300;  // atmega328p: 2 KB of RAM in all
 #endif
+// The cross-check and the cycle figures take up to 5 x 20 weights from one pool row.
+static_assert(kWeightPoolTerms >= 5 * 20, "weight pool too small for the 5x20 shapes");
 
-int16_t gWeights[kWeightsCap];
 int16_t gSamples[kSamplesCap];
 uint16_t gPassed = 0;
 uint16_t gFailed = 0;
@@ -161,9 +163,8 @@ void verdict(bool ok) {
 bool runKernelCase(const KernelCase* flashCase) {
   KernelCase c;
   memcpy_P(&c, flashCase, sizeof c);
-  fill(gWeights, static_cast<uint16_t>(c.rows) * c.lags, c.wMode, c.wSeed);
   fill(gSamples, static_cast<uint16_t>(c.rows) * c.stride, c.dMode, c.dSeed);
-  const int64_t got = pneumarc::pneumarcReadoutDotAvr(gWeights, gSamples, c.rows, c.lags, c.stride);
+  const int64_t got = pneumarc::pneumarcReadoutDotAvr(c.weights, gSamples, c.rows, c.lags, c.stride);
   if (got == c.expected) return true;
   P("FAIL kernel ");
   printU(c.rows);
@@ -186,8 +187,7 @@ bool runKernelCase(const KernelCase* flashCase) {
 template <uint8_t kLags>
 bool runReadoutCase(const ReadoutCase& c) {
   Readout<kLags> r;
-  fill(gWeights, static_cast<uint16_t>(c.sensorCount) * kLags, c.wMode, c.wSeed);
-  const ReadoutModel model = {c.sensorCount, kLags, c.sensors, c.centres, gWeights, c.bias, c.shift};
+  const ReadoutModel model = {c.sensorCount, kLags, c.sensors, c.centres, c.weights, c.bias, c.shift};
   if (r.configure(model) != Status::kOk) {
     P("FAIL readout configure\n");
     return false;
@@ -273,7 +273,8 @@ void crossCheckRoundShift(uint16_t trials) {
   gFailed = static_cast<uint16_t>(gFailed + failed);
 }
 
-// The AVR kernel against the portable C one on random shapes, values and strides.
+// The AVR kernel against the portable C one on random shapes, values and strides, both reading
+// the same flash weights.
 void crossCheck(uint16_t trials) {
   XorShift32 g = {0xC0FFEE11u};
   uint16_t failed = 0;
@@ -281,10 +282,12 @@ void crossCheck(uint16_t trials) {
     const uint8_t rows = static_cast<uint8_t>(1 + g.next() % 5);
     const uint8_t lags = static_cast<uint8_t>(1 + g.next() % 20);
     const uint8_t stride = static_cast<uint8_t>(lags + g.next() % (lags + 1));
-    fill(gWeights, static_cast<uint16_t>(rows) * lags, static_cast<uint8_t>(g.next() % 7), g.next() | 1);
+    const uint16_t terms = static_cast<uint16_t>(rows) * lags;
+    const uint8_t wMode = static_cast<uint8_t>(g.next() % 7);
+    const int16_t* weights = &kWeightPool[wMode][g.next() % (kWeightPoolTerms - terms + 1)];
     fill(gSamples, static_cast<uint16_t>(rows) * stride, static_cast<uint8_t>(g.next() % 7), g.next() | 1);
-    const int64_t got = pneumarc::pneumarcReadoutDotAvr(gWeights, gSamples, rows, lags, stride);
-    const int64_t expected = pneumarc::readoutDotPortable(gWeights, gSamples, rows, lags, stride);
+    const int64_t got = pneumarc::pneumarcReadoutDotAvr(weights, gSamples, rows, lags, stride);
+    const int64_t expected = pneumarc::readoutDotPortable(weights, gSamples, rows, lags, stride);
     if (got != expected) {
       ++failed;
       P("FAIL cross-check ");
@@ -336,8 +339,8 @@ template <uint8_t kLags>
 void bench(const char* flashCase, uint8_t sensorCount, const uint8_t* sensors, uint8_t shift = 16) {
   static const int16_t kCentres[kMaxSensors] = {2667, 2667, 2667, 2667, 2667};
   Readout<kLags> r;
-  fill(gWeights, static_cast<uint16_t>(sensorCount) * kLags, 0, 0x1234567u);
-  const ReadoutModel model = {sensorCount, kLags, sensors, kCentres, gWeights, 1000, shift};
+  const int16_t* weights = kWeightPool[0];  // uniform int16, in flash
+  const ReadoutModel model = {sensorCount, kLags, sensors, kCentres, weights, 1000, shift};
   if (r.configure(model) != Status::kOk) {
     P("FAIL bench configure\n");
     ++gFailed;
@@ -362,12 +365,12 @@ void bench(const char* flashCase, uint8_t sensorCount, const uint8_t* sensors, u
   const uint8_t stride = Readout<kLags>::History::kRowStride;
   label(flashCase, PSTR("kernel"));
   mark(kMarkStart);
-  int64_t acc = pneumarc::pneumarcReadoutDotAvr(gWeights, window, sensorCount, kLags, stride);
+  int64_t acc = pneumarc::pneumarcReadoutDotAvr(weights, window, sensorCount, kLags, stride);
   mark(kMarkStop);
   gSink = acc;
   label(flashCase, PSTR("portable_c"));
   mark(kMarkStart);
-  acc = timedPortable(gWeights, window, sensorCount, kLags, stride);
+  acc = timedPortable(weights, window, sensorCount, kLags, stride);
   mark(kMarkStop);
   gSink = acc;
   (void)s;

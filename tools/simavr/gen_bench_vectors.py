@@ -1,9 +1,12 @@
 """Expected values for the AVR readout check (tools/simavr/bench_main.cpp), from readout_ref.py.
 
-The inputs are not stored: both sides fill them from the same xorshift32 stream and fill rule
-(described in bench_main.cpp and repeated in fill_value/fill_raw below), so only seeds, modes
-and the expected outputs go into flash. The expected outputs come from the Python reference,
-never from the C code. Writes a C++ header to stdout; deterministic (no timestamp).
+Samples and raw ticks are not stored: both sides fill them from the same xorshift32 stream and
+fill rule (described in bench_main.cpp and repeated in fill_values/fill_raw below), so only
+seeds, modes and the expected outputs go into flash for them. The weights are stored: on AVR a
+model's weights are in program memory (readout.h), so the bench cannot make them at run time.
+They come from the same fill rule, each distinct array once, plus one pool per value mode for
+the random cross-check. The expected outputs come from the Python reference, never from the C
+code. Writes a C++ header to stdout; deterministic (no timestamp).
 
     python3 tools/simavr/gen_bench_vectors.py > build/simavr/bench_vectors.h
 """
@@ -70,15 +73,15 @@ def fill_raw(mode: int, seed: int, ticks: int) -> list[list[int]]:
     return [[RAW_MODES[mode](t, g.next()) for _ in range(5)] for t in range(ticks)]
 
 
-def kernel_expected(rows: int, lags: int, stride: int, wmode: int, wseed: int, dmode: int, dseed: int) -> int:
-    w = fill_values(wmode, wseed, rows * lags)
+def kernel_expected(rows: int, lags: int, stride: int, w: list[int], dmode: int, dseed: int) -> int:
     d = fill_values(dmode, dseed, rows * stride)
     return ref.dot(
         [w[r * lags : (r + 1) * lags] for r in range(rows)], [d[r * stride : r * stride + lags] for r in range(rows)]
     )
 
 
-# (rows, lags, stride, wmode, dmode, big): big cases need more RAM than the atmega328p has.
+# (rows, lags, stride, wmode, dmode, big): big cases need more RAM for their samples than the
+# atmega328p bench has.
 KERNEL_CASES = [
     (5, 20, 40, 0, 0, False),
     (5, 20, 40, 1, 1, False),  # alternating +-32767 in step: every product +32767^2
@@ -140,6 +143,43 @@ def round_shift_cases(g: XorShift32) -> list[tuple[int, int, int]]:
     return cases
 
 
+# Random cross-check on AVR: each trial takes its weights from kWeightPool[mode] at a random
+# offset, so the pool must hold the largest shape it draws (5 x 20) with room to move.
+WEIGHT_POOL_TERMS = 128
+
+
+class FlashArrays:
+    """int16 arrays for flash, each distinct one emitted once (constant modes repeat a lot).
+
+    take() returns the definitions added since the last take(), to be written before their use.
+    """
+
+    def __init__(self, prefix: str) -> None:
+        self.prefix = prefix
+        self.names: dict[tuple[int, ...], str] = {}
+        self.pending: list[str] = []
+
+    def name(self, values: list[int]) -> str:
+        key = tuple(values)
+        if key not in self.names:
+            self.names[key] = f"{self.prefix}{len(self.names)}"
+            self.pending.append(f"const int16_t {self.names[key]}[] PROGMEM = {{{c_int16s(values)}}};")
+        return self.names[key]
+
+    def take(self) -> list[str]:
+        lines, self.pending = self.pending, []
+        return lines
+
+
+def c_int16s(values: list[int], per_line: int = 16) -> str:
+    """Initialiser items, `per_line` to a line when there are more than that."""
+    items = [str(v) if v != -32768 else "INT16_MIN" for v in values]
+    if len(items) <= per_line:
+        return ", ".join(items)
+    lines = [", ".join(items[i : i + per_line]) for i in range(0, len(items), per_line)]
+    return "\n        " + ",\n        ".join(lines) + ",\n    "
+
+
 def c_int64(v: int) -> str:
     if v == -(2**63):
         return "INT64_MIN"
@@ -157,7 +197,8 @@ def main() -> None:
         "",
         "struct KernelCase {",
         "  uint8_t rows, lags, stride, wMode, dMode;",
-        "  uint32_t wSeed, dSeed;",
+        "  const int16_t* weights;  // in flash, rows * lags",
+        "  uint32_t dSeed;",
         "  int64_t expected;",
         "};",
         "",
@@ -165,8 +206,7 @@ def main() -> None:
         "  const char* name;  // in flash",
         "  uint8_t lags, sensorCount, sensors[5];",
         "  int16_t centres[5];",
-        "  uint8_t wMode;",
-        "  uint32_t wSeed;",
+        "  const int16_t* weights;  // in flash, sensorCount * lags",
         "  int64_t bias;",
         "  uint8_t shift, rawMode;",
         "  uint32_t rawSeed;",
@@ -175,19 +215,24 @@ def main() -> None:
         "};",
         "",
     ]
+    flash = FlashArrays("kWeights")  # the big cases' arrays exist only on the atmega2560
+    big_flash = FlashArrays("kBigWeights")
     for big in (False, True):
         rows_out = []
         for rows, lags, stride, wmode, dmode, is_big in KERNEL_CASES:
             if is_big != big:
                 continue
             wseed, dseed = seed.next(), seed.next()
-            e = kernel_expected(rows, lags, stride, wmode, wseed, dmode, dseed)
+            w = fill_values(wmode, wseed, rows * lags)
+            e = kernel_expected(rows, lags, stride, w, dmode, dseed)
             rows_out.append(
-                f"    {{{rows}, {lags}, {stride}, {wmode}, {dmode}, 0x{wseed:08X}u, 0x{dseed:08X}u, {c_int64(e)}}},"
+                f"    {{{rows}, {lags}, {stride}, {wmode}, {dmode}, {(big_flash if big else flash).name(w)}, "
+                f"0x{dseed:08X}u, {c_int64(e)}}},"
             )
         name = "kBigKernelCases" if big else "kKernelCases"
         if big:
             out.append("#if PNEUMARC_BENCH_BIG  // needs more RAM than the atmega328p has")
+        out += (big_flash if big else flash).take()
         out.append(f"const KernelCase {name}[] PROGMEM = {{")
         out += rows_out
         out.append("};")
@@ -223,10 +268,11 @@ def main() -> None:
         names.append(f'const char kReadoutName{n}[] PROGMEM = "{name}";')
         pad = lambda xs: ", ".join(str(v) for v in list(xs) + [0] * (5 - len(xs)))  # noqa: E731
         cases.append(
-            f"    {{kReadoutName{n}, {lags}, {m}, {{{pad(sensors)}}}, {{{pad(centres)}}}, {wmode}, 0x{wseed:08X}u, "
+            f"    {{kReadoutName{n}, {lags}, {m}, {{{pad(sensors)}}}, {{{pad(centres)}}}, {flash.name(w)}, "
             f"{c_int64(bias)}, {shift}, {rawmode}, 0x{rawseed:08X}u, {ticks}, {first}}},"
         )
     out += names
+    out += flash.take()
     out.append("const ReadoutCase kReadoutCases[] PROGMEM = {")
     out += cases
     out.append("};")
@@ -239,6 +285,13 @@ def main() -> None:
     out.append("const uint8_t kReadoutFlags[] PROGMEM = {  // bit 0 warming, bit 1 saturated")
     for i in range(0, len(flags), 24):
         out.append("    " + ", ".join(str(f) for f in flags[i : i + 24]) + ",")
+    out.append("};")
+    out.append("")
+
+    out.append(f"constexpr uint16_t kWeightPoolTerms = {WEIGHT_POOL_TERMS};")
+    out.append(f"const int16_t kWeightPool[{len(VALUE_MODES)}][kWeightPoolTerms] PROGMEM = {{  // [value mode][j]")
+    for mode in sorted(VALUE_MODES):
+        out.append(f"    {{{c_int16s(fill_values(mode, seed.next(), WEIGHT_POOL_TERMS))}}},")
     out.append("};")
     sys.stdout.write("\n".join(out) + "\n")
 

@@ -37,9 +37,27 @@ static_assert(kReadoutShift <= kMaxReadoutShift, "readout_weights.h: shift out o
 static_assert(kReadoutBias > -kReadoutBiasLimit && kReadoutBias < kReadoutBiasLimit,
               "readout_weights.h: |bias| >= 2^46");
 
+// The default weights, copied at compile time out of readout_weights.h (whose arrays are plain
+// constexpr, so the header is the same on every target and is never itself odr-used here) into
+// one table that lives in program memory on AVR. This saves 2 * m * L bytes of RAM on the Uno.
+struct DefaultWeights {
+  int16_t w[kReadoutSensorCount * kReadoutLags];
+};
+
+constexpr DefaultWeights flattenDefaultWeights() {
+  DefaultWeights out{};
+  for (uint8_t i = 0; i < kReadoutSensorCount; ++i) {
+    for (uint8_t k = 0; k < kReadoutLags; ++k) out.w[i * kReadoutLags + k] = kReadoutWeights[i][k];
+  }
+  return out;
+}
+
+constexpr DefaultWeights kDefaultWeights PNEUMARC_PROGMEM = flattenDefaultWeights();
+static_assert(sizeof(kDefaultWeights) == sizeof(kReadoutWeights), "no padding in the flash copy");
+
 const ReadoutModel kDefaultModel = {
-    kReadoutSensorCount,    kReadoutLags, kReadoutSensors, kReadoutCentreCounts,
-    &kReadoutWeights[0][0], kReadoutBias, kReadoutShift,
+    kReadoutSensorCount, kReadoutLags, kReadoutSensors, kReadoutCentreCounts,
+    kDefaultWeights.w,   kReadoutBias, kReadoutShift,
 };
 
 uint32_t crcByte(uint32_t crc, uint8_t b) { return readoutCrc32Update(crc, &b, 1); }
@@ -82,7 +100,7 @@ uint32_t readoutModelHash(const ReadoutModel& model) {
   crc = readoutCrc32Update(crc, model.sensors, model.sensorCount);
   for (uint8_t i = 0; i < model.sensorCount; ++i) crc = crcInt16(crc, model.centreCounts[i]);
   const uint16_t terms = static_cast<uint16_t>(model.sensorCount) * model.lags;
-  for (uint16_t j = 0; j < terms; ++j) crc = crcInt16(crc, model.weights[j]);
+  for (uint16_t j = 0; j < terms; ++j) crc = crcInt16(crc, readProgmemInt16(model.weights + j));
   const uint64_t bias = static_cast<uint64_t>(model.bias);
   for (uint8_t byte = 0; byte < 8; ++byte) crc = crcByte(crc, static_cast<uint8_t>(bias >> (8 * byte)));
   return crcByte(crc, model.shift);
@@ -95,7 +113,7 @@ int64_t readoutDotPortable(const int16_t* weights, const int16_t* samples, uint8
   int64_t acc = 0;
   for (uint8_t r = 0; r < rows; ++r) {
     const int16_t* d = samples + static_cast<uint16_t>(r) * rowStride;
-    for (uint8_t k = 0; k < lags; ++k) acc += static_cast<int32_t>(weights[k]) * d[k];  // |product| <= 2^30
+    for (uint8_t k = 0; k < lags; ++k) acc += static_cast<int32_t>(readProgmemInt16(weights + k)) * d[k];  // <= 2^30
     weights += lags;
   }
   return acc;

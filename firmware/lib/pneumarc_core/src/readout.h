@@ -29,6 +29,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "progmem.h"
 #include "sample_history.h"
 #include "status.h"
 
@@ -42,14 +43,16 @@ constexpr uint8_t kMaxReadoutShift = 30;
 constexpr int64_t kReadoutBiasLimit = static_cast<int64_t>(1) << 46;  // |bias| < kReadoutBiasLimit
 constexpr int16_t kMaxCentreCounts = 32767;                           // largest count of a single-ended ADS1115 input
 
-// A readout model. Does not own its arrays: they must outlive every Readout configured with it
-// and, on AVR, live in RAM (the kernel reads them with `ld`, not `lpm`).
+// A readout model. Does not own its arrays: they must outlive every Readout configured with it.
+// On AVR the weights are in program memory (PNEUMARC_PROGMEM, progmem.h) in the first 64 KB of
+// flash, where the kernel reads them with `lpm`; sensors and centres are in RAM. Elsewhere all
+// three are ordinary arrays. Every `weights` argument in this header follows the same rule.
 struct ReadoutModel {
   uint8_t sensorCount;          // m, 1..kMaxSensors
   uint8_t lags;                 // L, 1..kMaxReadoutLags
   const uint8_t* sensors;       // [m] pouch indices 0..4, strictly ascending
   const int16_t* centreCounts;  // [m] training mean of each selected sensor, ADC counts 0..32767
-  const int16_t* weights;       // [m * L] row-major: weights[i * L + k] multiplies d_i(t - k)
+  const int16_t* weights;       // [m * L] row-major: weights[i * L + k] multiplies d_i(t - k); flash on AVR
   int64_t bias;                 // |bias| < 2^46, in units of 2^-shift millidegrees
   uint8_t shift;                // 0..kMaxReadoutShift
 };
@@ -81,12 +84,14 @@ inline int16_t centreSample(int16_t raw, int16_t centreCounts) {
 }
 
 // Exact sum_{r<rows} sum_{k<lags} weights[r * lags + k] * samples[r * rowStride + k], for any
-// int16 values, rows * lags <= kMaxReadoutTerms, lags <= rowStride <= lags + 127.
+// int16 values, rows * lags <= kMaxReadoutTerms, lags <= rowStride <= lags + 127. `weights` in
+// program memory on AVR (read with readProgmemInt16), `samples` in RAM.
 int64_t readoutDotPortable(const int16_t* weights, const int16_t* samples, uint8_t rows, uint8_t lags,
                            uint8_t rowStride);
 
 #if defined(__AVR__)
-// Hand-written AVR kernel (readout_avr.S), bit-identical to readoutDotPortable.
+// Hand-written AVR kernel (readout_avr.S), bit-identical to readoutDotPortable; weights in the
+// first 64 KB of flash (`lpm`), samples in RAM.
 extern "C" int64_t pneumarcReadoutDotAvr(const int16_t* weights, const int16_t* samples, uint8_t rows, uint8_t lags,
                                          uint8_t rowStride);
 inline int64_t readoutDot(const int16_t* weights, const int16_t* samples, uint8_t rows, uint8_t lags,

@@ -11,7 +11,9 @@
 ;
 ; Returns the exact sum_{r<rows} sum_{k<lags} weights[r*lags + k] * samples[r*rowStride + k]
 ; in r25..r18, bit-identical to readoutDotPortable() in readout.cpp. Preconditions (checked by
-; the callers): rows * lags <= 511 and 0 <= rowStride - lags <= 127. Both arrays are in RAM.
+; the callers): rows * lags <= 511 and 0 <= rowStride - lags <= 127. The weights are in program
+; memory and are read with `lpm`, so they must lie in the first 64 KB of flash (avr-gcc puts
+; progmem data right after the vectors); the samples are in RAM.
 ;
 ; How it stays exact without sign-extending every product:
 ;  * Each 16x16 signed product p (|p| <= 2^30) is formed in 32 bits with muls/mul/mulsu
@@ -20,8 +22,9 @@
 ;    at -n * 2^31 (n = rows * lags). At the end it holds sum(p) modulo 2^40.
 ;  * |sum(p)| <= 511 * (2^30 - 2^15) < 2^39, so sign-extending bit 39 recovers the exact value.
 ;
-; Cycles: 31 per term (8 for the four `ld`, 18 for the multiply, 5 for the accumulate) plus
-; about 7 per row and 70 per call; see tools/simavr/bench.sh for the measured figures.
+; Cycles: 33 per term (6 for the two `lpm`, 4 for the two `ld`, 18 for the multiply, 5 for the
+; accumulate) plus about 7 per row and 70 per call; see tools/simavr/bench.sh for the measured
+; figures.
 ;
 ; ABI (avr-gcc): r0, r18-r27, r30, r31 are call-clobbered; r2-r17, r28, r29 are saved here when
 ; used; r1 is cleared before returning (mul writes it).
@@ -47,10 +50,10 @@
 #define quads r17
 #define skip r7
 
-; acc += weights[j] * samples[j], advancing Z (weights) and X (samples) by one int16 each.
+; acc += weights[j] * samples[j], advancing Z (weights, flash) and X (samples, RAM) by one int16.
 .macro TERM
-        ld      wl, Z+
-        ld      wh, Z+
+        lpm     wl, Z+
+        lpm     wh, Z+
         ld      dl, X+
         ld      dh, X+
         muls    wh, dh          ; r1:r0 = wh * dh (signed x signed)
@@ -89,7 +92,7 @@ pneumarcReadoutDotAvr:
         push    r15
         push    r16
         push    r17
-        movw    r30, r24        ; Z = weights
+        movw    r30, r24        ; Z = weights (flash)
         movw    r26, r22        ; X = samples
         clr     zero
         clr     a0
