@@ -5,7 +5,11 @@
  * The firmware talks through three general-purpose I/O registers, which sit at the same data
  * addresses on the atmega328p and the atmega2560 (datasheets, "Register Summary"):
  *   GPIOR0 (0x3E)  1 = start a measurement, 2 = stop and print the cycles since the start,
- *                  3 = stop and keep the result as the markers' own cost (subtracted later)
+ *                  3 = stop and keep the result as the markers' own cost (subtracted later),
+ *                  4 = stop and latch the cycles since the start (less the markers' cost) for
+ *                  read-back instead of printing them: each read of GPIOR0 then returns the
+ *                  next byte of that 32-bit count, LSB first, so that the firmware can keep
+ *                  its own statistics over many measurements (tick_bench_main.cpp)
  *   GPIOR1 (0x4A)  console: each byte written goes to stdout
  *   GPIOR2 (0x4B)  exit status: the first write ends the simulation with that status
  * Cycle counts are simavr's avr->cycle, exact and deterministic. Exit status: the firmware's,
@@ -15,15 +19,18 @@
  */
 #include <simavr/sim_avr.h>
 #include <simavr/sim_elf.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
 enum { kGpior0 = 0x3E, kGpior1 = 0x4A, kGpior2 = 0x4B };
-enum { kMarkStart = 1, kMarkStop = 2, kMarkCalibrate = 3 };
+enum { kMarkStart = 1, kMarkStop = 2, kMarkCalibrate = 3, kMarkLatch = 4 };
 
 static avr_cycle_count_t g_start;
 static avr_cycle_count_t g_overhead;
+static uint32_t g_latched;
+static unsigned g_latched_byte;
 static int g_exit_status = -1;
 
 static void on_marker(avr_t* avr, avr_io_addr_t addr, uint8_t v, void* param) {
@@ -35,7 +42,20 @@ static void on_marker(avr_t* avr, avr_io_addr_t addr, uint8_t v, void* param) {
     printf("%llu\n", (unsigned long long)(avr->cycle - g_start - g_overhead));
   } else if (v == kMarkCalibrate) {
     g_overhead = avr->cycle - g_start;
+  } else if (v == kMarkLatch) {
+    const avr_cycle_count_t n = avr->cycle - g_start - g_overhead;
+    g_latched = n > UINT32_MAX ? UINT32_MAX : (uint32_t)n;
+    g_latched_byte = 0;
   }
+}
+
+static uint8_t on_marker_read(avr_t* avr, avr_io_addr_t addr, void* param) {
+  (void)avr;
+  (void)addr;
+  (void)param;
+  const uint8_t b = g_latched_byte < 4 ? (uint8_t)(g_latched >> (8 * g_latched_byte)) : 0;
+  ++g_latched_byte;
+  return b;
 }
 
 static void on_console(avr_t* avr, avr_io_addr_t addr, uint8_t v, void* param) {
@@ -73,6 +93,7 @@ int main(int argc, char** argv) {
   firmware.frequency = 16000000;
   avr_load_firmware(avr, &firmware);
   avr_register_io_write(avr, kGpior0, on_marker, NULL);
+  avr_register_io_read(avr, kGpior0, on_marker_read, NULL);
   avr_register_io_write(avr, kGpior1, on_console, NULL);
   avr_register_io_write(avr, kGpior2, on_exit_status, NULL);
 
