@@ -1,14 +1,15 @@
 #!/usr/bin/env bash
 # Readout on AVR under simavr: cycle table and bit-exactness check, for the atmega2560 and
-# the atmega328p at 16 MHz, built with Debian's avr-gcc -Os (no Arduino core).
+# the atmega328p at 16 MHz, built with Debian's avr-gcc -Os (no Arduino core); then the cost
+# of one whole firmware tick (tick_bench.sh).
 #
-#   bash tools/simavr/bench.sh            # table + per-board results, then the total
+#   bash tools/simavr/bench.sh            # tables + per-board results, then the total
 #
 # Builds tools/simavr/sim_run (libsimavr harness), generates the expected values with the
 # Python reference (gen_bench_vectors.py -> build/simavr/bench_vectors.h), builds
 # bench_main.cpp with the core's readout for each board and runs it. The last line is
-# `N passed, N failed` over both boards; the exit status is non-zero if anything failed or
-# did not build. Takes about a second.
+# `N passed, N failed` over both boards, the tick bench's runs included; the exit status is
+# non-zero if anything failed or did not build. Takes a few seconds.
 set -uo pipefail
 cd "$(dirname "$0")/../.."
 
@@ -65,5 +66,19 @@ echo "(estimate = the whole readout: kernel + bias, rounding, shift (16 unless t
 echo " push = clamp, centre and store one tick; kernel = the AVR multiply-accumulate alone;"
 echo " portable_c = the same sum as a plain int64 C loop, for comparison)"
 echo
+
+# One firmware tick (its own table); its last line is its own `N passed, N failed`.
+tick_out=$(bash tools/simavr/tick_bench.sh 2>&1)
+tick_rc=$?
+printf '%s\n' "$tick_out" | grep -vE '^[0-9]+ passed, [0-9]+ failed$'
+line=$(printf '%s\n' "$tick_out" | grep -E '^[0-9]+ passed, [0-9]+ failed$' | tail -1)
+if [ -z "$line" ]; then
+  echo "bench: the tick bench printed no result line (exit $tick_rc)" >&2
+  FAILED=$((FAILED + 1))
+else
+  read -r p _ f _ <<<"$line"
+  PASSED=$((PASSED + p)) FAILED=$((FAILED + f))
+  if [ "$tick_rc" -ne 0 ] && [ "$f" -eq 0 ]; then FAILED=$((FAILED + 1)); fi
+fi
 echo "$PASSED passed, $FAILED failed"
 [ "$FAILED" -eq 0 ]
