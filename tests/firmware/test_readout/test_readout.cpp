@@ -521,6 +521,7 @@ TEST(DefaultModel, IsTheUntrainedHeaderAndMatchesItsHash) {
   EXPECT_EQ(m.lags, pneumarc::kReadoutLags);
   EXPECT_EQ(pneumarc::validateReadoutModel(m), Status::kOk);
   EXPECT_EQ(pneumarc::readoutModelHash(m), pneumarc::kReadoutWeightsHash);
+  EXPECT_EQ(pneumarc::verifyDefaultReadoutModel(), Status::kOk);
   EXPECT_FALSE(pneumarc::kReadoutTrained);
   for (int j = 0; j < m.sensorCount * m.lags; ++j) EXPECT_EQ(m.weights[j], 0);
 

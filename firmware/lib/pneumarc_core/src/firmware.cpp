@@ -34,7 +34,7 @@ Status Firmware::begin() {
   const uint32_t now = clock_.nowUs();
   configOk_ =
       config_.tickHz >= 1 && config_.tickHz <= kMaxTickHz && sampler_.setMap(config_.pouchMap) == Status::kOk &&
-      readout_.configure(defaultReadoutModel()) == Status::kOk &&
+      verifyDefaultReadoutModel() == Status::kOk && readout_.configure(defaultReadoutModel()) == Status::kOk &&
       acquisitionWorstCaseUs(config_.pouchMap, config_.adcDataRate, config_.i2cTiming, &acquisitionUs_) == Status::kOk;
   for (uint8_t i = 0; i < kRegulatorChannels; ++i) {
     configOk_ = configOk_ && regulator_.setCalibration(i, config_.regulator[i]) == Status::kOk;

@@ -108,6 +108,10 @@ uint32_t readoutModelHash(const ReadoutModel& model) {
 
 const ReadoutModel& defaultReadoutModel() { return kDefaultModel; }
 
+Status verifyDefaultReadoutModel() {
+  return readoutModelHash(kDefaultModel) == kReadoutWeightsHash ? Status::kOk : Status::kInvalidArgument;
+}
+
 int64_t readoutDotPortable(const int16_t* weights, const int16_t* samples, uint8_t rows, uint8_t lags,
                            uint8_t rowStride) {
   int64_t acc = 0;

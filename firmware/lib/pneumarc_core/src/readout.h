@@ -78,6 +78,14 @@ uint32_t readoutCrc32Update(uint32_t crc, const uint8_t* data, size_t len);
 // The model compiled in from firmware/include/readout_weights.h.
 const ReadoutModel& defaultReadoutModel();
 
+// kOk when defaultReadoutModel(), read the way the readout reads it (its weights through
+// program memory on AVR), hashes to the header's kReadoutWeightsHash; kInvalidArgument if not.
+// Catches a weights table placed beyond the 64 KB that `lpm` reaches (the 16-bit pointer to it
+// is silently truncated: the linker does not complain) and a header whose hash does not match
+// its arrays. Costs one CRC-32 over the model: 63,266 cycles (4 ms at 16 MHz) for 5 x 20 on the
+// atmega2560, so call it at start-up.
+Status verifyDefaultReadoutModel() PNEUMARC_NODISCARD;
+
 // d = clamp(raw, 0, 32767) - centre, for centre in 0..32767.
 inline int16_t centreSample(int16_t raw, int16_t centreCounts) {
   return static_cast<int16_t>((raw < 0 ? 0 : raw) - centreCounts);
