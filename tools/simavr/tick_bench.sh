@@ -101,13 +101,21 @@ for mcu in "${BOARDS[@]}"; do
     $1 == "info" { v[$2] = $3 }
     $1 == "row" && $2 == "tick_plain" { cpu = $4 / mhz }
     $1 == "row" && $2 == "tick_extra" { cpuMax = $4 / mhz }
+    $1 == "row" && $2 == "start" { start = $4 / mhz }
+    $1 == "row" && $2 == "finish" { finish = $4 / mhz }
     END {
       if (!("tick_us" in v)) exit
       t = v["tick_us"]; acq = v["acquisition_worst_case_us"]; dac = v["dac_bus_us"]; adc = v["adc_bus_us"]
-      printf "%s: typical tick CPU %.0f us + DAC bus %d us + acquisition round %d us = %.0f us = %.1f%% of the %d us tick\n",
-        mcu, cpu, dac, acq, cpu + dac + acq, 100.0 * (cpu + dac + acq) / t, t
-      printf "%s:   (stats tick: CPU %.0f us, total %.0f us = %.1f%%); bus time alone %d us (DAC %d + ADC %d) at %d Hz\n",
-        mcu, cpuMax, cpuMax + dac + acq, 100.0 * (cpuMax + dac + acq) / t, dac + adc, dac, adc, v["i2c_hz"]
+      # The firmware starts the conversions first, so the rest of the start poll (waveform,
+      # regulator, DAC writes on the bus) runs while the first conversion is in progress.
+      overlap = start + dac
+      path = acq + finish
+      printf "%s: typical tick CPU %.0f us in all; critical path = acquisition round %d us + finish poll %.0f us = %.0f us = %.1f%% of the %d us tick\n",
+        mcu, cpu, acq, finish, path, 100.0 * path / t, t
+      printf "%s:   the start poll (%.0f us CPU + %d us DAC bus = %.0f us) runs during the first conversion (%d us at this data rate)%s\n",
+        mcu, start, dac, overlap, v["conversion_wait_us"], overlap <= v["conversion_wait_us"] ? "" : ": NOT hidden, add the excess"
+      printf "%s:   the once-a-second stats tick: CPU %.0f us in all, critical path %.0f us = %.1f%%; bus time alone %d us (DAC %d + ADC %d) at %d Hz\n",
+        mcu, cpuMax, path + cpuMax - cpu, 100.0 * (path + cpuMax - cpu) / t, dac + adc, dac, adc, v["i2c_hz"]
     }' "$log"
   read -r text data bss _ < <(avr-size "$elf" | tail -1)
   stack=$(awk -F'\t' '$1 == "info" && $2 == "stack_peak_bytes" { print $3 }' "$log")

@@ -613,6 +613,7 @@ int main() {
   INFO("dac_bus_us", pneumarc::kRegulatorChannels * pneumarc::mcp4725FastWriteBusUs(t));
   INFO("adc_bus_us", pneumarc::kPouchCount * (pneumarc::ads1115StartBusUs(t) + pneumarc::ads1115CollectBusUs(t)));
   INFO("i2c_hz", t.busHz);
+  INFO("conversion_wait_us", pneumarc::ads1115EarliestReadyUs(kConfig.adcDataRate));
   INFO("tick_us", periodUs);
   INFO("ticks", kTicks);
   INFO("telemetry_frames", gTally.telemetry);

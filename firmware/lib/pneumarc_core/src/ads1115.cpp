@@ -66,7 +66,13 @@ Status ads1115SingleShotConfig(uint8_t channel, Ads1115Pga pga, Ads1115DataRate 
 }
 
 Ads1115::Ads1115(I2cBus& bus, Clock& clock, uint8_t address, Ads1115Pga pga, Ads1115DataRate dataRate)
-    : bus_(bus), clock_(clock), address_(address), pga_(pga), dataRate_(dataRate) {}
+    : bus_(bus),
+      clock_(clock),
+      address_(address),
+      pga_(pga),
+      dataRate_(dataRate),
+      readyDelayUs_(ads1115EarliestReadyUs(dataRate)),
+      timeoutUs_(ads1115ConversionTimeoutUs(dataRate)) {}
 
 Status Ads1115::readRegister(uint8_t pointer, uint16_t* value) {
   Status s = bus_.write(address_, &pointer, 1);
@@ -108,8 +114,8 @@ Status Ads1115::startConversion(uint8_t channel) {
   if (s != Status::kOk) return fail(s);
   // Timed from the end of the write: the conversion starts at its last ACK.
   const uint32_t startedUs = clock_.nowUs();
-  readyAtUs_ = startedUs + ads1115EarliestReadyUs(dataRate_);
-  deadlineUs_ = startedUs + ads1115ConversionTimeoutUs(dataRate_);
+  readyAtUs_ = startedUs + readyDelayUs_;
+  deadlineUs_ = startedUs + timeoutUs_;
   configWritten_ = config;
   channel_ = channel;
   pending_ = true;
@@ -160,6 +166,8 @@ Status Ads1115::setDataRate(Ads1115DataRate dr) {
   if (!ads1115DataRateValid(dr)) return Status::kInvalidArgument;
   if (pending_) return Status::kBusy;
   dataRate_ = dr;
+  readyDelayUs_ = ads1115EarliestReadyUs(dr);
+  timeoutUs_ = ads1115ConversionTimeoutUs(dr);
   return Status::kOk;
 }
 

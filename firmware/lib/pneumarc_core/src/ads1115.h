@@ -257,6 +257,10 @@ class Ads1115 {
   bool needsIdleCheck_ = true;  // device state unknown: at boot and after any failure or cancel
   uint8_t channel_ = 0;
   uint16_t configWritten_ = 0;
+  // Per data rate, computed when it is set: each takes a 32-bit division, about 600 cycles
+  // on the AVR, too many to repeat at every one of the five conversion starts of a tick.
+  uint32_t readyDelayUs_;
+  uint32_t timeoutUs_;
   uint32_t readyAtUs_ = 0;
   uint32_t deadlineUs_ = 0;
 };

@@ -4,10 +4,11 @@ namespace pneumarc {
 
 namespace {
 
-// Reserved in every tick for the DAC writes and the CPU work after the acquisition round
-// (readout, telemetry): the start-up check fails a configuration whose worst-case round
-// leaves less than this.
-constexpr uint32_t kTickReserveUs = 1000;
+// Reserved in every tick for the CPU work after the acquisition round (the last collect,
+// readout, telemetry, queue, a stats frame once a second): the start-up check fails a
+// configuration whose worst-case round leaves less than this. The simavr tick benchmark
+// (tools/simavr/tick_bench.sh) measures that work at about 0.7-1.2 ms on both boards.
+constexpr uint32_t kTickReserveUs = 1500;
 constexpr uint16_t kMaxTickHz = 1000;
 
 static_assert(static_cast<uint8_t>(WaveformKind::kTriangular) == static_cast<uint8_t>(wire::Waveform::kTriangular) &&
@@ -224,7 +225,11 @@ void Firmware::poll() {
 
 void Firmware::startTick(uint32_t nowUs) {
   const TickStart t = scheduler_.start(nowUs);
+  slotUs_ = t.slotUs;
   tickStatus_ = t.late ? wire::status_bit::kTickLate : 0;
+  // The conversions start first: the ADS1115s convert on their own while the CPU computes
+  // this tick's outputs and the bus carries the DAC writes, so those cost no tick time.
+  roundRunning_ = sampler_.start(nowUs) == Status::kOk;
   if (mode_ != Mode::kIdle && bounded_) {
     if (ticksLeft_ == 0) {  // the trial's last tick was the previous one
       enterSafeState();
@@ -249,9 +254,6 @@ void Firmware::startTick(uint32_t nowUs) {
     for (uint8_t i = 0; i < kRegulatorChannels; ++i) codes[i] = 0;  // what the safe state asked for
   }
   for (uint8_t i = 0; i < kRegulatorChannels; ++i) telemetry_.dacCode[i] = codes[i];
-  telemetry_.status = 0;
-  slotUs_ = t.slotUs;
-  roundRunning_ = sampler_.start(nowUs) == Status::kOk;
   if (!roundRunning_) finishTick();
 }
 

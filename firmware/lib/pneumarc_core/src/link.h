@@ -102,8 +102,13 @@ class TxQueue {
   // Queues `len` bytes as one unit; false (and nothing queued) when they do not fit.
   bool push(const uint8_t* data, size_t len) {
     if (len > kCapacity - count_) return false;
+    // Indices wrap by comparison, not `%`: on the AVR a modulo by a size that is not a power
+    // of two is a software division per byte (about 8,000 cycles for one telemetry frame).
+    size_t tail = head_ + count_;
+    if (tail >= kCapacity) tail -= kCapacity;
     for (size_t i = 0; i < len; ++i) {
-      buf_[(head_ + count_ + i) % kCapacity] = data[i];
+      buf_[tail] = data[i];
+      if (++tail == kCapacity) tail = 0;
     }
     count_ += len;
     return true;
@@ -117,7 +122,8 @@ class TxQueue {
       if (run > room) run = room;
       const size_t taken = sink.write(buf_ + head_, run);
       if (taken == 0) return;
-      head_ = (head_ + taken) % kCapacity;
+      head_ += taken;
+      if (head_ >= kCapacity) head_ -= kCapacity;
       count_ -= taken;
       room -= taken;
     }
