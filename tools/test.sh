@@ -148,20 +148,29 @@ suite_generated() {  # generated files must be what their generators make from s
   record generated "$ok" "$bad" "wire codec and docs, golden vectors, sine table"
 }
 
-suite_simavr() {  # the AVR images under simavr: readout bit-exactness vs a Python reference
-  local log=$LOG_DIR/simavr.log t line
+# counted SUITE LOG CMD...: runs a script that ends with `N passed, N failed` and records it.
+counted() {
+  local name=$1 log=$LOG_DIR/$2 t line passed failed
+  shift 2
   t=$(now)
-  bash tools/simavr/bench.sh 2>&1 | tee "$log"
+  "$@" 2>&1 | tee "$log"
   local rc=${PIPESTATUS[0]}
   line=$(grep -E '^[0-9]+ passed, [0-9]+ failed' "$log" | tail -n 1)
   if [ -z "$line" ]; then
-    record simavr 0 1 "tools/simavr/bench.sh printed no summary (exit $rc), $(secs "$t")"
+    record "$name" 0 1 "$* printed no summary (exit $rc), $(secs "$t")"
     return
   fi
-  local passed failed
   read -r passed _ failed _ <<<"$line"
   if [ "$rc" -ne 0 ] && [ "$failed" -eq 0 ]; then failed=1; fi
-  record simavr "$passed" "$failed" "tools/simavr/bench.sh, $(secs "$t")"
+  record "$name" "$passed" "$failed" "$*, $(secs "$t")"
+}
+
+suite_simavr() {  # the AVR images under simavr: readout bit-exactness vs a Python reference, tick bench
+  counted simavr simavr.log bash tools/simavr/bench.sh
+}
+
+suite_weights_guard() {  # a weights header of another format version must not build
+  counted "weights guard" weights_guard.log bash tools/check_weights_guard.sh
 }
 
 suite_simavr_waveform() {  # the waveform generator on both AVRs gives the PC's values bit for bit
@@ -175,7 +184,7 @@ suite_simavr_waveform() {  # the waveform generator on both AVRs gives the PC's 
   fi
 }
 
-SUITES=(generated native avr simavr simavr_waveform clang_format ruff pytest)
+SUITES=(generated native avr weights_guard simavr simavr_waveform clang_format ruff pytest)
 
 # ---- run ----------------------------------------------------------------------------------
 for suite in "${SUITES[@]}"; do
