@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 #include <math.h>
 
+#include "readout_weights.h"
 #include "rig.h"
 
 using namespace pneumarc;
@@ -51,6 +52,8 @@ TEST(Firmware, BootZeroesEveryDacAndAnnouncesItself) {
   EXPECT_EQ(info.pouchMap[4], 0x10);  // P5 on ADC 1, channel 0
   EXPECT_EQ(info.dacAddress[2], 0x62);
   EXPECT_EQ(info.hostTimeoutMs, 1000);
+  EXPECT_EQ(info.weightsFormat, PNEUMARC_WEIGHTS_FORMAT);
+  EXPECT_EQ(info.weightsHash, kReadoutWeightsHash);  // the generator's zlib.crc32, in the header
 }
 
 TEST(Firmware, TicksAtOneHundredHertzWithConsecutiveSequenceNumbers) {
