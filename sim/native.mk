@@ -1,0 +1,48 @@
+# The native board (build/sim/board_native) and the device-model tests (make -C sim test).
+# Included by sim/Makefile, which sets REPO, OUT, CORE, DEVICES and COMMON.
+NATIVE_OBJ := $(OUT)/obj/native
+SIM_CC ?= gcc
+SIM_CXX ?= g++
+SIM_CFLAGS := -O2 -std=c11 -Wall -Wextra -Werror -I$(REPO)/sim -I$(REPO)/sim/devices
+SIM_CXXFLAGS := -O2 -std=gnu++14 -Wall -Wextra -Werror -I$(REPO)/sim -I$(REPO)/sim/devices -I$(CORE) \
+	-I$(REPO)/firmware/include
+SIM_DEPFLAGS = -MMD -MP
+
+# The C shared with the simavr board: the protocol and the device models.
+COMMON_OBJS := $(patsubst $(REPO)/sim/%.c,$(NATIVE_OBJ)/%.o,$(COMMON))
+DEVICE_OBJS := $(patsubst $(REPO)/sim/%.c,$(NATIVE_OBJ)/%.o,$(DEVICES))
+# The firmware's portable core, built for the PC (readout_avr.S is the AVR's kernel).
+CORE_SRCS := $(wildcard $(CORE)/*.cpp)
+CORE_OBJS := $(patsubst $(CORE)/%.cpp,$(NATIVE_OBJ)/core/%.o,$(CORE_SRCS))
+
+$(NATIVE_OBJ)/%.o: $(REPO)/sim/%.c
+	@mkdir -p $(dir $@)
+	$(SIM_CC) $(SIM_CFLAGS) $(SIM_DEPFLAGS) -c $< -o $@
+
+$(NATIVE_OBJ)/core/%.o: $(CORE)/%.cpp
+	@mkdir -p $(dir $@)
+	$(SIM_CXX) $(SIM_CXXFLAGS) $(SIM_DEPFLAGS) -c $< -o $@
+
+$(NATIVE_OBJ)/board_native.o: $(REPO)/sim/board_native.cpp
+	@mkdir -p $(dir $@)
+	$(SIM_CXX) $(SIM_CXXFLAGS) $(SIM_DEPFLAGS) -c $< -o $@
+
+native: $(OUT)/board_native
+$(OUT)/board_native: $(NATIVE_OBJ)/board_native.o $(CORE_OBJS) $(COMMON_OBJS)
+	$(SIM_CXX) $^ -o $@
+
+# ---- tests of the device models (tests/sim/test_devices.cpp, googletest) ---------------------
+GTEST_LIBS ?= -lgtest -lgtest_main -pthread
+$(NATIVE_OBJ)/test_devices.o: $(REPO)/tests/sim/test_devices.cpp
+	@mkdir -p $(dir $@)
+	$(SIM_CXX) $(SIM_CXXFLAGS) $(SIM_DEPFLAGS) -c $< -o $@
+
+$(OUT)/test_devices: $(NATIVE_OBJ)/test_devices.o $(DEVICE_OBJS)
+	$(SIM_CXX) $^ $(GTEST_LIBS) -o $@
+
+.PHONY: test test-devices
+test: test-devices
+test-devices: $(OUT)/test_devices
+	$(OUT)/test_devices
+
+-include $(wildcard $(NATIVE_OBJ)/*.d $(NATIVE_OBJ)/*/*.d)
