@@ -1,0 +1,241 @@
+"""The serial link, host side: a frame reader that never raises on bad bytes, and a command writer.
+
+Both work on any byte source or sink: a pyserial port (:func:`open_port` takes
+``/dev/ttyACM0``, ``socket://127.0.0.1:PORT`` and ``loop://`` alike), a socket wrapper, a
+file, or nothing at all (:meth:`FrameStream.feed`). Port discovery, reconnects and the wait
+after the DTR reset are not done here.
+
+>>> stream = FrameStream()
+>>> [f.type for f in stream.feed(b"\\x02\\x55\\x00" + wire.encode_frame("event", 0, 42, {"code": 1, "arg": 0}))]
+['event']
+>>> stream.stats.errors["length"], stream.stats.dropped_bytes
+(1, 2)
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import serial
+
+from pneumarc import wire
+from pneumarc.errors import PneumaError
+
+_EVENT = wire.FRAME_TYPES["event"].id
+_EVENT_BOOT = int(wire.EventCode.boot)
+
+
+class ByteSource(Protocol):
+    """What :class:`FrameStream` reads from: ``read(n)`` returns up to n bytes, b"" when idle.
+    An ``in_waiting`` attribute (pyserial) is used when present, to read what has arrived."""
+
+    def read(self, n: int, /) -> bytes | None: ...
+
+
+class ByteSink(Protocol):
+    """What :class:`CommandWriter` writes to."""
+
+    def write(self, data: bytes, /) -> int | None: ...
+
+
+def _zero_errors() -> dict[str, int]:
+    return dict.fromkeys(wire.ERROR_KINDS, 0)
+
+
+@dataclass
+class LinkStats:
+    """Counters of one :class:`FrameStream` since it was made."""
+
+    frames: int = 0
+    """Valid frames delivered."""
+    errors: dict[str, int] = field(default_factory=_zero_errors)
+    """Rejected frames per kind (framing, crc, length, type), as the firmware counts its rx errors."""
+    dropped_bytes: int = 0
+    """Bytes thrown away with rejected frames, delimiters not counted."""
+    seq_gaps: int = 0
+    """Frames missing by their seq: a jump from 7 to 10 counts 2. seq is u16 and wraps."""
+    duplicates: int = 0
+    """Frames whose seq repeats the previous one (delivered all the same)."""
+    reboots: int = 0
+    """Boot events after the first frame: the device restarted and its seq with it (no gap counted)."""
+
+    @property
+    def error_count(self) -> int:
+        """All rejected frames."""
+        return sum(self.errors.values())
+
+
+class FrameStream:
+    """Turns link bytes into :class:`wire.Frame` objects, resynchronising on every 0x00.
+
+    ``source``: anything with ``read(n)`` (a pyserial port, a file); None to use :meth:`feed` only.
+    ``accept``: "device" (the default: what the host reads), "host" (read as the firmware
+    does), or None for both; a frame of the other side is an error of kind "type".
+
+    Bad input never raises: a rejected frame is counted in :attr:`stats` and kept in
+    :attr:`last_error`, and bytes are dropped up to the next delimiter. Errors of the source
+    itself (a port that went away) do propagate.
+    """
+
+    def __init__(self, source: ByteSource | None = None, *, accept: wire.Direction | None = "device",
+                 read_size: int = 256) -> None:
+        self.source = source
+        self.accept: wire.Direction | None = accept
+        self.read_size = read_size
+        self.stats = LinkStats()
+        self.last_error: wire.FrameError | None = None
+        self._buf = bytearray()  # bytes of the current frame, up to wire.MAX_ENCODED_BYTES
+        self._pending = 0  # bytes since the last delimiter, including those not kept
+        self._last_seq: int | None = None
+        self._ready: deque[wire.Frame] = deque()
+
+    def feed(self, data: bytes | bytearray | memoryview) -> list[wire.Frame]:
+        """Takes any chunk of link bytes; returns the frames it completed, in order."""
+        data = bytes(data)
+        out: list[wire.Frame] = []
+        start = 0
+        while True:
+            end = data.find(0, start)
+            if end < 0:
+                self._take(data, start, len(data))
+                return out
+            self._take(data, start, end)
+            self._end_of_frame(out)
+            start = end + 1
+
+    def _take(self, data: bytes, start: int, end: int) -> None:
+        n = end - start
+        if n <= 0:
+            return
+        if self._pending + n <= wire.MAX_ENCODED_BYTES:
+            self._buf += data[start:end]
+        self._pending += n
+
+    def _end_of_frame(self, out: list[wire.Frame]) -> None:
+        n, self._pending = self._pending, 0
+        if n == 0:  # two delimiters in a row: line noise, as the firmware treats it
+            return
+        try:
+            if n > wire.MAX_ENCODED_BYTES:
+                raise wire.FramingError(f"frame: expected at most {wire.MAX_ENCODED_BYTES} bytes between "
+                                        f"delimiters ({wire.MAX_FRAME_BYTES} before COBS), got {n}")
+            frame = wire.decode_frame(bytes(self._buf), self.accept)
+        except wire.FrameError as e:
+            self.stats.errors[e.kind] += 1
+            self.stats.dropped_bytes += n
+            self.last_error = e
+            return
+        finally:
+            self._buf.clear()
+        self._count_seq(frame)
+        self.stats.frames += 1
+        out.append(frame)
+
+    def _count_seq(self, frame: wire.Frame) -> None:
+        last, self._last_seq = self._last_seq, frame.seq
+        if last is None:
+            return
+        if frame.type_id == _EVENT and frame.fields["code"] == _EVENT_BOOT:
+            self.stats.reboots += 1
+            return
+        step = (frame.seq - last) % wire.SEQ_MODULUS
+        if step == 0:
+            self.stats.duplicates += 1
+        else:
+            self.stats.seq_gaps += step - 1
+
+    def read_chunk(self) -> bytes:
+        """One read from the source: what is waiting, or else up to ``read_size`` bytes (for a
+        pyserial port, one byte within its timeout). b"" when the source is idle or exhausted."""
+        if self.source is None:
+            raise PneumaError("FrameStream: no source to read from (made without one: use feed())")
+        waiting = getattr(self.source, "in_waiting", None)
+        n = max(1, waiting) if isinstance(waiting, int) else self.read_size
+        return self.source.read(n) or b""
+
+    def read_frame(self) -> wire.Frame | None:
+        """The next frame from the source, reading as needed; None once a read comes back empty
+        (a port's timeout with nothing received, or the end of a file)."""
+        while not self._ready:
+            chunk = self.read_chunk()
+            if not chunk:
+                return None
+            self._ready.extend(self.feed(chunk))
+        return self._ready.popleft()
+
+    def __iter__(self) -> Iterator[wire.Frame]:
+        """Frames from the source until it goes idle (see :meth:`read_frame`)."""
+        while (frame := self.read_frame()) is not None:
+            yield frame
+
+
+def monotonic_us() -> int:
+    """The host's monotonic clock in microseconds, wrapped to u32 as the header carries it."""
+    return (time.monotonic_ns() // 1000) % wire.TIME_MODULUS
+
+
+class CommandWriter:
+    """Encodes host commands with an incrementing seq (from ``first_seq``, wrapping at 65536)
+    and the time of ``clock_us`` (the host's monotonic µs clock by default) and writes them."""
+
+    def __init__(self, sink: ByteSink, *, first_seq: int = 0, clock_us: Callable[[], int] = monotonic_us) -> None:
+        self.sink = sink
+        self.next_seq = first_seq % wire.SEQ_MODULUS
+        self.clock_us = clock_us
+
+    def send(self, frame_type: str | int, fields: Mapping[str, Any] | None = None, **kwargs: Any) -> wire.Frame:
+        """Sends one host frame; fields as a mapping or keywords (enum fields take names too:
+        ``send("start_waveform", waveform="circular", pmax_mpsi=10000, duration_ms=0,
+        period_ms=10000)``). Returns the frame as sent, whose seq and time_us the device's
+        ack or error echoes. Raises :class:`wire.EncodeError` for a device frame type or bad
+        values, :class:`PneumaError` when the sink takes fewer bytes than given."""
+        spec = wire.frame_spec(frame_type)
+        if spec.direction != "host":
+            raise wire.EncodeError(f"{spec.name}: expected a host frame type to send, got a {spec.direction} frame")
+        values = {**(fields or {}), **kwargs}
+        seq, time_us = self.next_seq, self.clock_us() % wire.TIME_MODULUS
+        data = wire.encode_frame(spec.id, seq, time_us, values)
+        written = self.sink.write(data)
+        if isinstance(written, int) and written != len(data):
+            raise PneumaError(f"{spec.name}: expected to write {len(data)} bytes, wrote {written}")
+        self.next_seq = (seq + 1) % wire.SEQ_MODULUS
+        return wire.decode_frame(data[:-1], "host")
+
+
+def open_port(url: str, *, timeout: float | None = 0.1, baudrate: int = wire.BAUD_RATE, **kwargs: Any) -> serial.Serial:
+    """Opens ``url`` with ``serial.serial_for_url``: a device (``/dev/ttyACM0``, ``COM3``),
+    ``socket://HOST:PORT`` (the virtual rig) or ``loop://``. ``timeout`` is the read timeout
+    in seconds, after which :class:`FrameStream` reports the link idle. Raises PneumaError."""
+    try:
+        return serial.serial_for_url(url, baudrate=baudrate, timeout=timeout, **kwargs)
+    except (serial.SerialException, ValueError, OSError) as e:
+        raise PneumaError(f"cannot open {url}: {e}") from e
+
+
+class Link:
+    """A port with its :class:`FrameStream` (``frames``) and :class:`CommandWriter` (``commands``)."""
+
+    def __init__(self, port: Any, *, accept: wire.Direction | None = "device", first_seq: int = 0,
+                 clock_us: Callable[[], int] = monotonic_us) -> None:
+        self.port = port
+        self.frames = FrameStream(port, accept=accept)
+        self.commands = CommandWriter(port, first_seq=first_seq, clock_us=clock_us)
+
+    @classmethod
+    def open(cls, url: str, *, timeout: float | None = 0.1, **kwargs: Any) -> Link:
+        """Opens ``url`` (see :func:`open_port`); extra keywords go to :class:`Link`."""
+        return cls(open_port(url, timeout=timeout), **kwargs)
+
+    def close(self) -> None:
+        """Closes the port."""
+        self.port.close()
+
+    def __enter__(self) -> Link:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
