@@ -184,7 +184,11 @@ suite_simavr_waveform() {  # the waveform generator on both AVRs gives the PC's 
   fi
 }
 
-SUITES=(generated native avr weights_guard simavr simavr_waveform clang_format ruff pytest)
+suite_simavr_stack() {  # the real Uno and Mega images under simavr: >= 128 bytes of stack left, weights < 64 KB
+  counted "simavr stack" simavr_stack.log bash tools/simavr/stack_check.sh
+}
+
+SUITES=(generated native avr weights_guard simavr simavr_waveform simavr_stack clang_format ruff pytest)
 
 # ---- run ----------------------------------------------------------------------------------
 for suite in "${SUITES[@]}"; do
