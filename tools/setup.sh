@@ -41,7 +41,12 @@ sys.exit(1 if managed and sys.prefix == sys.base_prefix else 0)'; then
   PY=.venv/bin/python
 fi
 "$PY" -m pip install -q --disable-pip-version-check --root-user-action=ignore -r requirements-dev.txt
-step "pip: requirements-dev.txt ($PY)" "$(since "$t")"
+# The host package itself, editable: it reads the wire format from this checkout's shared/.
+if ! "$PY" -c 'import pathlib, sys, pneumarc
+sys.exit(pathlib.Path(pneumarc.__file__).resolve().parent != pathlib.Path("host/pneumarc").resolve())' 2>/dev/null; then
+  "$PY" -m pip install -q --disable-pip-version-check --root-user-action=ignore --no-deps -e .
+fi
+step "pip: requirements-dev.txt and the host package ($PY)" "$(since "$t")"
 
 t=$(now)
 "$PY" tools/pio_offline.py
