@@ -1,4 +1,4 @@
-# The native board (build/sim/board_native) and the device-model tests (make -C sim test).
+# The native board (build/sim/board_native) and the virtual rig's tests (make -C sim test).
 # Included by sim/Makefile, which sets REPO, OUT, CORE, DEVICES and COMMON.
 NATIVE_OBJ := $(OUT)/obj/native
 SIM_CC ?= gcc
@@ -40,9 +40,12 @@ $(NATIVE_OBJ)/test_devices.o: $(REPO)/tests/sim/test_devices.cpp
 $(OUT)/test_devices: $(NATIVE_OBJ)/test_devices.o $(DEVICE_OBJS)
 	$(SIM_CXX) $^ $(GTEST_LIBS) -o $@
 
-.PHONY: test test-devices
-test: test-devices
+.PHONY: test test-devices test-board-native
+test: test-devices test-board-native
 test-devices: $(OUT)/test_devices
 	$(OUT)/test_devices
+# The native board through the protocol (tests/sim/test_board_native.py, pytest).
+test-board-native: $(OUT)/board_native
+	cd $(REPO) && python3 -m pytest -q tests/sim/test_board_native.py
 
 -include $(wildcard $(NATIVE_OBJ)/*.d $(NATIVE_OBJ)/*/*.d)
