@@ -1,5 +1,7 @@
 #include "firmware.h"
 
+#include "readout_weights.h"
+
 namespace pneumarc {
 
 namespace {
@@ -40,8 +42,6 @@ Status Firmware::begin() {
   for (uint8_t i = 0; i < kRegulatorChannels; ++i) {
     configOk_ = configOk_ && regulator_.setCalibration(i, config_.regulator[i]) == Status::kOk;
   }
-  // Hashing the model takes about 4 ms on the AVR: once here, not at every get_info.
-  weightsHash_ = readoutModelHash(readout_.model());
   const uint16_t zeros[kRegulatorChannels] = {0, 0, 0};
   (void)writeDacs(zeros);  // a failure is latched in dacFault_ and reported
   const uint32_t periodUs = config_.tickHz ? 1000000u / config_.tickHz : 1000000u;
@@ -347,7 +347,8 @@ wire::Info Firmware::info() const {
   for (uint8_t i = 0; i < model.sensorCount; ++i)
     info.readoutSensorMask |= static_cast<uint8_t>(1u << model.sensors[i]);
   info.weightsFormat = kReadoutFormatVersion;
-  info.weightsHash = weightsHash_;
+  // verifyDefaultReadoutModel() in begin() checked the weights in use against this hash.
+  info.weightsHash = kReadoutWeightsHash;
   for (uint8_t p = 0; p < kPouchCount; ++p) {
     const PouchChannel& c = config_.pouchMap.pouch[p];
     info.pouchMap[p] = static_cast<uint8_t>((c.adc << 4) | c.channel);

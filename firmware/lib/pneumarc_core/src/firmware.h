@@ -116,8 +116,7 @@ class Firmware {
   uint16_t statsEveryTicks_ = 100;
   uint16_t ticksSinceStats_ = 0;
   uint32_t acquisitionUs_ = 0;
-  uint32_t slotUs_ = 0;       // grid time of the tick in progress
-  uint32_t weightsHash_ = 0;  // of the model in use, for the info frame
+  uint32_t slotUs_ = 0;  // grid time of the tick in progress
   uint16_t txSeq_ = 0;
   wire::Telemetry telemetry_{};
   wire::Stats stats_{};
