@@ -152,6 +152,8 @@ class Board:
 
     def uart(self, data: bytes) -> None:
         for byte in data:
+            if byte == 0 and not self.rx:
+                continue  # an empty frame is line noise (the firmware sends one before booting)
             if byte == 0:
                 try:
                     self.frames.append(Frame(bytes(self.rx)))
@@ -334,16 +336,13 @@ def test_reset_restarts_the_firmware(board):
     s = board.step()
     assert s["sim_us"] == 510_000  # the rig's time runs on
     assert s["dac"] == [0, 0, 0]
-    # The telemetry frame on the line at the power cycle was cut short. The firmware sends no
-    # delimiter before its boot event, so the host sees the two as one bad frame and the boot
-    # event is lost; the info frame after it is the first to arrive.
-    cut = len(board.bad_frames)
+    # A telemetry frame on the line at the power cycle may be cut short: at most one bad
+    # frame. The firmware sends a delimiter before its boot event, so the fragment never
+    # swallows it: the boot event and the info frame always arrive.
+    assert len(board.bad_frames) <= 1
     first = board.frames[mark : mark + 2]
-    if cut:
-        assert cut == 1 and first[0].name == "info" and first[0].seq == 1
-    else:
-        assert [f.name for f in first] == ["event", "info"] and first[0].fields["code"] == EVENT["boot"]
-        assert first[0].seq == 0  # a new firmware counts from 0
+    assert [f.name for f in first] == ["event", "info"] and first[0].fields["code"] == EVENT["boot"]
+    assert first[0].seq == 0  # a new firmware counts from 0
     assert first[0].time_us < STEP_US  # and its clock started over
     board.run(0.2)
     assert board.of("telemetry", mark)[-1].fields["adc_counts"] == [COUNTS_AT_1V] * 5

@@ -108,6 +108,8 @@ class DeviceOutput:
 def decode_tx(raw: bytes) -> DeviceOutput:
     out = DeviceOutput()
     for chunk in raw.split(b"\x00")[:-1]:  # whatever follows the last delimiter is unfinished
+        if not chunk:
+            continue  # an empty frame is line noise: the firmware sends one before its boot event
         try:
             body = cobs.decode(chunk)
         except cobs.DecodeError:

@@ -141,3 +141,80 @@ TEST(Mcp4725, AbsentDeviceNacks) {
   EXPECT_EQ(dac.write(100), Status::kNack);
   EXPECT_EQ(dac.nacks(), 1u);
 }
+
+namespace {
+
+// Answers reads with fixed bytes, as a device holding known registers does.
+class ReadableDevice : public FakeI2cDevice {
+ public:
+  explicit ReadableDevice(std::vector<uint8_t> bytes) : bytes_(bytes) {}
+  Status onWrite(const uint8_t*, size_t) override { return Status::kOk; }
+  Status onRead(uint8_t* data, size_t len) override {
+    for (size_t i = 0; i < len; ++i) data[i] = i < bytes_.size() ? bytes_[i] : 0;
+    return Status::kOk;
+  }
+
+ private:
+  std::vector<uint8_t> bytes_;
+};
+
+}  // namespace
+
+TEST(Mcp4725, ReadBackDecodesFigure6_3) {
+  struct {
+    std::vector<uint8_t> bytes;
+    bool ready, por;
+    uint8_t pd;
+    uint16_t dac;
+    uint8_t eepromPd;
+    uint16_t eeprom;
+  } cases[] = {
+      // A factory-fresh part after power-up: RDY 1, POR 1, PD 00; DAC = EEPROM = 0x800
+      // (Table 5-3: D11 = 1). Byte 1 1100 0000, bytes 2-3 1000 0000 | 0000 xxxx,
+      // byte 4 x00x 1000, byte 5 0000 0000.
+      {{0xC0, 0x80, 0x00, 0x08, 0x00}, true, true, 0, 0x800, 0, 0x800},
+      // EEPROM write in progress (RDY 0), DAC 0xABC with PD 10, EEPROM 0x123 with PD 01:
+      // byte 1 0100 0100, bytes 2-3 1010 1011 | 1100 0000, byte 4 0010 0001, byte 5 0010 0011.
+      {{0x44, 0xAB, 0xC0, 0x21, 0x23}, false, true, 2, 0xABC, 1, 0x123},
+  };
+  for (const auto& c : cases) {
+    FakeI2cBus bus;
+    ReadableDevice device(c.bytes);
+    bus.attach(0x60, &device);
+    Mcp4725 dac(bus, 0x60);
+    pneumarc::Mcp4725Readback r{};
+    ASSERT_EQ(dac.readBack(&r), Status::kOk);
+    EXPECT_EQ(r.ready, c.ready);
+    EXPECT_EQ(r.por, c.por);
+    EXPECT_EQ(static_cast<uint8_t>(r.powerDown), c.pd);
+    EXPECT_EQ(r.dacCode, c.dac);
+    EXPECT_EQ(static_cast<uint8_t>(r.eepromPowerDown), c.eepromPd);
+    EXPECT_EQ(r.eepromCode, c.eeprom);
+  }
+}
+
+TEST(Mcp4725, WriteDacAndEepromBytesFromFigure6_2) {
+  // Byte 2 = C2 C1 C0 x x PD1 PD0 x = 011 00 00 0; bytes 3-4 = D11..D4, D3..D0 0000.
+  struct {
+    uint16_t code;
+    uint8_t b2, b3, b4;
+  } cases[] = {{0, 0x60, 0x00, 0x00}, {0xABC, 0x60, 0xAB, 0xC0}, {4095, 0x60, 0xFF, 0xF0}};
+  for (const auto& c : cases) {
+    Rig r(0x62);
+    ASSERT_EQ(r.dac.writeDacAndEeprom(c.code), Status::kOk);
+    const std::vector<I2cTransaction> expected = {wr(0x62, {c.b2, c.b3, c.b4})};
+    EXPECT_EQ(r.bus.log(), expected) << c.code;
+    EXPECT_EQ(r.dac.lastCode(), c.code);
+  }
+  Rig r(0x62);
+  EXPECT_EQ(r.dac.writeDacAndEeprom(4096), Status::kInvalidArgument);
+  EXPECT_TRUE(r.bus.log().empty());
+}
+
+TEST(Mcp4725, ReadBackNackIsReturnedAndCounted) {
+  FakeI2cBus bus;  // nothing attached: every address NACKs
+  Mcp4725 dac(bus, 0x61);
+  pneumarc::Mcp4725Readback r{};
+  EXPECT_EQ(dac.readBack(&r), Status::kNack);
+  EXPECT_EQ(dac.nacks(), 1u);
+}

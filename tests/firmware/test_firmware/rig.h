@@ -17,26 +17,39 @@
 namespace pneumarc {
 namespace bench {
 
-// MCP4725 Fast Mode write (DS22039, Figure 6-1): two bytes, 0 0 PD1 PD0 D11..D8, D7..D0.
+// MCP4725 (DS22039D): Fast Mode write (Figure 6-1: two bytes, 0 0 PD1 PD0 D11..D8, D7..D0),
+// write DAC register and EEPROM (Figure 6-2: C2 C1 C0 = 011, then D11..D4, D3..D0 0000) and
+// the 5-byte read (Figure 6-3). `eeprom` starts at 0, as on a rig already set up; a test sets
+// it to the factory value 0x800 (Table 5-3).
 class FakeMcp4725 : public fake::FakeI2cDevice {
  public:
   Status onWrite(const uint8_t* data, size_t len) override {
-    if (len != 2 || (data[0] & 0xC0) != 0) {
+    if (len == 2 && (data[0] & 0xC0) == 0) {
+      code = static_cast<uint16_t>(((data[0] & 0x0F) << 8) | data[1]);
+    } else if (len == 3 && (data[0] & 0xE0) == 0x60) {
+      code = static_cast<uint16_t>((data[1] << 4) | (data[2] >> 4));
+      eeprom = code;
+      ++eepromWrites;
+    } else {
       ++protocolErrors;
       return Status::kOk;
     }
-    code = static_cast<uint16_t>(((data[0] & 0x0F) << 8) | data[1]);
     history.push_back(code);
     ++writes;
     return Status::kOk;
   }
   Status onRead(uint8_t* data, size_t len) override {
-    for (size_t i = 0; i < len; ++i) data[i] = 0;
+    const uint16_t dac = code == 0xFFFF ? eeprom : code;
+    const uint8_t bytes[5] = {0xC0, static_cast<uint8_t>(dac >> 4), static_cast<uint8_t>((dac & 0x0F) << 4),
+                              static_cast<uint8_t>(eeprom >> 8), static_cast<uint8_t>(eeprom & 0xFF)};
+    for (size_t i = 0; i < len; ++i) data[i] = i < 5 ? bytes[i] : 0;
     return Status::kOk;
   }
   uint16_t code = 0xFFFF;  // not yet written
+  uint16_t eeprom = 0;
   std::vector<uint16_t> history;
   int writes = 0;
+  int eepromWrites = 0;
   int protocolErrors = 0;
 };
 
@@ -50,10 +63,11 @@ class LinkCapture : public ByteSink {
   size_t availableForWrite() override { return room; }
   size_t write(const uint8_t* data, size_t len) override {
     for (size_t i = 0; i < len; ++i) {
-      if (reader_.feed(data[i]) == FrameReader<>::Result::kFrame) {
+      const ReadResult r = reader_.feed(data[i]);
+      if (r == ReadResult::kFrame) {
         const ParsedFrame& f = reader_.frame();
         frames.push_back({f.header, std::vector<uint8_t>(f.payload, f.payload + f.payloadLen)});
-      } else if (data[i] == 0) {
+      } else if (r == ReadResult::kError) {
         ++bad;
       }
     }

@@ -56,6 +56,37 @@ TEST(Firmware, BootZeroesEveryDacAndAnnouncesItself) {
   EXPECT_EQ(info.weightsHash, kReadoutWeightsHash);  // the generator's zlib.crc32, in the header
 }
 
+TEST(Firmware, ProgramsFactoryDacEepromsToZeroOnceSoPowerUpIsSafe) {
+  Rig rig;
+  for (auto& d : rig.dac) d.eeprom = 0x800;  // factory default: mid-scale at power-up
+  ASSERT_EQ(rig.fw.begin(), Status::kOk);
+  for (const auto& d : rig.dac) {
+    EXPECT_EQ(d.eeprom, 0);
+    EXPECT_EQ(d.eepromWrites, 1);
+    EXPECT_EQ(d.code, 0);
+    EXPECT_EQ(d.protocolErrors, 0);
+  }
+  int zeroed = 0;
+  for (const auto& ev : rig.link.of(wire::FrameType::kEvent)) zeroed += ev.payload[0] == 6 ? 1 : 0;
+  EXPECT_EQ(zeroed, 3);
+  // The EEPROM write takes up to 50 ms, during which a DAC ignores writes: motion waits.
+  rig.run(20000);
+  rig.startWaveform(wire::Waveform::kCircular, 10000);
+  rig.run(10000);
+  const auto errors = rig.link.of(wire::FrameType::kError);
+  ASSERT_EQ(errors.size(), 1u);
+  EXPECT_EQ(errors[0].payload[3], static_cast<uint8_t>(wire::ErrorCode::kOutputsBusy));
+  EXPECT_FALSE(rig.fw.outputsActive());
+  rig.run(30000);
+  rig.startWaveform(wire::Waveform::kCircular, 10000);
+  rig.run(10000);
+  EXPECT_TRUE(rig.fw.outputsActive());
+  // The next boot finds the EEPROMs at zero and leaves them alone.
+  Firmware again(rig.bus, rig.clock, rig.link);
+  ASSERT_EQ(again.begin(), Status::kOk);
+  for (const auto& d : rig.dac) EXPECT_EQ(d.eepromWrites, 1);
+}
+
 TEST(Firmware, TicksAtOneHundredHertzWithConsecutiveSequenceNumbers) {
   Rig rig;
   ASSERT_EQ(rig.fw.begin(), Status::kOk);

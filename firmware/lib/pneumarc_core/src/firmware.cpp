@@ -50,11 +50,37 @@ Status Firmware::begin() {
   scheduler_.begin(now, periodUs);
   watchdog_.feed(now);
 
+  // A lone delimiter first: if the reset cut a frame short on the wire, the host's reader
+  // ends that fragment here instead of gluing it to the boot event.
+  const uint8_t delimiter = 0;
+  (void)tx_.push(&delimiter, 1);
   sendEvent(wire::EventCode::kBoot, configOk_ ? 0 : 1);
   sendInfo();
+  zeroDacEeproms(now);
   if (!budgetOk_) sendEvent(wire::EventCode::kTickBudgetExceeded, acquisitionUs_);
   tx_.drain(link_);
   return configOk_ ? Status::kOk : Status::kInvalidArgument;
+}
+
+void Firmware::zeroDacEeproms(uint32_t nowUs) {
+  // An MCP4725 loads its EEPROM into the DAC at power-up, and a factory part holds mid-scale
+  // there (DS22039D Table 5-3): 15 psi on a 0-30 psi regulator from power-up until begin()
+  // runs, the bootloader's second included. Program 0 once, so the outputs are zero from
+  // the moment the rig is powered.
+  for (uint8_t i = 0; i < kRegulatorChannels; ++i) {
+    Mcp4725Readback rb;
+    if (dac_[i].readBack(&rb) != Status::kOk) continue;  // counted; the zero write flagged it
+    if (rb.eepromCode == 0 && rb.eepromPowerDown == Mcp4725PowerDown::kNormal) continue;
+    if (dac_[i].writeDacAndEeprom(0) != Status::kOk) continue;
+    eepromBusy_ = true;
+    eepromBusyUntilUs_ = nowUs + mcp4725::kEepromWriteMaxUs;
+    sendEvent(wire::EventCode::kDacEepromZeroed, config_.dacAddress[i]);
+  }
+}
+
+bool Firmware::outputsBusy(uint32_t nowUs) {
+  if (eepromBusy_ && reached(nowUs, eepromBusyUntilUs_)) eepromBusy_ = false;
+  return eepromBusy_;
 }
 
 void Firmware::onRxByte(uint8_t byte) {
@@ -131,6 +157,7 @@ uint32_t Firmware::msToTicks(uint32_t ms) const {
 
 void Firmware::handleStartWaveform(const wire::Header& h, const wire::StartWaveform& cmd) {
   if (!configOk_ || dacFault_) return sendError(h, wire::ErrorCode::kOutputFault, 0);
+  if (outputsBusy(clock_.nowUs())) return sendError(h, wire::ErrorCode::kOutputsBusy, mcp4725::kEepromWriteMaxUs);
   if (cmd.waveform > wire::kWaveformMax) return sendError(h, wire::ErrorCode::kUnknownWaveform, cmd.waveform);
   if (cmd.waveform == static_cast<uint8_t>(wire::Waveform::kIdle)) {
     enterSafeState();
@@ -161,6 +188,7 @@ void Firmware::handleStartWaveform(const wire::Header& h, const wire::StartWavef
 
 void Firmware::handleSetPressures(const wire::Header& h, const wire::SetPressures& cmd) {
   if (!configOk_ || dacFault_) return sendError(h, wire::ErrorCode::kOutputFault, 0);
+  if (outputsBusy(clock_.nowUs())) return sendError(h, wire::ErrorCode::kOutputsBusy, mcp4725::kEepromWriteMaxUs);
   for (uint8_t i = 0; i < kRegulatorChannels; ++i) {
     if (cmd.pressureMpsi[i] > config_.regulator[i].maxPressureMpsi) {
       return sendError(h, wire::ErrorCode::kPressureOutOfRange, config_.regulator[i].maxPressureMpsi);

@@ -73,6 +73,9 @@ class Firmware {
   void handleStartWaveform(const wire::Header& h, const wire::StartWaveform& cmd);
   void handleSetPressures(const wire::Header& h, const wire::SetPressures& cmd);
   void enterSafeState();
+  void zeroDacEeproms(uint32_t nowUs);
+  // True while a DAC is writing its EEPROM and ignores writes (up to 50 ms after boot).
+  bool outputsBusy(uint32_t nowUs);
   bool writeDacs(const uint16_t codes[kRegulatorChannels]);
   // 0 when `ms` is not a whole number of ticks or would not fit.
   uint32_t msToTicks(uint32_t ms) const;
@@ -108,9 +111,11 @@ class Firmware {
   uint32_t ticksLeft_ = 0;  // ticks of the trial still to output
   bool roundRunning_ = false;
   bool configOk_ = false;
-  bool budgetOk_ = false;       // the worst-case acquisition round fits in a tick
-  bool hostTimedOut_ = false;   // latched until the next valid host frame
-  bool dacFault_ = false;       // the last DAC write failed: outputs uncertain
+  bool budgetOk_ = false;      // the worst-case acquisition round fits in a tick
+  bool hostTimedOut_ = false;  // latched until the next valid host frame
+  bool dacFault_ = false;      // the last DAC write failed: outputs uncertain
+  bool eepromBusy_ = false;    // a DAC EEPROM write started at boot may still be running
+  uint32_t eepromBusyUntilUs_ = 0;
   uint16_t pendingFaults_ = 0;  // link faults since the previous telemetry frame
   uint16_t tickStatus_ = 0;     // lateness/overrun flags of the tick in progress
   uint16_t statsEveryTicks_ = 100;

@@ -64,4 +64,39 @@ Status Mcp4725::powerDown(Mcp4725PowerDown mode) {
   return send(0, mode);
 }
 
+Status Mcp4725::readBack(Mcp4725Readback* out) {
+  if (out == nullptr) return Status::kInvalidArgument;
+  uint8_t b[mcp4725::kReadBytes];
+  const Status s = bus_.read(address_, b, sizeof b);
+  if (s == Status::kNack) ++nacks_;
+  if (s != Status::kOk) {
+    if (s != Status::kNack) ++busErrors_;
+    return s;
+  }
+  out->ready = (b[0] & mcp4725::kStatusReady) != 0;
+  out->por = (b[0] & mcp4725::kStatusPor) != 0;
+  out->powerDown = static_cast<Mcp4725PowerDown>((b[0] >> 1) & 0x03);
+  out->dacCode = static_cast<uint16_t>((b[1] << 4) | (b[2] >> 4));
+  out->eepromPowerDown = static_cast<Mcp4725PowerDown>((b[3] >> 5) & 0x03);
+  out->eepromCode = static_cast<uint16_t>(((b[3] & 0x0F) << 8) | b[4]);
+  return Status::kOk;
+}
+
+Status Mcp4725::writeDacAndEeprom(uint16_t code) {
+  if (code > mcp4725::kMaxCode) return Status::kInvalidArgument;
+  const uint8_t frame[mcp4725::kWriteBytes] = {
+      static_cast<uint8_t>(mcp4725::kWriteDacAndEepromCommand |
+                           (static_cast<uint8_t>(Mcp4725PowerDown::kNormal) << mcp4725::kWritePdShift)),
+      static_cast<uint8_t>(code >> 4), static_cast<uint8_t>((code & 0x0F) << 4)};
+  const Status s = bus_.write(address_, frame, sizeof frame);
+  if (s == Status::kNack) {
+    ++nacks_;
+  } else if (s != Status::kOk) {
+    ++busErrors_;
+  } else {
+    lastCode_ = code;
+  }
+  return s;
+}
+
 }  // namespace pneumarc

@@ -43,6 +43,21 @@ constexpr uint8_t kFastModeDataHighMask = 0x0F;  // D11..D8 in bits 3:0
 
 constexpr uint16_t kMaxCode = 4095;    // 12 bits, VOUT = VDD * code / 4096
 constexpr size_t kFastWriteBytes = 2;  // after the address byte
+// Write DAC register and EEPROM (Figure 6-2; Table 6-2: C2 C1 C0 = 011): byte 2 = C2 C1 C0 x x
+// PD1 PD0 x, byte 3 = D11..D4, byte 4 = D3..D0 x x x x.
+constexpr uint8_t kWriteDacAndEepromCommand = 0x60;
+constexpr uint8_t kWritePdShift = 1;  // PD1 PD0 in bits 2:1 of byte 2
+constexpr size_t kWriteBytes = 3;
+// Read (Figure 6-3): 5 bytes. Byte 1 = RDY/BSY POR x x x PD1 PD0 x; bytes 2-3 = the DAC register,
+// D11..D4 then D3..D0 x x x x; byte 4 = x PD1 PD0 x D11..D8 of the EEPROM; byte 5 = its D7..D0.
+constexpr size_t kReadBytes = 5;
+constexpr uint8_t kStatusReady = 0x80;  // RDY/BSY: 1 = no EEPROM write in progress
+constexpr uint8_t kStatusPor = 0x40;    // POR: 1 = the device has finished its power-on reset
+// The EEPROM write time: 50 ms at most (Table 1-1, "EEPROM Write Time" TWRITE, 25 ms typical).
+// While it runs the device ignores every write command (§5.6).
+constexpr uint32_t kEepromWriteMaxUs = 50000;
+// Factory EEPROM (Table 5-3): D11 = 1, all else 0, i.e. mid-scale, 0.5 * VDD at power-up.
+constexpr uint16_t kFactoryEepromCode = 0x800;
 
 }  // namespace mcp4725
 
@@ -63,6 +78,16 @@ const char* mcp4725PowerDownName(Mcp4725PowerDown mode);  // "normal", "pulldown
 Status mcp4725EncodeFastWrite(int32_t code, Mcp4725PowerDown mode, uint8_t out[mcp4725::kFastWriteBytes],
                               bool* clamped) PNEUMARC_NODISCARD;
 
+// What a read returns (Figure 6-3).
+struct Mcp4725Readback {
+  bool ready;  // no EEPROM write in progress
+  bool por;    // power-on reset complete
+  Mcp4725PowerDown powerDown;
+  uint16_t dacCode;
+  Mcp4725PowerDown eepromPowerDown;  // loaded into the DAC at every power-up
+  uint16_t eepromCode;
+};
+
 class Mcp4725 {
  public:
   Mcp4725(I2cBus& bus, uint8_t address) : bus_(bus), address_(address) {}
@@ -75,6 +100,15 @@ class Mcp4725 {
   // leaving power-down (a later write) never jumps back to a stale pressure.
   // kInvalidArgument for kNormal (use write) or an invalid mode.
   Status powerDown(Mcp4725PowerDown mode) PNEUMARC_NODISCARD;
+
+  // Reads the status, the DAC register and the EEPROM (5 bytes).
+  Status readBack(Mcp4725Readback* out) PNEUMARC_NODISCARD;
+
+  // Writes `code` (normal mode) to the DAC register and the EEPROM, so that the device powers
+  // up at `code`. The EEPROM write then runs for up to kEepromWriteMaxUs, during which the
+  // device ignores writes. Rated for 1 million writes (Table 1-1): call it only when the
+  // EEPROM holds something else.
+  Status writeDacAndEeprom(uint16_t code) PNEUMARC_NODISCARD;
 
   uint8_t address() const { return address_; }
   // The code last acknowledged by the device (after clamping); 0 before the first success.

@@ -99,8 +99,9 @@ enum class ErrorCode : uint8_t {
   kPressureOutOfRange = 4,
   kDurationOutOfRange = 5,
   kOutputFault = 6,
+  kOutputsBusy = 7,
 };
-constexpr uint8_t kErrorCodeMax = 6;
+constexpr uint8_t kErrorCodeMax = 7;
 
 enum class EventCode : uint8_t {
   kBoot = 1,
@@ -108,8 +109,9 @@ enum class EventCode : uint8_t {
   kHostTimeout = 3,
   kDacFault = 4,
   kTickBudgetExceeded = 5,
+  kDacEepromZeroed = 6,
 };
-constexpr uint8_t kEventCodeMax = 5;
+constexpr uint8_t kEventCodeMax = 6;
 
 namespace status_bit {
 constexpr uint16_t kWaveformActive = 1u << 0;
