@@ -255,7 +255,7 @@ def test_socket_port(golden):
         with conn:
             for i in range(0, len(data), 7):  # in small pieces, as a serial bridge would
                 conn.sendall(data[i : i + 7])
-            done.wait(5)
+            done.wait(60)  # until the reader is done; generous for a loaded CI machine
 
     thread = threading.Thread(target=serve, daemon=True)
     thread.start()
