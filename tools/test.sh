@@ -97,7 +97,7 @@ suite_clang_format() {  # Google style, 120 columns (.clang-format)
     # Generated files are checked against their generator (suite_generated), not restyled.
     head -n 3 "$f" | grep -q 'GENERATED' && continue
     clang-format --dry-run -Werror "$f" >/dev/null 2>&1 || bad+=("$f")
-  done < <(find firmware tests/firmware -type f \( -name '*.[ch]' -o -name '*.[ch]pp' -o -name '*.cc' -o -name '*.inc' \) | sort)
+  done < <(find firmware tests/firmware sim tests/sim tools/simavr -type f \( -name '*.[ch]' -o -name '*.[ch]pp' -o -name '*.cc' -o -name '*.inc' \) | sort)
   if ((${#bad[@]})); then
     printf '  needs clang-format -i: %s\n' "${bad[@]}"
     lint_result clang-format 0 "${#bad[@]} file(s) not formatted"
@@ -120,11 +120,26 @@ suite_ruff() {  # lint with bugbear (ruff.toml) over tools/, host/, tests/, plat
   fi
 }
 
-suite_pytest() {  # host-side tests in tests/host
-  local log=$LOG_DIR/pytest.log t rc
+suite_sim_devices() {  # the virtual rig's C device models (googletest), and its board builds
+  local log=$LOG_DIR/sim_devices.log t passed failed
   t=$(now)
-  [ -d tests/host ] || { note pytest "no tests/host"; return; }
-  python3 -m pytest -q tests/host 2>&1 | tee "$log"
+  if ! make -s -C sim native "$PWD/build/sim/test_devices" >"$log" 2>&1; then
+    tail -n 20 "$log"
+    record "sim devices" 0 1 "make -C sim failed (log: $log), $(secs "$t")"
+    return
+  fi
+  build/sim/test_devices 2>&1 | tee -a "$log"
+  passed=$(grep -oE '^\[  PASSED  \] [0-9]+' "$log" | grep -oE '[0-9]+$' || echo 0)
+  failed=$(grep -oE '^\[  FAILED  \] [0-9]+ test' "$log" | grep -oE '[0-9]+' || echo 0)
+  record "sim devices" "${passed:-0}" "${failed:-0}" "build/sim/test_devices, $(secs "$t")"
+}
+
+suite_pytest() {  # host-side tests in tests/host, virtual-rig tests in tests/sim
+  local log=$LOG_DIR/pytest.log t rc dirs=()
+  t=$(now)
+  for d in tests/host tests/sim; do [ -d "$d" ] && dirs+=("$d"); done
+  ((${#dirs[@]})) || { note pytest "no tests/host or tests/sim"; return; }
+  python3 -m pytest -q "${dirs[@]}" 2>&1 | tee "$log"
   rc=${PIPESTATUS[0]}
   if [ "$rc" -eq 5 ]; then  # pytest: no tests collected
     note pytest "no tests collected in tests/host"
@@ -188,7 +203,7 @@ suite_simavr_stack() {  # the real Uno and Mega images under simavr: >= 128 byte
   counted "simavr stack" simavr_stack.log bash tools/simavr/stack_check.sh
 }
 
-SUITES=(generated native avr weights_guard simavr simavr_waveform simavr_stack clang_format ruff pytest)
+SUITES=(generated native avr weights_guard simavr simavr_waveform simavr_stack sim_devices clang_format ruff pytest)
 
 # ---- run ----------------------------------------------------------------------------------
 for suite in "${SUITES[@]}"; do
