@@ -1,0 +1,507 @@
+"""Drives build/sim/board_avr, the Mega image under simavr, through the board-process protocol
+(sim/PROTOCOL.md).
+
+Frame layouts come from shared/wire_format.json; COBS is the PyPI `cobs` package and the
+CRC-16/CCITT-FALSE is `binascii.crc_hqx(data, 0xFFFF)`; host commands are the golden frames of
+shared/golden/frames.tsv. Expected values come from the datasheets and the paper, not from the
+firmware: 1.0 V at the ADS1115's +-6.144 V range is round(1e6 uV / 187.5 uV) = 5333 counts
+(SBAS444D §9.3.3), and the circular waveform is Eq. 4 with Table 1's phases at 136.5 codes/psi
+(shared/calibration.md). Run with
+    python3 -m pytest -q tests/sim/test_board_avr.py
+The fixture builds the board and the Mega image with `make -C sim avr` first, and skips the
+module when libsimavr-dev or the AVR toolchain is missing. PNEUMARC_AVR_ELF=path runs another
+image instead (then only the board is built).
+"""
+
+from __future__ import annotations
+
+import binascii
+import importlib.util
+import json
+import math
+import os
+import re
+import shutil
+import struct
+import subprocess
+from pathlib import Path
+
+import pytest
+from cobs import cobs
+
+REPO = Path(__file__).resolve().parents[2]
+BOARD = REPO / "build" / "sim" / "board_avr"
+ELF_OVERRIDE = os.environ.get("PNEUMARC_AVR_ELF")
+ELF = Path(ELF_OVERRIDE) if ELF_OVERRIDE else REPO / ".pio" / "build" / "offline_megaatmega2560" / "firmware.elf"
+WIRE = json.loads((REPO / "shared" / "wire_format.json").read_text())
+FRAMES = {f["name"]: f for f in WIRE["frames"]}
+TYPE_NAMES = {f["id"]: f["name"] for f in WIRE["frames"]}
+STATUS_BIT = WIRE["flags"]["status"]
+FAULT_BIT = WIRE["flags"]["faults"]
+EVENT = WIRE["enums"]["event_code"]
+_STRUCT_CODES = {"u8": "B", "u16": "H", "i16": "h", "u32": "I", "i32": "i"}
+
+STEP_US = 10_000
+TICK_HZ = 100
+ONE_VOLT_UV = 1_000_000
+COUNTS_AT_1V = 5333  # round(1e6 / 187.5)
+UNWRITTEN = 0xFFFF
+CODES_PER_PSI = 136.5  # 4095 codes / 30 psi, shared/calibration.md
+FAULT_NACK, FAULT_STUCK, FAULT_RESET = 1, 2, 3
+
+
+def crc16(data: bytes) -> int:
+    return binascii.crc_hqx(data, 0xFFFF)
+
+
+def golden_frame(name: str) -> bytes:
+    for line in (REPO / "shared" / "golden" / "frames.tsv").read_text().splitlines():
+        cols = line.split("\t")
+        if cols[0] == name:
+            return bytes.fromhex(cols[2])
+    raise KeyError(f"no golden frame {name!r} in shared/golden/frames.tsv")
+
+
+def host_frame(name: str, seq: int, time_us: int = 0, payload: bytes = b"") -> bytes:
+    body = struct.pack("<BHI", FRAMES[name]["id"], seq, time_us) + payload
+    return cobs.encode(body + struct.pack("<H", crc16(body))) + b"\x00"
+
+
+class Frame:
+    """One device frame, checked: COBS, CRC, a known type and that type's payload length."""
+
+    def __init__(self, wire: bytes):
+        body = cobs.decode(wire)
+        if len(body) < 9:
+            raise ValueError(f"frame of {len(body)} bytes is shorter than header + CRC: {wire.hex()}")
+        (crc,) = struct.unpack_from("<H", body, len(body) - 2)
+        if crc != crc16(body[:-2]):
+            raise ValueError(f"CRC {crc:04x}, expected {crc16(body[:-2]):04x}: {wire.hex()}")
+        self.type_id, self.seq, self.time_us = struct.unpack_from("<BHI", body)
+        if self.type_id not in TYPE_NAMES:
+            raise ValueError(f"unknown frame type {self.type_id}: {wire.hex()}")
+        self.name = TYPE_NAMES[self.type_id]
+        self.fields, offset, payload = {}, 0, body[7:-2]
+        for f in FRAMES[self.name]["fields"]:
+            count = f.get("count", 1)
+            fmt = "<" + _STRUCT_CODES[f["type"]] * count
+            values = struct.unpack_from(fmt, payload, offset)
+            offset += struct.calcsize(fmt)
+            self.fields[f["name"]] = list(values) if "count" in f else values[0]
+        if offset != len(payload):
+            raise ValueError(f"{self.name}: expected {offset} payload bytes, got {len(payload)}")
+
+    def status(self, bit: str) -> bool:
+        return bool(self.fields["status"] & (1 << STATUS_BIT[bit]))
+
+    def fault(self, bit: str) -> bool:
+        return bool(self.fields["faults"] & (1 << FAULT_BIT[bit]))
+
+    def __repr__(self) -> str:
+        return f"<{self.name} seq={self.seq} t={self.time_us} {self.fields}>"
+
+
+class BoardError(RuntimeError):
+    """The board sent E (fatal)."""
+
+
+class Board:
+    """One board_avr process; step() sends P and collects everything up to the next S."""
+
+    def __init__(self, elf: Path = ELF, *extra: str, strict: bool = True):
+        self.strict = strict  # a frame that does not decode fails the test, else lands in bad_frames
+        self.bad_frames: list[bytes] = []
+        self.proc = subprocess.Popen(
+            [str(BOARD), str(elf), *extra], stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE
+        )
+        self.rx = bytearray()
+        self.frames: list[Frame] = []
+        self.logs: list[str] = []
+        self.steps: list[dict] = []
+        self.host_seq = 100
+        self.first = self.read_step()
+
+    def send(self, tag: bytes, payload: bytes = b"") -> None:
+        self.proc.stdin.write(tag + struct.pack("<H", len(payload)) + payload)
+
+    def read_message(self) -> tuple[bytes, bytes]:
+        head = self.proc.stdout.read(3)
+        if len(head) != 3:
+            raise EOFError(f"board closed its stdout (exit {self.proc.poll()})")
+        tag, (length,) = head[:1], struct.unpack("<H", head[1:])
+        payload = self.proc.stdout.read(length)
+        if tag == b"E":
+            raise BoardError(payload.decode())
+        return tag, payload
+
+    def read_step(self) -> dict:
+        while True:
+            tag, payload = self.read_message()
+            if tag == b"S":
+                sim_us, c0, c1, c2, flags = struct.unpack("<Q3HB", payload)
+                return {"sim_us": sim_us, "dac": [c0, c1, c2], "flags": flags, "frames": len(self.frames)}
+            if tag == b"U":
+                assert 0 < len(payload) <= 512
+                for byte in payload:
+                    if byte != 0:
+                        self.rx.append(byte)
+                    elif self.rx:  # an empty frame is a lone delimiter (the firmware sends one at boot)
+                        self.frame(bytes(self.rx))
+                        self.rx.clear()
+            elif tag == b"L":
+                self.logs.append(payload.decode())
+            else:
+                raise AssertionError(f"unexpected message {tag!r} from the board")
+
+    def frame(self, wire: bytes) -> None:
+        try:
+            self.frames.append(Frame(wire))
+        except ValueError:
+            if self.strict:
+                raise
+            self.bad_frames.append(wire)
+
+    def step(self, inputs_uv=(ONE_VOLT_UV,) * 8, step_us: int = STEP_US) -> dict:
+        self.send(b"P", struct.pack("<I8i", step_us, *inputs_uv))
+        self.proc.stdin.flush()
+        s = self.read_step()
+        self.steps.append(s)
+        return s
+
+    def run(self, seconds: float, **kw) -> list[dict]:
+        return [self.step(**kw) for _ in range(round(seconds * 1e6 / STEP_US))]
+
+    def run_pinged(self, seconds: float, every_s: float = 0.5) -> None:
+        for _ in range(round(seconds / every_s)):
+            self.run(every_s)
+            self.ping()
+
+    def write_uart(self, data: bytes) -> None:
+        for i in range(0, len(data), 1024):
+            self.send(b"R", data[i : i + 1024])
+
+    def ping(self) -> int:
+        self.host_seq += 1
+        self.write_uart(host_frame("ping", self.host_seq))
+        return self.host_seq
+
+    def fault(self, kind: int, addr: int, arg: int) -> None:
+        self.send(b"F", struct.pack("<BBI", kind, addr, arg))
+
+    def of(self, name: str, since: int = 0) -> list[Frame]:
+        return [f for f in self.frames[since:] if f.name == name]
+
+    def close(self) -> int:
+        if self.proc.poll() is None:
+            self.send(b"Q")
+            self.proc.stdin.close()
+        rc = self.proc.wait(timeout=30)
+        self.proc.stdout.close()
+        self.proc.stderr.close()
+        return rc
+
+
+def eq4_codes(t_s: float, pmax_psi: float = 10.0, period_s: float = 10.0) -> list[float]:
+    """The paper's circular waveform (Eq. 4, Table 1) for segments 2, 3, 4, in DAC codes."""
+    return [
+        CODES_PER_PSI * pmax_psi / 2 * (1 + math.sin(2 * math.pi * t_s / period_s + phase))
+        for phase in (0.0, 2 * math.pi / 3, 4 * math.pi / 3)
+    ]
+
+
+def _missing_prerequisite() -> str | None:
+    if not Path("/usr/include/simavr/sim_avr.h").is_file():
+        return "libsimavr-dev (simavr 1.6) is not installed: apt-get install libsimavr-dev"
+    if ELF_OVERRIDE and not ELF.is_file():
+        return f"PNEUMARC_AVR_ELF={ELF_OVERRIDE} is not a file"
+    if not ELF.is_file():
+        if shutil.which("avr-gcc") is None:
+            return f"{ELF} is missing and avr-gcc (gcc-avr) is not installed to build it"
+        if importlib.util.find_spec("platformio") is None:
+            return f"{ELF} is missing and PlatformIO is not installed to build it (pip install platformio==6.2.0)"
+    return None
+
+
+@pytest.fixture(scope="module", autouse=True)
+def built_board():
+    reason = _missing_prerequisite()
+    if reason:
+        pytest.skip(reason)
+    # Builds build/sim/board_avr and, if missing or stale, the Mega image; a compile error
+    # in the board is a failure, not a skip.
+    target = "avr-board" if ELF_OVERRIDE else "avr"
+    subprocess.run(["make", "-s", "-C", str(REPO / "sim"), target], check=True)
+
+
+@pytest.fixture
+def board():
+    b = Board()
+    yield b
+    assert b.close() == 0
+
+
+# ---- one long session: 3 s idle, 10 s of the circular waveform, 1 s of a NACK on 0x49 -----
+
+
+@pytest.fixture(scope="module")
+def session():
+    b = Board()
+    b.run(3.0)
+    marks = {"start": len(b.steps)}
+    b.write_uart(golden_frame("start_circular_10psi"))
+    b.run_pinged(10.5)
+    marks["nack"], marks["nack_frame"] = len(b.steps), len(b.frames)
+    b.fault(FAULT_NACK, 0x49, 1)
+    b.run(1.0)
+    marks["clear"], marks["clear_frame"] = len(b.steps), len(b.frames)
+    b.fault(FAULT_NACK, 0x49, 0)
+    b.run(0.5)
+    b.write_uart(host_frame("get_stats", 999))
+    b.run(0.1)
+    assert b.close() == 0
+    return b, marks
+
+
+def test_session_steps_are_the_orchestrators_time(session):
+    b, _ = session
+    assert b.first == {"sim_us": 0, "dac": [UNWRITTEN] * 3, "flags": 0, "frames": 0}
+    assert [s["sim_us"] for s in b.steps] == [STEP_US * (i + 1) for i in range(len(b.steps))]
+    assert b.steps[-1]["sim_us"] >= 10_000_000
+    assert all(s["flags"] & 1 for s in b.steps)  # the Mega sketch prints its boot frames at once
+
+
+def test_every_frame_valid_and_numbered_consecutively(session):
+    b, _ = session
+    # Frame() already checked COBS, CRC, type and length of every frame the board sent.
+    assert len(b.frames) > 1500
+    seqs = [f.seq for f in b.frames]
+    assert seqs[0] == 0
+    assert all(later == (earlier + 1) % 65536 for earlier, later in zip(seqs, seqs[1:], strict=False)), seqs
+    assert [f.name for f in b.frames[:2]] == ["event", "info"]
+    assert b.frames[0].fields["code"] == EVENT["boot"] and b.frames[0].fields["arg"] == 0
+    info = b.frames[1].fields
+    assert info["board"] == WIRE["enums"]["board"]["megaatmega2560"]
+    assert info["adc_address"] == [0x48, 0x49] and info["dac_address"] == [0x60, 0x61, 0x62]
+    assert info["tick_budget_ok"] == 1
+
+
+def test_telemetry_at_100_hz_on_the_device_clock(session):
+    b, _ = session
+    telemetry = b.of("telemetry")
+    seconds = b.steps[-1]["sim_us"] / 1e6
+    assert abs(len(telemetry) - seconds * TICK_HZ) <= 2, (len(telemetry), seconds)
+    times = [t.time_us for t in telemetry]
+    assert all(later - earlier == STEP_US for earlier, later in zip(times, times[1:], strict=False))
+    # Every whole simulated second of the session brings 100 of them (the last may be cut).
+    counts, since = [], 0
+    for s in b.steps:
+        if s["sim_us"] % 1_000_000 == 0:
+            counts.append(sum(1 for f in b.frames[since : s["frames"]] if f.name == "telemetry"))
+            since = s["frames"]
+    assert len(counts) >= 14 and all(c == TICK_HZ for c in counts[1:]), counts
+
+
+BOOT_TICKS = 2  # the first one or two; see test_the_first_ticks_after_boot_are_on_time
+
+
+def test_no_tick_overruns_and_no_errors(session):
+    b, _ = session
+    telemetry = b.of("telemetry")[BOOT_TICKS:]
+    for bit in ("tick_overrun", "tick_late", "tick_budget_exceeded"):
+        assert not any(t.status(bit) for t in telemetry), bit
+    stats = b.of("stats")
+    assert len(stats) >= 14  # one a second and one for get_stats
+    first, last = stats[0].fields, stats[-1].fields
+    for counter in ("ticks_overrun", "ticks_late", "ticks_missed"):
+        assert last[counter] == first[counter] <= 1, (counter, first, last)
+    assert last["rx_crc_errors"] == last["rx_framing_errors"] == last["rx_length_errors"] == 0
+    assert last["tx_dropped"] == 0 and last["adc_timeouts"] == 0 and last["dac_nacks"] == 0
+    assert not b.of("error")
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="firmware: Firmware::begin() starts the tick grid at the time it read on entry, before "
+    "the weights check and the DAC read-backs (about 6 ms on the Mega), so the first tick starts "
+    "late and its acquisition overruns the second slot",
+)
+def test_the_first_ticks_after_boot_are_on_time(session):
+    b, _ = session
+    first = b.of("telemetry")[:BOOT_TICKS]
+    assert not any(t.status("tick_late") or t.status("tick_overrun") for t in first), first
+    assert all(t.fields["faults"] == 0 for t in first), first
+    assert b.of("stats")[-1].fields["ticks_overrun"] == 0
+
+
+def test_one_volt_reads_5333_counts(session):
+    b, marks = session
+    before_fault = [f for f in b.frames[: marks["nack_frame"]] if f.name == "telemetry"][BOOT_TICKS:]
+    assert len(before_fault) > 1300
+    for t in before_fault:
+        assert t.fields["adc_counts"] == [COUNTS_AT_1V] * 5, t
+        assert t.fields["faults"] == 0, t
+
+
+def test_circular_waveform_follows_eq4(session):
+    b, marks = session
+    acks = [a for a in b.of("ack") if a.fields["cmd_type"] == FRAMES["start_waveform"]["id"]]
+    assert len(acks) == 1
+    pings = [a for a in b.of("ack") if a.fields["cmd_type"] == FRAMES["ping"]["id"]]
+    assert [a.fields["cmd_seq"] for a in pings] == list(range(101, 101 + 21))
+    telemetry = b.of("telemetry")
+    first = next(i for i, t in enumerate(telemetry) if t.status("waveform_active"))
+    active = telemetry[first:]
+    active = active[: next((i for i, t in enumerate(active) if not t.status("waveform_active")), len(active))]
+    assert len(active) >= 10 * TICK_HZ + 100, len(active)  # the whole 10 s period and more
+    worst = 0.0
+    for k, t in enumerate(active):
+        expected = eq4_codes(k / TICK_HZ)
+        for got, want in zip(t.fields["dac_code"], expected, strict=True):
+            worst = max(worst, abs(got - want))
+            assert abs(got - want) <= 1.0, (k, t.fields["dac_code"], expected)
+    assert worst > 0.25  # the codes are rounded, not copied from a float formula
+    # The MCP4725 models hold what the firmware says it wrote: every S between two ticks
+    # shows a code triple of the telemetry, in the telemetry's order.
+    # Over the first period (a triple does not repeat within it):
+    order: dict[tuple, int] = {}
+    for i, t in enumerate(active[: 10 * TICK_HZ]):
+        order.setdefault(tuple(t.fields["dac_code"]), i)
+    assert len(order) == 10 * TICK_HZ
+    held = [order.get(tuple(s["dac"])) for s in b.steps[marks["start"] + 5 : marks["start"] + 9 * TICK_HZ]]
+    assert None not in held
+    assert held == sorted(held) and len(set(held)) > 850
+
+
+def test_nack_on_0x49_flags_adc1_error_while_ticking_continues(session):
+    b, marks = session
+    during = [f for f in b.frames[marks["nack_frame"] : marks["clear_frame"]] if f.name == "telemetry"]
+    assert 99 <= len(during) <= 101
+    for t in during[1:]:  # the tick in flight when the fault came may have read P5 already
+        assert t.fault("adc1_error") and t.fault("pouch5_stale"), t
+        assert not t.fault("adc0_error"), t
+        assert t.fields["adc_counts"] == [COUNTS_AT_1V] * 5, t  # P5 repeats its last good value
+    assert b.of("stats", marks["nack_frame"])[-1].fields["adc_nacks"] > 0
+    after = [f for f in b.frames[marks["clear_frame"] :] if f.name == "telemetry"]
+    assert after[-1].fields["faults"] == 0
+
+
+# ---- shorter runs on a fresh board each ------------------------------------------------------
+
+
+def test_codecs_match_the_golden_frames():
+    assert host_frame("ping", 1) == golden_frame("ping")
+    start = Frame(golden_frame("start_circular_10psi")[:-1])
+    assert start.fields == {"waveform": 2, "pmax_mpsi": 10000, "duration_ms": 200000, "period_ms": 10000}
+
+
+def test_other_inputs_reach_their_pouches(board):
+    # P1..P4 = ADC#0 AIN0..3, P5 = ADC#1 AIN0. At 187.5 uV per LSB: 0.5 V -> 2666.67,
+    # 1.5 V -> 8000, 2.5 V -> 13333.3, 4.5 V -> 24000, -0.1 V -> -533.3.
+    inputs = (500_000, 1_500_000, 2_500_000, 4_500_000, -100_000, 9_000_000, 0, 0)
+    board.run(0.3, inputs_uv=inputs)
+    assert board.of("telemetry")[-1].fields["adc_counts"] == [2667, 8000, 13333, 24000, -533]
+
+
+def test_a_burst_of_received_bytes_is_delivered_without_loss(board):
+    board.run(0.2)
+    burst = b"".join(host_frame("ping", seq) for seq in range(1, 61))  # 60 x 11 bytes in one go
+    board.write_uart(burst)
+    board.run(0.5)  # 660 bytes take 57 ms at 115200 baud
+    board.write_uart(host_frame("get_stats", 61))
+    board.run(0.1)
+    stats = board.of("stats")[-1].fields
+    assert stats["rx_frames"] == 61
+    assert stats["rx_crc_errors"] == stats["rx_framing_errors"] == stats["rx_length_errors"] == 0
+    # 60 acks of 16 bytes answer 660 bytes in the time they take: more than the line carries
+    # besides telemetry, so the firmware drops some and counts them; the rest come in order.
+    acks = [a.fields["cmd_seq"] for a in board.of("ack")]
+    assert acks == sorted(acks) and set(acks) <= set(range(1, 61))
+    assert len(acks) + stats["tx_dropped"] >= 60
+
+
+def test_stuck_adc0_times_out_and_recovers(board):
+    board.run(0.2)
+    board.fault(FAULT_STUCK, 0x48, 1)
+    mark = len(board.frames)
+    board.run(1.0)
+    telemetry = board.of("telemetry", mark)
+    # The first round waits for the conversion to its deadline and reports adc_timeout; later
+    # rounds find ADC#0 still converting (OS = 0) at the driver's idle check: adc0_error.
+    # P1..P4 stay stale throughout; P5 on ADC#1 is read.
+    stale_p1_p4 = sum(1 << FAULT_BIT[f"pouch{i}_stale"] for i in range(1, 5))
+    assert telemetry[1].fields["faults"] == stale_p1_p4 | (1 << FAULT_BIT["adc_timeout"])
+    for t in telemetry[2:]:
+        assert t.fields["faults"] == stale_p1_p4 | (1 << FAULT_BIT["adc0_error"]), t
+    assert board.of("stats", mark)[-1].fields["adc_timeouts"] >= 1
+    board.fault(FAULT_STUCK, 0x48, 0)
+    mark = len(board.frames)
+    board.run(0.3)
+    assert board.of("telemetry", mark)[-1].fields["faults"] == 0
+
+
+def test_reset_restarts_the_firmware():
+    board = Board(strict=False)
+    board.run(0.5)
+    board.fault(FAULT_RESET, 0, 0)
+    mark = len(board.frames)
+    s = board.step()
+    assert s["sim_us"] == 510_000  # the rig's time runs on
+    assert s["flags"] & 1
+    board.run(0.05)  # the Mega's begin() takes 5 ms, and the info frame 4 ms on the line
+    # A frame on the line at the power cycle may be cut short: at most one bad frame, and the
+    # firmware's delimiter before its boot event keeps the fragment from swallowing it.
+    assert len(board.bad_frames) <= 1
+    assert [f.name for f in board.frames[mark : mark + 2]] == ["event", "info"]
+    assert board.frames[mark].seq == 0 and board.frames[mark].fields["code"] == EVENT["boot"]
+    assert board.frames[mark].time_us < STEP_US  # a new firmware's clock starts over
+    board.run(0.3)
+    assert board.of("telemetry", mark)[-1].fields["adc_counts"] == [COUNTS_AT_1V] * 5
+    assert board.close() == 0
+
+
+def test_eof_on_stdin_exits_zero():
+    b = Board()
+    b.step()
+    b.proc.stdin.close()
+    assert b.proc.wait(timeout=30) == 0
+    b.close()
+
+
+def test_unknown_message_is_fatal():
+    b = Board()
+    b.send(b"X")
+    b.proc.stdin.flush()
+    with pytest.raises(BoardError, match="unknown message tag 0x58"):
+        b.read_step()
+    assert b.close() == 1
+
+
+def test_missing_elf_is_fatal_and_named(tmp_path):
+    missing = tmp_path / "nothing.elf"
+    with pytest.raises(BoardError, match=re.escape(str(missing))):
+        Board(missing)
+
+
+def test_an_image_that_never_prints_is_reported(tmp_path):
+    if shutil.which("avr-gcc") is None:
+        pytest.skip("avr-gcc (gcc-avr) is not installed")
+    src = tmp_path / "silent.c"
+    src.write_text("int main(void) { for (;;) { } }\n")
+    elf = tmp_path / "silent.elf"
+    subprocess.run(["avr-gcc", "-mmcu=atmega2560", "-Os", str(src), "-o", str(elf)], check=True)
+    b = Board(elf)
+    with pytest.raises(BoardError, match="no UART byte in 3 s; is it the Mega sketch"):
+        b.run(3.1)
+    assert b.steps[-1]["sim_us"] >= 2_990_000 and b.steps[-1]["flags"] == 0
+    assert b.close() == 1
+
+
+def test_bench_runs_faster_than_real_time():
+    out = subprocess.run([str(BOARD), str(ELF), "--bench", "2"], capture_output=True, text=True, check=True).stdout
+    m = re.search(r"([0-9.]+)x real time .* (\d+) UART bytes, (\d+) frames", out)
+    assert m, out
+    # 2 s: 200 ticks (the last one's frame may still be on the line), a stats frame a second,
+    # and a few frames at boot.
+    assert 200 <= int(m.group(3)) <= 210, out
+    # The target is 3x on an idle machine (about 4.5x measured); only real time is asserted.
+    assert float(m.group(1)) > 1.0, out
