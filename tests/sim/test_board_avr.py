@@ -313,18 +313,12 @@ def test_no_tick_overruns_and_no_errors(session):
     assert len(stats) >= 14  # one a second and one for get_stats
     first, last = stats[0].fields, stats[-1].fields
     for counter in ("ticks_overrun", "ticks_late", "ticks_missed"):
-        assert last[counter] == first[counter] <= 1, (counter, first, last)
+        assert last[counter] == first[counter] == 0, (counter, first, last)
     assert last["rx_crc_errors"] == last["rx_framing_errors"] == last["rx_length_errors"] == 0
     assert last["tx_dropped"] == 0 and last["adc_timeouts"] == 0 and last["dac_nacks"] == 0
     assert not b.of("error")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="firmware: Firmware::begin() starts the tick grid at the time it read on entry, before "
-    "the weights check and the DAC read-backs (about 6 ms on the Mega), so the first tick starts "
-    "late and its acquisition overruns the second slot",
-)
 def test_the_first_ticks_after_boot_are_on_time(session):
     b, _ = session
     first = b.of("telemetry")[:BOOT_TICKS]
@@ -429,9 +423,16 @@ def test_stuck_adc0_times_out_and_recovers(board):
     # rounds find ADC#0 still converting (OS = 0) at the driver's idle check: adc0_error.
     # P1..P4 stay stale throughout; P5 on ADC#1 is read.
     stale_p1_p4 = sum(1 << FAULT_BIT[f"pouch{i}_stale"] for i in range(1, 5))
-    assert telemetry[1].fields["faults"] == stale_p1_p4 | (1 << FAULT_BIT["adc_timeout"])
-    for t in telemetry[2:]:
-        assert t.fields["faults"] == stale_p1_p4 | (1 << FAULT_BIT["adc0_error"]), t
+    timeout_bit = 1 << FAULT_BIT["adc_timeout"]
+    faults = [t.fields["faults"] for t in telemetry]
+    # Which frame sees the timeout, and which of P1..P4 that round had already read, depends
+    # on where in the tick the fault landed: one of the first three frames, with only ADC#0's
+    # pouches stale; every frame after it reports the busy ADC as adc0_error.
+    hit = next(i for i, f in enumerate(faults) if f & timeout_bit)
+    assert hit < 3, faults[:5]
+    assert faults[hit] & ~timeout_bit and not faults[hit] & ~(timeout_bit | stale_p1_p4), faults[:5]
+    for f in faults[hit + 1 :]:
+        assert f == stale_p1_p4 | (1 << FAULT_BIT["adc0_error"]), faults
     assert board.of("stats", mark)[-1].fields["adc_timeouts"] >= 1
     board.fault(FAULT_STUCK, 0x48, 0)
     mark = len(board.frames)

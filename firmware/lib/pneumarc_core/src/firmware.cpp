@@ -47,8 +47,6 @@ Status Firmware::begin() {
   const uint32_t periodUs = config_.tickHz ? 1000000u / config_.tickHz : 1000000u;
   budgetOk_ = configOk_ && acquisitionUs_ + kTickReserveUs <= periodUs;
   statsEveryTicks_ = config_.tickHz ? config_.tickHz : 1;
-  scheduler_.begin(now, periodUs);
-  watchdog_.feed(now);
 
   // A lone delimiter first: if the reset cut a frame short on the wire, the host's reader
   // ends that fragment here instead of gluing it to the boot event.
@@ -57,6 +55,11 @@ Status Firmware::begin() {
   sendEvent(wire::EventCode::kBoot, configOk_ ? 0 : 1);
   sendInfo();
   zeroDacEeproms(now);
+  // The schedule starts when begin() is done: the weights check and the DAC set-up above take
+  // about 6 ms on the AVR, and a grid started at entry would make the first tick late.
+  const uint32_t readyUs = clock_.nowUs();
+  scheduler_.begin(readyUs, periodUs);
+  watchdog_.feed(readyUs);
   if (!budgetOk_) sendEvent(wire::EventCode::kTickBudgetExceeded, acquisitionUs_);
   tx_.drain(link_);
   return configOk_ ? Status::kOk : Status::kInvalidArgument;
