@@ -267,12 +267,15 @@ def test_waveform_follows_while_pinged_and_stops_without_host(board):
     codes = [tuple(s["dac"]) for s in seen]
     assert any(c != (0, 0, 0) for c in codes)
     assert len(set(codes)) > 50  # the circular waveform moves every tick
-    # The DAC models hold what the firmware says in telemetry it wrote. The tick at the start
-    # of a step writes the DACs at once; its telemetry leaves the UART in the next step.
+    # The DAC models hold what the firmware says in telemetry it wrote; a tick's telemetry
+    # leaves the UART in the next step.
     s = board.step()
     board.step()
-    tick = [t for t in board.of("telemetry") if t.time_us == s["sim_us"] - STEP_US]
-    assert len(tick) == 1 and tick[0].fields["dac_code"] == s["dac"]
+    # The firmware's grid starts when its begin() is done, not on a step boundary: the last
+    # tick that started before the step ended is the one whose codes the DACs hold.
+    last = max((t for t in board.of("telemetry") if t.time_us < s["sim_us"]), key=lambda t: t.time_us)
+    assert s["sim_us"] - last.time_us <= STEP_US
+    assert last.fields["dac_code"] == s["dac"]
     assert all(t.fields["status"] & (1 << STATUS_BIT["waveform_active"]) for t in board.of("telemetry")[-250:])
 
     # No more pings: the host watchdog (1 s) zeroes the outputs.
