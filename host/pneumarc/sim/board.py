@@ -1,0 +1,237 @@
+"""The orchestrator's side of the board-process protocol (``sim/PROTOCOL.md``).
+
+:class:`BoardProcess` starts ``build/sim/board_native`` or ``build/sim/board_avr FIRMWARE.elf``
+(:func:`board_command` builds them with ``make -C sim native|avr`` when they are missing),
+and runs one step at a time: queued ``R`` (UART bytes for the firmware) and ``F`` (faults)
+messages, then ``P`` (step length and the eight ADC inputs); it collects the ``U`` bytes the
+firmware sent during the step and returns at the step's ``S``. A board that exits, writes a
+malformed message or sends ``E`` becomes a :class:`BoardError` saying what it said.
+"""
+
+from __future__ import annotations
+
+import collections
+import os
+import select
+import struct
+import subprocess
+import threading
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+from pneumarc import paths
+from pneumarc.errors import PneumaError
+
+Backend = Literal["native", "avr"]
+BACKENDS: tuple[str, ...] = ("native", "avr")
+BUILD_DIR = paths.REPO / "build" / "sim"
+# The Mega image that sim/avr.mk builds (PlatformIO's path for the offline env).
+DEFAULT_FIRMWARE_ELF = paths.REPO / ".pio" / "build" / "offline_megaatmega2560" / "firmware.elf"
+
+TAG_STEP, TAG_UART, TAG_LOG, TAG_FATAL = ord("S"), ord("U"), ord("L"), ord("E")
+TAG_PLANT, TAG_RX, TAG_FAULT, TAG_QUIT = b"P", b"R", b"F", b"Q"
+FAULT_NACK, FAULT_ADC_STUCK, FAULT_RESET = 1, 2, 3
+FLAG_UART_SENT = 0x01  # S flags bit 0: a UART byte since the last reset
+MAX_PAYLOAD = 1024
+ADC_INPUTS = 8
+STEP_ANSWER_TIMEOUT_S = 20.0  # a 10 ms step takes ~2 ms on simavr; far past this the board hangs
+
+_STEP = struct.Struct("<Q3HB")
+_PLANT = struct.Struct("<cHI8i")
+_FAULT = struct.Struct("<cHBBI")
+_HEAD = struct.Struct("<cH")
+
+
+class BoardError(PneumaError):
+    """The board process died, hung, or reported a fatal error."""
+
+
+@dataclass
+class StepResult:
+    """What the board reported at the end of a step."""
+
+    sim_us: int  # the rig's simulated time at the end of the step (since the board started)
+    dac_codes: tuple[int, int, int]  # segments 2, 3, 4; 0xFFFF = not written since reset
+    uart_sent: bool  # the firmware has sent a UART byte since its last reset
+    uart: bytes  # what the firmware transmitted during the step
+
+
+def _make(target: str) -> None:
+    try:
+        done = subprocess.run(["make", "-C", str(paths.REPO / "sim"), target], capture_output=True, text=True,
+                              timeout=900)
+    except FileNotFoundError as e:
+        raise BoardError(f"cannot build the {target} board: `make` is not installed") from e
+    except subprocess.TimeoutExpired as e:
+        raise BoardError(f"cannot build the {target} board: `make -C sim {target}` took over 15 min") from e
+    if done.returncode != 0:
+        lines = [ln for ln in (done.stderr + done.stdout).splitlines() if ln.strip()]
+        last = lines[-1].strip() if lines else "no output"
+        raise BoardError(f"cannot build the {target} board: `make -C sim {target}` failed: {last}")
+
+
+def board_command(backend: Backend, firmware_elf: str | Path | None = None, build: bool = True) -> list[str]:
+    """The command line of the ``backend`` board, built first if it is missing and ``build``."""
+    if backend not in BACKENDS:
+        raise PneumaError(f"unknown backend {backend!r}: expected one of {', '.join(BACKENDS)}")
+    exe = BUILD_DIR / f"board_{backend}"
+    if backend == "native":
+        if not exe.exists():
+            if not build:
+                raise BoardError(f"{exe} is missing: build it with `make -C sim native`")
+            _make("native")
+        return [str(exe)]
+    elf = Path(firmware_elf) if firmware_elf is not None else DEFAULT_FIRMWARE_ELF
+    if not exe.exists() or (firmware_elf is None and not elf.exists()):
+        if not build:
+            raise BoardError(f"{exe} or {elf} is missing: build them with `make -C sim avr`")
+        _make("avr")
+    if not elf.exists():
+        raise BoardError(f"firmware image {elf} does not exist")
+    return [str(exe), str(elf)]
+
+
+class BoardProcess:
+    """One board process, stepped by :meth:`step`; ``log`` receives its ``L`` lines."""
+
+    def __init__(self, command: Sequence[str], log: Callable[[str], None] | None = None) -> None:
+        self.command = list(command)
+        self.name = Path(self.command[0]).name
+        self.log = log
+        self._stderr_tail: collections.deque[str] = collections.deque(maxlen=20)
+        self._pending = bytearray()
+        self._buf = bytearray()
+        try:
+            self._proc = subprocess.Popen(self.command, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                          stderr=subprocess.PIPE, bufsize=0)
+        except OSError as e:
+            raise BoardError(f"cannot start {self.name}: {e.strerror}") from e
+        self._in = self._proc.stdin.fileno()
+        self._out = self._proc.stdout.fileno()
+        os.set_blocking(self._out, False)
+        self._stderr_thread = threading.Thread(target=self._drain_stderr, name=f"{self.name}-stderr", daemon=True)
+        self._stderr_thread.start()
+        first = self._read_until_step()
+        if first.sim_us != 0:
+            self.close()
+            raise BoardError(f"{self.name} started at sim_us = {first.sim_us}; the protocol says 0")
+        self.last = first
+
+    def _drain_stderr(self) -> None:
+        for raw in self._proc.stderr:
+            self._stderr_tail.append(raw.decode("utf-8", "replace").rstrip())
+
+    # --- queued messages, sent with the next step ---
+    def queue_rx(self, data: bytes) -> None:
+        """Bytes for the firmware's UART receiver, delivered at the line rate from the next step."""
+        for i in range(0, len(data), MAX_PAYLOAD):
+            chunk = data[i : i + MAX_PAYLOAD]
+            self._pending += _HEAD.pack(TAG_RX, len(chunk)) + chunk
+
+    def queue_fault(self, kind: int, addr: int = 0, arg: int = 0) -> None:
+        """An ``F`` message: 1 NACK (arg 1 on, 0 off), 2 ADS1115 stuck (1/0), 3 reset."""
+        self._pending += _FAULT.pack(TAG_FAULT, 6, kind, addr, arg)
+
+    def step(self, step_us: int, inputs_uv: Sequence[int]) -> StepResult:
+        """Runs the firmware for ``step_us`` of simulated time with the ADC inputs held at ``inputs_uv``."""
+        self._pending += _PLANT.pack(TAG_PLANT, 36, step_us, *inputs_uv)
+        self._write(bytes(self._pending))
+        self._pending.clear()
+        self.last = self._read_until_step()
+        return self.last
+
+    def _write(self, data: bytes) -> None:
+        view = memoryview(data)
+        try:
+            while view:
+                n = os.write(self._in, view)
+                view = view[n:]
+        except (BrokenPipeError, OSError) as e:
+            raise self._died(f"stopped reading its stdin ({e.strerror or e})") from e
+
+    def _fill(self) -> None:
+        while True:
+            try:
+                chunk = os.read(self._out, 65536)
+            except BlockingIOError:
+                ready, _, _ = select.select([self._out], [], [], STEP_ANSWER_TIMEOUT_S)
+                if not ready:
+                    raise BoardError(f"{self.name} did not answer a step in {STEP_ANSWER_TIMEOUT_S:.0f} s") from None
+                continue
+            if not chunk:
+                raise self._died("closed its stdout")
+            self._buf += chunk
+            return
+
+    def _read_until_step(self) -> StepResult:
+        uart = bytearray()
+        buf = self._buf
+        pos = 0
+        while True:
+            if len(buf) - pos < 3:
+                del buf[:pos]
+                pos = 0
+                self._fill()
+                continue
+            tag = buf[pos]
+            length = buf[pos + 1] | buf[pos + 2] << 8
+            end = pos + 3 + length
+            if len(buf) < end:
+                del buf[:pos]
+                pos = 0
+                self._fill()
+                continue
+            body = bytes(buf[pos + 3 : end])
+            pos = end
+            if tag == TAG_UART:
+                uart += body
+            elif tag == TAG_STEP:
+                if length != _STEP.size:
+                    raise self._died(f"sent an S message of {length} bytes; the protocol says {_STEP.size}")
+                del buf[:pos]
+                sim_us, c0, c1, c2, flags = _STEP.unpack(body)
+                return StepResult(sim_us, (c0, c1, c2), bool(flags & FLAG_UART_SENT), bytes(uart))
+            elif tag == TAG_LOG:
+                if self.log is not None:
+                    self.log(f"{self.name}: {body.decode('utf-8', 'replace')}")
+            elif tag == TAG_FATAL:
+                text = body.decode("utf-8", "replace")
+                self._reap()
+                raise BoardError(f"{self.name}: {text}")
+            else:
+                raise self._died(f"sent a message with unknown tag 0x{tag:02X}")
+
+    def _reap(self, timeout: float = 2.0) -> int | None:
+        try:
+            return self._proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self._proc.kill()
+            return self._proc.wait()
+
+    def _died(self, what: str) -> BoardError:
+        code = self._reap()
+        self._stderr_thread.join(timeout=1.0)
+        tail = next((ln for ln in reversed(self._stderr_tail) if ln), "")
+        status = f"exit status {code}" if code is not None and code >= 0 else f"signal {-code}" if code else "running"
+        return BoardError(f"{self.name} {what} ({status}){': ' + tail if tail else ''}")
+
+    @property
+    def running(self) -> bool:
+        return self._proc.poll() is None
+
+    def close(self) -> None:
+        """Asks the board to quit (``Q``) and waits for it; kills it if it does not."""
+        if self._proc.poll() is None:
+            try:
+                os.write(self._in, _HEAD.pack(TAG_QUIT, 0))
+                self._proc.stdin.close()
+            except OSError:
+                pass
+            self._reap()
+        for stream in (self._proc.stdout, self._proc.stdin):
+            try:
+                stream.close()
+            except OSError:
+                pass

@@ -1,0 +1,530 @@
+"""The virtual rig: the real firmware on a board process, the lab's twin as the plant.
+
+Every 10 ms step of simulated time (``STEP_US``), the loop
+
+1. applies the faults due at the step's start and hands the board the host's bytes (at most
+   what 115200 baud carries in 10 ms), as ``R`` / ``F`` messages;
+2. sends ``P``: the ADS1115 inputs of the plant's current state, and the go-ahead. The board
+   runs the firmware for 10 ms, returns the UART bytes it sent (``U``) and its DAC codes (``S``);
+3. passes the UART bytes to the serial client (``socket://127.0.0.1:PORT``);
+4. steps the twin 10 ms with the regulators at the pressures of those DAC codes; its new
+   pouch pressures are what the ADCs see during the next step;
+5. sends the mocap frame of the new state (NatNet over UDP), every step or at ``rate_hz``.
+
+Time
+----
+**Simulated time** ``t`` (:attr:`VirtualRig.sim_us`) counts from the board's start, in steps
+of 10 ms; the board and the twin always agree on it. It advances only when the loop steps:
+
+- with a serial client connected, as fast as the machine can, but never while more than
+  ``buffer_seconds`` of the link's bytes are waiting for the client: the rig stops stepping
+  until the client has read them, so a slow host slows the simulation instead of losing data;
+- with no client connected (never connected, or gone), at real time, as a board on the bench
+  runs on while nobody listens: the firmware's host-silence watchdog (1 s of simulated time)
+  trips as it would on the bench;
+- ``pacing="realtime"`` (``host sim --realtime``) paces to the wall clock always, and
+  ``pacing="none"`` never (batch runs and the benchmark).
+
+**Device time** (telemetry ``time_us``, the firmware's ``micros()``) is simulated time since
+the board's last reset: ``t_dev = t - t_boot`` (mod 2^32 in the frames), where ``t_boot``
+(:attr:`VirtualRig.boot_us`) is the start of the step at which the board was reset. The rig
+resets the board (the ``F`` reset) whenever a serial client connects, as a real Arduino
+resets when its port opens (DTR), so the host always sees the boot frames first.
+
+**Mocap time** is simulated time plus a fixed offset, ``t_mocap = t + clock_offset_s``
+(default 1000 s): the NatNet frame of the state at ``t`` carries ``timestamp = t_mocap``
+(seconds) and the camera mid-exposure stamp ``t_mocap`` in microseconds (the server's
+high-resolution clock runs at 1 MHz). With ``latency_ms = L`` the frame is sent at the end of
+the first step at or after ``t + L`` (the "data received" stamp is ``t_mocap + L``, the
+transmit stamp the mocap time of sending); without, right after that step's serial bytes.
+Frame numbers count mocap frames from 0. The Motive CSV lists frames at their exposure time.
+
+**Host receive time** is the wall clock of the host. The rig releases the serial bytes and the
+mocap frames of a step together, in order of simulated time, so the order in which the host
+receives them is the order of simulated time; their spacing in wall time is real only with
+``pacing="realtime"`` (within a step, 10 ms), and compressed when the rig runs faster than
+real time. A host should therefore align the streams by device time and mocap time, which
+differ by the constant ``clock_offset_s + t_boot`` on the virtual rig, and not by receive
+time, unless it runs the rig in real time.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import math
+import queue
+import select
+import sys
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from pneumarc.errors import PneumaError
+from pneumarc.sim import natnet_server
+from pneumarc.sim.board import (
+    BACKENDS,
+    FAULT_ADC_STUCK,
+    FAULT_NACK,
+    FAULT_RESET,
+    Backend,
+    BoardError,
+    BoardProcess,
+    board_command,
+)
+from pneumarc.sim.faults import Direction, LinkFaultRates, LinkFaults, check_direction
+from pneumarc.sim.motive_csv import MotiveCsvWriter
+from pneumarc.sim.plant import STEP_HZ, STEP_US, Plant, Topology, check_p0, check_topology
+from pneumarc.sim.serial_server import SerialServer
+
+Pacing = Literal["auto", "realtime", "none"]
+PACINGS: tuple[str, ...] = ("auto", "realtime", "none")
+BAUD_RATE = 115200
+UART_BYTE_US = 10 * 1_000_000 / BAUD_RATE  # 8N1: ten bit times
+MAX_RX_BYTES_PER_STEP = int(STEP_US // UART_BYTE_US)  # 115: what the wire carries in 10 ms
+BOOT_DEADLINE_US = 3_000_000  # a firmware that sends nothing for 3 s after reset does not start
+_RESYNC_BEHIND_S = 0.2  # real-time pacing: further behind than this, stop trying to catch up
+_IDLE_WAIT_S = 0.05
+
+
+@dataclass(frozen=True)
+class MocapOptions:
+    """The mocap stream: where it goes, its bitstream, rate, latency and clock."""
+
+    host: str = "127.0.0.1"
+    data_port: int = natnet_server.DEFAULT_DATA_PORT
+    command_port: int = natnet_server.DEFAULT_COMMAND_PORT  # 0: any free port
+    version: tuple[int, int] = natnet_server.DEFAULT_VERSION
+    rate_hz: int = STEP_HZ  # must divide the 100 Hz step rate
+    latency_ms: float = 0.0
+    clock_offset_s: float = 1000.0
+    motive_csv: Path | None = None
+    unicast: bool = False  # also send frames to clients that connected on the command port
+
+    def check(self) -> None:
+        valid = [d for d in range(STEP_HZ, 0, -1) if STEP_HZ % d == 0]
+        if self.rate_hz not in valid:
+            raise PneumaError(f"mocap rate {self.rate_hz} Hz must divide the {STEP_HZ} Hz step rate: one of "
+                              + ", ".join(map(str, valid)))
+        if not (self.latency_ms >= 0.0 and math.isfinite(self.latency_ms)):
+            raise PneumaError(f"mocap latency must be a non-negative number of ms, got {self.latency_ms}")
+        if not math.isfinite(self.clock_offset_s) or self.clock_offset_s < 0:
+            raise PneumaError(f"mocap clock offset must be a non-negative number of s, got {self.clock_offset_s}")
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    """The plant after one step: what the ADCs see during the next step.
+
+    ``inputs_uv`` are held from device time ``device_us`` for 10 ms; a firmware tick whose
+    acquisition round runs within that step samples them (the tick grid starts when the
+    firmware's begin() is done, a fraction of a step after the reset, so the tick starting at
+    device time ``d`` reads the record with ``device_us = d // 10000 * 10000``).
+    """
+
+    sim_us: int
+    device_us: int
+    dac_codes: tuple[int, int, int]
+    commanded_psi: tuple[float, float, float]
+    reservoir_psi: tuple[float, ...]
+    inputs_uv: tuple[int, ...]
+    tip_pos: tuple[float, ...]
+    tip_quat: tuple[float, ...]
+
+
+@dataclass
+class RigStats:
+    """Counters and wall-time totals of the loop (seconds)."""
+
+    steps: int = 0
+    board_s: float = 0.0
+    twin_s: float = 0.0
+    loop_s: float = 0.0
+    client_connects: int = 0
+    held_for_client_s: float = 0.0
+    mocap_frames: int = 0
+    link: dict[str, dict[str, int]] = field(default_factory=dict)
+
+
+def _seconds_to_us(at_s: float | None, now_us: int) -> int:
+    if at_s is None:
+        return now_us
+    if not (at_s >= 0 and math.isfinite(at_s)):
+        raise PneumaError(f"a fault time must be a non-negative number of simulated seconds, got {at_s}")
+    return int(round(at_s * 1e6))
+
+
+class VirtualRig:
+    """The rig, in software: a board process, the twin, a serial port and a mocap stream.
+
+    Args:
+        backend: ``native`` (the firmware core built for the PC) or ``avr`` (the Mega image
+            under simavr).
+        topology: ``sealed`` or ``coupled`` sensing column.
+        p0_psi: the sensing column's charge, within the twin's calibrated 1-3 psi.
+        seed: seeds the twin's sensor noise and, unless ``rng`` is given, the link faults.
+        rng: the generator for link faults (int seed or Generator); default from ``seed``.
+        pacing: ``auto`` (client-paced, real time without a client), ``realtime`` or ``none``.
+        serial_host, serial_port: the TCP endpoint of the serial port (port 0: any free one).
+        mocap: the mocap stream's options; None for no mocap stream.
+        link_faults: per-byte drop/corruption rates of the serial link.
+        firmware_elf: the AVR image (avr backend; default the Mega image sim/avr.mk builds).
+        build: build a missing board with ``make -C sim``.
+        command: run this command as the board instead of the backend's (tests, other boards).
+        buffer_seconds: how much of the link's traffic may wait for a slow client.
+        on_step: called in the loop's thread with a :class:`StepRecord` after every step.
+        log: receives one line per event (client connects, board log lines); default stderr.
+
+    The constructor starts the board and checks that the firmware starts (it must send a UART
+    byte within 3 s of simulated time); :meth:`serve` runs the loop in the calling thread,
+    :meth:`start` in a background thread; :meth:`close` quits the board. Fault injection
+    (:meth:`nack`, :meth:`adc_stuck`, :meth:`reset_board`, :meth:`drop_bytes`,
+    :meth:`corrupt_bytes`, :meth:`set_link_rates`, :meth:`stall`) may be called from any thread
+    at any time; ``at_s`` is simulated time in seconds (None: the next step).
+    """
+
+    def __init__(
+        self,
+        backend: Backend = "native",
+        topology: Topology = "sealed",
+        p0_psi: float = 2.0,
+        *,
+        seed: int | None = None,
+        rng: int | np.random.Generator | None = None,
+        pacing: Pacing = "auto",
+        serial_host: str = "127.0.0.1",
+        serial_port: int = 0,
+        mocap: MocapOptions | None = MocapOptions(),
+        link_faults: LinkFaultRates | None = None,
+        firmware_elf: str | Path | None = None,
+        build: bool = True,
+        command: list[str] | None = None,
+        buffer_seconds: float = 0.5,
+        on_step: Callable[[StepRecord], None] | None = None,
+        log: Callable[[str], None] | None = None,
+    ) -> None:
+        if backend not in BACKENDS:
+            raise PneumaError(f"unknown backend {backend!r}: expected one of {', '.join(BACKENDS)}")
+        if pacing not in PACINGS:
+            raise PneumaError(f"unknown pacing {pacing!r}: expected one of {', '.join(PACINGS)}")
+        check_topology(topology)
+        check_p0(p0_psi)
+        if mocap is not None:
+            mocap.check()
+        self.backend = backend
+        self.pacing = pacing
+        self.mocap = mocap
+        self.on_step = on_step
+        self.log = log if log is not None else (lambda line: print(f"host sim: {line}", file=sys.stderr))
+        twin_seq, fault_seq = np.random.SeedSequence(seed).spawn(2)
+        twin_seed = int(twin_seq.generate_state(1)[0]) if seed is not None else None
+        fault_rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(
+            rng if rng is not None else fault_seq)
+        self.faults = LinkFaults(link_faults, fault_rng)
+        self.stats = RigStats(link={"dropped": self.faults.dropped, "corrupted": self.faults.corrupted})
+
+        self.sim_us = 0
+        self.boot_us = 0
+        self._h2d = bytearray()
+        self._commands: queue.SimpleQueue[Callable[[], None]] = queue.SimpleQueue()
+        self._events: list[tuple[int, int, Callable[[], None]]] = []
+        self._event_seq = itertools.count()
+        self._stall_until = 0.0
+        self._anchor: tuple[float, int] | None = None
+        self._mocap_pending: deque = deque()
+        self._frame_number = 0
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._error: BaseException | None = None
+        self.serial: SerialServer | None = None
+        self.natnet: natnet_server.NatNetServer | None = None
+        self.csv: MotiveCsvWriter | None = None
+        self.board: BoardProcess | None = None
+        try:
+            line_bytes_per_s = BAUD_RATE / 10
+            self.serial = SerialServer(serial_host, serial_port, buffer_limit=int(buffer_seconds * line_bytes_per_s),
+                                       on_connect=self._client_connected, on_disconnect=self._client_gone,
+                                       log=self.log)
+            if mocap is not None:
+                self.natnet = natnet_server.NatNetServer(mocap.host, mocap.data_port, mocap.command_port,
+                                                         mocap.version, unicast=mocap.unicast)
+                if mocap.motive_csv is not None:
+                    self.csv = MotiveCsvWriter(mocap.motive_csv, mocap.rate_hz)
+                self._mocap_every_us = STEP_US * (STEP_HZ // mocap.rate_hz)
+                self._latency_us = int(round(mocap.latency_ms * 1000))
+                self._offset_us = int(round(mocap.clock_offset_s * 1e6))
+            self.plant = Plant(topology, p0_psi, seed=twin_seed)
+            if command is None:
+                command = board_command(backend, firmware_elf, build)
+            self.board = BoardProcess(command, log=self.log)
+            self._check_boot()
+        except BaseException:
+            self.close()
+            raise
+
+    # --- endpoints -------------------------------------------------------------------------
+    @property
+    def serial_url(self) -> str:
+        """``socket://127.0.0.1:PORT``, for ``serial.serial_for_url``."""
+        return self.serial.url
+
+    @property
+    def mocap_url(self) -> str | None:
+        """``natnet://127.0.0.1:DATA_PORT?command_port=N&bitstream=M.m`` (see natnet_server)."""
+        return self.natnet.url if self.natnet is not None else None
+
+    @property
+    def device_us(self) -> int:
+        """The firmware's clock now: simulated time since the board's last reset."""
+        return self.sim_us - self.boot_us
+
+    @property
+    def sim_time_s(self) -> float:
+        return self.sim_us / 1e6
+
+    # --- fault injection (any thread) --------------------------------------------------------
+    def _at(self, at_s: float | None, action: Callable[[], None]) -> None:
+        def schedule() -> None:
+            heapq.heappush(self._events, (_seconds_to_us(at_s, self.sim_us), next(self._event_seq), action))
+
+        if at_s is not None:
+            _seconds_to_us(at_s, 0)  # reject a bad time in the caller's thread
+        self._commands.put(schedule)
+
+    def nack(self, addr: int, at_s: float | None = None, until_s: float | None = None) -> None:
+        """The I2C device at ``addr`` stops answering at ``at_s`` (and again from ``until_s``)."""
+        addr = _check_addr(addr)
+        self._at(at_s, lambda: self.board.queue_fault(FAULT_NACK, addr, 1))
+        if until_s is not None:
+            self._at(until_s, lambda: self.board.queue_fault(FAULT_NACK, addr, 0))
+
+    def adc_stuck(self, addr: int, at_s: float | None = None, until_s: float | None = None) -> None:
+        """The ADS1115 at ``addr`` never finishes a conversion from ``at_s`` (until ``until_s``)."""
+        addr = _check_addr(addr)
+        if addr not in (0x48, 0x49):
+            raise PneumaError(f"no ADS1115 at 0x{addr:02X}: the rig's ADCs are at 0x48 and 0x49")
+        self._at(at_s, lambda: self.board.queue_fault(FAULT_ADC_STUCK, addr, 1))
+        if until_s is not None:
+            self._at(until_s, lambda: self.board.queue_fault(FAULT_ADC_STUCK, addr, 0))
+
+    def reset_board(self, at_s: float | None = None) -> None:
+        """Power-cycles the board (firmware and devices start over) at ``at_s``."""
+        self._at(at_s, self._reset)
+
+    def drop_bytes(self, direction: Direction, count: int = 1, at_s: float | None = None) -> None:
+        """Drops the next ``count`` bytes of ``direction`` (h2d or d2h) from ``at_s`` on."""
+        direction = check_direction(direction)
+        self._at(at_s, lambda: self.faults.schedule(direction, drop=count))
+
+    def corrupt_bytes(self, direction: Direction, count: int = 1, at_s: float | None = None, skip: int = 0) -> None:
+        """Corrupts ``count`` bytes of ``direction`` from ``at_s`` on, after letting ``skip`` pass
+        (to aim at one byte of a frame). A corrupted byte is XORed with a random non-zero mask."""
+        direction = check_direction(direction)
+        self._at(at_s, lambda: self.faults.schedule(direction, corrupt=count, skip=skip))
+
+    def set_link_rates(self, rates: LinkFaultRates) -> None:
+        """Per-byte drop and corruption rates from the next step on."""
+        self._commands.put(lambda: setattr(self.faults, "rates", rates))
+
+    def stall(self, wall_s: float, at_s: float | None = None) -> None:
+        """From ``at_s``, the board freezes for ``wall_s`` seconds of wall time: no steps, no bytes,
+        no mocap; simulated time stands still and goes on afterwards where it stopped."""
+        if not (wall_s >= 0 and math.isfinite(wall_s)):
+            raise PneumaError(f"a stall lasts a non-negative number of seconds, got {wall_s}")
+        self._at(at_s, lambda: setattr(self, "_stall_until", time.monotonic() + wall_s))
+
+    # --- the loop --------------------------------------------------------------------------
+    def _check_boot(self) -> None:
+        while not self.board.last.uart_sent:
+            if self.sim_us - self.boot_us >= BOOT_DEADLINE_US:
+                raise BoardError(f"{self.board.name}: the firmware does not start: no UART byte in "
+                                 f"{BOOT_DEADLINE_US / 1e6:g} s of simulated time")
+            self._step()
+
+    def _reset(self) -> None:
+        self.board.queue_fault(FAULT_RESET)
+        self.boot_us = self.sim_us  # applied at the start of the coming step
+
+    def _client_connected(self) -> None:
+        self.stats.client_connects += 1
+        self._reset()  # like the DTR auto-reset of an Arduino when its port opens
+        self._anchor = None
+
+    def _client_gone(self) -> None:
+        self._h2d.clear()
+        self._anchor = None
+
+    def _drain_commands(self) -> None:
+        while True:
+            try:
+                command = self._commands.get_nowait()
+            except queue.Empty:
+                return
+            command()
+
+    def _wait_s(self, now: float) -> float:
+        """How long to wait before the next step (0: step now)."""
+        if now < self._stall_until:
+            self._anchor = None
+            return self._stall_until - now
+        connected = self.serial.connected
+        if connected and self.serial.backlogged:
+            self._anchor = None
+            return _IDLE_WAIT_S
+        if self.pacing == "none" or (self.pacing == "auto" and connected):
+            self._anchor = None
+            return 0.0
+        if self._anchor is None:
+            self._anchor = (now, self.sim_us)
+        due = self._anchor[0] + (self.sim_us - self._anchor[1]) / 1e6
+        if now - due > _RESYNC_BEHIND_S:
+            self._anchor = (now, self.sim_us)
+            return 0.0
+        return max(0.0, due - now)
+
+    def _io(self, timeout: float) -> None:
+        """Waits up to ``timeout`` for the sockets and services them."""
+        rlist: list = self.serial.read_fds()
+        if self.natnet is not None:
+            rlist.append(self.natnet)
+        try:
+            readable, writable, _ = select.select(rlist, self.serial.write_fds(), [], timeout)
+        except InterruptedError:
+            return
+        natnet_ready = False
+        for ready in readable:
+            if ready is self.natnet:
+                natnet_ready = True
+        if natnet_ready:
+            self.natnet.service()
+        if writable or len(readable) > natnet_ready:
+            data = self.serial.poll()
+            if data:
+                self._h2d += data
+
+    def _step(self) -> None:
+        t = self.sim_us
+        while self._events and self._events[0][0] <= t:
+            heapq.heappop(self._events)[2]()
+        if self._h2d:
+            chunk = bytes(self._h2d[:MAX_RX_BYTES_PER_STEP])
+            del self._h2d[:MAX_RX_BYTES_PER_STEP]
+            chunk = self.faults.apply(chunk, "h2d")
+            if chunk:
+                self.board.queue_rx(chunk)
+        t0 = time.perf_counter()
+        result = self.board.step(STEP_US, self.plant.inputs_uv)
+        t1 = time.perf_counter()
+        if result.sim_us != t + STEP_US:
+            raise BoardError(f"{self.board.name} reported sim_us {result.sim_us} after a step from {t}; "
+                             f"expected {t + STEP_US}")
+        self.sim_us = result.sim_us
+        if not result.uart_sent and self.sim_us - self.boot_us >= BOOT_DEADLINE_US:
+            raise BoardError(f"{self.board.name}: the firmware does not start: no UART byte in "
+                             f"{BOOT_DEADLINE_US / 1e6:g} s of simulated time after its reset")
+        if result.uart:
+            self.serial.send(self.faults.apply(result.uart, "d2h"))
+        self.plant.step(result.dac_codes)
+        t2 = time.perf_counter()
+        self.stats.steps += 1
+        self.stats.board_s += t1 - t0
+        self.stats.twin_s += t2 - t1
+        if self.natnet is not None:
+            self._mocap()
+        if self.on_step is not None:
+            p = self.plant
+            self.on_step(StepRecord(self.sim_us, self.sim_us - self.boot_us, result.dac_codes, p.commanded_psi,
+                                    p.reservoir_psi, tuple(p.inputs_uv), p.tip_pos, p.tip_quat))
+
+    def _mocap(self) -> None:
+        now = self.sim_us
+        if now % self._mocap_every_us == 0:
+            bodies = self.plant.rigid_bodies()
+            self._mocap_pending.append((now, bodies))
+            if self.csv is not None:
+                self.csv.write((self._offset_us + now) / 1e6, bodies)
+        pending = self._mocap_pending
+        while pending and pending[0][0] + self._latency_us <= now:
+            exposure_us, bodies = pending.popleft()
+            stamp = self._offset_us + exposure_us
+            packet = natnet_server.encode_frame_of_data(
+                self._frame_number, bodies, stamp / 1e6, stamp, stamp + self._latency_us, self._offset_us + now,
+                self.natnet.version)
+            self.natnet.send_frame(packet)
+            self._frame_number += 1
+            self.stats.mocap_frames += 1
+
+    def serve(self, stop: threading.Event | None = None, until_s: float | None = None) -> None:
+        """Runs the loop in this thread until ``stop`` is set, ``until_s`` of simulated time is
+        reached, or :meth:`close` is called from another thread."""
+        stop = stop or self._stop
+        until_us = None if until_s is None else int(round(until_s * 1e6))
+        started = time.perf_counter()
+        try:
+            while not stop.is_set() and not self._stop.is_set():
+                if until_us is not None and self.sim_us >= until_us:
+                    break
+                self._drain_commands()
+                now = time.monotonic()
+                wait = self._wait_s(now)
+                if wait > 0.0:
+                    held = self.serial.connected and self.serial.backlogged
+                    self._io(min(wait, _IDLE_WAIT_S))
+                    if held:
+                        self.stats.held_for_client_s += time.monotonic() - now
+                    continue
+                self._io(0.0)
+                self._step()
+        finally:
+            self.stats.loop_s += time.perf_counter() - started
+
+    def start(self) -> VirtualRig:
+        """Runs :meth:`serve` in a background thread; :meth:`close` stops it."""
+        if self._thread is not None:
+            raise PneumaError("the virtual rig is already running")
+
+        def run() -> None:
+            try:
+                self.serve()
+            except BaseException as e:  # re-raised by close()
+                self._error = e
+
+        self._thread = threading.Thread(target=run, name="virtual-rig", daemon=True)
+        self._thread.start()
+        return self
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def close(self) -> None:
+        """Stops the loop, quits the board, closes the sockets and the CSV. Re-raises an error
+        that stopped the background loop."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=10.0)
+        for part in (self.board, self.serial, self.natnet, self.csv):
+            if part is not None:
+                part.close()
+        error, self._error = self._error, None
+        if error is not None:
+            raise error
+
+    def __enter__(self) -> VirtualRig:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _check_addr(addr: int) -> int:
+    addr = int(addr)
+    if not 0 <= addr < 0x80:
+        raise PneumaError(f"0x{addr:X} is not a 7-bit I2C address (0x00..0x7F)")
+    return addr

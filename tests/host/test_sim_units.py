@@ -1,0 +1,311 @@
+"""The virtual rig's parts that need no board process: the analog chain, the frames of the mocap,
+NatNet and Motive encodings, link faults and the command line's checks.
+
+Expected values come from shared/calibration.md, the paper and the published NatNet layout,
+not from the code under test. NatNet packets are decoded by ``decode_natnet_frame`` below,
+written from OptiTrack's layout (NatNet SDK 4.1 NatNetClient.py), and by the PyPI ``natnet``
+client (MIT) when it is installed (requirements-dev.txt).
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import struct
+
+import numpy as np
+import pytest
+
+from pneumarc.errors import PneumaError
+from pneumarc.sim import natnet_server, signal_chain
+from pneumarc.sim.faults import LinkFaultRates, LinkFaults
+from pneumarc.sim.motive_csv import MotiveCsvWriter
+from pneumarc.sim.plant import RigidBodyPose, bending_angle_deg, check_p0, to_motive
+from pneumarc.sim.rig import MocapOptions
+
+# --- the analog chain (shared/calibration.md) ---------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("code", "psi"),
+    [(0, 0.0), (137, 137 / 136.5), (683, 683 / 136.5), (1365, 10.0), (1638, 1638 / 136.5), (4095, 30.0),
+     (0xFFFF, 0.0)],  # 0xFFFF: never written since reset, the regulator sees 0 V
+)
+def test_dac_code_to_psi_inverts_the_firmware_formula(code: int, psi: float) -> None:
+    assert signal_chain.dac_code_to_psi(code) == pytest.approx(psi, abs=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("psi", "volts", "counts"),
+    # 0.5-4.5 V over 0-30 psi; 187.5 uV per count at PGA +/-6.144 V (calibration.md section 2).
+    [(0.0, 0.5, 2667), (30.0, 4.5, 24000), (15.0, 2.5, 13333), (2.0, 0.5 + 8 / 30, 4089), (-10.0, 0.0, 0),
+     (40.0, 5.0, 26667)],
+)
+def test_transducer_and_adc_chain(psi: float, volts: float, counts: int) -> None:
+    assert signal_chain.pressure_to_volts(psi) == pytest.approx(volts)
+    assert round(signal_chain.pressure_to_microvolts(psi) / 187.5) == counts
+
+
+def test_pouch_map_puts_p5_on_the_second_adc() -> None:
+    inputs = signal_chain.pouch_inputs_uv([1.0, 2.0, 3.0, 4.0, 5.0])
+    expected = [round((0.5 + p * 4 / 30) * 1e6) for p in (1.0, 2.0, 3.0, 4.0)] + [round((0.5 + 5 * 4 / 30) * 1e6)]
+    assert inputs == expected[:4] + [expected[4], 0, 0, 0]
+
+
+@pytest.mark.parametrize("p0", [0.5, 0.99, 3.01, 10.0, float("nan")])
+def test_p0_outside_the_calibration_is_refused(p0: float) -> None:
+    with pytest.raises(PneumaError, match=r"calibrated range 1-3 psi"):
+        check_p0(p0)
+
+
+@pytest.mark.parametrize("p0", [1.0, 2.0, 3.0, 2.5])
+def test_p0_inside_the_calibration_is_accepted(p0: float) -> None:
+    assert check_p0(p0) == p0
+
+
+# --- frames --------------------------------------------------------------------------------
+
+
+def test_mujoco_z_up_becomes_motive_y_up() -> None:
+    # MuJoCo +Z (up) is Motive +Y; MuJoCo +Y is Motive -Z (lab's hardware_integration.md).
+    pos, quat = to_motive((0.1, 0.2, 0.3), (1.0, 0.0, 0.0, 0.0))
+    assert pos == pytest.approx((0.1, 0.3, -0.2))
+    assert quat == pytest.approx((0.0, 0.0, 0.0, 1.0))
+    # 90 deg about MuJoCo's X is 90 deg about Motive's X; about MuJoCo's Z (up) is about Motive's Y.
+    h = math.sqrt(0.5)
+    assert to_motive((0, 0, 0), (h, h, 0.0, 0.0))[1] == pytest.approx((h, 0.0, 0.0, h))
+    assert to_motive((0, 0, 0), (h, 0.0, 0.0, h))[1] == pytest.approx((0.0, h, 0.0, h))
+
+
+def _rotate(q_xyzw: tuple[float, ...], v: tuple[float, float, float]) -> np.ndarray:
+    x, y, z, w = q_xyzw
+    r = np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+    return r @ np.asarray(v)
+
+
+def test_converted_rotation_turns_converted_vectors() -> None:
+    rng = np.random.default_rng(3)
+    q = rng.normal(size=4)
+    q /= np.linalg.norm(q)  # w, x, y, z
+    v = rng.normal(size=3)
+    q_mj_xyzw = (q[1], q[2], q[3], q[0])
+    rotated_mj = _rotate(q_mj_xyzw, tuple(v))
+    pos_o, quat_o = to_motive(tuple(v), tuple(q))
+    expected, _ = to_motive(tuple(rotated_mj), (1.0, 0.0, 0.0, 0.0))
+    assert _rotate(quat_o, pos_o) == pytest.approx(np.asarray(expected))
+
+
+@pytest.mark.parametrize("angle_deg", [0.0, 10.0, 45.0, 120.0])
+def test_bending_angle_is_eq3(angle_deg: float) -> None:
+    half = math.radians(angle_deg) / 2
+    q1 = (0.0, 0.0, 0.0, 1.0)
+    q3 = (math.sin(half), 0.0, 0.0, math.cos(half))  # angle_deg about X
+    assert bending_angle_deg(q1, q3) == pytest.approx(angle_deg, abs=1e-6)
+    # Eq. 3 is relative: the same turn on top of any q1 gives the same angle.
+    qa = (0.0, math.sin(0.3), 0.0, math.cos(0.3))
+    qb = (math.cos(0.3) * math.sin(half), math.sin(0.3) * math.cos(half), math.sin(0.3) * math.sin(half),
+          math.cos(0.3) * math.cos(half))  # qa (x) q3 in x, y, z, w
+    assert bending_angle_deg(qa, qb) == pytest.approx(angle_deg, abs=1e-6)
+
+
+# --- NatNet, decoded from the published layout -----------------------------------------------
+
+
+def decode_natnet_frame(packet: bytes, major: int, minor: int) -> dict:
+    """Frame of data (message 7) per OptiTrack's NatNet SDK 4.1 client, for a frame that carries
+    rigid bodies only; the other sections must be empty."""
+    message_id, size = struct.unpack_from("<HH", packet)
+    assert message_id == 7 and size == len(packet) - 4
+    off = 4
+    sized = (major, minor) >= (4, 1)
+
+    def section() -> int:
+        nonlocal off
+        (count,) = struct.unpack_from("<i", packet, off)
+        off += 8 if sized else 4
+        return count
+
+    (frame,) = struct.unpack_from("<i", packet, off)
+    off += 4
+    assert section() == 0  # marker sets
+    assert section() == 0  # legacy other markers
+    bodies = {}
+    for _ in range(section()):
+        rb_id, x, y, z, qx, qy, qz, qw, _err, params = struct.unpack_from("<i3f4ffh", packet, off)
+        off += 38
+        bodies[rb_id] = ((x, y, z), (qx, qy, qz, qw), bool(params & 1))
+    assert section() == 0  # skeletons
+    if sized:
+        assert section() == 0  # assets
+    for _ in range(3):  # labeled markers, force plates, devices
+        assert section() == 0
+    _timecode, _sub, timestamp = struct.unpack_from("<IId", packet, off)
+    off += 16
+    stamps = struct.unpack_from("<QQQ", packet, off)
+    off += 24
+    if major >= 4:
+        off += 8  # precision timestamp
+    off += 2  # params
+    assert off == len(packet)
+    return {"frame": frame, "bodies": bodies, "timestamp": timestamp, "stamps": stamps}
+
+
+BODIES = (
+    RigidBodyPose(1, (0.0, 0.676, 0.0), (0.0, 0.0, 0.0, 1.0)),
+    RigidBodyPose(2, (0.0, 0.576, 0.0), (0.0, 0.0, 0.0, 1.0)),
+    RigidBodyPose(3, (0.01, 0.25, -0.02), (0.0697565, 0.0, 0.0, 0.9975641)),
+)
+
+
+@pytest.mark.parametrize("version", [(3, 0), (3, 1), (4, 1)])
+def test_frame_of_data_decodes_by_the_published_layout(version: tuple[int, int]) -> None:
+    packet = natnet_server.encode_frame_of_data(7, BODIES, 1000.25, 1_000_250_000, 1_000_252_000, 1_000_260_000,
+                                                version)
+    got = decode_natnet_frame(packet, *version)
+    assert got["frame"] == 7
+    assert got["timestamp"] == 1000.25
+    assert got["stamps"] == (1_000_250_000, 1_000_252_000, 1_000_260_000)
+    assert sorted(got["bodies"]) == [1, 2, 3]
+    pos, quat, tracked = got["bodies"][3]
+    assert tracked
+    assert pos == pytest.approx((0.01, 0.25, -0.02))
+    assert quat == pytest.approx((0.0697565, 0.0, 0.0, 0.9975641), abs=1e-6)
+
+
+@pytest.mark.parametrize("version", [(3, 1), (4, 1)])
+def test_the_natnet_client_library_decodes_our_packets(version: tuple[int, int]) -> None:
+    natnet = pytest.importorskip("natnet", reason="PyPI natnet (MIT), listed in requirements-dev.txt")
+    from natnet.packet_buffer import PacketBuffer
+
+    buf = PacketBuffer(natnet_server.encode_server_info(version, 1511))
+    assert buf.read_uint16() == 1
+    buf.read_uint16()
+    info = natnet.ServerInfo.read_from_buffer(buf, None)
+    assert info.nat_net_protocol_version == natnet.Version(*version, 0, 0)
+
+    buf = PacketBuffer(natnet_server.encode_frame_of_data(3, BODIES, 12.5, 0, 0, 0, version))
+    assert buf.read_uint16() == 7
+    buf.read_uint16()
+    frame = natnet.DataFrame.read_from_buffer(buf, natnet.Version(*version))
+    assert [rb.id_num for rb in frame.rigid_bodies] == [1, 2, 3]
+    assert frame.rigid_bodies[2].pos == pytest.approx((0.01, 0.25, -0.02))
+    assert frame.suffix.timestamp == 12.5
+
+    buf = PacketBuffer(natnet_server.encode_model_definitions([1, 2, 3], version))
+    assert buf.read_uint16() == 5
+    buf.read_uint16()
+    names = [rb.name for rb in natnet.DataDescriptions.read_from_buffer(buf, natnet.Version(*version)).rigid_bodies]
+    assert names == ["RB 1", "RB 2", "RB 3"]
+
+
+def test_server_info_answers_a_connect_on_the_command_port() -> None:
+    server = natnet_server.NatNetServer(command_port=0, data_port=1511, version=(3, 1))
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as client:
+            client.settimeout(2.0)
+            client.sendto(struct.pack("<HH", 0, 5) + b"Ping\0", ("127.0.0.1", server.command_port))
+            server_deadline = 50
+            while server_deadline:
+                server.service()
+                try:
+                    reply, _ = client.recvfrom(4096)
+                    break
+                except TimeoutError:
+                    server_deadline -= 1
+            message_id, size = struct.unpack_from("<HH", reply)
+            assert message_id == 1 and size == len(reply) - 4
+            assert reply[4:4 + 256].split(b"\0")[0] == b"PneumaRC virtual rig"
+            assert tuple(reply[264:268]) == (3, 1, 0, 0)
+            client.sendto(struct.pack("<HH", 2, 10) + b"Bitstream\0", ("127.0.0.1", server.command_port))
+            server.service()
+            reply, _ = client.recvfrom(4096)
+            assert struct.unpack_from("<H", reply)[0] == 3 and reply[4:].split(b"\0")[0] == b"Bitstream,3.1"
+    finally:
+        server.close()
+
+
+@pytest.mark.parametrize(("text", "version"), [("4", (4, 1)), ("3", (3, 1)), ("3.0", (3, 0)), ("4.1", (4, 1))])
+def test_natnet_versions(text: str, version: tuple[int, int]) -> None:
+    assert natnet_server.parse_version(text) == version
+
+
+def test_unsupported_natnet_version_names_the_valid_ones() -> None:
+    with pytest.raises(PneumaError, match=r"3\.0, 3\.1, 4\.1"):
+        natnet_server.parse_version("2.9")
+
+
+def test_mocap_url_round_trips() -> None:
+    url = "natnet://127.0.0.1:1511?command_port=1510&bitstream=3.1"
+    endpoint = natnet_server.parse_natnet_url(url)
+    assert (endpoint.host, endpoint.data_port, endpoint.command_port, endpoint.version) == ("127.0.0.1", 1511, 1510,
+                                                                                            (3, 1))
+    assert endpoint.url == url
+
+
+@pytest.mark.parametrize("rate", [0, 30, 120])
+def test_mocap_rate_must_divide_the_step_rate(rate: int) -> None:
+    with pytest.raises(PneumaError, match=r"one of 100, 50, 25, 20"):
+        MocapOptions(rate_hz=rate).check()
+
+
+# --- Motive CSV ------------------------------------------------------------------------------
+
+
+def test_motive_csv_has_the_1_2x_layout(tmp_path) -> None:
+    path = tmp_path / "take.csv"
+    writer = MotiveCsvWriter(path, 100)
+    for k in range(3):
+        writer.write(1000.0 + k / 100, BODIES)
+    writer.close()
+    rows = path.read_text().splitlines()
+    meta = rows[0].split(",")
+    assert meta[:2] == ["Format Version", "1.23"]
+    assert meta[meta.index("Rotation Type") + 1] == "Quaternion"
+    assert meta[meta.index("Length Units") + 1] == "Meters"
+    assert int(meta[meta.index("Total Exported Frames") + 1]) == 3
+    assert rows[1] == ""
+    assert rows[2].split(",")[:3] == ["", "Type", "Rigid Body"]
+    assert rows[3].split(",")[1] == "Name" and rows[4].split(",")[1] == "ID"
+    assert rows[5].split(",")[2:10] == ["Rotation"] * 4 + ["Position"] * 3 + ["Mean Marker Error"]
+    assert rows[6].split(",")[:9] == ["Frame", "Time (Seconds)", "X", "Y", "Z", "W", "X", "Y", "Z"]
+    last = rows[-1].split(",")
+    assert last[0] == "2" and float(last[1]) == pytest.approx(0.02)
+    rb3 = last[2 + 16:2 + 24]  # third body: qx qy qz qw x y z error
+    assert [float(v) for v in rb3[:7]] == pytest.approx([0.0697565, 0.0, 0.0, 0.9975641, 0.01, 0.25, -0.02],
+                                                        abs=1e-6)
+
+
+# --- link faults -----------------------------------------------------------------------------
+
+
+def test_scheduled_faults_hit_the_bytes_they_aim_at() -> None:
+    faults = LinkFaults(rng=np.random.default_rng(1))
+    faults.schedule("h2d", corrupt=1, skip=2)
+    data = bytes(range(1, 11))
+    out = faults.apply(data, "h2d")
+    assert len(out) == 10 and out[:2] == data[:2] and out[3:] == data[3:] and out[2] != data[2]
+    faults.schedule("d2h", drop=3)
+    assert faults.apply(data, "d2h") == data[3:]
+    assert faults.dropped == {"h2d": 0, "d2h": 3} and faults.corrupted == {"h2d": 1, "d2h": 0}
+
+
+def test_rates_follow_the_injected_generator() -> None:
+    data = bytes(range(1, 256)) * 40
+    runs = []
+    for _ in range(2):
+        faults = LinkFaults(LinkFaultRates(drop_d2h=0.01, corrupt_d2h=0.01), rng=np.random.default_rng(42))
+        runs.append((faults.apply(data, "d2h"), dict(faults.dropped), dict(faults.corrupted)))
+    assert runs[0] == runs[1]
+    out, dropped, corrupted = runs[0]
+    assert len(out) == len(data) - dropped["d2h"]
+    assert 50 < dropped["d2h"] < 150 and 50 < corrupted["d2h"] < 150  # 1 % of 10200 bytes
+    assert faults.apply(data, "h2d") == data  # the other direction is clean
+
+
+def test_a_rate_is_a_probability() -> None:
+    with pytest.raises(PneumaError, match=r"0\.\.1"):
+        LinkFaultRates(drop_h2d=1.5)
