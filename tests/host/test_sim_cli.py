@@ -1,0 +1,98 @@
+"""``host sim`` as a user runs it: --help, one-line errors for bad input, and a run that prints
+its two endpoints, streams, writes a Motive CSV and stops cleanly on SIGTERM."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from test_sim_rig import free_udp_socket
+from test_sim_units import decode_natnet_frame
+
+from pneumarc.errors import PneumaError
+from pneumarc.sim.board import board_command
+
+cli = pytest.importorskip("pneumarc.cli", reason="host/pneumarc/cli.py, the entry point, is not in the tree")
+main = cli.main
+
+
+@pytest.fixture(scope="module")
+def native() -> list[str]:
+    try:
+        return board_command("native")
+    except PneumaError as e:
+        pytest.skip(f"the native board cannot be built here: {e}")
+
+
+def test_help_lists_the_choices(capsys) -> None:
+    with pytest.raises(SystemExit) as e:
+        main(["sim", "--help"])
+    assert e.value.code == 0
+    out = capsys.readouterr().out
+    for word in ("--backend", "{native,avr}", "{sealed,coupled}", "--p0", "--natnet-version", "--motive-csv",
+                 "--nack", "--bench"):
+        assert word in out
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["sim", "--topology", "manifold"], "invalid choice: 'manifold' (choose from 'sealed', 'coupled')"),
+        (["sim", "--backend", "uno"], "invalid choice: 'uno' (choose from 'native', 'avr')"),
+    ],
+)
+def test_unknown_choices_are_refused_by_argparse(capsys, argv: list[str], message: str) -> None:
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["sim", "--p0", "4"], "outside the twin's calibrated range 1-3 psi"),
+        (["sim", "--p0", "2", "--mocap-hz", "30"], "must divide the 100 Hz step rate"),
+        (["sim", "--p0", "2", "--natnet-version", "2"], "unsupported NatNet bitstream"),
+        (["sim", "--p0", "2", "--drop", "up:0.1"], "expected h2d (host to device) or d2h"),
+        (["sim", "--p0", "2", "--corrupt", "d2h:2"], "probability per byte in 0..1"),
+    ],
+)
+def test_bad_input_is_one_line(capsys, argv: list[str], message: str) -> None:
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err
+    assert err.count("\n") == 1 and err.startswith("host sim: error: ")
+
+
+def test_host_sim_prints_its_endpoints_and_stops_cleanly_on_sigterm(native: list[str], tmp_path) -> None:
+    udp = free_udp_socket()
+    csv_path = tmp_path / "take.csv"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "pneumarc.cli", "sim", "--p0", "1.5", "--topology", "coupled",
+         "--natnet-command-port", "0", "--mocap-port", str(udp.getsockname()[1]), "--natnet-version", "3",
+         "--motive-csv", str(csv_path)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        serial_url = proc.stdout.readline().strip()
+        mocap_url = proc.stdout.readline().strip()
+        assert serial_url.startswith("socket://127.0.0.1:")
+        assert mocap_url == f"natnet://127.0.0.1:{udp.getsockname()[1]}?command_port=" + mocap_url.split("=")[1].split(
+            "&")[0] + "&bitstream=3.1"
+        time.sleep(0.5)
+        udp.settimeout(2.0)
+        packet = udp.recv(65536)
+        assert decode_natnet_frame(packet, 3, 1)["bodies"].keys() == {1, 2, 3}
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=10) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        udp.close()
+    assert proc.stdout.read() == ""
+    rows = csv_path.read_text().splitlines()
+    assert rows[6].startswith("Frame,Time (Seconds),X,Y,Z,W") and len(rows) > 20
