@@ -255,23 +255,26 @@ def test_natnet_frames_carry_the_twin_pose_in_motive_frame(native: list[str]) ->
 
 def test_simulated_time_waits_for_a_client_that_does_not_read(native: list[str]) -> None:
     with rig_running(native) as (rig, _):
-        client = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        client.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
-        client.connect((rig.serial.host, rig.serial.port))
+        client = socket.create_connection((rig.serial.host, rig.serial.port))
         try:
-            time.sleep(2.0)  # the buffers fill within a few simulated seconds
-            first = rig.sim_us
-            time.sleep(0.3)
-            assert rig.sim_us == first, "time went on while the client read nothing"
+            # The rig's half-second buffer and the sockets' kernel buffers fill, then time stops.
+            deadline = time.monotonic() + 15.0
+            last, since = rig.sim_us, time.monotonic()
+            while time.monotonic() - since < 0.5:
+                assert time.monotonic() < deadline, "time never stopped for a client that reads nothing"
+                time.sleep(0.05)
+                if rig.sim_us != last:
+                    last, since = rig.sim_us, time.monotonic()
             assert rig.serial.backlogged
-            client.settimeout(0.2)
-            deadline = time.monotonic() + 1.0
-            while time.monotonic() < deadline:
+            stopped = rig.sim_us
+            client.settimeout(0.1)
+            deadline = time.monotonic() + 3.0
+            while rig.sim_us < stopped + 2_000_000 and time.monotonic() < deadline:
                 try:
-                    client.recv(65536)
+                    client.recv(1 << 20)
                 except TimeoutError:
                     pass
-            assert rig.sim_us > first + 1_000_000, "reading let time go on"
+            assert rig.sim_us >= stopped + 2_000_000, "reading let time go on"
         finally:
             client.close()
 

@@ -63,6 +63,22 @@ def test_p0_inside_the_calibration_is_accepted(p0: float) -> None:
     assert check_p0(p0) == p0
 
 
+def test_the_pipelined_plant_follows_the_same_trajectory() -> None:
+    """Codes handed over at the step's start to a twin with a one-step-shorter regulator delay
+    (the rig's pipelined loop) give, bit for bit, the trajectory of codes handed over at the end."""
+    from pneumarc.sim.plant import Plant
+
+    rng = np.random.default_rng(0)
+    codes = [(0xFFFF,) * 3] + [tuple(int(c) for c in rng.integers(0, 1600, 3)) for _ in range(120)]
+    at_end, at_start = Plant("coupled", 2.5, seed=3), Plant("coupled", 2.5, seed=3, codes_one_step_early=True)
+    for k in range(120):
+        at_end.step(codes[k + 1])
+        at_start.step(codes[k])
+        assert (at_start.reservoir_psi, at_start.tip_pos, at_start.tip_quat) == (
+            at_end.reservoir_psi, at_end.tip_pos, at_end.tip_quat), k
+    assert at_end.reservoir_psi != Plant("coupled", 2.5, seed=3).reservoir_psi  # it moved
+
+
 # --- frames --------------------------------------------------------------------------------
 
 

@@ -3,13 +3,15 @@
 For each backend, a rig runs ``SECONDS`` of simulated time as fast as it can (``pacing="none"``)
 with a TCP client that starts the paper's circular waveform at 10 psi, pings the firmware to
 keep its watchdog fed and reads everything, and with the mocap stream on. The loop's time is
-split into the twin's ``step`` calls, the board step (the board process and the pipes to it)
-and the rest (sockets, framing, mocap). Then the twin alone replays the same DAC codes, so
+split into the twin's ``step`` calls, the board step (the board process and the pipes to it;
+with the pipelined loop, only what the board takes beyond the twin's step it overlaps) and
+the rest (sockets, framing, mocap). Then the twin alone replays the same DAC codes, so
 the report can say what the rig adds to the twin's own cost.
 """
 
 from __future__ import annotations
 
+import math
 import socket
 import subprocess
 import sys
@@ -22,6 +24,9 @@ from pneumarc.sim.plant import STEP_US, Plant
 from pneumarc.sim.rig import MocapOptions, StepRecord, VirtualRig
 
 _PING_EVERY_BYTES = 1000  # ~0.3 s of telemetry: well inside the firmware's 1 s watchdog
+# The client reads what has arrived every 5 ms of wall time, as a host that decodes in batches
+# does; 0 reads on every arrival (at 9x real time, ~900 wake-ups a second on a 2-core machine).
+CLIENT_POLL_S = 0.005
 
 
 @dataclass(frozen=True)
@@ -68,14 +73,17 @@ def _client_frames() -> tuple[bytes, bytes]:
 # The client runs in its own process, as a host does: a thread here would compete with the
 # loop for the GIL and charge its waits to the board.
 _CLIENT = """
-import socket, sys
+import socket, sys, time
 port, start, ping, every = int(sys.argv[1]), bytes.fromhex(sys.argv[2]), bytes.fromhex(sys.argv[3]), int(sys.argv[4])
+poll_s = float(sys.argv[5])
 with socket.create_connection(("127.0.0.1", port)) as s:
     if start:
         s.sendall(start)
     since = 0
     while True:
-        data = s.recv(65536)
+        if poll_s:
+            time.sleep(poll_s)
+        data = s.recv(1 << 20)
         if not data:
             break
         since += len(data)
@@ -85,13 +93,14 @@ with socket.create_connection(("127.0.0.1", port)) as s:
 """
 
 
-def _start_client(port: int) -> subprocess.Popen:
+def _start_client(port: int, poll_s: float) -> subprocess.Popen:
     start, ping = _client_frames()
-    return subprocess.Popen([sys.executable, "-c", _CLIENT, str(port), start.hex(), ping.hex(), str(_PING_EVERY_BYTES)])
+    return subprocess.Popen([sys.executable, "-c", _CLIENT, str(port), start.hex(), ping.hex(), str(_PING_EVERY_BYTES),
+                             str(poll_s)])
 
 
 def bench(backend: str, sim_s: float = 20.0, topology: str = "sealed", p0_psi: float = 2.0,
-          seed: int | None = 0) -> BenchResult:
+          seed: int | None = 0, client_poll_s: float = CLIENT_POLL_S) -> BenchResult:
     """Runs one backend for ``sim_s`` simulated seconds; see the module docstring."""
     codes: list[tuple[int, int, int]] = []
 
@@ -103,7 +112,7 @@ def bench(backend: str, sim_s: float = 20.0, topology: str = "sealed", p0_psi: f
         data_port = probe.getsockname()[1]
     rig = VirtualRig(backend, topology, p0_psi, seed=seed, pacing="none", on_step=keep, log=lambda _line: None,
                      mocap=MocapOptions(data_port=data_port, command_port=0))
-    client = _start_client(rig.serial.port)
+    client = _start_client(rig.serial.port, client_poll_s)
     try:
         while rig.serial.connections == 0:  # the rig steps from the client's connection on
             rig._io(0.05)
@@ -123,11 +132,13 @@ def bench(backend: str, sim_s: float = 20.0, topology: str = "sealed", p0_psi: f
             client.wait(timeout=5.0)
         except subprocess.TimeoutExpired:
             client.kill()
-    plant = Plant(topology, p0_psi, seed=seed)
-    t0 = time.perf_counter()
-    for c in codes:
-        plant.step(c)
-    alone = time.perf_counter() - t0
+    alone = math.inf
+    for _ in range(2):  # the faster of two replays: the machine may be busy with something else
+        plant = Plant(topology, p0_psi, seed=seed)
+        t0 = time.perf_counter()
+        for c in codes:
+            plant.step(c)
+        alone = min(alone, time.perf_counter() - t0)
     return BenchResult(backend, steps * STEP_US / 1e6, wall, steps, twin_s, board_s, alone)
 
 

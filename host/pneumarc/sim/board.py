@@ -44,6 +44,25 @@ _FAULT = struct.Struct("<cHBBI")
 _HEAD = struct.Struct("<cH")
 
 
+def pin_to_cpu(cpu: int, pid: int = 0) -> bool:
+    """Keeps ``pid`` (0: the calling thread) on ``cpu``, where the OS supports it."""
+    try:
+        os.sched_setaffinity(pid, {cpu})
+    except (AttributeError, OSError, ValueError):
+        return False
+    return True
+
+
+def shared_cpu() -> int | None:
+    """The CPU for the loop and its board: they take turns, never run at once, and a wake-up on
+    the same CPU is far quicker than across CPUs (on a 2-vCPU VM: ~10 us against ~100 us)."""
+    try:
+        allowed = sorted(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return None
+    return allowed[-1] if len(allowed) > 1 else None
+
+
 class BoardError(PneumaError):
     """The board process died, hung, or reported a fatal error."""
 
@@ -96,7 +115,8 @@ def board_command(backend: Backend, firmware_elf: str | Path | None = None, buil
 class BoardProcess:
     """One board process, stepped by :meth:`step`; ``log`` receives its ``L`` lines."""
 
-    def __init__(self, command: Sequence[str], log: Callable[[str], None] | None = None) -> None:
+    def __init__(self, command: Sequence[str], log: Callable[[str], None] | None = None,
+                 cpu: int | None = None) -> None:
         self.command = list(command)
         self.name = Path(self.command[0]).name
         self.log = log
@@ -108,6 +128,8 @@ class BoardProcess:
                                           stderr=subprocess.PIPE, bufsize=0)
         except OSError as e:
             raise BoardError(f"cannot start {self.name}: {e.strerror}") from e
+        if cpu is not None:
+            pin_to_cpu(cpu, self._proc.pid)
         self._in = self._proc.stdin.fileno()
         self._out = self._proc.stdout.fileno()
         os.set_blocking(self._out, False)
@@ -136,9 +158,17 @@ class BoardProcess:
 
     def step(self, step_us: int, inputs_uv: Sequence[int]) -> StepResult:
         """Runs the firmware for ``step_us`` of simulated time with the ADC inputs held at ``inputs_uv``."""
+        self.start_step(step_us, inputs_uv)
+        return self.finish_step()
+
+    def start_step(self, step_us: int, inputs_uv: Sequence[int]) -> None:
+        """Sends the queued messages and ``P``: the board runs the step while the caller works."""
         self._pending += _PLANT.pack(TAG_PLANT, 36, step_us, *inputs_uv)
         self._write(bytes(self._pending))
         self._pending.clear()
+
+    def finish_step(self) -> StepResult:
+        """Waits for the end of the step started by :meth:`start_step`."""
         self.last = self._read_until_step()
         return self.last
 

@@ -107,6 +107,11 @@ class Plant:
         p0_psi: the sealed column's charge, within the twin's calibrated 1..3 psi.
         seed: the twin's own noise seed (sensor noise of the pouches), or None.
         pouch_map: which ADS1115 input each pouch drives, as the info frame encodes it.
+        codes_one_step_early: the caller hands :meth:`step` the DAC codes held at the start of
+            the step rather than at its end (the rig's pipelined loop, which steps the twin
+            while the board runs). The twin's regulator transport delay (0.5 s) is then built one
+            step shorter, so every code reaches the arm at the same simulated time as when it
+            is handed over at the end of the step: the two give the same trajectory.
     """
 
     def __init__(
@@ -115,6 +120,7 @@ class Plant:
         p0_psi: float = 2.0,
         seed: int | None = None,
         pouch_map: Sequence[int] = signal_chain.DEFAULT_POUCH_MAP,
+        codes_one_step_early: bool = False,
     ) -> None:
         self.topology = check_topology(topology)
         self.p0_psi = check_p0(p0_psi)
@@ -126,9 +132,20 @@ class Plant:
             raise PneumaError(
                 f"the virtual rig needs the twin ({e.name} is missing): pip install 'pneumarc[sim]'"
             ) from e
+        overrides = {}
+        if codes_one_step_early:
+            calibrated = soft_robotic_arm.RobotCalibration.load().simulator_kwargs(TWIN_TOPOLOGY[topology], self.p0_psi)
+            delay_steps = round(calibrated["actuator_delay_s"] * STEP_HZ)
+            if delay_steps < 1:
+                raise PneumaError("the twin has no regulator delay to absorb a step of the pipelined loop")
+            overrides["actuator_delay_s"] = (delay_steps - 1) / STEP_HZ
         self.twin = soft_robotic_arm.make_calibrated_sim(
-            reservoir_pressure_psi=self.p0_psi, topology=TWIN_TOPOLOGY[topology], control_hz=STEP_HZ, seed=seed
+            reservoir_pressure_psi=self.p0_psi, topology=TWIN_TOPOLOGY[topology], control_hz=STEP_HZ, seed=seed,
+            **overrides,
         )
+        if codes_one_step_early and self.twin.actuator_delay_steps != delay_steps - 1:
+            raise PneumaError(f"the twin took a regulator delay of {self.twin.actuator_delay_steps} steps, "
+                              f"expected {delay_steps - 1}")
         mount = mujoco.mj_name2id(self.twin.model, mujoco.mjtObj.mjOBJ_BODY, "mount")
         base_zup = [float(v) for v in self.twin.data.xpos[mount]]
         top_zup = (base_zup[0], base_zup[1], base_zup[2] + TOP_REFERENCE_ABOVE_BASE_M)

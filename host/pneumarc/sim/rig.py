@@ -11,6 +11,12 @@ Every 10 ms step of simulated time (``STEP_US``), the loop
    pouch pressures are what the ADCs see during the next step;
 5. sends the mocap frame of the new state (NatNet over UDP), every step or at ``rate_hz``.
 
+By default (``pipeline=True``) step 4 runs while the board runs step 2, with the codes the
+DACs held at the step's start, and the twin is built with its regulator transport delay one
+step shorter (0.49 s instead of 0.5 s): each code then reaches the arm at the same simulated
+time as in the order above, and the trajectory is the same to the last bit (a test checks
+this), while the board's step and the twin's overlap.
+
 Time
 ----
 **Simulated time** ``t`` (:attr:`VirtualRig.sim_us`) counts from the board's start, in steps
@@ -77,6 +83,8 @@ from pneumarc.sim.board import (
     BoardError,
     BoardProcess,
     board_command,
+    pin_to_cpu,
+    shared_cpu,
 )
 from pneumarc.sim.faults import Direction, LinkFaultRates, LinkFaults, check_direction
 from pneumarc.sim.motive_csv import MotiveCsvWriter
@@ -178,6 +186,12 @@ class VirtualRig:
         build: build a missing board with ``make -C sim``.
         command: run this command as the board instead of the backend's (tests, other boards).
         buffer_seconds: how much of the link's traffic may wait for a slow client.
+        pipeline: step the twin while the board runs its step, with the DAC codes held at the
+            step's start and the twin's regulator delay one step shorter (the same trajectory
+            as stepping it after the board with the codes at the step's end; see Plant).
+        pin_cpu: run the loop's thread and the board process on one CPU. Default: for the
+            native board, whose whole step is shorter than a wake-up across CPUs; not for avr,
+            whose step is worth running beside the twin's.
         on_step: called in the loop's thread with a :class:`StepRecord` after every step.
         log: receives one line per event (client connects, board log lines); default stderr.
 
@@ -206,6 +220,8 @@ class VirtualRig:
         build: bool = True,
         command: list[str] | None = None,
         buffer_seconds: float = 0.5,
+        pipeline: bool = True,
+        pin_cpu: bool | None = None,
         on_step: Callable[[StepRecord], None] | None = None,
         log: Callable[[str], None] | None = None,
     ) -> None:
@@ -259,10 +275,14 @@ class VirtualRig:
                 self._mocap_every_us = STEP_US * (STEP_HZ // mocap.rate_hz)
                 self._latency_us = int(round(mocap.latency_ms * 1000))
                 self._offset_us = int(round(mocap.clock_offset_s * 1e6))
-            self.plant = Plant(topology, p0_psi, seed=twin_seed)
+            self.pipeline = pipeline
+            self.plant = Plant(topology, p0_psi, seed=twin_seed, codes_one_step_early=pipeline)
             if command is None:
                 command = board_command(backend, firmware_elf, build)
-            self.board = BoardProcess(command, log=self.log)
+            if pin_cpu is None:
+                pin_cpu = backend == "native"
+            self._cpu = shared_cpu() if pin_cpu else None
+            self.board = BoardProcess(command, log=self.log, cpu=self._cpu)
             self._check_boot()
         except BaseException:
             self.close()
@@ -419,7 +439,12 @@ class VirtualRig:
             if chunk:
                 self.board.queue_rx(chunk)
         t0 = time.perf_counter()
-        result = self.board.step(STEP_US, self.plant.inputs_uv)
+        self.board.start_step(STEP_US, self.plant.inputs_uv)
+        twin_s = 0.0
+        if self.pipeline:  # the twin steps while the board does
+            self.plant.step(self.board.last.dac_codes)
+            twin_s = time.perf_counter() - t0
+        result = self.board.finish_step()
         t1 = time.perf_counter()
         if result.sim_us != t + STEP_US:
             raise BoardError(f"{self.board.name} reported sim_us {result.sim_us} after a step from {t}; "
@@ -430,11 +455,12 @@ class VirtualRig:
                              f"{BOOT_DEADLINE_US / 1e6:g} s of simulated time after its reset")
         if result.uart:
             self.serial.send(self.faults.apply(result.uart, "d2h"))
-        self.plant.step(result.dac_codes)
+        if not self.pipeline:
+            self.plant.step(result.dac_codes)
         t2 = time.perf_counter()
         self.stats.steps += 1
-        self.stats.board_s += t1 - t0
-        self.stats.twin_s += t2 - t1
+        self.stats.board_s += t1 - t0 - twin_s  # with the pipeline: the board's step beyond the twin's
+        self.stats.twin_s += twin_s + t2 - t1
         if self.natnet is not None:
             self._mocap()
         if self.on_step is not None:
@@ -464,6 +490,8 @@ class VirtualRig:
         """Runs the loop in this thread until ``stop`` is set, ``until_s`` of simulated time is
         reached, or :meth:`close` is called from another thread."""
         stop = stop or self._stop
+        if self._cpu is not None:
+            pin_to_cpu(self._cpu)  # this thread only: a client thread in this process stays free
         until_us = None if until_s is None else int(round(until_s * 1e6))
         started = time.perf_counter()
         try:
