@@ -253,6 +253,31 @@ def test_natnet_frames_carry_the_twin_pose_in_motive_frame(native: list[str]) ->
     assert max(angles) > 1.0, "the waveform bent the arm"
 
 
+def test_mocap_rate_latency_and_clock(native: list[str]) -> None:
+    udp = free_udp_socket()
+    mocap = MocapOptions(data_port=udp.getsockname()[1], command_port=0, rate_hz=50, latency_ms=30,
+                         clock_offset_s=250.0)
+    with rig_running(native, mocap=mocap, pacing="none") as (rig, _):
+        while rig.sim_us < 1_000_000:
+            time.sleep(0.02)
+    packets = []
+    while True:
+        try:
+            packets.append(udp.recv(65536))
+        except BlockingIOError:
+            break
+    udp.close()
+    frames = [decode_natnet_frame(p, 4, 1) for p in packets]
+    assert len(frames) >= 45
+    times = [round(f["timestamp"] * 1e6) for f in frames]
+    assert all(b - a == 20_000 for a, b in zip(times, times[1:], strict=False)), "50 Hz"
+    assert all(t % 20_000 == 0 and t >= 250_000_000 for t in times), "mocap clock = simulated time + 250 s"
+    for f in frames:
+        mid, received, sent = f["stamps"]
+        assert received - mid == 30_000  # the injected latency
+        assert 30_000 <= sent - mid < 40_000  # sent at the end of the first step past it
+
+
 def test_simulated_time_waits_for_a_client_that_does_not_read(native: list[str]) -> None:
     with rig_running(native) as (rig, _):
         client = socket.create_connection((rig.serial.host, rig.serial.port))
@@ -279,13 +304,20 @@ def test_simulated_time_waits_for_a_client_that_does_not_read(native: list[str])
             client.close()
 
 
+def real_time_rate(rig: VirtualRig, wall_s: float = 1.0) -> float:
+    sim0, wall0 = rig.sim_us, time.monotonic()
+    time.sleep(wall_s)
+    return (rig.sim_us - sim0) / 1e6 / (time.monotonic() - wall0)
+
+
 def test_without_a_client_the_rig_runs_in_real_time(native: list[str]) -> None:
     with rig_running(native) as (rig, _):
         time.sleep(0.2)
-        sim0, wall0 = rig.sim_us, time.monotonic()
-        time.sleep(1.0)
-        rate = (rig.sim_us - sim0) / 1e6 / (time.monotonic() - wall0)
-    assert 0.85 < rate < 1.1
+        assert 0.85 < real_time_rate(rig) < 1.1
+        with Link.open(rig.serial_url, timeout=0.5) as link:  # client-paced while connected...
+            read_until(link, telemetry_until(3.0))
+        time.sleep(0.1)
+        assert 0.85 < real_time_rate(rig) < 1.1  # ...and real time again once it has gone
 
 
 def test_one_client_at_a_time(native: list[str]) -> None:

@@ -325,3 +325,35 @@ def test_rates_follow_the_injected_generator() -> None:
 def test_a_rate_is_a_probability() -> None:
     with pytest.raises(PneumaError, match=r"0\.\.1"):
         LinkFaultRates(drop_h2d=1.5)
+
+
+def test_a_port_in_use_is_one_error() -> None:
+    from pneumarc.sim.serial_server import SerialServer
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as udp, socket.socket() as tcp:
+        udp.bind(("127.0.0.1", 0))
+        tcp.bind(("127.0.0.1", 0))
+        tcp.listen(1)
+        with pytest.raises(PneumaError, match=r"cannot open the NatNet command port 127\.0\.0\.1:\d+ .*0 for any"):
+            natnet_server.NatNetServer(command_port=udp.getsockname()[1])
+        with pytest.raises(PneumaError, match=r"cannot open the serial port's TCP socket .*0 for any"):
+            SerialServer(port=tcp.getsockname()[1])
+
+
+def test_unicast_clients_get_frames_on_the_socket_they_connected_from() -> None:
+    server = natnet_server.NatNetServer(command_port=0, data_port=9, unicast=True)
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as client:
+            client.settimeout(2.0)
+            client.sendto(struct.pack("<HH", 0, 5) + b"Ping\0", ("127.0.0.1", server.command_port))
+            for _ in range(100):
+                server.service()
+                try:
+                    assert struct.unpack_from("<H", client.recv(4096))[0] == 1  # server info
+                    break
+                except TimeoutError:
+                    continue
+            server.send_frame(natnet_server.encode_frame_of_data(0, BODIES, 1.0, 0, 0, 0))
+            assert decode_natnet_frame(client.recv(4096), 4, 1)["bodies"].keys() == {1, 2, 3}
+    finally:
+        server.close()
