@@ -83,7 +83,10 @@ with socket.create_connection(("127.0.0.1", port)) as s:
     while True:
         if poll_s:
             time.sleep(poll_s)
-        data = s.recv(1 << 20)
+        try:
+            data = s.recv(1 << 20)
+        except OSError:  # the rig closed the port
+            break
         if not data:
             break
         since += len(data)
