@@ -23,8 +23,10 @@ Time
 of 10 ms; the board and the twin always agree on it. It advances only when the loop steps:
 
 - with a serial client connected, as fast as the machine can, but never while more than
-  ``buffer_seconds`` of the link's bytes are waiting for the client: the rig stops stepping
-  until the client has read them, so a slow host slows the simulation instead of losing data;
+  ``buffer_seconds`` of the link's bytes are waiting for the client (on top of what the
+  kernel's socket buffers hold: ours is kept at a few KB, the client's is its own): the rig
+  stops stepping until the client has read them, so a slow host slows the simulation
+  instead of losing data;
 - with no client connected (never connected, or gone), at real time, as a board on the bench
   runs on while nobody listens: the firmware's host-silence watchdog (1 s of simulated time)
   trips as it would on the bench;
@@ -134,6 +136,8 @@ class StepRecord:
     acquisition round runs within that step samples them (the tick grid starts when the
     firmware's begin() is done, a fraction of a step after the reset, so the tick starting at
     device time ``d`` reads the record with ``device_us = d // 10000 * 10000``).
+    ``dac_codes`` are the codes the DACs held at the end of the step; ``commanded_psi`` what the
+    twin was given in it (with the pipelined loop, from the codes at the step's start).
     """
 
     sim_us: int
