@@ -31,6 +31,13 @@ FAULT_RX_ERROR = 1 << 9
 POUCHES_ON_ADC0 = 0x0F
 
 
+def test_the_flag_bits_used_here_are_the_wire_formats() -> None:
+    faults = wire.FLAGS["faults"]
+    assert wire.FLAGS["status"].host_timeout == STATUS_HOST_TIMEOUT
+    assert (faults.pouch5_stale, faults.adc1_error, faults.rx_error) == (FAULT_POUCH5_STALE, FAULT_ADC1_ERROR,
+                                                                         FAULT_RX_ERROR)
+
+
 def expected_counts(psi: float) -> int:
     """calibration.md: V = 0.5 V + psi * 4 V / 30 psi, sent in whole microvolts; 187.5 uV per count."""
     microvolts = round((0.5 + psi * 4.0 / 30.0) * 1e6)
