@@ -9,6 +9,7 @@ void WireBus::begin() {
 }
 
 Status WireBus::write(uint8_t addr, const uint8_t* data, size_t len) {
+  Wire.clearWireTimeoutFlag();  // so a timeout reported below is this transaction's
   Wire.beginTransmission(addr);
   if (Wire.write(data, len) != len) {
     Wire.endTransmission();

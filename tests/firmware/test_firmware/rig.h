@@ -24,6 +24,10 @@ namespace bench {
 class FakeMcp4725 : public fake::FakeI2cDevice {
  public:
   Status onWrite(const uint8_t* data, size_t len) override {
+    if (nackWrites > 0) {
+      --nackWrites;
+      return Status::kNack;
+    }
     if (len == 2 && (data[0] & 0xC0) == 0) {
       code = static_cast<uint16_t>(((data[0] & 0x0F) << 8) | data[1]);
     } else if (len == 3 && (data[0] & 0xE0) == 0x60) {
@@ -47,6 +51,7 @@ class FakeMcp4725 : public fake::FakeI2cDevice {
   }
   uint16_t code = 0xFFFF;  // not yet written
   uint16_t eeprom = 0;
+  int nackWrites = 0;  // fault injection: NACK this many writes, then work again
   std::vector<uint16_t> history;
   int writes = 0;
   int eepromWrites = 0;

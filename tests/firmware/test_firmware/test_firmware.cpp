@@ -165,13 +165,15 @@ TEST(Firmware, HostSilenceForcesEveryDacToZeroWithinTheTimeout) {
   ASSERT_EQ(rig.fw.begin(), Status::kOk);
   rig.startWaveform(wire::Waveform::kCircular, 10000);  // the last host frame
   const uint32_t lastFrameUs = rig.clock.nowUs();
-  rig.run(900000);
-  EXPECT_TRUE(rig.fw.outputsActive());
-  EXPECT_GT(rig.dac[0].code + rig.dac[1].code + rig.dac[2].code, 0);
-  rig.run(100100);  // 1.0001 s after the last frame
-  EXPECT_FALSE(rig.fw.outputsActive());
+  // Step until the outputs drop and note when: at the 1 s timeout, not before, not later.
+  uint32_t droppedAfterUs = 0;
+  for (int i = 0; i < 40000 && droppedAfterUs == 0; ++i) {
+    rig.run(50);
+    if (!rig.fw.outputsActive()) droppedAfterUs = rig.clock.nowUs() - lastFrameUs;
+  }
+  EXPECT_GE(droppedAfterUs, 1000000u);
+  EXPECT_LE(droppedAfterUs, 1000050u);
   for (const auto& d : rig.dac) EXPECT_EQ(d.code, 0);
-  EXPECT_LE(rig.clock.nowUs() - lastFrameUs, 1000100u);
   EXPECT_EQ(rig.fw.stats().hostTimeouts, 1u);
   rig.run(20000);
   const auto t = rig.link.telemetry();
@@ -322,6 +324,131 @@ TEST(Firmware, AFullTransmitQueueDropsWholeFramesAndSaysSo) {
   size_t flagged = 0;
   for (const auto& f : rig.link.telemetry()) flagged += (f.faults & wire::faults_bit::kTxOverflow) ? 1 : 0;
   EXPECT_EQ(flagged, 1u);  // the first frame that got through after the drops says so
+}
+
+TEST(Firmware, AHostSendingOnlyGarbageDoesNotFeedTheWatchdog) {
+  Rig rig;
+  ASSERT_EQ(rig.fw.begin(), Status::kOk);
+  rig.startWaveform(wire::Waveform::kCircular, 10000);
+  const uint32_t lastValidUs = rig.clock.nowUs();
+  const std::vector<uint8_t> unknownType = rig.raw(static_cast<wire::FrameType>(0x90), nullptr, 0);
+  std::vector<uint8_t> badCrc = rig.raw(wire::FrameType::kPing, nullptr, 0);
+  badCrc[2] ^= 0x40;
+  uint32_t droppedAfterUs = 0;
+  for (int i = 0; i < 300 && droppedAfterUs == 0; ++i) {  // a corrupt frame every 5 ms
+    rig.sendBytes(i % 2 ? unknownType : badCrc);
+    rig.run(5000);
+    if (!rig.fw.outputsActive()) droppedAfterUs = rig.clock.nowUs() - lastValidUs;
+  }
+  EXPECT_GE(droppedAfterUs, 1000000u);
+  EXPECT_LE(droppedAfterUs, 1005000u);
+  EXPECT_GT(rig.fw.stats().rxTypeErrors + rig.fw.stats().rxCrcErrors, 100u);
+}
+
+TEST(Firmware, TelemetryReportsTheCodeAFailedDacStillHolds) {
+  Rig rig;
+  ASSERT_EQ(rig.fw.begin(), Status::kOk);
+  rig.startWaveform(wire::Waveform::kCircular, 10000);
+  rig.runWithHost(2000000);
+  const uint16_t held = rig.dac[1].code;
+  ASSERT_GT(held, 0);
+  rig.bus.nackAddress(0x61);
+  rig.run(30000);
+  const wire::Telemetry last = rig.link.telemetry().back();
+  EXPECT_EQ(last.dacCode[1], held);  // what the part still outputs, not what was asked
+  EXPECT_EQ(last.dacCode[0], 0);
+  EXPECT_FALSE(last.status & wire::status_bit::kOutputsZero);
+  EXPECT_TRUE(last.faults & wire::faults_bit::kDacError);
+}
+
+TEST(Firmware, AOneOffDacNackIsFlaggedInTelemetry) {
+  Rig rig;
+  ASSERT_EQ(rig.fw.begin(), Status::kOk);
+  rig.startWaveform(wire::Waveform::kAxial, 5000);
+  rig.runWithHost(500000);
+  rig.dac[0].nackWrites = 1;  // one write fails; the safe state's zero write right after works
+  rig.run(30000);
+  EXPECT_FALSE(rig.fw.outputsActive());
+  size_t flagged = 0;
+  for (const auto& t : rig.link.telemetry()) flagged += (t.faults & wire::faults_bit::kDacError) ? 1 : 0;
+  EXPECT_GE(flagged, 1u);
+}
+
+TEST(Firmware, AMisconfiguredFirmwareKeepsRewritingZeros) {
+  FirmwareConfig bad = kDefaultFirmwareConfig;
+  bad.tickHz = 0;
+  Rig rig(bad);
+  rig.bus.nackAddress(0x60);  // absent at boot
+  EXPECT_EQ(rig.fw.begin(), Status::kInvalidArgument);
+  rig.dac[0].code = 2048;  // what its EEPROM put there at power-up
+  rig.bus.nackAddress(0x60, false);
+  rig.run(150000);
+  EXPECT_EQ(rig.dac[0].code, 0);
+  EXPECT_TRUE(rig.link.telemetry().empty());  // no tick runs with a configuration that cannot
+}
+
+TEST(Firmware, ZeroHostTimeoutIsABadConfiguration) {
+  FirmwareConfig bad = kDefaultFirmwareConfig;
+  bad.hostTimeoutMs = 0;
+  Rig rig(bad);
+  EXPECT_EQ(rig.fw.begin(), Status::kInvalidArgument);
+}
+
+TEST(Firmware, SkippedSlotsAreFlaggedAndTheWaveformKeepsToTheDeviceClock) {
+  Rig rig;
+  ASSERT_EQ(rig.fw.begin(), Status::kOk);
+  rig.startWaveform(wire::Waveform::kCircular, 10000);
+  rig.runWithHost(1000000);
+  rig.ping();
+  rig.clock.advance(35000);  // the loop stalls for 35 ms: two slots are skipped, the third runs late
+  rig.run(30000);
+  const auto t = rig.link.telemetry();
+  const size_t k0 = firstActive(t);
+  size_t gap = 0;
+  for (size_t k = k0 + 1; k < t.size(); ++k) {
+    if (t[k].status & wire::status_bit::kTickMissed) gap = k;
+  }
+  ASSERT_GT(gap, k0);
+  const auto tf = rig.link.of(wire::FrameType::kTelemetry);
+  const uint32_t t0 = tf[k0].header.timeUs;
+  // The tick after the gap outputs the waveform at its own device time.
+  const double tSec = 1e-6 * static_cast<double>(tf[gap].header.timeUs - t0);
+  EXPECT_NEAR(t[gap].dacCode[0], paperSineCode(10, tSec, 0), 1);
+  EXPECT_NEAR(t[gap].dacCode[1], paperSineCode(10, tSec, 2 * kPi / 3), 1);
+  EXPECT_EQ(rig.fw.stats().ticksMissed, 2u);
+}
+
+TEST(Firmware, AStalePouchFlagsTheReadoutForAWholeWindow) {
+  Rig rig;
+  ASSERT_EQ(rig.fw.begin(), Status::kOk);
+  rig.run(300000);
+  rig.bus.nackAddress(0x49);  // P5, in the default readout's subset
+  rig.run(10000);
+  rig.bus.nackAddress(0x49, false);
+  rig.run(400000);
+  const auto t = rig.link.telemetry();
+  size_t firstStale = t.size(), lastDegraded = 0;
+  for (size_t k = 0; k < t.size(); ++k) {
+    if ((t[k].faults & wire::faults_bit::kPouch5Stale) && firstStale == t.size()) firstStale = k;
+    if (t[k].status & wire::status_bit::kReadoutDegraded) lastDegraded = k;
+  }
+  ASSERT_LT(firstStale, t.size());
+  EXPECT_EQ(lastDegraded - firstStale + 1, 20u + (t[firstStale + 1].faults & wire::faults_bit::kPouch5Stale ? 1 : 0));
+  EXPECT_FALSE(t.back().status & wire::status_bit::kReadoutDegraded);
+}
+
+TEST(Firmware, TheEepromBusyWindowSurvivesTheClockWrap) {
+  Rig rig;
+  for (auto& d : rig.dac) d.eeprom = 0x800;
+  rig.clock.set(0xFFFFFFFFu - 20000u);  // boot 20 ms before the 2^32 us wrap
+  ASSERT_EQ(rig.fw.begin(), Status::kOk);
+  rig.run(100000);
+  rig.clock.advance(36u * 60u * 1000000u);  // 36 min idle: past half the clock's range
+  rig.run(10000);
+  rig.startWaveform(wire::Waveform::kCircular, 10000);
+  rig.run(10000);
+  EXPECT_TRUE(rig.fw.outputsActive());
+  EXPECT_TRUE(rig.link.of(wire::FrameType::kError).empty());
 }
 
 #include "../gtest_main.inc"

@@ -205,6 +205,37 @@ TEST(WireGolden, TelemetryFieldsDecodeToTheirValues) {
   FAIL() << "telemetry_extremes missing";
 }
 
+// The commands the firmware acts on, decoded field by field from the golden bytes and
+// compared with the golden fields (not with our own encoder's output).
+TEST(WireGolden, CommandsDecodeToTheGoldenFields) {
+  size_t checked = 0;
+  for (const auto& v : loadGoldenVectors()) {
+    if (v.expect != "ok") continue;
+    const int64_t type = one(v, "type");
+    if (type != 131 && type != 133) continue;
+    FrameReader<> reader(true);
+    size_t results = 0;
+    ASSERT_EQ(feedAll(reader, v.wire, &results), FrameReader<>::Result::kFrame) << v.name;
+    if (type == 131) {
+      wire::StartWaveform f;
+      wire::decode(reader.frame().payload, &f);
+      EXPECT_EQ(f.waveform, one(v, "waveform")) << v.name;
+      EXPECT_EQ(f.pmaxMpsi, one(v, "pmax_mpsi")) << v.name;
+      EXPECT_EQ(f.durationMs, one(v, "duration_ms")) << v.name;
+      EXPECT_EQ(f.periodMs, one(v, "period_ms")) << v.name;
+    } else {
+      wire::SetPressures f;
+      wire::decode(reader.frame().payload, &f);
+      const auto& p = v.fields.at("pressure_mpsi");
+      ASSERT_EQ(p.size(), 3u);
+      for (int i = 0; i < 3; ++i) EXPECT_EQ(f.pressureMpsi[i], p[i]) << v.name << " " << i;
+      EXPECT_EQ(f.durationMs, one(v, "duration_ms")) << v.name;
+    }
+    ++checked;
+  }
+  EXPECT_GE(checked, 3u);
+}
+
 TEST(WireGolden, CorruptFramesAreRejectedWithTheirReason) {
   const std::map<std::string, FrameError> reasons = {{"crc", FrameError::kCrc},
                                                      {"length", FrameError::kLength},

@@ -12,6 +12,11 @@ namespace {
 // (tools/simavr/tick_bench.sh) measures that work at about 0.7-1.2 ms on both boards.
 constexpr uint32_t kTickReserveUs = 1500;
 constexpr uint16_t kMaxTickHz = 1000;
+// With a configuration that cannot run, the zero write is repeated this often.
+constexpr uint32_t kMisconfiguredZeroRetryUs = 100000;
+// A slot skip longer than this (1 s at 100 Hz) is not caught up in the waveform: the phase
+// slips, and the frame after the gap says so (tick_missed).
+constexpr uint32_t kMaxCatchUpTicks = 100;
 
 static_assert(static_cast<uint8_t>(WaveformKind::kTriangular) == static_cast<uint8_t>(wire::Waveform::kTriangular) &&
                   static_cast<uint8_t>(WaveformKind::kCount) == wire::kWaveformMax + 1,
@@ -34,16 +39,18 @@ Firmware::Firmware(I2cBus& bus, Clock& clock, ByteSink& link, const FirmwareConf
       reader_(true) {}
 
 Status Firmware::begin() {
-  const uint32_t now = clock_.nowUs();
+  // Outputs first: before the checks below (the weights hash alone takes 4 ms on the AVR),
+  // whatever a reset or the DAC's EEPROM left on the regulators is cleared.
+  const uint16_t zeros[kRegulatorChannels] = {0, 0, 0};
+  (void)writeDacs(zeros);  // a failure is latched in dacFault_ and reported
   configOk_ =
-      config_.tickHz >= 1 && config_.tickHz <= kMaxTickHz && sampler_.setMap(config_.pouchMap) == Status::kOk &&
-      verifyDefaultReadoutModel() == Status::kOk && readout_.configure(defaultReadoutModel()) == Status::kOk &&
+      config_.hostTimeoutMs > 0 && config_.tickHz >= 1 && config_.tickHz <= kMaxTickHz &&
+      sampler_.setMap(config_.pouchMap) == Status::kOk && verifyDefaultReadoutModel() == Status::kOk &&
+      readout_.configure(defaultReadoutModel()) == Status::kOk &&
       acquisitionWorstCaseUs(config_.pouchMap, config_.adcDataRate, config_.i2cTiming, &acquisitionUs_) == Status::kOk;
   for (uint8_t i = 0; i < kRegulatorChannels; ++i) {
     configOk_ = configOk_ && regulator_.setCalibration(i, config_.regulator[i]) == Status::kOk;
   }
-  const uint16_t zeros[kRegulatorChannels] = {0, 0, 0};
-  (void)writeDacs(zeros);  // a failure is latched in dacFault_ and reported
   const uint32_t periodUs = config_.tickHz ? 1000000u / config_.tickHz : 1000000u;
   budgetOk_ = configOk_ && acquisitionUs_ + kTickReserveUs <= periodUs;
   statsEveryTicks_ = config_.tickHz ? config_.tickHz : 1;
@@ -54,7 +61,7 @@ Status Firmware::begin() {
   (void)tx_.push(&delimiter, 1);
   sendEvent(wire::EventCode::kBoot, configOk_ ? 0 : 1);
   sendInfo();
-  zeroDacEeproms(now);
+  zeroDacEeproms();
   // The schedule starts when begin() is done: the weights check and the DAC set-up above take
   // about 6 ms on the AVR, and a grid started at entry would make the first tick late.
   const uint32_t readyUs = clock_.nowUs();
@@ -65,7 +72,7 @@ Status Firmware::begin() {
   return configOk_ ? Status::kOk : Status::kInvalidArgument;
 }
 
-void Firmware::zeroDacEeproms(uint32_t nowUs) {
+void Firmware::zeroDacEeproms() {
   // An MCP4725 loads its EEPROM into the DAC at power-up, and a factory part holds mid-scale
   // there (DS22039D Table 5-3): 15 psi on a 0-30 psi regulator from power-up until begin()
   // runs, the bootloader's second included. Program 0 once, so the outputs are zero from
@@ -76,13 +83,13 @@ void Firmware::zeroDacEeproms(uint32_t nowUs) {
     if (rb.eepromCode == 0 && rb.eepromPowerDown == Mcp4725PowerDown::kNormal) continue;
     if (dac_[i].writeDacAndEeprom(0) != Status::kOk) continue;
     eepromBusy_ = true;
-    eepromBusyUntilUs_ = nowUs + mcp4725::kEepromWriteMaxUs;
+    eepromBusyUntilUs_ = clock_.nowUs() + mcp4725::kEepromWriteMaxUs;  // from the write, not from boot
     sendEvent(wire::EventCode::kDacEepromZeroed, config_.dacAddress[i]);
   }
 }
 
 bool Firmware::outputsBusy(uint32_t nowUs) {
-  if (eepromBusy_ && reached(nowUs, eepromBusyUntilUs_)) eepromBusy_ = false;
+  if (eepromBusy_ && reached(nowUs, eepromBusyUntilUs_)) eepromBusy_ = false;  // poll() clears it too
   return eepromBusy_;
 }
 
@@ -219,23 +226,45 @@ void Firmware::enterSafeState() {
 }
 
 bool Firmware::writeDacs(const uint16_t codes[kRegulatorChannels]) {
+  // While a DAC writes its EEPROM it ignores writes (DS22039D §5.6); its register already
+  // holds the 0 written with the EEPROM, and the firmware is idle then (motion is refused).
+  if (eepromBusy_) return !dacFault_;
   bool ok = true;
   for (uint8_t i = 0; i < kRegulatorChannels; ++i) {
     const Status s = dac_[i].write(codes[i]);
-    if (s == Status::kOk) continue;
+    if (s == Status::kOk) {
+      dacKnown_ |= static_cast<uint8_t>(1u << i);
+      continue;
+    }
     ok = false;
     stats_.dacNacks = saturatingAdd(stats_.dacNacks, 1);
   }
   const bool newFault = !ok && !dacFault_;
   dacFault_ = !ok;
-  if (!ok && mode_ != Mode::kIdle) enterSafeState();  // mode is idle afterwards: no recursion
+  if (!ok) pendingFaults_ |= wire::faults_bit::kDacError;  // reported even if a retry succeeds
+  if (!ok && mode_ != Mode::kIdle) enterSafeState();       // mode is idle afterwards: no recursion
   if (newFault) sendEvent(wire::EventCode::kDacFault, 0);
   return ok;
 }
 
+void Firmware::reportedDacCodes(uint16_t out[kRegulatorChannels]) const {
+  for (uint8_t i = 0; i < kRegulatorChannels; ++i) {
+    out[i] = (dacKnown_ >> i) & 1u ? dac_[i].lastCode() : static_cast<uint16_t>(0xFFFF);
+  }
+}
+
 void Firmware::poll() {
   const uint32_t now = clock_.nowUs();
-  if (configOk_) {
+  if (eepromBusy_ && reached(now, eepromBusyUntilUs_)) eepromBusy_ = false;
+  if (!configOk_) {
+    // No tick runs with a configuration that cannot: keep the outputs at zero instead, so a
+    // DAC that was absent or browned out at boot is still put right.
+    if (now - lastZeroRetryUs_ >= kMisconfiguredZeroRetryUs) {
+      lastZeroRetryUs_ = now;
+      const uint16_t zeros[kRegulatorChannels] = {0, 0, 0};
+      (void)writeDacs(zeros);
+    }
+  } else {
     if (mode_ != Mode::kIdle && watchdog_.expired(now)) {
       enterSafeState();
       hostTimedOut_ = true;
@@ -260,10 +289,13 @@ void Firmware::startTick(uint32_t nowUs) {
   const TickStart t = scheduler_.start(nowUs);
   slotUs_ = t.slotUs;
   tickStatus_ = t.late ? wire::status_bit::kTickLate : 0;
+  if (t.missed != 0) tickStatus_ |= wire::status_bit::kTickMissed;
   // The conversions start first: the ADS1115s convert on their own while the CPU computes
   // this tick's outputs and the bus carries the DAC writes, so those cost no tick time.
   roundRunning_ = sampler_.start(nowUs) == Status::kOk;
   if (mode_ != Mode::kIdle && bounded_) {
+    // Skipped slots count against the trial: it ends on the device clock, not a tick late.
+    ticksLeft_ = ticksLeft_ > t.missed ? ticksLeft_ - t.missed : 0;
     if (ticksLeft_ == 0) {  // the trial's last tick was the previous one
       enterSafeState();
       sendEvent(wire::EventCode::kTrialDone, 0);
@@ -273,6 +305,8 @@ void Firmware::startTick(uint32_t nowUs) {
   }
   uint16_t pressure[kRegulatorChannels] = {0, 0, 0};
   if (mode_ == Mode::kWaveform) {
+    // Skipped slots advance the waveform too, so it stays on the device clock.
+    for (uint32_t k = 0; k < t.missed && k < kMaxCatchUpTicks; ++k) waveform_.next(pressure);
     waveform_.next(pressure);
     tickStatus_ |= wire::status_bit::kWaveformActive;
   } else if (mode_ == Mode::kConstant) {
@@ -283,10 +317,15 @@ void Firmware::startTick(uint32_t nowUs) {
   regulator_.toDacCodes(pressure, cmd);
   uint16_t codes[kRegulatorChannels];
   for (uint8_t i = 0; i < kRegulatorChannels; ++i) codes[i] = cmd[i].code;
-  if (!writeDacs(codes)) {
-    for (uint8_t i = 0; i < kRegulatorChannels; ++i) codes[i] = 0;  // what the safe state asked for
+  (void)writeDacs(codes);  // a failure enters the safe state and is flagged
+  // What the DACs hold now goes into this tick's frame: the codes just written, or after a
+  // failed write the code a part still holds. A stop later in the tick shows in the next.
+  reportedDacCodes(telemetry_.dacCode);
+  // The stats frame is built here, while the first conversion runs, not after the round.
+  if (++ticksSinceStats_ >= statsEveryTicks_) {
+    ticksSinceStats_ = 0;
+    sendStats();
   }
-  for (uint8_t i = 0; i < kRegulatorChannels; ++i) telemetry_.dacCode[i] = codes[i];
   if (!roundRunning_) finishTick();
 }
 
@@ -297,12 +336,15 @@ void Firmware::finishTick() {
     raw[p] = sampler_.count(p);
     telemetry_.adcCounts[p] = raw[p];
   }
-  uint16_t faults = static_cast<uint16_t>(sampler_.staleMask() & 0x1Fu);
+  const uint8_t stale = static_cast<uint8_t>(sampler_.staleMask() & 0x1Fu);
+  uint16_t faults = stale;
+  const bool aborted = (tickStatus_ & wire::status_bit::kTickOverrun) != 0;
   for (uint8_t a = 0; a < kAdcCount; ++a) {
     const Status s = sampler_.adcStatus(a);
+    if (s == Status::kOk || (aborted && s == Status::kBusy)) continue;  // cut short: an overrun, not a fault
     if (s == Status::kTimeout) {
       faults |= wire::faults_bit::kAdcTimeout;
-    } else if (s != Status::kOk) {
+    } else {
       faults |= a == 0 ? wire::faults_bit::kAdc0Error : wire::faults_bit::kAdc1Error;
     }
   }
@@ -316,6 +358,15 @@ void Firmware::finishTick() {
     if (r.warming) status |= wire::status_bit::kReadoutWarming;
     if (r.saturated) status |= wire::status_bit::kReadoutSaturated;
   }
+  // A stale selected pouch stays in the readout's window for L ticks: flag all of them.
+  const ReadoutModel& model = readout_.model();
+  for (uint8_t i = 0; i < model.sensorCount; ++i) {
+    if ((stale >> model.sensors[i]) & 1u) degradedTicks_ = model.lags;
+  }
+  if (degradedTicks_ != 0) {
+    status |= wire::status_bit::kReadoutDegraded;
+    --degradedTicks_;
+  }
   bool allZero = true;
   for (uint8_t i = 0; i < kRegulatorChannels; ++i) allZero = allZero && telemetry_.dacCode[i] == 0;
   if (allZero) status |= wire::status_bit::kOutputsZero;
@@ -325,12 +376,7 @@ void Firmware::finishTick() {
   telemetry_.status = status;
   telemetry_.faults = faults;
   send(wire::FrameType::kTelemetry, telemetry_, slotUs_);
-  if (++ticksSinceStats_ >= statsEveryTicks_) {
-    ticksSinceStats_ = 0;
-    sendStats();
-  } else {
-    refreshStats();
-  }
+  refreshStats();
 }
 
 template <typename Frame>

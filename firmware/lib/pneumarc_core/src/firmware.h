@@ -22,6 +22,7 @@
 #include "link.h"
 #include "mcp4725.h"
 #include "readout.h"
+#include "readout_weights.h"
 #include "regulator.h"
 #include "sampler.h"
 #include "tick_scheduler.h"
@@ -29,10 +30,6 @@
 #include "wire_format.h"
 
 namespace pneumarc {
-
-#ifndef PNEUMARC_READOUT_LAGS
-#define PNEUMARC_READOUT_LAGS 20
-#endif
 
 class Firmware {
  public:
@@ -49,7 +46,8 @@ class Firmware {
   // firmware, as a global or a constant does.
   Firmware(I2cBus& bus, Clock& clock, ByteSink& link, const FirmwareConfig& config = kDefaultFirmwareConfig);
 
-  // Zeroes every DAC, checks the configuration, sends the boot event and the info frame.
+  // Zeroes every DAC first, then checks the configuration, sends the boot event and the
+  // info frame.
   // kInvalidArgument for a configuration that cannot run (the firmware then stays in the
   // safe state and says so in its info frame and event).
   Status begin() PNEUMARC_NODISCARD;
@@ -73,10 +71,12 @@ class Firmware {
   void handleStartWaveform(const wire::Header& h, const wire::StartWaveform& cmd);
   void handleSetPressures(const wire::Header& h, const wire::SetPressures& cmd);
   void enterSafeState();
-  void zeroDacEeproms(uint32_t nowUs);
+  void zeroDacEeproms();
   // True while a DAC is writing its EEPROM and ignores writes (up to 50 ms after boot).
   bool outputsBusy(uint32_t nowUs);
   bool writeDacs(const uint16_t codes[kRegulatorChannels]);
+  // The code each DAC last acknowledged, 0xFFFF while unknown, as telemetry reports them.
+  void reportedDacCodes(uint16_t out[kRegulatorChannels]) const;
   // 0 when `ms` is not a whole number of ticks or would not fit.
   uint32_t msToTicks(uint32_t ms) const;
 
@@ -99,7 +99,7 @@ class Firmware {
   Mcp4725 dac_[kRegulatorChannels];
   RegulatorMap regulator_;
   WaveformGenerator waveform_;
-  Readout<PNEUMARC_READOUT_LAGS> readout_;
+  Readout<kReadoutLags> readout_;  // the lags of the compiled-in weights
   TickScheduler scheduler_;
   HostWatchdog watchdog_;
   FrameReader<wire::kMaxHostFrameBytes> reader_;
@@ -111,10 +111,13 @@ class Firmware {
   uint32_t ticksLeft_ = 0;  // ticks of the trial still to output
   bool roundRunning_ = false;
   bool configOk_ = false;
-  bool budgetOk_ = false;      // the worst-case acquisition round fits in a tick
-  bool hostTimedOut_ = false;  // latched until the next valid host frame
-  bool dacFault_ = false;      // the last DAC write failed: outputs uncertain
-  bool eepromBusy_ = false;    // a DAC EEPROM write started at boot may still be running
+  bool budgetOk_ = false;         // the worst-case acquisition round fits in a tick
+  bool hostTimedOut_ = false;     // latched until the next valid host frame
+  bool dacFault_ = false;         // the last DAC write failed: outputs uncertain
+  bool eepromBusy_ = false;       // a DAC EEPROM write started at boot may still be running
+  uint8_t dacKnown_ = 0;          // bit i: DAC i has acknowledged a write since boot
+  uint8_t degradedTicks_ = 0;     // ticks the readout window still holds a stale sample
+  uint32_t lastZeroRetryUs_ = 0;  // misconfigured: when the zero write was last repeated
   uint32_t eepromBusyUntilUs_ = 0;
   uint16_t pendingFaults_ = 0;  // link faults since the previous telemetry frame
   uint16_t tickStatus_ = 0;     // lateness/overrun flags of the tick in progress

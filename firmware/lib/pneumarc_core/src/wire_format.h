@@ -64,7 +64,7 @@ enum class FrameType : uint8_t {
   kInfo = 2,  // device: at boot and in reply to get_info
   kAck = 3,  // device: a host command was accepted
   kError = 4,  // device: a valid host command was refused; nothing moved
-  kStats = 5,  // device: counters since boot (saturating), once per second and in reply to get_stats
+  kStats = 5,  // device: counters since boot (they wrap at 2^32), once per second and in reply to get_stats
   kEvent = 6,  // device: something happened that the host should log
   kPing = 129,  // host: keep-alive; answered with ack
   kGetInfo = 130,  // host: answered with info
@@ -123,6 +123,8 @@ constexpr uint16_t kTickLate = 1u << 5;
 constexpr uint16_t kTickOverrun = 1u << 6;
 constexpr uint16_t kReadoutSaturated = 1u << 7;
 constexpr uint16_t kTickBudgetExceeded = 1u << 8;
+constexpr uint16_t kTickMissed = 1u << 9;
+constexpr uint16_t kReadoutDegraded = 1u << 10;
 }  // namespace status_bit
 
 namespace faults_bit {
@@ -141,7 +143,7 @@ constexpr uint16_t kTxOverflow = 1u << 10;
 
 struct Header {
   uint8_t type;  // frame type id, below
-  uint16_t seq;  // sender's frame counter, +1 per frame sent, wraps at 65536
+  uint16_t seq;  // sender's frame counter, +1 per frame (a frame dropped for a full transmit queue uses its number too, so the receiver sees the gap), wraps at 65536
   uint32_t timeUs;  // sender's clock in microseconds, wraps at 2^32; device telemetry: the tick's start
 };
 
@@ -158,7 +160,7 @@ inline void decodeHeader(const uint8_t* in, Header* f) {
 
 // telemetry (1, device): one per tick
 struct Telemetry {
-  uint16_t dacCode[3];  // MCP4725 codes written this tick, segments 2, 3, 4
+  uint16_t dacCode[3];  // segments 2, 3, 4: the code each MCP4725 last acknowledged (after a failed write, the code it still holds); 65535 while unknown (no write acknowledged since boot)
   int16_t adcCounts[5];  // raw ADS1115 counts of pouches P1..P5 sampled this tick (a stale pouch repeats its last good value and sets its fault bit)
   int32_t thetaMdeg;  // on-chip readout, millidegrees
   uint16_t status;  // flags status
@@ -317,11 +319,11 @@ inline void decode(const uint8_t* in, Error* f) {
 }
 static_assert(kHeaderSize + kErrorPayloadSize + kCrcSize <= kMaxFrameBytes, "error too long");
 
-// stats (5, device): counters since boot (saturating), once per second and in reply to get_stats
+// stats (5, device): counters since boot (they wrap at 2^32), once per second and in reply to get_stats
 struct Stats {
   uint32_t rxFrames;  // valid host frames
   uint32_t rxCrcErrors;
-  uint32_t rxFramingErrors;  // bad COBS or a frame longer than max_frame_bytes
+  uint32_t rxFramingErrors;  // bad COBS, or a frame longer than the longest host frame
   uint32_t rxLengthErrors;  // payload length not that of its type
   uint32_t rxTypeErrors;  // unknown or device-only frame type
   uint32_t ticks;
