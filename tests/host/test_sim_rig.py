@@ -287,7 +287,12 @@ def test_mocap_rate_latency_and_clock(native: list[str]) -> None:
 
 def test_simulated_time_waits_for_a_client_that_does_not_read(native: list[str]) -> None:
     with rig_running(native) as (rig, _):
-        client = socket.create_connection((rig.serial.host, rig.serial.port))
+        # A small receive buffer set before connecting (which also turns off the kernel's
+        # autotuning, up to megabytes on loopback): otherwise the socket alone would hold
+        # tens of seconds of telemetry before the rig's own backlog even starts to fill.
+        client = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        client.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        client.connect((rig.serial.host, rig.serial.port))
         try:
             # The rig's half-second buffer and the sockets' kernel buffers fill, then time stops.
             deadline = time.monotonic() + 15.0
