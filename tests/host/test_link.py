@@ -14,6 +14,7 @@ import random
 import socket
 import struct
 import threading
+import time
 
 import pytest
 from cobs import cobs
@@ -253,6 +254,9 @@ def test_socket_port(golden):
     def serve() -> None:
         conn, _ = server.accept()
         with conn:
+            # pyserial's open() of a socket:// port discards input that has already arrived
+            # (reset_input_buffer), as a real port's open does: a device answers after it.
+            time.sleep(0.2)
             for i in range(0, len(data), 7):  # in small pieces, as a serial bridge would
                 conn.sendall(data[i : i + 7])
             done.wait(60)  # until the reader is done; generous for a loaded CI machine

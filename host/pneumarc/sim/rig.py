@@ -100,6 +100,7 @@ UART_BYTE_US = 10 * 1_000_000 / BAUD_RATE  # 8N1: ten bit times
 MAX_RX_BYTES_PER_STEP = int(STEP_US // UART_BYTE_US)  # 115: what the wire carries in 10 ms
 BOOT_DEADLINE_US = 3_000_000  # a firmware that sends nothing for 3 s after reset does not start
 _RESYNC_BEHIND_S = 0.2  # real-time pacing: further behind than this, stop trying to catch up
+CONNECT_SETTLE_S = 0.05  # wall time the board stays in reset after a client connects
 _IDLE_WAIT_S = 0.05
 
 
@@ -379,6 +380,10 @@ class VirtualRig:
         self.stats.client_connects += 1
         self._reset()  # like the DTR auto-reset of an Arduino when its port opens
         self._anchor = None
+        # Hold still briefly, as an Arduino's bootloader does after the reset: pyserial's
+        # open() of a socket:// port discards whatever input has already arrived, so boot
+        # frames sent within that call would be lost to the host.
+        self._stall_until = max(self._stall_until, time.monotonic() + CONNECT_SETTLE_S)
 
     def _client_gone(self) -> None:
         self._h2d.clear()
