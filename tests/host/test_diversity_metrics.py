@@ -1,20 +1,43 @@
-"""The signal-diversity metrics (pneumarc.diversity).
+"""The signal-diversity metrics (pneumarc.diversity) and tools/check_twin_diversity.py.
 
 The metrics are checked against implementations written here (numpy's corrcoef on signals
 z-scored by hand; PC1 from the SVD of the centred data and from the eigenvalues of numpy's
-covariance), and against cases whose answers follow from the definitions alone.
+covariance), and against cases whose answers follow from the definitions alone. The check
+script's windowing is driven with made-up telemetry, its counts -> psi with the numbers of
+shared/calibration.md, and the whole script once, for 20 s, on the native board.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import math
+import re
+import subprocess
+import sys
+import time
 from itertools import combinations
+from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 import pytest
 
 from pneumarc.diversity import correlation_matrix, mean_pairwise_correlation, pc1_variance_share
 from pneumarc.errors import PneumaError
+
+REPO = Path(__file__).resolve().parents[2]
+SCRIPT = REPO / "tools" / "check_twin_diversity.py"
+
+
+@pytest.fixture(scope="module")
+def tool() -> ModuleType:
+    spec = importlib.util.spec_from_file_location("check_twin_diversity", SCRIPT)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
+
 
 # --- independent implementations ------------------------------------------------------------
 def ref_r_bar(x: np.ndarray) -> float:
@@ -134,3 +157,123 @@ def test_a_pouch_that_never_moves_has_no_correlation_but_no_variance_either() ->
         pc1_variance_share(x, standardize=True)
     # The covariance is defined: four uncorrelated pouches of variance 1/2 and one of 0.
     assert pc1_variance_share(x) == pytest.approx(0.25, abs=1e-12)
+
+
+# --- the check script, without a rig -----------------------------------------------------------
+def test_counts_to_psi_follows_calibration_md(tool: ModuleType) -> None:
+    # shared/calibration.md section 2: 0 psi <-> 0.5 V <-> 2666.7 counts, 30 psi <-> 4.5 V <->
+    # 24 000 counts, one count = 1.40625 mpsi; psi = counts * 1.40625e-3 - 3.75.
+    psi = tool.counts_to_psi([8000 / 3, 24_000, 0, 10_000])
+    assert psi == pytest.approx([0.0, 30.0, -3.75, 10_000 * 1.40625e-3 - 3.75], abs=1e-12)
+    assert tool.counts_to_psi([1001])[0] - tool.counts_to_psi([1000])[0] == pytest.approx(1.40625e-3)
+    volts = 4000 * 187.5e-6
+    assert tool.counts_to_psi([4000])[0] == pytest.approx((volts - 0.5) * 30 / 4)
+
+
+def ticks(tool: ModuleType, seconds: float, before: int = 50, after: int = 30, t0_us: int = 1_234_567):
+    """Telemetry of a trial: idle ticks, then ``seconds`` with the waveform active, then idle.
+    Pouch i's count at tick k is 1000 * (i + 1) + k, so a window's first row tells its start."""
+    active = tool.WAVEFORM_ACTIVE
+    n_active = round(seconds * 100)
+    out = []
+    for k in range(-before, n_active + after):
+        status = active if 0 <= k < n_active else 0
+        out.append(tool.Tick(t0_us + 10_000 * k, status, 0, tuple(1000 * (i + 1) + k for i in range(5))))
+    return out
+
+
+def test_the_window_drops_the_first_and_last_seconds(tool: ModuleType) -> None:
+    counts = tool.window(ticks(tool, 30.0), seconds=30.0, discard_s=10.0)
+    assert counts.shape == (1000, 5)  # 10 s at 100 frames per second
+    assert counts[0].tolist() == [1000 * (i + 1) + 1000 for i in range(5)]  # tick 1000: 10 s in
+    assert counts[-1, 0] == 1000 + 1999
+
+
+@pytest.mark.parametrize(("change", "message"), [
+    ("drop", r"expected 1000 telemetry frames"),
+    ("repeat", r"expected 1000 telemetry frames"),
+    ("fault", r"faults 0x0010"),
+    ("timeout", r"host timeout"),
+    ("inactive", r"waveform inactive"),
+])
+def test_a_bad_tick_in_the_window_fails_the_trial(tool: ModuleType, change: str, message: str) -> None:
+    trial = ticks(tool, 30.0)
+    k = 50 + 1500  # 15 s into the trial
+    t = trial[k]
+    if change == "drop":
+        del trial[k]
+    elif change == "repeat":
+        trial.insert(k, t)
+    elif change == "fault":
+        trial[k] = tool.Tick(t.time_us, t.status, 1 << 4, t.adc_counts)  # pouch 5 stale
+    elif change == "timeout":
+        trial[k] = tool.Tick(t.time_us, t.status | tool.HOST_TIMEOUT, 0, t.adc_counts)
+    else:
+        trial[k] = tool.Tick(t.time_us, 0, 0, t.adc_counts)
+    with pytest.raises(tool.TrialError, match=message):
+        tool.window(trial, seconds=30.0, discard_s=10.0)
+
+
+def test_faults_outside_the_window_do_not_matter(tool: ModuleType) -> None:
+    trial = ticks(tool, 30.0)
+    for k in (0, 50 + 500, 50 + 2800, len(trial) - 1):  # idle, 5 s in, 28 s in, idle
+        t = trial[k]
+        trial[k] = tool.Tick(t.time_us, t.status, 1 << 6, t.adc_counts)
+    assert tool.window(trial, seconds=30.0, discard_s=10.0).shape == (1000, 5)
+
+
+def test_a_trial_that_never_started_fails(tool: ModuleType) -> None:
+    idle = [tool.Tick(10_000 * k, 0, 0, (0,) * 5) for k in range(100)]
+    with pytest.raises(tool.TrialError, match="no telemetry with the waveform active"):
+        tool.window(idle, seconds=30.0, discard_s=10.0)
+
+
+def test_waiting_bytes_reads_what_has_arrived_in_one_call(tool: ModuleType) -> None:
+    from pneumarc.link import open_port
+
+    port = open_port("loop://", timeout=0.2)
+    try:
+        reader = tool.WaitingBytes(port)
+        port.write(bytes(range(1, 101)))
+        assert reader.read(4096) == bytes(range(1, 101))
+        assert port.timeout == 0.2, "the port's timeout is put back"
+        started = time.monotonic()
+        assert reader.read(4096) == b""
+        assert time.monotonic() - started >= 0.15, "an idle read waits for the port's timeout"
+    finally:
+        reader.close()
+
+
+def test_a_trial_too_short_for_its_discards_is_a_usage_error() -> None:
+    run = subprocess.run([sys.executable, str(SCRIPT), "--seconds", "20"], capture_output=True, text=True,
+                         timeout=60)
+    assert run.returncode == 2
+    assert "leaves 0 s after discarding 10 s at each end" in run.stderr
+
+
+# --- the check script on the virtual rig --------------------------------------------------------
+@pytest.fixture(scope="module")
+def native() -> list[str]:
+    from pneumarc.sim.board import board_command
+
+    try:
+        return board_command("native")
+    except PneumaError as e:
+        pytest.skip(f"the native board cannot be built here: {e}")
+
+
+ROW = re.compile(r"^(coupled|sealed)\s+(\S+)\s+0\.\d{3} ± 0\.\d{3}\s+(\S+)\s+\S+\s+(\d+)$", re.M)
+
+
+def test_a_20_s_trial_prints_both_topologies(native: list[str]) -> None:
+    run = subprocess.run([sys.executable, str(SCRIPT), "--seconds", "20", "--discard", "5", "--seed", "3"],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    rows = {m[1]: m for m in ROW.finditer(run.stdout)}
+    assert sorted(rows) == ["coupled", "sealed"], run.stdout
+    for topology, row in rows.items():
+        r_bar, pc1, frames = float(row[2]), float(row[3]), int(row[4])
+        assert math.isfinite(r_bar) and -1.0 <= r_bar <= 1.0, topology
+        assert math.isfinite(pc1) and 20.0 <= pc1 <= 100.0, topology  # 1/5 .. all of it
+        assert frames == 1000, topology  # 20 s - 2 x 5 s at 100 frames per second
+    assert "not the lab's arm" in run.stdout
