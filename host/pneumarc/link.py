@@ -149,13 +149,25 @@ class FrameStream:
             self.stats.seq_gaps += step - 1
 
     def read_chunk(self) -> bytes:
-        """One read from the source: what is waiting, or else up to ``read_size`` bytes (for a
-        pyserial port, one byte within its timeout). b"" when the source is idle or exhausted."""
+        """One read from the source: for a pyserial port, the first byte within its timeout and
+        then everything already waiting (up to ``read_size``) without waiting again; for a file
+        or stream, up to ``read_size`` bytes. b"" when the source is idle or exhausted."""
         if self.source is None:
             raise PneumaError("FrameStream: no source to read from (made without one: use feed())")
         waiting = getattr(self.source, "in_waiting", None)
-        n = max(1, waiting) if isinstance(waiting, int) else self.read_size
-        return self.source.read(n) or b""
+        if not isinstance(waiting, int):
+            return self.source.read(self.read_size) or b""
+        head = self.source.read(max(1, waiting)) or b""
+        if not head or not hasattr(self.source, "timeout"):
+            return head
+        # pyserial's socket:// port reports in_waiting as 1 whenever anything is there, which
+        # would make one read per byte: take the rest with a zero timeout (returns at once).
+        timeout = self.source.timeout
+        self.source.timeout = 0
+        try:
+            return head + (self.source.read(self.read_size) or b"")
+        finally:
+            self.source.timeout = timeout
 
     def read_frame(self) -> wire.Frame | None:
         """The next frame from the source, reading as needed; None once a read comes back empty

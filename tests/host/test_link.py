@@ -274,6 +274,42 @@ def test_socket_port(golden):
     assert rig.frames.stats.error_count == 1
 
 
+def test_socket_port_is_read_in_chunks_not_bytes(golden):
+    """pyserial's socket:// port reports in_waiting as 1 whenever anything waits; the reader
+    must still take what is there in one read, not one read per byte."""
+    data = b"".join(v.wire for v in device_vectors(golden)) * 20
+    server = socket.create_server(("127.0.0.1", 0))
+    done = threading.Event()
+
+    def serve() -> None:
+        conn, _ = server.accept()
+        with conn:
+            time.sleep(0.2)  # after the client's open() has reset its input buffer
+            conn.sendall(data)
+            done.wait(60)
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    try:
+        with Link.open(f"socket://127.0.0.1:{server.getsockname()[1]}", timeout=1.0) as rig:
+            reads = 0
+            real_read = rig.port.read
+
+            def counting_read(n: int = 1) -> bytes:
+                nonlocal reads
+                reads += 1
+                return real_read(n)
+
+            rig.port.read = counting_read
+            frames = [rig.frames.read_frame() for _ in range(20 * len(device_vectors(golden)))]
+    finally:
+        done.set()
+        thread.join(5)
+        server.close()
+    assert all(f is not None for f in frames)
+    assert reads < len(data) / 50, f"{reads} reads for {len(data)} bytes"
+
+
 def test_open_port_errors_are_one_line():
     with pytest.raises(PneumaError, match="cannot open nosuch://x"):
         open_port("nosuch://x")
