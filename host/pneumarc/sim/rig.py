@@ -61,6 +61,7 @@ from __future__ import annotations
 import heapq
 import itertools
 import math
+import os
 import queue
 import select
 import sys
@@ -127,6 +128,14 @@ class MocapOptions:
             raise PneumaError(f"mocap latency must be a non-negative number of ms, got {self.latency_ms}")
         if not math.isfinite(self.clock_offset_s) or self.clock_offset_s < 0:
             raise PneumaError(f"mocap clock offset must be a non-negative number of s, got {self.clock_offset_s}")
+
+
+def _thread_affinity() -> set[int] | None:
+    """The CPUs the calling thread may run on, where the OS says."""
+    try:
+        return os.sched_getaffinity(0)
+    except (AttributeError, OSError):
+        return None
 
 
 @dataclass(frozen=True)
@@ -499,6 +508,7 @@ class VirtualRig:
         """Runs the loop in this thread until ``stop`` is set, ``until_s`` of simulated time is
         reached, or :meth:`close` is called from another thread."""
         stop = stop or self._stop
+        previous = _thread_affinity()
         if self._cpu is not None:
             pin_to_cpu(self._cpu)  # this thread only: a client thread in this process stays free
         until_us = None if until_s is None else int(round(until_s * 1e6))
@@ -520,6 +530,14 @@ class VirtualRig:
                 self._step()
         finally:
             self.stats.loop_s += time.perf_counter() - started
+            # Unpin: a thread that served a native rig (the bench's main thread) would
+            # otherwise pass its one CPU on to every board it starts later, and an avr board
+            # and the twin would then take turns on one CPU instead of running side by side.
+            if self._cpu is not None and previous is not None:
+                try:
+                    os.sched_setaffinity(0, previous)
+                except OSError:
+                    pass
 
     def start(self) -> VirtualRig:
         """Runs :meth:`serve` in a background thread; :meth:`close` stops it."""
