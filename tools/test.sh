@@ -157,10 +157,11 @@ suite_pytest() {  # host-side tests in tests/host, virtual-rig tests in tests/si
 suite_generated() {  # generated files must be what their generators make from shared/ today
   local gen ok=0 bad=0
   for gen in "python3 tools/gen_wire.py --check" "python3 tools/make_golden.py --check" \
-    "python3 tools/gen_sine_table.py --check firmware/lib/pneumarc_core/src/sine_table.h"; do
+    "python3 tools/gen_sine_table.py --check firmware/lib/pneumarc_core/src/sine_table.h" \
+    "python3 tools/sim_testweights.py --check"; do
     if $gen; then ok=$((ok + 1)); else bad=$((bad + 1)); fi
   done
-  record generated "$ok" "$bad" "wire codec and docs, golden vectors, sine table"
+  record generated "$ok" "$bad" "wire codec and docs, golden vectors, sine table, test weights"
 }
 
 # counted SUITE LOG CMD...: runs a script that ends with `N passed, N failed` and records it.
@@ -203,7 +204,27 @@ suite_simavr_stack() {  # the real Uno and Mega images under simavr: >= 128 byte
   counted "simavr stack" simavr_stack.log bash tools/simavr/stack_check.sh
 }
 
-SUITES=(generated native avr weights_guard simavr simavr_waveform simavr_stack sim_devices clang_format ruff pytest)
+suite_twin_diversity() {  # prints r_bar and PC1 of 200 s trials on the twin beside the paper's
+  local log=$LOG_DIR/twin_diversity.log t
+  t=$(now)
+  if python3 -u tools/check_twin_diversity.py 2>&1 | tee "$log"; then
+    record "twin diversity" 1 0 "tools/check_twin_diversity.py (numbers printed, not asserted), $(secs "$t")"
+  else
+    record "twin diversity" 0 1 "tools/check_twin_diversity.py: a trial failed (log: $log), $(secs "$t")"
+  fi
+}
+
+suite_sim_bench() {  # prints the virtual rig's speed on both backends (a benchmark, not a test)
+  local log=$LOG_DIR/sim_bench.log t
+  t=$(now)
+  if host sim --bench 10 2>&1 | tee "$log"; then
+    record "sim bench" 1 0 "host sim --bench 10 (speed printed, not asserted), $(secs "$t")"
+  else
+    record "sim bench" 0 1 "host sim --bench 10 failed (log: $log), $(secs "$t")"
+  fi
+}
+
+SUITES=(generated native avr weights_guard simavr simavr_waveform simavr_stack sim_devices clang_format ruff pytest twin_diversity sim_bench)
 
 # ---- run ----------------------------------------------------------------------------------
 for suite in "${SUITES[@]}"; do
