@@ -2,7 +2,8 @@
 (sim/PROTOCOL.md).
 
 Frame layouts come from shared/wire_format.json; COBS is the PyPI `cobs` package and the
-CRC-16/CCITT-FALSE is `binascii.crc_hqx(data, 0xFFFF)`; host commands are the golden frames of
+CRC-16/CCITT-FALSE is `binascii.crc_hqx(data, 0xFFFF)` (both in tests/sim/board_driver.py, the
+driver shared with test_board_native.py); host commands are the golden frames of
 shared/golden/frames.tsv. Expected values come from the datasheets and the paper, not from the
 firmware: 1.0 V at the ADS1115's +-6.144 V range is round(1e6 uV / 187.5 uV) = 5333 counts
 (SBAS444D §9.3.3), and the circular waveform is Eq. 4 with Table 1's phases at 136.5 codes/psi
@@ -15,190 +16,45 @@ image instead (then only the board is built).
 
 from __future__ import annotations
 
-import binascii
 import importlib.util
-import json
 import math
 import os
 import re
 import shutil
-import struct
 import subprocess
 from pathlib import Path
 
+import board_driver
 import pytest
-from cobs import cobs
+from board_driver import (
+    EVENT,
+    FAULT_BIT,
+    FRAMES,
+    REPO,
+    STEP_US,
+    UNWRITTEN,
+    WIRE,
+    BoardError,
+    Frame,
+    golden_frame,
+    host_frame,
+)
 
-REPO = Path(__file__).resolve().parents[2]
 BOARD = REPO / "build" / "sim" / "board_avr"
 ELF_OVERRIDE = os.environ.get("PNEUMARC_AVR_ELF")
 ELF = Path(ELF_OVERRIDE) if ELF_OVERRIDE else REPO / ".pio" / "build" / "offline_megaatmega2560" / "firmware.elf"
-WIRE = json.loads((REPO / "shared" / "wire_format.json").read_text())
-FRAMES = {f["name"]: f for f in WIRE["frames"]}
-TYPE_NAMES = {f["id"]: f["name"] for f in WIRE["frames"]}
-STATUS_BIT = WIRE["flags"]["status"]
-FAULT_BIT = WIRE["flags"]["faults"]
-EVENT = WIRE["enums"]["event_code"]
-_STRUCT_CODES = {"u8": "B", "u16": "H", "i16": "h", "u32": "I", "i32": "i"}
 
-STEP_US = 10_000
 TICK_HZ = 100
-ONE_VOLT_UV = 1_000_000
 COUNTS_AT_1V = 5333  # round(1e6 / 187.5)
-UNWRITTEN = 0xFFFF
 CODES_PER_PSI = 136.5  # 4095 codes / 30 psi, shared/calibration.md
 FAULT_NACK, FAULT_STUCK, FAULT_RESET = 1, 2, 3
 
 
-def crc16(data: bytes) -> int:
-    return binascii.crc_hqx(data, 0xFFFF)
-
-
-def golden_frame(name: str) -> bytes:
-    for line in (REPO / "shared" / "golden" / "frames.tsv").read_text().splitlines():
-        cols = line.split("\t")
-        if cols[0] == name:
-            return bytes.fromhex(cols[2])
-    raise KeyError(f"no golden frame {name!r} in shared/golden/frames.tsv")
-
-
-def host_frame(name: str, seq: int, time_us: int = 0, payload: bytes = b"") -> bytes:
-    body = struct.pack("<BHI", FRAMES[name]["id"], seq, time_us) + payload
-    return cobs.encode(body + struct.pack("<H", crc16(body))) + b"\x00"
-
-
-class Frame:
-    """One device frame, checked: COBS, CRC, a known type and that type's payload length."""
-
-    def __init__(self, wire: bytes):
-        body = cobs.decode(wire)
-        if len(body) < 9:
-            raise ValueError(f"frame of {len(body)} bytes is shorter than header + CRC: {wire.hex()}")
-        (crc,) = struct.unpack_from("<H", body, len(body) - 2)
-        if crc != crc16(body[:-2]):
-            raise ValueError(f"CRC {crc:04x}, expected {crc16(body[:-2]):04x}: {wire.hex()}")
-        self.type_id, self.seq, self.time_us = struct.unpack_from("<BHI", body)
-        if self.type_id not in TYPE_NAMES:
-            raise ValueError(f"unknown frame type {self.type_id}: {wire.hex()}")
-        self.name = TYPE_NAMES[self.type_id]
-        self.fields, offset, payload = {}, 0, body[7:-2]
-        for f in FRAMES[self.name]["fields"]:
-            count = f.get("count", 1)
-            fmt = "<" + _STRUCT_CODES[f["type"]] * count
-            values = struct.unpack_from(fmt, payload, offset)
-            offset += struct.calcsize(fmt)
-            self.fields[f["name"]] = list(values) if "count" in f else values[0]
-        if offset != len(payload):
-            raise ValueError(f"{self.name}: expected {offset} payload bytes, got {len(payload)}")
-
-    def status(self, bit: str) -> bool:
-        return bool(self.fields["status"] & (1 << STATUS_BIT[bit]))
-
-    def fault(self, bit: str) -> bool:
-        return bool(self.fields["faults"] & (1 << FAULT_BIT[bit]))
-
-    def __repr__(self) -> str:
-        return f"<{self.name} seq={self.seq} t={self.time_us} {self.fields}>"
-
-
-class BoardError(RuntimeError):
-    """The board sent E (fatal)."""
-
-
-class Board:
-    """One board_avr process; step() sends P and collects everything up to the next S."""
+class Board(board_driver.Board):
+    """One board_avr process running elf; each step records how many frames had come by its S."""
 
     def __init__(self, elf: Path = ELF, *extra: str, strict: bool = True):
-        self.strict = strict  # a frame that does not decode fails the test, else lands in bad_frames
-        self.bad_frames: list[bytes] = []
-        self.proc = subprocess.Popen(
-            [str(BOARD), str(elf), *extra], stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE
-        )
-        self.rx = bytearray()
-        self.frames: list[Frame] = []
-        self.logs: list[str] = []
-        self.steps: list[dict] = []
-        self.host_seq = 100
-        self.first = self.read_step()
-
-    def send(self, tag: bytes, payload: bytes = b"") -> None:
-        self.proc.stdin.write(tag + struct.pack("<H", len(payload)) + payload)
-
-    def read_message(self) -> tuple[bytes, bytes]:
-        head = self.proc.stdout.read(3)
-        if len(head) != 3:
-            raise EOFError(f"board closed its stdout (exit {self.proc.poll()})")
-        tag, (length,) = head[:1], struct.unpack("<H", head[1:])
-        payload = self.proc.stdout.read(length)
-        if tag == b"E":
-            raise BoardError(payload.decode())
-        return tag, payload
-
-    def read_step(self) -> dict:
-        while True:
-            tag, payload = self.read_message()
-            if tag == b"S":
-                sim_us, c0, c1, c2, flags = struct.unpack("<Q3HB", payload)
-                return {"sim_us": sim_us, "dac": [c0, c1, c2], "flags": flags, "frames": len(self.frames)}
-            if tag == b"U":
-                assert 0 < len(payload) <= 512
-                for byte in payload:
-                    if byte != 0:
-                        self.rx.append(byte)
-                    elif self.rx:  # an empty frame is a lone delimiter (the firmware sends one at boot)
-                        self.frame(bytes(self.rx))
-                        self.rx.clear()
-            elif tag == b"L":
-                self.logs.append(payload.decode())
-            else:
-                raise AssertionError(f"unexpected message {tag!r} from the board")
-
-    def frame(self, wire: bytes) -> None:
-        try:
-            self.frames.append(Frame(wire))
-        except ValueError:
-            if self.strict:
-                raise
-            self.bad_frames.append(wire)
-
-    def step(self, inputs_uv=(ONE_VOLT_UV,) * 8, step_us: int = STEP_US) -> dict:
-        self.send(b"P", struct.pack("<I8i", step_us, *inputs_uv))
-        self.proc.stdin.flush()
-        s = self.read_step()
-        self.steps.append(s)
-        return s
-
-    def run(self, seconds: float, **kw) -> list[dict]:
-        return [self.step(**kw) for _ in range(round(seconds * 1e6 / STEP_US))]
-
-    def run_pinged(self, seconds: float, every_s: float = 0.5) -> None:
-        for _ in range(round(seconds / every_s)):
-            self.run(every_s)
-            self.ping()
-
-    def write_uart(self, data: bytes) -> None:
-        for i in range(0, len(data), 1024):
-            self.send(b"R", data[i : i + 1024])
-
-    def ping(self) -> int:
-        self.host_seq += 1
-        self.write_uart(host_frame("ping", self.host_seq))
-        return self.host_seq
-
-    def fault(self, kind: int, addr: int, arg: int) -> None:
-        self.send(b"F", struct.pack("<BBI", kind, addr, arg))
-
-    def of(self, name: str, since: int = 0) -> list[Frame]:
-        return [f for f in self.frames[since:] if f.name == name]
-
-    def close(self) -> int:
-        if self.proc.poll() is None:
-            self.send(b"Q")
-            self.proc.stdin.close()
-        rc = self.proc.wait(timeout=30)
-        self.proc.stdout.close()
-        self.proc.stderr.close()
-        return rc
+        super().__init__([BOARD, elf, *extra], strict=strict, first_ping_seq=101, step_frames=True, capture_stderr=True)
 
 
 def eq4_codes(t_s: float, pmax_psi: float = 10.0, period_s: float = 10.0) -> list[float]:

@@ -1,195 +1,47 @@
 """Drives build/sim/board_native through the board-process protocol (sim/PROTOCOL.md).
 
-Standard library only: the frame layouts come from shared/wire_format.json, the COBS and
-CRC-16/CCITT-FALSE are written out here from shared/wire_format.md, and the start_waveform
-command is the golden frame of shared/golden/frames.tsv. Run with
+Standard library (and the PyPI `cobs` package) only, through tests/sim/board_driver.py: the frame
+layouts come from shared/wire_format.json, the COBS and CRC-16/CCITT-FALSE are those of
+shared/wire_format.md, and the start_waveform command is the golden frame of
+shared/golden/frames.tsv. Run with
     python3 -m pytest -q tests/sim/test_board_native.py
 (the fixture builds the board with `make -C sim native` first).
 """
 
 from __future__ import annotations
 
-import json
 import struct
 import subprocess
-from pathlib import Path
 
+import board_driver
 import pytest
+from board_driver import (
+    EVENT,
+    FAULT_BIT,
+    FRAMES,
+    REPO,
+    STATUS_BIT,
+    STEP_US,
+    UNWRITTEN,
+    WIRE,
+    Frame,
+    golden_frame,
+    host_frame,
+)
 
-REPO = Path(__file__).resolve().parents[2]
 BOARD = REPO / "build" / "sim" / "board_native"
-WIRE = json.loads((REPO / "shared" / "wire_format.json").read_text())
-FRAMES = {f["name"]: f for f in WIRE["frames"]}
-TYPE_NAMES = {f["id"]: f["name"] for f in WIRE["frames"]}
-FAULT_BIT = WIRE["flags"]["faults"]
-STATUS_BIT = WIRE["flags"]["status"]
-EVENT = WIRE["enums"]["event_code"]
-_STRUCT_CODES = {"u8": "B", "u16": "H", "i16": "h", "u32": "I", "i32": "i"}
 
-STEP_US = 10_000
-ONE_VOLT_UV = 1_000_000
 # ADS1115 at +-6.144 V (the firmware's default PGA): LSB = 6.144 V / 32768 = 187.5 uV (SBAS444D
 # §9.3.3), so 1.0 V reads round(5333.33) = 5333.
 COUNTS_AT_1V = 5333
-UNWRITTEN = 0xFFFF
 
 
-def golden_frame(name: str) -> bytes:
-    for line in (REPO / "shared" / "golden" / "frames.tsv").read_text().splitlines():
-        cols = line.split("\t")
-        if cols[0] == name:
-            return bytes.fromhex(cols[2])
-    raise KeyError(f"no golden frame {name!r} in shared/golden/frames.tsv")
-
-
-def crc16_ccitt_false(data: bytes) -> int:
-    crc = 0xFFFF
-    for byte in data:
-        crc ^= byte << 8
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1021) & 0xFFFF if crc & 0x8000 else (crc << 1) & 0xFFFF
-    return crc
-
-
-def cobs_encode(data: bytes) -> bytes:
-    out, block = bytearray(), bytearray()
-    for byte in data:
-        if byte == 0:
-            out += bytes([len(block) + 1]) + block
-            block.clear()
-        else:
-            block.append(byte)
-            if len(block) == 254:
-                out += b"\xff" + block
-                block.clear()
-    return bytes(out + bytes([len(block) + 1]) + block)
-
-
-def cobs_decode(data: bytes) -> bytes:
-    out, i = bytearray(), 0
-    while i < len(data):
-        code = data[i]
-        if code == 0 or i + code > len(data):
-            raise ValueError(f"bad COBS code {code} at {i} of {len(data)}")
-        out += data[i + 1 : i + code]
-        i += code
-        if code != 0xFF and i < len(data):
-            out.append(0)
-    return bytes(out)
-
-
-def host_frame(name: str, seq: int, time_us: int = 0, payload: bytes = b"") -> bytes:
-    body = struct.pack("<BHI", FRAMES[name]["id"], seq, time_us) + payload
-    return cobs_encode(body + struct.pack("<H", crc16_ccitt_false(body))) + b"\x00"
-
-
-def decode_payload(name: str, payload: bytes) -> dict:
-    fields, offset = {}, 0
-    for f in FRAMES[name]["fields"]:
-        count = f.get("count", 1)
-        fmt = "<" + _STRUCT_CODES[f["type"]] * count
-        values = struct.unpack_from(fmt, payload, offset)
-        offset += struct.calcsize(fmt)
-        fields[f["name"]] = list(values) if "count" in f else values[0]
-    if offset != len(payload):
-        raise ValueError(f"{name}: expected {offset} payload bytes, got {len(payload)}")
-    return fields
-
-
-class Frame:
-    def __init__(self, wire: bytes):
-        body = cobs_decode(wire)
-        if len(body) < 9:
-            raise ValueError(f"frame of {len(body)} bytes is shorter than header + CRC")
-        (crc,) = struct.unpack_from("<H", body, len(body) - 2)
-        if crc != crc16_ccitt_false(body[:-2]):
-            raise ValueError(f"CRC mismatch in {wire.hex()}")
-        self.type_id, self.seq, self.time_us = struct.unpack_from("<BHI", body)
-        self.name = TYPE_NAMES.get(self.type_id, f"type_{self.type_id}")
-        self.fields = decode_payload(self.name, body[7:-2])
-
-    def __repr__(self) -> str:
-        return f"<{self.name} seq={self.seq} t={self.time_us} {self.fields}>"
-
-
-class Board:
-    """One board process; `step()` sends P and collects what comes back up to the S."""
+class Board(board_driver.Board):
+    """One board_native process; a frame that does not decode lands in bad_frames (the board
+    fixture fails the test on any)."""
 
     def __init__(self):
-        self.proc = subprocess.Popen([str(BOARD)], stdin=subprocess.PIPE, stdout=subprocess.PIPE)
-        self.rx = bytearray()  # UART bytes not yet ended by a delimiter
-        self.frames: list[Frame] = []
-        self.bad_frames: list[bytes] = []  # failed COBS/CRC/length: a frame cut by a reset
-        self.logs: list[str] = []
-        self.host_seq = 0
-        self.last_step = self.read_step()
-
-    def send(self, tag: bytes, payload: bytes = b"") -> None:
-        self.proc.stdin.write(tag + struct.pack("<H", len(payload)) + payload)
-
-    def read_message(self) -> tuple[bytes, bytes]:
-        head = self.proc.stdout.read(3)
-        if len(head) != 3:
-            raise EOFError(f"board closed its stdout (exit {self.proc.poll()})")
-        tag, (length,) = head[:1], struct.unpack("<H", head[1:])
-        payload = self.proc.stdout.read(length)
-        if tag == b"E":
-            raise RuntimeError(f"board fatal: {payload.decode()}")
-        return tag, payload
-
-    def read_step(self) -> dict:
-        while True:
-            tag, payload = self.read_message()
-            if tag == b"S":
-                sim_us, c0, c1, c2, flags = struct.unpack("<Q3HB", payload)
-                return {"sim_us": sim_us, "dac": [c0, c1, c2], "flags": flags}
-            if tag == b"U":
-                self.uart(payload)
-            elif tag == b"L":
-                self.logs.append(payload.decode())
-            else:
-                raise AssertionError(f"unexpected message {tag!r} from the board")
-
-    def uart(self, data: bytes) -> None:
-        for byte in data:
-            if byte == 0 and not self.rx:
-                continue  # an empty frame is line noise (the firmware sends one before booting)
-            if byte == 0:
-                try:
-                    self.frames.append(Frame(bytes(self.rx)))
-                except (ValueError, struct.error):
-                    self.bad_frames.append(bytes(self.rx))
-                self.rx.clear()
-            else:
-                self.rx.append(byte)
-
-    def step(self, inputs_uv=(ONE_VOLT_UV,) * 8, step_us: int = STEP_US) -> dict:
-        self.send(b"P", struct.pack("<I8i", step_us, *inputs_uv))
-        self.proc.stdin.flush()
-        self.last_step = self.read_step()
-        return self.last_step
-
-    def run(self, seconds: float, **kw) -> list[dict]:
-        return [self.step(**kw) for _ in range(round(seconds * 1e6 / STEP_US))]
-
-    def write_uart(self, data: bytes) -> None:
-        self.send(b"R", data)
-
-    def ping(self) -> None:
-        self.write_uart(host_frame("ping", self.host_seq))
-        self.host_seq += 1
-
-    def fault(self, kind: int, addr: int, arg: int) -> None:
-        self.send(b"F", struct.pack("<BBI", kind, addr, arg))
-
-    def of(self, name: str, since: int = 0) -> list[Frame]:
-        return [f for f in self.frames[since:] if f.name == name]
-
-    def close(self) -> int:
-        if self.proc.poll() is None:
-            self.send(b"Q")
-            self.proc.stdin.close()
-        return self.proc.wait(timeout=10)
+        super().__init__([BOARD], strict=False, timeout_s=10)
 
 
 @pytest.fixture(scope="module", autouse=True)

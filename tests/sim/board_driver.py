@@ -1,0 +1,221 @@
+"""A driver for the board processes of build/sim (sim/PROTOCOL.md) and a decoder for their frames.
+
+Shared by tests/sim/test_board_native.py and tests/sim/test_board_avr.py. Like them it uses the
+standard library and the PyPI `cobs` package only, never the host package `pneumarc`, so that the
+boards are tested independently of the host's codecs: frame layouts come from
+shared/wire_format.json, COBS is `cobs.cobs` and the CRC-16/CCITT-FALSE of shared/wire_format.md
+is `binascii.crc_hqx(data, 0xFFFF)`; host commands are built here or are the golden frames of
+shared/golden/frames.tsv.
+"""
+
+from __future__ import annotations
+
+import binascii
+import json
+import struct
+import subprocess
+from collections.abc import Sequence
+from pathlib import Path
+
+from cobs import cobs
+
+REPO = Path(__file__).resolve().parents[2]
+WIRE = json.loads((REPO / "shared" / "wire_format.json").read_text())
+FRAMES = {f["name"]: f for f in WIRE["frames"]}
+TYPE_NAMES = {f["id"]: f["name"] for f in WIRE["frames"]}
+STATUS_BIT = WIRE["flags"]["status"]
+FAULT_BIT = WIRE["flags"]["faults"]
+EVENT = WIRE["enums"]["event_code"]
+_STRUCT_CODES = {"u8": "B", "u16": "H", "i16": "h", "u32": "I", "i32": "i"}
+
+STEP_US = 10_000
+ONE_VOLT_UV = 1_000_000
+UNWRITTEN = 0xFFFF  # what a board's DAC model reports before the firmware writes it
+MAX_UART_MESSAGE = 512  # bytes in one U message, sim/PROTOCOL.md
+
+
+def crc16(data: bytes) -> int:
+    return binascii.crc_hqx(data, 0xFFFF)
+
+
+def golden_frame(name: str) -> bytes:
+    for line in (REPO / "shared" / "golden" / "frames.tsv").read_text().splitlines():
+        cols = line.split("\t")
+        if cols[0] == name:
+            return bytes.fromhex(cols[2])
+    raise KeyError(f"no golden frame {name!r} in shared/golden/frames.tsv")
+
+
+def host_frame(name: str, seq: int, time_us: int = 0, payload: bytes = b"") -> bytes:
+    body = struct.pack("<BHI", FRAMES[name]["id"], seq, time_us) + payload
+    return cobs.encode(body + struct.pack("<H", crc16(body))) + b"\x00"
+
+
+class Frame:
+    """One device frame, checked: COBS, CRC, a known type and that type's payload length.
+
+    A frame that fails any check raises ValueError.
+    """
+
+    def __init__(self, wire: bytes):
+        try:
+            body = cobs.decode(wire)
+        except cobs.DecodeError as e:
+            raise ValueError(f"bad COBS ({e}): {wire.hex()}") from e
+        if len(body) < 9:
+            raise ValueError(f"frame of {len(body)} bytes is shorter than header + CRC: {wire.hex()}")
+        (crc,) = struct.unpack_from("<H", body, len(body) - 2)
+        if crc != crc16(body[:-2]):
+            raise ValueError(f"CRC {crc:04x}, expected {crc16(body[:-2]):04x}: {wire.hex()}")
+        self.type_id, self.seq, self.time_us = struct.unpack_from("<BHI", body)
+        if self.type_id not in TYPE_NAMES:
+            raise ValueError(f"unknown frame type {self.type_id}: {wire.hex()}")
+        self.name = TYPE_NAMES[self.type_id]
+        payload = body[7:-2]
+        formats = ["<" + _STRUCT_CODES[f["type"]] * f.get("count", 1) for f in FRAMES[self.name]["fields"]]
+        expected = sum(struct.calcsize(fmt) for fmt in formats)
+        if expected != len(payload):
+            raise ValueError(f"{self.name}: expected {expected} payload bytes, got {len(payload)}")
+        self.fields, offset = {}, 0
+        for f, fmt in zip(FRAMES[self.name]["fields"], formats, strict=True):
+            values = struct.unpack_from(fmt, payload, offset)
+            offset += struct.calcsize(fmt)
+            self.fields[f["name"]] = list(values) if "count" in f else values[0]
+
+    def status(self, bit: str) -> bool:
+        return bool(self.fields["status"] & (1 << STATUS_BIT[bit]))
+
+    def fault(self, bit: str) -> bool:
+        return bool(self.fields["faults"] & (1 << FAULT_BIT[bit]))
+
+    def __repr__(self) -> str:
+        return f"<{self.name} seq={self.seq} t={self.time_us} {self.fields}>"
+
+
+class BoardError(RuntimeError):
+    """The board sent E (fatal)."""
+
+
+class Board:
+    """One board process; step() sends P and collects everything up to the next S.
+
+    command: the board and its arguments. strict: a frame that does not decode fails the test
+    (raises), else it lands in bad_frames (a frame cut by a reset). first_ping_seq: the seq of
+    the first ping(); later pings count up. step_frames: each step's dict also holds "frames",
+    how many frames had arrived by its S. capture_stderr: pipe the board's stderr instead of
+    passing it through. timeout_s: how long close() waits for the board to exit.
+    """
+
+    def __init__(
+        self,
+        command: Sequence[str],
+        *,
+        strict: bool = True,
+        first_ping_seq: int = 0,
+        step_frames: bool = False,
+        capture_stderr: bool = False,
+        timeout_s: float = 30,
+    ):
+        self.strict = strict
+        self.step_frames = step_frames
+        self.timeout_s = timeout_s
+        self.bad_frames: list[bytes] = []
+        self.proc = subprocess.Popen(
+            [str(arg) for arg in command],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE if capture_stderr else None,
+        )
+        self.rx = bytearray()  # UART bytes not yet ended by a delimiter
+        self.frames: list[Frame] = []
+        self.logs: list[str] = []
+        self.steps: list[dict] = []  # every step() after the first S
+        self.host_seq = first_ping_seq - 1
+        self.first = self.read_step()
+        self.last_step = self.first
+
+    def send(self, tag: bytes, payload: bytes = b"") -> None:
+        self.proc.stdin.write(tag + struct.pack("<H", len(payload)) + payload)
+
+    def read_message(self) -> tuple[bytes, bytes]:
+        head = self.proc.stdout.read(3)
+        if len(head) != 3:
+            raise EOFError(f"board closed its stdout (exit {self.proc.poll()})")
+        tag, (length,) = head[:1], struct.unpack("<H", head[1:])
+        payload = self.proc.stdout.read(length)
+        if tag == b"E":
+            raise BoardError(payload.decode())
+        return tag, payload
+
+    def read_step(self) -> dict:
+        while True:
+            tag, payload = self.read_message()
+            if tag == b"S":
+                sim_us, c0, c1, c2, flags = struct.unpack("<Q3HB", payload)
+                s = {"sim_us": sim_us, "dac": [c0, c1, c2], "flags": flags}
+                if self.step_frames:
+                    s["frames"] = len(self.frames)
+                return s
+            if tag == b"U":
+                assert 0 < len(payload) <= MAX_UART_MESSAGE
+                self.uart(payload)
+            elif tag == b"L":
+                self.logs.append(payload.decode())
+            else:
+                raise AssertionError(f"unexpected message {tag!r} from the board")
+
+    def uart(self, data: bytes) -> None:
+        for byte in data:
+            if byte != 0:
+                self.rx.append(byte)
+            elif self.rx:  # an empty frame is a lone delimiter (the firmware sends one at boot)
+                self.frame(bytes(self.rx))
+                self.rx.clear()
+
+    def frame(self, wire: bytes) -> None:
+        try:
+            self.frames.append(Frame(wire))
+        except ValueError:
+            if self.strict:
+                raise
+            self.bad_frames.append(wire)
+
+    def step(self, inputs_uv=(ONE_VOLT_UV,) * 8, step_us: int = STEP_US) -> dict:
+        self.send(b"P", struct.pack("<I8i", step_us, *inputs_uv))
+        self.proc.stdin.flush()
+        self.last_step = self.read_step()
+        self.steps.append(self.last_step)
+        return self.last_step
+
+    def run(self, seconds: float, **kw) -> list[dict]:
+        return [self.step(**kw) for _ in range(round(seconds * 1e6 / STEP_US))]
+
+    def run_pinged(self, seconds: float, every_s: float = 0.5) -> None:
+        for _ in range(round(seconds / every_s)):
+            self.run(every_s)
+            self.ping()
+
+    def write_uart(self, data: bytes) -> None:
+        for i in range(0, len(data), 1024):
+            self.send(b"R", data[i : i + 1024])
+
+    def ping(self) -> int:
+        self.host_seq += 1
+        self.write_uart(host_frame("ping", self.host_seq))
+        return self.host_seq
+
+    def fault(self, kind: int, addr: int, arg: int) -> None:
+        self.send(b"F", struct.pack("<BBI", kind, addr, arg))
+
+    def of(self, name: str, since: int = 0) -> list[Frame]:
+        return [f for f in self.frames[since:] if f.name == name]
+
+    def close(self) -> int:
+        if self.proc.poll() is None:
+            self.send(b"Q")
+            self.proc.stdin.close()
+        rc = self.proc.wait(timeout=self.timeout_s)
+        self.proc.stdout.close()
+        if self.proc.stderr is not None:
+            self.proc.stderr.close()
+        return rc
