@@ -46,6 +46,8 @@ if ! "$PY" -c 'import pathlib, sys, pneumarc
 sys.exit(pathlib.Path(pneumarc.__file__).resolve().parent != pathlib.Path("host/pneumarc").resolve())' 2>/dev/null; then
   "$PY" -m pip install -q --disable-pip-version-check --root-user-action=ignore --no-deps -e .
 fi
+# pyenv finds a new console script (`host`) only after a rehash, which `python -m pip` skips.
+if command -v pyenv >/dev/null 2>&1; then pyenv rehash || true; fi
 step "pip: requirements-dev.txt and the host package ($PY)" "$(since "$t")"
 
 t=$(now)

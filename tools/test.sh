@@ -217,7 +217,7 @@ suite_twin_diversity() {  # prints r_bar and PC1 of 200 s trials on the twin bes
 suite_sim_bench() {  # prints the virtual rig's speed on both backends (a benchmark, not a test)
   local log=$LOG_DIR/sim_bench.log t
   t=$(now)
-  if host sim --bench 10 2>&1 | tee "$log"; then
+  if python3 -m pneumarc.cli sim --bench 10 2>&1 | tee "$log"; then
     record "sim bench" 1 0 "host sim --bench 10 (speed printed, not asserted), $(secs "$t")"
   else
     record "sim bench" 0 1 "host sim --bench 10 failed (log: $log), $(secs "$t")"
