@@ -25,6 +25,7 @@
 #include <stdint.h>
 #include <string.h>
 
+#include "bench_io.h"
 #include "readout.h"
 
 #if RAMEND > 0x1000
@@ -56,29 +57,14 @@ uint16_t gFailed = 0;
 
 // ---- harness I/O -----------------------------------------------------------------------------
 
-enum Marker : uint8_t { kMarkStart = 1, kMarkStop = 2, kMarkCalibrate = 3 };
-
-inline void mark(Marker m) {
-  asm volatile("" ::: "memory");
-  GPIOR0 = m;
-  asm volatile("" ::: "memory");
-}
-
-void putChar(char c) { GPIOR1 = static_cast<uint8_t>(c); }
-void print(const char* flashText) {
-  for (char c; (c = static_cast<char>(pgm_read_byte(flashText))) != 0; ++flashText) putChar(c);
-}
-#define P(text) print(PSTR(text))
-
-void printU(uint32_t v) {
-  char buf[10];
-  uint8_t n = 0;
-  do {
-    buf[n++] = static_cast<char>('0' + v % 10);
-    v /= 10;
-  } while (v != 0);
-  while (n > 0) putChar(buf[--n]);
-}
+using bench::kMarkCalibrate;
+using bench::kMarkStart;
+using bench::kMarkStop;
+using bench::mark;
+using bench::print;
+using bench::printU;
+using bench::putChar;
+#define P(text) BENCH_P(text)
 
 void printI(int32_t v) {
   if (v < 0) {
@@ -336,7 +322,7 @@ void label(const char* flashCase, const char* flashWhat) {
 // The rounding shift is the only data-dependent part of the cost (the kernel has no data
 // branches): shift 16 is typical, shift 24 the slowest (two byte moves and seven bit shifts).
 template <uint8_t kLags>
-void bench(const char* flashCase, uint8_t sensorCount, const uint8_t* sensors, uint8_t shift = 16) {
+void benchCase(const char* flashCase, uint8_t sensorCount, const uint8_t* sensors, uint8_t shift = 16) {
   static const int16_t kCentres[kMaxSensors] = {2667, 2667, 2667, 2667, 2667};
   Readout<kLags> r;
   const int16_t* weights = kWeightPool[0];  // uniform int16, in flash
@@ -385,11 +371,11 @@ int main() {
   static const uint8_t kAll[] = {0, 1, 2, 3, 4};
   static const uint8_t kOne[] = {0};
   static const uint8_t kThree[] = {1, 2, 4};
-  bench<20>(PSTR("5x20"), 5, kAll);
-  bench<20>(PSTR("3x20"), 3, kThree);
-  bench<20>(PSTR("1x20"), 1, kOne);
-  bench<10>(PSTR("5x10"), 5, kAll);
-  bench<20>(PSTR("5x20,shift24"), 5, kAll, 24);
+  benchCase<20>(PSTR("5x20"), 5, kAll);
+  benchCase<20>(PSTR("3x20"), 3, kThree);
+  benchCase<20>(PSTR("1x20"), 1, kOne);
+  benchCase<10>(PSTR("5x10"), 5, kAll);
+  benchCase<20>(PSTR("5x20,shift24"), 5, kAll, 24);
 
   for (const KernelCase& c : kKernelCases) verdict(runKernelCase(&c));
 #if PNEUMARC_BENCH_BIG

@@ -14,31 +14,21 @@
 #if defined(__AVR__)
 #include <avr/io.h>
 
+#include "bench_io.h"
+
 namespace {
 
-// sim_run.c's protocol: a byte written to GPIOR1 goes to stdout, one written to GPIOR2 ends
-// the simulation with that exit status.
-void putChar(char c) { GPIOR1 = static_cast<uint8_t>(c); }
-void end(uint8_t status) {
-  GPIOR2 = status;
-  for (;;) {
-  }
-}
+// sim_run.c's protocol (bench_io.h): a byte written to GPIOR1 goes to stdout, one written to
+// GPIOR2 ends the simulation with that exit status.
+using bench::putChar;
+void end(uint8_t status) { bench::exitWith(status); }
 void putStr(const char* s) {
   while (*s != 0) putChar(*s++);
 }
 void putHex32(uint32_t v) {
   for (int8_t shift = 28; shift >= 0; shift -= 4) putChar("0123456789abcdef"[(v >> shift) & 0xFu]);
 }
-void putU(uint32_t v) {
-  char buf[10];
-  uint8_t n = 0;
-  do {
-    buf[n++] = static_cast<char>('0' + v % 10);
-    v /= 10;
-  } while (v != 0);
-  while (n > 0) putChar(buf[--n]);
-}
+void putU(uint32_t v) { bench::printU(v); }
 
 struct Cycles {
   uint16_t min;
