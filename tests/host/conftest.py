@@ -5,7 +5,9 @@
 - the reference encoder of tools/make_golden.py, which built those vectors with struct,
   binascii.crc_hqx and the cobs package (fixture ``reference``, and ``ref_wire`` to build
   the wire bytes of any frame);
-- the generated reference shared/wire_format.md, parsed (fixture ``wire_md``).
+- the generated reference shared/wire_format.md, parsed (fixture ``wire_md``);
+- the virtual rig's board commands (fixtures ``native`` and ``avr``: built by ``make -C sim``
+  if missing; the test is skipped, saying why, when a board cannot be built here).
 """
 
 from __future__ import annotations
@@ -120,3 +122,23 @@ def wire_md() -> WireMd:
                 for m in re.finditer(r"^- `(\w+)`: (.*)$", body, re.M)}
 
     return WireMd(max_bytes, frames, listing("Enums", r"(\d+)"), listing("Flags", r"bit (\d+)"))
+
+
+def _board(backend: str) -> list[str]:
+    from pneumarc.errors import PneumaError
+    from pneumarc.sim.board import board_command
+
+    try:
+        return board_command(backend)
+    except PneumaError as e:
+        pytest.skip(f"the {'simavr' if backend == 'avr' else backend} board cannot be built here: {e}")
+
+
+@pytest.fixture(scope="session")
+def native() -> list[str]:
+    return _board("native")
+
+
+@pytest.fixture(scope="session")
+def avr() -> list[str]:
+    return _board("avr")

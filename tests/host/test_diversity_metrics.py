@@ -252,16 +252,6 @@ def test_a_trial_too_short_for_its_discards_is_a_usage_error() -> None:
 
 
 # --- the check script on the virtual rig --------------------------------------------------------
-@pytest.fixture(scope="module")
-def native() -> list[str]:
-    from pneumarc.sim.board import board_command
-
-    try:
-        return board_command("native")
-    except PneumaError as e:
-        pytest.skip(f"the native board cannot be built here: {e}")
-
-
 ROW = re.compile(r"^(coupled|sealed)\s+(\S+)\s+0\.\d{3} ± 0\.\d{3}\s+(\S+)\s+\S+\s+(\d+)$", re.M)
 
 

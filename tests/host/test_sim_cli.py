@@ -12,19 +12,9 @@ import pytest
 from test_sim_rig import free_udp_socket
 from test_sim_units import decode_natnet_frame
 
-from pneumarc.errors import PneumaError
-from pneumarc.sim.board import board_command
 
 cli = pytest.importorskip("pneumarc.cli", reason="host/pneumarc/cli.py, the entry point, is not in the tree")
 main = cli.main
-
-
-@pytest.fixture(scope="module")
-def native() -> list[str]:
-    try:
-        return board_command("native")
-    except PneumaError as e:
-        pytest.skip(f"the native board cannot be built here: {e}")
 
 
 def test_help_lists_the_choices(capsys) -> None:

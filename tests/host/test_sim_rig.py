@@ -21,7 +21,7 @@ from test_sim_units import decode_natnet_frame
 from pneumarc import wire
 from pneumarc.errors import PneumaError
 from pneumarc.link import Link
-from pneumarc.sim.board import BoardError, board_command
+from pneumarc.sim.board import BoardError
 from pneumarc.sim.rig import MocapOptions, StepRecord, VirtualRig
 
 STATUS_HOST_TIMEOUT = 1 << 3
@@ -42,22 +42,6 @@ def expected_counts(psi: float) -> int:
     """calibration.md: V = 0.5 V + psi * 4 V / 30 psi, sent in whole microvolts; 187.5 uV per count."""
     microvolts = round((0.5 + psi * 4.0 / 30.0) * 1e6)
     return round(microvolts / 187.5)
-
-
-@pytest.fixture(scope="module")
-def native() -> list[str]:
-    try:
-        return board_command("native")
-    except PneumaError as e:
-        pytest.skip(f"the native board cannot be built here: {e}")
-
-
-@pytest.fixture(scope="module")
-def avr() -> list[str]:
-    try:
-        return board_command("avr")
-    except PneumaError as e:
-        pytest.skip(f"the simavr board cannot be built here: {e}")
 
 
 def free_udp_socket() -> socket.socket:
