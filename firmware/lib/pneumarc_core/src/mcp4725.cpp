@@ -39,6 +39,15 @@ Status mcp4725EncodeFastWrite(int32_t code, Mcp4725PowerDown mode, uint8_t out[m
   return Status::kOk;
 }
 
+Status Mcp4725::counted(Status s) {
+  if (s == Status::kNack) {
+    ++nacks_;
+  } else if (s != Status::kOk) {
+    ++busErrors_;
+  }
+  return s;
+}
+
 Status Mcp4725::send(int32_t code, Mcp4725PowerDown mode) {
   uint8_t frame[mcp4725::kFastWriteBytes];
   bool clamped = false;
@@ -46,12 +55,8 @@ Status Mcp4725::send(int32_t code, Mcp4725PowerDown mode) {
   if (valid != Status::kOk) return valid;
   lastClamped_ = clamped;
   if (clamped) ++clamps_;
-  const Status s = bus_.write(address_, frame, sizeof frame);
-  if (s == Status::kNack) {
-    ++nacks_;
-  } else if (s != Status::kOk) {
-    ++busErrors_;
-  } else {
+  const Status s = counted(bus_.write(address_, frame, sizeof frame));
+  if (s == Status::kOk) {
     lastCode_ = static_cast<uint16_t>(((frame[0] & mcp4725::kFastModeDataHighMask) << 8) | frame[1]);
   }
   return s;
@@ -67,12 +72,8 @@ Status Mcp4725::powerDown(Mcp4725PowerDown mode) {
 Status Mcp4725::readBack(Mcp4725Readback* out) {
   if (out == nullptr) return Status::kInvalidArgument;
   uint8_t b[mcp4725::kReadBytes];
-  const Status s = bus_.read(address_, b, sizeof b);
-  if (s == Status::kNack) ++nacks_;
-  if (s != Status::kOk) {
-    if (s != Status::kNack) ++busErrors_;
-    return s;
-  }
+  const Status s = counted(bus_.read(address_, b, sizeof b));
+  if (s != Status::kOk) return s;
   out->ready = (b[0] & mcp4725::kStatusReady) != 0;
   out->por = (b[0] & mcp4725::kStatusPor) != 0;
   out->powerDown = static_cast<Mcp4725PowerDown>((b[0] >> 1) & 0x03);
@@ -88,14 +89,8 @@ Status Mcp4725::writeDacAndEeprom(uint16_t code) {
       static_cast<uint8_t>(mcp4725::kWriteDacAndEepromCommand |
                            (static_cast<uint8_t>(Mcp4725PowerDown::kNormal) << mcp4725::kWritePdShift)),
       static_cast<uint8_t>(code >> 4), static_cast<uint8_t>((code & 0x0F) << 4)};
-  const Status s = bus_.write(address_, frame, sizeof frame);
-  if (s == Status::kNack) {
-    ++nacks_;
-  } else if (s != Status::kOk) {
-    ++busErrors_;
-  } else {
-    lastCode_ = code;
-  }
+  const Status s = counted(bus_.write(address_, frame, sizeof frame));
+  if (s == Status::kOk) lastCode_ = code;
   return s;
 }
 

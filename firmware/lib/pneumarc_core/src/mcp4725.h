@@ -120,6 +120,8 @@ class Mcp4725 {
 
  private:
   Status send(int32_t code, Mcp4725PowerDown mode) PNEUMARC_NODISCARD;
+  // Counts a bus status (NACK, or any other failure) and hands it back.
+  Status counted(Status s);
 
   I2cBus& bus_;
   uint8_t address_;
