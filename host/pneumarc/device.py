@@ -1,0 +1,315 @@
+"""A PneumaRC board on a port: connect, wait for its info frame, command it, keep it alive.
+
+:func:`connect` opens the port (a device path or a pyserial URL such as the virtual rig's
+``socket://``), which resets an Arduino through DTR; instead of sleeping it waits for the
+firmware's info frame (sent at boot, and on ``get_info``), checks the protocol version, and
+returns a :class:`Device`. A reader thread stamps every chunk of bytes with the host's
+monotonic clock as it arrives and decodes it (:class:`pneumarc.link.FrameStream`), so
+:meth:`Device.poll` returns ``(host_rx_s, frame)`` pairs. :meth:`Device.reconnect` reopens a
+port whose cable was pulled.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import serial
+
+from pneumarc import wire
+from pneumarc.errors import PneumaError
+from pneumarc.link import FrameStream, Link, LinkStats
+
+INFO_TIMEOUT_S = 3.0
+"""How long a freshly opened port may stay silent before we say no firmware answers."""
+GET_INFO_AFTER_S = 1.0
+"""Frames but no info frame this long after opening (a board that did not reset): ask for it."""
+COMMAND_TIMEOUT_S = 1.0
+
+
+class LinkLost(PneumaError):
+    """The port went away (cable pulled, board unplugged, virtual rig closed)."""
+
+
+@dataclass(frozen=True)
+class DeviceInfo:
+    """The firmware's info frame, with names for its enums."""
+
+    fields: Mapping[str, Any]
+
+    @property
+    def firmware_version(self) -> str:
+        return ".".join(str(v) for v in self.fields["firmware_version"])
+
+    @property
+    def board(self) -> str:
+        try:
+            return wire.Board(self.fields["board"]).name
+        except ValueError:
+            return f"unknown board {self.fields['board']}"
+
+    @property
+    def weights_hash(self) -> str:
+        return f"0x{self.fields['weights_hash']:08X}"
+
+    @property
+    def tick_hz(self) -> int:
+        return int(self.fields["tick_hz"])
+
+    @property
+    def host_timeout_s(self) -> float:
+        return self.fields["host_timeout_ms"] / 1000.0
+
+    def pouch_map(self) -> list[str]:
+        """Where each pouch P1..P5 is wired: ``ADS1115 #0 AIN2``."""
+        return [f"ADS1115 #{e >> 4} AIN{e & 0x0F}" for e in self.fields["pouch_map"]]
+
+    def readout_sensors(self) -> list[int]:
+        mask = self.fields["readout_sensor_mask"]
+        return [i + 1 for i in range(8) if mask >> i & 1]
+
+    def to_metadata(self) -> dict[str, Any]:
+        """Everything in the frame, plus readable names, for a trial's metadata."""
+        d = {k: list(v) if isinstance(v, tuple) else v for k, v in self.fields.items()}
+        d.update(firmware_version=self.firmware_version, board=self.board, weights_hash=self.weights_hash,
+                 pouch_wiring=self.pouch_map(), readout_sensors=self.readout_sensors())
+        return d
+
+    def summary(self) -> str:
+        """Several lines for ``host info``."""
+        f = self.fields
+        budget = "fits" if f["tick_budget_ok"] else "DOES NOT FIT"
+        lines = [
+            f"firmware {self.firmware_version} on {self.board}, protocol {f['protocol_version']}",
+            f"tick {self.tick_hz} Hz; worst-case acquisition {f['acquisition_us']} us ({budget} in a tick)",
+            f"readout: {f['readout_lags']} lags of pouches {','.join(map(str, self.readout_sensors()))}, "
+            f"weights format {f['weights_format']}, hash {self.weights_hash}",
+            "pouches: " + ", ".join(f"P{i + 1} {w}" for i, w in enumerate(self.pouch_map())),
+            f"ADS1115 at 0x{f['adc_address'][0]:02X}, 0x{f['adc_address'][1]:02X} (PGA field {f['adc_pga']}, "
+            f"DR field {f['adc_data_rate']}); MCP4725 at " + ", ".join(f"0x{a:02X}" for a in f["dac_address"]),
+            f"host watchdog {f['host_timeout_ms']} ms; max pressure "
+            + ", ".join(f"{m / 1000:g}" for m in f["max_pressure_mpsi"]) + " psi (segments 2, 3, 4)",
+        ]
+        return "\n".join(lines)
+
+
+class _Reader(threading.Thread):
+    """Reads the port, stamps each chunk on arrival, decodes, and queues ``(rx_s, frame)``."""
+
+    def __init__(self, port: Any, stream: FrameStream, out: queue.Queue) -> None:
+        super().__init__(name="pneumarc-serial-reader", daemon=True)
+        self.port, self.stream, self.out = port, stream, out
+        self.stop = threading.Event()
+        self.bytes = 0
+
+    def run(self) -> None:
+        try:
+            while not self.stop.is_set():
+                chunk = self.stream.read_chunk()
+                if not chunk:
+                    continue
+                rx = time.monotonic()
+                self.bytes += len(chunk)
+                for frame in self.stream.feed(chunk):
+                    self.out.put((rx, frame))
+        except (serial.SerialException, OSError, TypeError, AttributeError) as e:
+            if not self.stop.is_set():  # closing the port under the reader raises too
+                self.out.put((time.monotonic(), LinkLost(f"the link went away: {e}")))
+
+
+class Device:
+    """A connected board. Use :func:`connect`; close with :meth:`close` or ``with``."""
+
+    def __init__(self, url: str, link: Link, info: DeviceInfo, reader: _Reader, frames: queue.Queue,
+                 early: list[tuple[float, wire.Frame]]) -> None:
+        self.url = url
+        self.link = link
+        self.info = info
+        self._reader = reader
+        self._frames = frames
+        self._pending: deque[tuple[float, wire.Frame]] = deque(early)
+        self._last_sent = time.monotonic()
+        self._last_sent_device_us: int | None = None
+        self.closed = False
+
+    # --- receiving ---------------------------------------------------------------------
+    @property
+    def stats(self) -> LinkStats:
+        return self.link.frames.stats
+
+    @property
+    def bytes_received(self) -> int:
+        return self._reader.bytes
+
+    def _take(self, timeout: float) -> tuple[float, wire.Frame] | None:
+        try:
+            rx, item = self._frames.get(timeout=timeout)
+        except queue.Empty:
+            return None
+        if isinstance(item, LinkLost):
+            raise item
+        return rx, item
+
+    def poll(self, timeout: float = 0.05) -> list[tuple[float, wire.Frame]]:
+        """Frames received since the last call, waiting up to ``timeout`` for the first one.
+        Raises :class:`LinkLost` when the port has gone away."""
+        out = list(self._pending)
+        self._pending.clear()
+        if not out:
+            first = self._take(timeout)
+            if first is None:
+                return out
+            out.append(first)
+        while (more := self._take(0.0)) is not None:
+            out.append(more)
+        return out
+
+    # --- commanding --------------------------------------------------------------------
+    def send(self, frame_type: str, **fields: Any) -> wire.Frame:
+        """Sends a command without waiting for its answer."""
+        try:
+            sent = self.link.commands.send(frame_type, fields)
+        except (serial.SerialException, OSError) as e:
+            raise LinkLost(f"the link went away while sending {frame_type}: {e}") from e
+        self._last_sent = time.monotonic()
+        return sent
+
+    def command(self, frame_type: str, timeout: float = COMMAND_TIMEOUT_S, **fields: Any) -> wire.Frame:
+        """Sends a command and waits for its ack; a refusal (error frame) raises PneumaError.
+        Frames that arrive meanwhile are kept for the next :meth:`poll`."""
+        sent = self.send(frame_type, **fields)
+        deadline = time.monotonic() + timeout
+        kept: list[tuple[float, wire.Frame]] = []
+        try:
+            while (left := deadline - time.monotonic()) > 0:
+                got = self._take(left)
+                if got is None:
+                    break
+                frame = got[1]
+                if frame.type in ("ack", "error") and frame.fields["cmd_seq"] == sent.seq:
+                    if frame.type == "error":
+                        code = frame.fields["code"]
+                        try:
+                            name = wire.ErrorCode(code).name
+                        except ValueError:
+                            name = f"error code {code}"
+                        raise PneumaError(f"the firmware refused {frame_type}: {name} "
+                                          f"(detail {frame.fields['detail']})")
+                    kept.append(got)
+                    return frame
+                kept.append(got)
+        finally:
+            self._pending.extend(kept)
+        raise PneumaError(f"no answer to {frame_type} from {self.url} within {timeout:g} s")
+
+    def keep_alive(self, device_time_us: int | None = None, every_s: float | None = None) -> None:
+        """Pings when nothing was sent for ``every_s`` (default: a quarter of the watchdog), by
+        the host's clock or by the device's (``device_time_us``, the latest telemetry time):
+        a virtual rig runs faster than real time, and its watchdog counts device time."""
+        every = self.info.host_timeout_s / 4 if every_s is None else every_s
+        due = time.monotonic() - self._last_sent >= every
+        if device_time_us is not None:
+            if self._last_sent_device_us is None:
+                self._last_sent_device_us = device_time_us
+            elif (device_time_us - self._last_sent_device_us) % wire.TIME_MODULUS >= every * 1e6:
+                due = True
+        if due:
+            self.send("ping")
+            if device_time_us is not None:
+                self._last_sent_device_us = device_time_us
+
+    def stop_outputs(self) -> bool:
+        """Sends ``stop`` (all DACs to zero) and waits briefly for the ack; never raises."""
+        try:
+            self.command("stop", timeout=0.5)
+            return True
+        except PneumaError:
+            return False
+
+    # --- lifetime ----------------------------------------------------------------------
+    def close(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        self._reader.stop.set()
+        try:
+            self.link.close()
+        except (serial.SerialException, OSError):
+            pass
+        self._reader.join(timeout=1.0)
+
+    def __enter__(self) -> Device:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _open(url: str) -> Link:
+    try:
+        return Link.open(url, timeout=0.05)
+    except PneumaError as e:
+        text = str(e)
+        if "busy" in text.lower() or "resource" in text.lower():
+            raise PneumaError(f"{text} (another program, e.g. a serial monitor, has the port open?)") from None
+        if "No such file" in text or "could not open port" in text:
+            raise PneumaError(f"{text}: `host ports` lists the serial ports here") from None
+        raise
+
+
+def connect(url: str, *, info_timeout_s: float = INFO_TIMEOUT_S) -> Device:
+    """Opens ``url`` and waits for the firmware's info frame (see the module docstring).
+
+    Raises PneumaError when nothing answers within ``info_timeout_s``, when the bytes that
+    arrive are not PneumaRC frames, or when the firmware speaks another protocol version.
+    """
+    link = _open(url)
+    frames: queue.Queue = queue.Queue()
+    reader = _Reader(link.port, link.frames, frames)
+    reader.start()
+    early: list[tuple[float, wire.Frame]] = []
+    start = time.monotonic()
+    asked = False
+    info: wire.Frame | None = None
+    try:
+        while info is None:
+            now = time.monotonic()
+            if now - start >= info_timeout_s:
+                if reader.bytes == 0:
+                    raise PneumaError(f"no frame in {info_timeout_s:g} s at {wire.BAUD_RATE} baud on {url}: "
+                                      "is PneumaRC firmware flashed?")
+                stats = link.frames.stats
+                raise PneumaError(f"{url}: {reader.bytes} bytes in {info_timeout_s:g} s but no info frame "
+                                  f"({stats.frames} valid frames, {stats.error_count} rejected): not PneumaRC "
+                                  f"firmware, or not at {wire.BAUD_RATE} baud?")
+            if not asked and early and now - start >= GET_INFO_AFTER_S:
+                link.commands.send("get_info")
+                asked = True
+            try:
+                rx, item = frames.get(timeout=0.05)
+            except queue.Empty:
+                continue
+            if isinstance(item, LinkLost):
+                raise item
+            if item.type == "info":
+                info = item
+            else:
+                early.append((rx, item))
+    except BaseException:
+        reader.stop.set()
+        link.close()
+        reader.join(timeout=1.0)
+        raise
+    version = info.fields["protocol_version"]
+    if version != wire.PROTOCOL_VERSION:
+        reader.stop.set()
+        link.close()
+        raise PneumaError(f"{url}: the firmware speaks protocol version {version}, this host speaks "
+                          f"{wire.PROTOCOL_VERSION}: update the host, or flash matching firmware (host flash)")
+    # Frames before the info frame (a boot event) precede the trial: drop them.
+    return Device(url, link, DeviceInfo(dict(info.fields)), reader, frames, [])

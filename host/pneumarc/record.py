@@ -1,0 +1,443 @@
+"""``host record``: one trial from a rig, real or virtual, with mocap ground truth.
+
+:func:`record_trial` connects (waiting for the info frame after the DTR reset), opens the
+mocap stream, starts the waveform on the firmware, and then, until the firmware reports the
+trial done (or ``duration_s`` of device time has passed):
+
+- every telemetry frame becomes one row of the trial file, with pressures in psi;
+- every mocap frame is written to the raw mocap file and feeds the clock fits
+  (:class:`pneumarc.sync.Aligner`); a row waits at most ``hold_s`` for the mocap frames around
+  its tick, then gets the interpolated θ and poses (or none: ``mocap_valid = 0``);
+- the firmware is pinged by device time and by host time, so its watchdog stays fed on a rig
+  running faster than real time too;
+- the files are flushed every ``flush_s`` (:class:`pneumarc.trial.TrialWriter`).
+
+On Ctrl-C, an error or a lost link it sends ``stop`` (DACs to zero; a link that is gone is
+left to the firmware's watchdog), writes what it has and marks the trial incomplete.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import platform
+import sys
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from pneumarc import __version__, wire
+from pneumarc.calibration import DAC_UNKNOWN, Calibration
+from pneumarc.device import Device, LinkLost, connect
+from pneumarc.errors import PneumaError
+from pneumarc.sync import Aligner
+from pneumarc.trial import DEFAULT_BODIES, TrialWriter
+
+WAVEFORMS = ("axial", "circular", "triangular")
+TOPOLOGIES = ("sealed", "coupled")
+PERIOD_S = 10.0  # the paper's f = 0.1 Hz
+DEFAULT_DURATION_S = 200.0  # the paper's trial length
+DEFAULT_MAX_GAP_S = 0.1
+_STOP_GRACE_S = 0.5  # device time after trial_done (or the duration) still recorded
+
+
+class MocapFrameLike(Protocol):
+    host_rx_s: float | None
+    frame_number: int
+    timestamp_s: float
+    exposure_s: float
+    transmit_s: float
+    bodies: dict
+
+
+class MocapSource(Protocol):
+    """What the recorder reads mocap from (:mod:`pneumarc.mocap`'s NatNet client)."""
+
+    def poll(self) -> list[MocapFrameLike]: ...
+
+    def close(self) -> None: ...
+
+
+@dataclass
+class TrialSpec:
+    """What the user declares and asks for."""
+
+    waveform: str = "circular"
+    pmax_psi: float = 10.0
+    duration_s: float = DEFAULT_DURATION_S
+    topology: str | None = None
+    p0_psi: float | None = None
+    period_s: float = PERIOD_S
+
+    def check(self, info_max_mpsi: Sequence[int] | None = None) -> None:
+        if self.waveform not in WAVEFORMS:
+            raise PneumaError(f"unknown waveform {self.waveform!r}: expected one of {', '.join(WAVEFORMS)}")
+        if self.topology is not None and self.topology not in TOPOLOGIES:
+            raise PneumaError(f"unknown topology {self.topology!r}: expected one of {', '.join(TOPOLOGIES)}")
+        if not (self.duration_s > 0 and np.isfinite(self.duration_s)):
+            raise PneumaError(f"duration must be a positive number of seconds, got {self.duration_s}")
+        if self.p0_psi is not None and not (self.p0_psi >= 0 and np.isfinite(self.p0_psi)):
+            raise PneumaError(f"P0 must be a non-negative pressure in psi, got {self.p0_psi}")
+        limit = min(info_max_mpsi) / 1000 if info_max_mpsi else None
+        if not (self.pmax_psi > 0 and np.isfinite(self.pmax_psi)) or (limit is not None and self.pmax_psi > limit):
+            raise PneumaError(f"p_max {self.pmax_psi} psi: expected more than 0"
+                              + (f" and at most the firmware's {limit:g} psi" if limit is not None else ""))
+
+
+@dataclass
+class Progress:
+    """What the progress line shows; handed to the ``progress`` callback about 4 times a second."""
+
+    elapsed_s: float
+    duration_s: float
+    frame_rate_hz: float
+    drops: int
+    theta_hat_deg: float | None
+    theta_deg: float | None
+
+
+@dataclass
+class RecordResult:
+    path: Path
+    complete: bool
+    stop_reason: str
+    counts: dict[str, Any] = field(default_factory=dict)
+
+
+class _Unwrap:
+    """time_us (u32, wraps every 71 min) -> an ever-increasing count; ``value`` is the latest.
+    A fresh one continues from a preset ``value`` when ``continue_from`` is set."""
+
+    def __init__(self) -> None:
+        self.last: int | None = None
+        self.value = 0
+        self.continue_from: int | None = None
+
+    def __call__(self, v: int) -> int:
+        if self.last is None:
+            self.value = v if self.continue_from is None else self.continue_from
+        else:
+            self.value += (v - self.last) % wire.TIME_MODULUS
+        self.last = v
+        return self.value
+
+    def peek(self, v: int) -> int:
+        """Where ``v`` (a time_us near the latest) falls on the unwrapped count, without taking it."""
+        if self.last is None:
+            return v if self.continue_from is None else self.continue_from
+        d = (v - self.last) % wire.TIME_MODULUS
+        return self.value + (d - wire.TIME_MODULUS if d >= wire.TIME_MODULUS // 2 else d)
+
+
+class _MocapBuffer:
+    """Recent mocap samples on the mocap clock: θ and poses, for interpolation onto ticks."""
+
+    def __init__(self, bodies: Sequence[int], ref: int, tip: int, max_gap_s: float, keep_s: float = 5.0) -> None:
+        self.bodies, self.ref, self.tip, self.max_gap_s, self.keep_s = tuple(bodies), ref, tip, max_gap_s, keep_s
+        self.t: deque[float] = deque()
+        self.v: deque[np.ndarray] = deque()  # per sample: theta, then 7 per body; NaN when untracked
+        self.latest = -np.inf
+
+    def add(self, exposure_s: float, bodies: dict) -> np.ndarray:
+        from pneumarc.mocap.angle import bending_angle_deg
+
+        row = np.full(1 + 7 * len(self.bodies), np.nan)
+        for j, b in enumerate(self.bodies):
+            rb = bodies.get(b)
+            if rb is not None and rb.tracked:
+                row[1 + 7 * j: 8 + 7 * j] = (*rb.position, *rb.orientation)
+        r, t = bodies.get(self.ref), bodies.get(self.tip)
+        if r is not None and t is not None and r.tracked and t.tracked:
+            row[0] = float(bending_angle_deg(np.asarray(r.orientation), np.asarray(t.orientation)))
+        if exposure_s > self.latest:
+            self.t.append(exposure_s)
+            self.v.append(row)
+            self.latest = exposure_s
+            while self.t and self.t[0] < exposure_s - self.keep_s:
+                self.t.popleft()
+                self.v.popleft()
+        return row
+
+    def at(self, e: float) -> np.ndarray | None:
+        """Values at mocap time ``e``: linear between the two samples around it, if both are valid
+        and no more than ``max_gap_s`` apart (an exact hit needs just that sample); else None."""
+        if not self.t or e > self.latest or e < self.t[0]:
+            return None
+        times = np.fromiter(self.t, float, len(self.t))
+        i = int(np.searchsorted(times, e))
+        if times[i] == e:
+            row = self.v[i]
+            return row if np.isfinite(row[0]) else None
+        t0, t1 = times[i - 1], times[i]
+        v0, v1 = self.v[i - 1], self.v[i]
+        if t1 - t0 > self.max_gap_s or not (np.isfinite(v0[0]) and np.isfinite(v1[0])):
+            return None
+        w = (e - t0) / (t1 - t0)
+        out = v0 + w * (v1 - v0)
+        for j in range(len(self.bodies)):  # quaternions: normalised lerp, in the same hemisphere
+            q0, q1 = v0[4 + 7 * j: 8 + 7 * j], v1[4 + 7 * j: 8 + 7 * j]
+            if np.dot(q0, q1) < 0:
+                q1 = -q1
+            q = q0 + w * (q1 - q0)
+            out[4 + 7 * j: 8 + 7 * j] = q / np.linalg.norm(q)
+        return out
+
+
+def _metadata(spec: TrialSpec, device: Device, calibration: Calibration, mocap_url: str | None,
+              bodies: Sequence[int], ref: int, tip: int, max_gap_s: float) -> dict[str, Any]:
+    return {
+        "trial": {"topology": spec.topology, "p0_psi": spec.p0_psi, "waveform": spec.waveform,
+                  "pmax_psi": spec.pmax_psi, "period_s": spec.period_s, "duration_s": spec.duration_s,
+                  "start_time_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")},
+        "source": {"kind": "record", "port": device.url, "mocap": mocap_url},
+        "firmware": device.info.to_metadata(),
+        "host": {"version": __version__, "python": sys.version.split()[0], "platform": platform.platform()},
+        "calibration": calibration.to_dict(),
+        "mocap": {"endpoint": mocap_url, "bodies": list(bodies), "reference_body": ref, "tip_body": tip,
+                  "max_gap_s": max_gap_s},
+    }
+
+
+class _Recorder:
+    def __init__(self, device: Device, writer: TrialWriter, mocap: MocapSource | None, spec: TrialSpec,
+                 calibration: Calibration, bodies: Sequence[int], ref: int, tip: int, max_gap_s: float,
+                 hold_s: float, progress: Callable[[Progress], None] | None) -> None:
+        self.device, self.writer, self.mocap, self.spec = device, writer, mocap, spec
+        self.cal = calibration
+        self.bodies = tuple(bodies)
+        self.buffer = _MocapBuffer(bodies, ref, tip, max_gap_s)
+        self.aligner = Aligner()
+        self.hold_s = hold_s
+        self.progress = progress
+        self.t0_host = time.monotonic()
+        self.unwrap = _Unwrap()
+        self.first_device_us: int | None = None
+        self.pending: deque[dict[str, Any]] = deque()
+        self.counts: dict[str, Any] = {"frames": 0, "mocap_frames": 0, "ticks_without_mocap": 0, "overruns": 0,
+                                       "ticks_late": 0, "ticks_missed": 0, "tx_dropped": 0, "host_timeouts": 0,
+                                       "link_lost": 0}
+        self.first_stats: dict[str, int] | None = None
+        self.done_at_us: int | None = None
+        self.last_progress = 0.0
+        self.rate_window: deque[float] = deque()
+        self.last_theta: float | None = None
+        self.last_theta_hat: float | None = None
+        self.gaps: list[dict[str, float]] = []
+
+    # --- telemetry ---------------------------------------------------------------------
+    def on_frame(self, rx: float, frame: wire.Frame) -> None:
+        if frame.type == "telemetry":
+            self.on_telemetry(rx, frame)
+        elif frame.type == "stats":
+            f = frame.fields
+            if self.first_stats is None:
+                self.first_stats = dict(f)
+            for ours, theirs in (("overruns", "ticks_overrun"), ("ticks_late", "ticks_late"),
+                                 ("ticks_missed", "ticks_missed"), ("tx_dropped", "tx_dropped"),
+                                 ("host_timeouts", "host_timeouts")):
+                self.counts[ours] = (f[theirs] - self.first_stats[theirs]) % wire.TIME_MODULUS
+        elif frame.type == "event":
+            code = frame.fields["code"]
+            if code == wire.EventCode.trial_done and self.done_at_us is None:
+                self.done_at_us = self.unwrap.peek(frame.time_us)
+            elif code == wire.EventCode.host_timeout:
+                raise PneumaError("the firmware's watchdog stopped the rig: the host fell silent for longer than "
+                                  f"{self.device.info.fields['host_timeout_ms']} ms")
+
+    def on_telemetry(self, rx: float, frame: wire.Frame) -> None:
+        f = frame.fields
+        dev_us = self.unwrap(frame.time_us)
+        if self.first_device_us is None:
+            self.first_device_us = dev_us
+            self.t0_host = rx  # host_rx_s counts from the first tick's arrival
+        self.counts["frames"] += 1
+        self.aligner.add_telemetry(dev_us / 1e6, rx)
+        codes = np.array(f["dac_code"], dtype=float)
+        cmd = self.cal.dac_to_psi(codes)
+        counts = np.array(f["adc_counts"], dtype=float)
+        psi = self.cal.counts_to_psi(counts)
+        row: dict[str, Any] = {"t_s": (dev_us - self.first_device_us) / 1e6, "device_time_us": dev_us,
+                               "seq": frame.seq, "host_rx_s": rx - self.t0_host,
+                               "theta_hat_deg": f["theta_mdeg"] / 1000.0, "status": f["status"],
+                               "faults": f["faults"], "_rx": rx}
+        for j, s in enumerate((2, 3, 4)):
+            row[f"dac_code_{s}"] = None if f["dac_code"][j] == DAC_UNKNOWN else f["dac_code"][j]
+            row[f"p_cmd_{s}_psi"] = cmd[j]
+        for i in range(5):
+            row[f"count_{i + 1}"] = f["adc_counts"][i]
+            row[f"p{i + 1}_psi"] = psi[i]
+        self.pending.append(row)
+        self.last_theta_hat = row["theta_hat_deg"]
+        self.rate_window.append(rx)
+
+    # --- mocap -------------------------------------------------------------------------
+    def on_mocap(self, m: MocapFrameLike) -> None:
+        self.counts["mocap_frames"] += 1
+        rx = m.host_rx_s if m.host_rx_s is not None else time.monotonic()
+        self.aligner.add_mocap(m.transmit_s, rx)
+        self.buffer.add(m.exposure_s, m.bodies)
+        row: dict[str, Any] = {"host_rx_s": rx - self.t0_host, "frame": m.frame_number,
+                               "timestamp_s": m.timestamp_s, "exposure_s": m.exposure_s, "transmit_s": m.transmit_s}
+        for b in self.bodies:
+            rb = m.bodies.get(b)
+            tracked = rb is not None and rb.tracked
+            row[f"rb{b}_tracked"] = int(tracked)
+            if tracked:
+                for name, v in zip(("x", "y", "z"), rb.position, strict=True):
+                    row[f"rb{b}_{name}"] = v
+                for name, v in zip(("qx", "qy", "qz", "qw"), rb.orientation, strict=True):
+                    row[f"rb{b}_{name}"] = v
+        self.writer.write_mocap(row)
+
+    # --- rows --------------------------------------------------------------------------
+    def emit(self, final: bool = False) -> None:
+        now = time.monotonic()
+        while self.pending:
+            row = self.pending[0]
+            e = self.aligner.mocap_time_of(row["device_time_us"] / 1e6) if self.mocap is not None else None
+            waited = now - row["_rx"]
+            if not final and self.mocap is not None and waited < self.hold_s and (e is None or e > self.buffer.latest):
+                return  # the mocap frames after this tick may still come
+            self.pending.popleft()
+            del row["_rx"]
+            values = self.buffer.at(e) if e is not None else None
+            row["mocap_time_s"] = e
+            row["mocap_valid"] = int(values is not None)
+            if values is None:
+                self.counts["ticks_without_mocap"] += 1
+            else:
+                row["theta_deg"] = values[0]
+                self.last_theta = float(values[0])
+                for j, b in enumerate(self.bodies):
+                    for k, name in enumerate(("x", "y", "z", "qx", "qy", "qz", "qw")):
+                        row[f"rb{b}_{name}"] = values[1 + 7 * j + k]
+            self.writer.write_tick(row)
+
+    def report(self, force: bool = False) -> None:
+        now = time.monotonic()
+        stats = self.device.stats
+        self.writer.set_counts(**self.counts, seq_gaps=stats.seq_gaps, link_errors=dict(stats.errors),
+                               dropped_bytes=stats.dropped_bytes, duplicates=stats.duplicates)
+        self.writer.update_metadata(sync=self.aligner.describe())
+        self.writer.maybe_flush()
+        if self.progress is None or (not force and now - self.last_progress < 0.25):
+            return
+        self.last_progress = now
+        while self.rate_window and self.rate_window[0] < now - 2.0:
+            self.rate_window.popleft()
+        span = (self.rate_window[-1] - self.rate_window[0]) if len(self.rate_window) > 1 else 0.0
+        rate = (len(self.rate_window) - 1) / span if span > 0 else 0.0
+        elapsed = 0.0
+        if self.first_device_us is not None:
+            elapsed = (self.unwrap.value - self.first_device_us) / 1e6
+        self.progress(Progress(elapsed, self.spec.duration_s, rate, stats.seq_gaps + stats.error_count,
+                               self.last_theta_hat, self.last_theta))
+
+    def finished(self) -> bool:
+        """True once the trial_done event (or, without it, the duration) is ``_STOP_GRACE_S`` behind."""
+        if self.first_device_us is None:
+            return False
+        if self.done_at_us is not None:
+            end_us = self.done_at_us
+        else:
+            end_us = self.first_device_us + int(self.spec.duration_s * 1e6)
+        return self.unwrap.value >= end_us + int(_STOP_GRACE_S * 1e6)
+
+    def reconnected(self, device: Device, gap_s: float) -> None:
+        """The board came back after a lost link (and has reset): continue the device clock across
+        the gap by host time, and record the gap."""
+        self.device = device
+        last = self.unwrap.value
+        self.unwrap = _Unwrap()
+        self.unwrap.continue_from = last + int(gap_s * 1e6)
+        self.aligner = Aligner()  # a new boot: new device clock
+        self.gaps.append({"after_t_s": (last - (self.first_device_us or last)) / 1e6, "host_gap_s": gap_s})
+
+
+def record_trial(port: str, out: str | Path, spec: TrialSpec, *, mocap: MocapSource | None = None,
+                 mocap_url: str | None = None, overwrite: bool = False, bodies: Sequence[int] = DEFAULT_BODIES,
+                 reference_body: int = 1, tip_body: int = 3, max_gap_s: float = DEFAULT_MAX_GAP_S,
+                 hold_s: float = 0.4, flush_s: float = 0.5, calibration: Calibration | None = None,
+                 progress: Callable[[Progress], None] | None = None,
+                 on_device: Callable[[Device], None] | None = None, reconnect_s: float = 5.0) -> RecordResult:
+    """Records one trial from ``port`` into ``out`` (see the module docstring).
+
+    ``mocap``: an open mocap source (its frames are read with ``poll()``), or None to record
+    without ground truth. A lost link is reopened for up to ``reconnect_s`` (the gap is kept in
+    the metadata's ``gaps``), after which the trial ends incomplete. ``on_device`` is called
+    once connected (tests use it to inject faults).
+    Returns how it ended; raises PneumaError for what prevents starting (no firmware, bad spec,
+    existing output), after which nothing was written.
+    """
+    spec.check()
+    if not (max_gap_s > 0):
+        raise PneumaError(f"the mocap gap limit must be a positive number of seconds, got {max_gap_s}")
+    device = connect(port)
+    try:
+        spec.check(device.info.fields["max_pressure_mpsi"])
+        cal = calibration or Calibration.nominal(device.info.fields["adc_pga"])
+        meta = _metadata(spec, device, cal, mocap_url, bodies, reference_body, tip_body, max_gap_s)
+        writer = TrialWriter(out, meta, bodies=bodies, overwrite=overwrite, flush_every_s=flush_s)
+    except BaseException:
+        device.close()
+        raise
+    rec = _Recorder(device, writer, mocap, spec, cal, bodies, reference_body, tip_body, max_gap_s, hold_s, progress)
+    reason, complete = "done", True
+    start = {"waveform": spec.waveform, "pmax_mpsi": round(spec.pmax_psi * 1000),
+             "period_ms": round(spec.period_s * 1000)}
+    try:
+        if on_device is not None:
+            on_device(device)
+        device.command("start_waveform", duration_ms=round(spec.duration_s * 1000), **start)
+        while not rec.finished():
+            try:
+                for rx, frame in device.poll(0.02):
+                    rec.on_frame(rx, frame)
+                device.keep_alive(device_time_us=rec.unwrap.last)
+            except LinkLost:
+                rec.counts["link_lost"] += 1
+                device = _reconnect(device, rec, reconnect_s, start, spec)
+            if mocap is not None:
+                for m in mocap.poll():
+                    rec.on_mocap(m)
+            rec.emit()
+            rec.report()
+    except KeyboardInterrupt:
+        reason, complete = "interrupted (Ctrl-C)", False
+    except PneumaError as e:
+        reason, complete = str(e), False
+    finally:
+        stopped = not device.closed and device.stop_outputs()
+        rec.emit(final=True)
+        writer.update_metadata(stopped_by_host=stopped, gaps=rec.gaps)
+        rec.report(force=True)
+        writer.close(complete, reason)
+        device.close()
+    return RecordResult(writer.paths.csv, complete, reason, dict(writer.meta["counts"]))
+
+
+def _reconnect(old: Device, rec: _Recorder, within_s: float, start: dict[str, Any], spec: TrialSpec) -> Device:
+    """Reopens the port of a lost link for up to ``within_s``; the board has reset (DTR), so the
+    waveform is started again for what is left of the trial. Raises LinkLost when it stays gone."""
+    old.close()
+    lost_at = time.monotonic()
+    last_error: Exception | None = None
+    while time.monotonic() - lost_at < within_s:
+        try:
+            device = connect(old.url, info_timeout_s=min(3.0, within_s))
+        except PneumaError as e:
+            last_error = e
+            time.sleep(0.2)
+            continue
+        gap = time.monotonic() - lost_at
+        rec.reconnected(device, gap)
+        elapsed_s = (rec.unwrap.continue_from - (rec.first_device_us or 0)) / 1e6
+        left_ms = round((spec.duration_s - elapsed_s) * 1000)
+        if left_ms > 0:
+            device.command("start_waveform", duration_ms=left_ms, **start)
+        return device
+    raise LinkLost(f"the link went away and did not come back within {within_s:g} s ({last_error})")

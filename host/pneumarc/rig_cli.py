@@ -1,0 +1,154 @@
+"""``host ports``, ``host info``, ``host record``: thin wrappers over ports, device and record."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+from pneumarc import ports as _ports
+from pneumarc import record as _record
+from pneumarc.device import connect
+from pneumarc.errors import PneumaError
+
+PORT_HELP = f"serial port or pyserial URL (default: ${_ports.PORT_ENV}, else the one Arduino plugged in)"
+
+RECORD_EPILOG = """\
+examples:
+  host record --waveform circular --pmax 10 --topology sealed --p0 1 --mocap natnet://192.168.0.10:1511 --out t1
+  host sim --speed 4 &   # a virtual rig: its two lines are the --port and the --mocap to give
+  host record --port socket://127.0.0.1:40547 --mocap 'natnet://127.0.0.1:1511?command_port=1510' --out t1
+
+writes t1.csv (one row per tick), t1.json (metadata) and t1.mocap.csv (the mocap stream); see
+shared/trial_format.md. Ctrl-C stops the rig (DACs to zero) and keeps what was recorded.
+"""
+
+
+def _bodies(text: str) -> list[int | str]:
+    out: list[int | str] = []
+    for part in text.split(","):
+        part = part.strip()
+        if not part:
+            raise PneumaError(f"--bodies: expected ids or names separated by commas, got {text!r}")
+        out.append(int(part) if part.isdigit() else part)
+    return out
+
+
+def _positive(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"expected a number above 0, got {text!r}")
+    return v
+
+
+def cmd_ports(args: argparse.Namespace) -> int:
+    found = _ports.list_ports()
+    if not found:
+        print("no serial ports found", file=sys.stderr)
+        return 1
+    for p in found:
+        print(p.line())
+    return 0
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    url = _ports.resolve_port(args.port)
+    with connect(url) as device:
+        if args.json:
+            print(json.dumps(device.info.to_metadata(), indent=2))
+        else:
+            print(f"{url}:")
+            print(device.info.summary())
+    return 0
+
+
+class ProgressLine:
+    """The progress bar on stderr: elapsed of duration, frame rate, drops, current θ̂ and θ."""
+
+    def __init__(self, stream: Any = sys.stderr, width: int = 24) -> None:
+        self.stream, self.width = stream, width
+
+    def __call__(self, p: _record.Progress) -> None:
+        frac = min(1.0, p.elapsed_s / p.duration_s) if p.duration_s else 0.0
+        bar = "#" * round(frac * self.width)
+        hat = f"{p.theta_hat_deg:7.2f}" if p.theta_hat_deg is not None else "      -"
+        theta = f"{p.theta_deg:7.2f}" if p.theta_deg is not None else "      -"
+        self.stream.write(f"\r{p.elapsed_s:7.1f}/{p.duration_s:g} s [{bar:{self.width}s}] {p.frame_rate_hz:6.1f} "
+                          f"frames/s  drops {p.drops}  θ̂ {hat}°  θ {theta}°")
+        self.stream.flush()
+
+    def end(self) -> None:
+        self.stream.write("\n")
+
+
+def cmd_record(args: argparse.Namespace) -> int:
+    spec = _record.TrialSpec(waveform=args.waveform, pmax_psi=args.pmax, duration_s=args.duration,
+                             topology=args.topology, p0_psi=args.p0)
+    spec.check()
+    url = _ports.resolve_port(args.port)
+    bodies = _bodies(args.bodies)
+    mocap = None
+    if args.mocap and args.mocap != "none":
+        from pneumarc.mocap import open_mocap
+
+        mocap = open_mocap(args.mocap, bodies=bodies)
+    progress = None if args.no_progress else ProgressLine()
+    try:
+        result = _record.record_trial(
+            url, args.out, spec, mocap=mocap, mocap_url=args.mocap if mocap else None, overwrite=args.overwrite,
+            bodies=mocap.body_ids if mocap else [b for b in bodies if isinstance(b, int)],
+            reference_body=_record_body(mocap, args.reference), tip_body=_record_body(mocap, args.tip),
+            max_gap_s=args.max_gap, progress=progress)
+    finally:
+        if progress is not None:
+            progress.end()
+        if mocap is not None:
+            mocap.close()
+    c = result.counts
+    print(f"{result.path}: {c.get('rows', 0)} ticks, {c.get('mocap_frames', 0)} mocap frames, "
+          f"{c.get('seq_gaps', 0)} lost frames, {sum(c.get('link_errors', {}).values())} bad frames, "
+          f"{c.get('overruns', 0)} overruns; {'complete' if result.complete else 'INCOMPLETE: ' + result.stop_reason}")
+    return 0 if result.complete else 1
+
+
+def _record_body(mocap: Any, body: str) -> int:
+    if mocap is not None:
+        return mocap.body_id(int(body) if body.isdigit() else body)
+    if not body.isdigit():
+        raise PneumaError(f"rigid body {body!r}: names need a mocap stream to look them up; give an id")
+    return int(body)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("ports", help="list serial ports, flagging the likely Arduino")
+    p.set_defaults(func=cmd_ports)
+
+    p = sub.add_parser("info", help="firmware and protocol version, weights hash, sensor map, tick rate")
+    p.add_argument("--port", help=PORT_HELP)
+    p.add_argument("--json", action="store_true", help="print the info frame as JSON")
+    p.set_defaults(func=cmd_info)
+
+    p = sub.add_parser("record", help="run one trial and record telemetry with mocap ground truth",
+                       epilog=RECORD_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--port", help=PORT_HELP)
+    p.add_argument("--waveform", choices=_record.WAVEFORMS, default="circular", help="the paper's excitation")
+    p.add_argument("--pmax", type=_positive, default=10.0, metavar="PSI", help="peak pressure (default 10)")
+    p.add_argument("--duration", type=_positive, default=_record.DEFAULT_DURATION_S, metavar="S",
+                   help="trial length in seconds (default 200, the paper's)")
+    p.add_argument("--topology", choices=_record.TOPOLOGIES, help="the sensing column as built (a hardware setting)")
+    p.add_argument("--p0", type=float, metavar="PSI", help="the sealed column's charge (a hardware setting)")
+    p.add_argument("--mocap", metavar="URL", help="NatNet stream, e.g. natnet://127.0.0.1:1511, or none")
+    p.add_argument("--bodies", default="1,2,3", help="rigid bodies to record, ids or names (default 1,2,3)")
+    p.add_argument("--reference", default="1", help="rigid body of the fixed reference (default 1)")
+    p.add_argument("--tip", default="3", help="rigid body of the end effector (default 3)")
+    p.add_argument("--max-gap", type=_positive, default=_record.DEFAULT_MAX_GAP_S, metavar="S",
+                   help="never interpolate mocap across a gap longer than this (default 0.1 s)")
+    p.add_argument("--out", required=True, metavar="PATH", help="trial name: writes PATH.csv, PATH.json, "
+                   "PATH.mocap.csv")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing trial")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_record)

@@ -1,0 +1,163 @@
+"""Putting mocap on the telemetry's tick grid: clock fits on host receive times (``shared/sync.md``).
+
+Three clocks meet on the host: the device's (telemetry ``time_us``), the mocap system's (NatNet
+exposure and transmit stamps) and the host's monotonic clock, which stamps every arrival of
+either stream. Each source clock maps to the host clock as ``host = a + b * src`` (b carries the
+drift of the device's resonator or of the mocap clock; a the offset) plus a latency that is
+never negative and is often near its minimum. :class:`EnvelopeFit` fits that line to the
+*lower envelope* of the (source time, receive time) pairs: per bucket of source time it keeps
+the earliest arrival relative to the source clock, and fits a line through those minima,
+dropping buckets that sit well above it (a burst of late arrivals). The minimum latency stays in
+``a``; for the serial link it is a fraction of a tick (USB and the frame's transmission), for
+NatNet the transmit stamp already excludes Motive's processing time.
+
+With a fit for each stream, a tick's sample instant on the device clock maps to the host clock
+and from there to the mocap clock (:meth:`Aligner.mocap_time_of`), where the mocap samples are
+interpolated (:mod:`pneumarc.mocap`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+TELEMETRY_EMIT_DELAY_S = 0.010
+"""Device time from a telemetry frame's ``time_us`` (its tick's start) to when its last byte has
+left the board: the frame is queued when the tick's work is done and sent within the tick."""
+TELEMETRY_SAMPLE_DELAY_S = 0.0
+"""Device time from ``time_us`` to the tick's pressure samples: the acquisition round starts at
+the tick's start (its conversions end 1.2-4.6 ms later; see shared/sync.md)."""
+_RESET_BACK_S = 1.0  # a source clock that goes back further than this has restarted
+
+
+@dataclass(frozen=True)
+class Line:
+    """host = a + b * src (seconds)."""
+
+    a: float
+    b: float
+
+    def to_host(self, src: float | np.ndarray) -> float | np.ndarray:
+        return self.a + self.b * src
+
+    def to_src(self, host: float | np.ndarray) -> float | np.ndarray:
+        return (host - self.a) / self.b
+
+
+class EnvelopeFit:
+    """Online fit of ``host = a + b * src`` to the lower envelope of (src, host receive) pairs.
+
+    ``bucket_s``: source time per bucket (one minimum each); ``window_s``: only the buckets of the
+    last ``window_s`` of source time are fitted, so a slow change of rate is followed;
+    ``outlier_s``: a bucket whose minimum lies more than this above the line is dropped from
+    the refit.
+    """
+
+    def __init__(self, bucket_s: float = 0.25, window_s: float = 30.0, outlier_s: float = 0.002) -> None:
+        self.bucket_s = bucket_s
+        self.window_s = window_s
+        self.outlier_s = outlier_s
+        self.samples = 0
+        self._buckets: deque[list[float]] = deque()  # [bucket index, src at the min, min(host - src)]
+        self._line: Line | None = None
+        self._dirty = False
+
+    def add(self, src_s: float, host_s: float) -> None:
+        """One arrival: source-clock time of the event and host time it was received."""
+        self.samples += 1
+        k = math.floor(src_s / self.bucket_s)
+        off = host_s - src_s
+        buckets = self._buckets
+        if buckets and buckets[-1][0] == k:
+            if off < buckets[-1][2]:
+                buckets[-1][1:] = [src_s, off]
+                self._dirty = True
+            return
+        if buckets and k < buckets[-1][0]:
+            if (buckets[-1][0] - k) * self.bucket_s > _RESET_BACK_S:  # the clock went back: a reset
+                buckets.clear()
+            else:  # a datagram overtaken by later ones: its own bucket, if still kept
+                for b in buckets:
+                    if b[0] == k and off < b[2]:
+                        b[1:] = [src_s, off]
+                        self._dirty = True
+                return
+        buckets.append([k, src_s, off])
+        while buckets and (k - buckets[0][0]) * self.bucket_s > self.window_s:
+            buckets.popleft()
+        self._dirty = True
+
+    @property
+    def buckets(self) -> int:
+        return len(self._buckets)
+
+    def line(self) -> Line | None:
+        """The current fit, or None until three buckets spanning a bucket's length have arrived."""
+        if not self._dirty:
+            return self._line
+        self._dirty = False
+        if not self._buckets:
+            self._line = None
+            return None
+        pts = np.array([(s, o) for _, s, o in self._buckets])
+        src, off = pts[:, 0], pts[:, 1]
+        if len(src) < 3 or np.ptp(src) < self.bucket_s:
+            self._line = None
+            return None
+        keep = np.ones(len(src), dtype=bool)
+        for _ in range(3):
+            slope, icpt = np.polyfit(src[keep], off[keep], 1)
+            resid = off - (icpt + slope * src)
+            # The envelope's points lie on or near the line; late buckets lie above it.
+            new = resid <= self.outlier_s + max(0.0, float(np.min(resid[keep])))
+            if new.sum() < 2 or np.array_equal(new, keep):
+                break
+            keep = new
+        lower = float(np.min(off[keep] - (icpt + slope * src[keep])))  # the line under the envelope
+        self._line = Line(float(icpt + lower), float(1.0 + slope))
+        return self._line
+
+
+class Aligner:
+    """Maps device-clock instants to the mocap clock through the host clock (two EnvelopeFits).
+
+    Feed it every telemetry frame (:meth:`add_telemetry`) and every mocap frame
+    (:meth:`add_mocap`); ask :meth:`mocap_time_of` for a tick's sample instant on the mocap clock.
+    """
+
+    def __init__(self, emit_delay_s: float = TELEMETRY_EMIT_DELAY_S,
+                 sample_delay_s: float = TELEMETRY_SAMPLE_DELAY_S, **fit_kwargs: float) -> None:
+        self.emit_delay_s = emit_delay_s
+        self.sample_delay_s = sample_delay_s
+        self.device = EnvelopeFit(**fit_kwargs)
+        self.mocap = EnvelopeFit(**fit_kwargs)
+
+    def add_telemetry(self, device_s: float, host_rx_s: float) -> None:
+        self.device.add(device_s + self.emit_delay_s, host_rx_s)
+
+    def add_mocap(self, transmit_s: float, host_rx_s: float) -> None:
+        self.mocap.add(transmit_s, host_rx_s)
+
+    @property
+    def ready(self) -> bool:
+        return self.device.line() is not None and self.mocap.line() is not None
+
+    def mocap_time_of(self, device_s: float | np.ndarray) -> float | np.ndarray | None:
+        """The mocap-clock instant of the samples of the tick at ``device_s`` (its time_us), or None."""
+        dev, moc = self.device.line(), self.mocap.line()
+        if dev is None or moc is None:
+            return None
+        return moc.to_src(dev.to_host(device_s + self.sample_delay_s))
+
+    def describe(self) -> dict[str, object]:
+        """The fits, for the trial's metadata."""
+        out: dict[str, object] = {"emit_delay_s": self.emit_delay_s, "sample_delay_s": self.sample_delay_s,
+                                  "bucket_s": self.device.bucket_s, "window_s": self.device.window_s}
+        for name, fit in (("device", self.device), ("mocap", self.mocap)):
+            line = fit.line()
+            out[name] = None if line is None else {"host_minus_src_s": line.a, "rate": line.b,
+                                                   "samples": fit.samples, "buckets": fit.buckets}
+        return out
