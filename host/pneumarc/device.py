@@ -23,7 +23,7 @@ import serial
 
 from pneumarc import wire
 from pneumarc.errors import PneumaError
-from pneumarc.link import FrameStream, Link, LinkStats
+from pneumarc.link import FrameStream, Link, LinkStats, open_port
 
 INFO_TIMEOUT_S = 3.0
 """How long a freshly opened port may stay silent before we say no firmware answers."""
@@ -251,11 +251,13 @@ class Device:
 
 
 def _open(url: str) -> Link:
+    # A device path is locked (flock) so that a second program gets "busy" instead of half the bytes.
+    extra = {} if "://" in url else {"exclusive": True}
     try:
-        return Link.open(url, timeout=0.05)
+        return Link(open_port(url, timeout=0.05, **extra))
     except PneumaError as e:
         text = str(e)
-        if "busy" in text.lower() or "resource" in text.lower():
+        if "busy" in text.lower() or "exclusively lock" in text:
             raise PneumaError(f"{text} (another program, e.g. a serial monitor, has the port open?)") from None
         if "No such file" in text or "could not open port" in text:
             raise PneumaError(f"{text}: `host ports` lists the serial ports here") from None

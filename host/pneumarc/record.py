@@ -35,7 +35,7 @@ from pneumarc.calibration import DAC_UNKNOWN, Calibration
 from pneumarc.device import Device, LinkLost, connect
 from pneumarc.errors import PneumaError
 from pneumarc.sync import Aligner
-from pneumarc.trial import DEFAULT_BODIES, TrialWriter
+from pneumarc.trial import DEFAULT_BODIES, TrialPaths, TrialWriter
 
 WAVEFORMS = ("axial", "circular", "triangular")
 TOPOLOGIES = ("sealed", "coupled")
@@ -374,6 +374,9 @@ def record_trial(port: str, out: str | Path, spec: TrialSpec, *, mocap: MocapSou
     existing output), after which nothing was written.
     """
     spec.check()
+    existing = TrialPaths.of(out).existing()
+    if existing and not overwrite:  # before connecting: opening the port resets the board
+        raise PneumaError(f"{existing[0]} exists: choose another --out, or pass --overwrite to replace it")
     if not (max_gap_s > 0):
         raise PneumaError(f"the mocap gap limit must be a positive number of seconds, got {max_gap_s}")
     device = connect(port)
