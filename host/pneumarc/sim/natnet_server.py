@@ -35,6 +35,7 @@ commands (connect, model definitions, bitstream queries) go to ``HOST:command_po
 
 from __future__ import annotations
 
+import functools
 import math
 import socket
 import struct
@@ -93,8 +94,21 @@ def parse_version(text: str) -> tuple[int, int]:
     return major, minor
 
 
-def _counted(count: int, body: bytes, sized: bool) -> bytes:
-    return struct.pack("<ii", count, len(body)) + body if sized else struct.pack("<i", count) + body
+@functools.lru_cache(maxsize=16)
+def _frame_layout(version: tuple[int, int], n_bodies: int) -> tuple[struct.Struct, tuple[int, ...], tuple[int, ...]]:
+    """The frame-of-data packet for ``n_bodies`` rigid bodies as one struct (the layout in the
+    module docstring), with the fixed fields before and after the bodies: the rig sends a frame
+    every step, and one ``pack`` costs a fraction of packing and joining the parts."""
+    major, minor = version
+    sized = (major, minor) >= (4, 1)
+    empty = (0, 0) if sized else (0,)  # count [, byte_count]: an empty list
+    bodies = (n_bodies, n_bodies * _RIGID_BODY.size) if sized else (n_bodies,)
+    n_empty_after = 5 if sized else 4  # skeletons, [assets,] labeled markers, force plates, devices
+    fmt = ("<HHi" + "i" * (2 * len(empty) + len(bodies)) + _RIGID_BODY.format[1:] * n_bodies
+           + "i" * (len(empty) * n_empty_after) + "IId" + ("QQQ" if major >= 3 else "") + ("II" if major >= 4 else "")
+           + "h")
+    frame = struct.Struct(fmt)
+    return frame, (NAT_FRAMEOFDATA, frame.size - _HEADER.size), (*empty, *empty, *bodies), empty * n_empty_after
 
 
 def encode_frame_of_data(
@@ -107,27 +121,20 @@ def encode_frame_of_data(
     version: tuple[int, int] = DEFAULT_VERSION,
 ) -> bytes:
     """One frame-of-data packet (message 7) carrying ``bodies`` and the mocap clock's stamps."""
-    major, minor = version
-    sized = (major, minor) >= (4, 1)
-    rigid = b"".join(
-        _RIGID_BODY.pack(b.id, *b.position, *b.orientation, 0.0, _RB_TRACKED) for b in bodies
-    )
-    empty = _counted(0, b"", sized)
-    parts = [struct.pack("<i", frame_number), empty, empty, _counted(len(rigid) // _RIGID_BODY.size, rigid, sized),
-             empty]
-    if sized:
-        parts.append(empty)  # assets
-    parts += [empty, empty, empty]  # labeled markers, force plates, devices
-    parts.append(struct.pack("<IId", 0, 0, timestamp_s))  # no SMPTE timecode on the virtual rig
-    if major >= 3:
-        parts.append(struct.pack("<QQQ", stamp_mid_exposure, stamp_data_received, stamp_transmit))
-    if major >= 4:
+    bodies = tuple(bodies)
+    frame, head, before, after = _frame_layout(version, len(bodies))
+    values = [*head, frame_number, *before]
+    for b in bodies:
+        values += (b.id, *b.position, *b.orientation, 0.0, _RB_TRACKED)
+    values += after
+    values += (0, 0, timestamp_s)  # no SMPTE timecode on the virtual rig
+    if version[0] >= 3:
+        values += (stamp_mid_exposure, stamp_data_received, stamp_transmit)
+    if version[0] >= 4:
         secs = math.floor(timestamp_s)
-        frac = min(int((timestamp_s - secs) * 4294967296.0), 0xFFFFFFFF)
-        parts.append(struct.pack("<II", secs & 0xFFFFFFFF, frac))
-    parts.append(struct.pack("<h", 0))  # not recording, tracked models unchanged
-    payload = b"".join(parts)
-    return _HEADER.pack(NAT_FRAMEOFDATA, len(payload)) + payload
+        values += (secs & 0xFFFFFFFF, min(int((timestamp_s - secs) * 4294967296.0), 0xFFFFFFFF))
+    values.append(0)  # params: not recording, tracked models unchanged
+    return frame.pack(*values)
 
 
 def encode_server_info(version: tuple[int, int], data_port: int, multicast_group: str | None = None) -> bytes:
