@@ -163,9 +163,12 @@ class BoardProcess:
 
     def start_step(self, step_us: int, inputs_uv: Sequence[int]) -> None:
         """Sends the queued messages and ``P``: the board runs the step while the caller works."""
-        self._pending += _PLANT.pack(TAG_PLANT, 36, step_us, *inputs_uv)
-        self._write(bytes(self._pending))
-        self._pending.clear()
+        plant = _PLANT.pack(TAG_PLANT, 36, step_us, *inputs_uv)
+        if self._pending:
+            self._pending += plant
+            plant = bytes(self._pending)
+            self._pending.clear()
+        self._write(plant)
 
     def finish_step(self) -> StepResult:
         """Waits for the end of the step started by :meth:`start_step`."""
@@ -173,8 +176,11 @@ class BoardProcess:
         return self.last
 
     def _write(self, data: bytes) -> None:
-        view = memoryview(data)
         try:
+            n = os.write(self._in, data)  # a pipe takes a whole step's messages at once
+            if n == len(data):
+                return
+            view = memoryview(data)[n:]
             while view:
                 n = os.write(self._in, view)
                 view = view[n:]
@@ -213,17 +219,18 @@ class BoardProcess:
                 pos = 0
                 self._fill()
                 continue
-            body = bytes(buf[pos + 3 : end])
-            pos = end
+            start, pos = pos + 3, end
             if tag == TAG_UART:
-                uart += body
-            elif tag == TAG_STEP:
+                uart += buf[start:end]
+                continue
+            if tag == TAG_STEP:
                 if length != _STEP.size:
                     raise self._died(f"sent an S message of {length} bytes; the protocol says {_STEP.size}")
-                del buf[:pos]
-                sim_us, c0, c1, c2, flags = _STEP.unpack(body)
+                sim_us, c0, c1, c2, flags = _STEP.unpack_from(buf, start)
+                del buf[:end]
                 return StepResult(sim_us, (c0, c1, c2), bool(flags & FLAG_UART_SENT), bytes(uart))
-            elif tag == TAG_LOG:
+            body = bytes(buf[start:end])
+            if tag == TAG_LOG:
                 if self.log is not None:
                     self.log(f"{self.name}: {body.decode('utf-8', 'replace')}")
             elif tag == TAG_FATAL:

@@ -68,8 +68,11 @@ class LinkFaults:
 
     def apply(self, data: bytes, direction: Direction) -> bytes:
         """``data`` as it arrives at the other end."""
-        drop_rate = getattr(self.rates, f"drop_{direction}")
-        corrupt_rate = getattr(self.rates, f"corrupt_{direction}")
+        rates = self.rates
+        if direction == "d2h":
+            drop_rate, corrupt_rate = rates.drop_d2h, rates.corrupt_d2h
+        else:
+            drop_rate, corrupt_rate = rates.drop_h2d, rates.corrupt_h2d
         if not data or (not drop_rate and not corrupt_rate and not self.drop_next[direction]
                         and not self.corrupt_next[direction]):
             return data

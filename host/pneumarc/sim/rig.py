@@ -103,6 +103,8 @@ BOOT_DEADLINE_US = 3_000_000  # a firmware that sends nothing for 3 s after rese
 _RESYNC_BEHIND_S = 0.2  # real-time pacing: further behind than this, stop trying to catch up
 CONNECT_SETTLE_S = 0.05  # wall time the board stays in reset after a client connects
 _IDLE_WAIT_S = 0.05
+_POLL_IN = getattr(select, "POLLIN", 1)
+_POLL_IN_OUT = _POLL_IN | getattr(select, "POLLOUT", 4)
 
 
 @dataclass(frozen=True)
@@ -276,6 +278,8 @@ class VirtualRig:
         self.natnet: natnet_server.NatNetServer | None = None
         self.csv: MotiveCsvWriter | None = None
         self.board: BoardProcess | None = None
+        self._poller = None
+        self._polled_client = (-1, 0)  # the client descriptor and events the poller has
         try:
             line_bytes_per_s = BAUD_RATE / 10
             self.serial = SerialServer(serial_host, serial_port, buffer_limit=int(buffer_seconds * line_bytes_per_s),
@@ -289,6 +293,13 @@ class VirtualRig:
                 self._mocap_every_us = STEP_US * (STEP_HZ // mocap.rate_hz)
                 self._latency_us = int(round(mocap.latency_ms * 1000))
                 self._offset_us = int(round(mocap.clock_offset_s * 1e6))
+            # The sockets to check before each step, registered once (select() when waiting).
+            self._poller = select.poll() if hasattr(select, "poll") else None
+            self._natnet_fd = self.natnet.fileno() if self.natnet is not None else -1
+            if self._poller is not None:
+                self._poller.register(self.serial.fileno(), _POLL_IN)
+                if self.natnet is not None:
+                    self._poller.register(self._natnet_fd, _POLL_IN)
             self.pipeline = pipeline
             self.plant = Plant(topology, p0_psi, seed=twin_seed, codes_one_step_early=pipeline)
             if command is None:
@@ -399,12 +410,9 @@ class VirtualRig:
         self._anchor = None
 
     def _drain_commands(self) -> None:
-        while True:
-            try:
-                command = self._commands.get_nowait()
-            except queue.Empty:
-                return
-            command()
+        commands = self._commands
+        while not commands.empty():  # this thread is the only reader: not empty, so get() has one
+            commands.get_nowait()()
 
     def _wait_s(self, now: float) -> float:
         """How long to wait before the next step (0: step now)."""
@@ -428,6 +436,9 @@ class VirtualRig:
 
     def _io(self, timeout: float) -> None:
         """Waits up to ``timeout`` for the sockets and services them."""
+        if timeout <= 0.0 and self._poller is not None:
+            self._io_now()
+            return
         rlist: list = self.serial.read_fds()
         if self.natnet is not None:
             rlist.append(self.natnet)
@@ -446,6 +457,35 @@ class VirtualRig:
             if data:
                 self._h2d += data
 
+    def _io_now(self) -> None:
+        """:meth:`_io` without waiting, as the loop calls it before every step: one poll(2) on
+        descriptors registered once (the client's when it changes), not a select() of lists
+        built anew each time."""
+        serial = self.serial
+        fd = serial.client_fd
+        events = _POLL_IN_OUT if serial.pending else _POLL_IN
+        if (fd, events) != self._polled_client:
+            if self._polled_client[0] >= 0 and self._polled_client[0] != fd:
+                self._poller.unregister(self._polled_client[0])
+            if fd >= 0:
+                self._poller.register(fd, events)
+            self._polled_client = (fd, events)
+        ready = self._poller.poll(0)
+        if not ready:
+            return
+        natnet_ready = serial_ready = False
+        for ready_fd, _ in ready:
+            if ready_fd == self._natnet_fd:
+                natnet_ready = True
+            else:
+                serial_ready = True
+        if natnet_ready:
+            self.natnet.service()
+        if serial_ready:
+            data = serial.poll()
+            if data:
+                self._h2d += data
+
     def _step(self) -> None:
         t = self.sim_us
         while self._events and self._events[0][0] <= t:
@@ -456,29 +496,32 @@ class VirtualRig:
             chunk = self.faults.apply(chunk, "h2d")
             if chunk:
                 self.board.queue_rx(chunk)
+        board, plant, stats = self.board, self.plant, self.stats
         t0 = time.perf_counter()
-        self.board.start_step(STEP_US, self.plant.inputs_uv)
-        twin_s = 0.0
-        if self.pipeline:  # the twin steps while the board does
-            self.plant.step(self.board.last.dac_codes)
-            twin_s = time.perf_counter() - t0
-        result = self.board.finish_step()
+        board.start_step(STEP_US, plant.inputs_uv)
         t1 = time.perf_counter()
+        if self.pipeline:  # the twin steps while the board does
+            plant.step(board.last.dac_codes)
+        t2 = time.perf_counter()
+        result = board.finish_step()
+        t3 = time.perf_counter()
         if result.sim_us != t + STEP_US:
-            raise BoardError(f"{self.board.name} reported sim_us {result.sim_us} after a step from {t}; "
+            raise BoardError(f"{board.name} reported sim_us {result.sim_us} after a step from {t}; "
                              f"expected {t + STEP_US}")
         self.sim_us = result.sim_us
         if not result.uart_sent and self.sim_us - self.boot_us >= BOOT_DEADLINE_US:
-            raise BoardError(f"{self.board.name}: the firmware does not start: no UART byte in "
+            raise BoardError(f"{board.name}: the firmware does not start: no UART byte in "
                              f"{BOOT_DEADLINE_US / 1e6:g} s of simulated time after its reset")
         if result.uart:
             self.serial.send(self.faults.apply(result.uart, "d2h"))
+        twin_s = t2 - t1
         if not self.pipeline:
-            self.plant.step(result.dac_codes)
-        t2 = time.perf_counter()
-        self.stats.steps += 1
-        self.stats.board_s += t1 - t0 - twin_s  # with the pipeline: the board's step beyond the twin's
-        self.stats.twin_s += twin_s + t2 - t1
+            t4 = time.perf_counter()
+            plant.step(result.dac_codes)
+            twin_s += time.perf_counter() - t4
+        stats.steps += 1
+        stats.board_s += t1 - t0 + t3 - t2  # the pipes, and what of the board's step the twin's does not hide
+        stats.twin_s += twin_s
         if self.natnet is not None:
             self._mocap()
         if self.on_step is not None:

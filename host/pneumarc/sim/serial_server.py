@@ -52,6 +52,7 @@ class SerialServer:
         self._listen.setblocking(False)
         self.host, self.port = self._listen.getsockname()[:2]
         self._client: socket.socket | None = None
+        self.client_fd = -1  # the client's file descriptor, -1 without a client (for poll)
         self._out = bytearray()
         self.connections = 0
         self.bytes_sent = 0
@@ -73,6 +74,10 @@ class SerialServer:
     @property
     def pending(self) -> int:
         return len(self._out)
+
+    def fileno(self) -> int:
+        """The listening socket's file descriptor (for poll; the client's is :attr:`client_fd`)."""
+        return self._listen.fileno()
 
     def read_fds(self) -> list[socket.socket]:
         """Sockets to watch for reading (the listener and the client)."""
@@ -118,6 +123,7 @@ class SerialServer:
             conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             conn.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SEND_BUFFER_BYTES)
             self._client = conn
+            self.client_fd = conn.fileno()
             self._out.clear()
             self.connections += 1
             if self.log:
@@ -130,8 +136,20 @@ class SerialServer:
         with nothing listening) and sends what the socket takes now."""
         if self._client is None or not data:
             return
-        self._out += data
-        self.flush()
+        if self._out:
+            self._out += data
+            self.flush()
+            return
+        try:  # nothing waiting: straight to the socket, keeping what it does not take
+            n = self._client.send(data)
+        except (BlockingIOError, InterruptedError):
+            n = 0
+        except OSError:
+            self._drop("connection reset")
+            return
+        self.bytes_sent += n
+        if n < len(data):
+            self._out += data[n:]
 
     def flush(self) -> None:
         if self._client is None or not self._out:
@@ -153,6 +171,7 @@ class SerialServer:
             self._client.close()
         finally:
             self._client = None
+            self.client_fd = -1
             self._out.clear()
         if self.log:
             self.log(f"serial: client gone ({why})")
@@ -163,4 +182,5 @@ class SerialServer:
         if self._client is not None:
             self._client.close()
             self._client = None
+            self.client_fd = -1
         self._listen.close()
