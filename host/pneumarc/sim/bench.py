@@ -3,15 +3,26 @@
 For each backend, a rig runs ``SECONDS`` of simulated time as fast as it can (``pacing="none"``)
 with a TCP client that starts the paper's circular waveform at 10 psi, pings the firmware to
 keep its watchdog fed and reads everything, and with the mocap stream on. The loop's time is
-split into the twin's ``step`` calls, the board step (the board process and the pipes to it;
-with the pipelined loop, only what the board takes beyond the twin's step it overlaps) and
-the rest (sockets, framing, mocap). Then the twin alone replays the same DAC codes, so
-the report can say what the rig adds to the twin's own cost.
+split into the twin's own ``step`` calls, the board (writing its step to the pipe, reading the
+answer: on the CPU the native board shares with the loop, it runs its whole step inside that
+write; with the pipelined loop, what of its step the twin's does not hide) and the rest
+(sockets, framing, mocap, the loop itself). The twin alone then replays the same DAC codes,
+so the report can say what the rig adds to the twin's own cost.
+
+The rig and the replay take turns, ``CHUNK_S`` of simulated time at a time: after each chunk
+of the rig, two twins (each carried on from its own previous chunk, so that each replays the
+whole run's codes in order from the same start as the rig's twin) replay that chunk's codes,
+and the faster of the two counts for the chunk. The twin alone is therefore still the faster
+of two replays of the same inputs (chunk by chunk, so if anything a little faster than the
+faster of two whole replays), but it is measured within seconds of the rig's own steps: on a
+shared 2-vCPU VM the twin's speed drifts by 10-20 % over a few seconds, and one replay after
+the whole run compared the rig with the machine of another moment, in either direction. The
+50 ms that the board holds still after the client connects (``CONNECT_SETTLE_S``, once per
+connection, idle) is not timed; it used to count as 2-3 % of a 20 s run.
 """
 
 from __future__ import annotations
 
-import math
 import socket
 import subprocess
 import sys
@@ -27,6 +38,7 @@ _PING_EVERY_BYTES = 1000  # ~0.3 s of telemetry: well inside the firmware's 1 s 
 # The client reads what has arrived every 5 ms of wall time, as a host that decodes in batches
 # does; 0 reads on every arrival (at 9x real time, ~900 wake-ups a second on a 2-core machine).
 CLIENT_POLL_S = 0.005
+CHUNK_S = 2.0  # simulated seconds of the rig between two replays of the twin alone (see above)
 
 
 @dataclass(frozen=True)
@@ -102,6 +114,14 @@ def _start_client(port: int, poll_s: float) -> subprocess.Popen:
                              str(poll_s)])
 
 
+def _replay(plant: Plant, codes: list[tuple[int, int, int]]) -> float:
+    """Wall seconds the twin alone takes to step through ``codes``."""
+    t0 = time.perf_counter()
+    for c in codes:
+        plant.step(c)
+    return time.perf_counter() - t0
+
+
 def bench(backend: str, sim_s: float = 20.0, topology: str = "sealed", p0_psi: float = 2.0,
           seed: int | None = 0, client_poll_s: float = CLIENT_POLL_S) -> BenchResult:
     """Runs one backend for ``sim_s`` simulated seconds; see the module docstring."""
@@ -116,17 +136,28 @@ def bench(backend: str, sim_s: float = 20.0, topology: str = "sealed", p0_psi: f
     rig = VirtualRig(backend, topology, p0_psi, seed=seed, pacing="none", on_step=keep, log=lambda _line: None,
                      mocap=MocapOptions(data_port=data_port, command_port=0))
     client = _start_client(rig.serial.port, client_poll_s)
+    replays = [Plant(topology, p0_psi, seed=seed) for _ in range(2)]
+    alone = 0.0
+    wall = 0.0
     try:
         while rig.serial.connections == 0:  # the rig steps from the client's connection on
             rig._io(0.05)
             if client.poll() is not None:
                 raise PneumaError("bench: the TCP client could not connect")
+        # The board holds still for CONNECT_SETTLE_S after a connect (a bootloader's pause): idle
+        # wall time once per connection, not a cost of the steps, so it is not timed.
+        while (hold := rig._stall_until - time.monotonic()) > 0:
+            rig._io(hold)
         codes.clear()
         first_step = rig.stats.steps
         board0, twin0 = rig.stats.board_s, rig.stats.twin_s
-        t0 = time.perf_counter()
-        rig.serve(until_s=rig.sim_time_s + sim_s)
-        wall = time.perf_counter() - t0
+        end_s = rig.sim_time_s + sim_s
+        while rig.sim_time_s < end_s - 1e-9:
+            t0 = time.perf_counter()
+            rig.serve(until_s=min(rig.sim_time_s + CHUNK_S, end_s))
+            wall += time.perf_counter() - t0
+            alone += min(_replay(plant, codes) for plant in replays)
+            codes.clear()
         steps = rig.stats.steps - first_step
         board_s, twin_s = rig.stats.board_s - board0, rig.stats.twin_s - twin0
     finally:
@@ -135,13 +166,6 @@ def bench(backend: str, sim_s: float = 20.0, topology: str = "sealed", p0_psi: f
             client.wait(timeout=5.0)
         except subprocess.TimeoutExpired:
             client.kill()
-    alone = math.inf
-    for _ in range(2):  # the faster of two replays: the machine may be busy with something else
-        plant = Plant(topology, p0_psi, seed=seed)
-        t0 = time.perf_counter()
-        for c in codes:
-            plant.step(c)
-        alone = min(alone, time.perf_counter() - t0)
     return BenchResult(backend, steps * STEP_US / 1e6, wall, steps, twin_s, board_s, alone)
 
 
