@@ -57,7 +57,7 @@ class MocapFrameLike(Protocol):
 class MocapSource(Protocol):
     """What the recorder reads mocap from (:mod:`pneumarc.mocap`'s NatNet client)."""
 
-    def poll(self) -> list[MocapFrameLike]: ...
+    def drain(self) -> list[MocapFrameLike]: ...
 
     def close(self) -> None: ...
 
@@ -300,8 +300,11 @@ class _Recorder:
             row = self.pending[0]
             e = self.aligner.mocap_time_of(row["device_time_us"] / 1e6) if self.mocap is not None else None
             waited = now - row["_rx"]
-            if not final and self.mocap is not None and waited < self.hold_s and (e is None or e > self.buffer.latest):
-                return  # the mocap frames after this tick may still come
+            if not final and self.mocap is not None:
+                if e is None and waited < 2 * self.hold_s:
+                    return  # the clock fits are still forming
+                if e is not None and e > self.buffer.latest and waited < self.hold_s:
+                    return  # the mocap frames after this tick may still come
             self.pending.popleft()
             del row["_rx"]
             values = self.buffer.at(e) if e is not None else None
@@ -366,7 +369,7 @@ def record_trial(port: str, out: str | Path, spec: TrialSpec, *, mocap: MocapSou
                  on_device: Callable[[Device], None] | None = None, reconnect_s: float = 5.0) -> RecordResult:
     """Records one trial from ``port`` into ``out`` (see the module docstring).
 
-    ``mocap``: an open mocap source (its frames are read with ``poll()``), or None to record
+    ``mocap``: an open mocap source (its frames are read with ``drain()``), or None to record
     without ground truth. A lost link is reopened for up to ``reconnect_s`` (the gap is kept in
     the metadata's ``gaps``), after which the trial ends incomplete. ``on_device`` is called
     once connected (tests use it to inject faults).
@@ -405,7 +408,7 @@ def record_trial(port: str, out: str | Path, spec: TrialSpec, *, mocap: MocapSou
                 rec.counts["link_lost"] += 1
                 device = _reconnect(device, rec, reconnect_s, start, spec)
             if mocap is not None:
-                for m in mocap.poll():
+                for m in mocap.drain():
                     rec.on_mocap(m)
             rec.emit()
             rec.report()

@@ -123,6 +123,47 @@ def _record_body(mocap: Any, body: str) -> int:
     return int(body)
 
 
+def cmd_monitor(args: argparse.Namespace) -> int:
+    from pneumarc import monitor as _monitor
+
+    url = _ports.resolve_port(args.port)
+    spec = None
+    if args.waveform:
+        spec = _record.TrialSpec(waveform=args.waveform, pmax_psi=args.pmax, duration_s=args.duration or 3600.0)
+        spec.check()
+    views: list = [_monitor.TerminalView()]
+    if args.plot or (not args.no_plot and _monitor.display_available()):
+        try:
+            views.append(_monitor.PlotView())
+        except PneumaError as e:
+            if args.plot:
+                raise
+            print(f"host monitor: no live plot ({e})", file=sys.stderr)
+    mocap = _open_mocap(args.mocap, [args.reference, args.tip])
+
+    def show(snapshot: _monitor.Snapshot) -> None:
+        for view in views:
+            view(snapshot)
+
+    try:
+        frames = _monitor.monitor(url, show, mocap=mocap, duration_s=args.duration, waveform=spec,
+                                  reference_body=_record_body(mocap, args.reference),
+                                  tip_body=_record_body(mocap, args.tip))
+    finally:
+        if mocap is not None:
+            mocap.close()
+    print(f"{frames} frames", file=sys.stderr)
+    return 0
+
+
+def _open_mocap(url: str | None, bodies: list) -> Any:
+    if not url or url == "none":
+        return None
+    from pneumarc.mocap.natnet_client import NatNetClient
+
+    return NatNetClient(url, [int(b) if str(b).isdigit() else b for b in bodies])
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("ports", help="list serial ports, flagging the likely Arduino")
     p.set_defaults(func=cmd_ports)
@@ -131,6 +172,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--port", help=PORT_HELP)
     p.add_argument("--json", action="store_true", help="print the info frame as JSON")
     p.set_defaults(func=cmd_info)
+
+    p = sub.add_parser("monitor", help="live pressures, on-chip θ̂ and mocap θ (terminal, and a plot window)")
+    p.add_argument("--port", help=PORT_HELP)
+    p.add_argument("--mocap", metavar="URL", help="NatNet stream for θ, or none")
+    p.add_argument("--reference", default="1", help="rigid body of the fixed reference (default 1)")
+    p.add_argument("--tip", default="3", help="rigid body of the end effector (default 3)")
+    p.add_argument("--waveform", choices=_record.WAVEFORMS, help="also run this waveform (default: just watch)")
+    p.add_argument("--pmax", type=_positive, default=10.0, metavar="PSI", help="its peak pressure (default 10)")
+    p.add_argument("--duration", type=_positive, metavar="S", help="stop after S seconds (default: Ctrl-C)")
+    plot = p.add_mutually_exclusive_group()
+    plot.add_argument("--plot", action="store_true", help="open the live plot window (needs matplotlib)")
+    plot.add_argument("--no-plot", action="store_true", help="terminal view only")
+    p.set_defaults(func=cmd_monitor)
 
     p = sub.add_parser("record", help="run one trial and record telemetry with mocap ground truth",
                        epilog=RECORD_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)

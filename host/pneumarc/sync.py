@@ -56,7 +56,7 @@ class EnvelopeFit:
     the refit.
     """
 
-    def __init__(self, bucket_s: float = 0.25, window_s: float = 30.0, outlier_s: float = 0.002) -> None:
+    def __init__(self, bucket_s: float = 0.1, window_s: float = 30.0, outlier_s: float = 0.002) -> None:
         self.bucket_s = bucket_s
         self.window_s = window_s
         self.outlier_s = outlier_s

@@ -101,3 +101,32 @@ def test_sigkill_leaves_a_readable_file_and_the_rig_goes_to_zero(tmp_path) -> No
     assert zero_from is not None, "the DACs never went to zero after the host died"
     killed_device_us = min(r.device_us for t, r in after)
     assert zero_from - killed_device_us <= (timeout_ms + 100) * 1000
+
+
+def test_corrupt_and_dropped_bytes_are_counted_never_recorded(tmp_path) -> None:
+    from pneumarc.sim.faults import LinkFaultRates
+
+    out = tmp_path / "noisy"
+    rates = LinkFaultRates(drop_d2h=2e-4, corrupt_d2h=2e-4)
+    with running_rig(mocap=False, link_faults=rates) as run:
+        proc = host_record(out, run.port, "--duration", "4")
+        _, stderr = proc.communicate(timeout=60)
+        truth = dac_truth(run)
+        injected = sum(run.rig.faults.dropped.values()) + sum(run.rig.faults.corrupted.values())
+    assert proc.returncode == 0, stderr
+    ticks = pd.read_csv(out.with_suffix(".csv"))
+    c = json.loads(out.with_suffix(".json").read_text())["counts"]
+    assert injected > 0
+    bad = sum(c["link_errors"].values())
+    assert bad + c["seq_gaps"] > 0 and c["dropped_bytes"] > 0
+    assert c["rows"] == len(ticks) == c["frames"]
+    # No row is made of damaged bytes: every row's codes are what the DACs held.
+    step_end = (ticks["device_time_us"] // 10_000 + 1) * 10_000
+    for (_, row), end in zip(ticks.iterrows(), step_end, strict=True):
+        want = truth.get(int(end))
+        if want is not None:
+            assert (row["dac_code_2"], row["dac_code_3"], row["dac_code_4"]) == want
+    # Lost telemetry shows as missing ticks on the 10 ms grid, never as a row out of place.
+    assert (np.diff(ticks["device_time_us"]) % 10_000 == 0).all()
+    missing = int((np.diff(ticks["device_time_us"]) // 10_000 - 1).sum())
+    assert missing <= c["seq_gaps"] + bad
