@@ -23,7 +23,7 @@ def test_help_lists_the_choices(capsys) -> None:
     assert e.value.code == 0
     out = capsys.readouterr().out
     for word in ("--backend", "{native,avr}", "{sealed,coupled}", "--p0", "--natnet-version", "--motive-csv",
-                 "--nack", "--bench"):
+                 "--nack", "--bench", "--speed X", "the same as --speed 1"):
         assert word in out
 
 
@@ -49,6 +49,10 @@ def test_unknown_choices_are_refused_by_argparse(capsys, argv: list[str], messag
         (["sim", "--p0", "2", "--natnet-version", "2"], "unsupported NatNet bitstream"),
         (["sim", "--p0", "2", "--drop", "up:0.1"], "expected h2d (host to device) or d2h"),
         (["sim", "--p0", "2", "--corrupt", "d2h:2"], "probability per byte in 0..1"),
+        (["sim", "--speed", "0"], "--speed 0 is out of range: expected a multiple of real time above 0 and finite"),
+        (["sim", "--speed", "nan"], "--speed nan is out of range"),
+        (["sim", "--speed", "-4"], "--speed -4 is out of range"),
+        (["sim", "--speed", "2", "--realtime"], "--realtime is --speed 1: give one of them"),
     ],
 )
 def test_bad_input_is_one_line(capsys, argv: list[str], message: str) -> None:

@@ -20,13 +20,14 @@ from pneumarc.sim import natnet_server
 from pneumarc.sim.board import BACKENDS
 from pneumarc.sim.faults import LinkFaultRates, check_direction, check_rate
 from pneumarc.sim.plant import P0_MAX_PSI, P0_MIN_PSI, TOPOLOGIES
-from pneumarc.sim.rig import MocapOptions, VirtualRig
+from pneumarc.sim.rig import MocapOptions, VirtualRig, check_speed
 
 EPILOG = """\
 examples:
   host sim --backend native --topology sealed --p0 2
   host sim --backend avr --topology coupled --p0 3 --seed 7 --motive-csv take.csv
   host sim --p0 1 --drop d2h:1e-4 --nack 0x49:5:6 --stall 10:2
+  host sim --speed 4                 # steady pace, for a host that aligns streams by receive time
   host sim --bench 20
 
 the first line of stdout is the serial port (open it with pyserial's serial_for_url), the
@@ -117,9 +118,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     rig.add_argument("--p0", type=float, default=2.0, metavar="PSI",
                      help=f"sensing-column charge, {P0_MIN_PSI:g}-{P0_MAX_PSI:g} psi as calibrated (default: 2)")
     rig.add_argument("--seed", type=int, default=None, help="seed of the twin's noise and the link faults")
-    rig.add_argument("--realtime", action="store_true",
-                     help="pace to the wall clock even with a client (default: as fast as the client reads; "
-                     "real time without a client)")
+    rig.add_argument("--speed", type=float, default=None, metavar="X",
+                     help="run at a steady X times real time (X > 0, e.g. 4), client or not; still stops for "
+                     "a client that does not read, and warns when the machine cannot keep up (default: as "
+                     "fast as the client reads; real time without a client)")
+    rig.add_argument("--realtime", action="store_true", help="the same as --speed 1")
     rig.add_argument("--firmware", type=Path, default=None, metavar="ELF",
                      help="avr backend: the image to run (default: the Mega image that make -C sim avr builds)")
     rig.add_argument("--serial-port", type=int, default=0, metavar="PORT",
@@ -178,9 +181,14 @@ def run(args: argparse.Namespace) -> int:
     )
     plan = fault_plan(args)
     rates = link_rates(args.drop, args.corrupt)
+    speed = None if args.speed is None else check_speed(args.speed, "--speed")
+    if args.realtime:
+        if speed not in (None, 1.0):
+            raise PneumaError(f"--realtime is --speed 1: give one of them, not both (got --speed {args.speed:g})")
+        speed = 1.0
     stop = threading.Event()
     rig = VirtualRig(
-        args.backend, args.topology, args.p0, seed=args.seed, pacing="realtime" if args.realtime else "auto",
+        args.backend, args.topology, args.p0, seed=args.seed, speed=speed,
         serial_port=args.serial_port, mocap=mocap, link_faults=rates,
         firmware_elf=args.firmware,
     )

@@ -30,8 +30,15 @@ of 10 ms; the board and the twin always agree on it. It advances only when the l
 - with no client connected (never connected, or gone), at real time, as a board on the bench
   runs on while nobody listens: the firmware's host-silence watchdog (1 s of simulated time)
   trips as it would on the bench;
-- ``pacing="realtime"`` (``host sim --realtime``) paces to the wall clock always, and
-  ``pacing="none"`` never (batch runs and the benchmark).
+- ``speed=X`` (``host sim --speed X``) paces to X times the wall clock always, client or not:
+  step ``n`` after the pace started is due ``n * 10 ms / X`` of wall time after it, so the
+  steps come at a steady ``10 ms / X``; ``pacing="realtime"`` (``--realtime``) is ``speed=1``,
+  and ``pacing="none"`` never paces (batch runs and the benchmark). A paced loop still stops
+  for a client that does not read and for a stall, and takes up the pace from where it goes
+  on, without catching up. A loop more than 0.2 s of wall time behind its pace (the machine
+  cannot run that fast) starts the pace over from now instead of rushing to catch up; it
+  counts these in :attr:`RigStats.pace_resyncs` and says so in the log, at most once every
+  5 s: ``virtual rig: cannot keep 6x real time (running 4.1x)``.
 
 **Device time** (telemetry ``time_us``, the firmware's ``micros()``) is simulated time since
 the board's last reset: ``t_dev = t - t_boot`` (mod 2^32 in the frames), where ``t_boot``
@@ -49,11 +56,11 @@ Frame numbers count mocap frames from 0. The Motive CSV lists frames at their ex
 
 **Host receive time** is the wall clock of the host. The rig releases the serial bytes and the
 mocap frames of a step together, in order of simulated time, so the order in which the host
-receives them is the order of simulated time; their spacing in wall time is real only with
-``pacing="realtime"`` (within a step, 10 ms), and compressed when the rig runs faster than
-real time. A host should therefore align the streams by device time and mocap time, which
-differ by the constant ``clock_offset_s + t_boot`` on the virtual rig, and not by receive
-time, unless it runs the rig in real time.
+receives them is the order of simulated time; their spacing in wall time is steady only with
+a ``speed`` (10 ms of simulated time per ``10 ms / speed`` of wall time; within a step, all at
+once), and set by the client's reading otherwise. A host should therefore align the streams by
+device time and mocap time, which differ by the constant ``clock_offset_s + t_boot`` on the
+virtual rig, or by receive time only when it runs the rig at a ``speed``.
 """
 
 from __future__ import annotations
@@ -100,7 +107,8 @@ BAUD_RATE = 115200
 UART_BYTE_US = 10 * 1_000_000 / BAUD_RATE  # 8N1: ten bit times
 MAX_RX_BYTES_PER_STEP = int(STEP_US // UART_BYTE_US)  # 115: what the wire carries in 10 ms
 BOOT_DEADLINE_US = 3_000_000  # a firmware that sends nothing for 3 s after reset does not start
-_RESYNC_BEHIND_S = 0.2  # real-time pacing: further behind than this, stop trying to catch up
+_RESYNC_BEHIND_S = 0.2  # paced: further behind than this (wall time), stop trying to catch up
+_PACE_WARNING_EVERY_S = 5.0  # wall time between two "cannot keep the pace" log lines
 CONNECT_SETTLE_S = 0.05  # wall time the board stays in reset after a client connects
 _IDLE_WAIT_S = 0.05
 _POLL_IN = getattr(select, "POLLIN", 1)
@@ -173,7 +181,21 @@ class RigStats:
     client_connects: int = 0
     held_for_client_s: float = 0.0
     mocap_frames: int = 0
+    pace_resyncs: int = 0  # times a paced loop fell 0.2 s behind and started its pace over
     link: dict[str, dict[str, int]] = field(default_factory=dict)
+
+
+def check_speed(speed: float, what: str = "speed") -> float:
+    """``speed`` as a float if it is a pace (0 < speed < inf), else a PneumaError naming the range."""
+    try:
+        value = float(speed)
+    except (TypeError, ValueError):
+        value = math.nan
+    if not 0.0 < value < math.inf:
+        shown = f"{value:g}" if not math.isnan(value) or isinstance(speed, float) else repr(speed)
+        raise PneumaError(f"{what} {shown} is out of range: expected a multiple of real time above 0 and finite "
+                          "(e.g. 0.5, 1, 4)")
+    return value
 
 
 def _seconds_to_us(at_s: float | None, now_us: int) -> int:
@@ -195,6 +217,8 @@ class VirtualRig:
         seed: seeds the twin's sensor noise and, unless ``rng`` is given, the link faults.
         rng: the generator for link faults (int seed or Generator); default from ``seed``.
         pacing: ``auto`` (client-paced, real time without a client), ``realtime`` or ``none``.
+        speed: pace at this multiple of real time, client or not (a finite number above 0, e.g.
+            4); ``pacing="realtime"`` is ``speed=1``. None: as ``pacing`` says.
         serial_host, serial_port: the TCP endpoint of the serial port (port 0: any free one).
         mocap: the mocap stream's options; None for no mocap stream.
         link_faults: per-byte drop/corruption rates of the serial link.
@@ -228,6 +252,7 @@ class VirtualRig:
         seed: int | None = None,
         rng: int | np.random.Generator | None = None,
         pacing: Pacing = "auto",
+        speed: float | None = None,
         serial_host: str = "127.0.0.1",
         serial_port: int = 0,
         mocap: MocapOptions | None = MocapOptions(),
@@ -245,12 +270,19 @@ class VirtualRig:
             raise PneumaError(f"unknown backend {backend!r}: expected one of {', '.join(BACKENDS)}")
         if pacing not in PACINGS:
             raise PneumaError(f"unknown pacing {pacing!r}: expected one of {', '.join(PACINGS)}")
+        if speed is not None:
+            speed = check_speed(speed)
+            if pacing == "none" or (pacing == "realtime" and speed != 1.0):
+                raise PneumaError(f"speed {speed:g} contradicts pacing {pacing!r} (realtime is speed 1)")
+        elif pacing == "realtime":
+            speed = 1.0
         check_topology(topology)
         check_p0(p0_psi)
         if mocap is not None:
             mocap.check()
         self.backend = backend
         self.pacing = pacing
+        self.speed = speed
         self.mocap = mocap
         self.on_step = on_step
         self.log = log if log is not None else (lambda line: print(f"host sim: {line}", file=sys.stderr))
@@ -268,7 +300,8 @@ class VirtualRig:
         self._events: list[tuple[int, int, Callable[[], None]]] = []
         self._event_seq = itertools.count()
         self._stall_until = 0.0
-        self._anchor: tuple[float, int] | None = None
+        self._anchor: tuple[float, int] | None = None  # (wall, sim_us) where the pace started
+        self._pace_warned = -math.inf
         self._mocap_pending: deque = deque()
         self._frame_number = 0
         self._thread: threading.Thread | None = None
@@ -423,16 +456,30 @@ class VirtualRig:
         if connected and self.serial.backlogged:
             self._anchor = None
             return _IDLE_WAIT_S
-        if self.pacing == "none" or (self.pacing == "auto" and connected):
-            self._anchor = None
-            return 0.0
-        if self._anchor is None:
-            self._anchor = (now, self.sim_us)
-        due = self._anchor[0] + (self.sim_us - self._anchor[1]) / 1e6
+        speed = self.speed
+        if speed is None:
+            if self.pacing == "none" or connected:
+                self._anchor = None
+                return 0.0
+            speed = 1.0  # auto, no client: a board on the bench runs on in real time
+        anchor = self._anchor
+        if anchor is None:
+            self._anchor = anchor = (now, self.sim_us)
+        due = anchor[0] + (self.sim_us - anchor[1]) / (1e6 * speed)
         if now - due > _RESYNC_BEHIND_S:
-            self._anchor = (now, self.sim_us)
+            self._resync(now, speed)
             return 0.0
-        return max(0.0, due - now)
+        return due - now if due > now else 0.0
+
+    def _resync(self, now: float, speed: float) -> None:
+        """The loop is too far behind its pace: the pace starts over from now."""
+        wall0, sim0 = self._anchor
+        self._anchor = (now, self.sim_us)
+        self.stats.pace_resyncs += 1
+        if now - self._pace_warned >= _PACE_WARNING_EVERY_S:
+            self._pace_warned = now
+            running = (self.sim_us - sim0) / 1e6 / (now - wall0)
+            self.log(f"virtual rig: cannot keep {speed:g}x real time (running {running:.1f}x)")
 
     def _io(self, timeout: float) -> None:
         """Waits up to ``timeout`` for the sockets and services them."""
@@ -555,6 +602,7 @@ class VirtualRig:
         if self._cpu is not None:
             pin_to_cpu(self._cpu)  # this thread only: a client thread in this process stays free
         until_us = None if until_s is None else int(round(until_s * 1e6))
+        self._anchor = None  # a pace starts with the loop, not where an earlier serve() left it
         started = time.perf_counter()
         try:
             while not stop.is_set() and not self._stop.is_set():

@@ -1,0 +1,168 @@
+"""``speed=X`` (``host sim --speed X``): the virtual rig at a steady multiple of real time.
+
+A host that aligns telemetry and mocap by receive time needs the steps to come at a steady
+wall-clock pace: 10 ms of simulated time per ``10 ms / X``. These tests run the native board
+and look at the pace from both sides, the rig's steps and a client reading the socket in its
+own process (as a host does; a thread here would share the GIL with the loop). The bounds are
+loose, as the machine running the tests may be busy with other work: a rig that does not pace
+runs the native board at 7-12x real time here, one that paces at 4x cannot run faster than
+4x, and a loaded machine may not reach it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import statistics
+import subprocess
+import sys
+import time
+
+import pytest
+from test_sim_rig import free_udp_socket
+from test_sim_units import decode_natnet_frame
+
+from pneumarc.errors import PneumaError
+from pneumarc.sim.rig import MocapOptions, StepRecord, VirtualRig, check_speed
+
+SPEED = 4.0
+STEP_S = 0.01
+
+# Reads the serial port for a while and prints when each read returned and how many bytes it got.
+CLIENT = """
+import json, socket, sys, time
+port, seconds = int(sys.argv[1]), float(sys.argv[2])
+reads = []
+with socket.create_connection(("127.0.0.1", port)) as s:
+    s.settimeout(0.5)
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        try:
+            data = s.recv(1 << 16)
+        except TimeoutError:
+            continue
+        if not data:
+            break
+        reads.append((time.monotonic(), len(data)))
+print(json.dumps(reads))
+"""
+
+
+def paced_rig(native: list[str], speed: float, log: list[str] | None = None, **kwargs) -> tuple[VirtualRig, list]:
+    """A rig at ``speed`` whose steps land in the returned list as (wall time, StepRecord)."""
+    steps: list[tuple[float, StepRecord]] = []
+    rig = VirtualRig("native", "sealed", 2.0, seed=3, command=native, speed=speed,
+                     mocap=MocapOptions(data_port=9, command_port=0),  # discard port: nobody listens
+                     on_step=lambda r: steps.append((time.monotonic(), r)),
+                     log=(log.append if log is not None else lambda _line: None), **kwargs)
+    return rig, steps
+
+
+def test_speed_4_runs_a_step_every_2_5_ms_for_a_client(native: list[str]) -> None:
+    rig, steps = paced_rig(native, SPEED)
+    try:
+        rig.start()
+        client = subprocess.run([sys.executable, "-c", CLIENT, str(rig.serial.port), "3.0"], capture_output=True,
+                                text=True, timeout=30, check=True)
+    finally:
+        rig.close()
+    reads = json.loads(client.stdout)
+    assert rig.stats.client_connects == 1
+    # The rig's side: from 0.2 s after the connect (the board's reset and settle) to the end.
+    connected = [(wall, r) for wall, r in steps if r.sim_us >= rig.boot_us + 200_000]
+    (wall0, first), (wall1, last) = connected[0], connected[-1]
+    simulated_s = (last.sim_us - first.sim_us) / 1e6
+    assert simulated_s > 6.0, f"only {simulated_s} s simulated in 3 s of wall time at {SPEED:g}x"
+    rate = simulated_s / (wall1 - wall0)
+    assert 2.5 < rate < 4.3, f"{rate:.2f}x real time, asked for {SPEED:g}x"
+    spacing = statistics.median(b[0] - a[0] for a, b in zip(connected, connected[1:], strict=False))
+    assert spacing == pytest.approx(STEP_S / SPEED, rel=0.2), "the rig's steps"
+    # The client's side: every step sends its telemetry, so the reads come a step apart.
+    times = [t for t, _n in reads if t >= wall0]
+    assert len(times) > 0.5 * len(connected), "most steps reach the client in a read of their own"
+    gaps = [b - a for a, b in zip(times, times[1:], strict=False)]
+    assert statistics.median(gaps) == pytest.approx(STEP_S / SPEED, rel=0.2), "the client's reads"
+
+
+def test_a_stall_while_paced_resumes_the_pace_without_catching_up(native: list[str]) -> None:
+    rig, steps = paced_rig(native, SPEED)  # no client: paced all the same
+    stall_at_us = 1_000_000
+    try:
+        rig.stall(0.4, at_s=stall_at_us / 1e6)
+        rig.serve(until_s=2.0)
+    finally:
+        rig.close()
+    # The step that starts at the stall's time still runs; the next one waits 0.4 s of wall time.
+    gap, resumed = max((b[0] - a[0], i + 1) for i, (a, b) in enumerate(zip(steps, steps[1:], strict=False)))
+    assert gap >= 0.39 and steps[resumed][1].sim_us == stall_at_us + 20_000
+    (wall0, first), (wall1, last) = steps[resumed], steps[-1]
+    rate = (last.sim_us - first.sim_us) / 1e6 / (wall1 - wall0)
+    assert 2.5 < rate < 4.3, f"{rate:.2f}x after the stall: the pace must not rush to make up for it"
+    assert rig.stats.pace_resyncs == 0, "a stall is not the machine falling behind"
+
+
+def test_a_pace_the_machine_cannot_keep_is_counted_and_said_once(native: list[str]) -> None:
+    log: list[str] = []
+    rig, steps = paced_rig(native, 1000.0, log)  # about a hundred times what the machine can do
+    try:
+        t0 = time.monotonic()
+        rig.serve(until_s=6.0)  # 0.5-1.5 s of wall time: a few times 0.2 s behind
+        wall = time.monotonic() - t0
+    finally:
+        rig.close()
+    assert wall < 4.9, "the test relies on ending before a second warning is due"
+    assert rig.stats.pace_resyncs >= 1
+    warnings = [line for line in log if "cannot keep" in line]
+    assert len(warnings) == 1, log
+    running = float(warnings[0].split("(running ")[1].split("x)")[0])
+    assert warnings[0].startswith("virtual rig: cannot keep 1000x real time (running ")
+    assert 1.0 < running < 30.0, "the rate it did reach"
+
+
+@pytest.mark.parametrize("speed", [0, -1, math.nan, math.inf, "fast"])
+def test_a_bad_speed_is_one_error_naming_the_range(speed: object) -> None:
+    with pytest.raises(PneumaError, match=r"out of range: expected a multiple of real time above 0 and finite"):
+        check_speed(speed)
+    with pytest.raises(PneumaError, match=r"out of range"):
+        VirtualRig("native", "sealed", 2.0, speed=speed, command=["/nonexistent"], mocap=None)  # before any board
+
+
+def test_speed_and_pacing_agree(native: list[str]) -> None:
+    with pytest.raises(PneumaError, match="contradicts pacing 'none'"):
+        VirtualRig("native", "sealed", 2.0, speed=2, pacing="none", command=native, mocap=None)
+    with pytest.raises(PneumaError, match="realtime is speed 1"):
+        VirtualRig("native", "sealed", 2.0, speed=2, pacing="realtime", command=native, mocap=None)
+    rig = VirtualRig("native", "sealed", 2.0, pacing="realtime", command=native, mocap=None, log=lambda _line: None)
+    try:
+        assert rig.speed == 1.0
+    finally:
+        rig.close()
+
+
+def test_host_sim_speed_paces_the_mocap_stream(native: list[str]) -> None:
+    """``host sim --speed 4`` with nobody on the serial port: the frames' mocap clock runs at
+    4x the wall clock (without --speed the rig would run at real time here)."""
+    udp = free_udp_socket()
+    proc = subprocess.Popen([sys.executable, "-m", "pneumarc.cli", "sim", "--speed", "4", "--natnet-command-port", "0",
+                             "--mocap-port", str(udp.getsockname()[1])],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().startswith("socket://")
+        proc.stdout.readline()
+        udp.settimeout(5.0)
+        udp.recv(65536)
+        frames: list[tuple[float, float]] = []
+        end = time.monotonic() + 1.5
+        while time.monotonic() < end:
+            packet = udp.recv(65536)
+            frames.append((time.monotonic(), decode_natnet_frame(packet, 4, 1)["timestamp"]))
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=10) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        udp.close()
+    (wall0, mocap0), (wall1, mocap1) = frames[0], frames[-1]
+    rate = (mocap1 - mocap0) / (wall1 - wall0)
+    assert 2.5 < rate < 4.3, f"{rate:.2f}x real time, asked for 4x"
