@@ -1,0 +1,367 @@
+"""A NatNet client: rigid bodies from Motive or the virtual rig, as :class:`MocapFrame` objects.
+
+>>> with NatNetClient("natnet://127.0.0.1:1511?command_port=1510", bodies=("RB 1", 3)) as mocap:  # doctest: +SKIP
+...     frame = mocap.get(timeout=1.0)
+...     frame.bodies[3].orientation
+
+The URL is described in :mod:`pneumarc.mocap.natnet_url`. Opening connects (server info),
+agrees the bitstream (asking the server to change it when the URL names another one), reads
+the model definitions, resolves ``bodies`` (ids or names; None for all) and starts a receiver
+thread; every step has a deadline (``timeout_s``), so a server that does not answer, or a stream
+without the selected bodies, is a one-line PneumaError, never a hang. Frames then go to
+``on_frame`` (called on the receiver thread) or, without it, to a thread-safe queue read with
+:meth:`NatNetClient.get`. ``host_rx_s`` is ``time.monotonic()`` taken as ``recvfrom`` returns.
+
+Decoding is OptiTrack's own (``natnetsdk``, see :mod:`pneumarc.mocap.natnet_decode`); the
+sockets are ours. In unicast the client sends a keep-alive every second, as the SDK's client
+does, and a disconnect when it closes.
+"""
+
+from __future__ import annotations
+
+import errno
+import math
+import queue
+import select
+import socket
+import sys
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+from pneumarc.errors import PneumaError
+from pneumarc.mocap import natnet_decode as nd
+from pneumarc.mocap.frames import NAN3, NAN4, BodyKey, MocapFrame, RigidBody, select_bodies
+from pneumarc.mocap.natnet_url import BITSTREAMS, NatNetURL, parse_natnet_url
+
+_RETRY_S = 0.25  # a request not answered by then is sent again (UDP)
+_KEEPALIVE_S = 1.0
+_POLL_S = 0.05  # the receiver thread's longest wait: how soon close() is noticed
+_FAILING_AFTER = 20  # consecutive undecodable frames that make the stream an error
+_RECV_BYTES = 65536
+
+
+@dataclass
+class NatNetStats:
+    """Counters of one :class:`NatNetClient` since it opened."""
+
+    frames: int = 0
+    """Frames delivered (to the queue or to ``on_frame``)."""
+    dropped: int = 0
+    """Frames thrown away, oldest first, because the queue was full."""
+    duplicates: int = 0
+    """Frames that came twice (data port and command socket) and were delivered once."""
+    decode_errors: int = 0
+    """Frames that did not decode as the agreed bitstream."""
+    early: int = 0
+    """Frames that arrived while the client was still opening (not delivered)."""
+    other_messages: int = 0
+
+
+def _resolve(host: str) -> str:
+    try:
+        return socket.gethostbyname(host)
+    except OSError as e:
+        raise PneumaError(f"cannot resolve the mocap host {host!r}: {e}") from e
+
+
+class NatNetClient:
+    """Receives a NatNet stream; see the module docstring.
+
+    Args:
+        url: ``natnet://...`` (:mod:`pneumarc.mocap.natnet_url`).
+        bodies: the rigid bodies to deliver, by id or name; None for all the model definitions list.
+        timeout_s: how long each opening step may wait for the server.
+        on_frame: called with each frame on the receiver thread; without it frames are queued.
+        queue_size: frames the queue holds before the oldest are dropped (counted).
+    """
+
+    def __init__(self, url: str, bodies: Sequence[BodyKey] | None = None, *, timeout_s: float = 2.0,
+                 on_frame: Callable[[MocapFrame], None] | None = None, queue_size: int = 100_000) -> None:
+        self.url: NatNetURL = parse_natnet_url(url)
+        self.timeout_s = float(timeout_s)
+        self.stats = NatNetStats()
+        self.frames: queue.Queue[MocapFrame] = queue.Queue(maxsize=max(1, queue_size))
+        self._on_frame = on_frame
+        self._error: BaseException | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._recent: deque[tuple[int, float]] = deque(maxlen=16)
+        self._failing = 0
+        self._last_decode_error = ""
+        self._models_asked_s = -math.inf
+        self._closed = False
+        self._cmd: socket.socket | None = None
+        self._data: socket.socket | None = None
+        self._server_addr = (_resolve(self.url.server), self.url.command_port)
+        try:
+            self._open_sockets()
+            self.server: nd.ServerInfo = self._connect()
+            self.bitstream: tuple[int, int] = self._agree_bitstream()
+            self.rigid_bodies: dict[int, str] = self._model_definitions()
+            self.selected: tuple[int, ...] = select_bodies(self.rigid_bodies, bodies, "mocap stream")
+        except BaseException:
+            self._close_sockets()
+            raise
+        self._names = dict(self.rigid_bodies)
+        self._last_keepalive = time.monotonic()
+        self._thread = threading.Thread(target=self._run, name="natnet-client", daemon=True)
+        self._thread.start()
+
+    # ---- opening ---------------------------------------------------------------------------
+
+    def _open_sockets(self) -> None:
+        u = self.url
+        cmd = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._cmd = cmd
+        cmd.bind((u.interface if u.multicast and u.interface != "0.0.0.0" else "", 0))
+        cmd.setblocking(False)
+        if u.multicast:
+            self._data = self._multicast_socket()
+            return
+        data = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            data.bind((_resolve(u.host), u.data_port))
+        except OSError as e:
+            data.close()
+            if e.errno == errno.EADDRINUSE:
+                raise PneumaError(f"mocap data port {u.host}:{u.data_port} is in use: is another mocap client "
+                                  "listening there?") from e
+            if e.errno != errno.EADDRNOTAVAIL:
+                raise PneumaError(f"cannot listen on the mocap data port {u.host}:{u.data_port}: {e.strerror}") from e
+            return  # a remote server: frames come to the command socket (Motive's unicast)
+        data.setblocking(False)
+        self._data = data
+
+    def _multicast_socket(self) -> socket.socket:
+        u = self.url
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # other clients on this machine
+            # Bound to the group, the socket gets that group's datagrams only (not on Windows).
+            s.bind(("" if sys.platform == "win32" else u.host, u.data_port))
+            mreq = socket.inet_aton(u.host) + socket.inet_aton(u.interface)
+            s.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP, mreq)
+        except OSError as e:
+            s.close()
+            raise PneumaError(f"cannot join the mocap multicast group {u.host}:{u.data_port} on interface "
+                              f"{u.interface}: {e.strerror or e}") from e
+        s.setblocking(False)
+        return s
+
+    def _send(self, packet: bytes) -> None:
+        try:
+            self._cmd.sendto(packet, self._server_addr)
+        except OSError as e:
+            raise PneumaError(f"cannot send to the NatNet server {self.url.server}:{self.url.command_port}: "
+                              f"{e.strerror or e}") from e
+
+    def _request(self, packet: bytes, want: tuple[int, ...], what: str) -> tuple[int, bytes]:
+        """Sends ``packet`` until a reply with an id in ``want`` comes to the command socket."""
+        deadline = time.monotonic() + self.timeout_s
+        next_send = 0.0
+        while True:
+            now = time.monotonic()
+            if now >= deadline:
+                raise PneumaError(f"no {what} from the NatNet server at {self.url.server}:{self.url.command_port} "
+                                  f"within {self.timeout_s:g} s (is Motive streaming, or `host sim` running?)")
+            if now >= next_send:
+                self._send(packet)
+                next_send = now + _RETRY_S
+            socks = [s for s in (self._cmd, self._data) if s is not None]
+            ready, _, _ = select.select(socks, [], [], max(0.0, min(next_send, deadline) - now))
+            for s in ready:
+                for message_id, payload in self._recv_all(s):
+                    if message_id == nd.NAT_FRAMEOFDATA:
+                        self.stats.early += 1
+                    elif s is self._cmd and message_id in want:
+                        return message_id, payload
+
+    def _recv_all(self, s: socket.socket) -> list[tuple[int, bytes]]:
+        out = []
+        while True:
+            try:
+                packet = s.recv(_RECV_BYTES)
+            except (BlockingIOError, InterruptedError):
+                return out
+            except OSError:  # ECONNREFUSED after a request to a port nobody had yet: try again later
+                return out
+            try:
+                out.append(nd.split_packet(packet))
+            except nd.NatNetDecodeError:
+                self.stats.other_messages += 1
+
+    def _connect(self) -> nd.ServerInfo:
+        _, payload = self._request(nd.encode_connect(self.url.bitstream or (4, 1)), (nd.NAT_SERVERINFO,),
+                                   "server info")
+        return nd.decode_server_info(payload)
+
+    def _agree_bitstream(self) -> tuple[int, int]:
+        have = self.server.bitstream
+        want = self.url.bitstream
+        if want is None or want == have:
+            if have not in BITSTREAMS:
+                valid = ", ".join(f"{a}.{b}" for a, b in BITSTREAMS)
+                raise PneumaError(f"the NatNet server {self.server.name!r} streams bitstream {have[0]}.{have[1]}; "
+                                  f"this client decodes {valid}")
+            return have
+        command = f"Bitstream,{want[0]}.{want[1]}"
+        message_id, payload = self._request(nd.encode_request(nd.NAT_REQUEST, command),
+                                            (nd.NAT_RESPONSE, nd.NAT_UNRECOGNIZED_REQUEST), "answer to " + command)
+        ok = message_id == nd.NAT_RESPONSE and len(payload) >= 4 and int.from_bytes(payload[:4], "little") == 0
+        if not ok:
+            raise PneumaError(f"the NatNet server streams bitstream {have[0]}.{have[1]} and refused {command!r}; "
+                              f"set the bitstream in its streaming settings, or drop bitstream= from the URL")
+        return want
+
+    def _model_definitions(self) -> dict[int, str]:
+        _, payload = self._request(nd.encode_request(nd.NAT_REQUEST_MODELDEF), (nd.NAT_MODELDEF,),
+                                   "model definitions")
+        return nd.decode_model_definitions(payload, self.bitstream)
+
+    # ---- receiving -------------------------------------------------------------------------
+
+    def _run(self) -> None:
+        socks = [s for s in (self._cmd, self._data) if s is not None]
+        try:
+            while not self._stop.is_set():
+                ready, _, _ = select.select(socks, [], [], _POLL_S)
+                for s in ready:
+                    self._receive(s)
+                if not self.url.multicast and time.monotonic() - self._last_keepalive >= _KEEPALIVE_S:
+                    self._last_keepalive = time.monotonic()
+                    self._send_quietly(nd.encode_request(nd.NAT_KEEPALIVE))
+        except (OSError, ValueError) as e:
+            if not self._stop.is_set():  # a socket failed under us (closing makes these too)
+                self._error = PneumaError(f"the mocap receiver stopped: {e}")
+
+    def _send_quietly(self, packet: bytes) -> None:
+        try:
+            self._cmd.sendto(packet, self._server_addr)
+        except OSError:  # a lost keep-alive or request is sent again later, as UDP is
+            pass
+
+    def _receive(self, s: socket.socket) -> None:
+        while True:
+            try:
+                packet = s.recv(_RECV_BYTES)
+            except (BlockingIOError, InterruptedError):
+                return
+            except ConnectionRefusedError:
+                continue
+            rx = time.monotonic()
+            try:
+                message_id, payload = nd.split_packet(packet)
+            except nd.NatNetDecodeError:
+                self.stats.other_messages += 1
+                continue
+            if message_id == nd.NAT_FRAMEOFDATA:
+                self._frame(payload, rx)
+            elif message_id == nd.NAT_MODELDEF and s is self._cmd:
+                try:
+                    self._names.update(nd.decode_model_definitions(payload, self.bitstream))
+                except nd.NatNetDecodeError:
+                    self.stats.other_messages += 1
+            else:
+                self.stats.other_messages += 1
+
+    def _frame(self, payload: bytes, rx: float) -> None:
+        if self._stop.is_set():  # closing, or on_frame failed: deliver nothing more
+            return
+        try:
+            frame = nd.decode_frame(payload, self.bitstream, self.server.clock_hz, self._names, host_rx_s=rx)
+        except nd.NatNetDecodeError as e:
+            self.stats.decode_errors += 1
+            self._failing += 1
+            self._last_decode_error = str(e)
+            return
+        self._failing = 0
+        key = (frame.frame_number, frame.timestamp_s)
+        if key in self._recent:
+            self.stats.duplicates += 1
+            return
+        self._recent.append(key)
+        if frame.models_changed and rx - self._models_asked_s > 1.0:
+            self._models_asked_s = rx
+            self._send_quietly(nd.encode_request(nd.NAT_REQUEST_MODELDEF))
+        bodies = {}
+        for rb_id in self.selected:
+            body = frame.bodies.get(rb_id)
+            bodies[rb_id] = body if body is not None else RigidBody(rb_id, self._names.get(rb_id, f"RB {rb_id}"),
+                                                                    NAN3, NAN4, False)
+        frame = MocapFrame(frame.frame_number, frame.timestamp_s, frame.exposure_s, bodies, frame.host_rx_s,
+                           frame.data_received_s, frame.transmit_s, frame.precision_s, frame.models_changed)
+        self.stats.frames += 1
+        if self._on_frame is not None:
+            try:
+                self._on_frame(frame)
+            except BaseException as e:  # kept for check() and get(); nothing more is delivered
+                self._error = e
+                self._stop.set()
+            return
+        while True:
+            try:
+                self.frames.put_nowait(frame)
+                return
+            except queue.Full:
+                try:
+                    self.frames.get_nowait()
+                    self.stats.dropped += 1
+                except queue.Empty:
+                    pass
+
+    # ---- the caller's side -----------------------------------------------------------------
+
+    def check(self) -> None:
+        """Raises what stopped the receiver (``on_frame`` raised, a socket failed), or a
+        PneumaError when the last frames did not decode; else nothing."""
+        if self._error is not None:
+            raise self._error
+        if self._failing >= _FAILING_AFTER:
+            b = self.bitstream
+            raise PneumaError(f"the last {self._failing} NatNet frames did not decode as bitstream {b[0]}.{b[1]}: "
+                              f"{self._last_decode_error}")
+
+    def get(self, timeout: float | None = None) -> MocapFrame | None:
+        """The next frame from the queue; None after ``timeout`` seconds (None: wait for one)."""
+        self.check()
+        try:
+            return self.frames.get(timeout=timeout)
+        except queue.Empty:
+            self.check()
+            return None
+
+    def drain(self) -> list[MocapFrame]:
+        """Every frame queued now, oldest first, without waiting."""
+        self.check()
+        out = []
+        while True:
+            try:
+                out.append(self.frames.get_nowait())
+            except queue.Empty:
+                return out
+
+    def close(self) -> None:
+        """Stops the receiver, tells a unicast server that this client is gone, closes the sockets."""
+        if self._closed:
+            return
+        self._closed = True
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join()
+        if self._cmd is not None and not self.url.multicast:
+            self._send_quietly(nd.encode_request(nd.NAT_DISCONNECT))
+        self._close_sockets()
+
+    def _close_sockets(self) -> None:
+        for s in (self._cmd, self._data):
+            if s is not None:
+                s.close()
+
+    def __enter__(self) -> NatNetClient:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
