@@ -1,0 +1,1 @@
+"""The shipped column mappings of ``host import`` (TOML files; see ``pneumarc.importer.mapping``)."""
