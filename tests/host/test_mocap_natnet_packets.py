@@ -1,17 +1,20 @@
 """pneumarc.mocap's NatNet client against packets built here, byte by byte, from the published
 layout, and against a fake server made of one UDP socket.
 
-The layout is the one the NatNet SDK 4.1 documents in its Python sample client
-(``NatNetClient.py``: ``__unpack_mocap_data`` and the functions it calls, ``send_request``)
-and in ``NatNetTypes.h`` (``sSender``, ``sSender_Server``). Little-endian throughout; a
-message is ``id u16, payload_bytes u16, payload``. What changed between the bitstreams:
+The layout is the one the NatNet SDK 4.1 documents in its sample clients (the C++
+``PacketClient.cpp``, and the Python ``NatNetClient.py``: ``__unpack_mocap_data`` and the
+functions it calls, ``send_request``) and in ``NatNetTypes.h`` (``sSender``,
+``sSender_Server``). Little-endian throughout; a message is ``id u16, payload_bytes u16,
+payload``; Motive ends a frame with a 4-byte end-of-data tag (``PacketClient.cpp`` reads it,
+the Python client does not). What changed between the bitstreams:
 
 - 3.0: three u64 stamps after the timestamp; rigid-body marker lists leave the frame and move to
   the model definitions; labeled markers gain a residual f32;
-- 4.0: the precision timestamp (u32 seconds, u32 fraction of 2^-32 s) before the parameters;
-  rigid-body descriptions name their markers;
+- 4.0: rigid-body descriptions name their markers;
 - 4.1: every section of a frame, and every data set of the model definitions, carries its byte
-  count after its count; an asset section follows the skeletons.
+  count after its count; an asset section follows the skeletons; the precision timestamp (u32
+  seconds, u32 fraction of 2^-32 s) comes before the parameters (``PacketClient.cpp``: "NatNet
+  4.1 and later"; the Python client reads it from 4.0 on, against its own comment).
 
 Expected values are the ones written into the packets here, never pneumarc's own output.
 """
@@ -75,10 +78,10 @@ def labeled_marker(v: tuple[int, int], marker_id: int, pos: tuple[float, float, 
 
 def frame_packet(v: tuple[int, int], frame_number: int, bodies: Sequence[Body], timestamp: float,
                  stamps: tuple[int, int, int] = (0, 0, 0), precision: tuple[int, int] = (0, 0),
-                 params: int = 0, extras: bool = True) -> bytes:
+                 params: int = 0, extras: bool = True, end_tag: bool = False) -> bytes:
     """Message 7. With ``extras``, every other section has items too: a marker set, a legacy
     marker, a skeleton with a rigid body of its own (id 1001), an asset (4.1), a labeled
-    marker, a force plate and a device."""
+    marker, a force plate and a device. ``end_tag`` appends Motive's end-of-data tag."""
     out = struct.pack("<i", frame_number)
     ms = cstr("arm") + struct.pack("<i", 2) + struct.pack("<3f", 0.1, 0.2, 0.3) + struct.pack("<3f", 0.4, 0.5, 0.6)
     out += section([ms] if extras else [], v)
@@ -99,9 +102,11 @@ def frame_packet(v: tuple[int, int], frame_number: int, bodies: Sequence[Body], 
     out += struct.pack("<IId", 0x01020304, 5, timestamp)  # SMPTE timecode, subframe, timestamp (2.7+: f64)
     if v[0] >= 3:
         out += struct.pack("<QQQ", *stamps)  # mid-exposure, data received, transmit
-    if v[0] >= 4:
+    if v >= (4, 1):
         out += struct.pack("<II", *precision)
     out += struct.pack("<h", params)  # bit 0 recording, bit 1 tracked models changed
+    if end_tag:
+        out += struct.pack("<i", 0)
     return message(7, out)
 
 
@@ -151,11 +156,12 @@ def f32(x: Sequence[float]) -> tuple[float, ...]:
 # --- decoding ---------------------------------------------------------------------------------
 
 
+@pytest.mark.parametrize("end_tag", [False, True], ids=["", "end-tag"])
 @pytest.mark.parametrize("v", VERSIONS, ids=[f"{a}.{b}" for a, b in VERSIONS])
-def test_frame_of_data_decodes_by_the_published_layout(v: tuple[int, int]) -> None:
+def test_frame_of_data_decodes_by_the_published_layout(v: tuple[int, int], end_tag: bool) -> None:
     clock = 10_000_000  # 10 MHz
     packet = frame_packet(v, 4242, BODIES, 1234.5625, stamps=(12_345_625_000, 12_345_630_000, 12_345_640_000),
-                          precision=(1234, 1 << 31), params=0x02)
+                          precision=(1234, 1 << 31), params=0x02, end_tag=end_tag)
     mid, payload = natnet_decode.split_packet(packet)
     assert mid == 7
     frame = natnet_decode.decode_frame(payload, v, clock, {1: "top", 3: "tip"}, host_rx_s=5.0)
@@ -172,7 +178,7 @@ def test_frame_of_data_decodes_by_the_published_layout(v: tuple[int, int]) -> No
         assert frame.exposure_s == pytest.approx(1234.5625, abs=1e-9)
         assert frame.data_received_s == pytest.approx(1234.563, abs=1e-9)
         assert frame.transmit_s == pytest.approx(1234.564, abs=1e-9)
-    if v[0] >= 4:
+    if v >= (4, 1):
         assert frame.precision_s == 1234.5
     else:
         assert frame.precision_s is None
@@ -185,11 +191,17 @@ def test_without_a_clock_frequency_the_exposure_is_the_timestamp() -> None:
     assert frame.data_received_s is None and frame.transmit_s is None
 
 
-@pytest.mark.parametrize(("built", "read"), [((3, 1), (4, 1)), ((4, 1), (3, 1)), ((4, 0), (3, 1)), ((3, 1), (4, 0))])
+@pytest.mark.parametrize(("built", "read"), [((3, 1), (4, 1)), ((4, 1), (3, 1)), ((4, 0), (4, 1)), ((4, 1), (4, 0))])
 def test_a_frame_read_as_another_bitstream_is_an_error(built: tuple[int, int], read: tuple[int, int]) -> None:
     payload = natnet_decode.split_packet(frame_packet(built, 1, BODIES, 1.0))[1]
     with pytest.raises(natnet_decode.NatNetDecodeError, match=f"NatNet {read[0]}.{read[1]}"):
         natnet_decode.decode_frame(payload, read, 1_000_000)
+
+
+def test_more_than_an_end_tag_after_the_parameters_is_an_error() -> None:
+    payload = natnet_decode.split_packet(frame_packet((4, 1), 1, BODIES, 1.0, end_tag=True))[1]
+    with pytest.raises(natnet_decode.NatNetDecodeError, match=r"read \d+ of \d+ bytes"):
+        natnet_decode.decode_frame(payload + bytes(4), (4, 1), 1_000_000)
 
 
 def test_a_truncated_packet_is_an_error() -> None:
@@ -382,7 +394,7 @@ def wait_frames(client: NatNetClient, n: int, limit_s: float = 5.0) -> list:
 def stamped_frame(v: tuple[int, int], k: int, bodies: Sequence[Body] = BODIES) -> bytes:
     t = 100.0 + k / 100
     us = round(t * 1e6)
-    return frame_packet(v, k, bodies, t, stamps=(us, us + 2000, us + 5000), precision=(100, 0))
+    return frame_packet(v, k, bodies, t, stamps=(us, us + 2000, us + 5000), precision=(100, 0), end_tag=k % 2 == 1)
 
 
 # --- the client over UDP ----------------------------------------------------------------------

@@ -54,7 +54,7 @@ class MocapFrame:
       the cameras' mid-exposure, of the camera data reaching it and of sending (NatNet 3.0+),
       each divided by the clock frequency of its server info. Without them (an older bitstream,
       a file) ``exposure_s`` is ``timestamp_s`` and the other two are None;
-    - ``precision_s``: NatNet 4.x's precision timestamp (seconds + fraction / 2^32), else None.
+    - ``precision_s``: NatNet 4.1's precision timestamp (seconds + fraction / 2^32), else None.
 
     ``bodies`` holds every selected rigid body by id, tracked or not.
     """

@@ -3,9 +3,17 @@
 Frames of data (message 7) and model definitions (message 5) are decoded by the unpacking
 code of ``natnetsdk`` (PyPI, Apache-2.0: the Python client of OptiTrack's NatNet SDK 4.1,
 pinned in requirements.txt), which reads NatNet 3.x and 4.x frames whole: every section,
-the 4.1 byte counts, the three high-resolution stamps (3.0+) and the precision timestamp
-(4.x). PyPI ``natnet`` 0.3.0 does not read the precision timestamp and so takes its first
-bytes for the frame's parameters in every 4.x frame.
+the 4.1 byte counts and assets, the three high-resolution stamps (3.0+) and the precision
+timestamp (4.1). PyPI ``natnet`` 0.3.0 does not read the precision timestamp and so takes its
+first bytes for the frame's parameters in every 4.1 frame.
+
+Two corrections to ``natnetsdk`` 4.1.1, both after the SDK's C++ ``PacketClient.cpp``:
+
+- it reads a precision timestamp in every 4.x frame, where the C++ client (and its own
+  comment) has one from 4.1 on, so a 4.0 frame is decoded along its 3.x path, which is the
+  4.0 layout;
+- Motive ends a frame with a 4-byte end-of-data tag after the parameters, which the C++
+  client reads and ``natnetsdk`` leaves: a frame may end there, or 4 bytes later.
 
 Only the decoder of ``natnetsdk`` is used: its client prints every frame to stdout, hands its
 callbacks neither the stamps nor the tracking flag, and its ``shutdown()`` never returns when
@@ -41,6 +49,7 @@ _HEADER = struct.Struct("<HH")
 _SERVER_INFO_FIXED = 256 + 4 + 4  # name, server version, NatNet version
 _SERVER_INFO_3X = struct.Struct("<QHB4s")  # clock frequency, data port, is multicast, group
 _MODELS_CHANGED = 0x02  # frame parameters (NatNet SDK: tracked models changed)
+_END_OF_DATA_BYTES = 4  # the tag after a frame's parameters (NatNet SDK PacketClient.cpp: "eod")
 
 # One instance for its unpacking methods only (its __init__ opens nothing). The methods are
 # name-mangled privates of natnetsdk 4.1.1: the version is pinned, and the tests decode
@@ -138,14 +147,15 @@ def decode_frame(payload: bytes, bitstream: tuple[int, int], clock_hz: int | Non
     ``clock_hz`` (from :class:`ServerInfo`) turns the stamps into seconds; ``names`` (from the
     model definitions) names the bodies, ``"RB <id>"`` when missing. Rigid bodies inside
     skeletons and assets are not included. Raises NatNetDecodeError unless the whole payload
-    is read, which also catches a frame read as the wrong bitstream.
+    is read (but for an end-of-data tag), which also catches a frame read as the wrong bitstream.
     """
     major, minor = bitstream
+    sdk_version = (3, 1) if bitstream == (4, 0) else bitstream  # see the module docstring
     try:
-        offset, data = _unpack_mocap_data(payload, len(payload), major, minor)
+        offset, data = _unpack_mocap_data(payload, len(payload), *sdk_version)
     except (struct.error, IndexError, ValueError, UnicodeDecodeError) as e:
         raise NatNetDecodeError(f"frame of data does not decode as NatNet {major}.{minor}: {e}") from e
-    if offset != len(payload):
+    if len(payload) - offset not in (0, _END_OF_DATA_BYTES):
         raise NatNetDecodeError(f"frame of data does not decode as NatNet {major}.{minor}: "
                                 f"read {offset} of {len(payload)} bytes")
     names = names or {}
@@ -160,7 +170,7 @@ def decode_frame(payload: bytes, bitstream: tuple[int, int], clock_hz: int | Non
         exposure = _seconds(s.stamp_camera_mid_exposure, clock_hz)
         received = _seconds(s.stamp_data_received, clock_hz)
         transmit = _seconds(s.stamp_transmit, clock_hz)
-    if major >= 4:
+    if bitstream >= (4, 1):
         precision = (s.prec_timestamp_secs & 0xFFFFFFFF) + (s.prec_timestamp_frac_secs & 0xFFFFFFFF) / 2**32
     return MocapFrame(
         frame_number=int(data.prefix_data.frame_number),
