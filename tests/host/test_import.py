@@ -204,6 +204,7 @@ def test_startup_rows_are_dropped_and_repeats_collapse(tmp_path: Path, mapping_f
     c = meta["counts"]
     assert (c["source_rows"], c["start_rows_dropped"], c["rows"], c["mocap_rows"]) == (9, 3, 6, 3)
     assert (c["mocap_repeated_rows"], c["ticks_without_mocap"], c["pouch_zero_cells"]) == (3, 1, 0)
+    assert c["pouch_updates"] == 1  # the pouches hold LIVE from the first kept row on
     assert meta["trial"]["waveform"] == "circular" and meta["source"]["trial_fields_from"] == {"waveform": "file name"}
     assert meta["complete"] is True
 

@@ -85,6 +85,8 @@ def test_lab_log_imports(imported: dict[str, Path], name: str, preset_name: str,
     for s, col in zip((2, 3, 4), mapping.commands, strict=True):
         np.testing.assert_allclose(trial.ticks[f"p_cmd_{s}_psi"], raw[col][dropped:])
     np.testing.assert_allclose(trial.ticks["t_s"], raw["time"][dropped:] - raw["time"][dropped], atol=1e-5)
+    changed = np.any(np.diff(np.column_stack([raw[c][dropped:] for c in mapping.pouches]), axis=0) != 0, axis=1)
+    assert c["pouch_updates"] == 1 + changed.sum()  # the logger repeats its readings between updates
     # mocap: about 50 Hz of distinct frames under the 100 Hz log, valid almost everywhere
     rate = meta["mocap"]["distinct_rate_hz"]
     assert 45 < rate < 60, rate

@@ -82,6 +82,9 @@ def summary(path: str | Path) -> str:
     c, m, t = trial.meta["counts"], trial.meta["mocap"], trial.meta["trial"]
     lines = [f"{trial.paths.csv}: {c['rows']} rows over {t['duration_s']:.1f} s from {c['source_rows']} in "
              f"{trial.meta['source']['file']} ({c['start_rows_dropped']} start-up rows dropped)"]
+    rate = trial.meta["source"].get("pouch_update_rate_hz")
+    if rate is not None:
+        lines.append(f"  pouches: new values on {c['pouch_updates']} rows ({rate:.1f} Hz); the other rows repeat them")
     theta = trial.theta_deg()
     if m["bodies"]:
         rng = (f"theta {np.nanmin(theta):.2f} to {np.nanmax(theta):.2f} deg" if np.isfinite(theta).any()

@@ -12,7 +12,10 @@ commanded and measured pressures in psi, and the latest motion-capture pose it h
    (the latest of the five "first non-zero" rows); the rows before it are dropped and counted
    (``counts.start_rows_dropped``). A live transducer does not read exactly 0.000 psi (the lab
    logs show offsets of several hundredths), so a later exact zero is kept as data, and counted
-   (``counts.pouch_zero_cells``) in case it was a failed read.
+   (``counts.pouch_zero_cells``) in case it was a failed read. The logger also writes its latest
+   readings on every row, new or not (in the lab's logs a channel changes about every 17 rows,
+   5-6 Hz): those rows are kept as logged, and ``counts.pouch_updates`` (rows where any pouch
+   changed) and ``source.pouch_update_rate_hz`` say how many bring new values.
 3. **Mocap.** Motive streamed at about 50 Hz under the 100 Hz log, so consecutive rows repeat
    a frame. A new frame is a row whose mapped mocap values (all bodies together) differ from
    the previous row's; each run of repeats collapses to its first row (the first time the
@@ -298,6 +301,9 @@ def parse_log(src: str | os.PathLike[str], mapping: LogMapping | str | os.PathLi
         "frames": n, "seq_gaps": 0,
         "pouch_zero_cells": int(sum(int((cols[c][start:] == 0).sum()) for c in mapping.pouches)),
         "pouch_missing_cells": int(sum(int(np.isnan(cols[c][start:]).sum()) for c in mapping.pouches)),
+        # rows whose pouch values differ from the previous row's: the pressure samples the log really
+        # holds (the lab's logger writes its latest readings every row, whether new or not)
+        "pouch_updates": int(collapse_repeats(t, np.column_stack([cols[c][start:] for c in mapping.pouches])).sum()),
     }
     mocap_cols: dict[str, np.ndarray] = {}
     stats: dict[str, Any] = {}
@@ -391,6 +397,8 @@ def import_log(src: str | os.PathLike[str], out: str | os.PathLike[str],
                    "mapping_file": None if mapping.origin.startswith("preset ") else (mapping.origin or None),
                    "mapping": mapping.to_dict(), "trial_fields_from": said, "clock": CLOCK_NOTE,
                    "start_rule": START_RULE, "sensing_command": log.sensing_command,
+                   "pouch_update_rate_hz": (log.counts["pouch_updates"] / float(log.ticks["t_s"][-1])
+                                            if log.ticks["t_s"][-1] > 0 else None),
                    "importer": f"pneumarc {__version__}"},
         "firmware": None,
         "host": {"version": __version__, "python": sys.version.split()[0], "platform": platform.platform()},
