@@ -24,6 +24,7 @@ from __future__ import annotations
 import select
 import socket
 import struct
+import sys
 import threading
 import time
 from collections.abc import Iterator, Sequence
@@ -589,3 +590,27 @@ def test_a_busy_data_port_is_an_error() -> None:
         port = other.getsockname()[1]
         with pytest.raises(PneumaError, match=f"mocap data port 127.0.0.1:{port} is in use"):
             NatNetClient(f"natnet://127.0.0.1:{port}?command_port={server.port}")
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="kernel receive stamps (SO_TIMESTAMPNS) are Linux's")
+def test_receive_stamps_are_arrivals_even_when_the_receiver_is_held_up() -> None:
+    stamps: list[float] = []
+
+    def slow(frame) -> None:
+        stamps.append(frame.host_rx_s)
+        if frame.frame_number == 0:
+            time.sleep(0.4)  # frames 1 and 2 arrive meanwhile and wait in the socket
+
+    with fake_server() as server, NatNetClient(unicast_url(server), on_frame=slow) as client:
+        sent = []
+        for k in range(3):
+            sent.append(time.monotonic())
+            server.send(stamped_frame((4, 1), k))
+            time.sleep(0.1)
+        deadline = time.monotonic() + 5
+        while len(stamps) < 3 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        client.check()
+    assert len(stamps) == 3
+    for s, t in zip(stamps, sent, strict=True):
+        assert 0.0 <= s - t < 0.03, "stamped on arrival, not when the receiver got to it"

@@ -10,7 +10,13 @@ the model definitions, resolves ``bodies`` (ids or names; None for all) and star
 thread; every step has a deadline (``timeout_s``), so a server that does not answer, or a stream
 without the selected bodies, is a one-line PneumaError, never a hang. Frames then go to
 ``on_frame`` (called on the receiver thread) or, without it, to a thread-safe queue read with
-:meth:`NatNetClient.get`. ``host_rx_s`` is ``time.monotonic()`` taken as ``recvfrom`` returns.
+:meth:`NatNetClient.get`.
+
+``host_rx_s`` is on ``time.monotonic()``'s clock and is when the datagram arrived: on Linux
+the kernel stamps each datagram as it comes in (``SO_TIMESTAMPNS``, wall clock), and the time
+it then waited for the receiver thread is subtracted from ``time.monotonic()`` at the read, so
+a thread held up (by the GIL, by a slow ``on_frame``) does not shift the stamps. Elsewhere it
+is ``time.monotonic()`` when ``recvmsg`` returns.
 
 Decoding is OptiTrack's own (``natnetsdk``, see :mod:`pneumarc.mocap.natnet_decode`); the
 sockets are ours. In unicast the client sends a keep-alive every second, as the SDK's client
@@ -24,6 +30,7 @@ import math
 import queue
 import select
 import socket
+import struct
 import sys
 import threading
 import time
@@ -41,6 +48,10 @@ _KEEPALIVE_S = 1.0
 _POLL_S = 0.05  # the receiver thread's longest wait: how soon close() is noticed
 _FAILING_AFTER = 20  # consecutive undecodable frames that make the stream an error
 _RECV_BYTES = 65536
+# SO_TIMESTAMPNS, which Python does not name: 35 on Linux (asm-generic/socket.h) but for a few
+# architectures nobody runs this on; a socket that refuses it is stamped at the read instead.
+_SO_TIMESTAMPNS = 35 if sys.platform == "linux" else None
+_TIMESPEC = struct.Struct("@ll")  # struct timespec: tv_sec, tv_nsec
 
 
 @dataclass
@@ -58,6 +69,26 @@ class NatNetStats:
     early: int = 0
     """Frames that arrived while the client was still opening (not delivered)."""
     other_messages: int = 0
+
+
+def _stamp_arrivals(s: socket.socket) -> None:
+    """Asks the kernel to stamp each datagram's arrival (see the module docstring)."""
+    if _SO_TIMESTAMPNS is not None:
+        try:
+            s.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+        except OSError:
+            pass
+
+
+def _recv_stamped(s: socket.socket) -> tuple[bytes, float]:
+    """One datagram and ``time.monotonic()`` of its arrival (at the read without a kernel stamp)."""
+    packet, ancillary, _flags, _addr = s.recvmsg(_RECV_BYTES, 64)
+    now, wall = time.monotonic(), time.time()
+    for level, kind, data in ancillary:
+        if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS and len(data) == _TIMESPEC.size:
+            sec, nsec = _TIMESPEC.unpack(data)
+            return packet, now - max(0.0, wall - (sec + nsec * 1e-9))
+    return packet, now
 
 
 def _resolve(host: str) -> str:
@@ -118,6 +149,7 @@ class NatNetClient:
         self._cmd = cmd
         cmd.bind((u.interface if u.multicast and u.interface != "0.0.0.0" else "", 0))
         cmd.setblocking(False)
+        _stamp_arrivals(cmd)
         if u.multicast:
             self._data = self._multicast_socket()
             return
@@ -133,6 +165,7 @@ class NatNetClient:
                 raise PneumaError(f"cannot listen on the mocap data port {u.host}:{u.data_port}: {e.strerror}") from e
             return  # a remote server: frames come to the command socket (Motive's unicast)
         data.setblocking(False)
+        _stamp_arrivals(data)
         self._data = data
 
     def _multicast_socket(self) -> socket.socket:
@@ -149,6 +182,7 @@ class NatNetClient:
             raise PneumaError(f"cannot join the mocap multicast group {u.host}:{u.data_port} on interface "
                               f"{u.interface}: {e.strerror or e}") from e
         s.setblocking(False)
+        _stamp_arrivals(s)
         return s
 
     def _send(self, packet: bytes) -> None:
@@ -246,12 +280,11 @@ class NatNetClient:
     def _receive(self, s: socket.socket) -> None:
         while True:
             try:
-                packet = s.recv(_RECV_BYTES)
+                packet, rx = _recv_stamped(s)
             except (BlockingIOError, InterruptedError):
                 return
             except ConnectionRefusedError:
                 continue
-            rx = time.monotonic()
             try:
                 message_id, payload = nd.split_packet(packet)
             except nd.NatNetDecodeError:
