@@ -34,7 +34,7 @@ from pneumarc import __version__, wire
 from pneumarc.calibration import DAC_UNKNOWN, Calibration
 from pneumarc.device import Device, LinkLost, connect
 from pneumarc.errors import PneumaError
-from pneumarc.sync import Aligner
+from pneumarc.sync import Aligner, telemetry_emit_delay_s
 from pneumarc.trial import DEFAULT_BODIES, TrialPaths, TrialWriter
 
 WAVEFORMS = ("axial", "circular", "triangular")
@@ -50,7 +50,7 @@ class MocapFrameLike(Protocol):
     frame_number: int
     timestamp_s: float
     exposure_s: float
-    transmit_s: float
+    transmit_s: float | None
     bodies: dict
 
 
@@ -210,7 +210,10 @@ class _Recorder:
         self.cal = calibration
         self.bodies = tuple(bodies)
         self.buffer = _MocapBuffer(bodies, ref, tip, max_gap_s)
-        self.aligner = Aligner()
+        # frame_size counts header, payload and CRC; COBS adds one byte here, the delimiter another.
+        self.emit_delay_s = telemetry_emit_delay_s(device.info.fields["acquisition_us"],
+                                                   wire.FRAME_TYPES["telemetry"].frame_size + 2)
+        self.aligner = Aligner(emit_delay_s=self.emit_delay_s)
         self.hold_s = hold_s
         self.progress = progress
         self.t0_host = time.monotonic()
@@ -278,7 +281,12 @@ class _Recorder:
     def on_mocap(self, m: MocapFrameLike) -> None:
         self.counts["mocap_frames"] += 1
         rx = m.host_rx_s if m.host_rx_s is not None else time.monotonic()
-        self.aligner.add_mocap(m.transmit_s, rx)
+        # The transmit stamp excludes Motive's own latency (shared/sync.md); bitstreams before 3.0
+        # have none, and then the exposure stamp carries that latency into the fit.
+        # Only from the trial's first tick on: the rig may have changed pace (a virtual rig pauses
+        # while the port opens) before then, and a fit must see one relation.
+        if self.first_device_us is not None and rx >= self.t0_host:
+            self.aligner.add_mocap(m.transmit_s if m.transmit_s is not None else m.exposure_s, rx)
         self.buffer.add(m.exposure_s, m.bodies)
         row: dict[str, Any] = {"host_rx_s": rx - self.t0_host, "frame": m.frame_number,
                                "timestamp_s": m.timestamp_s, "exposure_s": m.exposure_s, "transmit_s": m.transmit_s}
@@ -357,7 +365,7 @@ class _Recorder:
         last = self.unwrap.value
         self.unwrap = _Unwrap()
         self.unwrap.continue_from = last + int(gap_s * 1e6)
-        self.aligner = Aligner()  # a new boot: new device clock
+        self.aligner = Aligner(emit_delay_s=self.emit_delay_s)  # a new boot: new device clock
         self.gaps.append({"after_t_s": (last - (self.first_device_us or last)) / 1e6, "host_gap_s": gap_s})
 
 

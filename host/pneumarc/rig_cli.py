@@ -91,16 +91,12 @@ def cmd_record(args: argparse.Namespace) -> int:
     spec.check()
     url = _ports.resolve_port(args.port)
     bodies = _bodies(args.bodies)
-    mocap = None
-    if args.mocap and args.mocap != "none":
-        from pneumarc.mocap import open_mocap
-
-        mocap = open_mocap(args.mocap, bodies=bodies)
+    mocap = _open_mocap(args.mocap, [*bodies, args.reference, args.tip])
     progress = None if args.no_progress else ProgressLine()
     try:
         result = _record.record_trial(
             url, args.out, spec, mocap=mocap, mocap_url=args.mocap if mocap else None, overwrite=args.overwrite,
-            bodies=mocap.body_ids if mocap else [b for b in bodies if isinstance(b, int)],
+            bodies=_record_bodies(mocap, bodies),
             reference_body=_record_body(mocap, args.reference), tip_body=_record_body(mocap, args.tip),
             max_gap_s=args.max_gap, progress=progress)
     finally:
@@ -115,12 +111,29 @@ def cmd_record(args: argparse.Namespace) -> int:
     return 0 if result.complete else 1
 
 
-def _record_body(mocap: Any, body: str) -> int:
+def _open_mocap(url: str | None, bodies: list) -> Any:
+    """The NatNet client for ``url`` with ``bodies`` (ids or names) selected; None for no mocap."""
+    if not url or url == "none":
+        return None
+    from pneumarc.mocap.natnet_client import NatNetClient
+
+    keys = list(dict.fromkeys(int(b) if str(b).isdigit() else b for b in bodies))
+    return NatNetClient(url, keys)
+
+
+def _record_body(mocap: Any, body: str | int) -> int:
+    """A rigid body's id, looked up by name in the stream's model definitions when a name is given."""
     if mocap is not None:
-        return mocap.body_id(int(body) if body.isdigit() else body)
-    if not body.isdigit():
+        from pneumarc.mocap.frames import select_bodies
+
+        return select_bodies(mocap.rigid_bodies, [int(body) if str(body).isdigit() else body], "mocap stream")[0]
+    if not str(body).isdigit():
         raise PneumaError(f"rigid body {body!r}: names need a mocap stream to look them up; give an id")
     return int(body)
+
+
+def _record_bodies(mocap: Any, bodies: list) -> list[int]:
+    return list(dict.fromkeys(_record_body(mocap, b) for b in bodies))
 
 
 def cmd_monitor(args: argparse.Namespace) -> int:
@@ -154,14 +167,6 @@ def cmd_monitor(args: argparse.Namespace) -> int:
             mocap.close()
     print(f"{frames} frames", file=sys.stderr)
     return 0
-
-
-def _open_mocap(url: str | None, bodies: list) -> Any:
-    if not url or url == "none":
-        return None
-    from pneumarc.mocap.natnet_client import NatNetClient
-
-    return NatNetClient(url, [int(b) if str(b).isdigit() else b for b in bodies])
 
 
 def register(sub: argparse._SubParsersAction) -> None:

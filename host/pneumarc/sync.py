@@ -26,11 +26,23 @@ import numpy as np
 
 TELEMETRY_EMIT_DELAY_S = 0.010
 """Device time from a telemetry frame's ``time_us`` (its tick's start) to when its last byte has
-left the board: the frame is queued when the tick's work is done and sent within the tick."""
+left the board, when the info frame does not say better (see :func:`telemetry_emit_delay_s`)."""
+
+
+def telemetry_emit_delay_s(acquisition_us: int, frame_bytes: int, baud: int = 115200) -> float:
+    """When a tick's telemetry frame has left the board, after the tick's start: the firmware
+    queues it when the acquisition round is done (the info frame's worst case ``acquisition_us``;
+    the readout adds 0.25 ms on the AVR) and the UART sends ``frame_bytes`` (COBS and the
+    delimiter included) at 10 bits a byte."""
+    return acquisition_us / 1e6 + 250e-6 + frame_bytes * 10 / baud
+
+
 TELEMETRY_SAMPLE_DELAY_S = 0.0
 """Device time from ``time_us`` to the tick's pressure samples: the acquisition round starts at
 the tick's start (its conversions end 1.2-4.6 ms later; see shared/sync.md)."""
 _RESET_BACK_S = 1.0  # a source clock that goes back further than this has restarted
+_RATE_SPAN_S = 2.0  # a fit's own rate needs envelope points spanning this much source time
+_BREAK_BUCKETS = 3  # this many newest buckets all off the line (by outlier_s) start a new fit
 
 
 @dataclass(frozen=True)
@@ -56,11 +68,13 @@ class EnvelopeFit:
     the refit.
     """
 
-    def __init__(self, bucket_s: float = 0.1, window_s: float = 30.0, outlier_s: float = 0.002) -> None:
+    def __init__(self, bucket_s: float = 0.1, window_s: float = 10.0, outlier_s: float = 0.002) -> None:
         self.bucket_s = bucket_s
         self.window_s = window_s
         self.outlier_s = outlier_s
         self.samples = 0
+        self.restarts = 0
+        self._prior_slope: float | None = None
         self._buckets: deque[list[float]] = deque()  # [bucket index, src at the min, min(host - src)]
         self._line: Line | None = None
         self._dirty = False
@@ -99,26 +113,62 @@ class EnvelopeFit:
         if not self._dirty:
             return self._line
         self._dirty = False
-        if not self._buckets:
-            self._line = None
+        self._line = self._fit(restart_allowed=True)
+        return self._line
+
+    def _fit(self, restart_allowed: bool) -> Line | None:
+        if len(self._buckets) < 3:
             return None
         pts = np.array([(s, o) for _, s, o in self._buckets])
         src, off = pts[:, 0], pts[:, 1]
-        if len(src) < 3 or np.ptp(src) < self.bucket_s:
-            self._line = None
+        if np.ptp(src) < self.bucket_s:
             return None
-        keep = np.ones(len(src), dtype=bool)
-        for _ in range(3):
-            slope, icpt = np.polyfit(src[keep], off[keep], 1)
-            resid = off - (icpt + slope * src)
-            # The envelope's points lie on or near the line; late buckets lie above it.
-            new = resid <= self.outlier_s + max(0.0, float(np.min(resid[keep])))
-            if new.sum() < 2 or np.array_equal(new, keep):
-                break
-            keep = new
-        lower = float(np.min(off[keep] - (icpt + slope * src[keep])))  # the line under the envelope
-        self._line = Line(float(icpt + lower), float(1.0 + slope))
-        return self._line
+        s0 = float(src.mean())  # centred: mocap clocks read 1000s of seconds
+        x = src - s0
+        slope, icpt, resid, keep, base = _lower_fit(x, off, None, self.outlier_s)
+        kept = np.flatnonzero(keep)
+        if x[kept[-1]] - x[kept[0]] < _RATE_SPAN_S and self._prior_slope is not None:
+            # Too short a stretch to tell the rate (a fit that just restarted): keep the rate of
+            # the last long stretch.
+            slope, icpt, resid, keep, base = _lower_fit(x, off, self._prior_slope, self.outlier_s, keep)
+        elif x[kept[-1]] - x[kept[0]] >= _RATE_SPAN_S:
+            self._prior_slope = slope
+        if restart_allowed and _trailing(resid > self.outlier_s + base) >= _BREAK_BUCKETS:
+            # A step up (a rig that stalled and took up its pace again): the newest buckets are all
+            # late against the line, and what came before no longer describes the relation.
+            run = _trailing(resid > self.outlier_s + base)
+            for _ in range(len(self._buckets) - run):
+                self._buckets.popleft()
+            self.restarts += 1
+            return self._fit(restart_allowed=False)
+        lower = float(np.min(resid[keep]))  # the line under the envelope
+        return Line(float(icpt + lower - slope * s0), float(1.0 + slope))
+
+
+def _trailing(flags: np.ndarray) -> int:
+    """How many of the last entries are all True."""
+    false = np.flatnonzero(~flags)
+    return len(flags) if false.size == 0 else len(flags) - 1 - int(false[-1])
+
+
+def _lower_fit(x: np.ndarray, off: np.ndarray, slope_given: float | None, outlier_s: float,
+               keep: np.ndarray | None = None) -> tuple[float, float, np.ndarray, np.ndarray, float]:
+    """A line through the lower envelope of (x, off): fit, drop what lies more than ``outlier_s``
+    above, refit (up to three times). With ``slope_given`` only the offset is fitted."""
+    keep = np.ones(len(x), dtype=bool) if keep is None else keep.copy()
+    for _ in range(3):
+        if slope_given is None:
+            slope, icpt = np.polyfit(x[keep], off[keep], 1)
+        else:
+            slope, icpt = slope_given, float(np.median(off[keep] - slope_given * x[keep]))
+        resid = off - (icpt + slope * x)
+        # The envelope's points lie on or near the line; late buckets lie above it.
+        base = max(0.0, float(np.min(resid[keep])))
+        new = resid <= outlier_s + base
+        if new.sum() < 2 or np.array_equal(new, keep):
+            break
+        keep = new
+    return float(slope), float(icpt), resid, keep, base
 
 
 class Aligner:
@@ -158,6 +208,6 @@ class Aligner:
                                   "bucket_s": self.device.bucket_s, "window_s": self.device.window_s}
         for name, fit in (("device", self.device), ("mocap", self.mocap)):
             line = fit.line()
-            out[name] = None if line is None else {"host_minus_src_s": line.a, "rate": line.b,
-                                                   "samples": fit.samples, "buckets": fit.buckets}
+            out[name] = None if line is None else {"host_minus_src_s": line.a, "rate": line.b, "samples": fit.samples,
+                                                   "buckets": fit.buckets, "restarts": fit.restarts}
         return out

@@ -48,7 +48,7 @@ class RigRun:
 
 @contextmanager
 def running_rig(backend: str = "native", *, topology: str = "sealed", p0_psi: float = 1.0, seed: int = 3,
-                pacing: str = "realtime", mocap: bool = True, latency_ms: float = 0.0, rate_hz: int = 100,
+                pacing: str = "auto", speed: float | None = 1.0, mocap: bool = True, latency_ms: float = 0.0, rate_hz: int = 100,
                 **kwargs) -> Iterator[RigRun]:
     records: list[tuple[float, StepRecord]] = []
     lock = threading.Lock()
@@ -59,7 +59,7 @@ def running_rig(backend: str = "native", *, topology: str = "sealed", p0_psi: fl
 
     options = MocapOptions(data_port=free_udp_port(), command_port=0, latency_ms=latency_ms,
                            rate_hz=rate_hz) if mocap else None
-    rig = VirtualRig(backend, topology, p0_psi, seed=seed, pacing=pacing, mocap=options, on_step=keep,
+    rig = VirtualRig(backend, topology, p0_psi, seed=seed, pacing=pacing, speed=speed, mocap=options, on_step=keep,
                      log=lambda _line: None, **kwargs)
     run = RigRun(rig, records, lock)
     rig.start()

@@ -34,8 +34,9 @@ def test_envelope_recovers_offset_and_rate(rate: float) -> None:
         fit.add(s, r)
     line = fit.line()
     assert line is not None
-    truth = 1234.5 + 0.003 + rate * src[-3000:]  # the floor stays in the offset
-    err = np.abs(line.to_host(src[-3000:]) - truth)
+    recent = src[-200:]  # the recorder aligns each tick within a second of the newest data
+    truth = 1234.5 + 0.003 + rate * recent  # the floor stays in the offset
+    err = np.abs(line.to_host(recent) - truth)
     assert err.max() < 0.001, err.max()
 
 
@@ -70,7 +71,24 @@ def test_aligner_maps_device_ticks_onto_the_mocap_clock(rate: float, mocap_laten
             al.add_telemetry(s, r)
         else:
             al.add_mocap(s, r)
-    got = np.asarray(al.mocap_time_of(dev[-1000:]))
-    err = np.abs(got - (dev[-1000:] + offset))
+    got = np.asarray(al.mocap_time_of(dev[-100:]))
+    err = np.abs(got - (dev[-100:] + offset))
     assert err.max() < TICK_S, err.max()
     assert err.max() < 0.002  # in practice: the difference of the two latency floors
+
+
+@pytest.mark.parametrize("jump_s", [0.2, 0.02])
+def test_a_step_in_the_relation_starts_a_new_fit(jump_s: float) -> None:
+    """A virtual rig that stalls, or falls behind its pace and takes it up again: every arrival
+    from then on is later. Within half a second the fit describes the new relation."""
+    rng = np.random.default_rng(3)
+    src = np.arange(0, 20, TICK_S)
+    rx = arrivals(rng, src, 10.0, 0.5, 0.001)
+    rx[src >= 12] += jump_s
+    fit = EnvelopeFit()
+    for s, r in zip(src[src < 12.5], rx[src < 12.5], strict=True):
+        fit.add(s, r)
+    line = fit.line()
+    recent = src[(src >= 12.3) & (src < 12.5)]
+    err = np.abs(line.to_host(recent) - (10.0 + 0.001 + jump_s + 0.5 * recent))
+    assert err.max() < 0.002 and fit.restarts >= 1
