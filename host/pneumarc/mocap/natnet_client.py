@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import errno
 import math
+import platform
 import queue
 import select
 import socket
@@ -48,9 +49,10 @@ _KEEPALIVE_S = 1.0
 _POLL_S = 0.05  # the receiver thread's longest wait: how soon close() is noticed
 _FAILING_AFTER = 20  # consecutive undecodable frames that make the stream an error
 _RECV_BYTES = 65536
-# SO_TIMESTAMPNS, which Python does not name: 35 on Linux (asm-generic/socket.h) but for a few
-# architectures nobody runs this on; a socket that refuses it is stamped at the read instead.
-_SO_TIMESTAMPNS = 35 if sys.platform == "linux" else None
+# SO_TIMESTAMPNS, which Python does not name: 35 in Linux's asm-generic/socket.h, which these
+# architectures use (others number it differently, and are stamped at the read).
+_GENERIC_SOCKET_H = {"x86_64", "i686", "aarch64", "armv7l", "armv6l", "riscv64"}
+_SO_TIMESTAMPNS = 35 if sys.platform == "linux" and platform.machine() in _GENERIC_SOCKET_H else None
 _TIMESPEC = struct.Struct("@ll")  # struct timespec: tv_sec, tv_nsec
 
 
