@@ -25,6 +25,7 @@ does, and a disconnect when it closes.
 
 from __future__ import annotations
 
+import dataclasses
 import errno
 import math
 import platform
@@ -326,8 +327,7 @@ class NatNetClient:
             body = frame.bodies.get(rb_id)
             bodies[rb_id] = body if body is not None else RigidBody(rb_id, self._names.get(rb_id, f"RB {rb_id}"),
                                                                     NAN3, NAN4, False)
-        frame = MocapFrame(frame.frame_number, frame.timestamp_s, frame.exposure_s, bodies, frame.host_rx_s,
-                           frame.data_received_s, frame.transmit_s, frame.precision_s, frame.models_changed)
+        frame = dataclasses.replace(frame, bodies=bodies)
         self.stats.frames += 1
         if self._on_frame is not None:
             try:
