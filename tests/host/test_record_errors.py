@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import socket
 import threading
+import time
 
 import pytest
 
@@ -40,6 +41,7 @@ class ByteServer:
         except OSError:
             return
         with conn:
+            time.sleep(0.2)  # pyserial's open() discards what arrived before it returned
             conn.sendall(self.payload)
             try:
                 while conn.recv(100):
