@@ -123,6 +123,12 @@ def test_psi_is_used_when_the_counts_are_absent(tmp_path: Path) -> None:
     assert r.fixed is not None and r.metrics["targets"]["met"]
     with pytest.raises(PneumaError, match="counts"):
         train([tmp_path / "lab_like"], source="counts")
+    # the trial's own calibration (a recorder writes it in the metadata): here the nominal one again
+    assert train([tmp_path / "lab_like"], calibration="trial").fixed == r.fixed
+    t.meta["calibration"] = {"source": "as logged (psi)"}  # what `host import` writes: no offsets, no gains
+    write_trial(tmp_path / "lab_like", t, overwrite=True)
+    with pytest.raises(PneumaError, match="no counts -> psi calibration"):
+        train([tmp_path / "lab_like"], calibration="trial")
 
 
 def test_randomness_is_injected() -> None:

@@ -80,9 +80,9 @@ def _metadata(readout: TrainedReadout) -> list[str]:
     unit = "raw ADC counts, clamped to 0..32767" if fm.input == "counts" else f"pressures (psi), {q.counts_per}"
     lines += [f"//   sensors:  {pouches} (indices {indices}), n_tau = {fm.lags} lags at 100 Hz"]
     lines += _comment(f"  input:    {unit}", " " * 12)
-    lines += [f"//   fit:      ridge, alpha = {fm.alpha!r}, on standardised features, bias fitted (scikit-learn); "
-              f"{readout.config.get('margin_s', 10.0):g} s",
-              "//             discarded at each end of every trial, chronological 70/30 split per trial",
+    lines += [f"//   fit:      ridge, alpha = {fm.alpha!r}, on standardised features, bias fitted (scikit-learn)",
+              f"//   split:    {readout.config.get('margin_s', 10.0):g} s discarded at each end of every trial, "
+              "then chronological 70/30 per trial",
               f"//   samples:  {met['samples_train']} train, {met['samples_test']} test",
               f"//   NMSE:     train {_g(met['nmse_train'])}, test {_g(met['nmse_test_float'])} (float), "
               f"test {_g(met['nmse_test_fixed'])} (this fixed-point model)"]

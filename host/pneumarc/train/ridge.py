@@ -14,7 +14,7 @@ import json
 import math
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -38,13 +38,14 @@ def nmse(theta: np.ndarray, theta_hat: np.ndarray) -> float:
     return float(np.sum((theta - theta_hat) ** 2)) / spread
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # arrays: no field-wise ==
 class FloatModel:
     """A fitted readout: θ̂ = intercept + Σ_j coef[j] · (x[j] - mean[j]) / scale[j].
 
     Features are lag-major (Eq. 6): feature ``j = k * m + i`` is sensor ``sensors[i]`` (0-based
     pouch index) ``k`` ticks ago. ``input`` says what x is: ``counts`` (raw ADS1115 counts,
-    clamped to 0..32767) or ``psi``. ``meta`` holds how it was trained (trials, split, NMSE).
+    clamped to 0..32767) or ``psi``. How it was trained is in
+    :class:`pneumarc.train.pipeline.TrainedReadout`.
     """
 
     sensors: tuple[int, ...]
@@ -55,7 +56,6 @@ class FloatModel:
     scale: np.ndarray
     coef: np.ndarray
     intercept: float
-    meta: dict[str, Any] = field(default_factory=dict, compare=False)
 
     @property
     def m(self) -> int:
@@ -85,7 +85,6 @@ class FloatModel:
             "features": "lag-major: x = [S(t), S(t-1), ..., S(t-L+1)], feature k*m+i = sensors[i] k ticks ago",
             "scaler": {"mean": self.mean.tolist(), "scale": self.scale.tolist()},
             "ridge": {"coef": self.coef.tolist(), "intercept": self.intercept},
-            "meta": self.meta,
         }
 
     @classmethod
@@ -98,8 +97,7 @@ class FloatModel:
         try:
             model = cls(tuple(int(s) for s in d["sensors"]), int(d["lags"]), float(d["alpha"]), str(d["input"]),
                         np.array(d["scaler"]["mean"], dtype=float), np.array(d["scaler"]["scale"], dtype=float),
-                        np.array(d["ridge"]["coef"], dtype=float), float(d["ridge"]["intercept"]),
-                        dict(d.get("meta", {})))
+                        np.array(d["ridge"]["coef"], dtype=float), float(d["ridge"]["intercept"]))
         except (KeyError, TypeError, ValueError) as e:
             raise PneumaError(f"{source}: malformed model ({type(e).__name__}: {e})") from None
         n = model.m * model.lags
