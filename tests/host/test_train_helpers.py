@@ -46,10 +46,12 @@ class Reference:
 
 
 def reference_pipeline(trials: Sequence[Path], pouches: Sequence[int], lags: int = 20, alpha: float = 0.01,
-                       column: str = "count_{}", margin_s: float = 10.0) -> Reference:
+                       column: str = "count_{}", margin_s: float = 10.0, ticks_us: float | None = 10_000
+                       ) -> Reference:
     """The paper's Sec. 3 with pandas: per trial, drop the first and last ``margin_s`` (t - t0 in
     [margin, t_end - margin]), lag the pouch columns with DataFrame.shift (lag-major columns), drop
-    rows with a missing lag, a missing or invalid θ, or a seq gap inside the window, split the first
+    rows with a missing lag, a missing or invalid θ, or (``ticks_us``: rows are firmware ticks) a
+    step of device_time_us other than one tick inside the window, split the first
     floor(0.7 n) rows off for training; then StandardScaler + Ridge(alpha) on all the training rows.
     NMSE as Eq. 8: Σ(θ - θ̂)² / Σ(θ - mean θ)² over the test rows of every trial together."""
     xs_train, ys_train, xs_test, ys_test = [], [], [], []
@@ -63,9 +65,9 @@ def reference_pipeline(trials: Sequence[Path], pouches: Sequence[int], lags: int
         lagged = pd.concat({k: signal.shift(k) for k in range(lags)}, axis=1)  # columns (lag, pouch): lag-major
         theta = df["theta_deg"].where(df["mocap_valid"] == 1) if "mocap_valid" in df else df["theta_deg"]
         ok = lagged.notna().all(axis=1) & theta.notna()
-        if "seq" in df and df["seq"].notna().all() and lags > 1:
-            step_ok = (df["seq"].diff() % 65536 == 1).astype(float)
-            ok &= step_ok.rolling(lags - 1).min() == 1  # the last L-1 steps into this row are all one frame
+        if ticks_us and df["device_time_us"].notna().all() and lags > 1:
+            step_ok = (df["device_time_us"].diff() == ticks_us).astype(float)
+            ok &= step_ok.rolling(lags - 1).min() == 1  # the last L-1 steps into this row are all one tick
         x, y = lagged[ok].to_numpy(), theta[ok].to_numpy()
         n_train = len(y) * 7 // 10
         xs_train.append(x[:n_train])

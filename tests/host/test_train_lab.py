@@ -59,7 +59,7 @@ def test_lab_log_trains_as_the_paper_pipeline(imported: dict[str, Path], name: s
                                               expected: tuple[float, float]) -> None:
     trial = imported[name]
     s = json.loads(run(["train", str(trial), "--json"]))
-    want = reference_pipeline([trial], [1, 2, 3, 4, 5], column="p{}_psi")
+    want = reference_pipeline([trial], [1, 2, 3, 4, 5], column="p{}_psi", ticks_us=None)  # the logger's clock
     print(f"\n{name}: test NMSE {s['nmse_test_float']:.4f} (train {s['nmse_train']:.4f}; independent pandas "
           f"version {want.nmse_test:.4f}), {s['samples_train']} train / {s['samples_test']} test samples")
     assert s["input"] == "psi" and not s["quantisable"] and s["nmse_test_fixed"] is None

@@ -34,7 +34,7 @@ def _damaged(path: Path, seconds: float, rng: int) -> Path:
     ticks["mocap_valid"][4000:4010] = 0  # flagged invalid, θ present
     ticks["count_2"][3000:3003] = [-3, -40, -1]
     keep = np.ones(len(t), dtype=bool)
-    keep[3500] = False  # one telemetry frame lost on the link: a seq gap
+    keep[3500] = False  # one telemetry frame lost on the link: device_time_us jumps by two ticks
     for k in ticks:
         ticks[k] = ticks[k][keep]
     write_trial(path, t)

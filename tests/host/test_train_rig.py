@@ -57,6 +57,7 @@ def write_rig_trial(path: Path, trial) -> Path:
     t_us = np.array([f.time_us for f in trial.telemetry])
     psi = Calibration.nominal(0).counts_to_psi(counts)
     w = TrialWriter(path, {"source": {"kind": "virtual rig (tests/host/test_train_rig.py)"},
+                           "firmware": {"tick_hz": trial.info.fields["tick_hz"]},
                            "calibration": Calibration.nominal(0).to_dict()}, flush_every_s=1e9)
     for j in range(len(t_us)):
         w.write_tick({"t_s": (t_us[j] - t_us[0]) / 1e6, "device_time_us": t_us[j], "seq": seq[j],
@@ -98,6 +99,10 @@ def test_training_on_the_virtual_rig(trained) -> None:
           f"{m['nmse_test_fixed']:.5f} fixed point ({100 * m['nmse_rel_increase']:+.4f} %), max |dtheta| "
           f"{m['max_abs_delta_deg']:.5f} deg, shift {r.fixed.shift}, hash 0x{r.fixed.hash:08X}")
     assert rows >= 6000 and r.float_model.input == "counts"
+    info = m["per_trial"][0]
+    # seq skips the numbers of the stats and ack frames between telemetry frames: no tick is missing
+    assert info["frame_gaps"] == 0 and info["window_broken"] == 0 and info["no_target"] == 0
+    assert m["samples_train"] + m["samples_test"] == info["kept_rows"] - (r.fixed.lags - 1)
     assert m["nmse_test_float"] < 0.5, "the twin's angle is linearly decodable from its pouches"
     assert m["nmse_rel_increase"] <= 1e-3 and m["max_abs_delta_deg"] <= 0.05 and m["targets"]["met"]
     assert r.quantised.proof.holds and not r.quantised.proof.can_saturate

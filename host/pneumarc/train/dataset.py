@@ -15,8 +15,9 @@ For each trial, in this order:
    θ is an error.
 4. **Tapped delay.** Sample ``t`` is ``x(t) = [S(t), S(t-1), ..., S(t-L+1)]`` (Eq. 6, lag-major:
    the m selected pouches at lag 0, then at lag 1, ...). It exists when all L rows are kept rows
-   and, for a recorded trial (finite ``seq``), no telemetry frame is missing between them (a seq
-   gap would shift every older lag by a tick); the first L-1 kept rows have no sample.
+   and, for a trial of firmware ticks (not an imported log), they are consecutive ticks by
+   ``device_time_us`` (a telemetry frame lost on the link would shift every older lag by a
+   tick); the first L-1 kept rows have no sample.
 5. **Split.** Chronological: the first ``floor(0.7 n)`` of the trial's n samples train, the rest
    test. Several trials are each split on their own, then concatenated.
 """
@@ -38,7 +39,7 @@ from pneumarc.trial import Trial, read_trial
 MARGIN_S = 10.0  # the paper: the first and last 10 s of every trial are discarded
 TRAIN_NUM, TRAIN_DEN = 7, 10  # chronological 70/30 split: the first floor(7 n / 10) samples train
 INPUTS = ("auto", "counts", "psi")
-SEQ_MODULUS = 1 << 16
+DEFAULT_TICK_HZ = 100  # the firmware's default tick rate, when a trial's metadata does not say
 
 
 @dataclass(frozen=True)
@@ -205,14 +206,28 @@ def _target(trial: Trial, name: str, kept: np.ndarray) -> np.ndarray:
     return np.where(valid, theta, np.nan)
 
 
+def tick_period_us(trial: Trial) -> float | None:
+    """The firmware's tick period when the trial's rows are firmware ticks (a recorded trial: its
+    ``device_time_us`` is the tick grid), else None (an imported log's clock is the logging PC's)."""
+    source = trial.meta.get("source")
+    if isinstance(source, dict) and source.get("kind") == "import":
+        return None
+    firmware = trial.meta.get("firmware")
+    tick_hz = firmware.get("tick_hz") if isinstance(firmware, dict) else None
+    return 1e6 / float(tick_hz) if tick_hz else 1e6 / DEFAULT_TICK_HZ
+
+
 def _breaks(trial: Trial, kept: np.ndarray) -> np.ndarray:
-    """brk[j] is True when kept row j does not follow kept row j-1 by one telemetry frame."""
+    """brk[j] is True when kept row j is not the firmware tick right after kept row j-1: a telemetry
+    frame lost on the link (or a skipped tick slot) between them. Found from ``device_time_us``,
+    the tick grid; not from ``seq``, which counts every frame the firmware sends (stats, acks and
+    events too), so it skips numbers between two telemetry frames that follow each other."""
     brk = np.zeros(len(kept), dtype=bool)
-    seq = _column(trial, "seq")
-    if seq is None or not np.all(np.isfinite(seq[kept])):
-        return brk  # an imported log: no frame counter, rows are taken as consecutive
-    step = np.mod(np.diff(seq[kept]), SEQ_MODULUS)
-    brk[1:] = step != 1
+    period = tick_period_us(trial)
+    t_us = _column(trial, "device_time_us")
+    if period is None or t_us is None or not np.all(np.isfinite(t_us[kept])):
+        return brk  # an imported log: rows are taken as consecutive, as the paper's pipeline takes them
+    brk[1:] = np.abs(np.diff(t_us[kept]) - period) > period / 2
     return brk
 
 

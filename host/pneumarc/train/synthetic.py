@@ -56,7 +56,7 @@ def synthetic_ticks(seconds: float = 200.0, rng: int | np.random.Generator | Non
     delayed = np.vstack([psi[:8], psi[:-8]])  # θ lags the pressures by 80 ms
     theta = 5 + 1.5 * (delayed - p0_psi) @ shape + 0.05 * ((psi - p0_psi) @ shape) ** 2
     theta += g.normal(0, 0.3, size=n)
-    ticks = {"t_s": t, "device_time_us": np.round(t * 1e6), "seq": np.arange(n) % 65536.0,
+    ticks = {"t_s": t, "device_time_us": np.round(t * 1e6), "seq": (np.arange(n) + np.arange(n) // 100) % 65536.0,
              **{f"count_{i + 1}": counts[:, i] for i in range(5)}, **{f"p{i + 1}_psi": psi[:, i] for i in range(5)},
              "theta_deg": theta, "mocap_valid": np.ones(n)}
     return ticks
