@@ -87,8 +87,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace existing output files")
     p.add_argument("--json", action="store_true", help="print a machine-readable summary instead")
     s = p.add_argument_group("search: which sensors and lags are worth their cost")
-    s.add_argument("--search", action="store_true", help="train every sensor subset x --search-lags, print "
-                   "test NMSE beside readout cycles and bytes")
+    s.add_argument("--search", action="store_true", help="train every subset of the five pouches (of at most "
+                   "--search-max-sensors; --sensors and --lags are not used) x --search-lags, print test NMSE beside "
+                   "readout cycles and bytes")
     s.add_argument("--search-lags", default=",".join(map(str, _search.DEFAULT_LAGS)), metavar="N,N,..",
                    help="lag counts to try (default %(default)s)")
     s.add_argument("--search-max-sensors", type=int, default=5, metavar="M", help="subsets of at most M pouches")

@@ -119,9 +119,9 @@ def generate_header(readout: TrainedReadout) -> str:
                   "saved; `--check` compares a header with what the command generates."),
         "//",
         *_comment("A trained readout: the paper's fixed estimator pipeline (tapped delay, standardisation, ridge) "
-                  "folded into the firmware's integers (shared/readout_format.md §4). theta-hat[mdeg] = "
-                  "(bias + sum_i sum_k W[i][k] * (clamp(count, 0, 32767) - centre[i])(t - k) + 2^(shift-1)) "
-                  ">> shift."),
+                  "folded into the firmware's integers (shared/readout_format.md §4):"),
+        "//   theta-hat [mdeg] = (bias + sum_i sum_k W[i][k] * d_i(t - k) + 2^(shift - 1)) >> shift,",
+        "//   d_i = clamp(count of pouch kReadoutSensors[i], 0, 32767) - kReadoutCentreCounts[i]",
         "//",
         *_metadata(readout),
     ])
