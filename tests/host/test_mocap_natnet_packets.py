@@ -614,3 +614,31 @@ def test_receive_stamps_are_arrivals_even_when_the_receiver_is_held_up() -> None
     assert len(stamps) == 3
     for s, t in zip(stamps, sent, strict=True):
         assert 0.0 <= s - t < 0.03, "stamped on arrival, not when the receiver got to it"
+
+
+def test_frames_come_in_order_once_and_a_restart_is_followed() -> None:
+    with fake_server() as server, NatNetClient(unicast_url(server), bodies=(1,)) as client:
+        for k in (100, 101, 103, 102, 103, 104, 3, 4):  # 102 late, 103 twice, then the server restarts
+            server.send(stamped_frame((4, 1), k))
+            time.sleep(0.005)
+        frames = wait_frames(client, 6)
+        assert [f.frame_number for f in frames] == [100, 101, 103, 104, 3, 4]
+        assert (client.stats.late, client.stats.duplicates) == (2, 0)
+
+
+def test_frames_that_come_both_ways_are_taken_one_way() -> None:
+    port = free_udp_port()
+    with fake_server() as server, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as to_data_port, \
+            NatNetClient(f"natnet://127.0.0.1:{port}?command_port={server.port}", bodies=(1,)) as client:
+        server.send(stamped_frame((4, 1), 0))  # to the command socket: the way followed from now on
+        wait_frames(client, 1)
+        for k in (1, 2, 3):
+            server.send(stamped_frame((4, 1), k))
+            to_data_port.sendto(stamped_frame((4, 1), k), ("127.0.0.1", port))
+        frames = wait_frames(client, 3)
+        time.sleep(0.6)  # the command socket falls silent: the data port's frames are taken
+        for k in (4, 5):
+            to_data_port.sendto(stamped_frame((4, 1), k), ("127.0.0.1", port))
+        frames += wait_frames(client, 2)
+        assert [f.frame_number for f in frames] == [1, 2, 3, 4, 5]
+        assert client.stats.duplicates == 3

@@ -142,9 +142,9 @@ def test_frames_that_come_both_ways_are_delivered_once(native: list[str]) -> Non
     with rig(native, unicast=True) as r, NatNetClient(r.rig.mocap_url) as client:
         run_waveform(r, until_s=0.9)
         frames = drain_until_quiet(client)
-        assert client.stats.duplicates > 50
+        assert client.stats.duplicates > 50 and client.stats.late == 0
     numbers = [f.frame_number for f in frames]
-    assert numbers == list(range(numbers[0], numbers[0] + len(numbers)))
+    assert numbers == list(range(numbers[0], numbers[0] + len(numbers))), "each once, in order"
 
 
 def test_the_client_switches_the_rig_to_its_bitstream(native: list[str]) -> None:

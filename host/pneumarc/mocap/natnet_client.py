@@ -36,7 +36,6 @@ import struct
 import sys
 import threading
 import time
-from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -49,6 +48,8 @@ _RETRY_S = 0.25  # a request not answered by then is sent again (UDP)
 _KEEPALIVE_S = 1.0
 _POLL_S = 0.05  # the receiver thread's longest wait: how soon close() is noticed
 _FAILING_AFTER = 20  # consecutive undecodable frames that make the stream an error
+_LATE_WINDOW = 16  # frames: one this far behind the last delivered is late, further is a restart
+_WAY_SILENT_S = 0.5  # frames come the other way: taken once the way followed is silent this long
 _RECV_BYTES = 65536
 # SO_TIMESTAMPNS, which Python does not name: 35 in Linux's asm-generic/socket.h, which these
 # architectures use (others number it differently, and are stamped at the read).
@@ -66,7 +67,12 @@ class NatNetStats:
     dropped: int = 0
     """Frames thrown away, oldest first, because the queue was full."""
     duplicates: int = 0
-    """Frames that came twice (data port and command socket) and were delivered once."""
+    """Frames that also came the other way (a server that sends to the data port and to the
+    command socket, as the virtual rig in unicast mode): the client follows one way, the first
+    to bring a frame, and takes the other only when the first has been silent for a while."""
+    late: int = 0
+    """Frames dropped because a later one had been delivered (UDP reordering), or that came
+    again: frames are delivered in increasing frame number, each once."""
     decode_errors: int = 0
     """Frames that did not decode as the agreed bitstream."""
     early: int = 0
@@ -122,7 +128,9 @@ class NatNetClient:
         self._error: BaseException | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._recent: deque[tuple[int, float]] = deque(maxlen=16)
+        self._last: tuple[int, float] | None = None  # frame number and timestamp last delivered
+        self._way: socket.socket | None = None  # the socket frames are taken from
+        self._way_rx = -math.inf
         self._failing = 0
         self._last_decode_error = ""
         self._models_asked_s = -math.inf
@@ -293,7 +301,7 @@ class NatNetClient:
             except nd.NatNetDecodeError:
                 self.stats.other_messages += 1
                 continue
-            if message_id == nd.NAT_FRAMEOFDATA:
+            if message_id == nd.NAT_FRAMEOFDATA and self._follow(s, rx):
                 self._frame(payload, rx)
             elif message_id == nd.NAT_MODELDEF and s is self._cmd:
                 try:
@@ -302,6 +310,16 @@ class NatNetClient:
                     self.stats.other_messages += 1
             else:
                 self.stats.other_messages += 1
+
+    def _follow(self, s: socket.socket, rx: float) -> bool:
+        """Whether a frame that came by ``s`` is from the way followed (see NatNetStats.duplicates)."""
+        if self._way is not s:
+            if self._way is not None and rx - self._way_rx < _WAY_SILENT_S:
+                self.stats.duplicates += 1
+                return False
+            self._way = s
+        self._way_rx = rx
+        return True
 
     def _frame(self, payload: bytes, rx: float) -> None:
         if self._stop.is_set():  # closing, or on_frame failed: deliver nothing more
@@ -314,11 +332,13 @@ class NatNetClient:
             self._last_decode_error = str(e)
             return
         self._failing = 0
-        key = (frame.frame_number, frame.timestamp_s)
-        if key in self._recent:
-            self.stats.duplicates += 1
-            return
-        self._recent.append(key)
+        if self._last is not None:
+            behind = self._last[0] - frame.frame_number  # further back than the window: a restart
+            again = behind == 0 and self._last[1] == frame.timestamp_s
+            if again or 0 < behind <= _LATE_WINDOW:
+                self.stats.late += 1
+                return
+        self._last = (frame.frame_number, frame.timestamp_s)
         if frame.models_changed and rx - self._models_asked_s > 1.0:
             self._models_asked_s = rx
             self._send_quietly(nd.encode_request(nd.NAT_REQUEST_MODELDEF))
