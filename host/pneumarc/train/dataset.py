@@ -101,6 +101,7 @@ class TrialSamples:
         return self.features(part).reshape(-1, self.lags, self.m).transpose(0, 2, 1)
 
     def targets(self, part: str = "all") -> np.ndarray:
+        """θ (deg) of the samples of ``part``."""
         return {"train": self.theta[:self.n_train], "test": self.theta[self.n_train:], "all": self.theta}[part]
 
 

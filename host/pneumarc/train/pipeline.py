@@ -64,6 +64,7 @@ def check_sensors(sensors: Sequence[int], shown: str | None = None) -> tuple[int
 
 
 def check_lags(lags: int, m: int) -> int:
+    """``lags`` when the firmware can hold it with ``m`` sensors (1..102 lags, m·L <= 511 terms)."""
     if not 1 <= lags <= MAX_LAGS:
         raise PneumaError(f"--lags {lags}: the firmware's readout holds 1..{MAX_LAGS} lags")
     if m * lags > MAX_TERMS:
