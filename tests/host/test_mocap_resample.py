@@ -175,3 +175,16 @@ def test_the_lab_logs_mocap_collapses_to_about_fifty_hertz() -> None:
     dt = np.diff(t[started:][keep])
     assert 0.3 < keep.mean() < 0.7, "about every other row repeats the previous frame"
     assert 0.015 < np.median(dt) < 0.025, "Motive at about 50 Hz"
+
+
+def test_collapse_a_series_then_resample_it() -> None:
+    t = np.arange(8) * 0.01  # a 100 Hz log of 50 Hz mocap: every frame twice
+    tip = np.repeat([0.0, 2.0, 4.0, 6.0], 2)
+    logged = series(t, tip)
+    logged.position_m[:, 2, 0] = np.repeat([0.0, 0.01, 0.02, 0.03], 2)
+    rows = np.concatenate([logged.position_m.reshape(8, -1), logged.orientation_xyzw.reshape(8, -1)], axis=1)
+    frames = logged.take(collapse_repeats(logged.time_s, rows))
+    assert frames.time_s.tolist() == [0.0, 0.02, 0.04, 0.06] and frames.frame_number.tolist() == [0, 2, 4, 6]
+    r = resample(frames, [0.01, 0.05])
+    np.testing.assert_allclose(r.theta_deg, [1.0, 5.0], atol=1e-9)  # not the staircase of the log
+    np.testing.assert_allclose(r.position_m[:, 2, 0], [0.005, 0.025], atol=1e-12)
