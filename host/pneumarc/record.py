@@ -43,6 +43,8 @@ PERIOD_S = 10.0  # the paper's f = 0.1 Hz
 DEFAULT_DURATION_S = 200.0  # the paper's trial length
 DEFAULT_MAX_GAP_S = 0.1
 _STOP_GRACE_S = 0.5  # device time after trial_done (or the duration) still recorded
+_SETTLE_S = 0.6  # rows wait (at the start) until both clock fits span this much...
+_START_HOLD_S = 0.8  # ...but no longer than this
 
 
 class MocapFrameLike(Protocol):
@@ -309,7 +311,7 @@ class _Recorder:
             e = self.aligner.mocap_time_of(row["device_time_us"] / 1e6) if self.mocap is not None else None
             waited = now - row["_rx"]
             if not final and self.mocap is not None:
-                if e is None and waited < 2 * self.hold_s:
+                if (e is None or self.aligner.settled_s < _SETTLE_S) and waited < _START_HOLD_S:
                     return  # the clock fits are still forming
                 if e is not None and e > self.buffer.latest and waited < self.hold_s:
                     return  # the mocap frames after this tick may still come
@@ -372,7 +374,7 @@ class _Recorder:
 def record_trial(port: str, out: str | Path, spec: TrialSpec, *, mocap: MocapSource | None = None,
                  mocap_url: str | None = None, overwrite: bool = False, bodies: Sequence[int] = DEFAULT_BODIES,
                  reference_body: int = 1, tip_body: int = 3, max_gap_s: float = DEFAULT_MAX_GAP_S,
-                 hold_s: float = 0.4, flush_s: float = 0.5, calibration: Calibration | None = None,
+                 hold_s: float = 0.4, flush_s: float = 0.25, calibration: Calibration | None = None,
                  progress: Callable[[Progress], None] | None = None,
                  on_device: Callable[[Device], None] | None = None, reconnect_s: float = 5.0) -> RecordResult:
     """Records one trial from ``port`` into ``out`` (see the module docstring).

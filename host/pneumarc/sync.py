@@ -108,6 +108,11 @@ class EnvelopeFit:
     def buckets(self) -> int:
         return len(self._buckets)
 
+    @property
+    def span_s(self) -> float:
+        """Source time between the first and the newest bucket kept."""
+        return self._buckets[-1][1] - self._buckets[0][1] if self._buckets else 0.0
+
     def line(self) -> Line | None:
         """The current fit, or None until three buckets spanning a bucket's length have arrived."""
         if not self._dirty:
@@ -194,6 +199,11 @@ class Aligner:
     @property
     def ready(self) -> bool:
         return self.device.line() is not None and self.mocap.line() is not None
+
+    @property
+    def settled_s(self) -> float:
+        """How much source time the shorter of the two fits spans (a fit's rate firms up with it)."""
+        return min(self.device.span_s, self.mocap.span_s)
 
     def mocap_time_of(self, device_s: float | np.ndarray) -> float | np.ndarray | None:
         """The mocap-clock instant of the samples of the tick at ``device_s`` (its time_us), or None."""

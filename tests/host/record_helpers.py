@@ -48,8 +48,8 @@ class RigRun:
 
 @contextmanager
 def running_rig(backend: str = "native", *, topology: str = "sealed", p0_psi: float = 1.0, seed: int = 3,
-                pacing: str = "auto", speed: float | None = 1.0, mocap: bool = True, latency_ms: float = 0.0, rate_hz: int = 100,
-                **kwargs) -> Iterator[RigRun]:
+                pacing: str = "auto", speed: float | None = 1.0, mocap: bool = True, latency_ms: float = 0.0,
+                rate_hz: int = 100, **kwargs) -> Iterator[RigRun]:
     records: list[tuple[float, StepRecord]] = []
     lock = threading.Lock()
 

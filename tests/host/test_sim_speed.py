@@ -78,11 +78,16 @@ def test_speed_4_runs_a_step_every_2_5_ms_for_a_client(native: list[str]) -> Non
     assert 2.5 < rate < 4.3, f"{rate:.2f}x real time, asked for {SPEED:g}x"
     spacing = statistics.median(b[0] - a[0] for a, b in zip(connected, connected[1:], strict=False))
     assert spacing == pytest.approx(STEP_S / SPEED, rel=0.2), "the rig's steps"
-    # The client's side: every step sends its telemetry, so the reads come a step apart.
+    # The client's side: a paced rig releases the bytes of each fifth of a step when it is due,
+    # so the bytes arrive spread over the step, never bunched into one read per several steps.
     times = [t for t, _n in reads if t >= wall0]
     assert len(times) > 0.5 * len(connected), "most steps reach the client in a read of their own"
     gaps = [b - a for a, b in zip(times, times[1:], strict=False)]
-    assert statistics.median(gaps) == pytest.approx(STEP_S / SPEED, rel=0.2), "the client's reads"
+    assert statistics.median(gaps) <= 1.2 * STEP_S / SPEED, "the client's reads"
+    # ...at the firmware's own byte rate times the pace: 100 telemetry frames of 33 bytes (35 with
+    # COBS and the delimiter) and one 65-byte stats frame (67) per simulated second.
+    got = sum(n for t, n in reads if times[0] < t <= times[-1])
+    assert got / (times[-1] - times[0]) == pytest.approx(SPEED * (100 * 35 + 67), rel=0.25)
 
 
 def test_a_stall_while_paced_resumes_the_pace_without_catching_up(native: list[str]) -> None:

@@ -57,8 +57,9 @@ Frame numbers count mocap frames from 0. The Motive CSV lists frames at their ex
 **Host receive time** is the wall clock of the host. The rig releases the serial bytes and the
 mocap frames of a step together, in order of simulated time, so the order in which the host
 receives them is the order of simulated time; their spacing in wall time is steady only with
-a ``speed`` (10 ms of simulated time per ``10 ms / speed`` of wall time; within a step, all at
-once), and set by the client's reading otherwise. A host should therefore align the streams by
+a ``speed`` (10 ms of simulated time per ``10 ms / speed`` of wall time; within a step, the
+bytes of each of its five 2 ms parts when that part's end is due, the mocap frame with the
+last), and set by the client's reading otherwise. A host should therefore align the streams by
 device time and mocap time, which differ by the constant ``clock_offset_s + t_boot`` on the
 virtual rig, or by receive time only when it runs the rig at a ``speed``.
 """
@@ -111,6 +112,7 @@ _RESYNC_BEHIND_S = 0.2  # paced: further behind than this (wall time), stop tryi
 _PACE_WARNING_EVERY_S = 5.0  # wall time between two "cannot keep the pace" log lines
 CONNECT_SETTLE_S = 0.05  # wall time the board stays in reset after a client connects
 _IDLE_WAIT_S = 0.05
+SUBSTEPS_WHEN_PACED = 5  # a paced rig releases the link's bytes every 2 ms of simulated time
 _POLL_IN = getattr(select, "POLLIN", 1)
 _POLL_IN_OUT = _POLL_IN | getattr(select, "POLLOUT", 4)
 
@@ -471,6 +473,15 @@ class VirtualRig:
             return 0.0
         return due - now if due > now else 0.0
 
+    def _sleep_until_due(self, sim_us: int) -> None:
+        """Within a paced step: wait until simulated time ``sim_us`` is due on the wall clock."""
+        anchor, speed = self._anchor, self.speed
+        if anchor is None or speed is None:
+            return
+        wait = anchor[0] + (sim_us - anchor[1]) / (1e6 * speed) - time.monotonic()
+        if 0.0 < wait < _RESYNC_BEHIND_S:
+            time.sleep(wait)
+
     def _resync(self, now: float, speed: float) -> None:
         """The loop is too far behind its pace: the pace starts over from now."""
         wall0, sim0 = self._anchor
@@ -544,30 +555,41 @@ class VirtualRig:
             if chunk:
                 self.board.queue_rx(chunk)
         board, plant, stats = self.board, self.plant, self.stats
-        t0 = time.perf_counter()
-        board.start_step(STEP_US, plant.inputs_uv)
-        t1 = time.perf_counter()
-        if self.pipeline:  # the twin steps while the board does
-            plant.step(board.last.dac_codes)
-        t2 = time.perf_counter()
-        result = board.finish_step()
-        t3 = time.perf_counter()
-        if result.sim_us != t + STEP_US:
-            raise BoardError(f"{board.name} reported sim_us {result.sim_us} after a step from {t}; "
-                             f"expected {t + STEP_US}")
-        self.sim_us = result.sim_us
+        # A paced rig runs the board in parts of the step and releases each part's bytes when
+        # its end is due, so bytes reach the host about when the firmware sent them (a 10 ms
+        # step would hold a frame finished just after a step boundary back by a whole step).
+        parts = SUBSTEPS_WHEN_PACED if self.speed is not None and self._anchor is not None else 1
+        part_us = STEP_US // parts
+        board_s = twin_s = 0.0
+        for part in range(parts):
+            t0 = time.perf_counter()
+            board.start_step(part_us, plant.inputs_uv)
+            t1 = time.perf_counter()
+            if part == 0 and self.pipeline:  # the twin steps while the board does
+                plant.step(board.last.dac_codes)
+            t2 = time.perf_counter()
+            result = board.finish_step()
+            t3 = time.perf_counter()
+            board_s += t1 - t0 + t3 - t2
+            twin_s += t2 - t1
+            end_us = t + (part + 1) * part_us
+            if result.sim_us != end_us:
+                raise BoardError(f"{board.name} reported sim_us {result.sim_us} after a step from "
+                                 f"{end_us - part_us}; expected {end_us}")
+            self.sim_us = end_us
+            if part < parts - 1:
+                self._sleep_until_due(end_us)
+            if result.uart:
+                self.serial.send(self.faults.apply(result.uart, "d2h"))
         if not result.uart_sent and self.sim_us - self.boot_us >= BOOT_DEADLINE_US:
             raise BoardError(f"{board.name}: the firmware does not start: no UART byte in "
                              f"{BOOT_DEADLINE_US / 1e6:g} s of simulated time after its reset")
-        if result.uart:
-            self.serial.send(self.faults.apply(result.uart, "d2h"))
-        twin_s = t2 - t1
         if not self.pipeline:
             t4 = time.perf_counter()
             plant.step(result.dac_codes)
             twin_s += time.perf_counter() - t4
         stats.steps += 1
-        stats.board_s += t1 - t0 + t3 - t2  # the pipes, and what of the board's step the twin's does not hide
+        stats.board_s += board_s  # the pipes, and what of the board's step the twin's does not hide
         stats.twin_s += twin_s
         if self.natnet is not None:
             self._mocap()
