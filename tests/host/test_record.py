@@ -130,3 +130,28 @@ def test_corrupt_and_dropped_bytes_are_counted_never_recorded(tmp_path) -> None:
     assert (np.diff(ticks["device_time_us"]) % 10_000 == 0).all()
     missing = int((np.diff(ticks["device_time_us"]) // 10_000 - 1).sum())
     assert missing <= c["seq_gaps"] + bad
+
+
+def test_a_pulled_cable_is_reconnected_and_the_gap_marked(tmp_path) -> None:
+    out = tmp_path / "unplugged"
+    with running_rig(mocap=False) as run:
+        proc = host_record(out, run.port, "--duration", "5")
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            if out.with_suffix(".csv").exists() and len(out.with_suffix(".csv").read_text().splitlines()) > 150:
+                break
+            time.sleep(0.05)
+        run.rig.unplug()
+        stdout, stderr = proc.communicate(timeout=60)
+        connects = run.rig.stats.client_connects
+    assert proc.returncode == 0, stderr
+    meta = json.loads(out.with_suffix(".json").read_text())
+    ticks = pd.read_csv(out.with_suffix(".csv"))
+    assert connects == 2 and meta["counts"]["link_lost"] == 1
+    assert len(meta["gaps"]) == 1 and meta["gaps"][0]["host_gap_s"] > 0
+    assert meta["complete"] is True
+    # The device clock restarted with the board; the file's clock goes on across the gap.
+    assert (np.diff(ticks["device_time_us"]) > 0).all()
+    gap_at = meta["gaps"][0]["after_t_s"]
+    after = ticks[ticks["t_s"] > gap_at + 0.5]
+    assert len(after) > 100 and after[["p_cmd_2_psi", "p_cmd_3_psi", "p_cmd_4_psi"]].to_numpy().max() > 1.0

@@ -397,6 +397,11 @@ class VirtualRig:
         """Power-cycles the board (firmware and devices start over) at ``at_s``."""
         self._at(at_s, self._reset)
 
+    def unplug(self, at_s: float | None = None) -> None:
+        """Drops the serial client at ``at_s``, as a pulled cable does; it may connect again
+        (which resets the board, as plugging an Arduino back in does)."""
+        self._at(at_s, self.serial.unplug)
+
     def drop_bytes(self, direction: Direction, count: int = 1, at_s: float | None = None) -> None:
         """Drops the next ``count`` bytes of ``direction`` (h2d or d2h) from ``at_s`` on."""
         direction = check_direction(direction)

@@ -164,6 +164,10 @@ class SerialServer:
         del self._out[:n]
         self.bytes_sent += n
 
+    def unplug(self) -> None:
+        """Closes the client's connection, as a pulled USB cable does (the client sees EOF)."""
+        self._drop("unplugged (fault injection)")
+
     def _drop(self, why: str) -> None:
         if self._client is None:
             return
