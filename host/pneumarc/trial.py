@@ -20,9 +20,11 @@ everything up to its last second.
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import os
+import re
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -272,22 +274,33 @@ class Trial:
 
 
 def _read_csv(path: Path) -> dict[str, np.ndarray]:
-    with open(path, encoding="utf-8", newline="") as f:
-        reader = csv.reader(f)
-        try:
-            header = next(reader)
-        except StopIteration:
-            raise PneumaError(f"{path}: empty file, expected a header row") from None
-        rows = [r for r in reader if len(r) == len(header)]  # a torn last line is dropped
-    out: dict[str, np.ndarray] = {}
-    for j, name in enumerate(header):
-        cells = [r[j] for r in rows]
-        try:
-            values = np.array([float(c) if c else math.nan for c in cells], dtype=float)
-        except ValueError as e:
-            raise PneumaError(f"{path}: column {name!r}: {e}") from None
-        out[name] = values
-    return out
+    """Column -> float array; empty cells are NaN, and a torn last line (a crash mid-write) is dropped."""
+    text = path.read_text(encoding="utf-8")
+    header, _, body = text.partition("\n")
+    if not header:
+        raise PneumaError(f"{path}: empty file, expected a header row")
+    names = next(csv.reader([header]))
+    lines = body.split("\n")
+    if lines and lines[-1] == "":
+        lines.pop()
+    if lines and lines[-1].count(",") != len(names) - 1:
+        lines.pop()  # torn by a crash
+    if not lines:
+        return {n: np.empty(0) for n in names}
+    # Empty cells -> "nan", so numpy's C parser reads every row at once. Two passes of ",," catch
+    # runs of any length (the first leaves no two commas together except between its matches).
+    filled = "\n".join(lines).replace(",,", ",nan,").replace(",,", ",nan,")
+    filled = _EDGE_EMPTY.sub("nan", filled)
+    try:
+        table = np.loadtxt(io.StringIO(filled), delimiter=",", dtype=float, ndmin=2)
+    except ValueError as e:
+        raise PneumaError(f"{path}: {e}") from None
+    if table.shape[1] != len(names):
+        raise PneumaError(f"{path}: {table.shape[1]} values a row, but {len(names)} column names")
+    return {n: table[:, j].copy() for j, n in enumerate(names)}
+
+
+_EDGE_EMPTY = re.compile(r"^(?=,)|(?<=,)$", re.M)  # an empty first or last cell
 
 
 def read_trial(path: str | os.PathLike[str]) -> Trial:
