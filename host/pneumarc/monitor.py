@@ -26,7 +26,7 @@ from pneumarc import wire
 from pneumarc.calibration import Calibration
 from pneumarc.device import connect
 from pneumarc.errors import PneumaError
-from pneumarc.record import TrialSpec
+from pneumarc.record import TrialSpec, whole_ticks_ms
 
 
 @dataclass
@@ -71,7 +71,8 @@ def monitor(port: str, on_snapshot: Callable[[Snapshot], None], *, mocap: Any = 
         if waveform is not None:
             waveform.check(device.info.fields["max_pressure_mpsi"])
             device.command("start_waveform", waveform=waveform.waveform, pmax_mpsi=round(waveform.pmax_psi * 1000),
-                           duration_ms=round(waveform.duration_s * 1000), period_ms=round(waveform.period_s * 1000))
+                           duration_ms=whole_ticks_ms(waveform.duration_s, device.info.tick_hz),
+                           period_ms=round(waveform.period_s * 1000))
         while duration_s is None or time.monotonic() - start < duration_s:
             for rx, frame in device.poll(0.02):
                 if frame.type == "telemetry":

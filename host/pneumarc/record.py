@@ -19,6 +19,7 @@ left to the firmware's watchdog), writes what it has and marks the trial incompl
 from __future__ import annotations
 
 import datetime as _dt
+import math
 import platform
 import sys
 import time
@@ -187,6 +188,13 @@ class _MocapBuffer:
             q = q0 + w * (q1 - q0)
             out[4 + 7 * j: 8 + 7 * j] = q / np.linalg.norm(q)
         return out
+
+
+def whole_ticks_ms(seconds: float, tick_hz: int) -> int:
+    """``seconds`` in ms, rounded to a whole number of ticks: the firmware refuses a duration
+    that is not (its msToTicks is exact). At 100 Hz, a multiple of 10 ms."""
+    unit = 1000 // math.gcd(1000, tick_hz)
+    return max(unit, round(seconds * 1000 / unit) * unit)
 
 
 def _metadata(spec: TrialSpec, device: Device, calibration: Calibration, mocap_url: str | None,
@@ -408,7 +416,7 @@ def record_trial(port: str, out: str | Path, spec: TrialSpec, *, mocap: MocapSou
     try:
         if on_device is not None:
             on_device(device)
-        device.command("start_waveform", duration_ms=round(spec.duration_s * 1000), **start)
+        device.command("start_waveform", duration_ms=whole_ticks_ms(spec.duration_s, device.info.tick_hz), **start)
         while not rec.finished():
             try:
                 for rx, frame in device.poll(0.02):
@@ -452,8 +460,8 @@ def _reconnect(old: Device, rec: _Recorder, within_s: float, start: dict[str, An
         gap = time.monotonic() - lost_at
         rec.reconnected(device, gap)
         elapsed_s = (rec.unwrap.continue_from - (rec.first_device_us or 0)) / 1e6
-        left_ms = round((spec.duration_s - elapsed_s) * 1000)
-        if left_ms > 0:
-            device.command("start_waveform", duration_ms=left_ms, **start)
+        left_s = spec.duration_s - elapsed_s
+        if left_s > 1.0 / device.info.tick_hz:
+            device.command("start_waveform", duration_ms=whole_ticks_ms(left_s, device.info.tick_hz), **start)
         return device
     raise LinkLost(f"the link went away and did not come back within {within_s:g} s ({last_error})")

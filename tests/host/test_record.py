@@ -144,7 +144,7 @@ def test_a_pulled_cable_is_reconnected_and_the_gap_marked(tmp_path) -> None:
         run.rig.unplug()
         stdout, stderr = proc.communicate(timeout=60)
         connects = run.rig.stats.client_connects
-    assert proc.returncode == 0, stderr
+    assert proc.returncode == 0, stdout + stderr
     meta = json.loads(out.with_suffix(".json").read_text())
     ticks = pd.read_csv(out.with_suffix(".csv"))
     assert connects == 2 and meta["counts"]["link_lost"] == 1
