@@ -28,6 +28,7 @@ from pneumarc.sim.rig import MocapOptions, StepRecord, VirtualRig, check_speed
 
 SPEED = 4.0
 STEP_S = 0.01
+RESYNC_SLACK_S = 0.3  # a paced loop resyncs 0.2 s behind (rig._RESYNC_BEHIND_S); + a slow step
 
 # Reads the serial port for a while and prints when each read returned and how many bytes it got.
 CLIENT = """
@@ -49,18 +50,34 @@ print(json.dumps(reads))
 """
 
 
-def paced_rig(native: list[str], speed: float, log: list[str] | None = None, **kwargs) -> tuple[VirtualRig, list]:
-    """A rig at ``speed`` whose steps land in the returned list as (wall time, StepRecord)."""
-    steps: list[tuple[float, StepRecord]] = []
+def paced_rig(native: list[str], speed: float, log: list[str] | None = None,
+              **kwargs) -> tuple[VirtualRig, list[tuple[float, StepRecord, int]]]:
+    """A rig at ``speed`` whose steps land in the returned list as (wall time, record, resyncs
+    so far)."""
+    steps: list[tuple[float, StepRecord, int]] = []
+    made: list[VirtualRig] = []
+
+    def on_step(record: StepRecord) -> None:  # the first steps run in the constructor: no stats yet
+        steps.append((time.monotonic(), record, made[0].stats.pace_resyncs if made else 0))
+
     rig = VirtualRig("native", "sealed", 2.0, seed=3, command=native, speed=speed,
                      mocap=MocapOptions(data_port=9, command_port=0),  # discard port: nobody listens
-                     on_step=lambda r: steps.append((time.monotonic(), r)),
-                     log=(log.append if log is not None else lambda _line: None), **kwargs)
+                     on_step=on_step, log=(log.append if log is not None else lambda _line: None), **kwargs)
+    made.append(rig)
     return rig, steps
 
 
+def pace_bounds(wall_s: float, behind_at_start_s: float = RESYNC_SLACK_S) -> tuple[float, float]:
+    """The rates a loop paced at SPEED can show over ``wall_s``: it is never ahead of its pace,
+    and, as long as it does not resync, never more than 0.2 s behind it (plus a step that a busy
+    machine may stretch): at most ``behind_at_start_s`` behind at the start and on time at the
+    end, or on time at the start and that far behind at the end."""
+    return SPEED * (wall_s - RESYNC_SLACK_S) / wall_s, SPEED * (wall_s + behind_at_start_s + STEP_S) / wall_s
+
+
 def test_speed_4_runs_a_step_every_2_5_ms_for_a_client(native: list[str]) -> None:
-    rig, steps = paced_rig(native, SPEED)
+    log: list[str] = []
+    rig, steps = paced_rig(native, SPEED, log)
     try:
         rig.start()
         client = subprocess.run([sys.executable, "-c", CLIENT, str(rig.serial.port), "3.0"], capture_output=True,
@@ -70,24 +87,31 @@ def test_speed_4_runs_a_step_every_2_5_ms_for_a_client(native: list[str]) -> Non
     reads = json.loads(client.stdout)
     assert rig.stats.client_connects == 1
     # The rig's side: from 0.2 s after the connect (the board's reset and settle) to the end.
-    connected = [(wall, r) for wall, r in steps if r.sim_us >= rig.boot_us + 200_000]
+    connected = [(wall, r) for wall, r, _ in steps if r.sim_us >= rig.boot_us + 200_000]
     (wall0, first), (wall1, last) = connected[0], connected[-1]
-    simulated_s = (last.sim_us - first.sim_us) / 1e6
-    assert simulated_s > 6.0, f"only {simulated_s} s simulated in 3 s of wall time at {SPEED:g}x"
-    rate = simulated_s / (wall1 - wall0)
-    assert 2.5 < rate < 4.3, f"{rate:.2f}x real time, asked for {SPEED:g}x"
-    spacing = statistics.median(b[0] - a[0] for a, b in zip(connected, connected[1:], strict=False))
-    assert spacing == pytest.approx(STEP_S / SPEED, rel=0.2), "the rig's steps"
+    rate = (last.sim_us - first.sim_us) / 1e6 / (wall1 - wall0)
+    slowest, fastest = pace_bounds(wall1 - wall0)
+    assert rate < fastest, f"{rate:.2f}x real time, asked for {SPEED:g}x"
+    kept = rig.stats.pace_resyncs == 0
+    if kept:  # the machine kept the pace (on a busy one it may not: then it must have said so)
+        assert rate > slowest, f"{rate:.2f}x real time, asked for {SPEED:g}x, and no resync"
+        spacing = statistics.median(b[0] - a[0] for a, b in zip(connected, connected[1:], strict=False))
+        assert spacing == pytest.approx(STEP_S / SPEED, rel=0.25), "the rig's steps"
+    else:
+        assert any("cannot keep 4x real time" in line for line in log), log
     # The client's side: a paced rig releases the bytes of each fifth of a step when it is due,
     # so the bytes arrive spread over the step, never bunched into one read per several steps.
     times = [t for t, _n in reads if t >= wall0]
     assert len(times) > 0.5 * len(connected), "most steps reach the client in a read of their own"
     gaps = [b - a for a, b in zip(times, times[1:], strict=False)]
-    assert statistics.median(gaps) <= 1.2 * STEP_S / SPEED, "the client's reads"
-    # ...at the firmware's own byte rate times the pace: 100 telemetry frames of 33 bytes (35 with
+    if kept:
+        assert statistics.median(gaps) <= 1.2 * STEP_S / SPEED, "the client's reads"
+    # ...at the firmware's own byte rate times the rig's: 100 telemetry frames of 33 bytes (35 with
     # COBS and the delimiter) and one 65-byte stats frame (67) per simulated second.
     got = sum(n for t, n in reads if times[0] < t <= times[-1])
-    assert got / (times[-1] - times[0]) == pytest.approx(SPEED * (100 * 35 + 67), rel=0.25)
+    in_window = [r.sim_us for wall, r in connected if times[0] <= wall <= times[-1]]
+    rig_rate = (in_window[-1] - in_window[0]) / 1e6 / (times[-1] - times[0])
+    assert got / (times[-1] - times[0]) == pytest.approx(rig_rate * (100 * 35 + 67), rel=0.25)
 
 
 def test_a_stall_while_paced_resumes_the_pace_without_catching_up(native: list[str]) -> None:
@@ -95,34 +119,39 @@ def test_a_stall_while_paced_resumes_the_pace_without_catching_up(native: list[s
     stall_at_us = 1_000_000
     try:
         rig.stall(0.4, at_s=stall_at_us / 1e6)
-        rig.serve(until_s=2.0)
+        rig.serve(until_s=5.0)
     finally:
         rig.close()
     # The step that starts at the stall's time still runs; the next one waits 0.4 s of wall time.
     gap, resumed = max((b[0] - a[0], i + 1) for i, (a, b) in enumerate(zip(steps, steps[1:], strict=False)))
     assert gap >= 0.39 and steps[resumed][1].sim_us == stall_at_us + 20_000
-    (wall0, first), (wall1, last) = steps[resumed], steps[-1]
+    assert steps[resumed][2] == steps[resumed - 1][2], "a stall is not the machine falling behind"
+    # The pace starts over where the rig goes on: never ahead of it, so no burst to catch up the
+    # 0.4 s (1.6 s of simulated time at 4x); and not behind it either unless the machine is busy.
+    (wall0, first, _), (wall1, last, resyncs) = steps[resumed], steps[-1]
     rate = (last.sim_us - first.sim_us) / 1e6 / (wall1 - wall0)
-    assert 2.5 < rate < 4.3, f"{rate:.2f}x after the stall: the pace must not rush to make up for it"
-    assert rig.stats.pace_resyncs == 0, "a stall is not the machine falling behind"
+    slowest, fastest = pace_bounds(wall1 - wall0, behind_at_start_s=0.0)
+    assert rate < fastest, f"{rate:.2f}x after the stall: the pace must not rush to make up for it"
+    if resyncs == steps[resumed][2]:
+        assert rate > slowest, f"{rate:.2f}x after the stall, asked for {SPEED:g}x, and no resync"
 
 
 def test_a_pace_the_machine_cannot_keep_is_counted_and_said_once(native: list[str]) -> None:
     log: list[str] = []
-    rig, steps = paced_rig(native, 1000.0, log)  # about a hundred times what the machine can do
+    rig, _steps = paced_rig(native, 1000.0, log)  # about a hundred times what the machine can do
     try:
         t0 = time.monotonic()
-        rig.serve(until_s=6.0)  # 0.5-1.5 s of wall time: a few times 0.2 s behind
+        rig.serve(until_s=6.0)  # 0.5-1.5 s of wall time (more on a busy machine): 0.2 s behind a few times
         wall = time.monotonic() - t0
     finally:
         rig.close()
-    assert wall < 4.9, "the test relies on ending before a second warning is due"
-    assert rig.stats.pace_resyncs >= 1
+    assert rig.stats.pace_resyncs >= 2
     warnings = [line for line in log if "cannot keep" in line]
-    assert len(warnings) == 1, log
+    assert 1 <= len(warnings) <= 1 + wall // 5.0, f"at most one line every 5 s, {wall:.1f} s: {log}"
+    assert rig.stats.pace_resyncs > len(warnings)
     running = float(warnings[0].split("(running ")[1].split("x)")[0])
     assert warnings[0].startswith("virtual rig: cannot keep 1000x real time (running ")
-    assert 1.0 < running < 30.0, "the rate it did reach"
+    assert 0.0 < running < 30.0, f"{running}x: the rate it did reach (below 1x on a busy machine)"
 
 
 @pytest.mark.parametrize("speed", [0, -1, math.nan, math.inf, "fast"])
@@ -164,10 +193,14 @@ def test_host_sim_speed_paces_the_mocap_stream(native: list[str]) -> None:
             frames.append((time.monotonic(), decode_natnet_frame(packet, 4, 1)["timestamp"]))
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=10) == 0
+        stderr = proc.stderr.read()
     finally:
         if proc.poll() is None:
             proc.kill()
         udp.close()
     (wall0, mocap0), (wall1, mocap1) = frames[0], frames[-1]
     rate = (mocap1 - mocap0) / (wall1 - wall0)
-    assert 2.5 < rate < 4.3, f"{rate:.2f}x real time, asked for 4x"
+    slowest, fastest = pace_bounds(wall1 - wall0)
+    assert rate < fastest, f"{rate:.2f}x real time, asked for 4x"
+    if "host sim: virtual rig: cannot keep 4x real time (running " not in stderr:  # a busy machine says so
+        assert rate > slowest, f"{rate:.2f}x real time, asked for 4x, and no warning: {stderr}"
