@@ -645,6 +645,9 @@ class VirtualRig:
                         self.stats.held_for_client_s += time.monotonic() - now
                     continue
                 self._io(0.0)
+                # Again: a thread that asks for a fault and then sends bytes (corrupt the next
+                # frame, then write it) must find the fault in place when _io has read them.
+                self._drain_commands()
                 self._step()
         finally:
             self.stats.loop_s += time.perf_counter() - started
