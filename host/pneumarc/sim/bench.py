@@ -1,8 +1,9 @@
 """How fast the virtual rig runs, and where its time goes (``host sim --bench SECONDS``).
 
 For each backend, a rig runs ``SECONDS`` of simulated time as fast as it can (``pacing="none"``)
-with a TCP client that starts the paper's circular waveform at 10 psi, pings the firmware to
-keep its watchdog fed and reads everything, and with the mocap stream on. The loop's time is
+with a client process that starts the paper's circular waveform at 10 psi, pings the firmware
+to keep its watchdog fed and reads everything, the mocap stream's datagrams included (sent to
+a port nobody reads, each would also cost the kernel an ICMP error: a host reads them). The loop's time is
 split into the twin's own ``step`` calls, the board (writing its step to the pipe, reading the
 answer: on the CPU the native board shares with the loop, it runs its whole step inside that
 write; with the pipelined loop, what of its step the twin's does not hide) and the rest
@@ -87,7 +88,11 @@ def _client_frames() -> tuple[bytes, bytes]:
 _CLIENT = """
 import socket, sys, time
 port, start, ping, every = int(sys.argv[1]), bytes.fromhex(sys.argv[2]), bytes.fromhex(sys.argv[3]), int(sys.argv[4])
-poll_s = float(sys.argv[5])
+poll_s, mocap_port = float(sys.argv[5]), int(sys.argv[6])
+udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # the mocap stream, read as a host reads it
+udp.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+udp.bind(("127.0.0.1", mocap_port))
+udp.setblocking(False)
 with socket.create_connection(("127.0.0.1", port)) as s:
     if start:
         s.sendall(start)
@@ -101,6 +106,11 @@ with socket.create_connection(("127.0.0.1", port)) as s:
             break
         if not data:
             break
+        while True:
+            try:
+                udp.recv(65536)
+            except BlockingIOError:
+                break
         since += len(data)
         if ping and since >= every:
             s.sendall(ping)
@@ -108,10 +118,10 @@ with socket.create_connection(("127.0.0.1", port)) as s:
 """
 
 
-def _start_client(port: int, poll_s: float) -> subprocess.Popen:
+def _start_client(port: int, poll_s: float, mocap_port: int) -> subprocess.Popen:
     start, ping = _client_frames()
     return subprocess.Popen([sys.executable, "-c", _CLIENT, str(port), start.hex(), ping.hex(), str(_PING_EVERY_BYTES),
-                             str(poll_s)])
+                             str(poll_s), str(mocap_port)])
 
 
 def _replay(plant: Plant, codes: list[tuple[int, int, int]]) -> float:
@@ -130,12 +140,12 @@ def bench(backend: str, sim_s: float = 20.0, topology: str = "sealed", p0_psi: f
     def keep(record: StepRecord) -> None:
         codes.append(record.dac_codes)
 
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:  # a free port nobody listens on
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:  # a free port for the client's mocap
         probe.bind(("127.0.0.1", 0))
         data_port = probe.getsockname()[1]
     rig = VirtualRig(backend, topology, p0_psi, seed=seed, pacing="none", on_step=keep, log=lambda _line: None,
                      mocap=MocapOptions(data_port=data_port, command_port=0))
-    client = _start_client(rig.serial.port, client_poll_s)
+    client = _start_client(rig.serial.port, client_poll_s, data_port)
     replays = [Plant(topology, p0_psi, seed=seed) for _ in range(2)]
     alone = 0.0
     wall = 0.0
