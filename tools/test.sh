@@ -158,10 +158,10 @@ suite_generated() {  # generated files must be what their generators make from s
   local gen ok=0 bad=0
   for gen in "python3 tools/gen_wire.py --check" "python3 tools/make_golden.py --check" \
     "python3 tools/gen_sine_table.py --check firmware/lib/pneumarc_core/src/sine_table.h" \
-    "python3 tools/sim_testweights.py --check"; do
+    "python3 tools/sim_testweights.py --check" "python3 tools/make_readout_golden.py --check"; do
     if $gen; then ok=$((ok + 1)); else bad=$((bad + 1)); fi
   done
-  record generated "$ok" "$bad" "wire codec and docs, golden vectors, sine table, test weights"
+  record generated "$ok" "$bad" "wire codec and docs, golden vectors, sine table, test weights, readout vectors"
 }
 
 # counted SUITE LOG CMD...: runs a script that ends with `N passed, N failed` and records it.
