@@ -6,6 +6,11 @@ and runs one step at a time: queued ``R`` (UART bytes for the firmware) and ``F`
 messages, then ``P`` (step length and the eight ADC inputs); it collects the ``U`` bytes the
 firmware sent during the step and returns at the step's ``S``. A board that exits, writes a
 malformed message or sends ``E`` becomes a :class:`BoardError` saying what it said.
+
+A board started from a :class:`ReflashableCommand` can be flashed while it runs, as an Arduino
+is: ``host flash`` replaces its image files (``build/sim/board_native``'s copy, or the Mega ELF),
+and at the next reset (the ``F`` reset a connecting client causes, as DTR does) the board
+process is started again from them instead (:meth:`BoardProcess.queue_fault`).
 """
 
 from __future__ import annotations
@@ -67,6 +72,35 @@ class BoardError(PneumaError):
     """The board process died, hung, or reported a fatal error."""
 
 
+class ReflashableCommand(list):
+    """A board command line whose image files may be replaced while the board runs.
+
+    ``images`` are the files that hold the firmware (the native board's executable, or the ELF
+    that ``board_avr`` loads). :class:`BoardProcess` notes their identity when it starts them
+    and, at a reset (``F`` kind 3), starts the process again when any of them changed: the reset
+    then runs the new image, as a reset after an upload does on an Arduino. Replace an image
+    atomically (write another file, then ``os.replace`` it over the old one): the running process
+    keeps the old one open. A plain list (the default everywhere but ``host sim``) never reloads.
+    """
+
+    def __init__(self, command: Sequence[str], images: Sequence[str | Path]) -> None:
+        super().__init__(str(c) for c in command)
+        self.images = tuple(Path(p) for p in images)
+
+
+def _image_stamp(paths: Sequence[Path]) -> tuple:
+    """What changes when a file is replaced or rewritten: inode, size, modification time."""
+    out = []
+    for path in paths:
+        try:
+            st = path.stat()
+        except OSError:
+            out.append(None)
+            continue
+        out.append((st.st_ino, st.st_size, st.st_mtime_ns))
+    return tuple(out)
+
+
 @dataclass
 class StepResult:
     """What the board reported at the end of a step."""
@@ -120,9 +154,20 @@ class BoardProcess:
         self.command = list(command)
         self.name = Path(self.command[0]).name
         self.log = log
+        self._cpu = cpu
+        self._images = command.images if isinstance(command, ReflashableCommand) else ()
+        self._held_faults: dict[tuple[int, int], int] = {}  # (kind, addr) -> arg, replayed after a reload
+        self.base_us = 0  # simulated time at which the current process started (0 until a reload)
+        self.reloads = 0
+        self._start()
+
+    def _start(self) -> None:
+        """Starts the board process and reads its first ``S`` (sim_us 0 of this process)."""
+        self._stamp = _image_stamp(self._images)
         self._stderr_tail: collections.deque[str] = collections.deque(maxlen=20)
         self._pending = bytearray()
         self._buf = bytearray()
+        cpu = self._cpu
         try:
             self._proc = subprocess.Popen(self.command, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                           stderr=subprocess.PIPE, bufsize=0)
@@ -136,10 +181,25 @@ class BoardProcess:
         self._stderr_thread = threading.Thread(target=self._drain_stderr, name=f"{self.name}-stderr", daemon=True)
         self._stderr_thread.start()
         first = self._read_until_step()
-        if first.sim_us != 0:
+        if first.sim_us != self.base_us:
             self.close()
-            raise BoardError(f"{self.name} started at sim_us = {first.sim_us}; the protocol says 0")
+            raise BoardError(f"{self.name} started at sim_us = {first.sim_us - self.base_us}; the protocol says 0")
         self.last = first
+
+    def _reload(self) -> None:
+        """Quits the process and starts it again from its (replaced) image, at the current time:
+        a power cycle that also loads new firmware. Bytes still queued for the old firmware are lost,
+        as they are at a reset; the NACK and stuck-ADC faults in force are applied to the new one."""
+        now = self.last.sim_us
+        self.close()
+        self.base_us = now
+        self._start()
+        self.reloads += 1
+        for (kind, addr), arg in self._held_faults.items():
+            if arg:
+                self._pending += _FAULT.pack(TAG_FAULT, 6, kind, addr, arg)
+        if self.log is not None:
+            self.log(f"{self.name}: new firmware image, board restarted from it")
 
     def _drain_stderr(self) -> None:
         for raw in self._proc.stderr:
@@ -153,7 +213,15 @@ class BoardProcess:
             self._pending += _HEAD.pack(TAG_RX, len(chunk)) + chunk
 
     def queue_fault(self, kind: int, addr: int = 0, arg: int = 0) -> None:
-        """An ``F`` message: 1 NACK (arg 1 on, 0 off), 2 ADS1115 stuck (1/0), 3 reset."""
+        """An ``F`` message: 1 NACK (arg 1 on, 0 off), 2 ADS1115 stuck (1/0), 3 reset. A reset of a
+        board from a :class:`ReflashableCommand` whose image changed restarts the process instead."""
+        if kind == FAULT_RESET and self._images:
+            stamp = _image_stamp(self._images)
+            if stamp != self._stamp and None not in stamp:  # an image being replaced is not run half-written
+                self._reload()
+                return
+        if kind in (FAULT_NACK, FAULT_ADC_STUCK):
+            self._held_faults[(kind, addr)] = arg
         self._pending += _FAULT.pack(TAG_FAULT, 6, kind, addr, arg)
 
     def step(self, step_us: int, inputs_uv: Sequence[int]) -> StepResult:
@@ -228,7 +296,7 @@ class BoardProcess:
                     raise self._died(f"sent an S message of {length} bytes; the protocol says {_STEP.size}")
                 sim_us, c0, c1, c2, flags = _STEP.unpack_from(buf, start)
                 del buf[:end]
-                return StepResult(sim_us, (c0, c1, c2), bool(flags & FLAG_UART_SENT), bytes(uart))
+                return StepResult(self.base_us + sim_us, (c0, c1, c2), bool(flags & FLAG_UART_SENT), bytes(uart))
             body = bytes(buf[start:end])
             if tag == TAG_LOG:
                 if self.log is not None:

@@ -2,7 +2,9 @@
 
 A thin wrapper over :class:`pneumarc.sim.rig.VirtualRig`. stdout gets exactly two lines, the
 serial URL and the mocap URL, then the rig serves until SIGINT or SIGTERM; everything else
-goes to stderr.
+goes to stderr. The board runs a copy of its image in ``build/sim/rigs/`` that ``host flash
+--port`` (the first line) replaces with one built against another weights header; the board
+restarts from it at the next connection (:mod:`pneumarc.sim.rigs`).
 """
 
 from __future__ import annotations
@@ -16,8 +18,8 @@ from pathlib import Path
 from typing import Any
 
 from pneumarc.errors import PneumaError
-from pneumarc.sim import natnet_server
-from pneumarc.sim.board import BACKENDS
+from pneumarc.sim import natnet_server, rigs
+from pneumarc.sim.board import BACKENDS, board_command
 from pneumarc.sim.faults import LinkFaultRates, check_direction, check_rate
 from pneumarc.sim.plant import P0_MAX_PSI, P0_MIN_PSI, TOPOLOGIES
 from pneumarc.sim.rig import MocapOptions, VirtualRig, check_speed
@@ -29,6 +31,7 @@ examples:
   host sim --p0 1 --drop d2h:1e-4 --nack 0x49:5:6 --stall 10:2
   host sim --speed 4                 # steady pace, for a host that aligns streams by receive time
   host sim --bench 20
+  host flash --port socket://127.0.0.1:PORT --model models/m1   # new readout weights on this rig
 
 the first line of stdout is the serial port (open it with pyserial's serial_for_url), the
 second the mocap stream, natnet://HOST:DATA_PORT?command_port=N&bitstream=M.m: NatNet frames
@@ -187,13 +190,19 @@ def run(args: argparse.Namespace) -> int:
             raise PneumaError(f"--realtime is --speed 1: give one of them, not both (got --speed {args.speed:g})")
         speed = 1.0
     stop = threading.Event()
-    rig = VirtualRig(
-        args.backend, args.topology, args.p0, seed=args.seed, speed=speed,
-        serial_port=args.serial_port, mocap=mocap, link_faults=rates,
-        firmware_elf=args.firmware,
-    )
+    # The board runs a copy of its image that `host flash` may replace (pneumarc.sim.rigs).
+    command = rigs.prepare(args.backend, board_command(args.backend, args.firmware))
+    try:
+        rig = VirtualRig(
+            args.backend, args.topology, args.p0, seed=args.seed, speed=speed,
+            serial_port=args.serial_port, mocap=mocap, link_faults=rates, command=command,
+        )
+    except BaseException:
+        rigs.release(None)
+        raise
     previous = {}
     try:
+        rigs.register(rig.serial_url, args.backend, command)
         for method, fargs, kwargs in plan:
             getattr(rig, method)(*fargs, **kwargs)
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -205,6 +214,9 @@ def run(args: argparse.Namespace) -> int:
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-        rig.close()
+        try:
+            rig.close()
+        finally:
+            rigs.release(rig.serial_url)
     return 0
 
