@@ -1,0 +1,59 @@
+"""``host flash``: a thin wrapper over :func:`pneumarc.flash.flash`."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from pneumarc import flash as _flash
+from pneumarc import paths
+from pneumarc.ports import PORT_ENV
+
+EPILOG = f"""\
+examples:
+  host flash --model models/m1                        # the one Arduino plugged in, env {_flash.DEFAULT_ENV}
+  host flash --env uno --port /dev/ttyUSB0 --model models/m1/readout_weights.h
+  host flash --port socket://127.0.0.1:40547 --model models/m1   # the virtual rig `host sim` serves there
+  host flash                                          # re-flash firmware/include/readout_weights.h as it is
+
+a real board: the header is installed as firmware/include/readout_weights.h, then
+`pio run -e ENV -t upload --upload-port PORT` builds and uploads; if that fails, the previous
+header is put back and the build's last error line is shown (the whole log: build/flash/pio.log).
+PlatformIO is `pio` or `platformio` on PATH, else `python -m platformio`; ${_flash.PIO_ENV_VAR} overrides
+it. The offline_* envs build through tools/pio_offline.py but have no uploader.
+
+a virtual rig: its board's image is rebuilt against the header in build/flash/ (firmware/include
+is not touched) and replaces the one the rig runs; the board restarts from it at the reset this
+command's connection causes.
+
+Either way the board's info frame must then report the header's weights hash.
+"""
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "flash", help="install a readout header, build and upload the firmware, check the board runs it",
+        description="Flash a readout weights header: onto a real board with PlatformIO, or into a virtual rig's "
+        "simulated board; then check that the board's info frame reports the header's weights hash.",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--model", type=Path, metavar="PATH",
+                   help="a `host train --out` folder, its model.json, or a readout_weights.h (default: the project's "
+                   "firmware/include/readout_weights.h)")
+    p.add_argument("--port", help=f"serial port, or a virtual rig's socket:// URL (default: ${PORT_ENV}, else the one "
+                   "Arduino plugged in)")
+    p.add_argument("--env", metavar="ENV", help=f"PlatformIO env of a real board (default: {_flash.DEFAULT_ENV}; "
+                   "a virtual rig's board is built for its backend)")
+    p.add_argument("--project", type=Path, default=paths.REPO, metavar="DIR",
+                   help="the PlatformIO project to build (default: this checkout)")
+    p.set_defaults(func=cmd_flash)
+
+
+def cmd_flash(args: argparse.Namespace) -> int:
+    result = _flash.flash(args.model, port=args.port, env=args.env, project=args.project,
+                          log=lambda line: print(line, flush=True))
+    was = f" (was 0x{result.previous_hash:08X})" if result.previous_hash is not None else ""
+    print(f"flashed {result.target}: the board reports weights hash 0x{result.reported_hash:08X}{was}, the "
+          f"header's, in {result.seconds:.1f} s")
+    sys.stdout.flush()
+    return 0
