@@ -97,7 +97,8 @@ def run(backend: str, topology: str, p0: float, seconds: float, seed: int) -> in
     print(f"firmware: {stats['ticks']} ticks, {stats['ticks_late']} late, {stats['ticks_overrun']} overruns, "
           f"{stats['ticks_missed']} missed, {stats['rx_crc_errors']} bad host frames, {stats['tx_dropped']} dropped")
     print(f"{seconds:g} s simulated in {wall:.1f} s of wall time ({seconds / wall:.1f}x real time)")
-    print("theta_hat is 0 until `host train` replaces the untrained default weights; theta is the twin's.")
+    print("theta_hat is the chip's estimate with the checked-in weights (firmware/include/readout_weights.h, trained "
+          "on shared/fixtures/); theta is the twin's.")
     print("These numbers come from the lab's calibrated twin of the arm, not from the arm itself.")
     return 0 if s.error_count == 0 and stats["ticks_overrun"] == 0 else 1
 

@@ -1,10 +1,11 @@
 #!/usr/bin/env python3
 """Non-trivial readout models for the virtual rig's acceptance tests, and the boards built with them.
 
-The checked-in firmware/include/readout_weights.h is the untrained default (all weights 0: θ̂ is
-always 0), so a test that compares θ̂ with it proves nothing. This script writes weights headers
-of format v1 (shared/readout_format.md) with pseudo-random weights under tests/sim/weights/, and
-builds both boards against them:
+The checked-in firmware/include/readout_weights.h is whatever `host train` last made from the
+fixture in shared/fixtures/; the acceptance tests want models that do not change with it, of
+other shapes (p1p2p5 below) and shifts. This script writes weights headers of format v1
+(shared/readout_format.md) with pseudo-random weights under tests/sim/weights/, and builds both
+boards against them:
 
     python3 tools/sim_testweights.py            # write the headers
     python3 tools/sim_testweights.py --check    # exit 1 if a checked-in header is not what this writes

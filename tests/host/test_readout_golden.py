@@ -116,9 +116,14 @@ def test_the_spec_pages_hash_examples() -> None:
     worked = FixedModel.of([3], 2, [1000], [[1, -2]], -5, 3)
     assert canonical_bytes(worked).hex(" ") == "01 01 02 03 e8 03 01 00 fe ff fb ff ff ff ff ff ff ff 03"
     assert model_hash(worked) == 0xA3B72619
-    # "The untrained default header hashes to 0x4CCFDC73"
+    # "The untrained placeholder ... (all five pouches x 20 lags, centres 2667, all-zero weights, bias 0,
+    # shift 16; the golden vectors' default_header case) hashes to 0x4CCFDC73"
+    placeholder = FixedModel.of([0, 1, 2, 3, 4], 20, [2667] * 5, [[0] * 20 for _ in range(5)], 0, 16)
+    assert model_hash(placeholder) == 0x4CCFDC73
+    assert next(c for c in CASES if c.name == "default_header").fields["hash"] == [0x4CCFDC73]
+    # the checked-in header (trained on shared/fixtures/): its stated hash is the hash of its numbers
     default = parse_header((REPO / "firmware" / "include" / "readout_weights.h").read_text())
-    assert default.hash == model_hash(default.model) == 0x4CCFDC73 and not default.trained
+    assert default.hash == model_hash(default.model) and default.trained
 
 
 def test_a_changed_value_is_caught() -> None:

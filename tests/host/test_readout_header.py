@@ -182,8 +182,10 @@ def test_check_header(header: str, tmp_path: Path) -> None:
     assert check_header(path, header) is None
     path.write_text(header.replace("// Training metadata:", "// Training metadata (edited):"))
     assert "the same numbers, other comments" in check_header(path, header)
-    path.write_text((REPO / "firmware" / "include" / "readout_weights.h").read_text())
-    assert "other numbers (hash 0x4CCFDC73" in check_header(path, header)
+    checked_in = (REPO / "firmware" / "include" / "readout_weights.h").read_text()
+    path.write_text(checked_in)
+    stated = re.search(r"kReadoutWeightsHash = (0x[0-9A-F]{8})u;", checked_in)[1]
+    assert f"other numbers (hash {stated}" in check_header(path, header)
 
 
 def test_clang_format_leaves_it_alone(header: str, tmp_path: Path) -> None:

@@ -16,8 +16,8 @@ written out below, with the model read from the header the boards were built wit
 checked by tools/simavr/readout_ref.py (§6).
 
 The readout tests use boards built against test weights (tools/sim_testweights.py: ``all5``, all
-five sensors x 20 lags, and ``p1p2p5``); the checked-in default header has all-zero weights, with
-which θ̂ is 0 whatever the counts. Every test skips, saying why, when its boards cannot be built.
+five sensors x 20 lags, and ``p1p2p5``), which stay the same when the checked-in default header is
+trained again on another fixture. Every test skips, saying why, when its boards cannot be built.
 """
 
 from __future__ import annotations

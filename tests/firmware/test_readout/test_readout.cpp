@@ -514,23 +514,62 @@ TEST(ReadoutHash, CanonicalSerialisation) {
   EXPECT_EQ(pneumarc::readoutModelHash(model), 0xA3B72619u);
 }
 
-TEST(DefaultModel, IsTheUntrainedHeaderAndMatchesItsHash) {
+// The checked-in header is `host train`'s model of the fixture trial (shared/fixtures/README.md);
+// tools/check_default_header.sh keeps it that. Whatever its numbers, the firmware must run exactly
+// them: the model it reads is the header's, hashed as the header says, and its estimate of a
+// steady input is shared/readout_format.md §1 worked out here from the header's constants.
+TEST(DefaultModel, IsTheCheckedInHeaderAndMatchesItsHash) {
+  using pneumarc::kReadoutBias;
+  using pneumarc::kReadoutCentreCounts;
+  using pneumarc::kReadoutLags;
+  using pneumarc::kReadoutSensorCount;
+  using pneumarc::kReadoutSensors;
+  using pneumarc::kReadoutShift;
+  using pneumarc::kReadoutWeights;
   const ReadoutModel& m = pneumarc::defaultReadoutModel();
   EXPECT_EQ(PNEUMARC_WEIGHTS_FORMAT, 1);
-  EXPECT_EQ(m.sensorCount, pneumarc::kReadoutSensorCount);
-  EXPECT_EQ(m.lags, pneumarc::kReadoutLags);
+  ASSERT_EQ(m.sensorCount, kReadoutSensorCount);
+  ASSERT_EQ(m.lags, kReadoutLags);
+  EXPECT_EQ(m.bias, kReadoutBias);
+  EXPECT_EQ(m.shift, kReadoutShift);
+  int nonzero = 0;
+  for (int i = 0; i < m.sensorCount; ++i) {
+    EXPECT_EQ(m.sensors[i], kReadoutSensors[i]);
+    EXPECT_EQ(m.centreCounts[i], kReadoutCentreCounts[i]);
+    for (int k = 0; k < m.lags; ++k) {
+      EXPECT_EQ(m.weights[i * m.lags + k], kReadoutWeights[i][k]) << "W[" << i << "][" << k << "]";
+      nonzero += kReadoutWeights[i][k] != 0;
+    }
+  }
   EXPECT_EQ(pneumarc::validateReadoutModel(m), Status::kOk);
   EXPECT_EQ(pneumarc::readoutModelHash(m), pneumarc::kReadoutWeightsHash);
   EXPECT_EQ(pneumarc::verifyDefaultReadoutModel(), Status::kOk);
-  EXPECT_FALSE(pneumarc::kReadoutTrained);
-  for (int j = 0; j < m.sensorCount * m.lags; ++j) EXPECT_EQ(m.weights[j], 0);
+  EXPECT_TRUE(pneumarc::kReadoutTrained);
+  EXPECT_GT(nonzero, 0) << "a trained model estimates something";
 
-  Readout<pneumarc::kReadoutLags> r;
+  // A steady input, every pouch 300 counts above its centre (clamped to 0..32767 first): once
+  // warm, theta = (bias + sum_i (300 + c_i - centre_i) * sum_k W[i][k] + 2^(shift-1)) >> shift.
+  int16_t raw[pneumarc::kMaxSensors] = {0, 0, 0, 0, 0};
+  for (int i = 0; i < m.sensorCount; ++i) raw[kReadoutSensors[i]] = static_cast<int16_t>(kReadoutCentreCounts[i] + 300);
+  int64_t acc = 0;
+  for (int i = 0; i < m.sensorCount; ++i) {
+    int64_t d = raw[kReadoutSensors[i]];
+    d = (d < 0 ? 0 : d > 32767 ? 32767 : d) - kReadoutCentreCounts[i];
+    for (int k = 0; k < m.lags; ++k) acc += d * kReadoutWeights[i][k];
+  }
+  const int64_t y = acc + kReadoutBias;
+  const int64_t half = kReadoutShift > 0 ? (static_cast<int64_t>(1) << (kReadoutShift - 1)) : 0;
+  const int64_t q = (y + half) >> kReadoutShift;  // arithmetic shift: floor, so rounding half up
+  ASSERT_GE(q, kInt32Min);
+  ASSERT_LE(q, kInt32Max);
+
+  Readout<kReadoutLags> r;
   ASSERT_EQ(r.configure(m), Status::kOk);
   ReadoutResult out = {};
-  for (int t = 0; t < 25; ++t) out = tick(&r, {32767, 0, -1, 12000, 2667});
-  EXPECT_EQ(out.thetaMdeg, 0);  // untrained: zero weights, zero bias
+  for (int t = 0; t < kReadoutLags + 5; ++t) out = tick(&r, raw);
+  EXPECT_EQ(out.thetaMdeg, q);
   EXPECT_FALSE(out.warming);
+  EXPECT_FALSE(out.saturated);
 }
 
 #include "../gtest_main.inc"
