@@ -29,7 +29,6 @@ it actually runs (``verifyDefaultReadoutModel``), so a match shows the new weigh
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import importlib.util
 import os
 import re
@@ -48,6 +47,11 @@ from pneumarc.errors import PneumaError
 from pneumarc.ports import resolve_port
 from pneumarc.sim import rigs
 from pneumarc.train.header import ParsedHeader, generate_header, parse_header
+
+try:
+    import fcntl
+except ImportError:  # Windows: no flock; two flashes of two virtual rigs at once are not guarded there
+    fcntl = None
 
 DEFAULT_ENV = "megaatmega2560"
 HEADER_IN_PROJECT = Path("firmware") / "include" / "readout_weights.h"
@@ -210,6 +214,9 @@ def _locked(folder: Path) -> Iterator[None]:
     """One build at a time in ``folder`` (two ``host flash`` of two rigs share it)."""
     folder.mkdir(parents=True, exist_ok=True)
     with open(folder / ".lock", "w") as f:
+        if fcntl is None:
+            yield
+            return
         fcntl.flock(f, fcntl.LOCK_EX)
         try:
             yield
@@ -338,7 +345,8 @@ def flash_board(header: Header, url: str, env: str = DEFAULT_ENV, project: Path 
         if previous is not None:
             _write_atomic(work / "previous_readout_weights.h", previous)
         _write_atomic(installed, new)
-        log(f"installed it as {HEADER_IN_PROJECT}")
+        log(f"installed it as {HEADER_IN_PROJECT} (the previous one is build/flash/previous_readout_weights.h; "
+            "in a git checkout, `git checkout firmware/include/readout_weights.h` restores the default)")
     argv = [*pio, "run", "-d", str(project), "-e", env, "-t", "upload", "--upload-port", url]
     log(f"building and uploading: {shlex.join(argv)}")
     try:

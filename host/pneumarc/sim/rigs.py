@@ -67,6 +67,8 @@ def socket_port(url: str) -> int | None:
 
 
 def _alive(pid: int) -> bool:
+    if os.name == "nt":  # os.kill(pid, 0) would send CTRL_C_EVENT there: take every entry as live
+        return True
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
