@@ -133,6 +133,32 @@ def test_a_real_rig_asks_for_each_hardware_change(tmp_path: Path) -> None:
     assert asked == [], "nothing left to record: nothing to set up"
 
 
+def test_ctrl_c_on_a_real_rig_stops_the_campaign(tmp_path: Path) -> None:
+    trials = plan("paper", duration_s=25, topologies=["sealed"], p0s_psi=[1], pmaxes_psi=[10])
+
+    class Interrupted(FakeRecorder):
+        def __call__(self, t: PlannedTrial, folder: str) -> dict:
+            entry = super().__call__(t, folder)
+            if len(self.calls) == 2:
+                entry.update(complete=False, stop_reason="interrupted (Ctrl-C)")
+            return entry
+
+    rec = Interrupted()
+    with pytest.raises(KeyboardInterrupt):
+        run_campaign(tmp_path, trials, Rig(port="/dev/ttyACM0"), recorder=rec, prompt=lambda _: None,
+                     log=lambda _: None)
+    assert rec.calls == [trials[0].name, trials[1].name], "record_trial stopped on Ctrl-C: no next trial"
+    status = {n: e["status"] for n, e in json.loads((tmp_path / MANIFEST).read_text())["trials"].items()}
+    assert status == {trials[0].name: "complete", trials[1].name: "incomplete", trials[2].name: "interrupted"}
+
+    def ctrl_c(_: str) -> None:
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_campaign(tmp_path / "b", trials, Rig(port="/dev/ttyACM0"), recorder=rec, prompt=ctrl_c, log=lambda _: None)
+    assert not any((tmp_path / "b").glob("*.csv"))
+
+
 def test_campaign_cli_lists_and_refuses_mixed_options(tmp_path: Path) -> None:
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):

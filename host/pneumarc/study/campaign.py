@@ -362,11 +362,12 @@ def run_campaign(folder: str | os.PathLike[str], trials: Sequence[PlannedTrial],
             entry["status"] = "complete"
             result.skipped.append(t.name)
             continue
+        moved_before = list(entry.get("moved_aside", []))
         if status == "incomplete":
-            moved = move_aside(out, t.name)
-            entry.setdefault("moved_aside", []).extend(moved)
+            moved_before += move_aside(out, t.name)
             log(f"{t.name}: half-written ({why}): moved to {INCOMPLETE_DIR}/ and recorded again")
-        entry["status"] = "pending"
+        entry.clear()  # what an earlier attempt reported no longer holds
+        entry.update(settings=t.settings(), status="pending", **({"moved_aside": moved_before} if moved_before else {}))
         todo.append(t)
     save()
     if result.skipped:
@@ -396,19 +397,31 @@ def run_campaign(folder: str | os.PathLike[str], trials: Sequence[PlannedTrial],
         log(line if ok else f"[{done}/{len(todo)}] {t.name}: INCOMPLETE ({e.get('stop_reason')}); run the campaign "
             "again to record it again")
 
+    def interrupted() -> None:
+        for t in todo:
+            if entries[t.name].get("status") == "pending":
+                entries[t.name]["status"] = "interrupted"
+        save()
+
     if recorder is not None or not rig.virtual:
         last_setting = None
-        for i, t in enumerate(todo, 1):
-            if not rig.virtual and (t.topology, t.p0_psi) != last_setting:
-                count = sum(1 for u in todo[i - 1:] if (u.topology, u.p0_psi) == (t.topology, t.p0_psi))
-                prompt(f"Set the sensing column to {t.topology}, charged to P0 = {t.p0_psi:g} psi, then press Enter "
-                       f"to record {count} trial(s) (Ctrl-C to stop): ")
-            last_setting = (t.topology, t.p0_psi)
-            try:
-                entry = recorder(t, str(out)) if recorder else record_real(t, str(out), rig.port, rig.mocap_url)
-                finish(t, entry, None, i)
-            except PneumaError as e:
-                finish(t, None, str(e), i)
+        try:
+            for i, t in enumerate(todo, 1):
+                if not rig.virtual and (t.topology, t.p0_psi) != last_setting:
+                    count = sum(1 for u in todo[i - 1:] if (u.topology, u.p0_psi) == (t.topology, t.p0_psi))
+                    prompt(f"Set the sensing column to {t.topology}, charged to P0 = {t.p0_psi:g} psi, then press "
+                           f"Enter to record {count} trial(s) (Ctrl-C to stop): ")
+                last_setting = (t.topology, t.p0_psi)
+                try:
+                    entry = recorder(t, str(out)) if recorder else record_real(t, str(out), rig.port, rig.mocap_url)
+                    finish(t, entry, None, i)
+                except PneumaError as e:
+                    finish(t, None, str(e), i)
+                if str(entries[t.name].get("stop_reason", "")).startswith("interrupted"):
+                    raise KeyboardInterrupt  # record_trial stopped on Ctrl-C: so does the campaign
+        except KeyboardInterrupt:
+            interrupted()
+            raise
         return result
 
     ctx = multiprocessing.get_context("spawn")
@@ -428,7 +441,7 @@ def run_campaign(folder: str | os.PathLike[str], trials: Sequence[PlannedTrial],
         except KeyboardInterrupt:
             for f in futures:
                 f.cancel()
-            save()
+            interrupted()
             raise
     return result
 
