@@ -27,7 +27,6 @@ renders the result beside the paper's numbers).
 from __future__ import annotations
 
 import json
-import math
 import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
@@ -116,9 +115,9 @@ def trial_problems(trial: Trial, source: str = "auto", margin_s: float = MARGIN_
         memory = Problem(tm.signals[tm.idx], M.lagged_targets(u, rows, delays), tm.n_train)
     theta = ts = None
     theta_reason = None
-    valid = valid_theta(trial)
-    if not valid.any():
-        theta_reason = "no ground truth: theta_deg is empty (or mocap_valid 0) on every row"
+    between = trial_samples(_with_row_targets(trial), ALL_POUCHES, 1, source, margin_s).theta.astype(np.intp)
+    if not valid_theta(trial)[between].any():
+        theta_reason = "no ground truth: theta_deg is empty (or mocap_valid 0) on every row between the margins"
     else:
         ts = trial_samples(trial, ALL_POUCHES, lags, source, margin_s)
         theta = Problem(ts.features("all"), ts.theta[:, None], ts.n_train)
@@ -299,10 +298,10 @@ def check_comparable(trials: Sequence[Trial], margin_s: float = MARGIN_S) -> Non
         if not t.meta.get("complete", False):
             raise PneumaError(f"{trial_name(t)} is incomplete ({t.meta.get('stop_reason') or 'still being written'}): "
                               "re-record it (host campaign re-records it when run again) or leave it out")
-    need_s = 2 * margin_s + (max(LAGS, M.DELAYS + 1) + 3) / 100.0
     for t in trials:
         ts = t.ticks.get("t_s")
         length = float(ts[-1] - ts[0]) if ts is not None and len(ts) else 0.0
+        need_s = 2 * margin_s + (max(LAGS, M.DELAYS + 1) + 3) / (sampling_rate_hz(t) if length > 0 else 100.0)
         if length < need_s:
             raise PneumaError(f"{trial_name(t)} lasts {length:.1f} s: too short for the study, which drops "
                               f"{margin_s:g} s at each end and then needs {LAGS} lags and {M.DELAYS} delays "
@@ -534,6 +533,17 @@ def _missing_from_campaigns(paths: Sequence[str | os.PathLike[str]], found: Sequ
 def _data_notes(trials: Sequence[Trial]) -> list[str]:
     """What the trials' metadata says that bears on the comparison with the paper."""
     notes = []
+    virtual = [t for t in trials if str((t.meta.get("source") or {}).get("port", "")).startswith("socket://")]
+    if virtual:
+        notes.append(f"{len(virtual)} trial(s) come from the virtual rig: the real firmware on a simulated board, the "
+                     "lab's calibrated twin (soft-robotic-arm) as the arm; their numbers are the twin's, not the "
+                     "lab arm's")
+    short = sorted({float((t.meta.get("trial") or {}).get("duration_s") or 0) for t in trials} - {0.0})
+    if short and short[0] < 200:
+        kept = short[0] - 2 * MARGIN_S
+        notes.append(f"trials of {', '.join(f'{d:g}' for d in short)} s, the paper's are 200 s: after the margins "
+                     f"the shortest trains on {0.7 * kept:.0f} s and tests on {0.3 * kept:.0f} s (the paper: 126 and "
+                     "54 s), a few of the 10 s periods")
     for t in trials:
         src = t.meta.get("source") or {}
         name = trial_name(t)
@@ -554,7 +564,3 @@ def _data_notes(trials: Sequence[Trial]) -> list[str]:
         if w and w not in ("axial", "circular", "triangular"):
             notes.append(f"{name}: waveform {w!r} is not one of the paper's three")
     return notes
-
-
-def nan_to_none(x: float | None) -> float | None:
-    return None if x is None or (isinstance(x, float) and math.isnan(x)) else x

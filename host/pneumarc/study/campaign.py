@@ -37,7 +37,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -450,7 +450,3 @@ def describe_plan(trials: Sequence[PlannedTrial]) -> str:
     """One line per planned trial (``host campaign --list``)."""
     return "\n".join(f"{t.name}: {t.topology}, P0 {t.p0_psi:g} psi, {t.waveform}, p_max {t.pmax_psi:g} psi, "
                      f"{t.duration_s:g} s, seed {t.seed}" for t in trials)
-
-
-def as_dict(t: PlannedTrial) -> dict[str, Any]:
-    return asdict(t)

@@ -94,21 +94,3 @@ ABLATION = {
     "sealed_median_mc_m1": P(0.0, "Sec. 4.3 ¶3: sealed MC near zero at m = 1", text="near 0"),
     "coupled_median_mc_range": P(3.3, "Sec. 4.3 ¶3: coupled MC 3.3-5.0 median at all m", text="3.3-5.0"),
 }
-
-
-def fmt(p: Published | None, digits: int = 3) -> str:
-    """A published value as the paper prints it ("0.992 ± 0.005", "≈ 99"); "-" when there is none."""
-    if p is None:
-        return "-"
-    if p.text is not None:
-        return p.text
-    v = f"{p.value:.{digits}g}" if abs(p.value) < 1e-3 and p.value != 0 else _round(p.value, digits)
-    return f"{v} ± {_round(p.sd, digits)}" if p.sd is not None else v
-
-
-def _round(v: float, digits: int) -> str:
-    if v == 0:
-        return "0"
-    if abs(v) >= 1:
-        return f"{v:.1f}" if abs(v) < 100 else f"{v:.0f}"
-    return f"{v:.{digits}f}" if abs(v) >= 0.01 else f"{v:.4f}"

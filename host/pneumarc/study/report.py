@@ -16,7 +16,6 @@ linearly; a statistic that cannot be computed on these trials says why instead o
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from collections.abc import Sequence
@@ -27,7 +26,7 @@ import numpy as np
 
 from pneumarc.errors import PneumaError
 from pneumarc.study import published as PUB
-from pneumarc.study.analysis import StudyResult, TrialResult
+from pneumarc.study.analysis import StudyResult
 from pneumarc.trial import write_json_atomic
 
 FIGURES = ("fig2_performance.png", "fig3_diversity.png", "fig4_regime.png", "fig5_ablation.png")
@@ -333,12 +332,6 @@ def write_report(study: StudyResult, out: str | os.PathLike[str], *, overwrite: 
     return [folder / "report.md", folder / "study.json", *written]
 
 
-def trial_line(t: TrialResult) -> str:
-    """One line per analysed trial, for progress output."""
-    return (f"{t.name}: NMSE {_num(t.nmse)}, MC {_num(t.mc, 1)}, r̄ {_num(t.r_bar)}, CCC {_num(t.ccc)}, "
-            f"PC1 {100 * t.pc1:.1f} %")
-
-
 def to_text(study: StudyResult) -> str:
     """What ``host study`` prints: Table 2 and the subsets found."""
     out = ["Table 2: aggregate comparison (ours beside the paper's)", "", table2(study), ""]
@@ -352,7 +345,3 @@ def to_text(study: StudyResult) -> str:
     for note in study.notes:
         out.append(f"note: {note}")
     return "\n".join(out)
-
-
-def dumps(obj: Any) -> str:
-    return json.dumps(_clean(obj), indent=1, allow_nan=False)
