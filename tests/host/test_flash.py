@@ -208,6 +208,18 @@ def test_not_a_project(model: Path, tmp_path: Path, capsys) -> None:
     assert "not found" in err
 
 
+def test_a_model_folder_its_model_json_and_its_header_are_the_same_header(model: Path) -> None:
+    text = (model / "readout_weights.h").read_text()
+    for given in (model, model / "model.json", model / "readout_weights.h"):
+        h = flash_lib.read_header(given)
+        assert h.text == text and h.hash == stated_hash(text), given
+    (model / "readout_weights.h").rename(model / "moved.h")  # a folder with only model.json: exported again
+    try:
+        assert flash_lib.read_header(model).text == text
+    finally:
+        (model / "moved.h").rename(model / "readout_weights.h")
+
+
 def test_the_build_log_names_what_went_wrong() -> None:
     ld = ("Linking .pio/build/offline_uno/firmware.elf\n/usr/lib/gcc/avr/5.4.0/../../../avr/bin/ld: address 0x800d1f "
           "of .pio/build/offline_uno/firmware.elf section `.bss' is not within region `data'\n"
