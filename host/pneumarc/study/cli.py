@@ -15,6 +15,7 @@ import argparse
 import json
 import shlex
 import sys
+import textwrap
 import time
 from pathlib import Path
 
@@ -26,12 +27,13 @@ CAMPAIGN_EPILOG = """\
 examples:
   host campaign runs/demo --preset demo              # 12 trials of 60 s on the virtual rig
   host campaign runs/paper                           # the paper's 36 trials of 200 s (about 30 min here)
-  host campaign runs/paper --jobs 1 --speed 4        # one trial at a time, faster
+  host campaign runs/paper --jobs 1 --speed 3.5      # one trial at a time: a core left for other work
   host campaign runs/bench --port /dev/ttyACM0 --mocap natnet://239.255.42.99:1511?server=192.168.0.10
                                                      # a real rig: asks you to set topology and P0
   host campaign runs/paper --list                    # the plan, recording nothing
 
-presets: {presets}.
+presets:
+{presets}
 Run again on the same folder to resume: complete trials with the planned settings are skipped,
 half-written ones are moved to DIR/incomplete/ and recorded again. DIR/campaign.json is the
 manifest. Then: host study DIR --out DIR/report
@@ -81,8 +83,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "campaign", help="record the paper's matched trials (or a demo set) into a folder, resumably",
         description="Record a campaign of matched trials (topology x P0 x waveform x p_max) into DIR, on the "
         "virtual rig or a real one. Resumable: run it again to record what is missing.",
-        epilog=CAMPAIGN_EPILOG.format(presets="; ".join(f"{k}: {v.description}" for k, v in
-                                                        _campaign.PRESETS.items())),
+        epilog=CAMPAIGN_EPILOG.format(presets="\n".join(textwrap.fill(f"{k}: {v.description}", 96, initial_indent="  ",
+                                                                      subsequent_indent="    ")
+                                                        for k, v in _campaign.PRESETS.items())),
         formatter_class=argparse.RawDescriptionHelpFormatter)
     c.add_argument("folder", type=Path, metavar="DIR", help="where the trials and campaign.json go")
     c.add_argument("--preset", choices=tuple(_campaign.PRESETS), default="paper", help="the plan (default paper)")
