@@ -499,15 +499,22 @@ def run_study(paths: Sequence[str | os.PathLike[str]], alpha: float = M.ALPHA, m
               log: Callable[[str], None] | None = None) -> StudyResult:
     """Reads the trials (files or folders), checks they can be compared, analyses and aggregates them."""
     names = find_trials(paths)
-    trials = [read_trial(n) for n in names]
+    trials = []
+    for n in names:
+        t = read_trial(n)
+        t.mocap = {}  # the raw mocap stream is not used here: half the memory of 36 trials of 200 s
+        trials.append(t)
     check_comparable(trials, margin_s)
+    notes = _data_notes(trials) + _missing_from_campaigns(paths, names)
     results = []
-    for i, t in enumerate(trials):
+    total = len(trials)
+    while trials:  # each trial is let go once analysed: its results hold what the report needs
+        t = trials.pop(0)
         if log:
-            log(f"[{i + 1}/{len(trials)}] {trial_name(t)}")
+            log(f"[{len(results) + 1}/{total}] {trial_name(t)}")
         results.append(analyse_trial(t, alpha, margin_s))
     study = aggregate(results)
-    study.notes = _data_notes(trials) + _missing_from_campaigns(paths, names) + study.notes
+    study.notes = notes + study.notes
     return study
 
 
