@@ -44,6 +44,8 @@ def test_the_paper_s_plan() -> None:
         plan("paper", topologies=["manifold"])
     with pytest.raises(PneumaError, match="--preset"):
         plan("big")
+    with pytest.raises(PneumaError, match="record at least 21 s"):
+        plan("demo", duration_s=20)
 
 
 class FakeRecorder:

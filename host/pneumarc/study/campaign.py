@@ -51,6 +51,7 @@ MANIFEST_FORMAT = "pneumarc-campaign"
 INCOMPLETE_DIR = "incomplete"
 LOG_DIR = "logs"
 DEFAULT_SPEED = {"native": 2.0, "avr": 1.0}
+MIN_DURATION_S = 21.0  # the study's 2 x 10 s margins, K = 40 delays and a few samples, whole seconds
 
 
 @dataclass(frozen=True)
@@ -125,6 +126,9 @@ def plan(preset: str = "paper", *, duration_s: float | None = None, seed: int = 
         raise PneumaError(f"unknown topology or waveform {bad[0]!r} (topologies: {', '.join(TOPOLOGIES)}; "
                           f"waveforms: {', '.join(WAVEFORMS)})")
     duration = float(duration_s if duration_s is not None else p.duration_s)
+    if duration < MIN_DURATION_S:
+        raise PneumaError(f"--duration {duration:g}: host study drops 10 s at each end of a trial and then needs "
+                          f"0.4 s of history: record at least {MIN_DURATION_S:g} s (the paper: 200 s)")
     out = []
     for topology in topologies:
         for p0 in p0s_psi or p.p0s_psi:
