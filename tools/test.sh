@@ -154,6 +154,10 @@ suite_pytest() {  # host-side tests in tests/host, virtual-rig tests in tests/si
   record pytest "$passed" "$failed" "$(secs "$t")"
 }
 
+suite_default_header() {  # firmware/include/readout_weights.h is what host train makes from shared/fixtures/
+  counted "default header" default_header.log bash tools/check_default_header.sh
+}
+
 suite_generated() {  # generated files must be what their generators make from shared/ today
   local gen ok=0 bad=0
   for gen in "python3 tools/gen_wire.py --check" "python3 tools/make_golden.py --check" \
@@ -224,7 +228,7 @@ suite_sim_bench() {  # prints the virtual rig's speed on both backends (a benchm
   fi
 }
 
-SUITES=(generated native avr weights_guard simavr simavr_waveform simavr_stack sim_devices clang_format ruff pytest twin_diversity sim_bench)
+SUITES=(generated default_header native avr weights_guard simavr simavr_waveform simavr_stack sim_devices clang_format ruff pytest twin_diversity sim_bench)
 
 # ---- run ----------------------------------------------------------------------------------
 for suite in "${SUITES[@]}"; do

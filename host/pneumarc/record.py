@@ -416,7 +416,7 @@ def record_trial(port: str, out: str | Path, spec: TrialSpec, *, mocap: MocapSou
     try:
         if on_device is not None:
             on_device(device)
-        device.command("start_waveform", duration_ms=whole_ticks_ms(spec.duration_s, device.info.tick_hz), **start)
+        _start(device, whole_ticks_ms(spec.duration_s, device.info.tick_hz), start)
         while not rec.finished():
             try:
                 for rx, frame in device.poll(0.02):
@@ -444,6 +444,18 @@ def record_trial(port: str, out: str | Path, spec: TrialSpec, *, mocap: MocapSou
     return RecordResult(writer.paths.csv, complete, reason, dict(writer.meta["counts"]))
 
 
+def _start(device: Device, duration_ms: int, start: dict[str, Any], attempts: int = 3) -> None:
+    """Starts the waveform; a command or its ack lost on a noisy link is sent again (a start that
+    did arrive is restarted a few ticks later, which only moves the trial's start)."""
+    for attempt in range(attempts):
+        try:
+            device.command("start_waveform", duration_ms=duration_ms, **start)
+            return
+        except PneumaError as e:
+            if "no answer" not in str(e) or attempt == attempts - 1:
+                raise
+
+
 def _reconnect(old: Device, rec: _Recorder, within_s: float, start: dict[str, Any], spec: TrialSpec) -> Device:
     """Reopens the port of a lost link for up to ``within_s``; the board has reset (DTR), so the
     waveform is started again for what is left of the trial. Raises LinkLost when it stays gone."""
@@ -462,6 +474,6 @@ def _reconnect(old: Device, rec: _Recorder, within_s: float, start: dict[str, An
         elapsed_s = (rec.unwrap.continue_from - (rec.first_device_us or 0)) / 1e6
         left_s = spec.duration_s - elapsed_s
         if left_s > 1.0 / device.info.tick_hz:
-            device.command("start_waveform", duration_ms=whole_ticks_ms(left_s, device.info.tick_hz), **start)
+            _start(device, whole_ticks_ms(left_s, device.info.tick_hz), start)
         return device
     raise LinkLost(f"the link went away and did not come back within {within_s:g} s ({last_error})")
