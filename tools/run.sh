@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # The project's main command:  bash tools/run.sh
 #
-# Sets up, builds the firmware for both boards (flash and RAM), then runs one trial on the
-# virtual rig end to end (the real firmware on a simulated board, the lab's calibrated twin
-# as the arm; tools/demo_trial.py until `host record` lands) and compares the twin's pouch
-# diversity with the paper's. No hardware, nothing to configure.
+# Sets up, builds the firmware for both boards (flash and RAM), then on the virtual rig (the real
+# firmware on a simulated board, the lab's calibrated twin as the arm) runs the project's loop
+# end to end: record a trial with mocap, train the paper's readout, flash it to the simulated
+# board, record again and compare the chip's estimate with the host's; then a small campaign of
+# the paper's matched trials and its study report. No hardware, nothing to configure.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -19,10 +20,11 @@ echo
 echo "==> virtual rig: building the board processes"
 make -s -C sim native avr
 echo
-echo "==> a trial on the virtual rig"
-python3 -u tools/demo_trial.py --backend native --topology sealed --p0 1 --seconds 30
-if [ -f tools/check_twin_diversity.py ]; then
-  echo
-  echo "==> the twin's pouch diversity beside the paper's (200 s circular trials, P0 = 1 psi)"
-  python3 -u tools/check_twin_diversity.py
-fi
+echo "==> the full loop on the virtual rig: host record, host train, host flash, host record again"
+python3 -u tools/full_loop.py
+echo
+echo "==> the paper's study, small: host campaign (12 trials of 60 s) and host study"
+bash tools/study_demo.sh
+echo
+echo "The full 36-trial campaign (200 s each, as the paper) and its study:"
+echo "  host campaign build/campaign && host study build/campaign --out build/campaign/report"
