@@ -7,6 +7,7 @@ import json
 import sys
 from typing import Any
 
+from pneumarc.cli_types import positive_number
 from pneumarc import ports as _ports
 from pneumarc import record as _record
 from pneumarc.device import connect
@@ -33,16 +34,6 @@ def _bodies(text: str) -> list[int | str]:
             raise PneumaError(f"--bodies: expected ids or names separated by commas, got {text!r}")
         out.append(int(part) if part.isdigit() else part)
     return out
-
-
-def _positive(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not v > 0:
-        raise argparse.ArgumentTypeError(f"expected a number above 0, got {text!r}")
-    return v
 
 
 def cmd_ports(args: argparse.Namespace) -> int:
@@ -184,8 +175,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--reference", default="1", help="rigid body of the fixed reference (default 1)")
     p.add_argument("--tip", default="3", help="rigid body of the end effector (default 3)")
     p.add_argument("--waveform", choices=_record.WAVEFORMS, help="also run this waveform (default: just watch)")
-    p.add_argument("--pmax", type=_positive, default=10.0, metavar="PSI", help="its peak pressure (default 10)")
-    p.add_argument("--duration", type=_positive, metavar="S", help="stop after S seconds (default: Ctrl-C)")
+    p.add_argument("--pmax", type=positive_number, default=10.0, metavar="PSI", help="its peak pressure (default 10)")
+    p.add_argument("--duration", type=positive_number, metavar="S", help="stop after S seconds (default: Ctrl-C)")
     plot = p.add_mutually_exclusive_group()
     plot.add_argument("--plot", action="store_true", help="open the live plot window (needs matplotlib)")
     plot.add_argument("--no-plot", action="store_true", help="terminal view only")
@@ -195,8 +186,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                        epilog=RECORD_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--port", help=PORT_HELP)
     p.add_argument("--waveform", choices=_record.WAVEFORMS, default="circular", help="the paper's excitation")
-    p.add_argument("--pmax", type=_positive, default=10.0, metavar="PSI", help="peak pressure (default 10)")
-    p.add_argument("--duration", type=_positive, default=_record.DEFAULT_DURATION_S, metavar="S",
+    p.add_argument("--pmax", type=positive_number, default=10.0, metavar="PSI", help="peak pressure (default 10)")
+    p.add_argument("--duration", type=positive_number, default=_record.DEFAULT_DURATION_S, metavar="S",
                    help="trial length in seconds (default 200, the paper's)")
     p.add_argument("--topology", choices=_record.TOPOLOGIES, help="the sensing column as built (a hardware setting)")
     p.add_argument("--p0", type=float, metavar="PSI", help="the sealed column's charge (a hardware setting)")
@@ -204,7 +195,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--bodies", default="1,2,3", help="rigid bodies to record, ids or names (default 1,2,3)")
     p.add_argument("--reference", default="1", help="rigid body of the fixed reference (default 1)")
     p.add_argument("--tip", default="3", help="rigid body of the end effector (default 3)")
-    p.add_argument("--max-gap", type=_positive, default=_record.DEFAULT_MAX_GAP_S, metavar="S",
+    p.add_argument("--max-gap", type=positive_number, default=_record.DEFAULT_MAX_GAP_S, metavar="S",
                    help="never interpolate mocap across a gap longer than this (default 0.1 s)")
     p.add_argument("--out", required=True, metavar="PATH", help="trial name: writes PATH.csv, PATH.json, "
                    "PATH.mocap.csv")

@@ -19,6 +19,7 @@ import textwrap
 import time
 from pathlib import Path
 
+from pneumarc.cli_types import positive_number
 from pneumarc.errors import PneumaError
 from pneumarc.record import TOPOLOGIES, WAVEFORMS
 from pneumarc.study import campaign as _campaign
@@ -68,16 +69,6 @@ def _names(text: str, option: str, allowed: tuple[str, ...]) -> list[str]:
     return items
 
 
-def _positive(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not v > 0:
-        raise argparse.ArgumentTypeError(f"expected a number above 0, got {text!r}")
-    return v
-
-
 def register(subparsers: argparse._SubParsersAction) -> None:
     c = subparsers.add_parser(
         "campaign", help="record the paper's matched trials (or a demo set) into a folder, resumably",
@@ -89,7 +80,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter)
     c.add_argument("folder", type=Path, metavar="DIR", help="where the trials and campaign.json go")
     c.add_argument("--preset", choices=tuple(_campaign.PRESETS), default="paper", help="the plan (default paper)")
-    c.add_argument("--duration", type=_positive, metavar="S", help="seconds per trial (default: the preset's)")
+    c.add_argument("--duration", type=positive_number, metavar="S", help="seconds per trial (default: the preset's)")
     c.add_argument("--topologies", metavar="T,T", help=f"only these of {', '.join(TOPOLOGIES)}")
     c.add_argument("--waveforms", metavar="W,W", help=f"only these of {', '.join(WAVEFORMS)}")
     c.add_argument("--p0", metavar="PSI,PSI", help="only these P0 values")
@@ -98,7 +89,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     c.add_argument("--list", action="store_true", help="print the plan and what the folder holds, record nothing")
     v = c.add_argument_group("virtual rig (the default)")
     v.add_argument("--backend", choices=("native", "avr"), default="native", help="the board (default native)")
-    v.add_argument("--speed", type=_positive, metavar="X",
+    v.add_argument("--speed", type=positive_number, metavar="X",
                    help="each rig's steady pace, x real time (default 2 native, 1 avr: what two at once keep here)")
     v.add_argument("--jobs", type=int, metavar="N", help="trials at once (default: 2, or 1 on one CPU)")
     r = c.add_argument_group("real rig")
@@ -123,7 +114,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     s.add_argument("--bench", nargs="?", type=int, const=36, metavar="TRIALS",
                    help="instead: time the ablation on TRIALS synthetic trials of 200 s (default 36), the Gram "
                    "way and the scikit-learn way, and print both times and the ratio")
-    s.add_argument("--bench-seconds", type=_positive, default=200.0, metavar="S", help=argparse.SUPPRESS)
+    s.add_argument("--bench-seconds", type=positive_number, default=200.0, metavar="S", help=argparse.SUPPRESS)
     s.set_defaults(func=cmd_study)
 
 
