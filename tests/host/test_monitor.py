@@ -6,6 +6,9 @@ import re
 import subprocess
 import sys
 
+import numpy as np
+import pytest
+
 from record_helpers import running_rig
 
 
@@ -27,3 +30,27 @@ def test_monitor_shows_pressures_and_both_angles_and_stops_the_rig(native) -> No
     assert max(psi) - min(psi) > 0.01  # the sensing pouch responds
     assert "frames" in proc.stderr
     assert steps[-1].dac_codes == (0, 0, 0)  # the monitor stopped the outputs on its way out
+
+
+def test_plot_view_draws_the_pressures_and_both_angles(monkeypatch) -> None:
+    """The plot window's content, drawn off-screen (matplotlib's Agg backend: no display here)."""
+    import warnings
+
+    mpl = pytest.importorskip("matplotlib", reason="the plot window needs matplotlib (the plot extra)")
+    mpl.use("Agg", force=True)
+    from pneumarc.monitor import PlotView, Snapshot
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # Agg is non-interactive: show() and pause() only warn
+        view = PlotView(window_s=0.5)
+        for i in range(120):
+            t = i / 100
+            view(Snapshot(t, tuple(1.0 + 0.1 * k + 0.01 * i for k in range(5)), (0.0, 0.0, 0.0), 2.0 + t,
+                          None if i % 10 == 0 else 2.5 + t, 100.0, i + 1, 0))
+    assert [line.get_label() for line in view.lines_p] == ["P1", "P2", "P3", "P4", "P5"]
+    x, y = view.lines_p[4].get_data()
+    assert x[0] >= 1.19 - 0.5 - 1e-9 and x[-1] == pytest.approx(1.19)  # the last window_s only
+    assert y[-1] == pytest.approx(1.4 + 1.19)
+    _, hat = view.line_hat.get_data()
+    _, theta = view.line_theta.get_data()
+    assert hat[-1] == pytest.approx(3.19) and np.isnan(theta).sum() == 5  # no mocap: a gap, not a 0
