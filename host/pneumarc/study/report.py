@@ -142,8 +142,8 @@ def markdown(study: StudyResult, title: str = "Study", command: str | None = Non
     t = a["topology"]
     rows = []
     red = t.get("median_nmse_reduction")
-    rows.append(["Median NMSE reduction, sealed vs coupled", _num(red, 2) if red is not None else "-",
-                 _num(PUB.TOPOLOGY["median_nmse_reduction"].value, 2)])
+    rows.append(["Median NMSE reduction, sealed vs coupled", f"{100 * red:.0f} %" if red is not None else "-",
+                 f"{100 * PUB.TOPOLOGY['median_nmse_reduction'].value:.0f} %"])
     rows.append(["Paired Wilcoxon, NMSE coupled vs sealed", _test_cell(t["wilcoxon_nmse"]),
                  f"p = {_p(PUB.TOPOLOGY['wilcoxon_nmse_p'].value)} (18 pairs)"])
     ratio = t.get("mean_mc_ratio")
@@ -239,8 +239,10 @@ def markdown(study: StudyResult, title: str = "Study", command: str | None = Non
         out += [f"Best subset per m: lowest median NMSE over the {pool}, as the paper chooses over its sealed "
                 "trials; every column is evaluated on those same subsets.", "", _md_table(header, rows), ""]
         share = ab.get("m2_share_of_improvement")
-        out += [f"Share of the m = 1 -> 5 improvement reached at m = 2: {_num(share, 3) if share is not None else '-'} "
-                f"(paper {PUB.ABLATION['m2_share_of_improvement'].value}); the paper's coupled median NMSE is "
+        shown = f"{100 * share:.1f} %" if share is not None else "-"
+        out += [f"Share of the m = 1 -> 5 improvement of the median NMSE reached at m = 2: {shown} "
+                f"(paper {100 * PUB.ABLATION['m2_share_of_improvement'].value:.1f} %); the paper's coupled median NMSE "
+                "is "
                 f"{PUB.ABLATION['coupled_median_nmse_range'].text} and its median MC "
                 f"{PUB.ABLATION['coupled_median_mc_range'].text} at every m.", ""]
 
