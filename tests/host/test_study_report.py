@@ -85,8 +85,15 @@ def test_host_study_writes_the_report(campaign: Path, tmp_path: Path) -> None:
     assert "{P5}, {P2, P5}, {P2, P3, P5}, {P1, P2, P3, P5}, {P1, P2, P3, P4, P5}" in stdout  # the paper's subsets
     names = sorted(p.name for p in out.iterdir())
     assert names == ["fig2_performance.png", "fig3_diversity.png", "fig4_regime.png", "fig5_ablation.png",
-                     "report.md", "study.json"]
+                     "report.md", "study.json", "trials.csv"]
     doc = json.loads((out / "study.json").read_text())
+    import pandas as pd
+
+    table = pd.read_csv(out / "trials.csv")  # every trial's numbers, for a spreadsheet
+    assert len(table) == 8 and set(table["topology"]) == {"coupled", "sealed"}
+    by_name = {t["name"]: t for t in doc["trials"]}
+    for row in table.itertuples():
+        assert row.r_bar == pytest.approx(by_name[row.trial]["r_bar"], rel=1e-9)
     assert len(doc["trials"]) == 8 and doc["format"] == "pneumarc-study"
     report = (out / "report.md").read_text()
     for section in ("## Table 2", "## Sec. 4.1", "## Sec. 4.2", "## Sec. 4.3", "## Every trial"):

@@ -6,7 +6,8 @@
   statistics of Sec. 4.1-4.3 (each with the paper's value where it gives one), the ablation's
   subsets, and every trial's metrics;
 - :func:`to_json` : the same numbers, machine-readable (``study.json``);
-- :func:`write_report` : ``report.md``, ``study.json`` and, when matplotlib is installed, the
+- :func:`write_report` : ``report.md``, ``study.json``, ``trials.csv`` (a row per trial) and, when
+  matplotlib is installed, the
   figures (``fig2_performance.png`` ... ``fig5_ablation.png``, after the paper's Figs. 2-5).
   It refuses to replace an existing file unless ``overwrite``, and checks that before writing any.
 
@@ -309,7 +310,7 @@ def write_report(study: StudyResult, out: str | os.PathLike[str], *, overwrite: 
         from pneumarc.study import figures as _figures
 
         figures = _figures.available()
-    names = ["report.md", "study.json", *(FIGURES if figures else ())]
+    names = ["report.md", "study.json", "trials.csv", *(FIGURES if figures else ())]
     if folder.exists() and not folder.is_dir():
         raise PneumaError(f"{folder} is a file: --out names a folder for the report")
     if not overwrite:
@@ -331,7 +332,27 @@ def write_report(study: StudyResult, out: str | os.PathLike[str], *, overwrite: 
     tmp.write_text(text + "\n", encoding="utf-8")
     os.replace(tmp, folder / "report.md")
     write_json_atomic(folder / "study.json", to_json(study, command))
-    return [folder / "report.md", folder / "study.json", *written]
+    write_trials_csv(study, folder / "trials.csv")
+    return [folder / "report.md", folder / "study.json", folder / "trials.csv", *written]
+
+
+TRIAL_CSV_COLUMNS = ("trial", "topology", "p0_psi", "waveform", "pmax_psi", "duration_s", "nmse", "mc", "r_bar",
+                     "ccc", "pc1", "pr", "pouch_std_psi", "sensitivity_psi_per_deg", "bending_sd_deg")
+
+
+def write_trials_csv(study: StudyResult, path: Path) -> None:
+    """One row per trial with its settings and metrics (empty: not available), for a spreadsheet."""
+    import csv
+
+    with open(path, "w", encoding="utf-8", newline="") as f:
+        w = csv.writer(f, lineterminator="\n")
+        w.writerow(TRIAL_CSV_COLUMNS)
+        for t in study.trials:
+            st = t.settings
+            values = (t.name, t.topology, st.get("p0_psi"), st.get("waveform"), st.get("pmax_psi"),
+                      st.get("duration_s"), t.nmse, t.mc, t.r_bar, t.ccc, t.pc1, t.pr, t.pouch_std_psi,
+                      t.sensitivity, t.bending_sd_deg)
+            w.writerow(["" if v is None else f"{v:.10g}" if isinstance(v, float) else v for v in values])
 
 
 def to_text(study: StudyResult) -> str:
