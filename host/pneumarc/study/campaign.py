@@ -209,9 +209,12 @@ def record_virtual(t: PlannedTrial, folder: str, backend: str = "native", speed:
     cmd = [python, "-m", "pneumarc.cli", "sim", "--backend", backend, "--topology", t.topology, "--p0", f"{t.p0_psi:g}",
            "--seed", str(t.seed), "--speed", f"{speed:g}", "--mocap-port", str(_free_udp_port()),
            "--natnet-command-port", "0"]
+    # host sim from this very package, whichever checkout pip installed last
+    package_root = str(Path(__file__).resolve().parents[2])
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (package_root, os.environ.get("PYTHONPATH")) if p)}
     started = time.monotonic()
     with open(log_path, "w", encoding="utf-8") as log:
-        sim = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log, text=True)
+        sim = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log, text=True, env=env)
         mocap = None
         try:
             port = sim.stdout.readline().strip() if sim.stdout else ""
