@@ -15,6 +15,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 if [ -x .venv/bin/python ]; then export PATH="$PWD/.venv/bin:$PATH"; fi
+export PYTHONPATH="$PWD/host${PYTHONPATH:+:$PYTHONPATH}"  # this checkout's pneumarc, whichever pip installed
 
 OUT=${1:-build/study_demo}
 LAB=../shared/data/lab
