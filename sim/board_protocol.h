@@ -1,5 +1,6 @@
 /* The board side of the virtual rig's board-process protocol (sim/PROTOCOL.md): framed
- * messages on stdin/stdout, shared by the native and the simavr board. */
+ * messages on stdin/stdout, shared by the native and the simavr board (the native board's
+ * in-process library uses only the payload helpers and parses its messages from memory). */
 #ifndef PNEUMARC_SIM_BOARD_PROTOCOL_H
 #define PNEUMARC_SIM_BOARD_PROTOCOL_H
 
@@ -22,7 +23,7 @@ enum {
 };
 
 enum { BP_FAULT_NACK = 1, BP_FAULT_ADC_STUCK = 2, BP_FAULT_RESET = 3 };
-enum { BP_ADC_INPUTS = 8, BP_MAX_PAYLOAD = 1024, BP_UART_CHUNK = 512 };
+enum { BP_ADC_INPUTS = 8, BP_MAX_PAYLOAD = 1024, BP_UART_CHUNK = 512, BP_STEP_PAYLOAD = 15 };
 
 typedef struct {
   uint8_t tag;
@@ -36,6 +37,8 @@ int bp_read(bp_message* msg);
 void bp_write(uint8_t tag, const void* payload, uint16_t len);
 void bp_flush(void);
 
+/* The S payload: sim_us u64, dac_code u16[3], flags u8. */
+void bp_encode_step(uint8_t payload[BP_STEP_PAYLOAD], uint64_t sim_us, const uint16_t dac_code[3], uint8_t flags);
 void bp_send_step(uint64_t sim_us, const uint16_t dac_code[3], uint8_t flags);
 void bp_send_log(const char* text);
 /* Sends a fatal message, flushes and exits with status 1. */

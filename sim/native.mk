@@ -1,10 +1,11 @@
-# The native board (build/sim/board_native) and the virtual rig's tests (make -C sim test).
+# The native board, as the library the rig loads (build/sim/libboard_native.so) and as a
+# process (build/sim/board_native), and the virtual rig's tests (make -C sim test).
 # Included by sim/Makefile, which sets REPO, OUT, CORE, DEVICES and COMMON.
 NATIVE_OBJ := $(OUT)/obj/native
 SIM_CC ?= gcc
 SIM_CXX ?= g++
-SIM_CFLAGS := -O2 -std=c11 -Wall -Wextra -Werror -I$(REPO)/sim -I$(REPO)/sim/devices
-SIM_CXXFLAGS := -O2 -std=gnu++14 -Wall -Wextra -Werror -I$(REPO)/sim -I$(REPO)/sim/devices -I$(CORE) \
+SIM_CFLAGS := -O2 -fPIC -std=c11 -Wall -Wextra -Werror -I$(REPO)/sim -I$(REPO)/sim/devices
+SIM_CXXFLAGS := -O2 -fPIC -std=gnu++14 -Wall -Wextra -Werror -I$(REPO)/sim -I$(REPO)/sim/devices -I$(CORE) \
 	-I$(REPO)/firmware/include
 SIM_DEPFLAGS = -MMD -MP
 
@@ -23,13 +24,19 @@ $(NATIVE_OBJ)/core/%.o: $(CORE)/%.cpp
 	@mkdir -p $(dir $@)
 	$(SIM_CXX) $(SIM_CXXFLAGS) $(SIM_DEPFLAGS) -c $< -o $@
 
-$(NATIVE_OBJ)/board_native.o: $(REPO)/sim/board_native.cpp
+$(NATIVE_OBJ)/%.o: $(REPO)/sim/%.cpp
 	@mkdir -p $(dir $@)
 	$(SIM_CXX) $(SIM_CXXFLAGS) $(SIM_DEPFLAGS) -c $< -o $@
 
-native: $(OUT)/board_native
-$(OUT)/board_native: $(NATIVE_OBJ)/board_native.o $(CORE_OBJS) $(COMMON_OBJS)
+BOARD_OBJS := $(NATIVE_OBJ)/native_board.o $(CORE_OBJS) $(COMMON_OBJS)
+native: $(OUT)/board_native $(OUT)/libboard_native.so
+$(OUT)/board_native: $(NATIVE_OBJ)/board_native.o $(BOARD_OBJS)
 	$(SIM_CXX) $^ -o $@
+# Only the pneumarc_board_* functions are exported: two boards built from different headers
+# can then be loaded side by side without one's firmware symbols binding to the other's.
+$(OUT)/libboard_native.so: $(NATIVE_OBJ)/board_native_lib.o $(BOARD_OBJS) $(REPO)/sim/board_native_lib.map
+	$(SIM_CXX) -shared -Wl,--version-script=$(REPO)/sim/board_native_lib.map \
+		$(NATIVE_OBJ)/board_native_lib.o $(BOARD_OBJS) -o $@
 
 # ---- tests of the device models (tests/sim/test_devices.cpp, googletest) ---------------------
 GTEST_LIBS ?= -lgtest -lgtest_main -pthread

@@ -46,6 +46,7 @@ from pneumarc.device import connect
 from pneumarc.errors import PneumaError
 from pneumarc.ports import resolve_port
 from pneumarc.sim import rigs
+from pneumarc.sim.board import NATIVE_LIBRARY
 from pneumarc.train.header import ParsedHeader, generate_header, parse_header
 
 try:
@@ -250,7 +251,7 @@ def _check_reported(reported: int, header: Header, where: str) -> None:
 
 # --- the virtual rig ----------------------------------------------------------------------------
 def build_sim_image(header: Header, backend: str, build_root: Path | None = None, log: Log | None = None) -> Path:
-    """Builds the virtual board's image (``board_native``, or the Mega ELF that ``board_avr``
+    """Builds the virtual board's image (``libboard_native.so``, or the Mega ELF that ``board_avr``
     runs) against ``header`` in ``build/flash/sim-BACKEND/``, and returns its path."""
     root = (build_root or paths.REPO / "build" / "flash") / f"sim-{backend}"
     include = root / "include"
@@ -264,10 +265,10 @@ def build_sim_image(header: Header, backend: str, build_root: Path | None = None
             if changed:  # its mtime tells make to rebuild what includes it
                 _write_atomic(installed, header.text.encode())
             cxx = os.environ.get("SIM_CXX", "g++")
-            exe = root / "board_native"
+            library = root / NATIVE_LIBRARY
             _run(["make", "-s", "-C", str(paths.REPO / "sim"), f"OUT={root}", f"SIM_CXX={cxx} -iquote {include}",
-                  str(exe)], root / "build.log", "building the native board (make -C sim)")
-            return exe
+                  str(library)], root / "build.log", "building the native board (make -C sim)")
+            return library
         pio_dir = root / "pio"
         if changed:  # SCons does not see a header found through -iquote: start that build over
             shutil.rmtree(pio_dir, ignore_errors=True)
@@ -302,6 +303,9 @@ def flash_virtual_rig(header: Header, url: str, env: str | None = None, log: Log
     image = rig.images[0]
     if not image.parent.is_dir():
         raise PneumaError(f"{url}: the rig's image folder {image.parent} is gone (was build/sim cleaned?)")
+    if image.suffix != built.suffix:
+        raise PneumaError(f"{url}: the rig runs {image.name}, an image of an older checkout, and this one builds "
+                          f"{built.name}: restart host sim")
     _write_atomic(image, built.read_bytes(), mode=0o755 if rig.backend == "native" else 0o644)
     log(f"built {built.relative_to(paths.REPO) if built.is_relative_to(paths.REPO) else built}; "
         "installed it as the rig's image; resetting the board")

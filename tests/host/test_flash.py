@@ -276,19 +276,22 @@ def test_a_model_too_big_for_the_uno_does_not_link(pio_project: Path, tmp_path: 
 
 
 # --- the virtual rig -------------------------------------------------------------------------
-def _build_native_board(include: Path, out: Path) -> Path:
+def _build_native_board(include: Path, out: Path, image: str = "board_native") -> Path:
     done = subprocess.run(["make", "-s", "-C", str(REPO / "sim"), f"OUT={out}", f"SIM_CXX=g++ -iquote {include}",
-                           f"{out}/board_native"], capture_output=True, text=True, timeout=600)
+                           f"{out}/{image}"], capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-2000:]
-    return out / "board_native"
+    return out / image
 
 
-def test_a_reset_starts_the_board_again_from_a_replaced_image(native: list[str], tmp_path: Path) -> None:
+@pytest.mark.parametrize("image_name", ["libboard_native.so", "board_native"], ids=["library", "process"])
+def test_a_reset_starts_the_board_again_from_a_replaced_image(image_name: str, native: list[str],
+                                                              tmp_path: Path) -> None:
     """A ReflashableCommand's board restarts from its image at the next reset when the image changed,
-    at the rig's current simulated time, with the faults in force; an unchanged image is not restarted."""
-    image = tmp_path / "flash" / "board_native"
+    at the rig's current simulated time, with the faults in force; an unchanged image is not restarted.
+    The same for the native board loaded in the rig's process and for the native board process."""
+    image = tmp_path / "flash" / image_name
     image.parent.mkdir()
-    shutil.copy2(native[0], image)
+    shutil.copy2(Path(native[0]).with_name(image_name), image)
     rig = VirtualRig("native", "sealed", 2.0, seed=3, command=ReflashableCommand([str(image)], [image]), mocap=None,
                      log=lambda _line: None)
     rig.start()
@@ -299,7 +302,7 @@ def test_a_reset_starts_the_board_again_from_a_replaced_image(native: list[str],
             assert device.info.fields["weights_hash"] == stated_hash(HEADER.read_text())
         assert rig.board.reloads == 0
         rig.nack(0x49)  # ADS1115 #1 (P5) stops answering, and stays so across the restart
-        built = _build_native_board(ALL5.parent, tmp_path / "build")
+        built = _build_native_board(ALL5.parent, tmp_path / "build", image_name)
         staged = image.with_name("staged")
         shutil.copy2(built, staged)
         os.replace(staged, image)
@@ -322,7 +325,7 @@ def test_a_reset_starts_the_board_again_from_a_replaced_image(native: list[str],
 @pytest.mark.parametrize("backend", ["native", "avr"])
 def test_host_flash_into_host_sim(backend: str, request: pytest.FixtureRequest) -> None:
     request.getfixturevalue(backend)  # skips, saying why, when that board cannot be built here
-    header_before, board_before = HEADER.read_bytes(), (REPO / "build" / "sim" / "board_native").read_bytes()
+    header_before, board_before = HEADER.read_bytes(), (REPO / "build" / "sim" / "libboard_native.so").read_bytes()
     with host_sim("--backend", backend) as (port, _mocap, proc):
         entry = json.loads((REPO / "build" / "sim" / "rigs" / f"{port.rsplit(':', 1)[1]}.json").read_text())
         assert entry["pid"] == proc.pid and entry["backend"] == backend
@@ -348,7 +351,7 @@ def test_host_flash_into_host_sim(backend: str, request: pytest.FixtureRequest) 
     assert not (REPO / "build" / "sim" / "rigs" / f"{port.rsplit(':', 1)[1]}.json").exists(), "host sim cleaned up"
     assert not image.parent.exists()
     assert HEADER.read_bytes() == header_before, "the checked-in header is not touched"
-    assert (REPO / "build" / "sim" / "board_native").read_bytes() == board_before, "nor the default board"
+    assert (REPO / "build" / "sim" / "libboard_native.so").read_bytes() == board_before, "nor the default board"
     done = host("flash", "--port", port, "--model", str(P1P2P5.parent))
     assert done.returncode == 2 and "no virtual rig of this checkout serves that port" in done.stderr
 

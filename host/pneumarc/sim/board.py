@@ -32,6 +32,7 @@ from pneumarc.errors import PneumaError
 Backend = Literal["native", "avr"]
 BACKENDS: tuple[str, ...] = ("native", "avr")
 BUILD_DIR = paths.REPO / "build" / "sim"
+NATIVE_LIBRARY = "libboard_native.so"  # the native board the rig loads (sim/board_native_lib.h)
 # The Mega image that sim/avr.mk builds (PlatformIO's path for the offline env).
 DEFAULT_FIRMWARE_ELF = paths.REPO / ".pio" / "build" / "offline_megaatmega2560" / "firmware.elf"
 
@@ -130,12 +131,13 @@ def board_command(backend: Backend, firmware_elf: str | Path | None = None, buil
     if backend not in BACKENDS:
         raise PneumaError(f"unknown backend {backend!r}: expected one of {', '.join(BACKENDS)}")
     exe = BUILD_DIR / f"board_{backend}"
-    if backend == "native":
-        if not exe.exists():
+    if backend == "native":  # loaded into the rig's process (board_library), not run as one
+        library = BUILD_DIR / NATIVE_LIBRARY
+        if not library.exists():
             if not build:
-                raise BoardError(f"{exe} is missing: build it with `make -C sim native`")
+                raise BoardError(f"{library} is missing: build it with `make -C sim native`")
             _make("native")
-        return [str(exe)]
+        return [str(library)]
     elf = Path(firmware_elf) if firmware_elf is not None else DEFAULT_FIRMWARE_ELF
     if not exe.exists() or (firmware_elf is None and not elf.exists()):
         if not build:

@@ -97,6 +97,7 @@ from pneumarc.sim.board import (
     pin_to_cpu,
     shared_cpu,
 )
+from pneumarc.sim.board_library import is_library, open_board
 from pneumarc.sim.faults import Direction, LinkFaultRates, LinkFaults, check_direction
 from pneumarc.sim.motive_csv import MotiveCsvWriter
 from pneumarc.sim.plant import STEP_HZ, STEP_US, Plant, Topology, check_p0, check_topology
@@ -339,10 +340,10 @@ class VirtualRig:
             self.plant = Plant(topology, p0_psi, seed=twin_seed, codes_one_step_early=pipeline)
             if command is None:
                 command = board_command(backend, firmware_elf, build)
-            if pin_cpu is None:
-                pin_cpu = backend == "native"
+            if pin_cpu is None:  # a native board process and the loop take turns: keep them close
+                pin_cpu = backend == "native" and not is_library(command)
             self._cpu = shared_cpu() if pin_cpu else None
-            self.board = BoardProcess(command, log=self.log, cpu=self._cpu)
+            self.board = open_board(command, log=self.log, cpu=self._cpu)
             self._check_boot()
         except BaseException:
             self.close()

@@ -2,7 +2,7 @@
 
 A real board's flash is the chip's; a virtual board's is a file. Each ``host sim`` copies the
 image its board runs into a folder of its own, ``build/sim/rigs/pid-PID/`` (the native board's
-executable ``board_native``, or for the avr backend the Mega image ``firmware.elf`` that
+library ``libboard_native.so``, or for the avr backend the Mega image ``firmware.elf`` that
 ``build/sim/board_avr`` loads), and runs the copy through a
 :class:`pneumarc.sim.board.ReflashableCommand`. Once its serial port is bound it writes
 ``build/sim/rigs/PORT.json`` (this module's :class:`RigEntry`), which it removes, with the
@@ -11,7 +11,7 @@ folder, when it stops.
 ``host flash --port socket://127.0.0.1:PORT`` finds the entry (:func:`find`), builds an image
 with the new header and replaces the copy with it; the connection it then opens resets the
 board, as DTR does, and the board process starts again from the new image. Nothing outside the
-rig's folder changes: ``build/sim/board_native`` and the checked-in header stay as they are.
+rig's folder changes: ``build/sim/libboard_native.so`` and the checked-in header stay as they are.
 """
 
 from __future__ import annotations
@@ -91,7 +91,7 @@ def prepare(backend: str, command: Sequence[str], rigs_dir: Path = RIGS_DIR) -> 
     folder.mkdir(parents=True)
     command = [str(c) for c in command]
     source = Path(command[0] if backend == "native" else command[1])
-    image = folder / ("board_native" if backend == "native" else "firmware.elf")
+    image = folder / (source.name if backend == "native" else "firmware.elf")
     try:
         shutil.copy2(source, image)
     except OSError as e:

@@ -1,0 +1,87 @@
+// The native board in the rig's process (board_native_lib.h): native_board.h's Board with its
+// messages parsed from and written to memory.
+#include "board_native_lib.h"
+
+#include <stdio.h>
+#include <string.h>
+
+#include <new>
+#include <vector>
+
+#include "board_protocol.h"
+#include "native_board.h"
+
+namespace {
+
+class MemoryOutput : public pneumarc_sim::BoardOutput {
+ public:
+  void message(uint8_t tag, const void* payload, uint16_t len) override {
+    const uint8_t head[3] = {tag, static_cast<uint8_t>(len & 0xFF), static_cast<uint8_t>(len >> 8)};
+    bytes.insert(bytes.end(), head, head + sizeof head);
+    const uint8_t* p = static_cast<const uint8_t*>(payload);
+    bytes.insert(bytes.end(), p, p + len);
+  }
+  void fatal(const char* text) override {
+    const size_t n = strlen(text);
+    message(BP_FATAL, text, static_cast<uint16_t>(n < size_t{BP_MAX_PAYLOAD} ? n : size_t{BP_MAX_PAYLOAD}));
+  }
+
+  std::vector<uint8_t> bytes;
+  std::vector<uint8_t> handed;  // what the last run() returned, kept until the next one
+};
+
+}  // namespace
+
+struct pneumarc_board {
+  MemoryOutput output;
+  pneumarc_sim::Board board{&output};
+  bool done = false;  // quit or failed: nothing more runs
+  bp_message msg;
+};
+
+extern "C" {
+
+int pneumarc_board_abi(void) { return PNEUMARC_BOARD_LIB_ABI; }
+
+pneumarc_board* pneumarc_board_new(void) {
+  pneumarc_board* b = new (std::nothrow) pneumarc_board;
+  if (b == nullptr) return nullptr;
+  b->output.bytes.reserve(4096);
+  b->board.start();
+  b->done = b->board.failed();
+  return b;
+}
+
+void pneumarc_board_free(pneumarc_board* board) { delete board; }
+
+size_t pneumarc_board_run(pneumarc_board* b, const uint8_t* in, size_t len, const uint8_t** out) {
+  size_t pos = 0;
+  while (pos < len) {
+    if (b->done) {
+      b->output.fatal("a message after the board quit or failed");
+      break;
+    }
+    if (len - pos < 3) {
+      b->output.fatal("truncated message (fewer than 3 header bytes)");
+      b->done = true;
+      break;
+    }
+    const uint16_t n = static_cast<uint16_t>(in[pos + 1] | (in[pos + 2] << 8));
+    if (n > BP_MAX_PAYLOAD || len - pos - 3 < n) {
+      b->output.fatal(n > BP_MAX_PAYLOAD ? "malformed message (length over 1024)" : "truncated message payload");
+      b->done = true;
+      break;
+    }
+    b->msg.tag = in[pos];
+    b->msg.len = n;
+    memcpy(b->msg.payload, in + pos + 3, n);
+    pos += 3 + size_t{n};
+    if (!b->board.handle(b->msg)) b->done = true;
+  }
+  b->output.handed.swap(b->output.bytes);
+  b->output.bytes.clear();
+  *out = b->output.handed.data();
+  return b->output.handed.size();
+}
+
+}  // extern "C"

@@ -1,0 +1,38 @@
+/* The native board as a shared library (build/sim/libboard_native.so), for the virtual rig to
+ * run in its own process: the protocol of sim/PROTOCOL.md, with the messages in memory instead
+ * of on pipes. The board's messages are exactly those the board process would write.
+ *
+ *   pneumarc_board* b = pneumarc_board_new();     // its output: the first S (sim_us = 0)
+ *   n = pneumarc_board_run(b, in, len, &out);     // in: R/F/P/Q messages; out: U/S/E messages
+ *   pneumarc_board_free(b);
+ *
+ * Each board is independent (several may run in one process, each on one thread at a time). */
+#ifndef PNEUMARC_SIM_BOARD_NATIVE_LIB_H
+#define PNEUMARC_SIM_BOARD_NATIVE_LIB_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* Changes whenever a function below changes; the caller checks it before using the others. */
+#define PNEUMARC_BOARD_LIB_ABI 1
+
+typedef struct pneumarc_board pneumarc_board;
+
+int pneumarc_board_abi(void);
+/* A powered board whose output holds its first S message; NULL if out of memory. */
+pneumarc_board* pneumarc_board_new(void);
+void pneumarc_board_free(pneumarc_board* board);
+/* Runs the whole messages in in[0..len) and returns the bytes of the board's messages since
+ * the previous call (*out points at them until the next call on this board). A malformed or
+ * truncated message, or a message after the board failed or quit, ends in an E message. */
+size_t pneumarc_board_run(pneumarc_board* board, const uint8_t* in, size_t len, const uint8_t** out);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif

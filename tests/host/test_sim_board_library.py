@@ -1,0 +1,102 @@
+"""The native board loaded in the rig's process (libboard_native.so) is the native board process.
+
+The rig runs the native backend from the library; ``build/sim/board_native`` is the same
+``Board`` behind pipes, which tests/sim/test_board_native.py drives through the protocol. Here
+both get the same messages (host frames, faults, a reset, changing ADC inputs) and must answer
+with the same bytes, and the library's own error paths are checked.
+"""
+
+from __future__ import annotations
+
+import ctypes.util
+from pathlib import Path
+
+import pytest
+
+from pneumarc import wire
+from pneumarc.sim.board import FAULT_ADC_STUCK, FAULT_NACK, FAULT_RESET, BoardError, BoardProcess
+from pneumarc.sim.board_library import LibraryBoard, is_library, open_board
+
+
+@pytest.fixture()
+def process(native: list[str]) -> list[str]:
+    exe = Path(native[0]).with_name("board_native")
+    if not exe.exists():
+        pytest.skip(f"{exe} is not built (make -C sim native)")
+    return [str(exe)]
+
+
+def _drive(board: BoardProcess, steps: int = 900) -> list:
+    """A session of host traffic and faults; every step's result."""
+    start = wire.encode_frame("start_waveform", 0, 0,
+                              {"waveform": "circular", "pmax_mpsi": 10_000, "duration_ms": 0, "period_ms": 2_000})
+    ping = wire.encode_frame("ping", 1, 0, {})
+    results = []
+    for i in range(steps):
+        if i == 5:
+            board.queue_rx(start)
+        if i % 30 == 29:
+            board.queue_rx(ping)
+        if i == 300:
+            board.queue_fault(FAULT_NACK, 0x49, 1)
+        if i == 400:
+            board.queue_fault(FAULT_NACK, 0x49, 0)
+            board.queue_fault(FAULT_ADC_STUCK, 0x48, 1)
+        if i == 450:
+            board.queue_fault(FAULT_ADC_STUCK, 0x48, 0)
+        if i == 600:
+            board.queue_fault(FAULT_RESET)
+        if i == 620:
+            board.queue_rx(start)
+        inputs = [1_000_000 + 2_000 * ((i * (k + 3)) % 97) for k in range(8)]
+        results.append(board.step(10_000 if i % 7 else 2_000, inputs))
+    return results
+
+
+def test_the_library_answers_exactly_as_the_process(native: list[str], process: list[str]) -> None:
+    assert is_library(native) and not is_library(process)
+    library, proc = open_board(native), open_board(process)
+    assert isinstance(library, LibraryBoard) and not isinstance(proc, LibraryBoard)
+    try:
+        got, want = _drive(library), _drive(proc)
+    finally:
+        library.close()
+        proc.close()
+    assert got == want
+    codes = {r.dac_codes for r in want}
+    assert len(codes) > 100, "the waveform ran: the DAC codes changed"
+    assert sum(len(r.uart) for r in want) > 700 * 25, "about 8 s of telemetry at 100 Hz, 25+ bytes a frame"
+
+
+def test_a_malformed_message_is_a_board_error(native: list[str]) -> None:
+    board = LibraryBoard(native)
+    with pytest.raises(BoardError, match="unknown message tag 0x5A"):
+        board._write(b"Z\x00\x00")
+        board.finish_step()
+    assert not board.running
+
+
+@pytest.mark.parametrize(("data", "message"), [
+    (b"P\x24", "truncated message"),
+    (b"P\x24\x00\x01", "truncated message payload"),
+    (b"R\x01\x10", "length over 1024"),
+    (b"F\x05\x00" + bytes(5), "F: payload must be 6 bytes"),
+    (b"F\x06\x00\x09\x00" + bytes(4), "unknown fault kind 9"),
+])
+def test_the_library_refuses_what_the_process_refuses(native: list[str], data: bytes, message: str) -> None:
+    board = LibraryBoard(native)
+    board._write(data)
+    with pytest.raises(BoardError, match=message):
+        board.finish_step()
+
+
+def test_a_file_that_is_not_a_board_library_is_one_error(tmp_path: Path) -> None:
+    not_elf = tmp_path / "libboard_native.so"
+    not_elf.write_text("not a library")
+    with pytest.raises(BoardError, match="cannot load libboard_native.so"):
+        LibraryBoard([str(not_elf)])
+    libm = ctypes.util.find_library("m")  # a library, but not a board
+    if libm is None:
+        pytest.skip("no libm here to stand for a library that is not a board")
+    with pytest.raises(BoardError, match="is not a native board library"):
+        LibraryBoard([libm])
