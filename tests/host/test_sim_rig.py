@@ -300,6 +300,30 @@ def test_simulated_time_waits_for_a_client_that_does_not_read(native: list[str])
             client.close()
 
 
+def test_an_unpaced_rig_delivers_every_byte_sent_before_a_pulled_cable(native: list[str]) -> None:
+    """Unpaced, the rig releases the link's bytes five steps at a time; a fault (here the pulled
+    cable) first releases what the firmware sent before it. The batches start at the boot step
+    (the connection's settle pause releases everything), so a cable pulled 3.03 s after the boot
+    falls three steps into a batch: the frame of the tick at 3.01 s, complete before 3.03 s
+    (its tick's acquisition and 36 bytes on the line take 8-9 ms), must still arrive."""
+    with rig_running(native) as (rig, _), Link.open(rig.serial_url, timeout=0.5) as link:
+        read_until(link, lambda f: f.type == "info", limit_s=10)
+        rig.unplug(at_s=(rig.boot_us + 3_030_000) / 1e6)
+        times: list[int] = []
+        quiet_since = time.monotonic()
+        while time.monotonic() - quiet_since < 1.0:
+            try:
+                frame = link.frames.read_frame()
+            except OSError:  # the rig closed the port
+                break
+            if frame is not None:
+                quiet_since = time.monotonic()
+                if frame.type == "telemetry":
+                    times.append(frame.time_us)
+    assert times and times[-1] < 3_030_000, "nothing after the cable was pulled"
+    assert times[-1] >= 3_010_000, f"the last tick that arrived is at {times[-1]} us: bytes before the pull were lost"
+
+
 def real_time_rate(rig: VirtualRig, wall_s: float = 1.0) -> float:
     sim0, wall0 = rig.sim_us, time.monotonic()
     time.sleep(wall_s)

@@ -141,7 +141,7 @@ def test_a_pace_the_machine_cannot_keep_is_counted_and_said_once(native: list[st
     rig, _steps = paced_rig(native, 1000.0, log)  # about a hundred times what the machine can do
     try:
         t0 = time.monotonic()
-        rig.serve(until_s=6.0)  # 0.5-1.5 s of wall time (more on a busy machine): 0.2 s behind a few times
+        rig.serve(until_s=15.0)  # 0.9-3 s of wall time (more on a busy machine): 0.2 s behind a few times
         wall = time.monotonic() - t0
     finally:
         rig.close()

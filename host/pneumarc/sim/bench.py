@@ -11,13 +11,14 @@ write; with the pipelined loop, what of its step the twin's does not hide) and t
 so the report can say what the rig adds to the twin's own cost.
 
 The rig and the replay take turns, ``CHUNK_S`` of simulated time at a time: after each chunk
-of the rig, two twins (each carried on from its own previous chunk, so that each replays the
-whole run's codes in order from the same start as the rig's twin) replay that chunk's codes,
-and the faster of the two counts for the chunk. The twin alone is therefore still the faster
-of two replays of the same inputs (chunk by chunk, so if anything a little faster than the
-faster of two whole replays), but it is measured within seconds of the rig's own steps: on a
-shared 2-vCPU VM the twin's speed drifts by 10-20 % over a few seconds, and one replay after
-the whole run compared the rig with the machine of another moment, in either direction. The
+of the rig, a second twin (carried on from its own previous chunk, so that it replays the whole
+run's codes in order from the same start as the rig's twin) replays that chunk's codes. On a
+shared 2-vCPU VM the twin's own speed drifts by 10-30 % within seconds as the neighbours come
+and go; taking turns every half second of simulated time (30-40 ms of wall time) puts the rig
+and the twin alone under the same conditions, where one replay after the whole run compared
+the rig with the machine of another moment, in either direction. (Until December the replay
+counted the faster of two twins per chunk: with noise this large, the minimum of two runs
+against one run of the rig biased the comparison against the rig by several per cent.) The
 50 ms that the board holds still after the client connects (``CONNECT_SETTLE_S``, once per
 connection, idle) is not timed; it used to count as 2-3 % of a 20 s run.
 """
@@ -39,7 +40,7 @@ _PING_EVERY_BYTES = 1000  # ~0.3 s of telemetry: well inside the firmware's 1 s 
 # The client reads what has arrived every 5 ms of wall time, as a host that decodes in batches
 # does; 0 reads on every arrival (at 9x real time, ~900 wake-ups a second on a 2-core machine).
 CLIENT_POLL_S = 0.005
-CHUNK_S = 2.0  # simulated seconds of the rig between two replays of the twin alone (see above)
+CHUNK_S = 0.5  # simulated seconds of the rig between two replays of the twin alone (see above)
 
 
 @dataclass(frozen=True)
@@ -146,7 +147,7 @@ def bench(backend: str, sim_s: float = 20.0, topology: str = "sealed", p0_psi: f
     rig = VirtualRig(backend, topology, p0_psi, seed=seed, pacing="none", on_step=keep, log=lambda _line: None,
                      mocap=MocapOptions(data_port=data_port, command_port=0))
     client = _start_client(rig.serial.port, client_poll_s, data_port)
-    replays = [Plant(topology, p0_psi, seed=seed) for _ in range(2)]
+    replay = Plant(topology, p0_psi, seed=seed)
     alone = 0.0
     wall = 0.0
     try:
@@ -166,7 +167,7 @@ def bench(backend: str, sim_s: float = 20.0, topology: str = "sealed", p0_psi: f
             t0 = time.perf_counter()
             rig.serve(until_s=min(rig.sim_time_s + CHUNK_S, end_s))
             wall += time.perf_counter() - t0
-            alone += min(_replay(plant, codes) for plant in replays)
+            alone += _replay(replay, codes)
             codes.clear()
         steps = rig.stats.steps - first_step
         board_s, twin_s = rig.stats.board_s - board0, rig.stats.twin_s - twin0

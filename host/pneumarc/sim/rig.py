@@ -1,4 +1,8 @@
-"""The virtual rig: the real firmware on a board process, the lab's twin as the plant.
+"""The virtual rig: the real firmware on a board, the lab's twin as the plant.
+
+The board is the native one loaded into this process (``build/sim/libboard_native.so``,
+:mod:`pneumarc.sim.board_library`) or a board process (the avr backend's simavr, or any
+``command``); both speak ``sim/PROTOCOL.md``.
 
 Every 10 ms step of simulated time (``STEP_US``), the loop
 
@@ -15,7 +19,8 @@ By default (``pipeline=True``) step 4 runs while the board runs step 2, with the
 DACs held at the step's start, and the twin is built with its regulator transport delay one
 step shorter (0.49 s instead of 0.5 s): each code then reaches the arm at the same simulated
 time as in the order above, and the trajectory is the same to the last bit (a test checks
-this), while the board's step and the twin's overlap.
+this), while the board's step and the twin's overlap (for a board process: the native board
+in this process runs its step before the twin's, with the same result).
 
 Time
 ----
@@ -54,14 +59,17 @@ the first step at or after ``t + L`` (the "data received" stamp is ``t_mocap + L
 transmit stamp the mocap time of sending); without, right after that step's serial bytes.
 Frame numbers count mocap frames from 0. The Motive CSV lists frames at their exposure time.
 
-**Host receive time** is the wall clock of the host. The rig releases the serial bytes and the
-mocap frames of a step together, in order of simulated time, so the order in which the host
-receives them is the order of simulated time; their spacing in wall time is steady only with
-a ``speed`` (10 ms of simulated time per ``10 ms / speed`` of wall time; within a step, the
-bytes of each of its five 2 ms parts when that part's end is due, the mocap frame with the
-last), and set by the client's reading otherwise. A host should therefore align the streams by
-device time and mocap time, which differ by the constant ``clock_offset_s + t_boot`` on the
-virtual rig, or by receive time only when it runs the rig at a ``speed``.
+**Host receive time** is the wall clock of the host. With a ``speed``, the rig releases the
+serial bytes and the mocap frames of a step together, in order of simulated time, so the order
+in which the host receives them is the order of simulated time, at a steady spacing (10 ms of
+simulated time per ``10 ms / speed`` of wall time; within a step, the bytes of each of its
+five 2 ms parts when that part's end is due, the mocap frame with the last). Unpaced, it
+releases them five steps at a time (``UNPACED_BATCH_STEPS``: the serial bytes of the five
+steps, then their mocap frames), and reads the host's bytes as often; an injected fault first
+releases what came before it. The spacing is then set by the client's reading. A host should
+therefore align the streams by device time and mocap time, which differ by the constant
+``clock_offset_s + t_boot`` on the virtual rig, or by receive time only when it runs the rig
+at a ``speed``.
 """
 
 from __future__ import annotations
@@ -114,6 +122,10 @@ _PACE_WARNING_EVERY_S = 5.0  # wall time between two "cannot keep the pace" log 
 CONNECT_SETTLE_S = 0.05  # wall time the board stays in reset after a client connects
 _IDLE_WAIT_S = 0.05
 SUBSTEPS_WHEN_PACED = 5  # a paced rig releases the link's bytes every 2 ms of simulated time
+# An unpaced rig releases the link's bytes and the mocap frames every 5 steps (50 ms of simulated
+# time, 3-4 ms of wall time at 15x real time) and looks at its sockets as often: one send(2) and
+# one poll(2) for five steps instead of five of each.
+UNPACED_BATCH_STEPS = 5
 _POLL_IN = getattr(select, "POLLIN", 1)
 _POLL_IN_OUT = _POLL_IN | getattr(select, "POLLOUT", 4)
 
@@ -232,9 +244,10 @@ class VirtualRig:
         pipeline: step the twin while the board runs its step, with the DAC codes held at the
             step's start and the twin's regulator delay one step shorter (the same trajectory
             as stepping it after the board with the codes at the step's end; see Plant).
-        pin_cpu: run the loop's thread and the board process on one CPU. Default: for the
-            native board, whose whole step is shorter than a wake-up across CPUs; not for avr,
-            whose step is worth running beside the twin's.
+        pin_cpu: run the loop's thread and the board process on one CPU. Default: for a
+            native board process (``command`` an executable), whose whole step is shorter than
+            a wake-up across CPUs; not for avr, whose step is worth running beside the twin's,
+            nor for the native board the rig loads into its own process (the default).
         on_step: called in the loop's thread with a :class:`StepRecord` after every step.
         log: receives one line per event (client connects, board log lines); default stderr.
 
@@ -306,6 +319,9 @@ class VirtualRig:
         self._anchor: tuple[float, int] | None = None  # (wall, sim_us) where the pace started
         self._pace_warned = -math.inf
         self._mocap_pending: deque = deque()
+        self._d2h_out = bytearray()  # an unpaced batch: the link's bytes and the mocap packets
+        self._frames_out: list[bytes] = []
+        self._batched = 0  # steps in the batch
         self._frame_number = 0
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
@@ -432,6 +448,7 @@ class VirtualRig:
                 raise BoardError(f"{self.board.name}: the firmware does not start: no UART byte in "
                                  f"{BOOT_DEADLINE_US / 1e6:g} s of simulated time")
             self._step()
+        self._release()
 
     def _reset(self) -> None:
         self.board.queue_fault(FAULT_RESET)
@@ -550,10 +567,23 @@ class VirtualRig:
             if data:
                 self._h2d += data
 
+    def _release(self) -> None:
+        """Sends the unpaced batch: the link's bytes, then the mocap packets of its steps."""
+        self._batched = 0
+        if self._d2h_out:
+            self.serial.send(bytes(self._d2h_out))
+            self._d2h_out.clear()
+        if self._frames_out:
+            for packet in self._frames_out:
+                self.natnet.send_frame(packet)
+            self._frames_out.clear()
+
     def _step(self) -> None:
         t = self.sim_us
-        while self._events and self._events[0][0] <= t:
-            heapq.heappop(self._events)[2]()
+        if self._events and self._events[0][0] <= t:
+            self._release()  # what the link carried before a fault (a pulled cable, a reset) got through
+            while self._events and self._events[0][0] <= t:
+                heapq.heappop(self._events)[2]()
         if self._h2d:
             chunk = bytes(self._h2d[:MAX_RX_BYTES_PER_STEP])
             del self._h2d[:MAX_RX_BYTES_PER_STEP]
@@ -586,7 +616,10 @@ class VirtualRig:
             if part < parts - 1:
                 self._sleep_until_due(end_us)
             if result.uart:
-                self.serial.send(self.faults.apply(result.uart, "d2h"))
+                if parts > 1:
+                    self.serial.send(self.faults.apply(result.uart, "d2h"))
+                else:
+                    self._d2h_out += self.faults.apply(result.uart, "d2h")
         if not result.uart_sent and self.sim_us - self.boot_us >= BOOT_DEADLINE_US:
             raise BoardError(f"{board.name}: the firmware does not start: no UART byte in "
                              f"{BOOT_DEADLINE_US / 1e6:g} s of simulated time after its reset")
@@ -598,13 +631,18 @@ class VirtualRig:
         stats.board_s += board_s  # the pipes, and what of the board's step the twin's does not hide
         stats.twin_s += twin_s
         if self.natnet is not None:
-            self._mocap()
+            self._mocap(batched=parts == 1)
         if self.on_step is not None:
             p = self.plant
             self.on_step(StepRecord(self.sim_us, self.sim_us - self.boot_us, result.dac_codes, p.commanded_psi,
                                     p.reservoir_psi, tuple(p.inputs_uv), p.tip_pos, p.tip_quat))
+        if parts > 1:
+            return
+        self._batched += 1
+        if self._batched >= UNPACED_BATCH_STEPS:
+            self._release()
 
-    def _mocap(self) -> None:
+    def _mocap(self, batched: bool) -> None:
         now = self.sim_us
         if now % self._mocap_every_us == 0:
             bodies = self.plant.rigid_bodies()
@@ -618,7 +656,10 @@ class VirtualRig:
             packet = natnet_server.encode_frame_of_data(
                 self._frame_number, bodies, stamp / 1e6, stamp, stamp + self._latency_us, self._offset_us + now,
                 self.natnet.version)
-            self.natnet.send_frame(packet)
+            if batched:
+                self._frames_out.append(packet)
+            else:
+                self.natnet.send_frame(packet)
             self._frame_number += 1
             self.stats.mocap_frames += 1
 
@@ -640,17 +681,20 @@ class VirtualRig:
                 now = time.monotonic()
                 wait = self._wait_s(now)
                 if wait > 0.0:
+                    self._release()
                     held = self.serial.connected and self.serial.backlogged
                     self._io(min(wait, _IDLE_WAIT_S))
                     if held:
                         self.stats.held_for_client_s += time.monotonic() - now
                     continue
-                self._io(0.0)
+                if self._batched == 0:  # unpaced, the sockets are looked at once a batch
+                    self._io(0.0)
                 # Again: a thread that asks for a fault and then sends bytes (corrupt the next
                 # frame, then write it) must find the fault in place when _io has read them.
                 self._drain_commands()
                 self._step()
         finally:
+            self._release()
             self.stats.loop_s += time.perf_counter() - started
             # Unpin: a thread that served a native rig (the bench's main thread) would
             # otherwise pass its one CPU on to every board it starts later, and an avr board
