@@ -3,12 +3,13 @@
 For each backend, a rig runs ``SECONDS`` of simulated time as fast as it can (``pacing="none"``)
 with a client process that starts the paper's circular waveform at 10 psi, pings the firmware
 to keep its watchdog fed and reads everything, the mocap stream's datagrams included (sent to
-a port nobody reads, each would also cost the kernel an ICMP error: a host reads them). The loop's time is
-split into the twin's own ``step`` calls, the board (writing its step to the pipe, reading the
-answer: on the CPU the native board shares with the loop, it runs its whole step inside that
-write; with the pipelined loop, what of its step the twin's does not hide) and the rest
-(sockets, framing, mocap, the loop itself). The twin alone then replays the same DAC codes,
-so the report can say what the rig adds to the twin's own cost.
+a port nobody reads, each would also cost the kernel an ICMP error: a host reads them). The
+loop's time is split into the twin's own ``step`` calls, the board (native: the firmware's
+step in this process and the decoding of its answer; avr: writing the step to the simavr
+process and reading its answer, i.e. what of simavr's step the twin's, run meanwhile, does
+not hide) and the rest (sockets, framing, mocap, the loop itself). The twin alone then
+replays the same DAC codes, so the report can say what the rig adds to the twin's own cost,
+beside the targets of the virtual rig's issue (:data:`TARGETS`).
 
 The rig and the replay take turns, ``CHUNK_S`` of simulated time at a time: after each chunk
 of the rig, a second twin (carried on from its own previous chunk, so that it replays the whole
@@ -40,6 +41,9 @@ _PING_EVERY_BYTES = 1000  # ~0.3 s of telemetry: well inside the firmware's 1 s 
 # The client reads what has arrived every 5 ms of wall time, as a host that decodes in batches
 # does; 0 reads on every arrival (at 9x real time, ~900 wake-ups a second on a 2-core machine).
 CLIENT_POLL_S = 0.005
+# The virtual rig's targets: the native backend adds at most 20 % to the twin's own cost, and
+# the avr backend runs at least 3x real time.
+TARGETS = {"native": ("adds", 0.20), "avr": ("speed", 3.0)}
 CHUNK_S = 0.5  # simulated seconds of the rig between two replays of the twin alone (see above)
 
 
@@ -184,9 +188,26 @@ def bench_report(sim_s: float = 20.0, topology: str = "sealed", p0_psi: float = 
     """Both backends, one line each (a backend that cannot be built says why)."""
     lines = [f"virtual rig benchmark: {sim_s:g} s simulated per backend, {topology}, P0 = {p0_psi:g} psi, "
              "circular waveform at 10 psi, mocap at 100 Hz"]
+    verdicts = []
     for backend in BACKENDS:
         try:
-            lines.append(bench(backend, sim_s, topology, p0_psi, seed).line())
+            result = bench(backend, sim_s, topology, p0_psi, seed)
         except PneumaError as e:
             lines.append(f"{backend:6s}  not run: {e}")
+            continue
+        lines.append(result.line())
+        verdicts.append(target_verdict(result))
+    if verdicts:
+        lines.append("targets: " + "; ".join(verdicts))
     return "\n".join(lines)
+
+
+def target_verdict(result: BenchResult) -> str:
+    """The result against its backend's target, e.g. ``native adds at most 20 % (+13 %): met``."""
+    kind, limit = TARGETS[result.backend]
+    if kind == "adds":
+        met = result.added_to_twin <= limit
+        return f"{result.backend} adds at most {limit:.0%} ({result.added_to_twin:+.0%}): {'met' if met else 'NOT met'}"
+    met = result.realtime_multiple >= limit
+    return (f"{result.backend} at least {limit:g}x real time ({result.realtime_multiple:.1f}x): "
+            f"{'met' if met else 'NOT met'}")
