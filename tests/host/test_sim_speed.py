@@ -204,3 +204,40 @@ def test_host_sim_speed_paces_the_mocap_stream(native: list[str]) -> None:
     assert rate < fastest, f"{rate:.2f}x real time, asked for 4x"
     if "host sim: virtual rig: cannot keep 4x real time (running " not in stderr:  # a busy machine says so
         assert rate > slowest, f"{rate:.2f}x real time, asked for 4x, and no warning: {stderr}"
+
+
+@pytest.mark.parametrize("speed", [SPEED, 1000.0], ids=["kept", "not kept"])
+def test_a_paced_rig_serves_a_new_client_after_a_pulled_cable_and_keeps_mocap_in_order(native: list[str],
+                                                                                      speed: float) -> None:
+    """Only an unpaced rig batches its output: a paced one whose client left (which restarts its
+    pace) still sends each mocap frame in order and still looks at its sockets every step, so a
+    client plugging in again is served, also at a pace the machine cannot keep."""
+    from pneumarc.link import Link
+
+    udp = free_udp_socket()
+    rig = VirtualRig("native", "sealed", 2.0, seed=3, command=native, speed=speed, log=lambda _line: None,
+                     mocap=MocapOptions(data_port=udp.getsockname()[1], command_port=0))
+    rig.start()
+    try:
+        for _ in range(2):
+            with Link.open(rig.serial_url, timeout=0.5) as link:
+                deadline = time.monotonic() + 10.0
+                # Telemetry, not the boot frames: a loaded machine may take longer to open the
+                # port than the board's 50 ms settle, and pyserial's open() drops what came before.
+                while (frame := link.frames.read_frame()) is None or frame.type != "telemetry":
+                    assert time.monotonic() < deadline, "the rig did not serve the client"
+                rig.unplug()
+                time.sleep(0.3)
+        time.sleep(0.2)
+    finally:
+        rig.close()
+    numbers = []
+    while True:
+        try:
+            numbers.append(decode_natnet_frame(udp.recv(65536), 4, 1)["frame"])
+        except BlockingIOError:
+            break
+    udp.close()
+    assert len(numbers) > 20
+    # Strictly increasing (the socket's buffer may drop frames at 1000x, never reorder them).
+    assert all(a < b for a, b in zip(numbers, numbers[1:], strict=False)), "mocap frames out of order"

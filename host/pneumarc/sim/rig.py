@@ -10,17 +10,19 @@ Every 10 ms step of simulated time (``STEP_US``), the loop
    what 115200 baud carries in 10 ms), as ``R`` / ``F`` messages;
 2. sends ``P``: the ADS1115 inputs of the plant's current state, and the go-ahead. The board
    runs the firmware for 10 ms, returns the UART bytes it sent (``U``) and its DAC codes (``S``);
-3. passes the UART bytes to the serial client (``socket://127.0.0.1:PORT``);
+3. passes the UART bytes to the serial client (``socket://127.0.0.1:PORT``; unpaced, five
+   steps' bytes at a time: see *Host receive time*);
 4. steps the twin 10 ms with the regulators at the pressures of those DAC codes; its new
    pouch pressures are what the ADCs see during the next step;
-5. sends the mocap frame of the new state (NatNet over UDP), every step or at ``rate_hz``.
+5. sends the mocap frame of the new state (NatNet over UDP), every step or at ``rate_hz``
+   (unpaced, after the batch's serial bytes).
 
 By default (``pipeline=True``) step 4 runs while the board runs step 2, with the codes the
 DACs held at the step's start, and the twin is built with its regulator transport delay one
 step shorter (0.49 s instead of 0.5 s): each code then reaches the arm at the same simulated
 time as in the order above, and the trajectory is the same to the last bit (a test checks
-this), while the board's step and the twin's overlap (for a board process: the native board
-in this process runs its step before the twin's, with the same result).
+this), while a board process's step and the twin's overlap. (The native board, loaded in this
+process, runs its step before the twin's; the result is the same.)
 
 Time
 ----
@@ -56,15 +58,17 @@ resets when its port opens (DTR), so the host always sees the boot frames first.
 (seconds) and the camera mid-exposure stamp ``t_mocap`` in microseconds (the server's
 high-resolution clock runs at 1 MHz). With ``latency_ms = L`` the frame is sent at the end of
 the first step at or after ``t + L`` (the "data received" stamp is ``t_mocap + L``, the
-transmit stamp the mocap time of sending); without, right after that step's serial bytes.
+transmit stamp the mocap time of that step's end); without, right after that step's serial
+bytes (unpaced: in the same batch, after all of its serial bytes).
 Frame numbers count mocap frames from 0. The Motive CSV lists frames at their exposure time.
 
 **Host receive time** is the wall clock of the host. With a ``speed``, the rig releases the
 serial bytes and the mocap frames of a step together, in order of simulated time, so the order
 in which the host receives them is the order of simulated time, at a steady spacing (10 ms of
 simulated time per ``10 ms / speed`` of wall time; within a step, the bytes of each of its
-five 2 ms parts when that part's end is due, the mocap frame with the last). Unpaced, it
-releases them five steps at a time (``UNPACED_BATCH_STEPS``: the serial bytes of the five
+five 2 ms parts when that part's end is due, the mocap frame with the last); so does a rig
+without a client, at real time. Unpaced (no speed, and a client connected or
+``pacing="none"``), it releases them five steps at a time (``UNPACED_BATCH_STEPS``: the serial bytes of the five
 steps, then their mocap frames), and reads the host's bytes as often; an injected fault first
 releases what came before it. The spacing is then set by the client's reading. A host should
 therefore align the streams by device time and mocap time, which differ by the constant
@@ -222,7 +226,7 @@ def _seconds_to_us(at_s: float | None, now_us: int) -> int:
 
 
 class VirtualRig:
-    """The rig, in software: a board process, the twin, a serial port and a mocap stream.
+    """The rig, in software: a board, the twin, a serial port and a mocap stream.
 
     Args:
         backend: ``native`` (the firmware core built for the PC) or ``avr`` (the Mega image
@@ -578,8 +582,15 @@ class VirtualRig:
                 self.natnet.send_frame(packet)
             self._frames_out.clear()
 
+    def _unpaced(self) -> bool:
+        """The loop runs flat out (no speed, and a client or ``pacing="none"``): it batches."""
+        return self.speed is None and self._anchor is None
+
     def _step(self) -> None:
         t = self.sim_us
+        batch = self._unpaced()
+        if self._batched and not batch:
+            self._release()  # the pace changed (a client left, or came while paced): finish the batch first
         if self._events and self._events[0][0] <= t:
             self._release()  # what the link carried before a fault (a pulled cable, a reset) got through
             while self._events and self._events[0][0] <= t:
@@ -616,10 +627,10 @@ class VirtualRig:
             if part < parts - 1:
                 self._sleep_until_due(end_us)
             if result.uart:
-                if parts > 1:
-                    self.serial.send(self.faults.apply(result.uart, "d2h"))
-                else:
+                if batch:
                     self._d2h_out += self.faults.apply(result.uart, "d2h")
+                else:
+                    self.serial.send(self.faults.apply(result.uart, "d2h"))
         if not result.uart_sent and self.sim_us - self.boot_us >= BOOT_DEADLINE_US:
             raise BoardError(f"{board.name}: the firmware does not start: no UART byte in "
                              f"{BOOT_DEADLINE_US / 1e6:g} s of simulated time after its reset")
@@ -628,15 +639,16 @@ class VirtualRig:
             plant.step(result.dac_codes)
             twin_s += time.perf_counter() - t4
         stats.steps += 1
-        stats.board_s += board_s  # the pipes, and what of the board's step the twin's does not hide
+        # The library's step; for a process, the pipes and what of its step the twin's does not hide.
+        stats.board_s += board_s
         stats.twin_s += twin_s
         if self.natnet is not None:
-            self._mocap(batched=parts == 1)
+            self._mocap(batched=batch)
         if self.on_step is not None:
             p = self.plant
             self.on_step(StepRecord(self.sim_us, self.sim_us - self.boot_us, result.dac_codes, p.commanded_psi,
                                     p.reservoir_psi, tuple(p.inputs_uv), p.tip_pos, p.tip_quat))
-        if parts > 1:
+        if not batch:
             return
         self._batched += 1
         if self._batched >= UNPACED_BATCH_STEPS:
@@ -687,7 +699,7 @@ class VirtualRig:
                     if held:
                         self.stats.held_for_client_s += time.monotonic() - now
                     continue
-                if self._batched == 0:  # unpaced, the sockets are looked at once a batch
+                if self._batched == 0 or not self._unpaced():  # unpaced, the sockets are looked at once a batch
                     self._io(0.0)
                 # Again: a thread that asks for a fault and then sends bytes (corrupt the next
                 # frame, then write it) must find the fault in place when _io has read them.
