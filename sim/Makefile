@@ -1,6 +1,7 @@
-# Builds the virtual rig's board processes into build/sim/ (see sim/PROTOCOL.md).
+# Builds the virtual rig's boards into build/sim/ (see sim/PROTOCOL.md).
 #   make -C sim            both boards
-#   make -C sim native     build/sim/board_native: the firmware core on the PC
+#   make -C sim native     build/sim/libboard_native.so (the firmware core on the PC, loaded by
+#                          the rig) and build/sim/board_native (the same board as a process)
 #   make -C sim avr        build/sim/board_avr: the AVR image under simavr
 # The native board's rules are in native.mk, the simavr board's in avr.mk.
 REPO := $(abspath ..)

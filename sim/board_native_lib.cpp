@@ -32,6 +32,12 @@ class MemoryOutput : public pneumarc_sim::BoardOutput {
 
 }  // namespace
 
+struct pneumarc_board;
+
+namespace {
+void runMessages(pneumarc_board* b, const uint8_t* in, size_t len);
+}  // namespace
+
 struct pneumarc_board {
   MemoryOutput output;
   pneumarc_sim::Board board{&output};
@@ -46,21 +52,45 @@ int pneumarc_board_abi(void) { return PNEUMARC_BOARD_LIB_ABI; }
 pneumarc_board* pneumarc_board_new(void) {
   pneumarc_board* b = new (std::nothrow) pneumarc_board;
   if (b == nullptr) return nullptr;
-  b->output.bytes.reserve(4096);
-  b->board.start();
-  b->done = b->board.failed();
+  try {
+    b->output.bytes.reserve(4096);
+  } catch (const std::bad_alloc&) {
+    delete b;
+    return nullptr;
+  }
+  b->done = b->board.failed();  // a device model that could not be attached: its E is the output
+  if (!b->done) b->board.start();
   return b;
 }
 
 void pneumarc_board_free(pneumarc_board* board) { delete board; }
 
 size_t pneumarc_board_run(pneumarc_board* b, const uint8_t* in, size_t len, const uint8_t** out) {
+  try {
+    runMessages(b, in, len);
+  } catch (const std::bad_alloc&) {  // the output buffer could not grow: say so, run nothing more
+    b->done = true;
+    b->output.bytes.clear();
+    b->output.bytes.shrink_to_fit();
+    static const uint8_t kOutOfMemory[] = {BP_FATAL, 13,  0,   'o', 'u', 't', ' ', 'o',
+                                           'f',      ' ', 'm', 'e', 'm', 'o', 'r', 'y'};
+    *out = kOutOfMemory;
+    return sizeof kOutOfMemory;
+  }
+  b->output.handed.swap(b->output.bytes);
+  b->output.bytes.clear();
+  *out = b->output.handed.data();
+  return b->output.handed.size();
+}
+
+}  // extern "C"
+
+namespace {
+
+void runMessages(pneumarc_board* b, const uint8_t* in, size_t len) {
   size_t pos = 0;
-  while (pos < len) {
-    if (b->done) {
-      b->output.fatal("a message after the board quit or failed");
-      break;
-    }
+  if (pos < len && b->done) b->output.fatal("a message after the board quit or failed");
+  while (pos < len && !b->done) {
     if (len - pos < 3) {
       b->output.fatal("truncated message (fewer than 3 header bytes)");
       b->done = true;
@@ -76,12 +106,8 @@ size_t pneumarc_board_run(pneumarc_board* b, const uint8_t* in, size_t len, cons
     b->msg.len = n;
     memcpy(b->msg.payload, in + pos + 3, n);
     pos += 3 + size_t{n};
-    if (!b->board.handle(b->msg)) b->done = true;
+    if (!b->board.handle(b->msg)) b->done = true;  // the rest of `in` is not run, as the process exits
   }
-  b->output.handed.swap(b->output.bytes);
-  b->output.bytes.clear();
-  *out = b->output.handed.data();
-  return b->output.handed.size();
 }
 
-}  // extern "C"
+}  // namespace

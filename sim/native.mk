@@ -1,7 +1,9 @@
 # The native board, as the library the rig loads (build/sim/libboard_native.so) and as a
 # process (build/sim/board_native), and the virtual rig's tests (make -C sim test).
 # Included by sim/Makefile, which sets REPO, OUT, CORE, DEVICES and COMMON.
-NATIVE_OBJ := $(OUT)/obj/native
+# -pic: the objects go into a shared library too; objects of a checkout built before that
+# (without -fPIC, which no .d file records) stay out of it.
+NATIVE_OBJ := $(OUT)/obj/native-pic
 SIM_CC ?= gcc
 SIM_CXX ?= g++
 SIM_CFLAGS := -O2 -fPIC -std=c11 -Wall -Wextra -Werror -I$(REPO)/sim -I$(REPO)/sim/devices

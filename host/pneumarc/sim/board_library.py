@@ -10,7 +10,12 @@ about three times the firmware's own 6-7 us, and slow the twin's next step besid
 
 A board from a :class:`pneumarc.sim.board.ReflashableCommand` is loaded from a private copy of
 its image, so that a replaced image is loaded anew at the next reset (the dynamic loader hands
-back the library it already has for a path it has loaded); the copy is deleted once mapped.
+back the library it already has for a path it has loaded); the copy is made beside the image
+(``/tmp`` may be mounted ``noexec``) and deleted once mapped.
+
+A process that dies leaves a :class:`BoardError`; a board freed while a step runs would take
+the interpreter with it. :meth:`LibraryBoard.close` may therefore be called from any thread: a
+lock keeps it from freeing the board during a call.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ import ctypes
 import os
 import shutil
 import tempfile
+import threading
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -36,7 +42,7 @@ def is_library(command: Sequence[str]) -> bool:
 def _load(path: Path, private_copy: bool) -> ctypes.PyDLL:
     if not private_copy:
         return ctypes.PyDLL(str(path))
-    fd, tmp = tempfile.mkstemp(prefix="pneumarc-board-", suffix=LIBRARY_SUFFIX)
+    fd, tmp = tempfile.mkstemp(prefix=".loading-", suffix=LIBRARY_SUFFIX, dir=path.parent)
     os.close(fd)
     try:
         shutil.copyfile(path, tmp)
@@ -57,6 +63,7 @@ class LibraryBoard(BoardProcess):
                  cpu: int | None = None) -> None:
         self._lib: ctypes.PyDLL | None = None
         self._board: int | None = None
+        self._lock = threading.Lock()  # a call into the board, or freeing it
         super().__init__(command, log=log, cpu=None)
 
     def _start(self) -> None:
@@ -95,11 +102,14 @@ class LibraryBoard(BoardProcess):
         self.last = first
 
     def _write(self, data: bytes) -> None:
-        if self._board is None:
+        with self._lock:
+            board = self._board
+            if board is not None:
+                n = self._run(board, data, len(data), self._out_ref)
+                if n:
+                    self._buf += ctypes.string_at(self._out.value, n)
+        if board is None:
             raise self._died("is closed")
-        n = self._run(self._board, data, len(data), self._out_ref)
-        if n:
-            self._buf += ctypes.string_at(self._out.value, n)
 
     def _fill(self) -> None:
         raise self._died("answered without the S that ends a step")
@@ -118,9 +128,10 @@ class LibraryBoard(BoardProcess):
 
     def close(self) -> None:
         """Frees the board (the library stays mapped: ctypes cannot unload it safely)."""
-        board, self._board = self._board, None
-        if board is not None:
-            self._free(board)
+        with self._lock:
+            board, self._board = self._board, None
+            if board is not None:
+                self._free(board)
 
 
 def open_board(command: Sequence[str], log: Callable[[str], None] | None = None,
