@@ -16,7 +16,10 @@ without the selected bodies, is a one-line PneumaError, never a hang. Frames the
 the kernel stamps each datagram as it comes in (``SO_TIMESTAMPNS``, wall clock), and the time
 it then waited for the receiver thread is subtracted from ``time.monotonic()`` at the read, so
 a thread held up (by the GIL, by a slow ``on_frame``) does not shift the stamps. Elsewhere it
-is ``time.monotonic()`` when ``recvmsg`` returns.
+is ``time.monotonic()`` when ``recvmsg`` returns. A stamp is never earlier than the one of the
+datagram before it on the same socket: the two clocks are read one after the other, and a
+thread preempted between the reads would otherwise put a datagram of a burst (the virtual
+rig's unpaced batches, a Wi-Fi link's bunching) a few tens of microseconds before the last.
 
 Decoding is OptiTrack's own (``natnetsdk``, see :mod:`pneumarc.mocap.natnet_decode`); the
 sockets are ours. In unicast the client sends a keep-alive every second, as the SDK's client
@@ -131,6 +134,7 @@ class NatNetClient:
         self._last: tuple[int, float] | None = None  # frame number and timestamp last delivered
         self._way: socket.socket | None = None  # the socket frames are taken from
         self._way_rx = -math.inf
+        self._last_rx: dict[int, float] = {}  # socket's fd -> host_rx_s of its latest datagram
         self._failing = 0
         self._last_decode_error = ""
         self._models_asked_s = -math.inf
@@ -296,6 +300,10 @@ class NatNetClient:
                 return
             except ConnectionRefusedError:
                 continue
+            # A socket's datagrams are read in the order they arrived: so are their stamps, even
+            # when the thread was held up between its two clock reads in _recv_stamped.
+            rx = max(rx, self._last_rx.get(s.fileno(), -math.inf))
+            self._last_rx[s.fileno()] = rx
             try:
                 message_id, payload = nd.split_packet(packet)
             except nd.NatNetDecodeError:
