@@ -3,7 +3,8 @@
 :func:`run_trial` connects a client through the rig's ``socket://`` port at a fixed simulated
 time and sends every host command at a fixed device time: the commands go out from the rig's
 own loop (its ``on_step`` callback), after the step that ends at their time, and the callback
-waits until the rig's socket has them, so the firmware receives them during the next step. Host
+waits until the rig's socket has them and has the rig read them, so the firmware receives them
+during the next step. Host
 timing (how fast this process reads) then changes nothing the board or the twin sees: two trials
 with the same arguments get the same commands at the same device times, on either backend, and
 the same twin (seed, topology, P0) from the same simulated time on. What still differs between
@@ -103,6 +104,7 @@ def run_trial(command: list[str], backend: str, commands: Sequence[Command], *, 
             due = True
         if due:  # loopback: this is at once, but the next step must not start before the rig has the bytes
             select.select(rig.serial.read_fds(), [], [], 2.0)
+            rig._io(0.0)  # and has read them: unpaced, its own poll waits for the end of a 5-step batch
 
     rig = VirtualRig(backend, topology, p0_psi, seed=seed, command=command, on_step=on_step, mocap=None,
                      pacing="none", log=lambda _line: None, pin_cpu=pin_cpu)

@@ -289,9 +289,12 @@ def test_a_reset_starts_the_board_again_from_a_replaced_image(image_name: str, n
     """A ReflashableCommand's board restarts from its image at the next reset when the image changed,
     at the rig's current simulated time, with the faults in force; an unchanged image is not restarted.
     The same for the native board loaded in the rig's process and for the native board process."""
+    source = Path(native[0]).with_name(image_name)
+    if not source.exists():
+        pytest.skip(f"{source} is not built (make -C sim native builds it)")
     image = tmp_path / "flash" / image_name
     image.parent.mkdir()
-    shutil.copy2(Path(native[0]).with_name(image_name), image)
+    shutil.copy2(source, image)
     rig = VirtualRig("native", "sealed", 2.0, seed=3, command=ReflashableCommand([str(image)], [image]), mocap=None,
                      log=lambda _line: None)
     rig.start()

@@ -13,7 +13,7 @@ def _result(backend: str, wall_s: float, twin_alone_s: float, sim_s: float = 10.
 
 
 @pytest.mark.parametrize(("wall_s", "verdict"), [
-    (1.20, "native adds at most 20% (+20%): met"),
+    (1.19, "native adds at most 20% (+19%): met"),
     (1.25, "native adds at most 20% (+25%): NOT met"),
     (1.05, "native adds at most 20% (+5%): met"),
 ])

@@ -304,22 +304,34 @@ def test_an_unpaced_rig_delivers_every_byte_sent_before_a_pulled_cable(native: l
     """Unpaced, the rig releases the link's bytes five steps at a time; a fault (here the pulled
     cable) first releases what the firmware sent before it. The batches start at the boot step
     (the connection's settle pause releases everything), so a cable pulled 3.03 s after the boot
-    falls three steps into a batch: the frame of the tick at 3.01 s, complete before 3.03 s
-    (its tick's acquisition and 36 bytes on the line take 8-9 ms), must still arrive."""
-    with rig_running(native) as (rig, _), Link.open(rig.serial_url, timeout=0.5) as link:
-        read_until(link, lambda f: f.type == "info", limit_s=10)
-        rig.unplug(at_s=(rig.boot_us + 3_030_000) / 1e6)
-        times: list[int] = []
-        quiet_since = time.monotonic()
-        while time.monotonic() - quiet_since < 1.0:
-            try:
-                frame = link.frames.read_frame()
-            except OSError:  # the rig closed the port
-                break
-            if frame is not None:
-                quiet_since = time.monotonic()
-                if frame.type == "telemetry":
-                    times.append(frame.time_us)
+    (asked for in the rig's own thread, at the end of the step before) falls three steps into a
+    batch: the frame of the tick at 3.01 s, complete before 3.03 s (its tick's acquisition and
+    36 bytes on the line take 8-9 ms), must still arrive."""
+    made: list[VirtualRig] = []
+
+    def pull_at_3_03_s(record: StepRecord) -> None:  # in the rig's thread: at that step, whatever the load
+        if made and made[0].serial.connected and record.device_us == 3_030_000:
+            made[0].unplug()
+
+    rig = VirtualRig("native", "sealed", 2.0, seed=5, command=native, on_step=pull_at_3_03_s, log=lambda _line: None,
+                     mocap=MocapOptions(data_port=9, command_port=0))
+    made.append(rig)
+    rig.start()
+    try:
+        with Link.open(rig.serial_url, timeout=0.5) as link:
+            times: list[int] = []
+            quiet_since = time.monotonic()
+            while time.monotonic() - quiet_since < 1.0:
+                try:
+                    frame = link.frames.read_frame()
+                except OSError:  # the rig closed the port
+                    break
+                if frame is not None:
+                    quiet_since = time.monotonic()
+                    if frame.type == "telemetry":
+                        times.append(frame.time_us)
+    finally:
+        rig.close()
     assert times and times[-1] < 3_030_000, "nothing after the cable was pulled"
     assert times[-1] >= 3_010_000, f"the last tick that arrived is at {times[-1]} us: bytes before the pull were lost"
 
