@@ -1,16 +1,19 @@
 """The orchestrator's side of the board-process protocol (``sim/PROTOCOL.md``).
 
-:class:`BoardProcess` starts ``build/sim/board_native`` or ``build/sim/board_avr FIRMWARE.elf``
-(:func:`board_command` builds them with ``make -C sim native|avr`` when they are missing),
+:class:`BoardProcess` starts a board process, ``build/sim/board_avr FIRMWARE.elf`` or
+``build/sim/board_native`` (:func:`board_command` builds the boards with ``make -C sim
+native|avr`` when they are missing; for the native backend it names ``libboard_native.so``,
+which :class:`pneumarc.sim.board_library.LibraryBoard` loads into this process instead, behind
+this class's interface),
 and runs one step at a time: queued ``R`` (UART bytes for the firmware) and ``F`` (faults)
 messages, then ``P`` (step length and the eight ADC inputs); it collects the ``U`` bytes the
 firmware sent during the step and returns at the step's ``S``. A board that exits, writes a
 malformed message or sends ``E`` becomes a :class:`BoardError` saying what it said.
 
 A board started from a :class:`ReflashableCommand` can be flashed while it runs, as an Arduino
-is: ``host flash`` replaces its image files (``build/sim/board_native``'s copy, or the Mega ELF),
-and at the next reset (the ``F`` reset a connecting client causes, as DTR does) the board
-process is started again from them instead (:meth:`BoardProcess.queue_fault`).
+is: ``host flash`` replaces its image files (a copy of ``libboard_native.so`` or of the Mega
+ELF), and at the next reset (the ``F`` reset a connecting client causes, as DTR does) the board
+is started again from them instead (:meth:`BoardProcess.queue_fault`).
 """
 
 from __future__ import annotations

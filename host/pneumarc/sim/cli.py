@@ -106,7 +106,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "sim",
         help="serve the virtual rig: the firmware on a simulated board, the lab's twin as the arm",
-        description="Serve the virtual rig: the real firmware on a board process (native or simavr),\n"
+        description="Serve the virtual rig: the real firmware on a simulated board (native or simavr),\n"
         "the lab's calibrated twin of the arm as the plant, the firmware's UART on a TCP port and\n"
         "the motion capture as a NatNet stream.",
         epilog=EPILOG,

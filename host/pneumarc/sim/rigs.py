@@ -10,7 +10,7 @@ folder, when it stops.
 
 ``host flash --port socket://127.0.0.1:PORT`` finds the entry (:func:`find`), builds an image
 with the new header and replaces the copy with it; the connection it then opens resets the
-board, as DTR does, and the board process starts again from the new image. Nothing outside the
+board, as DTR does, and the board starts again from the new image. Nothing outside the
 rig's folder changes: ``build/sim/libboard_native.so`` and the checked-in header stay as they are.
 """
 
