@@ -30,7 +30,8 @@ kReadoutTrained stays false.
 --build puts everything under build/sim-testweights/, never over the default boards:
 
 - native, per model: ``make -C sim native OUT=build/sim-testweights/NAME
-  SIM_CXX="g++ -iquote tests/sim/weights/NAME"`` -> build/sim-testweights/NAME/board_native.
+  SIM_CXX="g++ -iquote tests/sim/weights/NAME"`` -> build/sim-testweights/NAME/libboard_native.so
+  (the library the rig loads, as for `host sim`).
   sim/native.mk is unchanged; ``-iquote`` directories are searched for
   ``#include "readout_weights.h"`` before every ``-I`` directory (firmware/include among them),
   so the test header wins whatever the -I order.
@@ -269,7 +270,7 @@ def build(name: str) -> Boards:
     out = OUT / name
     cxx = os.environ.get("SIM_CXX", "g++")
     _run(["make", "-s", "-C", "sim", f"OUT={OUT}", f"{OUT}/board_avr"])
-    _run(["make", "-s", "-C", "sim", f"OUT={out}", f"SIM_CXX={cxx} {quote}", f"{out}/board_native"])
+    _run(["make", "-s", "-C", "sim", f"OUT={out}", f"SIM_CXX={cxx} {quote}", f"{out}/libboard_native.so"])
     pio_dir = out / "pio"
     elf = pio_dir / PIO_ENV / "firmware.elf"
     stamp = out / "pio.header.sha256"
@@ -283,7 +284,7 @@ def build(name: str) -> Boards:
             raise BuildError(f"PlatformIO finished but {elf} is not there")
         elf.touch()
         stamp.write_text(digest + "\n")
-    return Boards([str(out / "board_native")], [str(OUT / "board_avr"), str(elf)])
+    return Boards([str(out / "libboard_native.so")], [str(OUT / "board_avr"), str(elf)])
 
 
 def main(argv: list[str]) -> int:

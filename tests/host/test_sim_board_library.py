@@ -68,26 +68,44 @@ def test_the_library_answers_exactly_as_the_process(native: list[str], process: 
     assert sum(len(r.uart) for r in want) > 700 * 25, "about 8 s of telemetry at 100 Hz, 25+ bytes a frame"
 
 
-def test_a_malformed_message_is_a_board_error(native: list[str]) -> None:
+def test_after_an_error_the_library_board_is_closed(native: list[str]) -> None:
     board = LibraryBoard(native)
+    board._write(b"Z\x00\x00")
     with pytest.raises(BoardError, match="unknown message tag 0x5A"):
-        board._write(b"Z\x00\x00")
         board.finish_step()
     assert not board.running
+    with pytest.raises(BoardError, match="is closed"):
+        board.step(10_000, [0] * 8)
 
 
 @pytest.mark.parametrize(("data", "message"), [
     (b"P\x24", "truncated message"),
     (b"P\x24\x00\x01", "truncated message payload"),
     (b"R\x01\x10", "length over 1024"),
-    (b"F\x05\x00" + bytes(5), "F: payload must be 6 bytes"),
-    (b"F\x06\x00\x09\x00" + bytes(4), "unknown fault kind 9"),
 ])
-def test_the_library_refuses_what_the_process_refuses(native: list[str], data: bytes, message: str) -> None:
+def test_the_library_refuses_a_malformed_message(native: list[str], data: bytes, message: str) -> None:
+    """(The process reads its stdin in whole messages: it says "malformed message on stdin".)"""
     board = LibraryBoard(native)
     board._write(data)
     with pytest.raises(BoardError, match=message):
         board.finish_step()
+
+
+@pytest.mark.parametrize(("data", "message"), [
+    (b"Z\x00\x00", "unknown message tag 0x5A"),
+    (b"F\x05\x00" + bytes(5), "F: payload must be 6 bytes"),
+    (b"F\x06\x00\x09\x00" + bytes(4), "unknown fault kind 9"),
+    (b"F\x06\x00\x01\x80" + bytes(4), "F nack: 0x80 is not a 7-bit I2C address"),
+    (b"F\x06\x00\x02\x60" + bytes(4), "F adc stuck: no ADS1115 at 0x60"),
+    (b"P\x04\x00" + bytes(4), "P: payload must be 36 bytes"),
+])
+def test_the_library_refuses_what_the_process_refuses(native: list[str], process: list[str], data: bytes,
+                                                      message: str) -> None:
+    for board in (LibraryBoard(native), BoardProcess(process)):
+        board._write(data)
+        with pytest.raises(BoardError, match=message):
+            board.finish_step()
+        board.close()
 
 
 def test_a_file_that_is_not_a_board_library_is_one_error(tmp_path: Path) -> None:

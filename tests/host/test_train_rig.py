@@ -85,10 +85,10 @@ def board(trained) -> list[str]:
     (include / "readout_weights.h").write_text(generate_header(readout))
     out = folder / "build"
     done = subprocess.run(["make", "-s", "-j2", "-C", str(REPO / "sim"), f"OUT={out}",
-                           f"SIM_CXX=g++ -iquote {include}", f"{out}/board_native"],
+                           f"SIM_CXX=g++ -iquote {include}", f"{out}/libboard_native.so"],
                           capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
-    return [str(out / "board_native")]
+    return [str(out / "libboard_native.so")]
 
 
 def test_training_on_the_virtual_rig(trained) -> None:
