@@ -18,6 +18,7 @@ left to the firmware's watchdog), writes what it has and marks the trial incompl
 
 from __future__ import annotations
 
+import bisect
 import datetime as _dt
 import math
 import platform
@@ -170,8 +171,8 @@ class _MocapBuffer:
         and no more than ``max_gap_s`` apart (an exact hit needs just that sample); else None."""
         if not self.t or e > self.latest or e < self.t[0]:
             return None
-        times = np.fromiter(self.t, float, len(self.t))
-        i = int(np.searchsorted(times, e))
+        times = self.t
+        i = bisect.bisect_left(times, e)  # the deque as it is: no array of its 5 s per row
         if times[i] == e:
             row = self.v[i]
             return row if np.isfinite(row[0]) else None
