@@ -237,7 +237,10 @@ for suite in "${SUITES[@]}"; do
   start=$(now)
   "suite_$suite"
   us=$(($(now) - start))
-  if ((us > 45000000)); then echo "!! suite $suite took $(secs "$start"): did PlatformIO try the registry?"; fi
+  # PlatformIO's suites take seconds offline; far longer means it went looking for the registry.
+  case $suite in native | avr | weights_guard | simavr | simavr_waveform | simavr_stack)
+    if ((us > 45000000)); then echo "!! suite $suite took $(secs "$start"): did PlatformIO try the registry?"; fi ;;
+  esac
 done
 
 echo
