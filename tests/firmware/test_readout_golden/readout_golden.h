@@ -3,18 +3,16 @@
 #pragma once
 
 #include <stdint.h>
-#include <stdlib.h>
 
-#include <fstream>
-#include <map>
-#include <sstream>
 #include <string>
 #include <vector>
+
+#include "../golden_tsv.h"
 
 struct ReadoutGoldenCase {
   std::string name;
   std::string kind;  // spec | random | realistic | adversarial
-  std::map<std::string, std::vector<int64_t>> fields;
+  GoldenFields fields;
 
   // The one value of a scalar field, or `fallback` (and a failed lookup) when it is missing.
   int64_t one(const std::string& key, int64_t fallback = -1) const {
@@ -29,40 +27,18 @@ struct ReadoutGoldenCase {
 };
 
 // $PNEUMARC_READOUT_GOLDEN, else shared/golden/readout_vectors.tsv in the working directory or
-// one of its parents (PlatformIO runs test programs from the project root).
+// one of its parents.
 inline std::string readoutGoldenPath() {
-  if (const char* env = getenv("PNEUMARC_READOUT_GOLDEN")) return env;
-  std::string prefix;
-  for (int up = 0; up < 6; ++up, prefix += "../") {
-    const std::string candidate = prefix + "shared/golden/readout_vectors.tsv";
-    if (std::ifstream(candidate).good()) return candidate;
-  }
-  return "shared/golden/readout_vectors.tsv";
+  return findGoldenFile("PNEUMARC_READOUT_GOLDEN", "shared/golden/readout_vectors.tsv");
 }
 
 inline std::vector<ReadoutGoldenCase> loadReadoutGolden() {
   std::vector<ReadoutGoldenCase> out;
-  std::ifstream in(readoutGoldenPath());
-  std::string line;
-  while (std::getline(in, line)) {
-    if (line.empty() || line[0] == '#') continue;
-    std::istringstream cols(line);
+  for (const auto& row : readGoldenRows(readoutGoldenPath())) {
     ReadoutGoldenCase c;
-    std::string fields;
-    std::getline(cols, c.name, '\t');
-    std::getline(cols, c.kind, '\t');
-    std::getline(cols, fields, '\t');
-    std::istringstream kvs(fields);
-    std::string kv;
-    while (kvs >> kv) {
-      const size_t eq = kv.find('=');
-      if (eq == std::string::npos) continue;
-      std::istringstream vals(kv.substr(eq + 1));
-      std::string item;
-      std::vector<int64_t> nums;
-      while (std::getline(vals, item, ',')) nums.push_back(strtoll(item.c_str(), nullptr, 10));
-      c.fields[kv.substr(0, eq)] = nums;
-    }
+    c.name = row.size() > 0 ? row[0] : "";
+    c.kind = row.size() > 1 ? row[1] : "";
+    c.fields = parseGoldenFields(row.size() > 2 ? row[2] : "");
     out.push_back(c);
   }
   return out;
