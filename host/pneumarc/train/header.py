@@ -105,12 +105,6 @@ def generate_header(readout: TrainedReadout) -> str:
     q = readout.quantised
     if q is None:
         raise PneumaError(f"no header: {readout.fixed_unavailable or 'the model was not quantised'}")
-    m = q.model
-    n = m.m
-    ascending = [f"kReadoutSensors[{i}] < kReadoutSensors[{i + 1}]" for i in range(n - 1)]
-    sensors_ok = _assert_chain([*ascending, f"kReadoutSensors[{n - 1}] <= 4"], "pouch indices 0..4, ascending, "
-                               "no repeats")
-    centres_ok = _assert_chain([f"kReadoutCentreCounts[{i}] >= 0" for i in range(n)], "centres 0..32767 counts")
     banner = "\n".join([
         f"// Readout weights, format v{FORMAT_VERSION} (shared/readout_format.md).",
         "//",
@@ -125,6 +119,18 @@ def generate_header(readout: TrainedReadout) -> str:
         "//",
         *_metadata(readout),
     ])
+    return render_header(q.model, banner, trained=True)
+
+
+def render_header(m: FixedModel, banner: str, trained: bool) -> str:
+    """A ``readout_weights.h`` of ``m`` under ``banner`` (its ``//`` lines): the constants, and the
+    ``static_assert``s that check them. ``host train`` gives a trained model and its metadata;
+    ``tools/sim_testweights.py`` gives test weights (``trained=False``) and says so."""
+    n = m.m
+    ascending = [f"kReadoutSensors[{i}] < kReadoutSensors[{i + 1}]" for i in range(n - 1)]
+    sensors_ok = _assert_chain([*ascending, f"kReadoutSensors[{n - 1}] <= 4"], "pouch indices 0..4, ascending, "
+                               "no repeats")
+    centres_ok = _assert_chain([f"kReadoutCentreCounts[{i}] >= 0" for i in range(n)], "centres 0..32767 counts")
     return f"""\
 {banner}
 #pragma once
@@ -135,7 +141,7 @@ def generate_header(readout: TrainedReadout) -> str:
 
 namespace pneumarc {{
 
-constexpr bool kReadoutTrained = true;
+constexpr bool kReadoutTrained = {"true" if trained else "false"};
 constexpr uint8_t kReadoutSensorCount = {n};
 constexpr uint8_t kReadoutLags = {m.lags};
 constexpr uint8_t kReadoutSensors[kReadoutSensorCount] = {{{", ".join(map(str, m.sensors))}}};

@@ -28,16 +28,16 @@ constexpr int16_t kReadoutCentreCounts[kReadoutSensorCount] = {4573, 4376, 4140,
 // kReadoutWeights[i][k] multiplies the centred sample of sensor kReadoutSensors[i] from k ticks ago.
 // clang-format off
 constexpr int16_t kReadoutWeights[kReadoutSensorCount][kReadoutLags] = {
-    {-3275, -5748, 3581, 5776, -3978, 5931, -1339, 189, 4891, -3372,
-     -5715, 3197, 5437, 1086, -4232, 4845, -3032, 5258, -1404, 4084},
-    {391, -841, 2572, 3572, -4118, -2762, 815, 1385, 20, -3452,
-     -1703, 952, 3239, -5024, 3262, -4423, -5543, 342, 233, -2593},
-    {604, 1012, 1711, -2933, 816, 1265, 5937, -5085, -4663, 3524,
-     4019, -1833, -5199, -4637, 2557, -215, -3511, -980, -1301, 1366},
-    {-282, -5098, 3732, 5383, -3786, -2756, 3906, -2529, 1415, 2716,
-     -1581, 506, -5653, -2671, 3767, 5898, -2592, -162, 2269, -4094},
-    {-4528, 2076, -5804, -1043, -774, 5000, -2839, -3337, -3071, -2930,
-     2119, 5959, 4559, 784, 4485, 5706, 5719, 876, 779, 5308},
+    {-3275, -5748, 3581, 5776, -3978, 5931, -1339, 189, 4891, -3372, -5715, 3197, 5437, 1086, -4232, 4845, -3032, 5258,
+     -1404, 4084},
+    {391, -841, 2572, 3572, -4118, -2762, 815, 1385, 20, -3452, -1703, 952, 3239, -5024, 3262, -4423, -5543, 342, 233,
+     -2593},
+    {604, 1012, 1711, -2933, 816, 1265, 5937, -5085, -4663, 3524, 4019, -1833, -5199, -4637, 2557, -215, -3511, -980,
+     -1301, 1366},
+    {-282, -5098, 3732, 5383, -3786, -2756, 3906, -2529, 1415, 2716, -1581, 506, -5653, -2671, 3767, 5898, -2592, -162,
+     2269, -4094},
+    {-4528, 2076, -5804, -1043, -774, 5000, -2839, -3337, -3071, -2930, 2119, 5959, 4559, 784, 4485, 5706, 5719, 876,
+     779, 5308},
 };
 // clang-format on
 constexpr int64_t kReadoutBias = 40962007;  // units of 2^-kReadoutShift millidegrees
@@ -51,6 +51,7 @@ static_assert(kReadoutSensorCount * kReadoutLags <= 511, "m * n_tau <= 511 terms
 static_assert(sizeof(kReadoutSensors) == kReadoutSensorCount, "one pouch index per sensor");
 static_assert(sizeof(kReadoutCentreCounts) == 2 * kReadoutSensorCount, "one centre per sensor");
 static_assert(sizeof(kReadoutWeights) == 2 * kReadoutSensorCount * kReadoutLags, "m x n_tau weights");
+static_assert(kReadoutSensorCount == 5 && kReadoutLags == 20, "the shape this header was generated for");
 static_assert(kReadoutSensors[0] < kReadoutSensors[1] && kReadoutSensors[1] < kReadoutSensors[2] &&
                   kReadoutSensors[2] < kReadoutSensors[3] && kReadoutSensors[3] < kReadoutSensors[4] &&
                   kReadoutSensors[4] <= 4,

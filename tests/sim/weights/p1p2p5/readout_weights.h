@@ -28,12 +28,12 @@ constexpr int16_t kReadoutCentreCounts[kReadoutSensorCount] = {4577, 4411, 4008}
 // kReadoutWeights[i][k] multiplies the centred sample of sensor kReadoutSensors[i] from k ticks ago.
 // clang-format off
 constexpr int16_t kReadoutWeights[kReadoutSensorCount][kReadoutLags] = {
-    {4905, 126, 4225, -5656, 4088, -4994, 5547, 3655, -2555, 5848,
-     -2374, -5241, 2842, 306, 5123, 2514, 27, 3422, 1723, 3028},
-    {-1645, 783, -3749, -1991, 2094, 4338, 1106, 5548, 390, -5703,
-     -5425, 2743, 4741, -4944, 5659, 1799, -27, -444, -115, 5129},
-    {-5979, -2599, -3101, 551, 2150, -131, -754, 2161, 2687, 3096,
-     3328, 1489, 2024, -3236, 1224, -3530, 5967, -3665, 1780, 4635},
+    {4905, 126, 4225, -5656, 4088, -4994, 5547, 3655, -2555, 5848, -2374, -5241, 2842, 306, 5123, 2514, 27, 3422, 1723,
+     3028},
+    {-1645, 783, -3749, -1991, 2094, 4338, 1106, 5548, 390, -5703, -5425, 2743, 4741, -4944, 5659, 1799, -27, -444,
+     -115, 5129},
+    {-5979, -2599, -3101, 551, 2150, -131, -754, 2161, 2687, 3096, 3328, 1489, 2024, -3236, 1224, -3530, 5967, -3665,
+     1780, 4635},
 };
 // clang-format on
 constexpr int64_t kReadoutBias = -81905127;  // units of 2^-kReadoutShift millidegrees
@@ -47,6 +47,7 @@ static_assert(kReadoutSensorCount * kReadoutLags <= 511, "m * n_tau <= 511 terms
 static_assert(sizeof(kReadoutSensors) == kReadoutSensorCount, "one pouch index per sensor");
 static_assert(sizeof(kReadoutCentreCounts) == 2 * kReadoutSensorCount, "one centre per sensor");
 static_assert(sizeof(kReadoutWeights) == 2 * kReadoutSensorCount * kReadoutLags, "m x n_tau weights");
+static_assert(kReadoutSensorCount == 3 && kReadoutLags == 20, "the shape this header was generated for");
 static_assert(kReadoutSensors[0] < kReadoutSensors[1] && kReadoutSensors[1] < kReadoutSensors[2] &&
                   kReadoutSensors[2] <= 4,
               "pouch indices 0..4, ascending, no repeats");
