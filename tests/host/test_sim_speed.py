@@ -223,7 +223,7 @@ def test_a_paced_rig_serves_a_new_client_after_a_pulled_cable_and_keeps_mocap_in
             with Link.open(rig.serial_url, timeout=0.5) as link:
                 deadline = time.monotonic() + 10.0
                 # Telemetry, not the boot frames: a loaded machine may take longer to open the
-                # port than the board's 50 ms settle, and pyserial's open() drops what came before.
+                # port than the board's 0.2 s settle, and pyserial's open() drops what came before.
                 while (frame := link.frames.read_frame()) is None or frame.type != "telemetry":
                     assert time.monotonic() < deadline, "the rig did not serve the client"
                 rig.unplug()

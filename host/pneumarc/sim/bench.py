@@ -20,7 +20,7 @@ and the twin alone under the same conditions, where one replay after the whole r
 the rig with the machine of another moment, in either direction. (Until December the replay
 counted the faster of two twins per chunk: with noise this large, the minimum of two runs
 against one run of the rig biased the comparison against the rig by several per cent.) The
-50 ms that the board holds still after the client connects (``CONNECT_SETTLE_S``, once per
+0.2 s that the board holds still after the client connects (``CONNECT_SETTLE_S``, once per
 connection, idle) is not timed; it used to count as 2-3 % of a 20 s run.
 """
 

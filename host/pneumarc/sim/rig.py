@@ -123,7 +123,10 @@ MAX_RX_BYTES_PER_STEP = int(STEP_US // UART_BYTE_US)  # 115: what the wire carri
 BOOT_DEADLINE_US = 3_000_000  # a firmware that sends nothing for 3 s after reset does not start
 _RESYNC_BEHIND_S = 0.2  # paced: further behind than this (wall time), stop trying to catch up
 _PACE_WARNING_EVERY_S = 5.0  # wall time between two "cannot keep the pace" log lines
-CONNECT_SETTLE_S = 0.05  # wall time the board stays in reset after a client connects
+# Wall time the board stays in reset after a client connects. An Arduino's bootloader waits
+# 0.5-1 s; 50 ms was once enough for pyserial's open() to discard what had arrived before the
+# boot frames, but not on a loaded 2-CPU CI machine, which lost an info frame that way.
+CONNECT_SETTLE_S = 0.2
 _IDLE_WAIT_S = 0.05
 SUBSTEPS_WHEN_PACED = 5  # a paced rig releases the link's bytes every 2 ms of simulated time
 # An unpaced rig releases the link's bytes and the mocap frames every 5 steps (50 ms of simulated
