@@ -32,18 +32,39 @@ class MemoryOutput : public pneumarc_sim::BoardOutput {
 
 }  // namespace
 
-struct pneumarc_board;
-
-namespace {
-void runMessages(pneumarc_board* b, const uint8_t* in, size_t len);
-}  // namespace
-
 struct pneumarc_board {
   MemoryOutput output;
   pneumarc_sim::Board board{&output};
   bool done = false;  // quit or failed: nothing more runs
   bp_message msg;
 };
+
+namespace {
+
+void runMessages(pneumarc_board* b, const uint8_t* in, size_t len) {
+  size_t pos = 0;
+  if (len > 0 && b->done) b->output.fatal("a message after the board quit or failed");
+  while (pos < len && !b->done) {
+    if (len - pos < 3) {
+      b->output.fatal("truncated message (fewer than 3 header bytes)");
+      b->done = true;
+      break;
+    }
+    const uint16_t n = static_cast<uint16_t>(in[pos + 1] | (in[pos + 2] << 8));
+    if (n > BP_MAX_PAYLOAD || len - pos - 3 < n) {
+      b->output.fatal(n > BP_MAX_PAYLOAD ? "malformed message (length over 1024)" : "truncated message payload");
+      b->done = true;
+      break;
+    }
+    b->msg.tag = in[pos];
+    b->msg.len = n;
+    memcpy(b->msg.payload, in + pos + 3, n);
+    pos += 3 + size_t{n};
+    if (!b->board.handle(b->msg)) b->done = true;  // the rest of `in` is not run, as the process exits
+  }
+}
+
+}  // namespace
 
 extern "C" {
 
@@ -84,30 +105,3 @@ size_t pneumarc_board_run(pneumarc_board* b, const uint8_t* in, size_t len, cons
 }
 
 }  // extern "C"
-
-namespace {
-
-void runMessages(pneumarc_board* b, const uint8_t* in, size_t len) {
-  size_t pos = 0;
-  if (pos < len && b->done) b->output.fatal("a message after the board quit or failed");
-  while (pos < len && !b->done) {
-    if (len - pos < 3) {
-      b->output.fatal("truncated message (fewer than 3 header bytes)");
-      b->done = true;
-      break;
-    }
-    const uint16_t n = static_cast<uint16_t>(in[pos + 1] | (in[pos + 2] << 8));
-    if (n > BP_MAX_PAYLOAD || len - pos - 3 < n) {
-      b->output.fatal(n > BP_MAX_PAYLOAD ? "malformed message (length over 1024)" : "truncated message payload");
-      b->done = true;
-      break;
-    }
-    b->msg.tag = in[pos];
-    b->msg.len = n;
-    memcpy(b->msg.payload, in + pos + 3, n);
-    pos += 3 + size_t{n};
-    if (!b->board.handle(b->msg)) b->done = true;  // the rest of `in` is not run, as the process exits
-  }
-}
-
-}  // namespace

@@ -68,9 +68,9 @@ in which the host receives them is the order of simulated time, at a steady spac
 simulated time per ``10 ms / speed`` of wall time; within a step, the bytes of each of its
 five 2 ms parts when that part's end is due, the mocap frame with the last); so does a rig
 without a client, at real time. Unpaced (no speed, and a client connected or
-``pacing="none"``), it releases them five steps at a time (``UNPACED_BATCH_STEPS``: the serial bytes of the five
-steps, then their mocap frames), and reads the host's bytes as often; an injected fault first
-releases what came before it. The spacing is then set by the client's reading. A host should
+``pacing="none"``), it releases them five steps at a time (``UNPACED_BATCH_STEPS``: the
+serial bytes of the five steps, then their mocap frames), and reads the host's bytes as often;
+an injected fault first releases what came before it. The spacing is then set by the client's reading. A host should
 therefore align the streams by device time and mocap time, which differ by the constant
 ``clock_offset_s + t_boot`` on the virtual rig, or by receive time only when it runs the rig
 at a ``speed``.
