@@ -56,6 +56,7 @@ size_t fillPayload(const GoldenVector& v, uint8_t type, uint8_t* payload) {
       many(v, "dac_address", f.dacAddress);
       f.hostTimeoutMs = static_cast<uint16_t>(one(v, "host_timeout_ms"));
       many(v, "max_pressure_mpsi", f.maxPressureMpsi);
+      f.readoutRangeCheck = static_cast<uint8_t>(one(v, "readout_range_check"));
       wire::encode(f, payload);
       return wire::kInfoPayloadSize;
     }
@@ -92,6 +93,7 @@ size_t fillPayload(const GoldenVector& v, uint8_t type, uint8_t* payload) {
       f.dacNacks = static_cast<uint32_t>(one(v, "dac_nacks"));
       f.txDropped = static_cast<uint32_t>(one(v, "tx_dropped"));
       f.hostTimeouts = static_cast<uint32_t>(one(v, "host_timeouts"));
+      f.repliesDropped = static_cast<uint32_t>(one(v, "replies_dropped"));
       wire::encode(f, payload);
       return wire::kStatsPayloadSize;
     }

@@ -8,13 +8,13 @@
 namespace pneumarc {
 namespace wire {
 
-constexpr uint8_t kProtocolVersion = 1;
+constexpr uint8_t kProtocolVersion = 2;
 constexpr uint32_t kBaudRate = 115200;  // 8N1
 constexpr size_t kHeaderSize = 7;
 constexpr size_t kCrcSize = 2;
 constexpr size_t kMaxFrameBytes = 80;  // header + payload + CRC, before COBS
 constexpr size_t kMaxHostFrameBytes = 20;  // longest host frame, before COBS
-constexpr size_t kMaxDeviceFrameBytes = 65;  // longest device frame, before COBS
+constexpr size_t kMaxDeviceFrameBytes = 69;  // longest device frame, before COBS
 
 namespace detail {
 // avr-libc ships no <type_traits>: the unsigned twin of each field type, spelled out.
@@ -125,6 +125,7 @@ constexpr uint16_t kReadoutSaturated = 1u << 7;
 constexpr uint16_t kTickBudgetExceeded = 1u << 8;
 constexpr uint16_t kTickMissed = 1u << 9;
 constexpr uint16_t kReadoutDegraded = 1u << 10;
+constexpr uint16_t kReadoutOutOfRange = 1u << 11;
 }  // namespace status_bit
 
 namespace faults_bit {
@@ -214,8 +215,9 @@ struct Info {
   uint8_t dacAddress[3];
   uint16_t hostTimeoutMs;
   uint16_t maxPressureMpsi[3];
+  uint8_t readoutRangeCheck;  // 1 when the weights header carries the training inputs' per-pouch count range, so status bit readout_out_of_range is live; 0 when it carries none
 };
-constexpr size_t kInfoPayloadSize = 37;
+constexpr size_t kInfoPayloadSize = 38;
 inline void encode(const Info& f, uint8_t* out) {
   detail::put(out + 0, static_cast<uint8_t>(f.firmwareVersion[0]));
   detail::put(out + 1, static_cast<uint8_t>(f.firmwareVersion[1]));
@@ -245,6 +247,7 @@ inline void encode(const Info& f, uint8_t* out) {
   detail::put(out + 31, static_cast<uint16_t>(f.maxPressureMpsi[0]));
   detail::put(out + 33, static_cast<uint16_t>(f.maxPressureMpsi[1]));
   detail::put(out + 35, static_cast<uint16_t>(f.maxPressureMpsi[2]));
+  detail::put(out + 37, static_cast<uint8_t>(f.readoutRangeCheck));
 }
 inline void decode(const uint8_t* in, Info* f) {
   f->firmwareVersion[0] = detail::get<uint8_t>(in + 0);
@@ -275,6 +278,7 @@ inline void decode(const uint8_t* in, Info* f) {
   f->maxPressureMpsi[0] = detail::get<uint16_t>(in + 31);
   f->maxPressureMpsi[1] = detail::get<uint16_t>(in + 33);
   f->maxPressureMpsi[2] = detail::get<uint16_t>(in + 35);
+  f->readoutRangeCheck = detail::get<uint8_t>(in + 37);
 }
 static_assert(kHeaderSize + kInfoPayloadSize + kCrcSize <= kMaxFrameBytes, "info too long");
 
@@ -335,8 +339,9 @@ struct Stats {
   uint32_t dacNacks;
   uint32_t txDropped;  // frames not sent because the transmit queue was full
   uint32_t hostTimeouts;
+  uint32_t repliesDropped;  // replies to host commands (ack, error, info, stats on request) not sent because the link's capacity was needed for telemetry
 };
-constexpr size_t kStatsPayloadSize = 56;
+constexpr size_t kStatsPayloadSize = 60;
 inline void encode(const Stats& f, uint8_t* out) {
   detail::put(out + 0, static_cast<uint32_t>(f.rxFrames));
   detail::put(out + 4, static_cast<uint32_t>(f.rxCrcErrors));
@@ -352,6 +357,7 @@ inline void encode(const Stats& f, uint8_t* out) {
   detail::put(out + 44, static_cast<uint32_t>(f.dacNacks));
   detail::put(out + 48, static_cast<uint32_t>(f.txDropped));
   detail::put(out + 52, static_cast<uint32_t>(f.hostTimeouts));
+  detail::put(out + 56, static_cast<uint32_t>(f.repliesDropped));
 }
 inline void decode(const uint8_t* in, Stats* f) {
   f->rxFrames = detail::get<uint32_t>(in + 0);
@@ -368,6 +374,7 @@ inline void decode(const uint8_t* in, Stats* f) {
   f->dacNacks = detail::get<uint32_t>(in + 44);
   f->txDropped = detail::get<uint32_t>(in + 48);
   f->hostTimeouts = detail::get<uint32_t>(in + 52);
+  f->repliesDropped = detail::get<uint32_t>(in + 56);
 }
 static_assert(kHeaderSize + kStatsPayloadSize + kCrcSize <= kMaxFrameBytes, "stats too long");
 
