@@ -21,9 +21,14 @@ datagram before it on the same socket: the two clocks are read one after the oth
 thread preempted between the reads would otherwise put a datagram of a burst (the virtual
 rig's unpaced batches, a Wi-Fi link's bunching) a few tens of microseconds before the last.
 
-Decoding is OptiTrack's own (``natnetsdk``, see :mod:`pneumarc.mocap.natnet_decode`); the
-sockets are ours. In unicast the client sends a keep-alive every second, as the SDK's client
-does, and a disconnect when it closes.
+Decoding is :mod:`pneumarc.mocap.natnet_bitstream`'s, which bounds the work on a datagram by
+its length. A malformed datagram (too short for its header, an unknown message id, a frame or
+model definitions that do not decode) is counted in :attr:`NatNetClient.bad_datagrams`, its
+reason kept in :attr:`NatNetClient.last_bad_datagram`, and skipped; both can be read from any
+thread. The receiver reads a bounded batch between looks at its stop flag, so a flood cannot
+hold it, and :meth:`NatNetClient.close` returns within a second whatever ``on_frame`` does.
+In unicast the client sends a keep-alive every second, as the SDK's client does, and a
+disconnect when it closes.
 """
 
 from __future__ import annotations
@@ -50,6 +55,8 @@ from pneumarc.mocap.natnet_url import BITSTREAMS, NatNetURL, parse_natnet_url
 _RETRY_S = 0.25  # a request not answered by then is sent again (UDP)
 _KEEPALIVE_S = 1.0
 _POLL_S = 0.05  # the receiver thread's longest wait: how soon close() is noticed
+_BATCH = 64  # datagrams read from one socket before the receiver looks at its stop flag again
+_JOIN_S = 0.5  # how long close() waits for the receiver (an on_frame that blocks) before closing anyway
 _FAILING_AFTER = 20  # consecutive undecodable frames that make the stream an error
 _LATE_WINDOW = 16  # frames: one this far behind the last delivered is late, further is a restart
 _WAY_SILENT_S = 0.5  # frames come the other way: taken once the way followed is silent this long
@@ -77,7 +84,7 @@ class NatNetStats:
     """Frames dropped because a later one had been delivered (UDP reordering), or that came
     again: frames are delivered in increasing frame number, each once."""
     decode_errors: int = 0
-    """Frames that did not decode as the agreed bitstream."""
+    """Frames that did not decode as the agreed bitstream (also counted in ``bad_datagrams``)."""
     early: int = 0
     """Frames that arrived while the client was still opening (not delivered)."""
     other_messages: int = 0
@@ -92,15 +99,19 @@ def _stamp_arrivals(s: socket.socket) -> None:
             pass
 
 
-def _recv_stamped(s: socket.socket) -> tuple[bytes, float]:
-    """One datagram and ``time.monotonic()`` of its arrival (at the read without a kernel stamp)."""
-    packet, ancillary, _flags, _addr = s.recvmsg(_RECV_BYTES, 64)
+def _recv_stamped(s: socket.socket) -> tuple[bytes, float, object]:
+    """One datagram, ``time.monotonic()`` of its arrival (at the read without a kernel stamp) and its sender."""
+    packet, ancillary, _flags, addr = s.recvmsg(_RECV_BYTES, 64)
     now, wall = time.monotonic(), time.time()
     for level, kind, data in ancillary:
         if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS and len(data) == _TIMESPEC.size:
             sec, nsec = _TIMESPEC.unpack(data)
-            return packet, now - max(0.0, wall - (sec + nsec * 1e-9))
-    return packet, now
+            return packet, now - max(0.0, wall - (sec + nsec * 1e-9)), addr
+    return packet, now, addr
+
+
+def _sender(addr: object) -> str:
+    return f"{addr[0]}:{addr[1]}" if isinstance(addr, tuple) and len(addr) >= 2 else "an unknown sender"
 
 
 def _resolve(host: str) -> str:
@@ -126,6 +137,10 @@ class NatNetClient:
         self.url: NatNetURL = parse_natnet_url(url)
         self.timeout_s = float(timeout_s)
         self.stats = NatNetStats()
+        self.bad_datagrams: int = 0
+        """Datagrams counted and skipped as malformed (see the module docstring)."""
+        self.last_bad_datagram: str | None = None
+        """The reason, one line, of the latest of them; None while there is none."""
         self.frames: queue.Queue[MocapFrame] = queue.Queue(maxsize=max(1, queue_size))
         self._on_frame = on_frame
         self._error: BaseException | None = None
@@ -207,45 +222,70 @@ class NatNetClient:
             raise PneumaError(f"cannot send to the NatNet server {self.url.server}:{self.url.command_port}: "
                               f"{e.strerror or e}") from e
 
-    def _request(self, packet: bytes, want: tuple[int, ...], what: str) -> tuple[int, bytes]:
-        """Sends ``packet`` until a reply with an id in ``want`` comes to the command socket."""
+    def _bad(self, reason: str) -> None:
+        """Counts a malformed datagram; the reason is set first, so a reader that sees the count sees it."""
+        self.last_bad_datagram = reason
+        self.bad_datagrams += 1
+
+    def _request(self, packet: bytes, want: tuple[int, ...], what: str,
+                 decode: Callable[[int, bytes], object]) -> object:
+        """Sends ``packet`` until a reply with an id in ``want`` comes to the command socket and
+        ``decode(message_id, payload)`` takes it; a reply it refuses is a bad datagram."""
         deadline = time.monotonic() + self.timeout_s
         next_send = 0.0
         while True:
             now = time.monotonic()
             if now >= deadline:
+                bad = f"; the last bad datagram: {self.last_bad_datagram}" if self.last_bad_datagram else ""
                 raise PneumaError(f"no {what} from the NatNet server at {self.url.server}:{self.url.command_port} "
-                                  f"within {self.timeout_s:g} s (is Motive streaming, or `host sim` running?)")
+                                  f"within {self.timeout_s:g} s (is Motive streaming, or `host sim` running?){bad}")
             if now >= next_send:
                 self._send(packet)
                 next_send = now + _RETRY_S
             socks = [s for s in (self._cmd, self._data) if s is not None]
             ready, _, _ = select.select(socks, [], [], max(0.0, min(next_send, deadline) - now))
             for s in ready:
-                for message_id, payload in self._recv_all(s):
+                for message_id, payload, sender in self._recv_batch(s):
                     if message_id == nd.NAT_FRAMEOFDATA:
                         self.stats.early += 1
                     elif s is self._cmd and message_id in want:
-                        return message_id, payload
+                        try:
+                            return decode(message_id, payload)
+                        except nd.NatNetDecodeError as e:
+                            self._bad(f"{e} (message {message_id} from {sender})")
+                    else:
+                        self.stats.other_messages += 1
 
-    def _recv_all(self, s: socket.socket) -> list[tuple[int, bytes]]:
+    def _recv_batch(self, s: socket.socket) -> list[tuple[int, bytes, str]]:
+        """Up to ``_BATCH`` datagrams waiting on ``s``, split; malformed headers are counted here."""
         out = []
-        while True:
+        for _ in range(_BATCH):
             try:
-                packet = s.recv(_RECV_BYTES)
+                packet, addr = s.recvfrom(_RECV_BYTES)
             except (BlockingIOError, InterruptedError):
-                return out
+                break
             except OSError:  # ECONNREFUSED after a request to a port nobody had yet: try again later
-                return out
-            try:
-                out.append(nd.split_packet(packet))
-            except nd.NatNetDecodeError:
-                self.stats.other_messages += 1
+                break
+            split = self._split(packet, _sender(addr))
+            if split is not None:
+                out.append((*split, _sender(addr)))
+        return out
+
+    def _split(self, packet: bytes, sender: str) -> tuple[int, bytes] | None:
+        try:
+            message_id, payload = nd.split_packet(packet)
+        except nd.NatNetDecodeError as e:
+            self._bad(f"{e} (from {sender})")
+            return None
+        if message_id not in nd.KNOWN_MESSAGES:
+            self._bad(f"NatNet datagram of {len(packet)} bytes with message id {message_id}, "
+                      f"which NatNet does not define (from {sender})")
+            return None
+        return message_id, payload
 
     def _connect(self) -> nd.ServerInfo:
-        _, payload = self._request(nd.encode_connect(self.url.bitstream or (4, 1)), (nd.NAT_SERVERINFO,),
-                                   "server info")
-        return nd.decode_server_info(payload)
+        return self._request(nd.encode_connect(self.url.bitstream or (4, 1)), (nd.NAT_SERVERINFO,),
+                             "server info", lambda _m, payload: nd.decode_server_info(payload))
 
     def _agree_bitstream(self) -> tuple[int, int]:
         have = self.server.bitstream
@@ -258,7 +298,8 @@ class NatNetClient:
             return have
         command = f"Bitstream,{want[0]}.{want[1]}"
         message_id, payload = self._request(nd.encode_request(nd.NAT_REQUEST, command),
-                                            (nd.NAT_RESPONSE, nd.NAT_UNRECOGNIZED_REQUEST), "answer to " + command)
+                                            (nd.NAT_RESPONSE, nd.NAT_UNRECOGNIZED_REQUEST), "answer to " + command,
+                                            lambda m, payload: (m, payload))
         ok = message_id == nd.NAT_RESPONSE and len(payload) >= 4 and int.from_bytes(payload[:4], "little") == 0
         if not ok:
             raise PneumaError(f"the NatNet server streams bitstream {have[0]}.{have[1]} and refused {command!r}; "
@@ -266,9 +307,8 @@ class NatNetClient:
         return want
 
     def _model_definitions(self) -> dict[int, str]:
-        _, payload = self._request(nd.encode_request(nd.NAT_REQUEST_MODELDEF), (nd.NAT_MODELDEF,),
-                                   "model definitions")
-        return nd.decode_model_definitions(payload, self.bitstream)
+        return self._request(nd.encode_request(nd.NAT_REQUEST_MODELDEF), (nd.NAT_MODELDEF,), "model definitions",
+                             lambda _m, payload: nd.decode_model_definitions(payload, self.bitstream))
 
     # ---- receiving -------------------------------------------------------------------------
 
@@ -293,9 +333,11 @@ class NatNetClient:
             pass
 
     def _receive(self, s: socket.socket) -> None:
-        while True:
+        for _ in range(_BATCH):
+            if self._stop.is_set():
+                return
             try:
-                packet, rx = _recv_stamped(s)
+                packet, rx, addr = _recv_stamped(s)
             except (BlockingIOError, InterruptedError):
                 return
             except ConnectionRefusedError:
@@ -304,18 +346,17 @@ class NatNetClient:
             # when the thread was held up between its two clock reads in _recv_stamped.
             rx = max(rx, self._last_rx.get(s.fileno(), -math.inf))
             self._last_rx[s.fileno()] = rx
-            try:
-                message_id, payload = nd.split_packet(packet)
-            except nd.NatNetDecodeError:
-                self.stats.other_messages += 1
+            split = self._split(packet, _sender(addr))
+            if split is None:
                 continue
-            if message_id == nd.NAT_FRAMEOFDATA and self._follow(s, rx):
-                self._frame(payload, rx)
+            message_id, payload = split
+            if message_id == nd.NAT_FRAMEOFDATA:
+                self._frame(s, payload, rx, addr)
             elif message_id == nd.NAT_MODELDEF and s is self._cmd:
                 try:
                     self._names.update(nd.decode_model_definitions(payload, self.bitstream))
-                except nd.NatNetDecodeError:
-                    self.stats.other_messages += 1
+                except nd.NatNetDecodeError as e:
+                    self._bad(f"{e} (from {_sender(addr)})")
             else:
                 self.stats.other_messages += 1
 
@@ -329,7 +370,7 @@ class NatNetClient:
         self._way_rx = rx
         return True
 
-    def _frame(self, payload: bytes, rx: float) -> None:
+    def _frame(self, s: socket.socket, payload: bytes, rx: float, addr: object) -> None:
         if self._stop.is_set():  # closing, or on_frame failed: deliver nothing more
             return
         try:
@@ -338,8 +379,11 @@ class NatNetClient:
             self.stats.decode_errors += 1
             self._failing += 1
             self._last_decode_error = str(e)
+            self._bad(f"{e} (from {_sender(addr)})")
             return
         self._failing = 0
+        if not self._follow(s, rx):  # only a frame that decodes can claim the way (a bad one may be anyone's)
+            return
         if self._last is not None:
             behind = self._last[0] - frame.frame_number  # further back than the window: a restart
             again = behind == 0 and self._last[1] == frame.timestamp_s
@@ -412,8 +456,8 @@ class NatNetClient:
             return
         self._closed = True
         self._stop.set()
-        if self._thread is not None:
-            self._thread.join()
+        if self._thread is not None:  # it looks at the flag every _POLL_S and every _BATCH datagrams
+            self._thread.join(_JOIN_S)
         if self._cmd is not None and not self.url.multicast:
             self._send_quietly(nd.encode_request(nd.NAT_DISCONNECT))
         self._close_sockets()

@@ -1,25 +1,13 @@
-"""NatNet packets to :class:`MocapFrame`: OptiTrack's own depacketizer, wrapped.
+"""NatNet messages to and from pneumarc: the header, the requests, server info (message 1),
+and frames (message 7) and model definitions (message 5) as :class:`MocapFrame` and names.
 
-Frames of data (message 7) and model definitions (message 5) are decoded by the unpacking
-code of ``natnetsdk`` (PyPI, Apache-2.0: the Python client of OptiTrack's NatNet SDK 4.1,
-pinned in requirements.txt), which reads NatNet 3.x and 4.x frames whole: every section,
-the 4.1 byte counts and assets, the three high-resolution stamps (3.0+) and the precision
-timestamp (4.1). PyPI ``natnet`` 0.3.0 does not read the precision timestamp and so takes its
-first bytes for the frame's parameters in every 4.1 frame.
-
-Two corrections to ``natnetsdk`` 4.1.1, both after the SDK's C++ ``PacketClient.cpp``:
-
-- it reads a precision timestamp in every 4.x frame, where the C++ client (and its own
-  comment) has one from 4.1 on, so a 4.0 frame is decoded along its 3.x path, which is the
-  4.0 layout;
-- Motive ends a frame with a 4-byte end-of-data tag after the parameters, which the C++
-  client reads and ``natnetsdk`` leaves: a frame may end there, or 4 bytes later.
-
-Only the decoder of ``natnetsdk`` is used: its client prints every frame to stdout, hands its
-callbacks neither the stamps nor the tracking flag, and its ``shutdown()`` never returns when
-no datagram comes (a thread stays blocked in ``recvfrom``). :mod:`pneumarc.mocap.natnet_client`
-has its own sockets. The server info (message 1) is read here, since ``natnetsdk`` stops
-before the high-resolution clock frequency that the stamps need.
+Frames and model definitions are read by :mod:`pneumarc.mocap.natnet_bitstream`, which checks
+every count and length against the bytes that remain before it loops, so that one malformed
+datagram costs at most its length in work and is a :class:`NatNetDecodeError`; nothing here
+prints. ``natnetsdk`` (OptiTrack's Python client) and PyPI ``natnet`` decode the same packets
+in the tests, as independent references: the first trusts the counts in a packet (an 8-byte
+payload kept it busy for minutes) and prints to stdout, the second does not read 4.1's
+precision timestamp, and neither reads a 4.0 frame as the C++ ``PacketClient.cpp`` does.
 """
 
 from __future__ import annotations
@@ -28,10 +16,12 @@ import socket
 import struct
 from dataclasses import dataclass
 
-from natnetsdk.NatNetClient import NatNetClient as _SdkClient
-
-from pneumarc.errors import PneumaError
+from pneumarc.mocap import natnet_bitstream as nb
 from pneumarc.mocap.frames import MocapFrame, RigidBody
+from pneumarc.mocap.natnet_bitstream import NatNetDecodeError
+
+__all__ = ["NatNetDecodeError", "ServerInfo", "decode_frame", "decode_model_definitions", "decode_server_info",
+           "encode_connect", "encode_request", "frame_from_data", "split_packet"]
 
 NAT_CONNECT = 0
 NAT_SERVERINFO = 1
@@ -49,18 +39,10 @@ _HEADER = struct.Struct("<HH")
 _SERVER_INFO_FIXED = 256 + 4 + 4  # name, server version, NatNet version
 _SERVER_INFO_3X = struct.Struct("<QHB4s")  # clock frequency, data port, is multicast, group
 _MODELS_CHANGED = 0x02  # frame parameters (NatNet SDK: tracked models changed)
-_END_OF_DATA_BYTES = 4  # the tag after a frame's parameters (NatNet SDK PacketClient.cpp: "eod")
-
-# One instance for its unpacking methods only (its __init__ opens nothing). The methods are
-# name-mangled privates of natnetsdk 4.1.1: the version is pinned, and the tests decode
-# packets built byte by byte from the published layout through them.
-_sdk = _SdkClient()
-_unpack_mocap_data = _sdk._NatNetClient__unpack_mocap_data
-_unpack_data_descriptions = _sdk._NatNetClient__unpack_data_descriptions
-
-
-class NatNetDecodeError(PneumaError):
-    """A packet that does not decode as the bitstream it was read as."""
+KNOWN_MESSAGES = frozenset({NAT_CONNECT, NAT_SERVERINFO, NAT_REQUEST, NAT_RESPONSE, NAT_REQUEST_MODELDEF,
+                            NAT_MODELDEF, 6, NAT_FRAMEOFDATA, NAT_MESSAGESTRING, NAT_DISCONNECT, NAT_KEEPALIVE,
+                            NAT_UNRECOGNIZED_REQUEST})
+"""Message ids of the NatNet SDK (6: a request for one frame); any other id is a malformed datagram."""
 
 
 @dataclass(frozen=True)
@@ -115,7 +97,11 @@ def decode_server_info(payload: bytes) -> ServerInfo:
     server_version = (payload[256], payload[257], payload[258], payload[259])
     natnet_version = (payload[260], payload[261], payload[262], payload[263])
     clock_hz = data_port = group = None
-    if natnet_version[0] >= 3 and len(payload) >= _SERVER_INFO_FIXED + _SERVER_INFO_3X.size:
+    if natnet_version[0] >= 3:
+        if len(payload) < _SERVER_INFO_FIXED + _SERVER_INFO_3X.size:
+            raise NatNetDecodeError(f"server info of NatNet {natnet_version[0]}.{natnet_version[1]} of "
+                                    f"{len(payload)} bytes: expected at least "
+                                    f"{_SERVER_INFO_FIXED + _SERVER_INFO_3X.size} (sSender_Server)")
         clock, port, is_multicast, group_bytes = _SERVER_INFO_3X.unpack_from(payload, _SERVER_INFO_FIXED)
         clock_hz = clock or None
         data_port = port
@@ -124,20 +110,13 @@ def decode_server_info(payload: bytes) -> ServerInfo:
 
 
 def decode_model_definitions(payload: bytes, bitstream: tuple[int, int]) -> dict[int, str]:
-    """Rigid-body ids and names from the payload of message 5."""
-    try:
-        result = _unpack_data_descriptions(payload, len(payload), *bitstream)
-    except (struct.error, IndexError, ValueError, UnicodeDecodeError) as e:
-        raise NatNetDecodeError(f"model definitions do not decode as NatNet {bitstream[0]}.{bitstream[1]}: {e}") from e
-    if not isinstance(result, tuple):  # natnetsdk returns a bare offset on an unknown data set type
-        raise NatNetDecodeError(f"model definitions have a data set natnetsdk does not know (NatNet "
-                                f"{bitstream[0]}.{bitstream[1]}), after {result} of {len(payload)} bytes")
-    _offset, descriptions = result
-    return {int(d.id_num): bytes(d.sz_name).decode("utf-8", "replace") for d in descriptions.rigid_body_list}
+    """Rigid-body ids and names from the payload of message 5 (read whole, or NatNetDecodeError)."""
+    defs = nb.read_model_definitions(payload, bitstream)
+    return {rb_id: name.decode("utf-8", "replace") for rb_id, name in defs.rigid_bodies}
 
 
 def _seconds(stamp: int, clock_hz: int | None) -> float | None:
-    return stamp / clock_hz if clock_hz and stamp >= 0 else None
+    return stamp / clock_hz if clock_hz else None
 
 
 def decode_frame(payload: bytes, bitstream: tuple[int, int], clock_hz: int | None,
@@ -149,37 +128,27 @@ def decode_frame(payload: bytes, bitstream: tuple[int, int], clock_hz: int | Non
     skeletons and assets are not included. Raises NatNetDecodeError unless the whole payload
     is read (but for an end-of-data tag), which also catches a frame read as the wrong bitstream.
     """
-    major, minor = bitstream
-    sdk_version = (3, 1) if bitstream == (4, 0) else bitstream  # see the module docstring
-    try:
-        offset, data = _unpack_mocap_data(payload, len(payload), *sdk_version)
-    except (struct.error, IndexError, ValueError, UnicodeDecodeError) as e:
-        raise NatNetDecodeError(f"frame of data does not decode as NatNet {major}.{minor}: {e}") from e
-    if len(payload) - offset not in (0, _END_OF_DATA_BYTES):
-        raise NatNetDecodeError(f"frame of data does not decode as NatNet {major}.{minor}: "
-                                f"read {offset} of {len(payload)} bytes")
+    return frame_from_data(nb.read_frame(payload, bitstream), bitstream, clock_hz, names, host_rx_s)
+
+
+def frame_from_data(data: nb.FrameData, bitstream: tuple[int, int], clock_hz: int | None,
+                    names: dict[int, str] | None = None, host_rx_s: float | None = None) -> MocapFrame:
+    """:func:`decode_frame` after :func:`natnet_bitstream.read_frame`."""
     names = names or {}
-    bodies = {}
-    for rb in data.rigid_body_data.rigid_body_list:
-        rb_id = int(rb.id_num)
-        bodies[rb_id] = RigidBody(rb_id, names.get(rb_id, f"RB {rb_id}"), tuple(rb.pos), tuple(rb.rot),
-                                  bool(rb.tracking_valid))
-    s = data.suffix_data
-    exposure = received = transmit = precision = None
-    if major >= 3:
-        exposure = _seconds(s.stamp_camera_mid_exposure, clock_hz)
-        received = _seconds(s.stamp_data_received, clock_hz)
-        transmit = _seconds(s.stamp_transmit, clock_hz)
-    if bitstream >= (4, 1):
-        precision = (s.prec_timestamp_secs & 0xFFFFFFFF) + (s.prec_timestamp_frac_secs & 0xFFFFFFFF) / 2**32
+    bodies = {rb_id: RigidBody(rb_id, names.get(rb_id, f"RB {rb_id}"), pos, rot, tracked)
+              for rb_id, pos, rot, tracked in data.rigid_bodies}
+    mid, received, transmit = (_seconds(stamp, clock_hz) for stamp in data.stamps)
+    precision = None
+    if data.precision is not None:
+        precision = data.precision[0] + data.precision[1] / 2**32
     return MocapFrame(
-        frame_number=int(data.prefix_data.frame_number),
-        timestamp_s=float(s.timestamp),
-        exposure_s=float(s.timestamp) if exposure is None else exposure,
+        frame_number=data.frame_number,
+        timestamp_s=data.timestamp,
+        exposure_s=data.timestamp if mid is None else mid,
         bodies=bodies,
         host_rx_s=host_rx_s,
         data_received_s=received,
         transmit_s=transmit,
         precision_s=precision,
-        models_changed=bool(s.param & _MODELS_CHANGED),
+        models_changed=bool(data.params & _MODELS_CHANGED),
     )
