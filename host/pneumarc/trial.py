@@ -261,6 +261,7 @@ class Trial:
     meta: dict[str, Any]
     ticks: dict[str, np.ndarray]
     mocap: dict[str, np.ndarray]
+    torn_rows: int = 0  # a torn last line of NAME.csv, dropped on reading (a crash mid-write)
 
     def __len__(self) -> int:
         return len(next(iter(self.ticks.values()))) if self.ticks else 0
@@ -273,9 +274,16 @@ class Trial:
         return self.ticks["theta_deg"]
 
 
-def _read_csv(path: Path) -> dict[str, np.ndarray]:
-    """Column -> float array; empty cells are NaN, and a torn last line (a crash mid-write) is dropped."""
-    text = path.read_text(encoding="utf-8")
+def _read_csv(path: Path) -> tuple[dict[str, np.ndarray], int]:
+    """Column -> float array, and the torn rows dropped: empty cells are NaN, and a torn last line
+    (a crash mid-write) is dropped. A bad cell is an error naming its line as an editor counts it."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as e:
+        raise PneumaError(f"{path}: not a trial CSV (not UTF-8 text: byte {e.start} is 0x{e.object[e.start]:02x})") \
+            from None
+    except OSError as e:
+        raise PneumaError(f"cannot read {path}: {e.strerror}") from None
     header, _, body = text.partition("\n")
     if not header:
         raise PneumaError(f"{path}: empty file, expected a header row")
@@ -283,43 +291,117 @@ def _read_csv(path: Path) -> dict[str, np.ndarray]:
     lines = body.split("\n")
     if lines and lines[-1] == "":
         lines.pop()
+    torn = 0
     if lines and lines[-1].count(",") != len(names) - 1:
         lines.pop()  # torn by a crash
+        torn = 1
     if not lines:
-        return {n: np.empty(0) for n in names}
+        return {n: np.empty(0) for n in names}, torn
     # Empty cells -> "nan", so numpy's C parser reads every row at once. Two passes of ",," catch
     # runs of any length (the first leaves no two commas together except between its matches).
     filled = "\n".join(lines).replace(",,", ",nan,").replace(",,", ",nan,")
     filled = _EDGE_EMPTY.sub("nan", filled)
     try:
         table = np.loadtxt(io.StringIO(filled), delimiter=",", dtype=float, ndmin=2)
-    except ValueError as e:
-        raise PneumaError(f"{path}: {e}") from None
+    except ValueError:
+        raise PneumaError(_first_bad_cell(path, names, lines)) from None
     if table.shape[1] != len(names):
         raise PneumaError(f"{path}: {table.shape[1]} values a row, but {len(names)} column names")
-    return {n: table[:, j].copy() for j, n in enumerate(names)}
+    return {n: table[:, j].copy() for j, n in enumerate(names)}, torn
+
+
+def _first_bad_cell(path: Path, names: Sequence[str], lines: Sequence[str]) -> str:
+    """Where numpy refused the table: the first line (1 = the header, as an editor counts) and cell."""
+    for i, line in enumerate(lines):
+        cells = line.split(",")
+        if len(cells) != len(names):
+            return f"{path}: line {i + 2} has {len(cells)} fields, the header {len(names)}"
+        for name, cell in zip(names, cells, strict=True):
+            if cell.strip() == "":
+                continue
+            try:
+                float(cell)
+            except ValueError:
+                return f"{path}: line {i + 2}, column {name!r}: {cell.strip()!r} is not a number"
+    return f"{path}: not a trial CSV (numpy could not read its numbers)"
 
 
 _EDGE_EMPTY = re.compile(r"^(?=,)|(?<=,)$", re.M)  # an empty first or last cell
 
 
 def read_trial(path: str | os.PathLike[str]) -> Trial:
-    """Reads a trial written by :class:`TrialWriter` (complete or not). Raises PneumaError."""
+    """Reads a trial written by :class:`TrialWriter` (complete or not). Raises PneumaError.
+    Whether it can be trusted whole is :func:`integrity_problem`'s question."""
     paths = TrialPaths.of(path)
     if not paths.meta.exists():
         raise PneumaError(f"{paths.meta} not found: a trial is NAME.csv with its NAME.json beside it")
-    try:
-        meta = json.loads(paths.meta.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as e:
-        raise PneumaError(f"{paths.meta}: not valid JSON ({e})") from None
+    meta = read_sidecar(paths.meta)
     if meta.get("format") != FORMAT_NAME:
         raise PneumaError(f"{paths.meta}: not a PneumaRC trial (format {meta.get('format')!r})")
     if meta.get("format_version") != FORMAT_VERSION:
         raise PneumaError(f"{paths.meta}: trial format version {meta.get('format_version')}, this host reads "
                           f"version {FORMAT_VERSION}")
-    ticks = _read_csv(paths.csv)
-    mocap = _read_csv(paths.mocap) if paths.mocap.exists() else {}
-    return Trial(paths, meta, ticks, mocap)
+    if not paths.csv.exists():
+        raise PneumaError(f"{paths.csv} not found: the sidecar {paths.meta.name} has no ticks file beside it")
+    ticks, torn = _read_csv(paths.csv)
+    mocap = _read_csv(paths.mocap)[0] if paths.mocap.exists() else {}
+    return Trial(paths, meta, ticks, mocap, torn)
+
+
+def read_sidecar(path: Path) -> dict[str, Any]:
+    """A sidecar's JSON object; anything else (not UTF-8, not JSON, not an object) is a one-line error."""
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise PneumaError(f"{path}: not a trial sidecar (not UTF-8 text: byte {e.start} is "
+                          f"0x{e.object[e.start]:02x})") from None
+    except OSError as e:
+        raise PneumaError(f"cannot read {path}: {e.strerror}") from None
+    try:
+        meta = json.loads(text)
+    except (json.JSONDecodeError, RecursionError) as e:
+        where = (f"line {e.lineno}, column {e.colno}: {e.msg}" if isinstance(e, json.JSONDecodeError)
+                 else "nested too deep")
+        raise PneumaError(f"{path}: not valid JSON ({where})") from None
+    if not isinstance(meta, dict):
+        raise PneumaError(f"{path}: not a trial sidecar (a JSON {_json_kind(meta)}, expected an object)")
+    return meta
+
+
+def _json_kind(v: Any) -> str:
+    return {list: "array", str: "string", bool: "boolean", type(None): "null", int: "number",
+            float: "number"}.get(type(v), type(v).__name__)
+
+
+def integrity_problem(trial: Trial) -> str | None:
+    """Why ``trial`` cannot be trusted whole, in one line (killed mid-write, stopped early, rows
+    that do not match the sidecar's counts), or None when it ended normally and is all there."""
+    name = trial.paths.csv.with_suffix("").as_posix()
+    meta = trial.meta
+    t_s = trial.ticks.get("t_s")
+    last = (f"its last row is at t = {float(t_s[-1]):.2f} s" if t_s is not None and len(t_s)
+            else "it has no rows")
+    if "complete" not in meta:
+        return f"{name}: its sidecar has no 'complete' key, so nothing says the trial ended normally; {last}"
+    if meta["complete"] is not True:
+        reason = meta.get("stop_reason")
+        why = (f"it stopped early: {reason}" if reason else
+               "its writer never finished (killed mid-write: no stop reason was recorded)")
+        return f"{name} is incomplete: {why}; {last}"
+    counts = meta.get("counts") if isinstance(meta.get("counts"), dict) else {}
+    for key, have, file in (("rows", len(trial), trial.paths.csv.name),
+                            ("mocap_rows", len(next(iter(trial.mocap.values()))) if trial.mocap else None,
+                             trial.paths.mocap.name)):
+        said = counts.get(key)
+        if have is None or not isinstance(said, int):
+            continue
+        if have != said:
+            torn = " (and a torn last line)" if key == "rows" and trial.torn_rows else ""
+            return (f"{name}: {file} holds {have} rows{torn}, its sidecar counts {said}: "
+                    f"the files were changed or cut after the trial ended")
+    if trial.torn_rows:
+        return f"{name}: {trial.paths.csv.name} ends in a torn line although the trial is marked complete"
+    return None
 
 
 def unwrap_u32(values: Iterable[int], modulus: int = 1 << 32) -> list[int]:

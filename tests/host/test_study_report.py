@@ -194,7 +194,7 @@ def test_a_trial_without_ground_truth_is_listed_and_kept_for_diversity(tmp_path:
 
 
 @pytest.mark.parametrize(("case", "message"), [
-    ("incomplete", "is incomplete (interrupted (Ctrl-C)): re-record it"),
+    ("incomplete", "is incomplete: it stopped early: interrupted (Ctrl-C); its last row is at t = "),
     ("rate", "mixed sampling rates"),
     ("map", "mixed sensor maps"),
     ("short", "lasts 20.2 s: too short for the study"),

@@ -39,9 +39,9 @@ from pneumarc.errors import PneumaError
 from pneumarc.study import metrics as M
 from pneumarc.study import stats as S
 from pneumarc.study.ablation import ALL_POUCHES, GramStats, Problem, SubsetScore, best_subsets, subset_scores
-from pneumarc.train.dataset import MARGIN_S, TrialSamples, choose_input, trial_name, trial_samples
+from pneumarc.train.dataset import MARGIN_S, TrialSamples, choose_input, sanity_findings, trial_name, trial_samples
 from pneumarc.train.ridge import fit, nmse
-from pneumarc.trial import FORMAT_NAME, Trial, read_trial
+from pneumarc.trial import FORMAT_NAME, Trial, integrity_problem, read_trial
 
 LAGS = 20  # n_tau: 0.2 s at 100 Hz
 SEGMENTS = (2, 3, 4)  # the driven segments, whose commands are the inputs u
@@ -245,7 +245,7 @@ def find_trials(paths: Sequence[str | os.PathLike[str]]) -> list[Path]:
             for meta in sorted(p.glob("*.json")):
                 try:
                     doc = json.loads(meta.read_text(encoding="utf-8"))
-                except (OSError, json.JSONDecodeError):
+                except (OSError, ValueError):  # not UTF-8 or not JSON: not a trial sidecar
                     continue
                 if isinstance(doc, dict) and doc.get("format") == FORMAT_NAME:
                     found.append(meta.with_suffix(""))
@@ -292,12 +292,14 @@ def sensor_map(trial: Trial) -> str:
     return "P1..P5 on " + ", ".join(map(str, wiring))
 
 
-def check_comparable(trials: Sequence[Trial], margin_s: float = MARGIN_S) -> None:
-    """PneumaError (one line) unless every trial is complete, long enough, and sampled alike."""
+def check_comparable(trials: Sequence[Trial], margin_s: float = MARGIN_S, allow_incomplete: bool = False) -> None:
+    """PneumaError (one line) unless every trial is complete (or ``allow_incomplete``), long enough,
+    and sampled alike."""
     for t in trials:
-        if not t.meta.get("complete", False):
-            raise PneumaError(f"{trial_name(t)} is incomplete ({t.meta.get('stop_reason') or 'still being written'}): "
-                              "re-record it (host campaign re-records it when run again) or leave it out")
+        problem = integrity_problem(t)
+        if problem and not allow_incomplete:
+            raise PneumaError(f"{problem}: re-record it (host campaign re-records it when run again), leave it out, "
+                              "or study it anyway with --allow-incomplete")
     for t in trials:
         ts = t.ticks.get("t_s")
         length = float(ts[-1] - ts[0]) if ts is not None and len(ts) else 0.0
@@ -496,15 +498,16 @@ def aggregate(results: Sequence[TrialResult]) -> StudyResult:
 
 
 def run_study(paths: Sequence[str | os.PathLike[str]], alpha: float = M.ALPHA, margin_s: float = MARGIN_S,
-              log: Callable[[str], None] | None = None) -> StudyResult:
-    """Reads the trials (files or folders), checks they can be compared, analyses and aggregates them."""
+              log: Callable[[str], None] | None = None, allow_incomplete: bool = False) -> StudyResult:
+    """Reads the trials (files or folders), checks they can be compared, analyses and aggregates them.
+    An incomplete trial is refused unless ``allow_incomplete`` (then the report says so)."""
     names = find_trials(paths)
     trials = []
     for n in names:
         t = read_trial(n)
         t.mocap = {}  # the raw mocap stream is not used here: half the memory of 36 trials of 200 s
         trials.append(t)
-    check_comparable(trials, margin_s)
+    check_comparable(trials, margin_s, allow_incomplete)
     notes = _data_notes(trials) + _missing_from_campaigns(paths, names)
     results = []
     total = len(trials)
@@ -554,9 +557,13 @@ def _data_notes(trials: Sequence[Trial]) -> list[str]:
     for t in trials:
         src = t.meta.get("source") or {}
         name = trial_name(t)
+        problem = integrity_problem(t)
+        if problem:
+            notes.append(f"{problem} (studied anyway: --allow-incomplete)")
+        notes += [f"{name}: {finding}" for finding in sanity_findings(t)]
         if src.get("kind") == "import":
             rate = src.get("pouch_update_rate_hz")
-            if rate is not None:
+            if rate is not None and "sanity" not in t.meta:  # a newer import says it among its findings
                 notes.append(f"{name}: a lab log; its pouch pressures take a new value on {rate:.1f} Hz of rows "
                              "(the logger repeats the last reading), so 20 lags hold a few distinct readings")
             sc = src.get("sensing_command") or {}

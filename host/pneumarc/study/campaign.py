@@ -152,7 +152,7 @@ def trial_status(folder: Path, t: PlannedTrial) -> tuple[str, str | None]:
         return "incomplete", "files missing"
     try:
         meta = json.loads(paths.meta.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as e:
+    except (OSError, ValueError) as e:  # ValueError: not UTF-8 (UnicodeDecodeError) or not JSON
         return "incomplete", f"sidecar unreadable ({e})"
     if not isinstance(meta, dict) or meta.get("format") != FORMAT_NAME:
         return "conflict", f"{paths.meta} is not a PneumaRC trial"

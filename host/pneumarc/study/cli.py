@@ -110,6 +110,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                      help="write the figures (needs matplotlib; default: when it is installed)")
     fig.add_argument("--no-figures", dest="figures", action="store_false", help="no figures")
     s.add_argument("--title", help="the report's title (default: from the folder)")
+    s.add_argument("--allow-incomplete", action="store_true",
+                   help="study trials that did not end normally or whose files do not match their sidecars (the "
+                        "report lists them); refused by default")
     s.add_argument("--json", action="store_true", help="print study.json instead of the table")
     s.add_argument("--bench", nargs="?", type=int, const=36, metavar="TRIALS",
                    help="instead: time the ablation on TRIALS synthetic trials of 200 s (default 36), the Gram "
@@ -172,7 +175,7 @@ def cmd_study(args: argparse.Namespace) -> int:
             if (args.out / name).exists():
                 raise PneumaError(f"{args.out / name} exists: choose another --out, or pass --overwrite to replace it")
     log = None if args.json else (lambda line: print(line, file=sys.stderr))
-    study = run_study(args.trials, log=log)
+    study = run_study(args.trials, log=log, allow_incomplete=args.allow_incomplete)
     command = "host study " + " ".join(shlex.quote(str(t)) for t in args.trials)
     if args.json:
         print(json.dumps(report.to_json(study, command), indent=1, allow_nan=False))

@@ -25,10 +25,11 @@ from typing import Any
 from pneumarc.errors import PneumaError
 from pneumarc.train import bench as _bench
 from pneumarc.train import search as _search
-from pneumarc.train.dataset import INPUTS
+from pneumarc.train.dataset import INPUTS, resolve_trials
 from pneumarc.train.header import check_header, generate_header
 from pneumarc.train.pipeline import (CALIBRATIONS, DEFAULT_ALPHA, DEFAULT_LAGS, TrainedReadout, load, parse_sensors,
                                      save, train, with_calibration)
+from pneumarc.trial import Trial
 
 EPILOG = """\
 examples:
@@ -85,6 +86,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--check", type=Path, metavar="HEADER",
                    help="exit 1 unless HEADER is byte for byte what this training generates")
     p.add_argument("--overwrite", action="store_true", help="replace existing output files")
+    p.add_argument("--allow-incomplete", action="store_true",
+                   help="train on a trial that did not end normally (killed mid-write, stopped early) or whose "
+                        "files do not match its sidecar's counts; refused by default")
     p.add_argument("--json", action="store_true", help="print a machine-readable summary instead")
     s = p.add_argument_group("search: which sensors and lags are worth their cost")
     s.add_argument("--search", action="store_true", help="train every subset of the five pouches (of at most "
@@ -196,6 +200,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         return 0
     if not args.trials:
         raise PneumaError("give the trials to train on: host train TRIAL... (or --bench)")
+    args.trials = _read_trials(args)
     if args.search:
         return _cmd_search(args)
     sensors = parse_sensors(args.sensors)
@@ -244,6 +249,12 @@ def cmd_train(args: argparse.Namespace) -> int:
     elif args.check is not None and not args.json:
         print(f"{args.check} is up to date")
     return status
+
+
+def _read_trials(args: argparse.Namespace) -> list[Trial]:
+    """The trials, refused when incomplete (unless --allow-incomplete); warnings go to stderr."""
+    return resolve_trials(args.trials, allow_incomplete=args.allow_incomplete,
+                          warn=lambda line: print(line, file=sys.stderr))
 
 
 def _cmd_search(args: argparse.Namespace) -> int:

@@ -25,7 +25,7 @@ For each trial, in this order:
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -34,7 +34,7 @@ import numpy as np
 
 from pneumarc.errors import PneumaError
 from pneumarc.train.fixed import COUNT_MAX, INT16_MAX, INT16_MIN
-from pneumarc.trial import Trial, read_trial
+from pneumarc.trial import Trial, integrity_problem, read_trial
 
 MARGIN_S = 10.0  # the paper: the first and last 10 s of every trial are discarded
 TRAIN_NUM, TRAIN_DEN = 7, 10  # chronological 70/30 split: the first floor(7 n / 10) samples train
@@ -110,11 +110,40 @@ def trial_name(trial: Trial) -> str:
     return Path(os.path.normpath(trial.paths.csv.with_suffix(""))).as_posix()
 
 
-def resolve_trials(trials: Sequence[Trial | str | os.PathLike[str]]) -> list[Trial]:
-    """Trials as given, each path read with :func:`pneumarc.trial.read_trial` (in the order given)."""
+def resolve_trials(trials: Sequence[Trial | str | os.PathLike[str]], *, allow_incomplete: bool = False,
+                   warn: Callable[[str], None] | None = None) -> list[Trial]:
+    """Trials as given, each path read with :func:`pneumarc.trial.read_trial` (in the order given).
+
+    A trial read here that cannot be trusted whole (:func:`pneumarc.trial.integrity_problem`) is
+    refused unless ``allow_incomplete`` (a :class:`Trial` given is the caller's to vouch for);
+    ``warn`` hears that, and each trial's recorded data-sanity findings."""
     if not trials:
         raise PneumaError("give at least one trial to train on")
-    return [t if isinstance(t, Trial) else read_trial(t) for t in trials]
+    out = [t if isinstance(t, Trial) else read_trial(t) for t in trials]
+    for given, t in zip(trials, out, strict=True):
+        problem = None if isinstance(given, Trial) else integrity_problem(t)
+        if problem and not allow_incomplete:
+            raise PneumaError(f"{problem}. To use it anyway: --allow-incomplete")
+        if warn is not None:
+            if problem:
+                warn(f"warning: {problem} (used anyway: --allow-incomplete)")
+            for finding in sanity_findings(t):
+                warn(f"warning: {trial_name(t)}: {finding}")
+    return out
+
+
+def sanity_findings(trial: Trial) -> list[str]:
+    """The data-sanity findings ``host import`` recorded in the trial's metadata (``sanity``), as lines."""
+    found = trial.meta.get("sanity")
+    if not isinstance(found, list):
+        return []
+    out = []
+    for f in found:
+        if isinstance(f, dict) and f.get("message"):
+            out.append(str(f["message"]))
+        elif isinstance(f, str):
+            out.append(f)
+    return out
 
 
 def _column(trial: Trial, name: str) -> np.ndarray | None:
