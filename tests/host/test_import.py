@@ -318,7 +318,7 @@ def test_the_log_itself_is_never_the_output(tmp_path: Path, mapping_file: Path, 
 
 @pytest.mark.parametrize(("argv", "message"), [
     (["--preset", "oct99", "--out", "x"], "unknown preset 'oct99': choose one of oct16-raw, oct25-cleaned"),
-    ([], "say how to read"),
+    ([], "give the trial to write: --out PATH"),  # no preset or mapping: inferred (test_import_infer.py)
     (["--preset", "oct16-raw"], "give the trial to write: --out PATH"),
     (["--mapping", "missing.toml", "--out", "x"], "mapping file missing.toml not found"),
     (["--preset", "oct16-raw", "--out", "x", "--p0", "40"], "--p0: expected psi in 0..30, got 40"),

@@ -46,6 +46,7 @@ import math
 import os
 import platform
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -54,6 +55,8 @@ import numpy as np
 
 from pneumarc import __version__
 from pneumarc.errors import PneumaError
+from pneumarc.importer import sanity
+from pneumarc.importer.infer import infer_mapping, wanted_columns
 from pneumarc.importer.mapping import (
     BODY_NAMES,
     POSE_SUFFIXES,
@@ -94,6 +97,8 @@ class ImportedLog:
     counts: dict[str, Any]
     mocap_stats: dict[str, Any]
     sensing_command: dict[str, Any] | None
+    label: str = ""  # the file name, or ARCHIVE:EXPERIMENT
+    evidence: dict[str, Any] | None = None  # why an inferred mapping was chosen (infer.Evidence)
 
     def __len__(self) -> int:
         return len(self.ticks["t_s"])
@@ -127,9 +132,32 @@ def _suggest(header: list[str], current: str) -> str:
     return "; give a mapping for this layout with --mapping FILE.toml (--print-preset NAME prints one to start from)"
 
 
-def _read_columns(src: Path, mapping: LogMapping) -> tuple[dict[str, np.ndarray], int, int]:
-    """The mapped columns of ``src`` as float arrays; also (data rows, torn last rows dropped)."""
+@dataclass
+class SourceTable:
+    """The columns read from one log (a CSV file or an archive's experiment), before conversion."""
+
+    path: Path
+    label: str  # what error messages and the metadata call it: the file, or ARCHIVE:EXPERIMENT
+    header: list[str]
+    cols: dict[str, np.ndarray]
+    rows: int
+    torn: int
+    sha256: str
+
+
+def _mapped_names(src: Path, mapping: LogMapping, header: list[str]) -> list[str]:
     roles = mapping.roles()
+    for col, role in roles.items():
+        if col not in header:
+            raise PneumaError(f"{src}: no column {col!r} ({role} in mapping {mapping.name})"
+                              + _suggest(header, mapping.name))
+        if header.count(col) > 1:
+            raise PneumaError(f"{src}: column {col!r} ({role}) appears {header.count(col)} times in the header")
+    return list(roles)
+
+
+def read_csv_table(src: Path, pick: Callable[[list[str]], list[str]]) -> SourceTable:
+    """The columns ``pick(header)`` of the CSV log ``src`` as float arrays (one-line errors otherwise)."""
     try:
         f = open(src, encoding="utf-8-sig", newline="")
     except FileNotFoundError:
@@ -144,13 +172,7 @@ def _read_columns(src: Path, mapping: LogMapping) -> tuple[dict[str, np.ndarray]
             raise PneumaError(f"{src}: empty file, expected a header row") from None
         except (csv.Error, UnicodeDecodeError) as e:
             raise PneumaError(f"{src}: not a CSV file ({e})") from None
-        for col, role in roles.items():
-            if col not in header:
-                raise PneumaError(f"{src}: no column {col!r} ({role} in mapping {mapping.name})"
-                                  + _suggest(header, mapping.name))
-            if header.count(col) > 1:
-                raise PneumaError(f"{src}: column {col!r} ({role}) appears {header.count(col)} times in the header")
-        names = list(roles)
+        names = pick(header)
         index = [header.index(c) for c in names]
         values: list[list[float]] = [[] for _ in names]
         short: tuple[int, int] | None = None  # (line, fields) of a row with too few fields
@@ -183,7 +205,8 @@ def _read_columns(src: Path, mapping: LogMapping) -> tuple[dict[str, np.ndarray]
             raise PneumaError(f"{src}: line {reader.line_num}: not valid CSV ({e})") from None
     if rows == 0:
         raise PneumaError(f"{src}: no data rows under the header")
-    return {c: np.asarray(v, dtype=float) for c, v in zip(names, values, strict=True)}, rows, int(short is not None)
+    cols = {c: np.asarray(v, dtype=float) for c, v in zip(names, values, strict=True)}
+    return SourceTable(src, src.name, header, cols, rows, int(short is not None), _sha256(src))
 
 
 def _start_row(src: Path, mapping: LogMapping, cols: dict[str, np.ndarray]) -> int:
@@ -262,18 +285,37 @@ def _mocap(mapping: LogMapping, cols: dict[str, np.ndarray], time: np.ndarray, s
 
 # --- the import ---------------------------------------------------------------------------------
 
-def parse_log(src: str | os.PathLike[str], mapping: LogMapping | str | os.PathLike[str], *,
-              max_gap_s: float = DEFAULT_MAX_GAP_S) -> ImportedLog:
-    """Reads the lab log ``src`` with ``mapping`` (a :class:`LogMapping`, a preset name or a TOML
-    path) and converts it in memory: start-up rows dropped, mocap collapsed and interpolated
-    onto the rows, theta computed (module docstring). Raises PneumaError on bad input."""
+def read_source(src: str | os.PathLike[str], mapping: LogMapping | None = None) -> SourceTable:
+    """The CSV log ``src``: the mapped columns, or (``mapping`` None) every column inference reads."""
     src = Path(src)
-    mapping = resolve_mapping(mapping)
-    if not (isinstance(max_gap_s, int | float) and 0 < max_gap_s <= 10):
-        raise PneumaError(f"--max-gap: expected seconds in (0, 10], got {max_gap_s!r}")
     if src.is_dir():
         raise PneumaError(f"{src} is a folder: give the log's CSV file")
-    cols, source_rows, torn = _read_columns(src, mapping)
+    if mapping is None:
+        return read_csv_table(src, wanted_columns)
+    return read_csv_table(src, lambda header: _mapped_names(src, mapping, header))
+
+
+def parse_log(src: str | os.PathLike[str], mapping: LogMapping | str | os.PathLike[str] | None = None, *,
+              max_gap_s: float = DEFAULT_MAX_GAP_S, table: SourceTable | None = None) -> ImportedLog:
+    """Reads the lab log ``src`` with ``mapping`` (a :class:`LogMapping`, a preset name or a TOML
+    path; None: inferred from the log, :mod:`pneumarc.importer.infer`) and converts it in memory:
+    start-up rows dropped, mocap collapsed and interpolated onto the rows, theta computed (module
+    docstring). ``table`` gives the columns already read (an HDF5 experiment). Raises PneumaError."""
+    src = Path(src)
+    resolved = None if mapping is None else resolve_mapping(mapping)
+    if not (isinstance(max_gap_s, int | float) and 0 < max_gap_s <= 10):
+        raise PneumaError(f"--max-gap: expected seconds in (0, 10], got {max_gap_s!r}")
+    if table is None:
+        table = read_source(src, resolved)
+    elif resolved is not None:
+        _mapped_names(Path(table.label), resolved, table.header)
+    evidence = None
+    if resolved is None:
+        resolved, ev = infer_mapping(table.header, table.cols, table.label)
+        evidence = ev.to_dict()
+    mapping = resolved
+    src = Path(table.label) if table.label != table.path.name else src
+    cols, source_rows, torn = table.cols, table.rows, table.torn
     time = cols[mapping.time]
     bad = np.flatnonzero(~np.isfinite(time))
     if bad.size:
@@ -323,7 +365,8 @@ def parse_log(src: str | os.PathLike[str], mapping: LogMapping | str | os.PathLi
                    "min_psi": float(np.nanmin(v)) if np.isfinite(v).any() else None,
                    "max_psi": float(np.nanmax(v)) if np.isfinite(v).any() else None,
                    "mean_psi": float(np.nanmean(v)) if np.isfinite(v).any() else None}
-    return ImportedLog(src, _sha256(src), mapping, float(max_gap_s), ticks, mocap_cols, counts, stats, sensing)
+    return ImportedLog(table.path, table.sha256, mapping, float(max_gap_s), ticks, mocap_cols, counts, stats, sensing,
+                       label=table.label, evidence=evidence)
 
 
 def _trial_meta(log: ImportedLog, topology: str | None, p0_psi: float | None, waveform: str | None,
@@ -331,7 +374,7 @@ def _trial_meta(log: ImportedLog, topology: str | None, p0_psi: float | None, wa
     d = log.mapping.defaults
     fields: dict[str, Any] = {}
     said: dict[str, str] = {}
-    name_waveform = d.waveform_in_name(log.source.name)
+    name_waveform = d.waveform_in_name(log.label or log.source.name)
     for key, option, default, from_name in (
             ("topology", topology, d.topology, None), ("p0_psi", p0_psi, d.p0_psi, None),
             ("waveform", waveform, d.waveform, name_waveform), ("pmax_psi", pmax_psi, d.pmax_psi, None),
@@ -351,16 +394,20 @@ def _trial_meta(log: ImportedLog, topology: str | None, p0_psi: float | None, wa
 
 
 def import_log(src: str | os.PathLike[str], out: str | os.PathLike[str],
-               mapping_or_preset: LogMapping | str | os.PathLike[str], *, overwrite: bool = False,
+               mapping_or_preset: LogMapping | str | os.PathLike[str] | None = None, *, overwrite: bool = False,
                max_gap_s: float = DEFAULT_MAX_GAP_S, topology: str | None = None, p0_psi: float | None = None,
                waveform: str | None = None, pmax_psi: float | None = None, period_s: float | None = None,
-               reference_body: int | str | None = None, tip_body: int | None = None) -> Path:
+               reference_body: int | str | None = None, tip_body: int | None = None, no_mocap_ok: bool = False,
+               table: SourceTable | None = None, archive: dict[str, Any] | None = None) -> Path:
     """Converts the lab log ``src`` into the trial ``out`` (``x``, ``x.csv`` or ``x.json`` all
     name the trial ``x``) and returns the path of its ``x.csv``.
 
-    ``mapping_or_preset`` is a :class:`LogMapping`, a preset name (``preset_names()``) or a
-    mapping TOML file. ``topology``, ``p0_psi``, ``waveform``, ``pmax_psi`` and ``period_s``
-    declare what the log does not say (they win over the mapping's defaults and the file
+    ``mapping_or_preset`` is a :class:`LogMapping`, a preset name (``preset_names()``), a
+    mapping TOML file, or None to infer it from the log (``meta["source"]["inference"]`` says why).
+    A log without any valid mocap is refused unless ``no_mocap_ok``; the sanity findings are
+    ``meta["sanity"]`` (:mod:`pneumarc.importer.sanity`). ``table`` and ``archive`` come from an
+    HDF5 experiment (:mod:`pneumarc.importer.h5_archive`). ``topology``, ``p0_psi``, ``waveform``,
+    ``pmax_psi`` and ``period_s`` declare what the log does not say (they win over the mapping's defaults and the file
     name; unknown stays null). ``reference_body`` (an id or ``"world"``) and ``tip_body``
     override the mapping's bodies for theta. An existing trial is refused unless
     ``overwrite``. Raises PneumaError, with one line saying what to do, on bad input.
@@ -382,24 +429,45 @@ def import_log(src: str | os.PathLike[str], out: str | os.PathLike[str],
             raise PneumaError(f"{name}: expected psi in 0..30, got {v:g}")
     if period_s is not None and not period_s > 0:
         raise PneumaError(f"--period: expected seconds > 0, got {period_s:g}")
-    mapping = resolve_mapping(mapping_or_preset)
+    if mapping_or_preset is None:
+        log = parse_log(src_path, None, max_gap_s=max_gap_s, table=table)
+        mapping = log.mapping
+    else:
+        mapping = resolve_mapping(mapping_or_preset)
     if reference_body is not None or tip_body is not None:
         if not mapping.has_mocap:
             raise PneumaError(f"mapping {mapping.name} maps no rigid bodies, so there is no reference or tip to choose")
         mapping = mapping.with_bodies(reference_body, tip_body)
-    log = parse_log(src_path, mapping, max_gap_s=max_gap_s)
+    if mapping_or_preset is not None or mapping is not log.mapping:
+        evidence = log.evidence if mapping_or_preset is None else None
+        log = parse_log(src_path, mapping, max_gap_s=max_gap_s, table=table)
+        log.evidence = evidence
+    findings = sanity.check(log)
+    refusal = None if no_mocap_ok else sanity.mocap_refusal(findings, log.label or str(src_path))
+    if refusal:
+        raise PneumaError(refusal)
+    if archive and waveform is None and archive.get("wave_function"):
+        try:
+            waveform = check_waveform(archive["wave_function"], "wave_function")
+        except PneumaError:
+            waveform = None
     trial, said = _trial_meta(log, topology, p0_psi, waveform, pmax_psi, period_s)
+    if archive and said.get("waveform") == "declared" and waveform == archive.get("wave_function"):
+        said["waveform"] = "archive attribute wave_function"
     bodies = tuple(mapping.bodies)
     meta: dict[str, Any] = {
         "trial": trial,
-        "source": {"kind": "import", "file": src_path.name, "path": str(src_path.resolve()), "sha256": log.sha256,
+        "source": {"kind": "import", "file": log.source.name, "path": str(log.source.resolve()), "sha256": log.sha256,
                    "preset": mapping.origin[len("preset "):] if mapping.origin.startswith("preset ") else None,
-                   "mapping_file": None if mapping.origin.startswith("preset ") else (mapping.origin or None),
+                   "mapping_file": None if mapping.origin.startswith("preset ") or mapping.origin == "inferred"
+                   else (mapping.origin or None),
+                   "inferred": mapping.origin == "inferred",
                    "mapping": mapping.to_dict(), "trial_fields_from": said, "clock": CLOCK_NOTE,
                    "start_rule": START_RULE, "sensing_command": log.sensing_command,
                    "pouch_update_rate_hz": (log.counts["pouch_updates"] / float(log.ticks["t_s"][-1])
                                             if log.ticks["t_s"][-1] > 0 else None),
-                   "importer": f"pneumarc {__version__}"},
+                   "importer": f"pneumarc {__version__}", "inference": log.evidence, "archive": archive},
+        "sanity": findings,
         "firmware": None,
         "host": {"version": __version__, "python": sys.version.split()[0], "platform": platform.platform()},
         "calibration": {"source": LOGGER_PSI},

@@ -336,3 +336,30 @@ def resolve_mapping(mapping: LogMapping | str | os.PathLike[str]) -> LogMapping:
     if isinstance(mapping, os.PathLike) or str(mapping).endswith(".toml") or os.sep in str(mapping):
         return load_mapping(mapping)
     return preset(str(mapping))  # raises: unknown preset, with the valid names
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int | float):
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"no TOML for {v!r}")
+
+
+def mapping_toml(m: LogMapping, comment: str = "") -> str:
+    """``m`` as a mapping file that :func:`load_mapping` reads back to the same mapping."""
+    d = m.to_dict()
+    lines = [f"# {line}" for line in comment.splitlines()]
+    lines += [f"{k} = {_toml_value(d[k])}" for k in ("name", "description", "time", "pouches", "commands",
+                                                         "sensing_command") if k in d]
+    if "mocap" in d:
+        lines += ["", "[mocap]", "reference = " + _toml_value(d["mocap"]["reference"]),
+                  "tip = " + _toml_value(d["mocap"]["tip"]), "[mocap.bodies]"]
+        lines += [f'"{b}" = {_toml_value(cols)}' for b, cols in d["mocap"]["bodies"].items()]
+    if "trial" in d:
+        lines += ["", "[trial]"] + [f"{k} = {_toml_value(v)}" for k, v in d["trial"].items()]
+    return "\n".join(lines) + "\n"
