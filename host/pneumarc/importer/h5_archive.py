@@ -50,9 +50,16 @@ def _plain(v: Any) -> Any:
     return v
 
 
-def _open(path: Path) -> Any:
-    import h5py
+def _h5py() -> Any:
+    try:
+        import h5py
+    except ImportError:
+        raise PneumaError("reading HDF5 archives needs h5py: pip install h5py (requirements.txt)") from None
+    return h5py
 
+
+def _open(path: Path) -> Any:
+    h5py = _h5py()
     if not path.exists():
         raise PneumaError(f"{path} not found")
     if path.is_dir():
