@@ -3,10 +3,11 @@
 :func:`connect` opens the port (a device path or a pyserial URL such as the virtual rig's
 ``socket://``), which resets an Arduino through DTR; instead of sleeping it waits for the
 firmware's info frame (sent at boot, and on ``get_info``), checks the protocol version, and
-returns a :class:`Device`. A reader thread stamps every chunk of bytes with the host's
-monotonic clock as it arrives and decodes it (:class:`pneumarc.link.FrameStream`), so
-:meth:`Device.poll` returns ``(host_rx_s, frame)`` pairs. :meth:`Device.reconnect` reopens a
-port whose cable was pulled.
+returns a :class:`Device`; ``no_reset=True`` opens it without the reset where the OS allows
+(:data:`pneumarc.link.NO_RESET_LIMITS`). Closing a Device sends ``stop`` first, so no session
+ends with the regulators driven, whatever ended it (an error, Ctrl-C). A reader thread stamps
+every chunk of bytes with the host's monotonic clock as it arrives and decodes it
+(:class:`pneumarc.link.FrameStream`), so :meth:`Device.poll` returns ``(host_rx_s, frame)`` pairs.
 """
 
 from __future__ import annotations
@@ -30,6 +31,10 @@ INFO_TIMEOUT_S = 3.0
 GET_INFO_AFTER_S = 1.0
 """Frames but no info frame this long after opening (a board that did not reset): ask for it."""
 COMMAND_TIMEOUT_S = 1.0
+STOP_TIMEOUT_S = 0.5
+"""How long :meth:`Device.close` waits for the ack of its ``stop`` (twice, if the first is lost)."""
+QUIET_COMMANDS = frozenset({"ping", "get_info", "get_stats", "stop"})
+"""Commands that leave the outputs as they are: after an acknowledged ``stop``, none is needed again."""
 
 
 class LinkLost(PneumaError):
@@ -126,8 +131,9 @@ class Device:
     """A connected board. Use :func:`connect`; close with :meth:`close` or ``with``."""
 
     def __init__(self, url: str, link: Link, info: DeviceInfo, reader: _Reader, frames: queue.Queue,
-                 early: list[tuple[float, wire.Frame]]) -> None:
+                 early: list[tuple[float, wire.Frame]], no_reset: bool = False) -> None:
         self.url = url
+        self.no_reset = no_reset
         self.link = link
         self.info = info
         self._reader = reader
@@ -135,6 +141,8 @@ class Device:
         self._pending: deque[tuple[float, wire.Frame]] = deque(early)
         self._last_sent = time.monotonic()
         self._last_sent_device_us: int | None = None
+        self._lost = False  # the link went away: nothing more can be sent
+        self._stopped = False  # an acknowledged stop, and nothing that drives the outputs since
         self.closed = False
 
     # --- receiving ---------------------------------------------------------------------
@@ -152,6 +160,7 @@ class Device:
         except queue.Empty:
             return None
         if isinstance(item, LinkLost):
+            self._lost = True
             raise item
         return rx, item
 
@@ -172,9 +181,12 @@ class Device:
     # --- commanding --------------------------------------------------------------------
     def send(self, frame_type: str, **fields: Any) -> wire.Frame:
         """Sends a command without waiting for its answer."""
+        if frame_type not in QUIET_COMMANDS:
+            self._stopped = False
         try:
             sent = self.link.commands.send(frame_type, fields)
         except (serial.SerialException, OSError) as e:
+            self._lost = True
             raise LinkLost(f"the link went away while sending {frame_type}: {e}") from e
         self._last_sent = time.monotonic()
         return sent
@@ -223,18 +235,39 @@ class Device:
             if device_time_us is not None:
                 self._last_sent_device_us = device_time_us
 
-    def stop_outputs(self) -> bool:
-        """Sends ``stop`` (all DACs to zero) and waits briefly for the ack; never raises."""
-        try:
-            self.command("stop", timeout=0.5)
+    def stop_outputs(self, attempts: int = 1) -> bool:
+        """Sends ``stop`` (all DACs to zero) and waits briefly for the ack, up to ``attempts``
+        times; True once acknowledged. Never raises (a lost link is False at once)."""
+        if self._stopped:
             return True
-        except PneumaError:
-            return False
+        for _ in range(attempts):
+            if self._lost or self.closed:
+                return False
+            try:
+                self.command("stop", timeout=STOP_TIMEOUT_S)
+            except PneumaError:
+                continue
+            self._stopped = True
+            return True
+        return False
 
     # --- lifetime ----------------------------------------------------------------------
+    @property
+    def outputs_stopped(self) -> bool:
+        """The firmware acknowledged a ``stop`` and nothing since could have driven the outputs."""
+        return self._stopped
+
     def close(self) -> None:
+        """Sends ``stop`` (unless one was acknowledged since the last command that drives the
+        outputs, or the link is gone), then closes the port. Ctrl-C meanwhile still closes it."""
         if self.closed:
             return
+        try:
+            self.stop_outputs(attempts=2)
+        finally:
+            self._close_port()
+
+    def _close_port(self) -> None:
         self.closed = True
         self._reader.stop.set()
         try:
@@ -250,11 +283,11 @@ class Device:
         self.close()
 
 
-def _open(url: str) -> Link:
+def _open(url: str, no_reset: bool = False) -> Link:
     # A device path is locked (flock) so that a second program gets "busy" instead of half the bytes.
     extra = {} if "://" in url else {"exclusive": True}
     try:
-        return Link(open_port(url, timeout=0.05, **extra))
+        return Link(open_port(url, timeout=0.05, no_reset=no_reset, **extra))
     except PneumaError as e:
         text = str(e)
         if "busy" in text.lower() or "exclusively lock" in text:
@@ -264,19 +297,23 @@ def _open(url: str) -> Link:
         raise
 
 
-def connect(url: str, *, info_timeout_s: float = INFO_TIMEOUT_S) -> Device:
-    """Opens ``url`` and waits for the firmware's info frame (see the module docstring).
+def connect(url: str, *, info_timeout_s: float = INFO_TIMEOUT_S, no_reset: bool = False) -> Device:
+    """Opens ``url`` and waits for the firmware's info frame (see the module docstring); with
+    ``no_reset``, the board keeps running, so the info frame is asked for at once.
 
     Raises PneumaError when nothing answers within ``info_timeout_s``, when the bytes that
     arrive are not PneumaRC frames, or when the firmware speaks another protocol version.
     """
-    link = _open(url)
+    link = _open(url, no_reset)
     frames: queue.Queue = queue.Queue()
     reader = _Reader(link.port, link.frames, frames)
     reader.start()
     early: list[tuple[float, wire.Frame]] = []
     start = time.monotonic()
     asked = False
+    if no_reset:
+        _send_quietly(link, "get_info")
+        asked = True
     info: wire.Frame | None = None
     try:
         while info is None:
@@ -303,6 +340,8 @@ def connect(url: str, *, info_timeout_s: float = INFO_TIMEOUT_S) -> Device:
             else:
                 early.append((rx, item))
     except BaseException:
+        if link.frames.stats.frames:  # a PneumaRC board, perhaps not reset (--no-reset): stop it
+            _send_quietly(link, "stop")
         reader.stop.set()
         link.close()
         reader.join(timeout=1.0)
@@ -314,4 +353,12 @@ def connect(url: str, *, info_timeout_s: float = INFO_TIMEOUT_S) -> Device:
         raise PneumaError(f"{url}: the firmware speaks protocol version {version}, this host speaks "
                           f"{wire.PROTOCOL_VERSION}: update the host, or flash matching firmware (host flash)")
     # Frames before the info frame (a boot event) precede the trial: drop them.
-    return Device(url, link, DeviceInfo(dict(info.fields)), reader, frames, [])
+    return Device(url, link, DeviceInfo(dict(info.fields)), reader, frames, [], no_reset)
+
+
+def _send_quietly(link: Link, frame_type: str) -> None:
+    """Sends a command without waiting, ignoring a port that has gone away."""
+    try:
+        link.commands.send(frame_type)
+    except (serial.SerialException, OSError, PneumaError):
+        pass

@@ -14,6 +14,7 @@ after the DTR reset are not done here.
 
 from __future__ import annotations
 
+import os
 import time
 from collections import deque
 from collections.abc import Callable, Iterator, Mapping
@@ -24,6 +25,11 @@ import serial
 
 from pneumarc import wire
 from pneumarc.errors import PneumaError
+
+try:
+    import termios
+except ImportError:  # Windows
+    termios = None
 
 _EVENT = wire.FRAME_TYPES["event"].id
 _EVENT_BOOT = int(wire.EventCode.boot)
@@ -218,14 +224,85 @@ class CommandWriter:
         return wire.decode_frame(data[:-1], "host")
 
 
-def open_port(url: str, *, timeout: float | None = 0.1, baudrate: int = wire.BAUD_RATE, **kwargs: Any) -> serial.Serial:
-    """Opens ``url`` with ``serial.serial_for_url``: a device (``/dev/ttyACM0``, ``COM3``),
-    ``socket://HOST:PORT`` (the virtual rig) or ``loop://``. ``timeout`` is the read timeout
-    in seconds, after which :class:`FrameStream` reports the link idle. Raises PneumaError."""
+def open_port(url: str, *, timeout: float | None = 0.1, baudrate: int = wire.BAUD_RATE, no_reset: bool = False,
+              **kwargs: Any) -> serial.Serial:
+    """Opens ``url``: a device (``/dev/ttyACM0``, ``COM3``) with ``serial.Serial``, or a URL
+    (``socket://HOST:PORT``, the virtual rig's, or ``loop://``) with ``serial.serial_for_url``.
+    ``timeout`` is the read timeout in seconds, after which :class:`FrameStream` reports the
+    link idle. ``no_reset``: open a
+    device without the DTR reset where the OS allows it (:data:`NO_RESET_LIMITS`); without it,
+    a device is reset even when an earlier ``no_reset`` session left DTR up. Raises PneumaError."""
     try:
+        if "://" not in url:
+            return _open_device(url, baudrate, timeout, no_reset, kwargs)
+        if no_reset:
+            raise PneumaError(f"--no-reset: {url} has no DTR line to hold (a virtual rig resets its board at every "
+                              "connection, as an Arduino does when DTR is pulsed): drop --no-reset")
         return serial.serial_for_url(url, baudrate=baudrate, timeout=timeout, **kwargs)
     except (serial.SerialException, ValueError, OSError) as e:
         raise PneumaError(f"cannot open {url}: {e}") from e
+
+
+NO_RESET_LIMITS = """\
+An Arduino resets when DTR rises, which the OS does when it opens the port and undoes, where
+the port's HUPCL flag is set (the default), when it closes it. --no-reset turns pyserial's
+handshakes (dsrdtr, rtscts) off and, on Linux and macOS, clears HUPCL, so DTR stays up after
+this session: the board is not reset by the next open, but it was by this one if DTR was down
+(the first open after plugging it in, or after a session without --no-reset; `stty -F PORT
+-hupcl` once prepares a port). On Windows DTR and RTS are held low from the open on, which
+most drivers honour and some do not (those reset the board). A virtual rig's socket:// port
+has no DTR. An open without --no-reset pulses DTR itself when it finds it left up."""
+"""What ``--no-reset`` can and cannot do (the ``--help`` of the commands that take it)."""
+
+DTR_PULSE_S = 0.05  # DTR low this long: the auto-reset capacitor (100 nF into 10 kΩ) has long recovered
+
+
+def _open_device(path: str, baudrate: int, timeout: float | None, no_reset: bool, kwargs: dict) -> serial.Serial:
+    """A serial device, without the DTR reset (``no_reset``) or with it guaranteed."""
+    port = serial.Serial(None, baudrate=baudrate, timeout=timeout, dsrdtr=False, rtscts=False, **kwargs)
+    port.port = path
+    if no_reset and os.name == "nt":
+        port.dtr = False  # applied with the port's first configuration, before any byte moves
+        port.rts = False
+    port.open()
+    try:
+        was_hupcl = set_hupcl(port, not no_reset)
+        if not no_reset and was_hupcl is False:  # DTR stayed up after a --no-reset session: reset
+            pulse_dtr(port)
+    except BaseException:
+        port.close()
+        raise
+    return port
+
+
+def set_hupcl(port: Any, on: bool) -> bool | None:
+    """Sets the termios HUPCL flag (drop DTR on close) of an open POSIX port; returns whether it
+    was set before, or None where there is no termios (Windows) or the port is no terminal."""
+    if termios is None or not hasattr(port, "fileno"):
+        return None
+    try:
+        fd = port.fileno()
+        attrs = termios.tcgetattr(fd)
+    except (termios.error, OSError, ValueError, serial.SerialException):
+        return None
+    was = bool(attrs[2] & termios.HUPCL)
+    if was != on:
+        attrs[2] = attrs[2] | termios.HUPCL if on else attrs[2] & ~termios.HUPCL
+        try:
+            termios.tcsetattr(fd, termios.TCSANOW, attrs)
+        except termios.error as e:
+            raise OSError(f"cannot {'set' if on else 'clear'} HUPCL: {e}") from None
+    return was
+
+
+def pulse_dtr(port: Any, low_s: float = DTR_PULSE_S) -> None:
+    """DTR low, then high again: the Arduino's auto-reset. Ports without modem lines (a pty) ignore it."""
+    try:
+        port.dtr = False
+        time.sleep(low_s)
+        port.dtr = True
+    except (serial.SerialException, OSError):
+        pass
 
 
 class Link:
