@@ -142,3 +142,64 @@ def test_a_psi_model_needs_a_calibration() -> None:
     assert 32767 / 2 < max(abs(w) for w in w_mdeg) * 2**s <= 32767
     assert q.model.weights == ((math.floor(w_mdeg[0] * 2**s + 0.5),), (math.floor(w_mdeg[1] * 2**s + 0.5),))
     assert "calibration" in q.counts_per
+
+
+# --- error-feedback rounding (shared/readout_format.md §4) ------------------------------------------
+
+
+def _resolve_rest(target: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """An independent error-feedback rounding: round value j, then re-fit the values after it by
+    least squares on the samples z so that z @ values stays as close as it can to z @ target."""
+    values = np.array(target, dtype=float)
+    out = np.zeros(len(values), dtype=np.int64)
+    for j in range(len(values)):
+        out[j] = math.floor(values[j] + 0.5)
+        if j + 1 < len(values):
+            residual = z @ target - z[:, :j + 1] @ out[:j + 1]
+            values[j + 1:] = np.linalg.lstsq(z[:, j + 1:], residual, rcond=None)[0]
+    return out
+
+
+def test_error_feedback_moves_a_rounding_error_onto_an_identical_lag() -> None:
+    # one sensor, two lags, held samples (d(t) = d(t - 1) always, d = +-1000 counts about the centre),
+    # w = 0.6 mdeg per count on both, shift forced to 0. Nearest: 1 and 1, so theta-hat is off by
+    # 0.8 * 1000 = 800 mdeg. Error feedback: lag 0 rounds to 1 (error -0.4), lag 1 takes 0.6 - 0.4 = 0.2
+    # and rounds to 0: the sum is 1 against 1.2, off by 0.2 * 1000 = 200 mdeg; the bias stays 0.
+    model = float_model((0,), 2, [5000.0, 5000.0], [1000.0, 1000.0], [0.6, 0.6], 0.0)
+    windows = np.array([[[6000, 6000]], [[4000, 4000]]] * 10)
+    q = quantise(model, shift=0, windows=[windows])
+    assert q.scheme == "error-feedback" and q.model.weights == ((1, 0),) and q.model.bias == 0
+    assert quantise(model, shift=0).model.weights == ((1, 1),) and quantise(model, shift=0).scheme == "nearest"
+    theta = emulate_windows(q.model, windows).theta_mdeg
+    assert set(np.abs(theta - 1.2 * (windows[:, 0, 0] - 5000)).tolist()) == {200.0}
+
+
+def test_error_feedback_matches_an_independent_least_squares_refit() -> None:
+    g = np.random.default_rng(5)
+    n, lags = 400, 6
+    base = np.cumsum(g.normal(0, 30, size=n + lags))  # a random walk: neighbouring lags nearly collinear
+    counts = np.round(8000 + base + g.normal(0, 2, size=n + lags))
+    windows = np.stack([counts[j + lags - 1 - np.arange(lags)] for j in range(n)])[:, None, :]  # (n, 1, L)
+    mean = np.full(lags, counts.mean())
+    model = float_model((3,), lags, mean, np.full(lags, 50.0), g.normal(0, 2, size=lags), 7.0)
+    q = quantise(model, windows=[windows], shift=4)
+    # the same folding of §4 (centre, W/2^s and bias in mdeg), then the independent rounding
+    centre = math.floor(mean[0] + 0.5)
+    target = np.append(1000 * model.coef / 50.0 * 2**4,
+                       1000 * 2**4 * (7.0 + float(np.sum(model.coef * (centre - mean) / 50.0))))
+    z = np.hstack([windows[:, 0, :] - centre, np.ones((n, 1))])
+    want = _resolve_rest(target, z)
+    assert q.model.centres == (centre,)
+    assert list(q.model.weights[0]) == want[:-1].tolist() and q.model.bias == want[-1]
+    # and it is better on the samples than rounding each value on its own
+    err_fb = z @ (np.append(q.model.weights[0], q.model.bias) - target)
+    err_nearest = z @ (np.floor(target + 0.5) - target)
+    assert np.sqrt(np.mean(err_fb**2)) < 0.2 * np.sqrt(np.mean(err_nearest**2))
+
+
+def test_error_feedback_needs_samples_and_a_known_scheme() -> None:
+    model = float_model((0,), 1, [0.0], [1000.0], [1.0], 0.0)
+    with pytest.raises(PneumaError, match="needs the training samples"):
+        quantise(model, scheme="error-feedback")
+    with pytest.raises(PneumaError, match="scheme 'best'"):
+        quantise(model, scheme="best")

@@ -30,10 +30,12 @@ needs |y| < 2^62), and int32 for θ̂ (beyond it the firmware saturates and flag
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
+
+from scipy.linalg import solve_triangular
 
 from pneumarc.calibration import Calibration
 from pneumarc.errors import PneumaError
@@ -97,10 +99,12 @@ class Quantised:
     model: FixedModel
     shift_limit_weights: int  # the largest shift at which every weight fits int16 (may exceed 30)
     max_abs_weight: int
-    weights_saturated: int  # always 0: the shift is chosen so that no weight needs it
+    weights_saturated: int  # nearest: always 0 (the shift fits them all); error-feedback: clamped to ±32767
     centres_clamped: int
     proof: OverflowProof
     counts_per: str  # "counts" or the calibration that converted psi
+    scheme: str = "nearest"  # SCHEMES: how the integers were chosen
+    train_rms_mdeg: float | None = None  # error-feedback: rms of fixed − float on the training samples
 
     def summary(self) -> dict:
         d = asdict(self)
@@ -155,13 +159,69 @@ def _feature_name(sensors: Sequence[int], i: int, k: int) -> str:
     return f"W[P{sensors[i] + 1}][lag {k}]"
 
 
-def quantise(model: FloatModel, calibration: Calibration | None = None, shift: int | None = None) -> Quantised:
+SCHEMES = ("error-feedback", "nearest")
+DAMPING = 1e-10  # added to the unit diagonal of the normalised second moments before inverting them
+
+
+def second_moments(model_centres: Sequence[int], windows: Iterable[np.ndarray]) -> tuple[np.ndarray, int]:
+    """(Σ z zᵀ, n) over count windows (n, m, L) with z = [d_00, d_01, .., d_(m-1)(L-1), 1]:
+    d = clamp(counts, 0, 32767) − centre, in the firmware's W[i][k] order, and a constant for the bias."""
+    centres = np.asarray(model_centres, dtype=float)
+    total, n = None, 0
+    for w in windows:
+        d = np.clip(np.asarray(w, dtype=float), 0, COUNT_MAX) - centres[None, :, None]
+        z = np.hstack([d.reshape(len(d), -1), np.ones((len(d), 1))])
+        total = z.T @ z if total is None else total + z.T @ z
+        n += len(d)
+    if total is None or n == 0:
+        raise PneumaError("error-feedback rounding needs training samples: none given")
+    return total, n
+
+
+def _error_feedback(target: np.ndarray, moments: np.ndarray) -> tuple[np.ndarray, int]:
+    """Integers q near ``target`` (the weights then the bias, in the units of the header) that keep
+    (q − target)ᵀ M (q − target) small for the second moments M of the training inputs: each
+    value is rounded in turn and its error is moved onto the ones not yet rounded, optimally for M
+    (OPTQ, Frantar et al. 2023, the weights' Cholesky update). The last value is the bias, so it
+    takes up what remains on average. Weights are clamped to ±32767 (the clamp's error is moved on
+    too), the bias is not (its limit is checked by the caller)."""
+    n = len(target)
+    scale = np.sqrt(np.maximum(np.diag(moments), 1e-300))
+    unit = moments / scale[:, None] / scale[None, :] + DAMPING * np.eye(n)
+    # unit = R Rᵀ with R upper (the Cholesky factor of the index-reversed matrix, reversed back), so
+    # unit⁻¹ = Uᵀ U with U = R⁻¹ upper: the factor OPTQ needs, without inverting `unit` itself
+    r = np.linalg.cholesky(unit[::-1, ::-1])[::-1, ::-1]
+    u = solve_triangular(r, np.eye(n), lower=False) / scale[None, :]
+    w = np.array(target, dtype=float)
+    q = np.zeros(n, dtype=np.int64)
+    clamped = 0
+    for j in range(n):
+        v = math.floor(w[j] + 0.5)
+        if j < n - 1 and abs(v) > INT16_MAX:
+            v, clamped = int(math.copysign(INT16_MAX, v)), clamped + 1
+        q[j] = v
+        err = (w[j] - v) / u[j, j]
+        w[j + 1:] -= err * u[j, j + 1:]
+    return q, clamped
+
+
+def quantise(model: FloatModel, calibration: Calibration | None = None, shift: int | None = None,
+             windows: Iterable[np.ndarray] | None = None, scheme: str | None = None) -> Quantised:
     """The fixed-point model of ``model`` (module docstring); ``shift`` forces a shift (tests).
+
+    ``windows``, the training samples as raw counts (n, m, L) (an iterable of arrays, one per
+    trial), selects the ``error-feedback`` scheme (the default when given); without them, or with
+    ``scheme="nearest"``, every value is rounded on its own (weights format v1's scheme).
 
     Raises PneumaError when the model cannot be put in the firmware's format: a weight too large
     for int16 at every shift >= 0 (names the weights and the largest shift that would fit), a bias
     beyond 2^46 mdeg, or a model over psi without a calibration.
     """
+    scheme = scheme or ("error-feedback" if windows is not None else "nearest")
+    if scheme not in SCHEMES:
+        raise PneumaError(f"quantisation scheme {scheme!r}: expected one of {', '.join(SCHEMES)}")
+    if scheme == "error-feedback" and windows is None:
+        raise PneumaError("error-feedback rounding needs the training samples (windows)")
     mu, sigma, counts_per = counts_domain(model, calibration)
     m, lags = model.m, model.lags
     beta = model.coef.reshape(lags, m).T  # (m, L)
@@ -195,17 +255,55 @@ def quantise(model: FloatModel, calibration: Calibration | None = None, shift: i
         if not fits(shift) or abs(int(math.floor(b_mdeg * 2.0**shift + 0.5))) >= BIAS_LIMIT:
             raise PneumaError(f"shift {shift} does not fit the format: the largest that does is "
                               f"{candidates[0] if candidates else 'none'}")
-        chosen = shift
+        tried = [shift]
     elif not candidates:
         raise PneumaError(f"cannot quantise: the bias {b_mdeg:,.0f} mdeg exceeds 2^46 at every shift that "
                           f"fits the weights (0..{min(limit, MAX_SHIFT)})")
     else:
-        chosen = candidates[0]
-    weights = round_half_up(w_mdeg * 2.0**chosen)
-    bias = int(math.floor(b_mdeg * 2.0**chosen + 0.5))
-    fixed = FixedModel.of(model.sensors, lags, centres.tolist(), weights, bias, chosen)
-    return Quantised(fixed, limit, int(np.max(np.abs(weights), initial=0)), 0, centres_clamped, _prove(fixed),
-                     counts_per)
+        tried = candidates[:2] if scheme == "error-feedback" else candidates[:1]
+    real = np.append(w_mdeg.ravel(), b_mdeg)
+    moments, n_samples = second_moments(centres.tolist(), windows) if scheme == "error-feedback" else (None, 0)
+    best = None
+    for s in tried:
+        if moments is None:
+            q = np.append(round_half_up(w_mdeg * 2.0**s).ravel(), math.floor(b_mdeg * 2.0**s + 0.5))
+            rms, clamped = None, 0
+        else:
+            q, clamped = _error_feedback(real * 2.0**s, moments)
+            e = q / 2.0**s - real
+            rms = math.sqrt(max(float(e @ moments @ e) / n_samples, 0.0))  # mdeg, on the training samples
+        if abs(int(q[-1])) >= BIAS_LIMIT:
+            continue
+        if best is None or (rms is not None and rms < best[2]):
+            best = (s, q, rms, clamped)
+    if best is None:
+        raise PneumaError("cannot quantise: the bias exceeds 2^46 after error-feedback rounding")
+    chosen, q, rms, clamped = best
+    weights = q[:-1].reshape(m, lags)
+    fixed = FixedModel.of(model.sensors, lags, centres.tolist(), weights, int(q[-1]), chosen)
+    return Quantised(fixed, limit, int(np.max(np.abs(weights), initial=0)), clamped, centres_clamped,
+                     _prove(fixed), counts_per, scheme, rms)
+
+
+def restore(model: FloatModel, calibration: Calibration | None, stored: dict) -> Quantised:
+    """The :class:`Quantised` that ``model.json`` stored (``Quantised.summary()``) for ``model``, when
+    its integers cannot be derived again without the training samples (error-feedback). Refused when
+    its hash is not the hash of its numbers or its centres are not the float model's (an edited file)."""
+    ref = quantise(model, calibration, scheme="nearest")  # centres, shift limit: what the float model says
+    try:
+        d = stored["model"]
+        fixed = FixedModel.of(d["sensors"], d["lags"], d["centres"], d["weights"], d["bias"], d["shift"])
+        stated = int(str(d["hash"]), 16)
+        scheme, rms = str(stored["scheme"]), stored.get("train_rms_mdeg")
+    except (KeyError, TypeError, ValueError) as e:
+        raise PneumaError(f"the stored fixed-point model is malformed ({type(e).__name__}: {e})") from None
+    if scheme not in SCHEMES or stated != fixed.hash or fixed.centres != ref.model.centres or \
+            fixed.sensors != ref.model.sensors or fixed.lags != ref.model.lags:
+        raise PneumaError(f"the stored fixed-point model (hash {d['hash']}) is not one its float model folds into: "
+                          "the file was edited")
+    return Quantised(fixed, ref.shift_limit_weights, int(np.max(np.abs(fixed.weight_array()), initial=0)),
+                     int(stored.get("weights_saturated", 0)), ref.centres_clamped, _prove(fixed), ref.counts_per,
+                     scheme, None if rms is None else float(rms))
 
 
 def psi_to_counts(windows: np.ndarray, sensors: Sequence[int], calibration: Calibration) -> np.ndarray:
