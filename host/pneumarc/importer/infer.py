@@ -224,7 +224,8 @@ def infer_mapping(header: list[str], cols: dict[str, np.ndarray], where: str) ->
         start = _running_rows(cols, names)
         ev = choose_named(names, cols, start)
     else:
-        names = [h for h in header if _PM_RAW.match(h) or _PM_NUM.match(h)]
+        names = [h for h in header if _PM_RAW.match(h) or _PM_NUM.match(h)] or \
+            [h for h in header if h.lower().startswith("measured_pressure_")]
         if not names:
             raise PneumaError(f"{where}: no measured-pressure columns (pm_A_C, pm_N or "
                               "Measured_pressure_Segment_1_pouch_1..5); give a mapping with --mapping FILE.toml")
@@ -273,4 +274,5 @@ def evidence_lines(ev: dict[str, Any]) -> list[str]:
     lines.append(f"  chosen P1..P5: {', '.join(ev['chosen'])}{uncertain}")
     lines.append(f"  commands: {ev['commands']}")
     lines.append(f"  mocap: {ev['mocap']}")
+    lines.append("  (--save-mapping FILE.toml keeps this mapping; --mapping FILE.toml reads it back)")
     return lines
