@@ -9,6 +9,7 @@ PneumaError listing the candidates when the data cannot say which five channels 
 from __future__ import annotations
 
 import re
+import textwrap
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -69,7 +70,7 @@ def _bodies(header: list[str]) -> tuple[dict[int, tuple[str, ...]], int | str | 
         if m:
             named.setdefault(int(m.group(1)), {})[m.group(2).lower()] = h
     bodies = {b: tuple(d[s] for s in POSE_SUFFIXES) for b, d in sorted(named.items()) if len(d) == 7}
-    how = "mocap_N_x..qw / mocapN_x..qw / Rigid_body_N_x..qw names"
+    how = ""
     if not bodies:
         nums = sorted((int(m.group(1)), h) for h in header if (m := _MOCAP_NUM.match(h)))
         if nums and len(nums) % 7 == 0 and [n for n, _ in nums] == list(range(1, len(nums) + 1)):
@@ -85,6 +86,8 @@ def _bodies(header: list[str]) -> tuple[dict[int, tuple[str, ...]], int | str | 
     if not bodies:
         return {}, None, None, "no mocap columns"
     ids = sorted(bodies)
+    if not how.startswith("mocap_1.."):
+        how = f"{bodies[ids[0]][0]}..{bodies[ids[-1]][-1]} (7 per body)"
     if 1 in bodies and 3 in bodies:
         ref, tip = 1, 3
     elif len(ids) == 1:
@@ -261,7 +264,7 @@ def choose_named(names: list[str], cols: dict[str, np.ndarray], start: int) -> E
 
 def evidence_lines(ev: dict[str, Any]) -> list[str]:
     """The evidence as a few printable lines (what ``host import`` prints)."""
-    lines = [f"  pouches: {ev['rule']}"]
+    lines = textwrap.wrap(f"pouches: {ev['rule']}", 100, initial_indent="  ", subsequent_indent="    ")
     w = max([len(c["column"]) for c in ev["channels"]] + [6])
     lines.append(f"    {'column':<{w}}  {'std psi':>8}  {'best r':>7}  {'min r with chosen':>17}  verdict")
     for c in ev["channels"]:
@@ -270,7 +273,7 @@ def evidence_lines(ev: dict[str, Any]) -> list[str]:
             return format(v, fmt) if isinstance(v, int | float) else "-".rjust(width)
         lines.append(f"    {c['column']:<{w}}  {num(c.get('std_psi'), '8.4f')}  {num(c.get('best_r'), '7.3f')}  "
                      f"{num(c.get('r_with_chosen_min'), '17.3f')}  {c.get('verdict', '')}")
-    uncertain = "" if ev["clear"] else f"  (UNCERTAIN: {ev['note']})"
+    uncertain = "" if ev["clear"] else "  (uncertain: see pouch_choice_uncertain below)"
     lines.append(f"  chosen P1..P5: {', '.join(ev['chosen'])}{uncertain}")
     lines.append(f"  commands: {ev['commands']}")
     lines.append(f"  mocap: {ev['mocap']}")
