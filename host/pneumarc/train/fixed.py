@@ -187,3 +187,25 @@ def emulate_windows(model: FixedModel, windows: ArrayLike) -> Emulation:
     acc = np.einsum("nik,ik->n", d, model.weight_array())  # integer einsum: exact
     theta, saturated = _finish(acc + np.int64(model.bias), model.shift)
     return Emulation(theta, np.zeros(len(theta), dtype=bool), saturated)
+
+
+def emulate_range_flag(sensors: Sequence[int], min_counts: Sequence[int], max_counts: Sequence[int], raw: ArrayLike,
+                       lags: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The firmware's ``readout_out_of_range`` (range_check.h, ``shared/readout_format.md`` §8) on ``raw``
+    (T, 5) counts by pouch, from a reset on: (flag (T,), below (T, 5), above (T, 5)). A tick is out
+    when a sensor's clamped count is below its minimum or above its maximum; the flag holds for
+    ``lags`` ticks from it (while that sample is in the window)."""
+    counts = _as_counts(raw, "raw counts")
+    if counts.ndim != 2 or counts.shape[1] != MAX_SENSORS:
+        raise PneumaError(f"raw counts: expected (ticks, {MAX_SENSORS}) by pouch, got shape {counts.shape}")
+    if not 1 <= lags <= MAX_LAGS:
+        raise PneumaError(f"expected 1..{MAX_LAGS} lags, got {lags}")
+    cols = list(sensors)
+    c = np.clip(counts[:, cols], 0, COUNT_MAX)
+    below = np.zeros(counts.shape, dtype=bool)
+    above = np.zeros(counts.shape, dtype=bool)
+    below[:, cols] = c < np.asarray(min_counts, dtype=np.int64)
+    above[:, cols] = (c > np.asarray(max_counts, dtype=np.int64)) & ~below[:, cols]
+    out = np.concatenate([[0], np.cumsum((below | above).any(axis=1))])
+    t = np.arange(1, len(counts) + 1)
+    return out[t] - out[np.maximum(t - lags, 0)] > 0, below, above
