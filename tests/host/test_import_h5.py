@@ -135,3 +135,26 @@ def test_bad_archives_are_one_line_errors(tmp_path, capsys, monkeypatch, case, w
     assert rc == 2 and err.startswith("host import: error: ") and err.count("\n") == 1, err
     assert message in err, err
     assert sorted(p.name for p in tmp_path.iterdir()) == before  # no folder, no trial
+
+
+@pytest.mark.parametrize("damage", ["truncate 0.5", "truncate 0.95", "flip 0.3", "flip 0.6", "flip 0.9", "flip 0.98"])
+def test_a_damaged_archive_is_a_one_line_error(tmp_path, capsys, damage: str) -> None:
+    """Cut short, or 200 bytes inverted at a fraction of the file: h5py's errors become one line
+    (a flip that lands in unused space may leave the archive readable: then it imports)."""
+    how, frac = damage.split()
+    path = tmp_path / "a.h5"
+    write_h5(path, {EXP_A: (logger_columns(Rig(rows=3000), later=False), logger_attrs("axial", [3, 6, 7, 8]))})
+    data = bytearray(path.read_bytes())
+    at = int(len(data) * float(frac))
+    if how == "truncate":
+        data = data[:at]
+    else:
+        data[at:at + 200] = bytes(b ^ 0xFF for b in data[at:at + 200])
+    path.write_bytes(bytes(data))
+    for argv in (["--list"], ["--all", "--out", tmp_path / "o"]):
+        rc, _, err = run_cli(capsys, path, *argv)
+        assert rc in (0, 2), err
+        if rc == 2:
+            assert err.startswith("host import: error: ") and err.count("\n") == 1, err
+        elif how == "truncate":
+            pytest.fail(f"a truncated archive was accepted: {argv}")

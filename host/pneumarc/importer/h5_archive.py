@@ -10,8 +10,10 @@ main.py ``DataLogger``; experiments/h5_to_csv.py reads them back). :func:`list_e
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -71,6 +73,18 @@ def _open(path: Path) -> Any:
         raise PneumaError(f"{path}: not a readable HDF5 archive ({reason})") from None
 
 
+@contextlib.contextmanager
+def _damaged(where: str) -> Iterator[None]:
+    """h5py's errors on a damaged file (OSError, KeyError, ...) as one line naming the place."""
+    try:
+        yield
+    except PneumaError:
+        raise
+    except (OSError, KeyError, ValueError, RuntimeError, TypeError) as e:
+        reason = str(e).strip("'\"") or type(e).__name__
+        raise PneumaError(f"{where}: the archive is damaged ({reason})") from None
+
+
 def _group(f: Any, path: Path, name: str) -> Any:
     import h5py
 
@@ -103,7 +117,7 @@ def list_experiments(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
     import h5py
 
     p = Path(path)
-    with _open(p) as f:
+    with _open(p) as f, _damaged(str(p)):
         out = []
         for name in sorted(k for k in f if isinstance(f[k], h5py.Group)):
             g = f[name]
@@ -128,7 +142,7 @@ def read_experiment(path: str | os.PathLike[str], name: str) -> tuple[SourceTabl
     """The experiment ``name`` of the archive ``path``: its columns, and its attributes for the metadata."""
     p = Path(path)
     where = f"{p}:{name}"
-    with _open(p) as f:
+    with _open(p) as f, _damaged(where):
         g = _group(f, p, name)
         names, ds = _columns(g, where)
         if ds.dtype.kind not in "fiub":
