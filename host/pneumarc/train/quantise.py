@@ -5,15 +5,18 @@ means μ_ik and scales σ_ik (lag k of sensor i) and a chosen ``shift``:
 
 - ``centre[i] = round(mean_k μ_ik)`` clamped to 0..32767 (one centre per sensor: the
   firmware centres a sample once, when it enters the history);
-- ``W[i][k] = round(1000 · 2^shift · β_ik / σ_ik)``;
-- ``bias = round(1000 · 2^shift · (β₀ + Σ_ik β_ik · (centre[i] − μ_ik) / σ_ik))``, which
+- ``W[i][k] ≈ 1000 · 2^shift · β_ik / σ_ik``;
+- ``bias ≈ 1000 · 2^shift · (β₀ + Σ_ik β_ik · (centre[i] − μ_ik) / σ_ik)``, which
   absorbs the rounding of the centres and the lag-to-lag differences of the means;
-- ``shift`` = the largest in 0..30 with every rounded |W| <= 32767 and |bias| < 2^46.
+- ``shift`` = the largest in 0..30 with every rounded |W| <= 32767 and |bias| < 2^46
+  (error-feedback also tries one less and keeps the better of the two on the training samples).
 
-Rounding is half up (floor(x + 1/2)), as the firmware rounds. No weight is ever saturated: the
-shift is chosen so that none needs to be; if none fits even at shift 0, :func:`quantise` raises
-PneumaError naming the weights and the largest shift that would fit (which is then negative:
-outside the format).
+How the real values become integers (the scheme): ``nearest`` rounds each on its own, half up
+(floor(x + 1/2)); ``error-feedback`` (the default with training samples) rounds them in turn
+and moves each rounding error onto the values not yet rounded, the bias last, optimally for the
+training inputs' second moments (OPTQ, Frantar et al., ICLR 2023). The firmware computes the
+same either way. If no shift fits even at 0, :func:`quantise` raises PneumaError naming the
+weights and the largest shift that would fit (which is then negative: outside the format).
 
 A model over psi is folded through a counts -> psi calibration ``psi = gain · (counts − offset)``
 (``shared/calibration.md`` §2): μ_counts = offset + μ_psi / gain, σ_counts = σ_psi / gain.
@@ -34,7 +37,6 @@ from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
-
 from scipy.linalg import solve_triangular
 
 from pneumarc.calibration import Calibration
@@ -169,9 +171,16 @@ def second_moments(model_centres: Sequence[int], windows: Iterable[np.ndarray]) 
     centres = np.asarray(model_centres, dtype=float)
     total, n = None, 0
     for w in windows:
-        d = np.clip(np.asarray(w, dtype=float), 0, COUNT_MAX) - centres[None, :, None]
-        z = np.hstack([d.reshape(len(d), -1), np.ones((len(d), 1))])
-        total = z.T @ z if total is None else total + z.T @ z
+        w = np.asarray(w)
+        d = np.clip(w, 0, COUNT_MAX).astype(float).reshape(len(w), -1)  # (n, m·L), sensor-major
+        d -= np.repeat(centres, w.shape[2])[None, :]
+        if total is None:
+            total = np.zeros((d.shape[1] + 1, d.shape[1] + 1))
+        total[:-1, :-1] += d.T @ d
+        sums = d.sum(axis=0)
+        total[:-1, -1] += sums
+        total[-1, :-1] += sums
+        total[-1, -1] += len(d)
         n += len(d)
     if total is None or n == 0:
         raise PneumaError("error-feedback rounding needs training samples: none given")
@@ -211,7 +220,7 @@ def quantise(model: FloatModel, calibration: Calibration | None = None, shift: i
 
     ``windows``, the training samples as raw counts (n, m, L) (an iterable of arrays, one per
     trial), selects the ``error-feedback`` scheme (the default when given); without them, or with
-    ``scheme="nearest"``, every value is rounded on its own (weights format v1's scheme).
+    ``scheme="nearest"``, every value is rounded on its own (the only scheme of weights format v1).
 
     Raises PneumaError when the model cannot be put in the firmware's format: a weight too large
     for int16 at every shift >= 0 (names the weights and the largest shift that would fit), a bias
