@@ -57,7 +57,8 @@ _KEEPALIVE_S = 1.0
 _POLL_S = 0.05  # the receiver thread's longest wait: how soon close() is noticed
 _BATCH = 64  # datagrams read from one socket before the receiver looks at its stop flag again
 _JOIN_S = 0.5  # how long close() waits for the receiver (an on_frame that blocks) before closing anyway
-_FAILING_AFTER = 20  # consecutive undecodable frames that make the stream an error
+_FAILING_AFTER = 20  # consecutive undecodable frames that make the stream an error ...
+_FAILING_S = 1.0  # ... when no frame has decoded for this long (garbage among good frames is only counted)
 _LATE_WINDOW = 16  # frames: one this far behind the last delivered is late, further is a restart
 _WAY_SILENT_S = 0.5  # frames come the other way: taken once the way followed is silent this long
 _RECV_BYTES = 65536
@@ -151,6 +152,7 @@ class NatNetClient:
         self._way_rx = -math.inf
         self._last_rx: dict[int, float] = {}  # socket's fd -> host_rx_s of its latest datagram
         self._failing = 0
+        self._good_rx = -math.inf  # host_rx_s of the latest frame that decoded
         self._last_decode_error = ""
         self._models_asked_s = -math.inf
         self._closed = False
@@ -382,6 +384,7 @@ class NatNetClient:
             self._bad(f"{e} (from {_sender(addr)})")
             return
         self._failing = 0
+        self._good_rx = rx
         if not self._follow(s, rx):  # only a frame that decodes can claim the way (a bad one may be anyone's)
             return
         if self._last is not None:
@@ -423,10 +426,11 @@ class NatNetClient:
 
     def check(self) -> None:
         """Raises what stopped the receiver (``on_frame`` raised, a socket failed), or a
-        PneumaError when the last frames did not decode; else nothing."""
+        PneumaError when the last frames did not decode and none has for a second (a wrong
+        bitstream); else nothing. Malformed datagrams among good frames are only counted."""
         if self._error is not None:
             raise self._error
-        if self._failing >= _FAILING_AFTER:
+        if self._failing >= _FAILING_AFTER and time.monotonic() - self._good_rx > _FAILING_S:
             b = self.bitstream
             raise PneumaError(f"the last {self._failing} NatNet frames did not decode as bitstream {b[0]}.{b[1]}: "
                               f"{self._last_decode_error}")
