@@ -15,6 +15,7 @@ body occluded, and frame numbers and times that do not start at zero.
 from __future__ import annotations
 
 import io
+import random
 from pathlib import Path
 
 import numpy as np
@@ -179,6 +180,42 @@ def test_a_rigid_body_without_its_w_column_is_an_error() -> None:
 def test_a_missing_file_is_an_error(tmp_path: Path) -> None:
     with pytest.raises(PneumaError, match="cannot read the Motive CSV .*nothing.csv"):
         read_motive_csv(tmp_path / "nothing.csv")
+
+
+LATIN1_NAME = PUBLISHED.replace("arm_take", "Überarm", 1).encode("latin-1")  # Ü = 0xdc in Latin-1
+LATIN1_ROW = PUBLISHED.replace("0.000120,0.11", "0.000120,0.11°", 1).encode("latin-1")  # ° = 0xb0, row 8
+NOT_UTF8 = ": it is not UTF-8 text"
+TAIL = "; export the take from Motive as CSV"
+
+
+@pytest.mark.parametrize(("data", "message"), [
+    (LATIN1_NAME, f"{NOT_UTF8}: byte 0xdc at offset {PUBLISHED.index('arm_take')} (line 1) is not UTF-8{TAIL}"),
+    (LATIN1_ROW, f"{NOT_UTF8}: byte 0xb0 at offset {PUBLISHED.index('0.000120,0.11') + 13} (line 8) is not UTF-8"
+                 f"{TAIL}"),
+    (PUBLISHED.encode("utf-16"), f"{NOT_UTF8} but UTF-16 (a spreadsheet's \"Unicode text\"){TAIL}"),
+    (b"\x89PNG\r\n\x1a\n" + bytes(64), f"{NOT_UTF8}: byte 0x89 at offset 0 (line 1) is not UTF-8{TAIL}"),
+    (random.Random(11).randbytes(4096), NOT_UTF8),
+    (b"Format Version,1.23\x00\x00\n" * 10, "take.csv: Rotation Type is not given"),  # NUL is text to csv
+    (b"x" * 200_000, "take.csv: line 1: not a CSV file (field larger than field limit (131072))" + TAIL),
+], ids=["latin-1 take name", "latin-1 cell", "utf-16", "png", "random bytes", "nul bytes", "one huge field"])
+def test_a_file_that_is_not_utf8_text_is_one_line_naming_it(tmp_path: Path, data: bytes, message: str) -> None:
+    path = tmp_path / "take.csv"
+    path.write_bytes(data)
+    with pytest.raises(PneumaError) as e:
+        read_motive_csv(path)
+    text_ = str(e.value)
+    assert "\n" not in text_ and str(path) in text_
+    assert message in text_, text_
+    assert path.read_bytes() == data, "the file is untouched"
+
+
+def test_a_text_stream_that_is_not_utf8_is_one_line_naming_it(tmp_path: Path) -> None:
+    path = tmp_path / "take.csv"
+    path.write_bytes(LATIN1_NAME)
+    with open(path, encoding="utf-8", newline="") as f, pytest.raises(PneumaError) as e:
+        read_motive_csv(f)
+    assert str(e.value).startswith(f"cannot read the Motive CSV {path}: it is not UTF-8 text (invalid continuation ")
+    assert "\n" not in str(e.value)
 
 
 TOP = RigidBodyPose(1, (0.0, 0.676, 0.0), (0.0, 0.0, 0.0, 1.0))

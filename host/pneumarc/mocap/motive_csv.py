@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import csv
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TextIO
@@ -149,7 +149,8 @@ def _number(text: str, source: str, row: int, col: int, what: str) -> float:
 def read_motive_csv(source: str | Path | TextIO, bodies: Sequence[BodyKey] | None = None) -> MotiveTake:
     """Reads a Motive CSV export (a path, or an open text stream); ``bodies`` selects rigid
     bodies by id or by name (None: all, by id). Every error is a one-line PneumaError naming
-    the row and column (as a spreadsheet shows them)."""
+    the row and column (as a spreadsheet shows them); a file that is not UTF-8 text names the
+    first byte that is not."""
     if isinstance(source, str | Path):
         path = Path(source)
         try:
@@ -157,11 +158,47 @@ def read_motive_csv(source: str | Path | TextIO, bodies: Sequence[BodyKey] | Non
                 return _read(f, str(path), bodies)
         except OSError as e:
             raise PneumaError(f"cannot read the Motive CSV {path}: {e.strerror}") from e
-    return _read(source, getattr(source, "name", "Motive CSV"), bodies)
+        except UnicodeDecodeError:
+            raise PneumaError(_not_utf8(path)) from None
+    name = getattr(source, "name", "Motive CSV")
+    try:
+        return _read(source, name, bodies)
+    except UnicodeDecodeError as e:
+        raise PneumaError(f"cannot read the Motive CSV {name}: it is not UTF-8 text ({e.reason} at byte "
+                          f"{e.start} of a block); export the take from Motive as CSV") from None
+
+
+_UTF16_BOMS = (b"\xff\xfe", b"\xfe\xff")
+
+
+def _not_utf8(path: Path) -> str:
+    """Where a file stops being UTF-8, as a one-line message (its bytes are read again to say so)."""
+    try:
+        raw = path.read_bytes()
+    except OSError as e:
+        return f"cannot read the Motive CSV {path}: {e.strerror}"
+    head = f"cannot read the Motive CSV {path}: it is not UTF-8 text"
+    if raw.startswith(_UTF16_BOMS):
+        return f"{head} but UTF-16 (a spreadsheet's \"Unicode text\"); export the take from Motive as CSV"
+    try:
+        raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = raw.count(b"\n", 0, e.start) + 1
+        return (f"{head}: byte 0x{raw[e.start]:02x} at offset {e.start} (line {line}) is not UTF-8; "
+                "export the take from Motive as CSV")
+    return f"{head}; export the take from Motive as CSV"  # changed between the two reads
 
 
 def _read(f: Iterable[str], name: str, bodies: Sequence[BodyKey] | None) -> MotiveTake:
     reader = csv.reader(f)
+    try:
+        return _read_rows(reader, name, bodies)
+    except csv.Error as e:  # a NUL byte, an unterminated quote: binary data, not an export
+        raise PneumaError(f"{name}: line {reader.line_num}: not a CSV file ({e}); export the take from Motive "
+                          "as CSV") from None
+
+
+def _read_rows(reader: Iterator[list[str]], name: str, bodies: Sequence[BodyKey] | None) -> MotiveTake:
     rows = []
     for row in reader:
         rows.append(row)
