@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import math
 import os
 from collections.abc import Iterator
 from pathlib import Path
@@ -48,7 +49,9 @@ def _plain(v: Any) -> Any:
     if isinstance(v, list | tuple):
         return [_plain(x) for x in v]
     if isinstance(v, np.generic):
-        return v.item()
+        return _plain(v.item())
+    if isinstance(v, float) and not math.isfinite(v):
+        return None  # the sidecar is strict JSON
     return v
 
 

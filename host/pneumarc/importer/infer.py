@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import re
 import textwrap
+import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -137,6 +138,12 @@ def _corr(x: np.ndarray) -> np.ndarray:
 
 def choose_pouches(names: list[str], cols: dict[str, np.ndarray], start: int) -> Evidence:
     """The five channels of ``names`` (in the logger's order) that move together as one column."""
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN or one-row columns: handled below
+        return _choose_pouches(names, cols, start)
+
+
+def _choose_pouches(names: list[str], cols: dict[str, np.ndarray], start: int) -> Evidence:
     rule = (f"channels with std < {DEAD_STD_PSI} psi are dead; the column is five consecutive live channels "
             f"(logger order) whose every pair correlates >= {R_TOGETHER}; the first such group in logger order "
             "is the sensing column (the lab numbers Segment 1's pouches first), the best-correlated five within "
@@ -248,6 +255,12 @@ def infer_mapping(header: list[str], cols: dict[str, np.ndarray], where: str) ->
 
 def choose_named(names: list[str], cols: dict[str, np.ndarray], start: int) -> Evidence:
     """A cleaned file names its pouches: take them, with their std and correlations as evidence."""
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return _choose_named(names, cols, start)
+
+
+def _choose_named(names: list[str], cols: dict[str, np.ndarray], start: int) -> Evidence:
     ev = Evidence(rule="the cleaned file names the sensing column's pouches (Measured_pressure_Segment_1_pouch_1..5, "
                   "the lab's clean_data.py): taken as P1..P5")
     x = np.column_stack([cols[c][start:] for c in names])
@@ -255,7 +268,8 @@ def choose_named(names: list[str], cols: dict[str, np.ndarray], start: int) -> E
     r = _corr(x)
     for k, c in enumerate(names):
         others = [r[k, m] for m in range(5) if m != k]
-        ev.channels.append({"column": c, "std_psi": round(float(std[k]), 4), "best_r": round(float(max(others)), 4),
+        ev.channels.append({"column": c, "std_psi": round(float(std[k]), 4) if np.isfinite(std[k]) else None,
+                            "best_r": round(float(max(others)), 4),
                             "r_with_chosen_min": round(float(min(others)), 4),
                             "verdict": f"chosen: P{k + 1} (by name)"})
     ev.chosen = list(names)

@@ -291,7 +291,13 @@ def read_source(src: str | os.PathLike[str], mapping: LogMapping | None = None) 
     if src.is_dir():
         raise PneumaError(f"{src} is a folder: give the log's CSV file")
     if mapping is None:
-        return read_csv_table(src, wanted_columns)
+        def pick(header: list[str]) -> list[str]:
+            names = wanted_columns(header)
+            dup = next((c for c in names if header.count(c) > 1), None)
+            if dup:
+                raise PneumaError(f"{src}: column {dup!r} appears {header.count(dup)} times in the header")
+            return names
+        return read_csv_table(src, pick)
     return read_csv_table(src, lambda header: _mapped_names(src, mapping, header))
 
 

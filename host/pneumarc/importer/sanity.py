@@ -7,6 +7,7 @@ Codes: ``dead_channel``, ``mocap_never_valid``, ``mocap_partly_valid``, ``rate_o
 
 from __future__ import annotations
 
+import warnings
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -34,6 +35,12 @@ def _finding(code: str, message: str) -> dict[str, str]:
 
 def check(log: ImportedLog) -> list[dict[str, str]]:
     """The sanity findings of ``log`` (see the module docstring for the codes)."""
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)  # NaN-only or one-row columns
+        return _check(log)
+
+
+def _check(log: ImportedLog) -> list[dict[str, str]]:
     out: list[dict[str, str]] = []
     m = log.mapping
     t = log.ticks["t_s"]
