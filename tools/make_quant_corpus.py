@@ -116,6 +116,11 @@ def cases() -> dict[str, tuple[str, np.ndarray, np.ndarray]]:
     theta = 4.0 + 3.0 * _lowpass(z3[:, None], np.full(1, 0.1))[:, 0] + 0.02 * g.normal(0, 1, size=n)
     out["one_pouch_tiny_swing"] = ("θ follows P3, which swings 60 counts, while the other pouches swing 22,000: "
                                    "P3's weights set the shift for all", c, theta)
+    g = np.random.default_rng(109)
+    c = _pouches(n, g, 2950, 5650, (0.3, 0.8), noise=0.5)
+    theta = _theta(c, g, 4.0, 8.0, rate=0.5, noise=0.01)
+    out["psi_three_decimals"] = ("a log as the lab's logger writes it: pressures only (no counts), in psi to 3 "
+                                 "decimals, held for 5 ticks: train with --calibration nominal", _hold(c, 5), theta)
     return out
 
 
@@ -127,11 +132,13 @@ def write(folder: Path) -> list[Path]:
         meta = {"source": {"kind": "synthetic", "script": "tools/make_quant_corpus.py", "case": name,
                            "description": what}, "calibration": cal.to_dict()}
         w = TrialWriter(folder / name, meta, bodies=(), overwrite=True, flush_every_s=1e9)
-        psi = cal.counts_to_psi(counts)
+        psi, psi_only = cal.counts_to_psi(counts), name.startswith("psi_")
+        if psi_only:  # psi only, rounded as a logger would print them
+            psi = np.round(psi, 3)
         for j in range(len(theta)):
             w.write_tick({"t_s": j * TICK_S, "device_time_us": j * 10_000, "seq": j % 65536,
-                          **{f"count_{i + 1}": int(counts[j, i]) for i in range(5)},
-                          **{f"p{i + 1}_psi": psi[j, i] for i in range(5)},
+                          **({f"p{i + 1}_psi": psi[j, i] for i in range(5)} if psi_only else
+                             {f"count_{i + 1}": int(counts[j, i]) for i in range(5)}),
                           "theta_deg": theta[j], "mocap_valid": 1})
         w.close(True, "done")
         written += [w.paths.csv, w.paths.meta, w.paths.mocap]
