@@ -98,6 +98,10 @@ def broken(tmp_path, what: str):
     import h5py
 
     path = tmp_path / "2025_December.h5"
+    if what == "csv":
+        path = tmp_path / "log.csv"
+        path.write_text("time,pm_1\n0,1\n")
+        return path
     if what == "text":
         path.write_text("time,pm_1\n0,1\n")
         return path
@@ -123,6 +127,10 @@ BAD = [
     ("columns do not match", "short columns", ["--exp", EXP_A, "--out", "o"],
      "the 'columns' attribute names 2 columns, the data has 44"),
     ("nothing chosen", "ok", ["--out", "o"], "say what to import, --exp NAME or --all"),
+    ("no output folder", "ok", ["--all"], "give the folder of the trials: --out DIR"),
+    ("one mapping for all", "ok", ["--all", "--out", "o", "--save-mapping", "m.toml"],
+     "--save-mapping takes one experiment (--exp NAME), not --all"),
+    ("list on a CSV log", "csv", ["--list"], "--list, --exp and --all are for HDF5 archives (.h5)"),
 ]
 
 

@@ -241,3 +241,14 @@ def test_the_sanity_contract_is_a_list_of_code_and_message(tmp_path, capsys) -> 
     sanity = json.loads((tmp_path / "t.json").read_text())["sanity"]
     assert sanity == [{"code": "rate_off_nominal", "message": sanity[0]["message"]}]
     assert "98.0 Hz" in sanity[0]["message"]
+
+
+def test_save_mapping_never_replaces_a_file_unasked(tmp_path, capsys) -> None:
+    src = write_csv(tmp_path / "log.csv", raw_columns(Rig(), [3, 6, 7, 8], WIRING_3678))
+    keep = tmp_path / "m.toml"
+    keep.write_text("# mine\n")
+    rc, _, err = run_cli(capsys, src, "--save-mapping", keep)
+    assert f"{keep} exists: choose another --save-mapping file, or pass --overwrite" in one_line_error(rc, err)
+    assert keep.read_text() == "# mine\n"
+    assert run_cli(capsys, src, "--save-mapping", keep, "--overwrite")[0] == 0
+    assert load_mapping(keep).pouches == ("pm_3_1", "pm_3_2", "pm_3_3", "pm_3_4", "pm_7_1")

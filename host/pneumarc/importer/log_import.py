@@ -3,7 +3,8 @@
 The lab's PC logger writes one CSV row per control tick (about 100 Hz) with the time, the
 commanded and measured pressures in psi, and the latest motion-capture pose it had. Importing:
 
-1. **Columns.** A :class:`~pneumarc.importer.mapping.LogMapping` says which column is which;
+1. **Columns.** A :class:`~pneumarc.importer.mapping.LogMapping` says which column is which
+   (a preset, a mapping file, or inferred from the log by :mod:`pneumarc.importer.infer`);
    a mapped column missing from the file, or a cell that is not a number, is an error naming
    the file, the line and the column. An empty cell, ``nan`` or ``inf`` is a missing value.
 2. **Start-up rows.** The logger writes 0.0 for a channel until its Arduino has answered, so the
