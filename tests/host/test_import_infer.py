@@ -252,3 +252,7 @@ def test_save_mapping_never_replaces_a_file_unasked(tmp_path, capsys) -> None:
     assert keep.read_text() == "# mine\n"
     assert run_cli(capsys, src, "--save-mapping", keep, "--overwrite")[0] == 0
     assert load_mapping(keep).pouches == ("pm_3_1", "pm_3_2", "pm_3_3", "pm_3_4", "pm_7_1")
+    # with --out too: refused before the trial is written
+    rc, _, err = run_cli(capsys, src, "--out", tmp_path / "t", "--save-mapping", keep)
+    assert "exists: choose another --save-mapping file" in one_line_error(rc, err)
+    assert not list(tmp_path.glob("t.*"))

@@ -87,6 +87,8 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.src is None:
         raise PneumaError("give the log to import: host import SRC --out PATH")
+    if args.save_mapping and args.save_mapping.exists() and not args.overwrite:  # before anything is written
+        raise PneumaError(f"{args.save_mapping} exists: choose another --save-mapping file, or pass --overwrite")
     if is_hdf5(args.src) or args.list or args.exp or args.all:
         return _run_archive(args)
     if not args.out and not args.save_mapping:
