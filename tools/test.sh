@@ -59,13 +59,22 @@ note() {
 # ---- suites: each one calls `record` once per result line it wants in the summary ----------
 
 suite_native() {  # googletest programs in tests/firmware/test_*, on the host
-  local env=${ENV_PREFIX}native report=$LOG_DIR/native.json t
+  native_tests native
+}
+
+suite_native_asan() {  # the same programs built with AddressSanitizer and UndefinedBehaviorSanitizer
+  native_tests native_asan
+}
+
+# native_tests ENV: `pio test` of one native env, counted from its JSON report.
+native_tests() {
+  local name=${1/_/ } env=${ENV_PREFIX}$1 report=$LOG_DIR/$1.json t
   t=$(now)
   rm -f "$report"
   "${PIO[@]}" test -e "$env" --json-output-path "$report"
   local rc=$?
   if [ ! -s "$report" ]; then
-    record native 0 1 "pio test -e $env wrote no report (exit $rc), $(secs "$t")"
+    record "$name" 0 1 "pio test -e $env wrote no report (exit $rc), $(secs "$t")"
     return
   fi
   local counts
@@ -76,7 +85,7 @@ print(r["testcase_nums"] - bad - r["skipped_nums"], bad, r["skipped_nums"])' "$r
   read -r passed failed skipped <<<"$counts"
   if [ "$rc" -ne 0 ] && [ "$failed" -eq 0 ]; then failed=1; fi  # pio failed outside any test case
   TOTAL_SKIPPED=$((TOTAL_SKIPPED + skipped))
-  record native "$passed" "$failed" "pio test -e $env, $skipped skipped, $(secs "$t")"
+  record "$name" "$passed" "$failed" "pio test -e $env, $skipped skipped, $(secs "$t")"
 }
 
 suite_avr() {  # firmware builds; the flash/RAM lines are PlatformIO's checkprogsize output
@@ -97,7 +106,7 @@ suite_clang_format() {  # Google style, 120 columns (.clang-format)
     # Generated files are checked against their generator (suite_generated), not restyled.
     head -n 3 "$f" | grep -q 'GENERATED' && continue
     clang-format --dry-run -Werror "$f" >/dev/null 2>&1 || bad+=("$f")
-  done < <(find firmware tests/firmware sim tests/sim tools/simavr -type f \( -name '*.[ch]' -o -name '*.[ch]pp' -o -name '*.cc' -o -name '*.inc' \) | sort)
+  done < <(find firmware tests/firmware sim tests/sim tools/simavr tools/fuzz_firmware -type f \( -name '*.[ch]' -o -name '*.[ch]pp' -o -name '*.cc' -o -name '*.inc' \) | sort)
   if ((${#bad[@]})); then
     printf '  needs clang-format -i: %s\n' "${bad[@]}"
     lint_result clang-format 0 "${#bad[@]} file(s) not formatted"
@@ -185,6 +194,10 @@ counted() {
   record "$name" "$passed" "$failed" "$*, $(secs "$t")"
 }
 
+suite_fuzz_firmware() {  # a fixed slice of the firmware link fuzz run (tools/fuzz_firmware.sh), sanitizers on
+  counted "fuzz firmware" fuzz_firmware.log bash tools/fuzz_firmware.sh 20000
+}
+
 suite_simavr() {  # the AVR images under simavr: readout bit-exactness vs a Python reference, tick bench
   counted simavr simavr.log bash tools/simavr/bench.sh
 }
@@ -228,7 +241,7 @@ suite_sim_bench() {  # prints the virtual rig's speed on both backends (a benchm
   fi
 }
 
-SUITES=(generated default_header native avr weights_guard simavr simavr_waveform simavr_stack sim_devices clang_format ruff pytest twin_diversity sim_bench)
+SUITES=(generated default_header native native_asan fuzz_firmware avr weights_guard simavr simavr_waveform simavr_stack sim_devices clang_format ruff pytest twin_diversity sim_bench)
 
 # ---- run ----------------------------------------------------------------------------------
 for suite in "${SUITES[@]}"; do
@@ -238,7 +251,7 @@ for suite in "${SUITES[@]}"; do
   "suite_$suite"
   us=$(($(now) - start))
   # PlatformIO's suites take seconds offline; far longer means it went looking for the registry.
-  case $suite in native | avr | weights_guard | simavr | simavr_waveform | simavr_stack)
+  case $suite in native | native_asan | avr | weights_guard | simavr | simavr_waveform | simavr_stack)
     if ((us > 45000000)); then echo "!! suite $suite took $(secs "$start"): did PlatformIO try the registry?"; fi ;;
   esac
 done
