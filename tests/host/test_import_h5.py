@@ -166,3 +166,20 @@ def test_a_damaged_archive_is_a_one_line_error(tmp_path, capsys, damage: str) ->
             assert err.startswith("host import: error: ") and err.count("\n") == 1, err
         elif how == "truncate":
             pytest.fail(f"a truncated archive was accepted: {argv}")
+
+
+def test_all_is_refused_whole_when_one_experiment_has_no_mocap(tmp_path, capsys) -> None:
+    """mocap_enabled false: the logger wrote no mocap columns (main.py); --all checks every experiment
+    before writing any, so nothing is half imported."""
+    no_mocap = {k: v for k, v in logger_columns(Rig(rows=400), later=False).items() if not k.startswith("mocap")}
+    path = write_h5(tmp_path / "a.h5", {
+        EXP_A: (logger_columns(Rig(rows=400), later=False), logger_attrs("axial", [3, 6, 7, 8])),
+        EXP_B: (no_mocap, logger_attrs("circular", [3, 6, 7, 8], mocap=False))})
+    rc, _, err = run_cli(capsys, path, "--all", "--out", tmp_path / "o")
+    assert rc == 2 and f"a.h5:{EXP_B}: the log has no mocap columns" in err and "--no-mocap-ok" in err
+    assert not (tmp_path / "o").exists()
+    rc, out, err = run_cli(capsys, path, "--all", "--out", tmp_path / "o", "--no-mocap-ok")
+    assert rc == 0, err
+    meta = read_trial(tmp_path / "o" / EXP_B).meta
+    assert meta["source"]["archive"]["mocap_enabled"] is False and [f["code"] for f in meta["sanity"]] == [
+        "mocap_never_valid"]

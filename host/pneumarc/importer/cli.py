@@ -14,7 +14,8 @@ from pneumarc.importer.h5_archive import is_hdf5, list_experiments, read_experim
 from pneumarc.importer.infer import evidence_lines
 from pneumarc.importer.log_import import DEFAULT_MAX_GAP_S, import_log, parse_log
 from pneumarc.importer.mapping import TOPOLOGIES, mapping_from_dict, mapping_toml, preset_names, preset_text
-from pneumarc.trial import read_trial
+from pneumarc.importer.sanity import check, mocap_refusal
+from pneumarc.trial import TrialPaths, read_trial
 
 EPILOG = """\
 examples:
@@ -160,6 +161,14 @@ def _run_archive(args: argparse.Namespace) -> int:
         raise PneumaError(f"{args.src}: the archive holds no experiments")
     out_dir = Path(args.out)
     tables = [read_experiment(args.src, n) for n in names]  # every experiment readable before any is written
+    for name, (table, _) in zip(names, tables, strict=True):  # and importable: nothing is half done
+        existing = TrialPaths.of(out_dir / name).existing()
+        if existing and not args.overwrite:
+            raise PneumaError(f"{existing[0]} exists: choose another --out, or pass --overwrite to replace it")
+        refusal = None if args.no_mocap_ok else mocap_refusal(
+            check(parse_log(args.src, args.preset or args.mapping, max_gap_s=args.max_gap, table=table)), table.label)
+        if refusal:
+            raise PneumaError(refusal)
     out_dir.mkdir(parents=True, exist_ok=True)
     for name, (table, archive) in zip(names, tables, strict=True):
         path = _import_one(args, args.src, out_dir / name, args.preset or args.mapping, table, archive)
