@@ -2,13 +2,15 @@
 //
 // The rule, from the spec: a tick is out of range when a checked pouch's clamped count
 // (clamp(raw, 0, 32767)) is below its minimum or above its maximum (both inclusive bounds);
-// the flag is set on that tick and the holdTicks - 1 ticks after it. The expected masks and
-// flags below are written from that rule by hand, not produced by the code under test.
+// the flag is set on that tick and the holdTicks - 1 ticks after it. The golden cases of
+// shared/golden/range_check.tsv (which the host's emulation reads too) and the expected values
+// below are written from that rule by hand, not produced by the code under test.
 #include <gtest/gtest.h>
 #include <stdint.h>
 
 #include <vector>
 
+#include "../golden_tsv.h"
 #include "../test_firmware/rig.h"
 #include "range_check.h"
 #include "readout_weights.h"
@@ -34,31 +36,32 @@ constexpr uint8_t kP4 = 1u << 3;
 
 }  // namespace
 
-TEST(InputRange, ViolationsFollowTheRuleCaseByCase) {
-  struct Case {
-    const char* what;
-    int16_t raw[kMaxSensors];
-    uint8_t below;
-    uint8_t above;
-  };
-  const Case cases[] = {
-      {"both inside", {0, 1500, 0, 100, 0}, 0, 0},
-      {"at both minima (bounds are inclusive)", {0, 1000, 0, 5, 0}, 0, 0},
-      {"at both maxima", {0, 2000, 0, 30000, 0}, 0, 0},
-      {"P2 one count below", {0, 999, 0, 100, 0}, kP2, 0},
-      {"P2 one count above", {0, 2001, 0, 100, 0}, 0, kP2},
-      {"P4 one count above", {0, 1500, 0, 30001, 0}, 0, kP4},
-      {"P4 negative: clamped to 0, below 5", {0, 1500, 0, -1, 0}, kP4, 0},
-      {"P2 below and P4 above", {0, 0, 0, 32767, 0}, kP2, kP4},
-      {"unchecked pouches anywhere", {-32768, 1500, 32767, 100, 32767}, 0, 0},
-      {"P2 most negative: clamped to 0", {0, -32768, 0, 100, 0}, kP2, 0},
-  };
-  for (const Case& c : cases) {
-    int16_t raw[kMaxSensors];
-    for (uint8_t p = 0; p < kMaxSensors; ++p) raw[p] = c.raw[p];
-    const RangeViolation v = checkInputRange(kRange, raw);
-    EXPECT_EQ(v.belowMask, c.below) << c.what;
-    EXPECT_EQ(v.aboveMask, c.above) << c.what;
+TEST(InputRange, EveryGoldenCaseGivesItsMasksAndFlagsTickByTick) {
+  const std::string path = findGoldenFile("PNEUMARC_RANGE_GOLDEN", "shared/golden/range_check.tsv");
+  const auto rows = readGoldenRows(path);
+  ASSERT_GE(rows.size(), 10u) << path;
+  for (const auto& row : rows) {
+    ASSERT_EQ(row.size(), 2u);
+    GoldenFields f = parseGoldenFields(row[1]);
+    const std::vector<int64_t>& pouches = f["pouches"];
+    std::vector<uint8_t> p8(pouches.begin(), pouches.end());
+    std::vector<int16_t> lo(f["min"].begin(), f["min"].end()), hi(f["max"].begin(), f["max"].end());
+    const InputRange range = {static_cast<uint8_t>(p8.size()), p8.data(), lo.data(), hi.data()};
+    ASSERT_EQ(validateInputRange(range), Status::kOk) << row[0];
+    RangeCheck check;
+    ASSERT_EQ(check.configure(range, static_cast<uint8_t>(f["hold"].at(0))), Status::kOk) << row[0];
+    const std::vector<int64_t>& raw = f["raw"];
+    const size_t ticks = f["flagged"].size();
+    ASSERT_EQ(raw.size(), ticks * kMaxSensors) << row[0];
+    for (size_t t = 0; t < ticks; ++t) {
+      int16_t counts[kMaxSensors];
+      for (uint8_t q = 0; q < kMaxSensors; ++q) counts[q] = static_cast<int16_t>(raw[t * kMaxSensors + q]);
+      const RangeViolation v = checkInputRange(range, counts);
+      EXPECT_EQ(v.belowMask, f["below"].at(t)) << row[0] << ", tick " << t;
+      EXPECT_EQ(v.aboveMask, f["above"].at(t)) << row[0] << ", tick " << t;
+      EXPECT_EQ(check.update(counts), f["flagged"].at(t) != 0) << row[0] << ", tick " << t;
+      EXPECT_EQ(check.last().belowMask, v.belowMask) << row[0] << ", tick " << t;
+    }
   }
 }
 
@@ -98,41 +101,6 @@ TEST(InputRange, AnInvalidRangeIsRefused) {
     EXPECT_EQ(check.configure(c.range, 3), c.want) << c.what;
     EXPECT_EQ(check.enabled(), c.want == Status::kOk && c.range.count != 0) << c.what;
   }
-}
-
-namespace {
-
-// Runs `ticks` through a check of kRange held for `hold` ticks: 'o' is a tick with P2 out of
-// range (2500), 'i' one with every pouch inside. Returns the flags as a string of 'F' and '.'.
-std::string flags(const char* ticks, uint8_t hold) {
-  RangeCheck check;
-  EXPECT_EQ(check.configure(kRange, hold), Status::kOk);
-  std::string out;
-  for (const char* t = ticks; *t; ++t) {
-    const int16_t raw[kMaxSensors] = {0, static_cast<int16_t>(*t == 'o' ? 2500 : 1500), 0, 100, 0};
-    out += check.update(raw) ? 'F' : '.';
-  }
-  return out;
-}
-
-}  // namespace
-
-TEST(RangeCheck, TheFlagHoldsForTheWindowAfterEachOutOfRangeTick) {
-  struct Case {
-    const char* ticks;
-    uint8_t hold;
-    const char* want;
-  };
-  const Case cases[] = {
-      {"iiiiii", 3, "......"},                                   // never out: never flagged
-      {"ioiiiii", 3, ".FFF..."},                                 // the tick itself and 2 more: 3 ticks in all
-      {"oiiii", 1, "F...."},                                     // a window of one tick: only the tick itself
-      {"iooiiiii", 3, ".FFFF..."},                               // two in a row: 3 ticks from the last of them
-      {"ioiioiiii", 3, ".FFFFFF.."},                             // a second one inside the hold starts it again
-      {"oooo", 20, "FFFF"},                                      // out all along
-      {"oiiiiiiiiiiiiiiiiiiiii", 20, "FFFFFFFFFFFFFFFFFFFF.."},  // L = 20: 20 ticks
-  };
-  for (const Case& c : cases) EXPECT_EQ(flags(c.ticks, c.hold), c.want) << c.ticks << " hold " << int(c.hold);
 }
 
 TEST(RangeCheck, LastSaysWhichPouchesAndResetForgetsTheHold) {
