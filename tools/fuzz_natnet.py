@@ -18,6 +18,7 @@ import argparse
 import array
 import contextlib
 import gc
+import heapq
 import io
 import random
 import socket
@@ -35,6 +36,7 @@ VERSIONS = nb.BITSTREAMS
 MUTATIONS = ("none", "truncate", "bitflip", "huge_count", "splice", "random")
 KINDS = {1: "server info", 5: "model definitions", 7: "frame of data"}
 _POOL = 4000  # real-format datagrams built per run; each is then mutated many times
+_SLOWEST = 100  # the slowest datagrams are decoded again at the end, to tell their cost from the machine's
 _HUGE = (0x7FFFFFFF, 0x7FFFFFF0, 0x10000000, 0x00100000, -1, -0x80000000)
 
 
@@ -95,8 +97,9 @@ def _n(rng: random.Random, most: int) -> int:
     return 0 if rng.random() < 0.5 else rng.randint(1, most)
 
 
-def build_frame(rng: random.Random, v: tuple[int, int]) -> Sample:
-    """Message 7 with random items in every section; expected: :class:`natnet_bitstream.FrameData` fields."""
+def build_frame(rng: random.Random, v: tuple[int, int], big: bool = False) -> Sample:
+    """Message 7 with random items in every section (``big``: up to 100 rigid bodies and 2,250
+    labeled markers, a datagram of up to 66 kB); expected: :class:`natnet_bitstream.FrameData` fields."""
     sized = v >= (4, 1)
     o = _Out()
     frame_number = rng.randint(0, 2**31 - 1)
@@ -116,7 +119,7 @@ def build_frame(rng: random.Random, v: tuple[int, int]) -> Sample:
     o.pack(f"<{3 * legacy}f", *_f32(rng, 3 * legacy))
     o.close(at)
     bodies = []
-    ids = rng.sample(range(1, 1000), _n(rng, 6))
+    ids = rng.sample(range(1, 1000), rng.randint(50, 100) if big else _n(rng, 6))
     o.count(len(ids))
     at = o.open(sized)
     for rb_id in ids:
@@ -149,7 +152,7 @@ def build_frame(rng: random.Random, v: tuple[int, int]) -> Sample:
             for _ in range(m):
                 o.pack("<i3ffhf", rng.randint(0, 100), *_f32(rng, 3), 0.01, 0, 0.0)
         o.close(at)
-    labeled = _n(rng, 5)
+    labeled = rng.randint(1000, 2250) if big else _n(rng, 5)  # with the rest, under 65,507 bytes (UDP)
     o.count(labeled)
     at = o.open(sized)
     for _ in range(labeled):
@@ -277,7 +280,7 @@ def build(rng: random.Random) -> Sample:
     v = rng.choice(VERSIONS)
     roll = rng.random()
     if roll < 0.65:
-        return build_frame(rng, v)
+        return build_frame(rng, v, big=rng.random() < 0.01)
     if roll < 0.95:
         return build_model_definitions(rng, v)
     return build_server_info(rng, v)
@@ -318,7 +321,8 @@ def mutate(rng: random.Random, s: Sample, how: str) -> bytes:
             del data[i:i + rng.randint(1, 16)]
         return _with_size(data)
     # random bytes, under a real header half the time
-    body = rng.randbytes(rng.choice((rng.randint(0, 16), rng.randint(0, 1500))))
+    body = rng.randbytes(rng.choice((rng.randint(0, 16), rng.randint(0, 1500), rng.randint(0, 1500),
+                                     rng.randint(0, 65531))))
     if rng.random() < 0.5:
         return struct.pack("<HH", rng.choice((1, 5, 7)), len(body)) + body
     return body
@@ -367,6 +371,9 @@ class Result:
     worst_cpu: str = ""
     worst_cpu_again_s: float = 0.0
     """The datagram of ``worst_cpu_s`` decoded again (the least of 5): what it costs by itself."""
+    slowest_again_s: float = 0.0
+    """The most any of the ``_SLOWEST`` slowest datagrams (by CPU) costs when decoded again."""
+    slowest_again: str = ""
     cpu_s: array.array = field(default_factory=lambda: array.array("d"))
     total_s: float = 0.0
     most_steps_per_byte: float = 0.0
@@ -390,6 +397,7 @@ def run(n: int, seed: int = 1) -> Result:
     out = Result()
     captured = io.StringIO()
     worst_packet: tuple[bytes, tuple[int, int]] = (b"", VERSIONS[0])
+    slowest: list[tuple[float, int, bytes, tuple[int, int], str]] = []  # a min-heap of the slowest by CPU
     started = time.perf_counter()
     with contextlib.redirect_stdout(captured):
         for _ in range(n):
@@ -431,9 +439,17 @@ def run(n: int, seed: int = 1) -> Result:
                 if cpu > out.worst_cpu_s:
                     out.worst_cpu_s, out.worst_cpu, worst_packet = cpu, what, (packet, read_as)
             out.cpu_s.append(cpu)
+            if len(slowest) < _SLOWEST or cpu > slowest[0][0]:
+                item = (cpu, out.count, packet, read_as,
+                        f"{KINDS.get(s.message_id)} {s.version[0]}.{s.version[1]}, {how}, {len(packet)} bytes")
+                (heapq.heappush if len(slowest) < _SLOWEST else heapq.heapreplace)(slowest, item)
         out.total_s = time.perf_counter() - started
         if out.count:
             out.worst_cpu_again_s = min(_cpu_time(*worst_packet) for _ in range(5))
+            for _cpu, _k, packet, read_as, what in slowest:
+                again = min(_cpu_time(packet, read_as) for _ in range(5))
+                if again > out.slowest_again_s:
+                    out.slowest_again_s, out.slowest_again = again, what
     gc.unfreeze()
     out.printed = captured.getvalue()
     if out.printed:
@@ -455,6 +471,8 @@ def report(r: Result, seed: int) -> str:
     lines.append(f"  worst time per datagram: {r.worst_s * 1e3:.3f} ms wall ({r.worst}); "
                  f"{r.worst_cpu_s * 1e3:.3f} ms CPU ({r.worst_cpu}), {r.worst_cpu_again_s * 1e3:.3f} ms when "
                  f"decoded again")
+    lines.append(f"  the {_SLOWEST} slowest decoded again (least of 5 each): at most {r.slowest_again_s * 1e3:.3f} ms "
+                 f"({r.slowest_again})")
     lines.append(f"  CPU time per decode: median {cpu[len(cpu) // 2] * 1e6 if cpu else 0:.1f} us, "
                  f"99.99 % under {p9999 * 1e6:.1f} us")
     lines.append(f"  mean {mean_us:.1f} us per datagram with its generation; {r.count / r.total_s:,.0f} datagrams/s")

@@ -131,6 +131,9 @@ class NatNetClient:
         timeout_s: how long each opening step may wait for the server.
         on_frame: called with each frame on the receiver thread; without it frames are queued.
         queue_size: frames the queue holds before the oldest are dropped (counted).
+
+    ``bad_datagrams`` and ``last_bad_datagram`` count and explain the malformed datagrams
+    skipped so far; ``stats`` holds the other counters.
     """
 
     def __init__(self, url: str, bodies: Sequence[BodyKey] | None = None, *, timeout_s: float = 2.0,
