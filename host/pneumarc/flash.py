@@ -19,7 +19,9 @@ written) and flashes it:
   of the rig's board is built against the header in ``build/flash/`` (the native board with
   ``make -C sim``, the Mega image with PlatformIO's offline env; the header's folder is searched
   first with ``-iquote``, so ``firmware/include`` is not touched) and replaces the copy the rig
-  runs (:mod:`pneumarc.sim.rigs`). A failed build leaves the rig's image as it was.
+  runs (:mod:`pneumarc.sim.rigs`). A failed build, or one that did not compile the new header
+  (the image is older than it, or a dependency file names another one), leaves the rig's image
+  as it was; a hash check that fails puts the previous image back and resets the board into it.
 
 Either way the board is then reset by opening its port, as after an upload, and its info frame
 must report the header's ``kReadoutWeightsHash``: the firmware computes that hash of the model
@@ -266,8 +268,10 @@ def build_sim_image(header: Header, backend: str, build_root: Path | None = None
                 _write_atomic(installed, header.text.encode())
             cxx = os.environ.get("SIM_CXX", "g++")
             library = root / NATIVE_LIBRARY
+            what = "building the native board (make -C sim)"
             _run(["make", "-s", "-C", str(paths.REPO / "sim"), f"OUT={root}", f"SIM_CXX={cxx} -iquote {include}",
-                  str(library)], root / "build.log", "building the native board (make -C sim)")
+                  str(library)], root / "build.log", what)
+            _check_compiled(what, installed, library, root / "obj")
             return library
         pio_dir = root / "pio"
         if changed:  # SCons does not see a header found through -iquote: start that build over
@@ -280,7 +284,30 @@ def build_sim_image(header: Header, backend: str, build_root: Path | None = None
         elf = pio_dir / SIM_AVR_ENV / "firmware.elf"
         if not elf.is_file():
             raise PneumaError(f"building the Mega image: PlatformIO succeeded but wrote no {elf}")
+        _check_compiled(f"building the Mega image (pio run -e {SIM_AVR_ENV})", installed, elf, pio_dir)
         return elf
+
+
+def _check_compiled(what: str, header: Path, image: Path, objects: Path) -> None:
+    """PneumaError, as a build error, when the build that made ``image`` did not compile ``header``:
+    the image is older than the header, or a dependency file (``*.d``) under ``objects`` names
+    another ``readout_weights.h`` (another checkout's or folder's) instead of it."""
+    others = set()
+    for dep in objects.rglob("*.d") if objects.is_dir() else ():
+        try:
+            text = dep.read_text(encoding="utf-8", errors="replace")
+        except OSError:
+            continue
+        for name in re.findall(r"(\S*" + re.escape(HEADER_NAME) + r")\b", text):
+            if Path(name) != header:
+                others.add(name)
+    if others:
+        raise PneumaError(f"{what} did not compile the new header {header}: its dependency files name "
+                          f"{', '.join(sorted(others))} (a build folder of another checkout?); delete "
+                          f"{objects} and flash again")
+    if image.stat().st_mtime_ns < header.stat().st_mtime_ns:
+        raise PneumaError(f"{what} did not compile the new header {header}: {image.name} is older than it; "
+                          f"delete {image.parent} and flash again")
 
 
 def flash_virtual_rig(header: Header, url: str, env: str | None = None, log: Log = print,
@@ -306,12 +333,30 @@ def flash_virtual_rig(header: Header, url: str, env: str | None = None, log: Log
     if image.suffix != built.suffix:
         raise PneumaError(f"{url}: the rig runs {image.name}, an image of an older checkout, and this one builds "
                           f"{built.name}: restart host sim")
-    _write_atomic(image, built.read_bytes(), mode=0o755 if rig.backend == "native" else 0o644)
+    mode = 0o755 if rig.backend == "native" else 0o644
+    previous_image = image.read_bytes()
+    _write_atomic(image, built.read_bytes(), mode=mode)
     log(f"built {built.relative_to(paths.REPO) if built.is_relative_to(paths.REPO) else built}; "
         "installed it as the rig's image; resetting the board")
-    reported = _wait_for_board(url, 10.0)
-    _check_reported(reported, header, f"the virtual rig at {url}")
+    try:
+        reported = _wait_for_board(url, 10.0)
+        _check_reported(reported, header, f"the virtual rig at {url}")
+    except PneumaError as e:
+        raise PneumaError(f"{e}; {_restore_image(image, previous_image, mode, url, previous)}") from None
     return FlashResult(url, target, header, previous, reported, time.monotonic() - started)
+
+
+def _restore_image(image: Path, data: bytes, mode: int, url: str, previous_hash: int) -> str:
+    """Puts the rig's previous image back and resets the board into it; says how that went."""
+    _write_atomic(image, data, mode=mode)
+    try:
+        now = _wait_for_board(url, 10.0)
+    except PneumaError as e:
+        return f"the previous image is back in place, but the board did not answer from it: {e}"
+    if now != previous_hash:
+        return (f"the previous image is back in place, but the board reports 0x{now:08X}, not its "
+                f"0x{previous_hash:08X}")
+    return f"the previous image is back and running (weights hash 0x{now:08X})"
 
 
 # --- a real board ------------------------------------------------------------------------------

@@ -25,7 +25,9 @@ it. The offline_* envs build through tools/pio_offline.py but have no uploader.
 
 a virtual rig: its board's image is rebuilt against the header in build/flash/ (firmware/include
 is not touched) and replaces the one the rig runs; the board restarts from it at the reset this
-command's connection causes.
+command's connection causes. A build that did not compile the new header is a build error and
+installs nothing; if the board then reports another hash, the previous image is put back and
+the board restarted from it.
 
 Either way the board's info frame must then report the header's weights hash.
 """

@@ -13,6 +13,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import socket
@@ -27,11 +28,12 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[2]
 HEADER = REPO / "firmware" / "include" / "readout_weights.h"
 TEST_WEIGHTS = REPO / "tests" / "sim" / "weights"
-INFO = {"firmware_version": (0, 1, 0), "protocol_version": 1, "board": 2, "tick_hz": 100, "tick_budget_ok": 1,
-        "acquisition_us": 7513, "readout_lags": 20, "readout_sensor_mask": 31, "weights_format": 1,
+WIRE_PROTOCOL = json.loads((REPO / "shared" / "wire_format.json").read_text())["protocol_version"]
+INFO = {"firmware_version": (0, 1, 0), "protocol_version": WIRE_PROTOCOL, "board": 2, "tick_hz": 100,
+        "tick_budget_ok": 1, "acquisition_us": 7513, "readout_lags": 20, "readout_sensor_mask": 31, "weights_format": 1,
         "weights_hash": 0, "pouch_map": (0, 1, 2, 3, 16), "adc_address": (0x48, 0x49), "adc_pga": 0,
         "adc_data_rate": 7, "dac_address": (0x60, 0x61, 0x62), "host_timeout_ms": 1000,
-        "max_pressure_mpsi": (12000, 12000, 12000)}
+        "max_pressure_mpsi": (12000, 12000, 12000), "readout_range_check": 0}
 
 
 def stated_hash(text: str) -> int:
