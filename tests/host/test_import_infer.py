@@ -103,13 +103,13 @@ def test_every_layout_imports_without_a_mapping(tmp_path, capsys, layout: str) -
 def test_the_saved_mapping_reads_back_to_the_same_import(tmp_path, capsys) -> None:
     rig = Rig()
     src = write_csv(tmp_path / "log.csv", raw_columns(rig, [4, 7, 8], WIRING_478, mocap="numbered", numbered=True))
-    rc, _, err = run_cli(capsys, src, "--out", tmp_path / "a", "--save-mapping", tmp_path / "m.toml")
-    assert rc == 0, err
+    rc, _, err = run_cli(capsys, src, "--out", tmp_path / "new" / "a", "--save-mapping", tmp_path / "m.toml")
+    assert rc == 0, err  # the trial's folder is made
     assert load_mapping(tmp_path / "m.toml").pouches == ("pm_3", "pm_4", "pm_5", "pm_6", "pm_7")
     rc, _, err = run_cli(capsys, src, "--out", tmp_path / "b", "--mapping", tmp_path / "m.toml")
     assert rc == 0, err
-    assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()
-    assert (tmp_path / "a.mocap.csv").read_bytes() == (tmp_path / "b.mocap.csv").read_bytes()
+    assert (tmp_path / "new" / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()
+    assert (tmp_path / "new" / "a.mocap.csv").read_bytes() == (tmp_path / "b.mocap.csv").read_bytes()
     # --save-mapping alone infers, prints the evidence and writes no trial
     rc, out, _ = run_cli(capsys, src, "--save-mapping", tmp_path / "only.toml")
     assert rc == 0 and "chosen P1..P5: pm_3, pm_4, pm_5, pm_6, pm_7" in out and not (tmp_path / "only.csv").exists()

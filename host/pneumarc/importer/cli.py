@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import textwrap
 from pathlib import Path
 from typing import Any
 
@@ -197,5 +198,6 @@ def summary(path: str | Path) -> str:
     if trial.meta["source"].get("inference"):
         lines[1:1] = ["  mapping inferred from the log:", *evidence_lines(trial.meta["source"]["inference"])]
     for f in trial.meta.get("sanity") or []:
-        lines.append(f"  WARNING {f['code']}: {f['message']}")
+        lines += textwrap.wrap(f"WARNING {f['code']}: {f['message']}", 100, initial_indent="  ",
+                               subsequent_indent="    ")
     return "\n".join(lines)

@@ -289,7 +289,7 @@ def evidence_lines(ev: dict[str, Any]) -> list[str]:
                      f"{num(c.get('r_with_chosen_min'), '17.3f')}  {c.get('verdict', '')}")
     uncertain = "" if ev["clear"] else "  (uncertain: see pouch_choice_uncertain below)"
     lines.append(f"  chosen P1..P5: {', '.join(ev['chosen'])}{uncertain}")
-    lines.append(f"  commands: {ev['commands']}")
-    lines.append(f"  mocap: {ev['mocap']}")
+    for key in ("commands", "mocap"):
+        lines += textwrap.wrap(f"{key}: {ev[key]}", 100, initial_indent="  ", subsequent_indent="    ")
     lines.append("  (--save-mapping FILE.toml keeps this mapping; --mapping FILE.toml reads it back)")
     return lines

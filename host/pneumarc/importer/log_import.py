@@ -489,6 +489,10 @@ def import_log(src: str | os.PathLike[str], out: str | os.PathLike[str],
         "sync": {"method": "none: the rows and the mocap frames share the lab logger's clock"},
         "counts": log.counts,
     }
+    try:  # the trial's folder, once everything is checked (trials/x works on a fresh checkout)
+        paths.csv.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise PneumaError(f"cannot create the folder of --out {out}: {e.strerror}") from None
     writer = TrialWriter(paths.csv, meta, bodies=bodies, overwrite=overwrite, flush_every_s=float("inf"))
     try:
         names = list(log.ticks)
