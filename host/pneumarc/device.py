@@ -292,6 +292,9 @@ def _open(url: str, no_reset: bool = False) -> Link:
         text = str(e)
         if "busy" in text.lower() or "exclusively lock" in text:
             raise PneumaError(f"{text} (another program, e.g. a serial monitor, has the port open?)") from None
+        if url.startswith("socket://") and "refused" in text.lower():  # a virtual rig takes one client at a time
+            raise PneumaError(f"{url}: port busy, or nothing serves it (connection refused): is another program "
+                              "connected to this virtual rig, or has host sim stopped?") from None
         if "No such file" in text or "could not open port" in text:
             raise PneumaError(f"{text}: `host ports` lists the serial ports here") from None
         raise
