@@ -67,7 +67,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     one = h5.add_mutually_exclusive_group()
     one.add_argument("--exp", metavar="NAME", help="import this experiment")
     one.add_argument("--all", action="store_true", help="import every experiment")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing trial at --out")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an existing trial at --out (and a --save-mapping file)")
     p.add_argument("--max-gap", type=float, default=DEFAULT_MAX_GAP_S, metavar="S",
                    help="never interpolate mocap across more than this (default: %(default)s s)")
     meta = p.add_argument_group("trial metadata the log does not record (default: the preset's, else unknown)")
