@@ -1,5 +1,5 @@
 """Which columns of a lab log are what, read from its header and its data (``host import`` without
-``--preset``/``--mapping``); the rules and their sources are in ``shared/trial_format.md`` ("Import").
+``--preset``/``--mapping``); the rules and their sources: ``shared/trial_format.md``, "Imported trials".
 
 :func:`wanted_columns` names the columns worth reading; :func:`infer_mapping` returns the
 :class:`~pneumarc.importer.mapping.LogMapping` and the :class:`Evidence` for it, or raises

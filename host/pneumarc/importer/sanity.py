@@ -1,5 +1,5 @@
 """Data sanity of an imported log: what ``host import`` reports and records as ``meta["sanity"]``
-(a list of ``{"code", "message"}``; empty when all is fine; ``shared/trial_format.md``, "Import").
+(a list of ``{"code", "message"}``, empty when all is fine; ``shared/trial_format.md``, "Imported trials").
 
 Codes: ``dead_channel``, ``mocap_never_valid``, ``mocap_partly_valid``, ``rate_off_nominal``,
 ``sample_and_hold``, ``pouch_choice_uncertain``.
