@@ -1,0 +1,159 @@
+/* Runs a real firmware image (the Arduino sketch, Wire + Serial) under simavr from its reset and
+ * times when each MCP4725 is first written with code 0. Driven by reset_to_zero.sh.
+ *
+ *   reset_run MCU FIRMWARE.elf [SECONDS]
+ *
+ * The three MCP4725 models (sim/devices, at 0x60-0x62) start as an MCU reset leaves them: a
+ * DAC keeps its register through a reset of the microcontroller (DTR resets the AVR, not the
+ * DACs), so each holds a driven code (kDrivenCode + its index), and its EEPROM holds 0, as the
+ * firmware programs it on its first boot. The two ADS1115 models answer at 0x48/0x49.
+ *
+ * Prints key=value lines: for each DAC its first write and its first write of code 0
+ * (`dac_0x60_first_write_cycles`, `dac_0x60_zero_cycles`, and the same in ms of simulated
+ * time, cycles / 16 MHz), `first_uart_byte_cycles` (the boot event; the firmware writes the
+ * zeros before it), and `all_zero_ms` (the last of the three). -1 for what never happened
+ * within SECONDS (default 1). simavr 1.6 clocks the I2C bus at one bit per microsecond
+ * whatever TWBR says: the bus time of the three writes (about 30 bits each) is 2.5x longer
+ * on the bench's 400 kHz bus than here. The bootloader is not run: time 0 is the first
+ * instruction of the application, after the bootloader's own wait on a real board.
+ * Exit 0 after the run, 2 for bad arguments or files, 3 if the CPU crashed.
+ */
+#include <simavr/avr_twi.h>
+#include <simavr/avr_uart.h>
+#include <simavr/sim_avr.h>
+#include <simavr/sim_elf.h>
+#include <simavr/sim_irq.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "ads1115_model.h"
+#include "i2c_model.h"
+#include "mcp4725_model.h"
+
+enum { kCpuHz = 16000000, kDacs = 3, kDrivenCode = 0x9C0 };
+
+static i2c_bus_model g_bus;
+static ads1115_model g_adc[2];
+static mcp4725_model g_dac[kDacs];
+static avr_t* g_avr;
+static avr_irq_t* g_twi_in;
+static long long g_first_uart = -1;
+
+static uint64_t now_us(void) { return g_avr->cycle / (kCpuHz / 1000000); }
+
+static void on_uart_out(struct avr_irq_t* irq, uint32_t value, void* param) {
+  (void)irq;
+  (void)value;
+  (void)param;
+  if (g_first_uart < 0) g_first_uart = (long long)g_avr->cycle;
+}
+
+/* simavr 1.6's TWI master: START (SLA+R/W in `addr`), WRITE per data byte, READ per byte and
+ * STOP on TWI_IRQ_OUTPUT; the answer goes back synchronously on TWI_IRQ_INPUT (as stack_run.c). */
+static void on_twi_out(struct avr_irq_t* irq, uint32_t value, void* param) {
+  (void)irq;
+  (void)param;
+  avr_twi_msg_irq_t v;
+  v.u.v = value;
+  const uint8_t msg = v.u.twi.msg, addr = v.u.twi.addr;
+  if (msg & TWI_COND_STOP) i2c_bus_stop(&g_bus, now_us());
+  if (msg & TWI_COND_START) {
+    if (g_bus.active != NULL) i2c_bus_stop(&g_bus, now_us()); /* repeated START */
+    if (i2c_bus_start(&g_bus, addr >> 1, addr & 1, now_us()))
+      avr_raise_irq(g_twi_in, avr_twi_irq_msg(TWI_COND_ACK, addr, 1));
+    return;
+  }
+  if (g_bus.active == NULL) return;
+  if (msg & TWI_COND_WRITE) {
+    if (i2c_bus_write(&g_bus, v.u.twi.data, now_us())) avr_raise_irq(g_twi_in, avr_twi_irq_msg(TWI_COND_ACK, addr, 1));
+  } else if (msg & TWI_COND_READ) {
+    avr_raise_irq(g_twi_in, avr_twi_irq_msg(TWI_COND_READ, addr, i2c_bus_read(&g_bus, now_us())));
+  }
+}
+
+static void no_sleep(avr_t* avr, avr_cycle_count_t how_long) {
+  (void)avr;
+  (void)how_long;
+}
+
+static double ms(long long cycles) { return cycles < 0 ? -1.0 : (double)cycles * 1000.0 / kCpuHz; }
+
+int main(int argc, char** argv) {
+  if (argc < 3 || argc > 4) {
+    fprintf(stderr, "usage: %s MCU FIRMWARE.elf [SECONDS]\n", argv[0]);
+    return 2;
+  }
+  const double seconds = argc == 4 ? strtod(argv[3], NULL) : 1.0;
+  elf_firmware_t firmware;
+  memset(&firmware, 0, sizeof firmware);
+  if (elf_read_firmware(argv[2], &firmware) != 0) {
+    fprintf(stderr, "reset_run: cannot read %s\n", argv[2]);
+    return 2;
+  }
+  avr_t* avr = avr_make_mcu_by_name(argv[1]);
+  if (avr == NULL) {
+    fprintf(stderr, "reset_run: simavr does not know the MCU '%s'\n", argv[1]);
+    return 2;
+  }
+  g_avr = avr;
+  avr_init(avr);
+  avr->log = LOG_ERROR;
+  avr->sleep = no_sleep;
+  firmware.frequency = kCpuHz;
+  avr_load_firmware(avr, &firmware);
+
+  uint32_t flags = 0;
+  avr_ioctl(avr, AVR_IOCTL_UART_GET_FLAGS('0'), &flags);
+  flags &= ~(uint32_t)(AVR_UART_FLAG_POLL_SLEEP | AVR_UART_FLAG_STDIO);
+  avr_ioctl(avr, AVR_IOCTL_UART_SET_FLAGS('0'), &flags);
+  avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT), on_uart_out, NULL);
+  avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_TWI_GETIRQ(0), TWI_IRQ_OUTPUT), on_twi_out, NULL);
+  g_twi_in = avr_io_getirq(avr, AVR_IOCTL_TWI_GETIRQ(0), TWI_IRQ_INPUT);
+  i2c_bus_init(&g_bus);
+  for (int i = 0; i < 2; ++i) {
+    ads1115_init(&g_adc[i], (uint8_t)(0x48 + i));
+    for (int ch = 0; ch < ADS1115_CHANNELS; ++ch) ads1115_set_input_uv(&g_adc[i], ch, 500000);
+    i2c_bus_attach(&g_bus, &g_adc[i].dev);
+  }
+  long long first_write[kDacs], zero[kDacs];
+  uint32_t writes[kDacs];
+  for (int i = 0; i < kDacs; ++i) {
+    mcp4725_init(&g_dac[i], (uint8_t)(0x60 + i));
+    g_dac[i].eeprom_code = 0; /* programmed to 0 by an earlier boot */
+    g_dac[i].dac = (uint16_t)(kDrivenCode + i);
+    g_dac[i].written = 1; /* the last session's code, kept through the MCU's reset */
+    i2c_bus_attach(&g_bus, &g_dac[i].dev);
+    first_write[i] = zero[i] = -1;
+    writes[i] = g_dac[i].writes;
+  }
+
+  const avr_cycle_count_t end = (avr_cycle_count_t)(seconds * kCpuHz);
+  int state = cpu_Running, zeroed = 0;
+  while (state != cpu_Done && state != cpu_Crashed && avr->cycle < end && !(zeroed == kDacs && g_first_uart >= 0)) {
+    state = avr_run(avr);
+    for (int i = 0; i < kDacs; ++i) {
+      if (g_dac[i].writes == writes[i]) continue;
+      writes[i] = g_dac[i].writes;
+      if (first_write[i] < 0) first_write[i] = (long long)avr->cycle;
+      if (zero[i] < 0 && mcp4725_dac_register(&g_dac[i]) == 0) {
+        zero[i] = (long long)avr->cycle;
+        ++zeroed;
+      }
+    }
+  }
+  long long all = 0;
+  for (int i = 0; i < kDacs; ++i) {
+    printf("dac_0x%02X_first_write_cycles=%lld\n", 0x60 + i, first_write[i]);
+    printf("dac_0x%02X_zero_cycles=%lld\n", 0x60 + i, zero[i]);
+    printf("dac_0x%02X_zero_ms=%.3f\n", 0x60 + i, ms(zero[i]));
+    all = (all < 0 || zero[i] < 0) ? -1 : (zero[i] > all ? zero[i] : all);
+  }
+  printf("all_zero_cycles=%lld\n", all);
+  printf("all_zero_ms=%.3f\n", ms(all));
+  printf("first_uart_byte_cycles=%lld\n", g_first_uart);
+  printf("first_uart_byte_ms=%.3f\n", ms(g_first_uart));
+  printf("cycles=%llu\n", (unsigned long long)avr->cycle);
+  return state == cpu_Crashed ? 3 : 0;
+}
