@@ -295,6 +295,11 @@ def load_mapping(path: str | os.PathLike[str]) -> LogMapping:
         text = p.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise PneumaError(f"mapping file {p} not found") from None
+    except IsADirectoryError:
+        raise PneumaError(f"mapping file {p} is a folder: give a TOML file") from None
+    except UnicodeDecodeError as e:
+        raise PneumaError(f"{p}: not a mapping file (not UTF-8 TOML: byte {e.start} is "
+                          f"0x{e.object[e.start]:02x})") from None
     except OSError as e:
         raise PneumaError(f"cannot read the mapping file {p}: {e.strerror}") from None
     return mapping_from_dict(_toml(text, str(p)), origin=str(p))
