@@ -176,6 +176,7 @@ struct Counts {
   uint64_t verdicts[5] = {};
   uint64_t mutations[kMutationCount] = {};
   uint64_t dacWritesByCommands = 0;
+  uint64_t acks = 0, errors[8] = {};  // the replies, errors by code (1..7, 0: another)
 };
 
 uint64_t rxTotal(const wire::Stats& s) {
@@ -262,6 +263,11 @@ int main(int argc, char** argv) {
       if (d.code != 0xFFFF && d.code > maxCode) fail(seed, i, in, "a DAC code above the regulator's maximum pressure");
     }
     if (rig->link.bad != 0) fail(seed, i, in, "the firmware sent a frame that does not decode");
+    for (const auto& f : rig->link.frames) {
+      if (f.header.type == static_cast<uint8_t>(wire::FrameType::kAck)) ++c.acks;
+      if (f.header.type == static_cast<uint8_t>(wire::FrameType::kError))
+        ++c.errors[f.payload[3] < 8 ? f.payload[3] : 0];
+    }
     rig->link.frames.clear();
   }
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
@@ -275,6 +281,8 @@ int main(int argc, char** argv) {
   printf("  inputs:");
   for (int m = 0; m < kMutationCount; ++m)
     printf("%s %llu %s", m ? "," : "", static_cast<unsigned long long>(c.mutations[m]), kMutationNames[m]);
-  printf("\n  DAC writes by valid commands: %llu\n", static_cast<unsigned long long>(c.dacWritesByCommands));
+  printf("\n  replies: %llu acks, errors by code 1-7:", static_cast<unsigned long long>(c.acks));
+  for (int k = 1; k < 8; ++k) printf(" %llu", static_cast<unsigned long long>(c.errors[k]));
+  printf("; DAC writes by valid commands: %llu\n", static_cast<unsigned long long>(c.dacWritesByCommands));
   return 0;
 }
