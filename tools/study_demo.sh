@@ -6,7 +6,7 @@
 #    (about 3.5 minutes here);
 # 2. host study on them: Table 2 beside the paper's, the sensor subsets found, and the whole
 #    report in OUT/campaign/report/ (report.md, study.json, the figures);
-# 3. when the lab's logs are here (../shared/data/lab/), host import them through their presets
+# 3. when the lab's logs are here (../shared/data/lab/), host import them (layouts inferred from the data)
 #    and host study them: OUT/lab/report/.
 #
 # OUT defaults to build/study_demo and is recorded afresh each time; STUDY_DEMO_RESUME=1 keeps
@@ -44,10 +44,11 @@ if [ -d "$LAB" ]; then
   echo "==> the lab's logs: host import, then host study"
   t=$(now)
   mkdir -p "$OUT/lab"
-  host import "$LAB/oct16_circular_1-sensing-column.csv" --preset oct16-raw --out "$OUT/lab/oct16_circular" --overwrite
-  host import "$LAB/oct16_elliptical_1.csv" --preset oct16-raw --out "$OUT/lab/oct16_elliptical" --overwrite
-  host import "$LAB/oct25_cleaned_experiment_1.csv" --preset oct25-cleaned --waveform axial \
-    --out "$OUT/lab/oct25_axial" --overwrite
+  # No preset: the importer infers each day's layout and sensing column from the data, and says why.
+  host import "$LAB/oct16_circular_1-sensing-column.csv" --out "$OUT/lab/oct16_circular" --overwrite
+  host import "$LAB/oct16_elliptical_1.csv" --out "$OUT/lab/oct16_elliptical" --overwrite
+  host import "$LAB/oct23_experiment_1.csv" --out "$OUT/lab/oct23_experiment_1" --overwrite
+  host import "$LAB/oct25_cleaned_experiment_1.csv" --waveform axial --out "$OUT/lab/oct25_axial" --overwrite
   host study "$OUT/lab" --out "$OUT/lab/report" --overwrite --title "The lab's logs (../shared/data/lab)"
   echo "    lab: $(secs "$t"); the report: $OUT/lab/report/report.md"
 else
