@@ -16,19 +16,29 @@
 //   fit:      ridge, alpha = 0.01, on standardised features, bias fitted (scikit-learn)
 //   split:    10 s discarded at each end of every trial, then chronological 70/30 per trial
 //   samples:  4225 train, 1812 test
-//   NMSE:     train 0.345603, test 0.342989 (float), test 0.34299 (this fixed-point model)
-//   fixed vs float on the test set: max |dtheta| = 0.0005 deg, NMSE +0.0002 %, 0 saturated
-//   quantised: shift 10 (weights would fit up to 10), largest |W| = 26124, 0 weights saturated, 0 centres clamped
+//   NMSE:     train 0.345603, test 0.342989 (float), test 0.342988 (this fixed-point model)
+//   fixed vs float on the test set: max |dtheta| = 0.0005 deg, NMSE -0.0005 %, 0 saturated
+//   quantised: error-feedback rounding (shared/readout_format.md §4), shift 10 (weights would fit up to 10), largest
+//     |W| = 26124, 0 weights clamped, 0 centres clamped
 //   no overflow for any input the ADCs can produce (shared/readout_format.md §2):
-//     accumulator: |acc| <= 21,178,539,776 for every ADC input, under 2^39 = 549,755,813,888 (AVR 40-bit register) by
+//     accumulator: |acc| <= 21,178,503,519 for every ADC input, under 2^39 = 549,755,813,888 (AVR 40-bit register) by
 //       4.7 bits (any int16 weights: 107,370,905,600)
-//     acc + bias: -21,172,589,251 .. 19,757,850,061, under 2^62 by 27.7 bits
-//     theta-hat: -20,676,357 .. 19,294,775 mdeg over all ADC inputs; cannot saturate: 6.7 bits below int32
+//     acc + bias: -21,172,552,994 .. 19,757,788,017, under 2^62 by 27.7 bits
+//     theta-hat: -20,676,321 .. 19,294,715 mdeg over all ADC inputs; cannot saturate: 6.7 bits below int32
+//
+// Training inputs (shared/readout_format.md §8), which readout_out_of_range checks every tick:
+//   from:     shared/fixtures/vrig_sealed_p2_circular (topology sealed, P0 2 psi, waveform circular, recorded
+//             2026-12-14T06:38:41+00:00, sha256 89c725175b7e70fb)
+//   trained:  P1 4506..4548, P2 4376..4429, P3 4090..4145, P4 4281..4336, P5 4005..4039 (clamped counts, every lag of
+//             every training sample)
+//   margin:   max(8, ceil(span / 4)) counts on each side of the trained range
+//   checked:  P1 4495..4559, P2 4362..4443, P3 4076..4159, P4 4267..4350, P5 3996..4048
 #pragma once
 
 #include <stdint.h>
 
 #define PNEUMARC_WEIGHTS_FORMAT 1
+#define PNEUMARC_READOUT_HAS_RANGE 1
 
 namespace pneumarc {
 
@@ -40,22 +50,29 @@ constexpr int16_t kReadoutCentreCounts[kReadoutSensorCount] = {4525, 4401, 4117,
 // kReadoutWeights[i][k] multiplies the centred sample of sensor kReadoutSensors[i] from k ticks ago.
 // clang-format off
 constexpr int16_t kReadoutWeights[kReadoutSensorCount][kReadoutLags] = {
-    {-15826, -15686, -15689, -17097, -17138, -17906, -17641, -18749, -19353, -20508, -20476, -20998, -21685, -21467,
+    {-15826, -15686, -15689, -17097, -17138, -17906, -17641, -18749, -19352, -20508, -20476, -20998, -21685, -21466,
      -22438, -22855, -23524, -24406, -25310, -26124},
-    {16843, 16412, 16098, 15806, 14813, 14449, 14451, 13988, 12641, 12074, 11785, 10813, 10895, 10969, 10420, 10228,
+    {16843, 16412, 16098, 15806, 14813, 14449, 14451, 13988, 12641, 12073, 11785, 10812, 10895, 10969, 10420, 10228,
      9632, 8051, 7630, 6602},
     {18825, 18058, 17883, 18327, 18203, 17279, 16875, 17566, 18471, 17336, 16960, 17586, 16581, 16857, 16949, 17034,
      16658, 15883, 15538, 16804},
-    {-5944, -7845, -8054, -7213, -8507, -9458, -9157, -8805, -9145, -10097, -9914, -10084, -11591, -11496, -11106,
-     -11123, -11823, -11527, -12202, -12070},
-    {-1142, -1591, -1829, -2294, -1819, -2734, -4493, -3768, -4442, -3475, -3749, -3970, -3042, -2698, -3002, -2140,
-     -2251, -2835, -2664, -2888},
+    {-5944, -7845, -8054, -7214, -8507, -9458, -9157, -8805, -9145, -10097, -9914, -10084, -11591, -11496, -11106,
+     -11123, -11823, -11527, -12201, -12069},
+    {-1142, -1591, -1829, -2294, -1820, -2734, -4493, -3768, -4442, -3475, -3749, -3970, -3042, -2698, -3002, -2140,
+     -2251, -2835, -2665, -2888},
 };
 // clang-format on
 constexpr int64_t kReadoutBias = 5950525;  // units of 2^-kReadoutShift millidegrees
 constexpr uint8_t kReadoutShift = 10;
 // CRC-32/ISO-HDLC (zlib.crc32) of the canonical serialisation (shared/readout_format.md).
-constexpr uint32_t kReadoutWeightsHash = 0xA1F7BAA2u;
+constexpr uint32_t kReadoutWeightsHash = 0xE0C99C49u;
+// The training inputs' range, clamped counts per sensor (shared/readout_format.md §8): a tick is flagged
+// readout_out_of_range while a count outside it is in the readout's window. Not part of the hash.
+constexpr int16_t kReadoutRangeMinCounts[kReadoutSensorCount] = {4495, 4362, 4076, 4267, 3996};
+constexpr int16_t kReadoutRangeMaxCounts[kReadoutSensorCount] = {4559, 4443, 4159, 4350, 4048};
+static_assert(sizeof(kReadoutRangeMinCounts) == 2 * kReadoutSensorCount &&
+                  sizeof(kReadoutRangeMaxCounts) == 2 * kReadoutSensorCount,
+              "one range per sensor");
 
 static_assert(kReadoutSensorCount >= 1 && kReadoutSensorCount <= 5, "1..5 sensors");
 static_assert(kReadoutLags >= 1 && kReadoutLags <= 102, "1..102 lags");

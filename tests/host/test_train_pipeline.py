@@ -87,7 +87,7 @@ def _fold(r, want) -> tuple[list[int], list[list[int]], int, int]:
 
 
 def test_the_fixed_point_scores_are_the_folded_integer_readout(trials: list[Path]) -> None:
-    r = train(trials, (1, 2, 4), 20)
+    r = train(trials, (1, 2, 4), 20, scheme="nearest")  # §4's rounding of each value on its own
     want = reference_pipeline(trials, [2, 3, 5], 20)
     centres, weights, bias, shift = _fold(r, want)
     assert (list(r.fixed.centres), [list(w) for w in r.fixed.weights], r.fixed.bias, r.fixed.shift) == \
@@ -104,6 +104,21 @@ def test_the_fixed_point_scores_are_the_folded_integer_readout(trials: list[Path
     assert math.isclose(m["nmse_test_fixed"], nmse_fixed, rel_tol=1e-9)
     assert math.isclose(m["max_abs_delta_deg"], float(np.max(np.abs(theta - want.theta_hat_test))), abs_tol=1e-9)
     # the issue's targets: at most +0.1 % NMSE and 0.05 deg from the float model on the test set
+    assert m["nmse_rel_increase"] <= 1e-3 and m["max_abs_delta_deg"] <= 0.05 and m["targets"]["met"]
+
+
+def test_error_feedback_is_the_default_and_scored_by_the_integer_readout(trials: list[Path]) -> None:
+    r = train(trials, (1, 2, 4), 20)
+    want = reference_pipeline(trials, [2, 3, 5], 20)
+    q = r.fixed
+    assert r.quantised.scheme == "error-feedback"
+    assert list(q.centres) == _fold(r, want)[0]  # the centres are §4's; the weights and bias are chosen jointly
+    theta = np.array([ref.finish(ref.dot([list(w) for w in q.weights],
+                                         [[ref.centre(int(v), q.centres[i]) for v in row]
+                                          for i, row in enumerate(window)]), q.bias, q.shift)[0] / 1000
+                      for window in want.windows_test.astype(int)])
+    m = r.metrics
+    assert math.isclose(m["max_abs_delta_deg"], float(np.max(np.abs(theta - want.theta_hat_test))), abs_tol=1e-9)
     assert m["nmse_rel_increase"] <= 1e-3 and m["max_abs_delta_deg"] <= 0.05 and m["targets"]["met"]
 
 

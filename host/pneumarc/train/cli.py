@@ -10,7 +10,9 @@
 - ``host export MODEL`` regenerates the header from a saved ``model.json``.
 
 Nothing is written unless everything before it succeeded, and an existing file is replaced
-only with ``--overwrite``.
+only with ``--overwrite``. A fixed-point model that misses its accuracy targets (max |Δθ| <=
+0.05 deg, test NMSE +0.1 % at most) writes nothing and exits 3, unless ``--accept-missed-targets``
+(the header's banner then says so).
 """
 
 from __future__ import annotations
@@ -26,10 +28,12 @@ from pneumarc.errors import PneumaError
 from pneumarc.train import bench as _bench
 from pneumarc.train import search as _search
 from pneumarc.train.dataset import INPUTS, resolve_trials
-from pneumarc.train.header import check_header, generate_header
+from pneumarc.train.header import check_header, generate_header, targets_missed
 from pneumarc.train.pipeline import (CALIBRATIONS, DEFAULT_ALPHA, DEFAULT_LAGS, TrainedReadout, load, parse_sensors,
                                      save, train, with_calibration)
 from pneumarc.trial import Trial
+
+EXIT_TARGETS_MISSED = 3  # trained, but the fixed-point model misses its targets: nothing written
 
 EPILOG = """\
 examples:
@@ -46,6 +50,9 @@ sensors are pouch numbers P1..P5 (1 = distal, at the end effector); the header s
 samples without valid mocap are dropped (their pressures still serve as lags), each trial is
 split 70/30 in time, features x(t) = [S(t), ..., S(t-L+1)] are standardised, ridge fits a bias.
 NMSE is the paper's Eq. 8, over the test samples of all the trials together.
+The fixed-point model must stay within 0.05 deg of the float model on every test sample and
+raise the test NMSE by at most 0.1 % (both on the counts the firmware reads); when it does not,
+nothing is written and the exit status is 3, unless --accept-missed-targets.
 A model over psi (an imported lab log has no counts) is not quantised for the firmware, which
 reads counts, unless --calibration says how counts became psi.
 """
@@ -86,6 +93,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--check", type=Path, metavar="HEADER",
                    help="exit 1 unless HEADER is byte for byte what this training generates")
     p.add_argument("--overwrite", action="store_true", help="replace existing output files")
+    p.add_argument("--accept-missed-targets", action="store_true",
+                   help="write the header even when the fixed-point model misses its accuracy targets (its banner "
+                   "says so); without it such a model writes nothing and exits 3")
     p.add_argument("--allow-incomplete", action="store_true",
                    help="train on a trial that did not end normally (killed mid-write, stopped early) or whose "
                         "files do not match its sidecar's counts; refused by default")
@@ -112,6 +122,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     e.add_argument("--calibration", choices=("nominal",), help="quantise a psi model through the nominal "
                    "calibration (its fixed-point scores are then not known)")
     e.add_argument("--overwrite", action="store_true", help="replace an existing header")
+    e.add_argument("--accept-missed-targets", action="store_true",
+                   help="write a model that misses its accuracy targets (host train --accept-missed-targets saved)")
     e.set_defaults(func=cmd_export)
 
 
@@ -176,10 +188,16 @@ def _report(r: TrainedReadout) -> list[str]:
         lines.append(f"  fixed vs float on the test set: max |dtheta| {m['max_abs_delta_deg']:.4f} deg (target "
                      f"{tg['max_abs_delta_deg']}), NMSE {100 * m['nmse_rel_increase']:+.4f} % (target "
                      f"+{100 * tg['rel_nmse_increase']:g} %): {verdict}; {m['saturated_test_samples']} saturated")
-    lines.append(f"  quantised: shift {q.model.shift} (the weights fit up to {q.shift_limit_weights}), largest |W| "
-                 f"{q.max_abs_weight}, 0 weights saturated, {q.centres_clamped} centres clamped, "
+        if m.get("input_rounding_max_deg") is not None:
+            lines.append(f"    (on the counts the firmware reads; the trials' psi are not exactly those counts' psi, "
+                         f"which moves the float model by up to {m['input_rounding_max_deg']:.4f} deg)")
+    lines.append(f"  quantised: {q.scheme} rounding, shift {q.model.shift} (the weights fit up to "
+                 f"{q.shift_limit_weights}), largest |W| {q.max_abs_weight}, {q.weights_saturated} weights clamped, "
+                 f"{q.centres_clamped} centres clamped, "
                  f"weights hash 0x{q.model.hash:08X}")
     lines += ["  " + line for line in q.proof.lines()]
+    if r.input_range is not None:  # shared/readout_format.md §8
+        lines.append(f"  training range, flagged on the chip beyond it (counts): {r.input_range.describe()}")
     return lines
 
 
@@ -214,7 +232,10 @@ def cmd_train(args: argparse.Namespace) -> int:
         outputs["explicit_header"] = args.header
     _refuse_existing(list(outputs.values()), args.overwrite)
     readout = train(args.trials, sensors, args.lags, args.alpha, args.input, args.calibration)
-    text = generate_header(readout) if readout.quantised is not None else None
+    missed = targets_missed(readout)
+    if missed and not args.accept_missed_targets:
+        return _refuse_missed(readout, missed, args.json)
+    text = generate_header(readout, args.accept_missed_targets) if readout.quantised is not None else None
     if text is None and "explicit_header" in outputs:
         raise PneumaError(f"no header written: {readout.fixed_unavailable}")
     files: dict[Path, str | TrainedReadout] = {}
@@ -249,6 +270,17 @@ def cmd_train(args: argparse.Namespace) -> int:
     elif args.check is not None and not args.json:
         print(f"{args.check} is up to date")
     return status
+
+
+def _refuse_missed(readout: TrainedReadout, missed: str, as_json: bool) -> int:
+    """Exit status 3, nothing written: the report (or JSON summary), then why on stderr."""
+    if as_json:
+        print(json.dumps({**readout.summary(), "written": [], "refused": missed}, indent=1))
+    else:
+        for line in _report(readout):
+            print(line)
+    print(f"host train: nothing written: {missed}; --accept-missed-targets writes it anyway", file=sys.stderr)
+    return EXIT_TARGETS_MISSED
 
 
 def _read_trials(args: argparse.Namespace) -> list[Trial]:
@@ -290,7 +322,11 @@ def cmd_export(args: argparse.Namespace) -> int:
         readout = with_calibration(readout, args.calibration)
     if readout.quantised is None:
         raise PneumaError(f"{args.model}: no header: {readout.fixed_unavailable}")
-    text = generate_header(readout)
+    missed = targets_missed(readout)
+    if missed and not args.accept_missed_targets:
+        print(f"host export: nothing written: {missed}; --accept-missed-targets writes it anyway", file=sys.stderr)
+        return EXIT_TARGETS_MISSED
+    text = generate_header(readout, args.accept_missed_targets)
     if args.check is not None:
         return _check(args.check, text)
     if args.header is None:

@@ -27,7 +27,8 @@ from pneumarc.calibration import Calibration
 from pneumarc.errors import PneumaError
 from pneumarc.train.dataset import MARGIN_S, TrialSamples, choose_input, resolve_trials, trial_name, trial_samples
 from pneumarc.train.fixed import MAX_LAGS, MAX_SENSORS, MAX_TERMS, FixedModel, emulate_windows
-from pneumarc.train.quantise import Quantised, psi_to_counts, quantise
+from pneumarc.train.input_range import InputRange, training_range, trial_provenance
+from pneumarc.train.quantise import Quantised, psi_to_counts, quantise, restore
 from pneumarc.train.ridge import FloatModel, fit, load_model, nmse, save_json
 from pneumarc.trial import Trial
 
@@ -127,6 +128,7 @@ class TrainedReadout:
     metrics: dict[str, Any]
     calibration: Calibration | None = None
     config: dict[str, Any] = field(default_factory=dict)
+    input_range: InputRange | None = None  # the training inputs' range (shared/readout_format.md §8)
 
     @property
     def fixed(self) -> FixedModel | None:
@@ -142,6 +144,7 @@ class TrainedReadout:
             "quantisable": q is not None, "fixed_unavailable": self.fixed_unavailable,
             "fixed": q.summary() if q else None,
             "calibration": self.calibration.to_dict() if self.calibration else None,
+            "input_range": self.input_range.to_dict() if self.input_range else None,
         }
 
     def to_dict(self) -> dict[str, Any]:
@@ -163,17 +166,32 @@ class _Stages:
         self.t = now
 
 
-def _fixed_predictions(model: Quantised, samples: TrialSamples, source: str,
-                       calibration: Calibration | None) -> tuple[np.ndarray, int]:
-    """θ̂ (deg) of the integer model on a trial's test samples, and how many saturated."""
-    windows = samples.windows("test")
+def _count_windows(windows: np.ndarray, sensors: Sequence[int], source: str,
+                   calibration: Calibration | None) -> np.ndarray:
+    """Windows (n, m, L) of a trial as the raw counts the firmware reads (psi through ``calibration``)."""
     if source == "psi":
         assert calibration is not None
-        counts = psi_to_counts(windows, model.model.sensors, calibration)
-    else:
-        counts = windows.astype(np.int64)
+        return psi_to_counts(windows, sensors, calibration)
+    return windows.astype(np.int64)
+
+
+def _fixed_predictions(model: Quantised, float_model: FloatModel, samples: TrialSamples, source: str,
+                       calibration: Calibration | None) -> tuple[np.ndarray, np.ndarray, int]:
+    """On a trial's test samples: θ̂ (deg) of the integer model, θ̂ of the float model on the same
+    inputs (the counts the firmware reads; for a psi model, those counts back in psi through the
+    calibration), and how many integer results saturated."""
+    windows = samples.windows("test")
+    counts = _count_windows(windows, model.model.sensors, source, calibration)
     out = emulate_windows(model.model, counts)
-    return out.theta_mdeg.astype(float) / 1000.0, int(out.saturated.sum())
+    if source == "psi":
+        assert calibration is not None
+        offset = np.asarray(calibration.sensor_offset_counts, dtype=float)[list(model.model.sensors)]
+        gain = np.asarray(calibration.sensor_gain_psi_per_count, dtype=float)[list(model.model.sensors)]
+        psi = (counts - offset[None, :, None]) * gain[None, :, None]
+        same_inputs = float_model.predict(psi.transpose(0, 2, 1).reshape(len(psi), -1))
+    else:
+        same_inputs = float_model.predict(samples.features("test"))
+    return out.theta_mdeg.astype(float) / 1000.0, same_inputs, int(out.saturated.sum())
 
 
 def _nmse_or_none(theta: np.ndarray, theta_hat: np.ndarray) -> float | None:
@@ -186,15 +204,18 @@ def _nmse_or_none(theta: np.ndarray, theta_hat: np.ndarray) -> float | None:
 def train(trials: Sequence[Trial | str | os.PathLike[str]], sensors: Sequence[int] = DEFAULT_SENSORS,
           lags: int = DEFAULT_LAGS, alpha: float = DEFAULT_ALPHA, source: str = "auto",
           calibration: str | Calibration | None = None, margin_s: float = MARGIN_S,
-          quantise_model: bool = True, timings: dict[str, float] | None = None) -> TrainedReadout:
+          quantise_model: bool = True, timings: dict[str, float] | None = None,
+          scheme: str = "error-feedback") -> TrainedReadout:
     """The paper's pipeline on ``trials`` (paths or :class:`pneumarc.trial.Trial`), sensors as
     0-based pouch indices; then, when possible, the fixed-point model and its scores.
 
     ``source`` is ``auto`` | ``counts`` | ``psi`` (what the features are, see
     :func:`pneumarc.train.dataset.choose_input`); ``calibration`` (``nominal``, ``trial`` or a
     :class:`Calibration`) lets a psi model be quantised. ``timings``, when given, receives the
-    seconds each stage took (``read``, ``samples``, ``fit``, ``score``, ``quantise``). Raises
-    PneumaError on bad input.
+    seconds each stage took (``read``, ``samples``, ``fit``, ``score``, ``quantise``). ``scheme``
+    is how the integers are chosen (``error-feedback`` over the training samples, or ``nearest``:
+    ``pneumarc.train.quantise``); the fixed-point model is scored against the float one on the
+    same inputs, the counts the firmware reads. Raises PneumaError on bad input.
     """
     clock = _Stages(timings)
     requested_source = source
@@ -233,31 +254,38 @@ def train(trials: Sequence[Trial | str | os.PathLike[str]], sensors: Sequence[in
         unavailable = ("the model reads pressures (psi): the firmware reads ADC counts, so it is not quantised "
                        "(give --calibration nominal, or trial, to fold a counts -> psi calibration into it)")
     else:
-        quantised = quantise(model, cal if source == "psi" else None)
+        quantised = quantise(model, cal if source == "psi" else None, scheme=scheme,
+                             windows=None if scheme == "nearest" else
+                             (_count_windows(s.windows("train"), sensors, source, cal) for s in samples))
 
-    per_trial, fixed_hat, saturated = [], [], 0
+    per_trial, fixed_hat, chip_hat, saturated = [], [], [], 0
     for s, hat in zip(samples, test_hat, strict=True):
         entry = {"name": s.name, **s.info, "samples_train": s.n_train, "samples_test": s.n_test,
                  "nmse_test_float": _nmse_or_none(s.targets("test"), hat)}
         if quantised is not None:
-            fh, sat = _fixed_predictions(quantised, s, source, cal)
+            fh, ch, sat = _fixed_predictions(quantised, model, s, source, cal)
             fixed_hat.append(fh)
+            chip_hat.append(ch)
             saturated += sat
             entry["nmse_test_fixed"] = _nmse_or_none(s.targets("test"), fh)
+            entry["max_abs_delta_deg"] = float(np.max(np.abs(fh - ch)))
         per_trial.append(entry)
 
     metrics: dict[str, Any] = {"samples_train": int(len(y_train)), "samples_test": int(len(y_test)),
                                "nmse_train": nmse_train, "nmse_test_float": nmse_test, "nmse_test_fixed": None,
                                "nmse_rel_increase": None, "max_abs_delta_deg": None, "saturated_test_samples": None,
+                               "input_rounding_max_deg": None,
                                "targets": {"rel_nmse_increase": TARGET_REL_NMSE,
                                            "max_abs_delta_deg": TARGET_MAX_DELTA_DEG, "met": None}}
     if quantised is not None:
-        fixed_all = np.concatenate(fixed_hat)
-        nmse_fixed = nmse(y_test, fixed_all)
-        delta = float(np.max(np.abs(fixed_all - float_hat)))
-        rel = (nmse_fixed - nmse_test) / nmse_test if nmse_test > 0 else 0.0
+        fixed_all, chip_all = np.concatenate(fixed_hat), np.concatenate(chip_hat)
+        nmse_fixed, nmse_chip = nmse(y_test, fixed_all), nmse(y_test, chip_all)
+        delta = float(np.max(np.abs(fixed_all - chip_all)))
+        rel = (nmse_fixed - nmse_chip) / nmse_chip if nmse_chip > 0 else 0.0
         metrics.update(nmse_test_fixed=nmse_fixed, nmse_rel_increase=rel, max_abs_delta_deg=delta,
                        saturated_test_samples=saturated)
+        if source == "psi":  # the log's psi vs the whole counts the firmware would read: the log's rounding
+            metrics["input_rounding_max_deg"] = float(np.max(np.abs(chip_all - float_hat)))
         metrics["targets"]["met"] = bool(rel <= TARGET_REL_NMSE and delta <= TARGET_MAX_DELTA_DEG)
     metrics["per_trial"] = per_trial
     clock.lap("quantise")
@@ -266,11 +294,12 @@ def train(trials: Sequence[Trial | str | os.PathLike[str]], sensors: Sequence[in
     cal_name = calibration if isinstance(calibration, str) else (cal.source if cal else None)
     command = canonical_command(names, sensors, lags, float(alpha),
                                 None if requested_source == "auto" else source, cal_name)
-    trials_meta = [{"name": s.name, "rows": s.info["rows"], "sha256": _sha256(t.paths.csv)}
+    trials_meta = [{"name": s.name, "rows": s.info["rows"], "sha256": _sha256(t.paths.csv), **trial_provenance(t.meta)}
                    for s, t in zip(samples, trial_list, strict=True)]
+    in_range = training_range(samples, sensors, source, cal) if quantised is not None else None
     config = {"sensors": list(sensors), "lags": lags, "alpha": float(alpha), "input": source, "margin_s": margin_s,
               "split": "chronological per trial: the first floor(0.7 n) samples train, the rest test"}
-    return TrainedReadout(model, quantised, unavailable, command, trials_meta, metrics, cal, config)
+    return TrainedReadout(model, quantised, unavailable, command, trials_meta, metrics, cal, config, in_range)
 
 
 def save(readout: TrainedReadout, path: Path) -> None:
@@ -291,17 +320,24 @@ def load(path: str | os.PathLike[str]) -> TrainedReadout:
         raise PneumaError(f"{p}: no training record (was it written by `host train --out`?)")
     cal = Calibration.from_dict(t["calibration"]) if t.get("calibration") else None
     quantised = None
-    if t.get("quantisable"):
-        quantised = quantise(model, cal if model.input == "psi" else None)
+    if t.get("quantisable") and (t.get("fixed") or {}).get("scheme", "nearest") != "nearest":
+        try:
+            quantised = restore(model, cal if model.input == "psi" else None, t["fixed"])
+        except PneumaError as e:
+            raise PneumaError(f"{p}: {e}") from None
+    elif t.get("quantisable"):
+        quantised = quantise(model, cal if model.input == "psi" else None, scheme="nearest")
         stored = (t.get("fixed") or {}).get("model", {})
         if stored.get("hash") != f"0x{quantised.model.hash:08X}":
             raise PneumaError(f"{p}: its fixed-point model (hash {stored.get('hash')}) is not the one its float "
                               f"model folds into (0x{quantised.model.hash:08X}): the file was edited")
     metric_keys = ("samples_train", "samples_test", "nmse_train", "nmse_test_float", "nmse_test_fixed",
-                   "nmse_rel_increase", "max_abs_delta_deg", "saturated_test_samples", "targets", "per_trial")
+                   "nmse_rel_increase", "max_abs_delta_deg", "saturated_test_samples", "input_rounding_max_deg",
+                   "targets", "per_trial")
     config_keys = ("sensors", "lags", "alpha", "input", "margin_s", "split")
+    in_range = InputRange.from_dict(t["input_range"]) if t.get("input_range") else None
     return TrainedReadout(model, quantised, t.get("fixed_unavailable"), t["command"], list(t.get("trials", [])),
-                          {k: t.get(k) for k in metric_keys}, cal, {k: t.get(k) for k in config_keys})
+                          {k: t.get(k) for k in metric_keys}, cal, {k: t.get(k) for k in config_keys}, in_range)
 
 
 def with_calibration(readout: TrainedReadout, which: str = "nominal") -> TrainedReadout:
@@ -316,7 +352,7 @@ def with_calibration(readout: TrainedReadout, which: str = "nominal") -> Trained
     q = quantise(readout.float_model, cal)
     metrics = {**readout.metrics, "nmse_test_fixed": None, "nmse_rel_increase": None, "max_abs_delta_deg": None}
     return TrainedReadout(readout.float_model, q, None, f"{readout.command} --calibration {which}",
-                          readout.trials, metrics, cal, readout.config)
+                          readout.trials, metrics, cal, readout.config)  # no range: the trials are not at hand
 
 
 __all__ = ["CALIBRATIONS", "DEFAULT_ALPHA", "DEFAULT_LAGS", "DEFAULT_SENSORS", "TrainedReadout", "canonical_command",
