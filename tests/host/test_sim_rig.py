@@ -269,35 +269,63 @@ def test_mocap_rate_latency_and_clock(native: list[str]) -> None:
         assert 30_000 <= sent - mid < 40_000  # sent at the end of the first step past it
 
 
-def test_simulated_time_waits_for_a_client_that_does_not_read(native: list[str]) -> None:
+def small_buffer_client(rig: VirtualRig) -> socket.socket:
+    """A raw client with a small receive buffer set before connecting (which also turns off the
+    kernel's autotuning, up to megabytes on loopback): otherwise the socket alone would hold
+    tens of seconds of telemetry before the rig's own backlog even starts to fill."""
+    client = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    client.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    client.connect((rig.serial.host, rig.serial.port))
+    return client
+
+
+def test_a_slow_client_loses_nothing(native: list[str]) -> None:
+    from pneumarc.link import FrameStream
+
     with rig_running(native) as (rig, _):
-        # A small receive buffer set before connecting (which also turns off the kernel's
-        # autotuning, up to megabytes on loopback): otherwise the socket alone would hold
-        # tens of seconds of telemetry before the rig's own backlog even starts to fill.
-        client = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        client.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
-        client.connect((rig.serial.host, rig.serial.port))
+        client = small_buffer_client(rig)
+        stream = FrameStream()
+        frames: list[wire.Frame] = []
         try:
-            # The rig's half-second buffer and the sockets' kernel buffers fill, then time stops.
-            deadline = time.monotonic() + 15.0
-            last, since = rig.sim_us, time.monotonic()
-            while time.monotonic() - since < 0.5:
-                assert time.monotonic() < deadline, "time never stopped for a client that reads nothing"
-                time.sleep(0.05)
-                if rig.sim_us != last:
-                    last, since = rig.sim_us, time.monotonic()
-            assert rig.serial.backlogged
-            stopped = rig.sim_us
-            client.settimeout(0.1)
-            deadline = time.monotonic() + 3.0
-            while rig.sim_us < stopped + 2_000_000 and time.monotonic() < deadline:
+            client.settimeout(0.05)
+            started = time.monotonic()
+            while time.monotonic() - started < 3.0:  # reads every 0.25 s: slow, but under the 1 s of a hung client
+                time.sleep(0.25)
                 try:
-                    client.recv(1 << 20)
+                    frames += stream.feed(client.recv(2048))
                 except TimeoutError:
                     pass
-            assert rig.sim_us >= stopped + 2_000_000, "reading let time go on"
+            assert rig.serial.unread_dropped == 0 and rig.stats.hung_client_steps == 0
         finally:
             client.close()
+    times = [f.time_us for f in frames if f.type == "telemetry"]
+    assert len(times) > 100 and all(b - a == 10_000 for a, b in zip(times, times[1:], strict=False)), "no frame lost"
+
+
+def test_a_client_that_reads_nothing_for_a_second_is_hung_and_the_watchdog_trips(native: list[str]) -> None:
+    with rig_running(native) as (rig, records):
+        client = small_buffer_client(rig)
+        try:
+            time.sleep(0.5)  # past the reset hold after the connection
+            client.sendall(wire.encode_frame("start_waveform", 1, 0, {"waveform": "circular", "pmax_mpsi": 10_000,
+                                                                     "duration_ms": 0, "period_ms": 10_000}))
+            sent_at = time.monotonic()
+            deadline = sent_at + 20.0
+            while not (rig.stats.hung_client_steps > 150 and rig.serial.unread_dropped > 0):
+                assert time.monotonic() < deadline, "the rig never ran on for a client that reads nothing"
+                time.sleep(0.05)
+            # It runs on at real time (sim/README.md), as a board on the bench does.
+            assert 0.8 < real_time_rate(rig, 1.0) < 1.15
+            boot_us = rig.boot_us
+            steps = [(r.sim_us - boot_us, r.dac_codes) for r in list(records) if r.sim_us >= boot_us]
+        finally:
+            client.close()
+    driven = [t for t, codes in steps if codes != (0, 0, 0)]
+    assert driven, "the waveform ran"
+    zero_at = next(t for t, codes in steps if t > driven[0] and codes == (0, 0, 0))
+    # The firmware's 1 s host watchdog (firmware_config.h) from the start command, to the step.
+    assert 1.0e6 - 20_000 <= zero_at - driven[0] <= 1.0e6 + 20_000
+    assert all(codes == (0, 0, 0) for t, codes in steps if t >= zero_at)
 
 
 def test_an_unpaced_rig_delivers_every_byte_sent_before_a_pulled_cable(native: list[str]) -> None:
@@ -353,12 +381,23 @@ def test_without_a_client_the_rig_runs_in_real_time(native: list[str]) -> None:
 
 
 def test_one_client_at_a_time(native: list[str]) -> None:
-    with rig_running(native) as (rig, _), Link.open(rig.serial_url, timeout=0.5) as link:
-        read_until(link, lambda f: f.type == "info", limit_s=10)
-        with socket.create_connection((rig.serial.host, rig.serial.port), timeout=5) as second:
-            assert second.recv(100) == b""  # closed at once
-        read_until(link, telemetry_until(0.5))
-        assert rig.serial.connections == 1
+    with rig_running(native) as (rig, _):
+        with Link.open(rig.serial_url, timeout=0.5) as link:
+            read_until(link, lambda f: f.type == "info", limit_s=10)
+            # As a serial port opened exclusively: the second open is refused, not half-served.
+            with pytest.raises(ConnectionRefusedError):
+                socket.create_connection((rig.serial.host, rig.serial.port), timeout=5).close()
+            read_until(link, telemetry_until(0.5))
+        deadline = time.monotonic() + 5.0
+        while True:  # the port listens again once its client has gone
+            try:
+                with Link.open(rig.serial_url, timeout=0.5) as link:
+                    read_until(link, lambda f: f.type == "info", limit_s=10)
+                break
+            except PneumaError:
+                assert time.monotonic() < deadline, "the port did not take a new client"
+                time.sleep(0.05)
+        assert rig.serial.connections == 2
 
 
 # --- boards that misbehave (no build needed) -------------------------------------------------

@@ -34,6 +34,14 @@ of 10 ms; the board and the twin always agree on it. It advances only when the l
   kernel's socket buffers hold: ours is kept at a few KB, the client's is its own): the rig
   stops stepping until the client has read them, so a slow host slows the simulation
   instead of losing data;
+- with a client connected that has sent bytes but none for ``HOST_LEAD_US`` (0.5 s) of
+  simulated time, at real time until it sends again: a host that falls silent (a stalled
+  process, a loaded PC) is timed by the wall clock, as on the bench, so the firmware's 1 s
+  watchdog trips only for a silence that would trip it there, however fast the rig ran;
+- with a client that has taken no byte for 1 s of wall time while bytes wait for it (a hung
+  client, ``SerialServer.hung``), at real time, dropping what does not fit in the buffer
+  (counted in ``serial.unread_dropped``), as an Arduino keeps sending into a full USB-serial
+  buffer: its watchdog trips as on the bench;
 - with no client connected (never connected, or gone), at real time, as a board on the bench
   runs on while nobody listens: the firmware's host-silence watchdog (1 s of simulated time)
   trips as it would on the bench;
@@ -133,6 +141,11 @@ SUBSTEPS_WHEN_PACED = 5  # a paced rig releases the link's bytes every 2 ms of s
 # time, 3-4 ms of wall time at 15x real time) and looks at its sockets as often: one send(2) and
 # one poll(2) for five steps instead of five of each.
 UNPACED_BATCH_STEPS = 5
+# An unpaced rig runs ahead of its client's latest bytes by at most this much simulated time,
+# half the firmware's 1 s host watchdog, then at real time until the client sends again: a
+# host that falls silent (a stalled process, a loaded PC) is timed by the wall clock, as on the
+# bench, however much faster than real time the rig ran before (sim/README.md, "Time").
+HOST_LEAD_US = 500_000
 _POLL_IN = getattr(select, "POLLIN", 1)
 _POLL_IN_OUT = _POLL_IN | getattr(select, "POLLOUT", 4)
 
@@ -204,6 +217,8 @@ class RigStats:
     held_for_client_s: float = 0.0
     mocap_frames: int = 0
     pace_resyncs: int = 0  # times a paced loop fell 0.2 s behind and started its pace over
+    host_silent_steps: int = 0  # unpaced steps run at real time: the client had been silent for HOST_LEAD_US
+    hung_client_steps: int = 0  # steps run at real time for a client that read nothing (serial.hung)
     link: dict[str, dict[str, int]] = field(default_factory=dict)
 
 
@@ -338,7 +353,11 @@ class VirtualRig:
         self.csv: MotiveCsvWriter | None = None
         self.board: BoardProcess | None = None
         self._poller = None
-        self._polled_client = (-1, 0)  # the client descriptor and events the poller has
+        self._polled_client = (-1, 0)  # the serial descriptor (client or listener) and events the poller has
+        self._fallback: str | None = None  # why the loop runs at real time: "hung" or "silent" client
+        self._host_spoke = False  # the client has sent a byte since it connected
+        self._host_rx_us = 0  # simulated time of the client's latest bytes
+        self._anchor_speed: float | None = None  # the speed the pace of _anchor is kept at
         try:
             line_bytes_per_s = BAUD_RATE / 10
             self.serial = SerialServer(serial_host, serial_port, buffer_limit=int(buffer_seconds * line_bytes_per_s),
@@ -356,7 +375,6 @@ class VirtualRig:
             self._poller = select.poll() if hasattr(select, "poll") else None
             self._natnet_fd = self.natnet.fileno() if self.natnet is not None else -1
             if self._poller is not None:
-                self._poller.register(self.serial.fileno(), _POLL_IN)
                 if self.natnet is not None:
                     self._poller.register(self._natnet_fd, _POLL_IN)
             self.pipeline = pipeline
@@ -463,6 +481,7 @@ class VirtualRig:
 
     def _client_connected(self) -> None:
         self.stats.client_connects += 1
+        self._host_spoke = False
         self._reset()  # like the DTR auto-reset of an Arduino when its port opens
         self._anchor = None
         # Hold still briefly, as an Arduino's bootloader does after the reset: pyserial's
@@ -484,19 +503,30 @@ class VirtualRig:
         if now < self._stall_until:
             self._anchor = None
             return self._stall_until - now
-        connected = self.serial.connected
-        if connected and self.serial.backlogged:
+        serial = self.serial
+        connected = serial.connected
+        hung = connected and serial.hung
+        if connected and serial.backlogged and not hung:
             self._anchor = None
             return _IDLE_WAIT_S
         speed = self.speed
-        if speed is None:
-            if self.pacing == "none" or connected:
+        self._fallback = None
+        if hung:  # a client that reads nothing: the bench's board runs on, in real time
+            speed = 1.0
+            self._fallback = "hung"
+        elif speed is None:
+            silent = connected and self._host_spoke and self.sim_us - self._host_rx_us > HOST_LEAD_US
+            if self.pacing == "none" or (connected and not silent):
                 self._anchor = None
                 return 0.0
-            speed = 1.0  # auto, no client: a board on the bench runs on in real time
+            self._fallback = "silent" if connected else None
+            # auto, no client, or a client silent for HOST_LEAD_US: a board on the bench runs on
+            # in real time, and its watchdog times the host's silence by the wall clock
+            speed = 1.0
         anchor = self._anchor
-        if anchor is None:
+        if anchor is None or self._anchor_speed != speed:
             self._anchor = anchor = (now, self.sim_us)
+            self._anchor_speed = speed
         due = anchor[0] + (self.sim_us - anchor[1]) / (1e6 * speed)
         if now - due > _RESYNC_BEHIND_S:
             self._resync(now, speed)
@@ -505,7 +535,7 @@ class VirtualRig:
 
     def _sleep_until_due(self, sim_us: int) -> None:
         """Within a paced step: wait until simulated time ``sim_us`` is due on the wall clock."""
-        anchor, speed = self._anchor, self.speed
+        anchor, speed = self._anchor, self._anchor_speed
         if anchor is None or speed is None:
             return
         wait = anchor[0] + (sim_us - anchor[1]) / (1e6 * speed) - time.monotonic()
@@ -543,21 +573,28 @@ class VirtualRig:
         if writable or len(readable) > natnet_ready:
             data = self.serial.poll()
             if data:
-                self._h2d += data
+                self._host_bytes(data)
 
     def _io_now(self) -> None:
         """:meth:`_io` without waiting, as the loop calls it before every step: one poll(2) on
         descriptors registered once (the client's when it changes), not a select() of lists
         built anew each time."""
         serial = self.serial
-        fd = serial.client_fd
+        # One serial descriptor at a time: the client's, or the listener's while none is connected.
+        fd = serial.client_fd if serial.client_fd >= 0 else serial.listen_fd
         events = _POLL_IN_OUT if serial.pending else _POLL_IN
         if (fd, events) != self._polled_client:
-            if self._polled_client[0] >= 0 and self._polled_client[0] != fd:
-                self._poller.unregister(self._polled_client[0])
+            old = self._polled_client[0]
+            if old >= 0:
+                try:
+                    self._poller.unregister(old)
+                except KeyError:
+                    pass
             if fd >= 0:
                 self._poller.register(fd, events)
             self._polled_client = (fd, events)
+        if fd < 0:
+            serial.poll()  # neither listening nor connected: it tries to listen again
         ready = self._poller.poll(0)
         if not ready:
             return
@@ -572,7 +609,12 @@ class VirtualRig:
         if serial_ready:
             data = serial.poll()
             if data:
-                self._h2d += data
+                self._host_bytes(data)
+
+    def _host_bytes(self, data: bytes) -> None:
+        self._h2d += data
+        self._host_spoke = True
+        self._host_rx_us = self.sim_us
 
     def _release(self) -> None:
         """Sends the unpaced batch: the link's bytes, then the mocap packets of its steps."""
@@ -642,6 +684,10 @@ class VirtualRig:
             plant.step(result.dac_codes)
             twin_s += time.perf_counter() - t4
         stats.steps += 1
+        if self._fallback == "hung":
+            stats.hung_client_steps += 1
+        elif self._fallback == "silent":
+            stats.host_silent_steps += 1
         # The library's step; for a process, the pipes and what of its step the twin's does not hide.
         stats.board_s += board_s
         stats.twin_s += twin_s
