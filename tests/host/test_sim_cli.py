@@ -90,3 +90,27 @@ def test_host_sim_prints_its_endpoints_and_stops_cleanly_on_sigterm(native: list
     assert proc.stdout.read() == ""
     rows = csv_path.read_text().splitlines()
     assert rows[6].startswith("Frame,Time (Seconds),X,Y,Z,W") and len(rows) > 20
+
+
+def test_mocap_port_0_streams_to_a_free_port_that_the_url_names(native: list[str]) -> None:
+    import socket
+    from urllib.parse import urlsplit
+
+    proc = subprocess.Popen([sys.executable, "-m", "pneumarc.cli", "sim", "--mocap-port", "0",
+                             "--natnet-command-port", "0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        proc.stdout.readline()
+        mocap_url = proc.stdout.readline().strip()
+        port = urlsplit(mocap_url).port
+        assert port is not None and 0 < port < 65536, mocap_url
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as udp:  # a client can listen there
+            udp.bind(("127.0.0.1", port))
+            udp.settimeout(5.0)
+            assert decode_natnet_frame(udp.recv(65536), 4, 1)["bodies"].keys() == {1, 2, 3}
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()

@@ -132,7 +132,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                      help="TCP port of the serial port on 127.0.0.1 (default: 0, any free port)")
     mocap = p.add_argument_group("mocap")
     mocap.add_argument("--mocap-port", type=int, default=natnet_server.DEFAULT_DATA_PORT, metavar="PORT",
-                       help="UDP port on 127.0.0.1 that NatNet frames go to (default: %(default)s)")
+                       help="UDP port on 127.0.0.1 that NatNet frames go to (default: %(default)s; 0: a free one, "
+                       "printed in the second line)")
     mocap.add_argument("--natnet-command-port", type=int, default=natnet_server.DEFAULT_COMMAND_PORT,
                        metavar="PORT", help="NatNet command port (default: %(default)s; 0: any free port)")
     mocap.add_argument("--natnet-version", default="4", metavar="VERSION",

@@ -196,10 +196,19 @@ def parse_natnet_url(url: str) -> NatNetEndpoint:
     return NatNetEndpoint(parts.hostname, data_port, command_port, version)
 
 
+def free_udp_port(host: str = "127.0.0.1") -> int:
+    """A UDP port on ``host`` that nothing has bound now (for a data port given as 0: frames go
+    *to* the data port, so 0 would name no port a client can listen on)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind((host, 0))
+        return probe.getsockname()[1]
+
+
 class NatNetServer:
     """Streams frames to ``host:data_port`` over UDP and answers requests on the command port.
 
-    ``command_port`` 0 takes any free port (:attr:`command_port` then says which). With
+    ``command_port`` 0 takes any free port (:attr:`command_port` then says which); so does
+    ``data_port`` 0 (:attr:`data_port`, and :attr:`url`, say which). With
     ``unicast`` the server also sends every frame to each client that connected through the
     command port, as Motive does in unicast mode (clients keep themselves subscribed with
     keep-alives); without it a client listens on the data port, as with Motive's multicast.
@@ -216,7 +225,9 @@ class NatNetServer:
         if tuple(version) not in SUPPORTED_VERSIONS:
             raise PneumaError(f"unsupported NatNet bitstream {version}: expected one of {SUPPORTED_VERSIONS}")
         self.host = host
-        self.data_port = int(data_port)
+        self.data_port = free_udp_port(host) if int(data_port) == 0 else int(data_port)
+        if not 0 < self.data_port < 65536:
+            raise PneumaError(f"NatNet data port {data_port}: expected 1-65535, or 0 for a free one")
         self.version = (int(version[0]), int(version[1]))
         self.unicast = unicast
         self._data_dest = (host, self.data_port)
