@@ -81,3 +81,27 @@ def test_export_of_an_accepted_model_needs_the_flag_too(trials: dict[str, Path],
     code, _, err = run(["export", str(tmp_path / "m"), "--header", str(tmp_path / "e.h"), "--accept-missed-targets"])
     assert code == 0, err
     assert (tmp_path / "e.h").read_bytes() == (tmp_path / "m" / "readout_weights.h").read_bytes()
+
+
+@pytest.mark.parametrize("edit", ["weights", "hash", "scheme", "centres"])
+def test_an_edited_error_feedback_model_is_refused_on_export(trials: dict[str, Path], tmp_path: Path,
+                                                             edit: str) -> None:
+    code, _, err = run(["train", str(trials["met"]), "--out", str(tmp_path / "m")])
+    assert code == 0, err
+    path = tmp_path / "m" / "model.json"
+    doc = json.loads(path.read_text(encoding="utf-8"))
+    fixed = doc["training"]["fixed"]
+    assert fixed["scheme"] == "error-feedback"
+    if edit == "weights":
+        fixed["model"]["weights"][0][0] += 1
+    elif edit == "hash":
+        fixed["model"]["hash"] = "0x00000000"
+    elif edit == "scheme":
+        fixed["scheme"] = "best"
+    else:
+        fixed["model"]["centres"][0] += 1
+    path.write_text(json.dumps(doc), encoding="utf-8")
+    before = path.read_bytes()
+    code, out, err = run(["export", str(tmp_path / "m"), "--header", str(tmp_path / "e.h")])
+    assert code == 2 and err.count("\n") == 1 and "model.json" in err and not (tmp_path / "e.h").exists()
+    assert path.read_bytes() == before
