@@ -262,11 +262,11 @@ def test_a_burst_of_received_bytes_is_delivered_without_loss(board):
     stats = board.of("stats")[-1].fields
     assert stats["rx_frames"] == 61
     assert stats["rx_crc_errors"] == stats["rx_framing_errors"] == stats["rx_length_errors"] == 0
-    # 60 acks of 16 bytes answer 660 bytes in the time they take: more than the line carries
+    # 60 acks of 18 bytes answer 660 bytes in the time they take: more than the line carries
     # besides telemetry, so the firmware drops some and counts them; the rest come in order.
     acks = [a.fields["cmd_seq"] for a in board.of("ack")]
     assert acks == sorted(acks) and set(acks) <= set(range(1, 61))
-    assert len(acks) + stats["tx_dropped"] >= 60
+    assert len(acks) + stats["replies_dropped"] == 60 and stats["tx_dropped"] == 0
 
 
 def test_stuck_adc0_times_out_and_recovers(board):

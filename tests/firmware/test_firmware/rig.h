@@ -67,6 +67,9 @@ class LinkCapture : public ByteSink {
  public:
   size_t availableForWrite() override { return room; }
   size_t write(const uint8_t* data, size_t len) override {
+    if (len > room) len = room;  // a UART takes no more than it said it had room for
+    room -= len;
+    bytesWritten += len;
     for (size_t i = 0; i < len; ++i) {
       const ReadResult r = reader_.feed(data[i]);
       if (r == ReadResult::kFrame) {
@@ -95,6 +98,7 @@ class LinkCapture : public ByteSink {
     return out;
   }
   size_t room = 1 << 20;  // a UART that always has room; tests lower it to model a full buffer
+  size_t bytesWritten = 0;
   std::vector<Received> frames;
   int bad = 0;
 

@@ -47,6 +47,7 @@ Status Firmware::begin() {
       config_.hostTimeoutMs > 0 && config_.tickHz >= 1 && config_.tickHz <= kMaxTickHz &&
       sampler_.setMap(config_.pouchMap) == Status::kOk && verifyDefaultReadoutModel() == Status::kOk &&
       readout_.configure(defaultReadoutModel()) == Status::kOk &&
+      rangeCheck_.configure(defaultReadoutRange(), kReadoutLags) == Status::kOk &&
       acquisitionWorstCaseUs(config_.pouchMap, config_.adcDataRate, config_.i2cTiming, &acquisitionUs_) == Status::kOk;
   for (uint8_t i = 0; i < kRegulatorChannels; ++i) {
     configOk_ = configOk_ && regulator_.setCalibration(i, config_.regulator[i]) == Status::kOk;
@@ -54,13 +55,15 @@ Status Firmware::begin() {
   const uint32_t periodUs = config_.tickHz ? 1000000u / config_.tickHz : 1000000u;
   budgetOk_ = configOk_ && acquisitionUs_ + kTickReserveUs <= periodUs;
   statsEveryTicks_ = config_.tickHz ? config_.tickHz : 1;
+  linkBytesPerTick_ = static_cast<uint16_t>(kLinkBytesPerSecond / statsEveryTicks_);
+  linkCreditBytes_ = linkBytesPerTick_;  // the boot frames below spend the first period's bytes
 
   // A lone delimiter first: if the reset cut a frame short on the wire, the host's reader
   // ends that fragment here instead of gluing it to the boot event.
   const uint8_t delimiter = 0;
   (void)tx_.push(&delimiter, 1);
   sendEvent(wire::EventCode::kBoot, configOk_ ? 0 : 1);
-  sendInfo();
+  sendInfo(TxClass::kOwn);
   zeroDacEeproms();
   // The schedule starts when begin() is done: the weights check and the DAC set-up above take
   // about 6 ms on the AVR, and a grid started at entry would make the first tick late.
@@ -132,10 +135,10 @@ void Firmware::handleFrame(const ParsedFrame& frame) {
       sendAck(h);
       break;
     case wire::FrameType::kGetInfo:
-      sendInfo();
+      sendInfo(TxClass::kReply);
       break;
     case wire::FrameType::kGetStats:
-      sendStats();
+      sendStats(TxClass::kReply);
       break;
     case wire::FrameType::kStop:
       enterSafeState();
@@ -261,6 +264,7 @@ void Firmware::poll() {
     // DAC that was absent or browned out at boot is still put right.
     if (now - lastZeroRetryUs_ >= kMisconfiguredZeroRetryUs) {
       lastZeroRetryUs_ = now;
+      refillLinkBudget();  // no ticks and no telemetry: replies still get a tick's worth now and then
       const uint16_t zeros[kRegulatorChannels] = {0, 0, 0};
       (void)writeDacs(zeros);
     }
@@ -288,6 +292,7 @@ void Firmware::poll() {
 void Firmware::startTick(uint32_t nowUs) {
   const TickStart t = scheduler_.start(nowUs);
   slotUs_ = t.slotUs;
+  refillLinkBudget();
   tickStatus_ = t.late ? wire::status_bit::kTickLate : 0;
   if (t.missed != 0) tickStatus_ |= wire::status_bit::kTickMissed;
   // The conversions start first: the ADS1115s convert on their own while the CPU computes
@@ -321,10 +326,11 @@ void Firmware::startTick(uint32_t nowUs) {
   // What the DACs hold now goes into this tick's frame: the codes just written, or after a
   // failed write the code a part still holds. A stop later in the tick shows in the next.
   reportedDacCodes(telemetry_.dacCode);
-  // The stats frame is built here, while the first conversion runs, not after the round.
-  if (++ticksSinceStats_ >= statsEveryTicks_) {
+  // The stats frame is built here, while the first conversion runs, not after the round. One
+  // that finds no room in the queue (a reply took it on the Uno's 128 bytes) waits a tick.
+  if (++ticksSinceStats_ >= statsEveryTicks_ && tx_.size() + kStatsWireBytes <= kTxQueueBytes) {
     ticksSinceStats_ = 0;
-    sendStats();
+    sendStats(TxClass::kOwn);
   }
   if (!roundRunning_) finishTick();
 }
@@ -358,6 +364,8 @@ void Firmware::finishTick() {
     if (r.warming) status |= wire::status_bit::kReadoutWarming;
     if (r.saturated) status |= wire::status_bit::kReadoutSaturated;
   }
+  // Counts outside the training range stay in the window, and are flagged, for L ticks.
+  if (rangeCheck_.update(raw)) status |= wire::status_bit::kReadoutOutOfRange;
   // A stale selected pouch stays in the readout's window for L ticks: flag all of them.
   const ReadoutModel& model = readout_.model();
   for (uint8_t i = 0; i < model.sensorCount; ++i) {
@@ -380,7 +388,16 @@ void Firmware::finishTick() {
 }
 
 template <typename Frame>
-void Firmware::send(wire::FrameType type, const Frame& frame, uint32_t timeUs) {
+void Firmware::send(wire::FrameType type, const Frame& frame, uint32_t timeUs, TxClass c) {
+  const size_t bodyLen = wire::kHeaderSize + static_cast<size_t>(wire::payloadSize(static_cast<uint8_t>(type)));
+  // Judged before it is built, so a flood costs little CPU: every device frame is shorter than
+  // 254 bytes, so COBS adds exactly one byte, and the delimiter one more.
+  static_assert(wire::kMaxDeviceFrameBytes < 254, "COBS adds one byte to every device frame");
+  if (c == TxClass::kReply && !replyFits(cobsMaxEncodedSize(bodyLen + wire::kCrcSize) + 1)) {
+    // Dropped before it took a seq number: a gap in the host's seq still means a frame lost.
+    stats_.repliesDropped = saturatingAdd(stats_.repliesDropped, 1);
+    return;
+  }
   // Sized for the longest device frame, not the protocol maximum: this is the deepest stack
   // use of the tick, and the Uno has about 300 bytes of stack.
   uint8_t body[wire::kMaxDeviceFrameBytes];
@@ -388,22 +405,53 @@ void Firmware::send(wire::FrameType type, const Frame& frame, uint32_t timeUs) {
   wire::encodeHeader(h, body);
   wire::encode(frame, body + wire::kHeaderSize);
   uint8_t out[cobsMaxEncodedSize(wire::kMaxDeviceFrameBytes) + 1];
-  const size_t n =
-      finishFrame(body, wire::kHeaderSize + static_cast<size_t>(wire::payloadSize(h.type)), out, sizeof out);
+  const size_t n = finishFrame(body, bodyLen, out, sizeof out);
   if (n == 0 || !tx_.push(out, n)) {
     stats_.txDropped = saturatingAdd(stats_.txDropped, 1);
     pendingFaults_ |= wire::faults_bit::kTxOverflow;
+    return;
   }
+  // The debt is bounded by what the queue can hold: frames beyond it were never queued.
+  linkCreditBytes_ -= static_cast<int32_t>(n);
+  if (linkCreditBytes_ < -static_cast<int32_t>(kTxQueueBytes)) linkCreditBytes_ = -static_cast<int32_t>(kTxQueueBytes);
+}
+
+bool Firmware::replyFits(size_t wireBytes) const {
+  // On the link: while this tick's round runs, its telemetry is still to come, and keeps its bytes.
+  const int32_t telemetryDue = roundRunning_ ? static_cast<int32_t>(kTelemetryWireBytes) : 0;
+  if (linkCreditBytes_ - telemetryDue < static_cast<int32_t>(wireBytes)) return false;
+  if (tx_.size() + wireBytes > kTxQueueBytes) return false;
+  // In the queue: room for the firmware's next own frames when they come. While the round runs
+  // that is at any moment. After its telemetry they come at the next slot (telemetry, and stats
+  // once a second), and until then the UART sends a byte every 10 bit times: a UART never waits
+  // for the host (the USB-serial chip takes what it gets).
+  size_t reserve = kTelemetryWireBytes;
+  size_t drained = 0;
+  if (!roundRunning_) {
+    if (ticksSinceStats_ + 1u >= statsEveryTicks_) reserve += kStatsWireBytes;
+    const uint32_t now = clock_.nowUs();
+    const uint32_t next = scheduler_.nextSlotUs();
+    if (!reached(now, next)) drained = (next - now) / kLinkByteUs;
+  }
+  return tx_.size() + wireBytes + reserve <= kTxQueueBytes + drained;
+}
+
+void Firmware::refillLinkBudget() {
+  // What a tick period carries. Two periods' worth is held at most: enough that a command in the
+  // tick of the stats frame is still answered, too little to let replies crowd out telemetry.
+  const int32_t cap = 2 * static_cast<int32_t>(linkBytesPerTick_);
+  linkCreditBytes_ += linkBytesPerTick_;
+  if (linkCreditBytes_ > cap) linkCreditBytes_ = cap;
 }
 
 void Firmware::sendAck(const wire::Header& cmd) {
   const wire::Ack a{cmd.type, cmd.seq, cmd.timeUs};
-  send(wire::FrameType::kAck, a, clock_.nowUs());
+  send(wire::FrameType::kAck, a, clock_.nowUs(), TxClass::kReply);
 }
 
 void Firmware::sendError(const wire::Header& cmd, wire::ErrorCode code, uint32_t detail) {
   const wire::Error e{cmd.type, cmd.seq, static_cast<uint8_t>(code), detail};
-  send(wire::FrameType::kError, e, clock_.nowUs());
+  send(wire::FrameType::kError, e, clock_.nowUs(), TxClass::kReply);
 }
 
 void Firmware::sendEvent(wire::EventCode code, uint32_t arg) {
@@ -426,6 +474,7 @@ wire::Info Firmware::info() const {
   info.weightsFormat = kReadoutFormatVersion;
   // verifyDefaultReadoutModel() in begin() checked the weights in use against this hash.
   info.weightsHash = kReadoutWeightsHash;
+  info.readoutRangeCheck = rangeCheck_.enabled() ? 1 : 0;
   for (uint8_t p = 0; p < kPouchCount; ++p) {
     const PouchChannel& c = config_.pouchMap.pouch[p];
     info.pouchMap[p] = static_cast<uint8_t>((c.adc << 4) | c.channel);
@@ -441,11 +490,11 @@ wire::Info Firmware::info() const {
   return info;
 }
 
-void Firmware::sendInfo() { send(wire::FrameType::kInfo, info(), clock_.nowUs()); }
+void Firmware::sendInfo(TxClass c) { send(wire::FrameType::kInfo, info(), clock_.nowUs(), c); }
 
-void Firmware::sendStats() {
+void Firmware::sendStats(TxClass c) {
   refreshStats();
-  send(wire::FrameType::kStats, stats_, clock_.nowUs());
+  send(wire::FrameType::kStats, stats_, clock_.nowUs(), c);
 }
 
 void Firmware::refreshStats() {

@@ -21,6 +21,7 @@
 #include "i2c_bus.h"
 #include "link.h"
 #include "mcp4725.h"
+#include "range_check.h"
 #include "readout.h"
 #include "readout_weights.h"
 #include "regulator.h"
@@ -33,8 +34,8 @@ namespace pneumarc {
 
 class Firmware {
  public:
-  // Room for a tick's telemetry (35 bytes on the wire) plus what one tick can add (stats 67,
-  // an ack 17, info 48). The UART's own 63-byte buffer comes on top. The Uno gets less: it
+  // Room for a tick's telemetry (35 bytes on the wire) plus what one tick can add (stats 71,
+  // an ack 18, info 49). The UART's own 63-byte buffer comes on top. The Uno gets less: it
   // has 2 KB of RAM, and a dropped frame is counted and flagged, never half-sent.
 #if defined(__AVR_ATmega328P__)
   static constexpr size_t kTxQueueBytes = 128;
@@ -55,6 +56,17 @@ class Firmware {
   void onRxByte(uint8_t byte);
   // Runs whatever is due: the watchdog, the acquisition, the next tick, the transmit queue.
   void poll();
+
+  // Bytes the link carries in one second: kBaudRate at 8N1, 10 bit times per byte.
+  static constexpr uint32_t kLinkBytesPerSecond = wire::kBaudRate / 10;
+  static constexpr uint32_t kLinkByteUs = (1000000 + kLinkBytesPerSecond - 1) / kLinkBytesPerSecond;  // 87
+  // Wire sizes (COBS, delimiter) of the frames the firmware sends on its own every tick and
+  // every second; replies to host commands get only what these leave of the link.
+  static constexpr size_t kTelemetryWireBytes =
+      cobsMaxEncodedSize(wire::kHeaderSize + wire::kTelemetryPayloadSize + wire::kCrcSize) + 1;
+  static constexpr size_t kStatsWireBytes =
+      cobsMaxEncodedSize(wire::kHeaderSize + wire::kStatsPayloadSize + wire::kCrcSize) + 1;
+  static_assert(kTelemetryWireBytes + kStatsWireBytes < kTxQueueBytes, "the queue holds a tick's own frames");
 
   // For tests and the virtual rig.
   const wire::Stats& stats() const { return stats_; }
@@ -80,14 +92,22 @@ class Firmware {
   // 0 when `ms` is not a whole number of ticks or would not fit.
   uint32_t msToTicks(uint32_t ms) const;
 
+  // Who a frame is for. The firmware's own frames (telemetry, the stats once a second, events)
+  // always go to the queue; a reply to a host command goes only when it fits in what they
+  // leave of the link and of the queue, else it is dropped and counted (repliesDropped).
+  enum class TxClass : uint8_t { kOwn, kReply };
+
   void sendAck(const wire::Header& cmd);
   void sendError(const wire::Header& cmd, wire::ErrorCode code, uint32_t detail);
   void sendEvent(wire::EventCode code, uint32_t arg);
-  void sendInfo();
-  void sendStats();
+  void sendInfo(TxClass c);
+  void sendStats(TxClass c);
   void refreshStats();  // copies the drivers' and the scheduler's counters into stats_
   template <typename Frame>
-  void send(wire::FrameType type, const Frame& frame, uint32_t timeUs);
+  void send(wire::FrameType type, const Frame& frame, uint32_t timeUs, TxClass c = TxClass::kOwn);
+  // A reply of `wireBytes` leaves the link's budget and the queue room for this tick's own frames.
+  bool replyFits(size_t wireBytes) const;
+  void refillLinkBudget();  // once per tick: the bytes the link carries in one tick period
 
   Clock& clock_;
   ByteSink& link_;
@@ -100,6 +120,7 @@ class Firmware {
   RegulatorMap regulator_;
   WaveformGenerator waveform_;
   Readout<kReadoutLags> readout_;  // the lags of the compiled-in weights
+  RangeCheck rangeCheck_;          // the readout's training range, when its header has one
   TickScheduler scheduler_;
   HostWatchdog watchdog_;
   FrameReader<wire::kMaxHostFrameBytes> reader_;
@@ -126,6 +147,11 @@ class Firmware {
   uint32_t acquisitionUs_ = 0;
   uint32_t slotUs_ = 0;  // grid time of the tick in progress
   uint16_t txSeq_ = 0;
+  // The link's budget in bytes: one tick period's worth is added per tick (at most two are
+  // held), every queued frame spends its wire size; negative while the firmware's own frames
+  // owe it. Replies spend only what is left after this tick's telemetry.
+  int32_t linkCreditBytes_ = 0;
+  uint16_t linkBytesPerTick_ = 0;
   wire::Telemetry telemetry_{};
   wire::Stats stats_{};
 };
