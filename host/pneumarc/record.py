@@ -8,12 +8,15 @@ trial done (or ``duration_s`` of device time has passed):
 - every mocap frame is written to the raw mocap file and feeds the clock fits
   (:class:`pneumarc.sync.Aligner`); a row waits at most ``hold_s`` for the mocap frames around
   its tick, then gets the interpolated θ and poses (or none: ``mocap_valid = 0``);
-- the firmware is pinged by device time and by host time, so its watchdog stays fed on a rig
-  running faster than real time too;
+- the firmware is pinged from a thread of its own (:class:`_KeepAlive`), by device time and
+  by host time, so its watchdog stays fed while the main loop waits on the disk or the
+  scheduler, and on a rig running faster than real time too;
 - the files are flushed every ``flush_s`` (:class:`pneumarc.trial.TrialWriter`).
 
 On Ctrl-C, an error or a lost link it sends ``stop`` (DACs to zero; a link that is gone is
-left to the firmware's watchdog), writes what it has and marks the trial incomplete.
+left to the firmware's watchdog), writes what it has and marks the trial incomplete. The
+duration is checked against what the firmware takes before the port is opened
+(:func:`firmware_duration_ms`); a start the firmware refuses leaves no trial behind.
 """
 
 from __future__ import annotations
@@ -23,10 +26,11 @@ import datetime as _dt
 import math
 import platform
 import sys
+import threading
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -36,6 +40,8 @@ from pneumarc import __version__, wire
 from pneumarc.calibration import DAC_UNKNOWN, Calibration
 from pneumarc.device import Device, LinkLost, connect
 from pneumarc.errors import PneumaError
+from pneumarc.readout_provenance import find_readout
+from pneumarc.readout_provenance import metadata as readout_metadata
 from pneumarc.sync import Aligner, telemetry_emit_delay_s
 from pneumarc.trial import DEFAULT_BODIES, TrialPaths, TrialWriter
 
@@ -47,6 +53,20 @@ DEFAULT_MAX_GAP_S = 0.1
 _STOP_GRACE_S = 0.5  # device time after trial_done (or the duration) still recorded
 _SETTLE_S = 0.6  # rows wait (at the start) until both clock fits span this much...
 _START_HOLD_S = 0.8  # ...but no longer than this
+DEFAULT_TICK_HZ = 100  # the firmware's PNEUMARC_TICK_HZ (firmware_config.h): the paper's 100 Hz
+# start_waveform's duration_ms (shared/wire_format.json): the largest value its type holds
+_DURATION_FIELD = next(f for f in wire.frame_spec("start_waveform").fields if f.name == "duration_ms")
+MAX_DURATION_MS = (1 << 8 * _DURATION_FIELD.size) - 1
+EXIT_COMPLETE, EXIT_INCOMPLETE, EXIT_FAILED = 0, 1, 2
+WATCHDOG_STOPPED = "the firmware's watchdog stopped the rig"  # how a stop_reason says the host fell silent
+EXIT_CODES = f"""\
+exit codes:
+  {EXIT_COMPLETE}  complete: the whole trial is in the files
+  {EXIT_INCOMPLETE}  incomplete: the trial stopped early (Ctrl-C, the firmware's watchdog, a link lost for
+     good); the files hold what was recorded and say complete: false; the reason is on stderr
+  {EXIT_FAILED}  failed: nothing was recorded (bad input, no or foreign firmware, a busy port, a start the
+     firmware refused); one line on stderr
+"""
 
 
 class MocapFrameLike(Protocol):
@@ -77,13 +97,16 @@ class TrialSpec:
     p0_psi: float | None = None
     period_s: float = PERIOD_S
 
-    def check(self, info_max_mpsi: Sequence[int] | None = None) -> None:
+    def check(self, info_max_mpsi: Sequence[int] | None = None, tick_hz: int = DEFAULT_TICK_HZ) -> None:
+        """Raises PneumaError for a setting the firmware would refuse (its limits from the info
+        frame when given; before connecting, the default 100 Hz tick)."""
         if self.waveform not in WAVEFORMS:
             raise PneumaError(f"unknown waveform {self.waveform!r}: expected one of {', '.join(WAVEFORMS)}")
         if self.topology is not None and self.topology not in TOPOLOGIES:
             raise PneumaError(f"unknown topology {self.topology!r}: expected one of {', '.join(TOPOLOGIES)}")
         if not (self.duration_s > 0 and np.isfinite(self.duration_s)):
             raise PneumaError(f"duration must be a positive number of seconds, got {self.duration_s}")
+        firmware_duration_ms(self.duration_s, tick_hz)
         if self.p0_psi is not None and not (self.p0_psi >= 0 and np.isfinite(self.p0_psi)):
             raise PneumaError(f"P0 must be a non-negative pressure in psi, got {self.p0_psi}")
         limit = min(info_max_mpsi) / 1000 if info_max_mpsi else None
@@ -102,6 +125,7 @@ class Progress:
     drops: int
     theta_hat_deg: float | None
     theta_deg: float | None
+    bad_datagrams: int = 0  # mocap datagrams the NatNet client could not decode
 
 
 @dataclass
@@ -198,6 +222,24 @@ def whole_ticks_ms(seconds: float, tick_hz: int) -> int:
     return max(unit, round(seconds * 1000 / unit) * unit)
 
 
+def firmware_duration_ms(seconds: float, tick_hz: int = DEFAULT_TICK_HZ) -> int:
+    """``seconds`` as start_waveform's ``duration_ms``: a u32 of milliseconds that is a whole
+    number of ticks (the firmware's msToTicks refuses any other), the nearest such value.
+    Raises PneumaError below one tick or beyond what the u32 (and msToTicks) holds."""
+    unit = 1000 // math.gcd(1000, tick_hz)  # the shortest whole number of ticks in whole ms
+    tick_ms = 1000 / tick_hz
+    if not seconds * 1000 >= tick_ms - 1e-9:
+        raise PneumaError(f"--duration {seconds:.10g} s is shorter than one tick of the firmware ({tick_ms:g} ms at "
+                          f"{tick_hz} Hz)")
+    largest = min(MAX_DURATION_MS, (MAX_DURATION_MS // tick_hz) * 1000 + 999) // unit * unit
+    ms = max(unit, round(seconds * 1000 / unit) * unit)
+    if ms > largest:
+        raise PneumaError(f"--duration {seconds:.10g} s is more than the firmware takes: at most "
+                          f"{largest / 1000:.10g} s (start_waveform's duration_ms is a u32 of milliseconds, "
+                          f"{largest} at {tick_hz} Hz)")
+    return ms
+
+
 def _metadata(spec: TrialSpec, device: Device, calibration: Calibration, mocap_url: str | None,
               bodies: Sequence[int], ref: int, tip: int, max_gap_s: float) -> dict[str, Any]:
     return {
@@ -206,11 +248,63 @@ def _metadata(spec: TrialSpec, device: Device, calibration: Calibration, mocap_u
                   "start_time_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")},
         "source": {"kind": "record", "port": device.url, "mocap": mocap_url},
         "firmware": device.info.to_metadata(),
+        "readout": readout_metadata(device.info.fields, find_readout(device.info.fields["weights_hash"])),
         "host": {"version": __version__, "python": sys.version.split()[0], "platform": platform.platform()},
         "calibration": calibration.to_dict(),
         "mocap": {"endpoint": mocap_url, "bodies": list(bodies), "reference_body": ref, "tip_body": tip,
                   "max_gap_s": max_gap_s},
     }
+
+
+class _KeepAlive(threading.Thread):
+    """Pings the firmware from a thread of its own, by host time and by the device time the
+    main loop has reached (``device_time_us``), so a main loop held up by the disk (the flushes'
+    fsync) or the scheduler does not silence the host. ``longest_gap_s`` is the longest this
+    thread itself was kept from running beyond its period: what a stalled machine costs it."""
+
+    PERIOD_S = 0.02
+
+    def __init__(self, device: Device, device_time_us: Callable[[], int | None]) -> None:
+        super().__init__(name="pneumarc-keep-alive", daemon=True)
+        self._device: Device | None = device
+        self._device_time_us = device_time_us
+        self._lock = threading.Lock()
+        self._halt = threading.Event()
+        self._longest_s = 0.0
+        self._woke = time.monotonic()
+        self.failed_pings = 0
+
+    @property
+    def longest_gap_s(self) -> float:
+        """The longest time between two of its turns beyond the period, the turn under way included."""
+        return max(self._longest_s, time.monotonic() - self._woke - self.PERIOD_S, 0.0)
+
+    def run(self) -> None:
+        self._woke = time.monotonic()
+        while not self._halt.wait(self.PERIOD_S):
+            now = time.monotonic()
+            self._longest_s = max(self._longest_s, now - self._woke - self.PERIOD_S)
+            self._woke = now
+            with self._lock:
+                device = self._device
+                if device is None or device.closed:
+                    continue
+                try:
+                    device.keep_alive(device_time_us=self._device_time_us())
+                except PneumaError:  # a lost link: the main loop hears of it from poll()
+                    self.failed_pings += 1
+
+    def use(self, device: Device | None) -> None:
+        """Pings ``device`` from now on (None: nobody, while the main loop reconnects)."""
+        with self._lock:
+            self._device = device
+
+    def close(self) -> None:
+        self._longest_s = self.longest_gap_s  # a turn that is still under way counts (a stalled thread)
+        self._halt.set()
+        if self.is_alive():
+            self.join(timeout=2.0)
+        self._woke = time.monotonic()
 
 
 class _Recorder:
@@ -233,7 +327,7 @@ class _Recorder:
         self.pending: deque[dict[str, Any]] = deque()
         self.counts: dict[str, Any] = {"frames": 0, "mocap_frames": 0, "ticks_without_mocap": 0, "overruns": 0,
                                        "ticks_late": 0, "ticks_missed": 0, "tx_dropped": 0, "host_timeouts": 0,
-                                       "link_lost": 0}
+                                       "link_lost": 0, "readout_out_of_range_ticks": 0}
         self.first_stats: dict[str, int] | None = None
         self.done_at_us: int | None = None
         self.last_progress = 0.0
@@ -259,7 +353,7 @@ class _Recorder:
             if code == wire.EventCode.trial_done and self.done_at_us is None:
                 self.done_at_us = self.unwrap.peek(frame.time_us)
             elif code == wire.EventCode.host_timeout:
-                raise PneumaError("the firmware's watchdog stopped the rig: the host fell silent for longer than "
+                raise PneumaError(f"{WATCHDOG_STOPPED}: the host fell silent for longer than "
                                   f"{self.device.info.fields['host_timeout_ms']} ms")
 
     def on_telemetry(self, rx: float, frame: wire.Frame) -> None:
@@ -269,6 +363,8 @@ class _Recorder:
             self.first_device_us = dev_us
             self.t0_host = rx  # host_rx_s counts from the first tick's arrival
         self.counts["frames"] += 1
+        if f["status"] & wire.Status.readout_out_of_range:
+            self.counts["readout_out_of_range_ticks"] += 1
         self.aligner.add_telemetry(dev_us / 1e6, rx)
         codes = np.array(f["dac_code"], dtype=float)
         cmd = self.cal.dac_to_psi(codes)
@@ -345,6 +441,10 @@ class _Recorder:
         self.writer.set_counts(**self.counts, seq_gaps=stats.seq_gaps, link_errors=dict(stats.errors),
                                dropped_bytes=stats.dropped_bytes, duplicates=stats.duplicates)
         self.writer.update_metadata(sync=self.aligner.describe())
+        bad = int(getattr(self.mocap, "bad_datagrams", 0) or 0) if self.mocap is not None else 0
+        if self.mocap is not None:
+            self.writer.meta["mocap"].update(bad_datagrams=bad,
+                                             last_bad_datagram=getattr(self.mocap, "last_bad_datagram", None))
         self.writer.maybe_flush()
         if self.progress is None or (not force and now - self.last_progress < 0.25):
             return
@@ -357,7 +457,7 @@ class _Recorder:
         if self.first_device_us is not None:
             elapsed = (self.unwrap.value - self.first_device_us) / 1e6
         self.progress(Progress(elapsed, self.spec.duration_s, rate, stats.seq_gaps + stats.error_count,
-                               self.last_theta_hat, self.last_theta))
+                               self.last_theta_hat, self.last_theta, bad))
 
     def finished(self) -> bool:
         """True once the trial_done event (or, without it, the duration) is ``_STOP_GRACE_S`` behind."""
@@ -385,17 +485,19 @@ def record_trial(port: str, out: str | Path, spec: TrialSpec, *, mocap: MocapSou
                  reference_body: int = 1, tip_body: int = 3, max_gap_s: float = DEFAULT_MAX_GAP_S,
                  hold_s: float = 0.4, flush_s: float = 0.25, calibration: Calibration | None = None,
                  progress: Callable[[Progress], None] | None = None,
-                 on_device: Callable[[Device], None] | None = None, reconnect_s: float = 5.0) -> RecordResult:
+                 on_device: Callable[[Device], None] | None = None, reconnect_s: float = 5.0,
+                 notice: Callable[[str], None] | None = None) -> RecordResult:
     """Records one trial from ``port`` into ``out`` (see the module docstring).
 
     ``mocap``: an open mocap source (its frames are read with ``drain()``), or None to record
     without ground truth. A lost link is reopened for up to ``reconnect_s`` (the gap is kept in
     the metadata's ``gaps``), after which the trial ends incomplete. ``on_device`` is called
-    once connected (tests use it to inject faults).
+    once connected (tests use it to inject faults); ``notice`` gets a line when the duration is
+    rounded to whole ticks (the metadata keeps both).
     Returns how it ended; raises PneumaError for what prevents starting (no firmware, bad spec,
-    existing output), after which nothing was written.
+    existing output, a start the firmware refuses), after which nothing was written.
     """
-    spec.check()
+    spec.check()  # the duration against the firmware's u32 ms and 100 Hz tick: before the port resets the board
     existing = TrialPaths.of(out).existing()
     if existing and not overwrite:  # before connecting: opening the port resets the board
         raise PneumaError(f"{existing[0]} exists: choose another --out, or pass --overwrite to replace it")
@@ -403,9 +505,18 @@ def record_trial(port: str, out: str | Path, spec: TrialSpec, *, mocap: MocapSou
         raise PneumaError(f"the mocap gap limit must be a positive number of seconds, got {max_gap_s}")
     device = connect(port)
     try:
-        spec.check(device.info.fields["max_pressure_mpsi"])
+        spec.check(device.info.fields["max_pressure_mpsi"], device.info.tick_hz)
+        duration_ms = firmware_duration_ms(spec.duration_s, device.info.tick_hz)
+        asked = spec
+        if duration_ms != round(spec.duration_s * 1000, 6):
+            spec = replace(spec, duration_s=duration_ms / 1000)
+            if notice is not None:
+                notice(f"--duration {asked.duration_s:.10g} s is not a whole number of the firmware's "
+                       f"{1000 / device.info.tick_hz:g} ms ticks: recording {spec.duration_s:.10g} s")
         cal = calibration or Calibration.nominal(device.info.fields["adc_pga"])
         meta = _metadata(spec, device, cal, mocap_url, bodies, reference_body, tip_body, max_gap_s)
+        if spec is not asked:
+            meta["trial"]["duration_requested_s"] = asked.duration_s
         writer = TrialWriter(out, meta, bodies=bodies, overwrite=overwrite, flush_every_s=flush_s)
     except BaseException:
         device.close()
@@ -414,35 +525,69 @@ def record_trial(port: str, out: str | Path, spec: TrialSpec, *, mocap: MocapSou
     reason, complete = "done", True
     start = {"waveform": spec.waveform, "pmax_mpsi": round(spec.pmax_psi * 1000),
              "period_ms": round(spec.period_s * 1000)}
+    keep = _KeepAlive(device, lambda: rec.unwrap.last)
+    not_started: PneumaError | None = None
+    loop_longest_s = 0.0
     try:
         if on_device is not None:
             on_device(device)
-        _start(device, whole_ticks_ms(spec.duration_s, device.info.tick_hz), start)
+        try:
+            _start(device, duration_ms, start)
+        except PneumaError as e:
+            if not isinstance(e, LinkLost):
+                not_started = e
+            raise
+        keep.start()
+        last = time.monotonic()
         while not rec.finished():
             try:
                 for rx, frame in device.poll(0.02):
                     rec.on_frame(rx, frame)
-                device.keep_alive(device_time_us=rec.unwrap.last)
             except LinkLost:
                 rec.counts["link_lost"] += 1
+                keep.use(None)
                 device = _reconnect(device, rec, reconnect_s, start, spec)
+                keep.use(device)
             if mocap is not None:
                 for m in mocap.drain():
                     rec.on_mocap(m)
             rec.emit()
             rec.report()
+            now = time.monotonic()
+            loop_longest_s, last = max(loop_longest_s, now - last), now
     except KeyboardInterrupt:
         reason, complete = "interrupted (Ctrl-C)", False
     except PneumaError as e:
         reason, complete = str(e), False
     finally:
+        keep.close()
         stopped = not device.closed and device.stop_outputs()
         rec.emit(final=True)
-        writer.update_metadata(stopped_by_host=stopped, gaps=rec.gaps)
+        writer.update_metadata(stopped_by_host=stopped, gaps=rec.gaps,
+                               keep_alive={"thread_longest_gap_s": round(keep.longest_gap_s, 4),
+                                           "main_loop_longest_s": round(loop_longest_s, 4),
+                                           "failed_pings": keep.failed_pings})
         rec.report(force=True)
         writer.close(complete, reason)
         device.close()
+    if not_started is not None and rec.counts["frames"] == 0:
+        for path in (writer.paths.csv, writer.paths.meta, writer.paths.mocap):
+            path.unlink(missing_ok=True)
+        raise PneumaError(f"nothing recorded: {not_started}")
     return RecordResult(writer.paths.csv, complete, reason, dict(writer.meta["counts"]))
+
+
+def exit_code(result: RecordResult) -> int:
+    """``host record``'s exit code for a trial that was recorded (:data:`EXIT_CODES`)."""
+    return EXIT_COMPLETE if result.complete else EXIT_INCOMPLETE
+
+
+def summary(result: RecordResult) -> str:
+    """The one line ``host record`` prints on stdout when a trial ends."""
+    c = result.counts
+    return (f"{result.path}: {c.get('rows', 0)} ticks, {c.get('mocap_frames', 0)} mocap frames, "
+            f"{c.get('seq_gaps', 0)} lost frames, {sum(c.get('link_errors', {}).values())} bad frames, "
+            f"{c.get('overruns', 0)} overruns; {'complete' if result.complete else 'INCOMPLETE'}")
 
 
 def _start(device: Device, duration_ms: int, start: dict[str, Any], attempts: int = 3) -> None:

@@ -185,3 +185,32 @@ def test_two_trials_in_parallel_on_the_virtual_rig(native: list[str], tmp_path: 
         assert entry["status"] == "complete" and f"--topology {t.topology}" in entry["rig"]["command"]
         assert entry["ticks_without_mocap"] < 25, "mocap is aligned on nearly every tick"
     assert run_campaign(tmp_path, trials, Rig(jobs=2), log=lambda _: None).skipped == [t.name for t in trials]
+
+
+def test_a_virtual_trial_the_watchdog_ended_because_the_recorder_stalled_is_recorded_again(
+        native: list[str], tmp_path: Path, monkeypatch) -> None:
+    import time
+
+    from pneumarc.device import Device
+    from pneumarc.study.campaign import INCOMPLETE_DIR, record_virtual
+
+    keep_alive = Device.keep_alive
+    calls = {"n": 0}
+
+    def stalled_once(self, *args, **kwargs):  # the first attempt's keep-alive thread is not run for 2 s
+        calls["n"] += 1
+        if calls["n"] == 40:
+            time.sleep(2.0)
+        return keep_alive(self, *args, **kwargs)
+
+    monkeypatch.setattr(Device, "keep_alive", stalled_once)
+    t = PlannedTrial("sealed_p1_circular_pmax10", "sealed", 1.0, "circular", 10.0, 4.0, seed=3)
+    entry = record_virtual(t, str(tmp_path), speed=2.0)
+    assert entry["complete"] is True, entry
+    [retry] = entry["retries"]
+    assert retry["attempt"] == 1 and retry["stop_reason"].startswith("the firmware's watchdog stopped the rig")
+    assert retry["keep_alive"]["thread_longest_gap_s"] >= 0.4 and "the machine stalled the recorder" in retry["why"]
+    assert [Path(p).parent.name for p in retry["moved_aside"]] == [INCOMPLETE_DIR] * 3
+    kept = json.loads(Path(next(p for p in retry["moved_aside"] if p.endswith(".json"))).read_text())
+    assert kept["complete"] is False
+    assert read_trial(tmp_path / t.name).meta["complete"] is True

@@ -32,7 +32,6 @@ import json
 import multiprocessing
 import os
 import platform
-import socket
 import subprocess
 import sys
 import time
@@ -43,7 +42,7 @@ from typing import Any
 
 from pneumarc import __version__
 from pneumarc.errors import PneumaError
-from pneumarc.record import PERIOD_S, TOPOLOGIES, WAVEFORMS, RecordResult, TrialSpec
+from pneumarc.record import PERIOD_S, TOPOLOGIES, WATCHDOG_STOPPED, WAVEFORMS, RecordResult, TrialSpec
 from pneumarc.trial import FORMAT_NAME, TrialPaths, write_json_atomic
 
 MANIFEST = "campaign.json"
@@ -52,6 +51,7 @@ INCOMPLETE_DIR = "incomplete"
 LOG_DIR = "logs"
 DEFAULT_SPEED = {"native": 2.0, "avr": 1.0}
 MIN_DURATION_S = 21.0  # the study's 2 x 10 s margins, K = 40 delays and a few samples, whole seconds
+VIRTUAL_ATTEMPTS = 3  # a virtual-rig trial the watchdog ended (the machine stalled the recorder) is tried again
 
 
 @dataclass(frozen=True)
@@ -182,12 +182,6 @@ def move_aside(folder: Path, name: str) -> list[str]:
 
 
 # --- recording -----------------------------------------------------------------------------
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _summary(result: RecordResult, wall_s: float) -> dict[str, Any]:
     c = result.counts
     return {"complete": result.complete, "stop_reason": result.stop_reason, "wall_s": round(wall_s, 2),
@@ -197,18 +191,48 @@ def _summary(result: RecordResult, wall_s: float) -> dict[str, Any]:
 
 
 def record_virtual(t: PlannedTrial, folder: str, backend: str = "native", speed: float = 2.0,
-                   python: str = sys.executable) -> dict[str, Any]:
+                   python: str = sys.executable, attempts: int = VIRTUAL_ATTEMPTS) -> dict[str, Any]:
     """One trial on a fresh virtual rig (``host sim`` as a subprocess); the manifest's entry for it.
-    Runs in a worker process of :func:`run_campaign`."""
+    Runs in a worker process of :func:`run_campaign`. A trial that the firmware's watchdog ended
+    (on the virtual rig, only a recorder the machine did not run for a second stops feeding it)
+    is moved to ``incomplete/`` and recorded again, up to ``attempts`` in all; the entry's
+    ``retries`` says why, with what the recorder measured of its own stall."""
+    out = Path(folder)
+    retries: list[dict[str, Any]] = []
+    for attempt in range(1, attempts + 1):
+        entry = _record_virtual_once(t, out, backend, speed, python, attempt)
+        reason = str(entry.get("stop_reason") or "")
+        if entry.get("complete") or not reason.startswith(WATCHDOG_STOPPED) or attempt == attempts:
+            break
+        stall = _keep_alive_of(out / t.name)
+        gap = stall.get("thread_longest_gap_s", float("nan"))
+        retries.append({"attempt": attempt, "stop_reason": reason, "keep_alive": stall,
+                        "why": "the firmware's watchdog ended it: the machine stalled the recorder (its keep-alive "
+                               f"thread did not run for at least {gap:g} s); recorded again",
+                        "moved_aside": move_aside(out, t.name)})
+    if retries:
+        entry["retries"] = retries
+    return entry
+
+
+def _keep_alive_of(name: Path) -> dict[str, Any]:
+    """What a trial's sidecar says of the recorder's keep-alive (record.py), or {}."""
+    try:
+        meta = json.loads(TrialPaths.of(name).meta.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    return dict(meta.get("keep_alive") or {}) if isinstance(meta, dict) else {}
+
+
+def _record_virtual_once(t: PlannedTrial, out: Path, backend: str, speed: float, python: str,
+                         attempt: int) -> dict[str, Any]:
     from pneumarc.mocap.natnet_client import NatNetClient
     from pneumarc.record import record_trial
 
-    out = Path(folder)
-    log_path = out / LOG_DIR / f"{t.name}.sim.log"
+    log_path = out / LOG_DIR / (f"{t.name}.sim.log" if attempt == 1 else f"{t.name}.attempt{attempt}.sim.log")
     log_path.parent.mkdir(exist_ok=True)
     cmd = [python, "-m", "pneumarc.cli", "sim", "--backend", backend, "--topology", t.topology, "--p0", f"{t.p0_psi:g}",
-           "--seed", str(t.seed), "--speed", f"{speed:g}", "--mocap-port", str(_free_udp_port()),
-           "--natnet-command-port", "0"]
+           "--seed", str(t.seed), "--speed", f"{speed:g}", "--mocap-port", "0", "--natnet-command-port", "0"]
     # host sim from this very package, whichever checkout pip installed last
     package_root = str(Path(__file__).resolve().parents[2])
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (package_root, os.environ.get("PYTHONPATH")) if p)}
@@ -223,7 +247,8 @@ def record_virtual(t: PlannedTrial, folder: str, backend: str = "native", speed:
                 sim.wait(timeout=10)
                 raise PneumaError(f"host sim did not start (exit {sim.returncode}): see {log_path}")
             mocap = NatNetClient(mocap_url, [1, 2, 3])
-            result = record_trial(port, out / t.name, t.spec(), mocap=mocap, mocap_url=mocap_url)
+            result = record_trial(port, out / t.name, t.spec(), mocap=mocap, mocap_url=mocap_url,
+                                  overwrite=attempt > 1)
         finally:
             if mocap is not None:
                 mocap.close()
@@ -401,6 +426,9 @@ def run_campaign(folder: str | os.PathLike[str], trials: Sequence[PlannedTrial],
                 f"{e.get('ticks_without_mocap')} without mocap, {e.get('wall_s')} s")
         if e.get("pace_warnings"):
             line += f"; the rig fell behind its pace {e['pace_warnings']} time(s) (lower --speed or --jobs)"
+        if e.get("retries"):
+            line += (f"; recorded {len(e['retries']) + 1} times: the machine stalled the recorder and the "
+                     "firmware's watchdog stopped the rig (see the manifest)")
         log(line if ok else f"[{done}/{len(todo)}] {t.name}: INCOMPLETE ({e.get('stop_reason')}); run the campaign "
             "again to record it again")
 
