@@ -26,6 +26,7 @@ from pneumarc import wire
 from pneumarc.calibration import Calibration
 from pneumarc.device import connect
 from pneumarc.errors import PneumaError
+from pneumarc.readout_provenance import find_readout, outside_note
 from pneumarc.record import TrialSpec, whole_ticks_ms
 
 
@@ -43,6 +44,7 @@ class Snapshot:
     drops: int
     status: list[str] = field(default_factory=list)
     faults: list[str] = field(default_factory=list)
+    theta_hat_note: str = ""  # "OUT OF TRAINING RANGE (P2 above)" while flagged; "unchecked" without a range
 
 
 def _flag_names(flags: type, value: int) -> list[str]:
@@ -51,15 +53,15 @@ def _flag_names(flags: type, value: int) -> list[str]:
 
 def monitor(port: str, on_snapshot: Callable[[Snapshot], None], *, mocap: Any = None, duration_s: float | None = None,
             waveform: TrialSpec | None = None, every_s: float = 0.1, reference_body: int = 1,
-            tip_body: int = 3) -> int:
+            tip_body: int = 3, no_reset: bool = False) -> int:
     """Watches the rig on ``port`` until ``duration_s`` of host time (None: until Ctrl-C).
-    ``mocap``: an open NatNet client (its ``drain()`` is read), or None. Returns the frame count."""
+    ``mocap``: an open NatNet client (its ``drain()`` is read), or None. Returns the frame count.
+    The outputs are stopped on the way out (the Device's close); ``no_reset``: see connect()."""
     from pneumarc.mocap.angle import bending_angle_deg
 
     if duration_s is not None and not duration_s > 0:
         raise PneumaError(f"duration must be a positive number of seconds, got {duration_s}")
-    device = connect(port)
-    cal = Calibration.nominal(device.info.fields["adc_pga"])
+    device = connect(port, no_reset=no_reset)
     arrivals: deque[float] = deque()
     theta: float | None = None
     last: wire.Frame | None = None
@@ -68,6 +70,9 @@ def monitor(port: str, on_snapshot: Callable[[Snapshot], None], *, mocap: Any = 
     next_shot = start
     first_us: int | None = None
     try:
+        cal = Calibration.nominal(device.info.fields["adc_pga"])
+        known = find_readout(device.info.fields["weights_hash"])  # to say which pouch left the training range
+        checked = bool(device.info.fields.get("readout_range_check"))
         if waveform is not None:
             waveform.check(device.info.fields["max_pressure_mpsi"])
             device.command("start_waveform", waveform=waveform.waveform, pmax_mpsi=round(waveform.pmax_psi * 1000),
@@ -103,11 +108,20 @@ def monitor(port: str, on_snapshot: Callable[[Snapshot], None], *, mocap: Any = 
                     theta_hat_deg=f["theta_mdeg"] / 1000.0, theta_deg=theta,
                     frame_rate_hz=float(len(arrivals)), frames=frames,
                     drops=stats.seq_gaps + stats.error_count,
-                    status=_flag_names(wire.Status, f["status"]), faults=_flag_names(wire.Faults, f["faults"])))
+                    status=_flag_names(wire.Status, f["status"]), faults=_flag_names(wire.Faults, f["faults"]),
+                    theta_hat_note=_theta_hat_note(f, checked, known)))
     finally:
-        device.stop_outputs()
         device.close()
     return frames
+
+
+def _theta_hat_note(f: dict[str, Any], checked: bool, known: Any) -> str:
+    """What to show beside θ̂: the range flag (shared/readout_format.md §8) and which pouch left the range."""
+    if not checked:
+        return "(range unchecked)"
+    if f["status"] & wire.Status.readout_out_of_range:
+        return " ".join(filter(None, ("OUT OF TRAINING RANGE", outside_note(known, f["adc_counts"]))))
+    return ""
 
 
 class TerminalView:
@@ -125,7 +139,7 @@ class TerminalView:
     def __call__(self, s: Snapshot) -> None:
         theta = f"{s.theta_deg:7.2f}°" if s.theta_deg is not None else "      -"
         head = (f"t {s.t_s:8.2f} s  {s.frame_rate_hz:5.0f} frames/s  drops {s.drops}  "
-                f"θ̂ {s.theta_hat_deg:7.2f}°  θ {theta}")
+                f"θ̂ {s.theta_hat_deg:7.2f}°{' ' + s.theta_hat_note if s.theta_hat_note else ''}  θ {theta}")
         if not self.tty:
             psi = " ".join(f"P{i + 1} {p:6.3f}" for i, p in enumerate(s.pressures_psi))
             self.stream.write(f"{head}  {psi} psi\n")

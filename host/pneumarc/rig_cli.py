@@ -7,8 +7,9 @@ import json
 import sys
 from typing import Any
 
-from pneumarc.cli_types import positive_number
+from pneumarc.cli_types import add_port_arguments, positive_number
 from pneumarc import ports as _ports
+from pneumarc import readout_provenance as _provenance
 from pneumarc import record as _record
 from pneumarc.device import connect
 from pneumarc.errors import PneumaError
@@ -48,12 +49,15 @@ def cmd_ports(args: argparse.Namespace) -> int:
 
 def cmd_info(args: argparse.Namespace) -> int:
     url = _ports.resolve_port(args.port)
-    with connect(url) as device:
+    with connect(url, no_reset=args.no_reset) as device:
+        known = _provenance.find_readout(device.info.fields["weights_hash"])
         if args.json:
-            print(json.dumps(device.info.to_metadata(), indent=2))
+            print(json.dumps({**device.info.to_metadata(), "readout": _provenance.metadata(device.info.fields, known)},
+                             indent=2))
         else:
             print(f"{url}:")
             print(device.info.summary())
+            print("\n".join(_provenance.describe(device.info.fields, known)))
     return 0
 
 
@@ -68,8 +72,9 @@ class ProgressLine:
         bar = "#" * round(frac * self.width)
         hat = f"{p.theta_hat_deg:7.2f}" if p.theta_hat_deg is not None else "      -"
         theta = f"{p.theta_deg:7.2f}" if p.theta_deg is not None else "      -"
+        bad = f"  bad mocap datagrams {p.bad_datagrams}" if p.bad_datagrams else ""
         self.stream.write(f"\r{p.elapsed_s:7.1f}/{p.duration_s:g} s [{bar:{self.width}s}] {p.frame_rate_hz:6.1f} "
-                          f"frames/s  drops {p.drops}  θ̂ {hat}°  θ {theta}°")
+                          f"frames/s  drops {p.drops}{bad}  θ̂ {hat}°  θ {theta}°")
         self.stream.flush()
 
     def end(self) -> None:
@@ -89,17 +94,16 @@ def cmd_record(args: argparse.Namespace) -> int:
             url, args.out, spec, mocap=mocap, mocap_url=args.mocap if mocap else None, overwrite=args.overwrite,
             bodies=_record_bodies(mocap, bodies),
             reference_body=_record_body(mocap, args.reference), tip_body=_record_body(mocap, args.tip),
-            max_gap_s=args.max_gap, progress=progress)
+            max_gap_s=args.max_gap, progress=progress, notice=print)
     finally:
         if progress is not None:
             progress.end()
         if mocap is not None:
             mocap.close()
-    c = result.counts
-    print(f"{result.path}: {c.get('rows', 0)} ticks, {c.get('mocap_frames', 0)} mocap frames, "
-          f"{c.get('seq_gaps', 0)} lost frames, {sum(c.get('link_errors', {}).values())} bad frames, "
-          f"{c.get('overruns', 0)} overruns; {'complete' if result.complete else 'INCOMPLETE: ' + result.stop_reason}")
-    return 0 if result.complete else 1
+    print(_record.summary(result))  # stdout: the summary; stderr: why it stopped early
+    if not result.complete:
+        print(f"host record: incomplete: {result.stop_reason}", file=sys.stderr)
+    return _record.exit_code(result)
 
 
 def _open_mocap(url: str | None, bodies: list) -> Any:
@@ -151,7 +155,7 @@ def cmd_monitor(args: argparse.Namespace) -> int:
 
     try:
         frames = _monitor.monitor(url, show, mocap=mocap, duration_s=args.duration, waveform=spec,
-                                  reference_body=_record_body(mocap, args.reference),
+                                  no_reset=args.no_reset, reference_body=_record_body(mocap, args.reference),
                                   tip_body=_record_body(mocap, args.tip))
     finally:
         if mocap is not None:
@@ -165,12 +169,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_ports)
 
     p = sub.add_parser("info", help="firmware and protocol version, weights hash, sensor map, tick rate")
-    p.add_argument("--port", help=PORT_HELP)
+    add_port_arguments(p, PORT_HELP)
     p.add_argument("--json", action="store_true", help="print the info frame as JSON")
     p.set_defaults(func=cmd_info)
 
     p = sub.add_parser("monitor", help="live pressures, on-chip θ̂ and mocap θ (terminal, and a plot window)")
-    p.add_argument("--port", help=PORT_HELP)
+    add_port_arguments(p, PORT_HELP)
     p.add_argument("--mocap", metavar="URL", help="NatNet stream for θ, or none")
     p.add_argument("--reference", default="1", help="rigid body of the fixed reference (default 1)")
     p.add_argument("--tip", default="3", help="rigid body of the end effector (default 3)")
@@ -183,7 +187,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_monitor)
 
     p = sub.add_parser("record", help="run one trial and record telemetry with mocap ground truth",
-                       epilog=RECORD_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+                       epilog=RECORD_EPILOG + "\n" + _record.EXIT_CODES,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--port", help=PORT_HELP)
     p.add_argument("--waveform", choices=_record.WAVEFORMS, default="circular", help="the paper's excitation")
     p.add_argument("--pmax", type=positive_number, default=10.0, metavar="PSI", help="peak pressure (default 10)")
