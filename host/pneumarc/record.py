@@ -335,6 +335,8 @@ class _Recorder:
         self.last_theta: float | None = None
         self.last_theta_hat: float | None = None
         self.gaps: list[dict[str, float]] = []
+        self.flushed_at = time.monotonic()
+        self.flush_cost_s = self.flush_longest_s = 0.0
 
     # --- telemetry ---------------------------------------------------------------------
     def on_frame(self, rx: float, frame: wire.Frame) -> None:
@@ -445,7 +447,7 @@ class _Recorder:
         if self.mocap is not None:
             self.writer.meta["mocap"].update(bad_datagrams=bad,
                                              last_bad_datagram=getattr(self.mocap, "last_bad_datagram", None))
-        self.writer.maybe_flush()
+        self.maybe_flush(now)
         if self.progress is None or (not force and now - self.last_progress < 0.25):
             return
         self.last_progress = now
@@ -458,6 +460,18 @@ class _Recorder:
             elapsed = (self.unwrap.value - self.first_device_us) / 1e6
         self.progress(Progress(elapsed, self.spec.duration_s, rate, stats.seq_gaps + stats.error_count,
                                self.last_theta_hat, self.last_theta, bad))
+
+    def maybe_flush(self, now: float) -> None:
+        """Flushes every ``flush_every_s``, or less often when a flush (three fsyncs) takes long:
+        at most a tenth of the time goes to it, so a slow or busy disk cannot make the recorder
+        fall behind the rig."""
+        if now - self.flushed_at < max(self.writer.flush_every_s, 10 * self.flush_cost_s):
+            return
+        self.writer.flush()
+        done = time.monotonic()
+        self.flush_cost_s = done - now
+        self.flush_longest_s = max(self.flush_longest_s, self.flush_cost_s)
+        self.flushed_at = done
 
     def finished(self) -> bool:
         """True once the trial_done event (or, without it, the duration) is ``_STOP_GRACE_S`` behind."""
@@ -566,7 +580,8 @@ def record_trial(port: str, out: str | Path, spec: TrialSpec, *, mocap: MocapSou
         writer.update_metadata(stopped_by_host=stopped, gaps=rec.gaps,
                                keep_alive={"thread_longest_gap_s": round(keep.longest_gap_s, 4),
                                            "main_loop_longest_s": round(loop_longest_s, 4),
-                                           "failed_pings": keep.failed_pings})
+                                           "failed_pings": keep.failed_pings,
+                                           "flush_longest_s": round(rec.flush_longest_s, 4)})
         rec.report(force=True)
         writer.close(complete, reason)
         device.close()

@@ -91,7 +91,11 @@ def test_sigkill_leaves_a_readable_file_and_the_rig_goes_to_zero(tmp_path) -> No
     meta = json.loads(out.with_suffix(".json").read_text())
     assert meta["complete"] is False
     # Everything up to the last second before the kill is in the file.
-    last_before_kill = max(r.device_us for t, r in steps if t <= killed_at)
+    # (device time since the connection's reset: before it, the rig counted from its own start,
+    # for as long as the recorder took to start, seconds on a loaded machine)
+    before = [r.device_us for t, r in steps if t <= killed_at]
+    reset = max((i for i in range(1, len(before)) if before[i] < before[i - 1]), default=0)
+    last_before_kill = max(before[reset:])
     assert ticks["device_time_us"].iloc[-1] >= last_before_kill - 1_000_000 - 10_000
     assert meta["counts"]["rows"] <= len(ticks)
     # The rig: DACs at zero within the watchdog's timeout after the last byte from the host.
