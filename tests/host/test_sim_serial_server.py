@@ -66,10 +66,13 @@ def test_a_client_that_reads_nothing_for_the_watchdog_timeout_is_hung_and_loses_
             sent += len(chunk)
             assert sent < 10_000_000
         assert not server.hung and server.unread_dropped == 0
-        clock.now += HUNG_AFTER_S * 0.9  # no byte taken, but not for a whole watchdog timeout
+        for _ in range(9):  # offered every 0.1 s, no byte taken, but not for a whole watchdog timeout
+            clock.now += HUNG_AFTER_S * 0.1
+            server.flush()
         server.send(chunk)
         assert not server.hung and server.unread_dropped == 0
         clock.now += HUNG_AFTER_S * 0.2
+        server.flush()
         assert server.hung
         before = server.pending
         server.send(chunk)  # an overflowing USB-serial buffer: what does not fit is dropped
@@ -87,6 +90,22 @@ def test_a_client_that_reads_nothing_for_the_watchdog_timeout_is_hung_and_loses_
         assert got > 0 and not server.hung
         server.send(chunk)
         assert server.unread_dropped == len(chunk)
+    finally:
+        client.close()
+        server.close()
+
+
+def test_a_pause_of_the_rig_itself_is_not_the_client_hanging() -> None:
+    clock = Clock()
+    server = SerialServer(buffer_limit=1000, clock=clock)
+    client = small_client(server)
+    try:
+        accepted(server)
+        while not server.backlogged:
+            server.send(bytes(200))
+        clock.now += 5 * HUNG_AFTER_S  # the rig did not run (a benchmark's replay, a debugger)
+        server.flush()
+        assert not server.hung
     finally:
         client.close()
         server.close()

@@ -505,6 +505,8 @@ class VirtualRig:
             return self._stall_until - now
         serial = self.serial
         connected = serial.connected
+        if connected and serial.backlogged:
+            serial.flush()  # offered again: what tells a slow client from a hung one
         hung = connected and serial.hung
         if connected and serial.backlogged and not hung:
             self._anchor = None

@@ -22,6 +22,7 @@ from pneumarc.errors import PneumaError
 
 SEND_BUFFER_BYTES = 4096  # our socket's kernel send buffer (Linux doubles it)
 HUNG_AFTER_S = 1.0  # the firmware's host watchdog (host_timeout_ms, firmware_config.h), in wall time
+_UNWATCHED_S = 0.25  # a pause longer than this between two tries to send is the rig's, not the client's
 
 
 class SerialServer:
@@ -62,6 +63,7 @@ class SerialServer:
         self.client_fd = -1  # the client's file descriptor, -1 without a client (for poll)
         self._out = bytearray()
         self._waiting_since: float | None = None  # wall time since which bytes wait untaken
+        self._last_try = 0.0  # wall time of the latest try to send them
         self._hung_logged = False
         self._relisten_failed = False
         self.connections = 0
@@ -98,9 +100,16 @@ class SerialServer:
 
     @property
     def hung(self) -> bool:
-        """Bytes have waited for ``hung_after_s`` of wall time and the client took none of them."""
+        """Bytes have waited for ``hung_after_s`` of wall time, offered to the client all along
+        (a rig that stopped sending meanwhile does not count), and it took none of them."""
         waiting = self._waiting_since
-        return waiting is not None and self.clock() - waiting > self.hung_after_s
+        return waiting is not None and self._last_try - waiting > self.hung_after_s
+
+    def _tried(self) -> None:
+        now = self.clock()
+        if self._waiting_since is not None and now - self._last_try > _UNWATCHED_S:
+            self._waiting_since += now - self._last_try  # nobody offered the bytes meanwhile
+        self._last_try = now
 
     @property
     def pending(self) -> int:
@@ -188,6 +197,7 @@ class SerialServer:
         if self._client is None or not data:
             return
         if self._out:
+            self._tried()
             if self.hung:
                 room = max(0, self.buffer_limit - len(self._out))
                 self.unread_dropped += len(data) - min(room, len(data))
@@ -209,11 +219,12 @@ class SerialServer:
         self.bytes_sent += n
         if n < len(data):
             self._out += data[n:]
-            self._waiting_since = self.clock()
+            self._waiting_since = self._last_try = self.clock()
 
     def flush(self) -> None:
         if self._client is None or not self._out:
             return
+        self._tried()
         try:
             n = self._client.send(self._out)
         except (BlockingIOError, InterruptedError):
@@ -224,7 +235,7 @@ class SerialServer:
         del self._out[:n]
         self.bytes_sent += n
         if n:  # the client reads again
-            self._waiting_since = self.clock() if self._out else None
+            self._waiting_since = self._last_try if self._out else None
             self._hung_logged = False
 
     def unplug(self) -> None:
