@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Shows that a weights header of another format version refuses to build, and that the
 # checked-in one builds: compiles readout.cpp against the real header, then against copies
-# whose PNEUMARC_WEIGHTS_FORMAT is 2 and missing. Prints `N passed, N failed`.
+# whose PNEUMARC_WEIGHTS_FORMAT is 1 (the format before) and missing. Prints `N passed, N failed`.
 set -uo pipefail
 cd "$(dirname "$0")/.."
 SRC=firmware/lib/pneumarc_core/src
@@ -14,7 +14,7 @@ check() {  # NAME EXPECT(ok|refused) INCLUDE_DIR
   out=$(compile "$3")
   rc=$?
   if { [ "$2" = ok ] && [ $rc -eq 0 ]; } ||
-    { [ "$2" = refused ] && [ $rc -ne 0 ] && grep -q 'not weights format v1' <<<"$out"; }; then
+    { [ "$2" = refused ] && [ $rc -ne 0 ] && grep -q 'not weights format v2' <<<"$out"; }; then
     echo "ok    $1"
     passed=$((passed + 1))
   else
@@ -24,14 +24,14 @@ check() {  # NAME EXPECT(ok|refused) INCLUDE_DIR
   fi
 }
 check "checked-in header builds" ok firmware/include
-mkdir -p "$tmp/v2" "$tmp/none"
-sed 's/^#define PNEUMARC_WEIGHTS_FORMAT 1$/#define PNEUMARC_WEIGHTS_FORMAT 2/' firmware/include/readout_weights.h >"$tmp/v2/readout_weights.h"
+mkdir -p "$tmp/v1" "$tmp/none"
+sed 's/^#define PNEUMARC_WEIGHTS_FORMAT 2$/#define PNEUMARC_WEIGHTS_FORMAT 1/' firmware/include/readout_weights.h >"$tmp/v1/readout_weights.h"
 grep -v '^#define PNEUMARC_WEIGHTS_FORMAT' firmware/include/readout_weights.h >"$tmp/none/readout_weights.h"
-if cmp -s firmware/include/readout_weights.h "$tmp/v2/readout_weights.h"; then
-  echo "FAIL  could not make a format-2 copy: no '#define PNEUMARC_WEIGHTS_FORMAT 1' line"
+if cmp -s firmware/include/readout_weights.h "$tmp/v1/readout_weights.h"; then
+  echo "FAIL  could not make a format-1 copy: no '#define PNEUMARC_WEIGHTS_FORMAT 2' line"
   failed=$((failed + 1))
 fi
-check "format 2 header refused" refused "$tmp/v2"
+check "format 1 header refused" refused "$tmp/v1"
 check "header without a format refused" refused "$tmp/none"
 echo "$passed passed, $failed failed"
 [ "$failed" -eq 0 ]

@@ -67,7 +67,7 @@ VALID = [
      {"dac_code": [0, 0, 0], "adc_counts": [0, 0, 0, 0, 0], "theta_mdeg": 0, "status": 0x0004, "faults": 0x0001}),
     ("info_mega_default", "info", 2, 1500,
      {"firmware_version": [0, 1, 0], "protocol_version": 2, "board": 2, "tick_hz": 100, "tick_budget_ok": 1,
-      "acquisition_us": 6000, "readout_lags": 20, "readout_sensor_mask": 0x1F, "weights_format": 1,
+      "acquisition_us": 6000, "readout_lags": 20, "readout_sensor_mask": 0x1F, "weights_format": 2,
       "weights_hash": 0xDEADBEEF, "pouch_map": [0x00, 0x01, 0x02, 0x03, 0x10], "adc_address": [0x48, 0x49],
       "adc_pga": 0, "adc_data_rate": 7, "dac_address": [0x60, 0x61, 0x62], "host_timeout_ms": 1000,
       "max_pressure_mpsi": [12000, 12000, 12000], "readout_range_check": 1}),

@@ -142,15 +142,15 @@ def test_a_header_of_an_incompatible_firmware_is_refused_before_anything(project
     env, log = fake_platformio(tmp_path)
     for key in ("PNEUMARC_PIO", "FAKE_PIO_LOG"):
         monkeypatch.setenv(key, env[key])
-    v2 = ALL5.read_text().replace("#define PNEUMARC_WEIGHTS_FORMAT 1", "#define PNEUMARC_WEIGHTS_FORMAT 2")
+    v3 = ALL5.read_text().replace("#define PNEUMARC_WEIGHTS_FORMAT 2", "#define PNEUMARC_WEIGHTS_FORMAT 3")
     folder = tmp_path / "old"
     folder.mkdir()
-    (folder / "readout_weights.h").write_text(v2)
+    (folder / "readout_weights.h").write_text(v3)
     given = folder if where == "model folder" else folder / "readout_weights.h"
     before = installed(project)
     for port in ("/dev/ttyPNEUMARC-NOPE", "socket://127.0.0.1:9"):  # refused before the port is looked at
         err = one_line_error(capsys, ["flash", "--project", str(project), "--port", port, "--model", str(given)])
-        assert "weights format 2, made for an incompatible firmware" in err
+        assert "weights format 3, made for an incompatible firmware" in err
     assert installed(project) == before and not calls(log)
 
 

@@ -30,7 +30,7 @@ HEADER = REPO / "firmware" / "include" / "readout_weights.h"
 TEST_WEIGHTS = REPO / "tests" / "sim" / "weights"
 WIRE_PROTOCOL = json.loads((REPO / "shared" / "wire_format.json").read_text())["protocol_version"]
 INFO = {"firmware_version": (0, 1, 0), "protocol_version": WIRE_PROTOCOL, "board": 2, "tick_hz": 100,
-        "tick_budget_ok": 1, "acquisition_us": 7513, "readout_lags": 20, "readout_sensor_mask": 31, "weights_format": 1,
+        "tick_budget_ok": 1, "acquisition_us": 7513, "readout_lags": 20, "readout_sensor_mask": 31, "weights_format": 2,
         "weights_hash": 0, "pouch_map": (0, 1, 2, 3, 16), "adc_address": (0x48, 0x49), "adc_pga": 0,
         "adc_data_rate": 7, "dac_address": (0x60, 0x61, 0x62), "host_timeout_ms": 1000,
         "max_pressure_mpsi": (12000, 12000, 12000), "readout_range_check": 0}

@@ -110,17 +110,17 @@ def test_windows_give_the_same_values_once_warm() -> None:
 
 def test_the_spec_pages_hash_examples() -> None:
     # shared/readout_format.md §6: m = 1, L = 2, pouch 3, centre 1000, W = [[1, -2]], bias -5, shift 3
-    # serialises to 01 01 02 03 e8 03 01 00 fe ff fb ff ff ff ff ff ff ff 03 and hashes to 0xA3B72619
+    # serialises to 02 01 02 03 e8 03 01 00 fe ff fb ff ff ff ff ff ff ff 03 and hashes to 0x00E1A0B0
     from pneumarc.train.fixed import canonical_bytes
 
     worked = FixedModel.of([3], 2, [1000], [[1, -2]], -5, 3)
-    assert canonical_bytes(worked).hex(" ") == "01 01 02 03 e8 03 01 00 fe ff fb ff ff ff ff ff ff ff 03"
-    assert model_hash(worked) == 0xA3B72619
+    assert canonical_bytes(worked).hex(" ") == "02 01 02 03 e8 03 01 00 fe ff fb ff ff ff ff ff ff ff 03"
+    assert model_hash(worked) == 0x00E1A0B0
     # "The untrained placeholder ... (all five pouches x 20 lags, centres 2667, all-zero weights, bias 0,
-    # shift 16; the golden vectors' default_header case) hashes to 0x4CCFDC73"
+    # shift 16; the golden vectors' default_header case) hashes to 0x76C90017"
     placeholder = FixedModel.of([0, 1, 2, 3, 4], 20, [2667] * 5, [[0] * 20 for _ in range(5)], 0, 16)
-    assert model_hash(placeholder) == 0x4CCFDC73
-    assert next(c for c in CASES if c.name == "default_header").fields["hash"] == [0x4CCFDC73]
+    assert model_hash(placeholder) == 0x76C90017
+    assert next(c for c in CASES if c.name == "default_header").fields["hash"] == [0x76C90017]
     # the checked-in header (trained on shared/fixtures/): its stated hash is the hash of its numbers
     default = parse_header((REPO / "firmware" / "include" / "readout_weights.h").read_text())
     assert default.hash == model_hash(default.model) and default.trained

@@ -48,7 +48,7 @@ def test_same_model_same_bytes(trial: Path, readout, header: str, tmp_path: Path
 
 def test_banner_and_metadata(trial: Path, readout, header: str) -> None:
     lines = header.splitlines()
-    assert lines[0] == "// Readout weights, format v1 (shared/readout_format.md)."
+    assert lines[0] == "// Readout weights, format v2 (shared/readout_format.md)."
     assert "GENERATED" in "\n".join(lines[:3])  # tools/test.sh's clang-format suite skips such files
     flat = " ".join(line[3:] for line in lines if line.startswith("//"))
     assert f"`host train {trial.as_posix()} --sensors 2,3,5 --lags 20 --alpha 0.01`" in flat
@@ -59,7 +59,7 @@ def test_banner_and_metadata(trial: Path, readout, header: str) -> None:
                  "alpha = 0.01", f"test {m['nmse_test_float']:.6g} (float)", f"test {m['nmse_test_fixed']:.6g}",
                  f"train {m['nmse_train']:.6g}", "no overflow for any input the ADCs can produce", "under 2^39"):
         assert re.sub(r"\s+", " ", text) in re.sub(r"\s+", " ", flat), text
-    assert "#define PNEUMARC_WEIGHTS_FORMAT 1\n" in header
+    assert "#define PNEUMARC_WEIGHTS_FORMAT 2\n" in header
     assert "constexpr bool kReadoutTrained = true;" in header
     assert "kReadoutSensors[kReadoutSensorCount] = {1, 2, 4};" in header
     assert f"kReadoutWeightsHash = 0x{model_hash(readout.fixed):08X}u;" in header
@@ -72,7 +72,7 @@ def test_banner_and_metadata(trial: Path, readout, header: str) -> None:
 
 def test_parse_header_reads_back_the_model(readout, header: str) -> None:
     parsed = parse_header(header)
-    assert parsed.model == readout.fixed and parsed.trained and parsed.format_version == 1
+    assert parsed.model == readout.fixed and parsed.trained and parsed.format_version == 2
 
 
 def _write(folder: Path, text: str) -> Path:
@@ -87,9 +87,11 @@ def test_it_compiles_against_the_firmware(header: str, tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(("edit", "message"), [
-    (lambda t: t.replace("#define PNEUMARC_WEIGHTS_FORMAT 1", "#define PNEUMARC_WEIGHTS_FORMAT 2"),
-     "not weights format v1"),
-    (lambda t: t.replace("#define PNEUMARC_WEIGHTS_FORMAT 1\n", ""), "not weights format v1"),
+    (lambda t: t.replace("#define PNEUMARC_WEIGHTS_FORMAT 2", "#define PNEUMARC_WEIGHTS_FORMAT 1"),
+     "not weights format v2"),
+    (lambda t: t.replace("#define PNEUMARC_WEIGHTS_FORMAT 2", "#define PNEUMARC_WEIGHTS_FORMAT 3"),
+     "not weights format v2"),
+    (lambda t: t.replace("#define PNEUMARC_WEIGHTS_FORMAT 2\n", ""), "not weights format v2"),
     (lambda t: t.replace("constexpr uint8_t kReadoutLags = 20;", "constexpr uint8_t kReadoutLags = 21;"),
      "the shape this header was generated for"),
     (lambda t: t.replace("kReadoutSensors[kReadoutSensorCount] = {1, 2, 4};",
@@ -169,9 +171,10 @@ def test_a_hash_that_does_not_match_is_refused_by_both(header: str, tmp_path: Pa
 
 
 def test_parse_refuses_other_format_versions(header: str) -> None:
-    v2 = header.replace("#define PNEUMARC_WEIGHTS_FORMAT 1", "#define PNEUMARC_WEIGHTS_FORMAT 2")
-    with pytest.raises(PneumaError, match="weights format 2, made for an incompatible firmware"):
-        parse_header(v2)
+    for other in (1, 3):
+        changed = header.replace("#define PNEUMARC_WEIGHTS_FORMAT 2", f"#define PNEUMARC_WEIGHTS_FORMAT {other}")
+        with pytest.raises(PneumaError, match=f"weights format {other}, made for an incompatible firmware"):
+            parse_header(changed)
     with pytest.raises(PneumaError, match="not a readout weights header"):
         parse_header("int x;\n")
 

@@ -75,7 +75,7 @@ def test_protocol_version_mismatch(capsys, ref_wire) -> None:
     ours = json.loads(WIRE_FORMAT.read_text())["protocol_version"]  # shared/wire_format.json
     info = {"firmware_version": (9, 0, 0), "protocol_version": ours + 1, "board": 2, "tick_hz": 100,
             "tick_budget_ok": 1,
-            "acquisition_us": 7000, "readout_lags": 20, "readout_sensor_mask": 31, "weights_format": 1,
+            "acquisition_us": 7000, "readout_lags": 20, "readout_sensor_mask": 31, "weights_format": 2,
             "weights_hash": 1, "pouch_map": (0, 1, 2, 3, 16), "adc_address": (0x48, 0x49), "adc_pga": 0,
             "adc_data_rate": 7, "dac_address": (0x60, 0x61, 0x62), "host_timeout_ms": 1000,
             "max_pressure_mpsi": (12000, 12000, 12000), "readout_range_check": 0}

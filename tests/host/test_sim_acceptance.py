@@ -100,7 +100,7 @@ def read_header(path: Path) -> HeaderModel:
         assert m, f"{path}: no {name}"
         return [int(v) for v in re.findall(r"-?\d+", m[1])]
 
-    assert re.search(r"^#define PNEUMARC_WEIGHTS_FORMAT 1$", text, re.M), f"{path}: not weights format v1"
+    assert re.search(r"^#define PNEUMARC_WEIGHTS_FORMAT 2$", text, re.M), f"{path}: not weights format v2"
     sensors, lags = array("kReadoutSensors"), scalar("kReadoutLags")
     weights = np.array(array("kReadoutWeights"), dtype=np.int64).reshape(len(sensors), lags)
     return HeaderModel(sensors, lags, array("kReadoutCentreCounts"), weights, scalar("kReadoutBias"),

@@ -165,11 +165,11 @@ def test_the_steep_model_names_the_largest_safe_scaling(folder: Path, capsys) ->
 def test_a_header_of_an_incompatible_firmware(trial: Path, tmp_path: Path, capsys) -> None:
     old = tmp_path / "readout_weights.h"
     text = (REPO / "firmware" / "include" / "readout_weights.h").read_text()
-    old.write_text(text.replace("#define PNEUMARC_WEIGHTS_FORMAT 1", "#define PNEUMARC_WEIGHTS_FORMAT 2"))
+    old.write_text(text.replace("#define PNEUMARC_WEIGHTS_FORMAT 2", "#define PNEUMARC_WEIGHTS_FORMAT 1"))
     out = tmp_path / "out"
     assert main(["train", str(trial), "--check", str(old), "--out", str(out)]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "weights format 2, made for an incompatible firmware" in err
+    assert err.count("\n") == 1 and "weights format 1, made for an incompatible firmware" in err
     assert not out.exists(), "nothing written"
     assert main(["train", str(trial), "--out", str(out)]) == 0
     assert main(["export", str(out), "--check", str(old)]) == 2

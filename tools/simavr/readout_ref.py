@@ -1,4 +1,4 @@
-"""Independent Python reference of the PneumaRC readout, weights format v1.
+"""Independent Python reference of the PneumaRC readout, weights format v2.
 
 Written from shared/readout_format.md, not from the C code: Python integers are exact, so
 every step below is the mathematical definition (no int64 emulation needed). The simavr bench
@@ -11,7 +11,7 @@ import struct
 import zlib
 from collections.abc import Sequence
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 MAX_SENSORS = 5
 INT32_MIN = -(2**31)
 INT32_MAX = 2**31 - 1

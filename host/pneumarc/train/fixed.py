@@ -1,4 +1,4 @@
-"""The firmware's integer readout on the host, bit for bit (weights format v1).
+"""The firmware's integer readout on the host, bit for bit (weights format v2).
 
 ``shared/readout_format.md`` is the specification; this module is its host side:
 
@@ -27,7 +27,7 @@ from numpy.typing import ArrayLike
 
 from pneumarc.errors import PneumaError
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 MAX_SENSORS = 5
 MAX_LAGS = 102
 MAX_TERMS = 511

@@ -2,7 +2,7 @@
 
 :func:`generate_header` writes the header of ``shared/readout_format.md`` §5: a banner with the
 command that trains the model, the training metadata and the overflow proof as comments, no
-timestamp (the same model gives the same bytes), ``#define PNEUMARC_WEIGHTS_FORMAT 1`` (which
+timestamp (the same model gives the same bytes), ``#define PNEUMARC_WEIGHTS_FORMAT 2`` (which
 ``readout.cpp`` checks with ``#error``), the constants, and ``static_assert``s on every
 dimension and range. ``kReadoutWeightsHash`` is :func:`pneumarc.train.fixed.model_hash`, the
 hash the firmware checks at start-up and reports in its info frame.

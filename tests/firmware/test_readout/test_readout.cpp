@@ -1,4 +1,4 @@
-// Mirrored ring buffer and integer readout (weights format v1, shared/readout_format.md).
+// Mirrored ring buffer and integer readout (weights format v2, shared/readout_format.md).
 // Expected values are worked out by hand in the comments, or computed here with plain int64,
 // __int128 and long double arithmetic written independently of readout.cpp.
 #include <gtest/gtest.h>
@@ -502,16 +502,16 @@ TEST(ReadoutHash, Crc32CheckValue) {
 
 TEST(ReadoutHash, CanonicalSerialisation) {
   // m = 1, L = 2, pouch 3, centre 1000, W = {1, -2}, bias -5, shift 3 serialises to
-  //   01 01 02 | 03 | e8 03 | 01 00 fe ff | fb ff ff ff ff ff ff ff | 03
-  // whose zlib.crc32 is 0xA3B72619 (computed with Python's zlib).
-  const uint8_t bytes[] = {0x01, 0x01, 0x02, 0x03, 0xE8, 0x03, 0x01, 0x00, 0xFE, 0xFF,
+  //   02 01 02 | 03 | e8 03 | 01 00 fe ff | fb ff ff ff ff ff ff ff | 03
+  // whose zlib.crc32 is 0x00E1A0B0 (computed with Python's zlib).
+  const uint8_t bytes[] = {0x02, 0x01, 0x02, 0x03, 0xE8, 0x03, 0x01, 0x00, 0xFE, 0xFF,
                            0xFB, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0x03};
-  EXPECT_EQ(pneumarc::readoutCrc32Update(0, bytes, sizeof bytes), 0xA3B72619u);
+  EXPECT_EQ(pneumarc::readoutCrc32Update(0, bytes, sizeof bytes), 0x00E1A0B0u);
   const uint8_t sensors[] = {3};
   const int16_t centres[] = {1000};
   const int16_t weights[] = {1, -2};
   const ReadoutModel model = {1, 2, sensors, centres, weights, -5, 3};
-  EXPECT_EQ(pneumarc::readoutModelHash(model), 0xA3B72619u);
+  EXPECT_EQ(pneumarc::readoutModelHash(model), 0x00E1A0B0u);
 }
 
 // The checked-in header is `host train`'s model of the fixture trial (shared/fixtures/README.md);
@@ -527,7 +527,7 @@ TEST(DefaultModel, IsTheCheckedInHeaderAndMatchesItsHash) {
   using pneumarc::kReadoutShift;
   using pneumarc::kReadoutWeights;
   const ReadoutModel& m = pneumarc::defaultReadoutModel();
-  EXPECT_EQ(PNEUMARC_WEIGHTS_FORMAT, 1);
+  EXPECT_EQ(PNEUMARC_WEIGHTS_FORMAT, 2);
   ASSERT_EQ(m.sensorCount, kReadoutSensorCount);
   ASSERT_EQ(m.lags, kReadoutLags);
   EXPECT_EQ(m.bias, kReadoutBias);

@@ -138,7 +138,7 @@ TEST(ReadoutGolden, TheFileHoldsEveryKindOfCase) {
 TEST(ReadoutGolden, TheSpecsWorkedExampleIsInTheFile) {
   for (const ReadoutGoldenCase& c : cases()) {
     if (c.name == "worked_example") {
-      EXPECT_EQ(c.one("hash"), 0xA3B72619);  // shared/readout_format.md §6
+      EXPECT_EQ(c.one("hash"), 0x00E1A0B0);  // shared/readout_format.md §6
       return;
     }
   }

@@ -2,8 +2,8 @@
 
 #include "readout_weights.h"
 
-#if PNEUMARC_WEIGHTS_FORMAT != 1
-#error "readout_weights.h is not weights format v1: regenerate it with `host train` (shared/readout_format.md)"
+#if PNEUMARC_WEIGHTS_FORMAT != 2
+#error "readout_weights.h is not weights format v2: regenerate it with `host train` (shared/readout_format.md)"
 #endif
 
 namespace pneumarc {

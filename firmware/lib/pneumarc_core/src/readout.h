@@ -1,4 +1,4 @@
-// Linear readout of the bending angle from the pouch pressures (weights format v1).
+// Linear readout of the bending angle from the pouch pressures (weights format v2).
 //
 //   theta(t) = b + sum_i sum_k W[i][k] * s_i(t - k)
 //
@@ -35,7 +35,7 @@
 
 namespace pneumarc {
 
-constexpr uint8_t kReadoutFormatVersion = 1;
+constexpr uint8_t kReadoutFormatVersion = 2;
 constexpr uint8_t kMaxSensors = 5;          // pouches on the sensing column, indices 0..4
 constexpr uint16_t kMaxReadoutTerms = 511;  // m * L bound used by the no-overflow proof
 constexpr uint8_t kMaxReadoutLags = 102;    // kMaxSensors * 102 = 510 <= kMaxReadoutTerms

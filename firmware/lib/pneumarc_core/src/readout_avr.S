@@ -1,7 +1,7 @@
 /* AVR only: on any other target this file assembles to nothing (the portable C is used). */
 #if defined(__AVR__)
 
-; AVR multiply-accumulate kernel of the readout (weights format v1, shared/readout_format.md).
+; AVR multiply-accumulate kernel of the readout (weights format v2, shared/readout_format.md).
 ;
 ;   int64_t pneumarcReadoutDotAvr(const int16_t* weights,    // r25:r24
 ;                                 const int16_t* samples,    // r23:r22
