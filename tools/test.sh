@@ -202,6 +202,10 @@ suite_simavr() {  # the AVR images under simavr: readout bit-exactness vs a Pyth
   counted simavr simavr.log bash tools/simavr/bench.sh
 }
 
+suite_simavr_reset() {  # the real Uno and Mega images under simavr: every DAC at 0 within 5 ms of reset
+  counted "simavr reset" simavr_reset.log bash tools/simavr/reset_to_zero.sh
+}
+
 suite_weights_guard() {  # a weights header of another format version must not build
   counted "weights guard" weights_guard.log bash tools/check_weights_guard.sh
 }
@@ -241,7 +245,7 @@ suite_sim_bench() {  # prints the virtual rig's speed on both backends (a benchm
   fi
 }
 
-SUITES=(generated default_header native native_asan fuzz_firmware avr weights_guard simavr simavr_waveform simavr_stack sim_devices clang_format ruff pytest twin_diversity sim_bench)
+SUITES=(generated default_header native native_asan fuzz_firmware avr weights_guard simavr simavr_waveform simavr_stack simavr_reset sim_devices clang_format ruff pytest twin_diversity sim_bench)
 
 # ---- run ----------------------------------------------------------------------------------
 for suite in "${SUITES[@]}"; do
