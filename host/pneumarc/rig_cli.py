@@ -62,7 +62,7 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 
 class ProgressLine:
-    """The progress bar on stderr: elapsed of duration, frame rate, drops, current θ̂ and θ."""
+    """The progress bar (``host record``: on stdout): elapsed of duration, frame rate, drops, θ̂ and θ."""
 
     def __init__(self, stream: Any = sys.stderr, width: int = 24) -> None:
         self.stream, self.width = stream, width
@@ -88,7 +88,7 @@ def cmd_record(args: argparse.Namespace) -> int:
     url = _ports.resolve_port(args.port)
     bodies = _bodies(args.bodies)
     mocap = _open_mocap(args.mocap, [*bodies, args.reference, args.tip])
-    progress = None if args.no_progress else ProgressLine()
+    progress = None if args.no_progress else ProgressLine(sys.stdout)  # stderr: only why it failed
     try:
         result = _record.record_trial(
             url, args.out, spec, mocap=mocap, mocap_url=args.mocap if mocap else None, overwrite=args.overwrite,

@@ -177,3 +177,15 @@ def test_a_start_the_firmware_refuses_fails_and_leaves_no_trial(capsys, tmp_path
     assert code == 2, err
     assert err.startswith("host record: error: nothing recorded: the firmware refused start_waveform: output_fault")
     assert err.count("\n") == 1 and list(tmp_path.iterdir()) == []
+
+
+@pytestmark_rig
+def test_progress_and_summary_go_to_stdout_and_a_complete_trial_leaves_stderr_empty(tmp_path) -> None:
+    import subprocess
+    import sys
+
+    with running_rig(mocap=False, speed=None) as run:
+        proc = subprocess.run([sys.executable, "-m", "pneumarc.cli", "record", "--port", run.port, "--out",
+                               str(tmp_path / "t"), "--duration", "1"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+    assert "frames/s" in proc.stdout and proc.stdout.rstrip().endswith("; complete")
