@@ -11,7 +11,6 @@ main.py ``DataLogger``; experiments/h5_to_csv.py reads them back). :func:`list_e
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import math
 import os
 from collections.abc import Iterator
@@ -21,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from pneumarc.errors import PneumaError
-from pneumarc.importer.log_import import SourceTable
+from pneumarc.importer.log_import import SourceTable, file_sha256
 
 HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 ATTRS = ("timestamp", "wave_function", "experiment_type", "arduino_ids", "target_pressures", "target_pressures_psi",
@@ -133,14 +132,6 @@ def list_experiments(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
         return out
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def read_experiment(path: str | os.PathLike[str], name: str) -> tuple[SourceTable, dict[str, Any]]:
     """The experiment ``name`` of the archive ``path``: its columns, and its attributes for the metadata."""
     p = Path(path)
@@ -161,5 +152,5 @@ def read_experiment(path: str | os.PathLike[str], name: str) -> tuple[SourceTabl
     cols = {c: data[:, j].copy() for j, c in enumerate(names)}
     archive = {"file": p.name, "experiment": name, **attrs}
     archive.setdefault("wave_function", attrs.get("experiment_type"))
-    table = SourceTable(p, f"{p.name}:{name}", names, cols, int(data.shape[0]), 0, _sha256(p))
+    table = SourceTable(p, f"{p.name}:{name}", names, cols, int(data.shape[0]), 0, file_sha256(p))
     return table, archive

@@ -107,7 +107,8 @@ class ImportedLog:
 
 # --- reading ---------------------------------------------------------------------------------
 
-def _sha256(path: Path) -> str:
+def file_sha256(path: Path) -> str:
+    """The hex SHA-256 of a file's bytes (a source log or archive, for the trial's metadata)."""
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for chunk in iter(lambda: f.read(1 << 20), b""):
@@ -207,7 +208,7 @@ def read_csv_table(src: Path, pick: Callable[[list[str]], list[str]]) -> SourceT
     if rows == 0:
         raise PneumaError(f"{src}: no data rows under the header")
     cols = {c: np.asarray(v, dtype=float) for c, v in zip(names, values, strict=True)}
-    return SourceTable(src, src.name, header, cols, rows, int(short is not None), _sha256(src))
+    return SourceTable(src, src.name, header, cols, rows, int(short is not None), file_sha256(src))
 
 
 def _start_row(src: Path, mapping: LogMapping, cols: dict[str, np.ndarray]) -> int:
