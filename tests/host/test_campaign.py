@@ -209,7 +209,8 @@ def test_a_virtual_trial_the_watchdog_ended_because_the_recorder_stalled_is_reco
     assert entry["complete"] is True, entry
     [retry] = entry["retries"]
     assert retry["attempt"] == 1 and retry["stop_reason"].startswith("the firmware's watchdog stopped the rig")
-    assert retry["keep_alive"]["thread_longest_gap_s"] >= 0.4 and "the machine stalled the recorder" in retry["why"]
+    # at least a missed ping (every 0.25 s): the stall was still under way when the watchdog ended the trial
+    assert retry["keep_alive"]["thread_longest_gap_s"] >= 0.25 and "the machine stalled the recorder" in retry["why"]
     assert [Path(p).parent.name for p in retry["moved_aside"]] == [INCOMPLETE_DIR] * 3
     kept = json.loads(Path(next(p for p in retry["moved_aside"] if p.endswith(".json"))).read_text())
     assert kept["complete"] is False
