@@ -327,7 +327,7 @@ class _Recorder:
         self.pending: deque[dict[str, Any]] = deque()
         self.counts: dict[str, Any] = {"frames": 0, "mocap_frames": 0, "ticks_without_mocap": 0, "overruns": 0,
                                        "ticks_late": 0, "ticks_missed": 0, "tx_dropped": 0, "host_timeouts": 0,
-                                       "link_lost": 0, "readout_out_of_range_ticks": 0}
+                                       "replies_dropped": 0, "link_lost": 0, "readout_out_of_range_ticks": 0}
         self.first_stats: dict[str, int] | None = None
         self.done_at_us: int | None = None
         self.last_progress = 0.0
@@ -348,7 +348,7 @@ class _Recorder:
                 self.first_stats = dict(f)
             for ours, theirs in (("overruns", "ticks_overrun"), ("ticks_late", "ticks_late"),
                                  ("ticks_missed", "ticks_missed"), ("tx_dropped", "tx_dropped"),
-                                 ("host_timeouts", "host_timeouts")):
+                                 ("host_timeouts", "host_timeouts"), ("replies_dropped", "replies_dropped")):
                 self.counts[ours] = (f[theirs] - self.first_stats[theirs]) % wire.TIME_MODULUS
         elif frame.type == "event":
             code = frame.fields["code"]
@@ -500,14 +500,15 @@ def record_trial(port: str, out: str | Path, spec: TrialSpec, *, mocap: MocapSou
                  hold_s: float = 0.4, flush_s: float = 0.25, calibration: Calibration | None = None,
                  progress: Callable[[Progress], None] | None = None,
                  on_device: Callable[[Device], None] | None = None, reconnect_s: float = 5.0,
-                 notice: Callable[[str], None] | None = None) -> RecordResult:
+                 notice: Callable[[str], None] | None = None, no_reset: bool = False) -> RecordResult:
     """Records one trial from ``port`` into ``out`` (see the module docstring).
 
     ``mocap``: an open mocap source (its frames are read with ``drain()``), or None to record
     without ground truth. A lost link is reopened for up to ``reconnect_s`` (the gap is kept in
     the metadata's ``gaps``), after which the trial ends incomplete. ``on_device`` is called
     once connected (tests use it to inject faults); ``notice`` gets a line when the duration is
-    rounded to whole ticks (the metadata keeps both).
+    rounded to whole ticks (the metadata keeps both). ``no_reset`` opens the port (and reopens
+    it after a pulled cable) without the DTR reset where the OS allows it (:func:`pneumarc.link.open_port`).
     Returns how it ended; raises PneumaError for what prevents starting (no firmware, bad spec,
     existing output, a start the firmware refuses), after which nothing was written.
     """
@@ -517,7 +518,7 @@ def record_trial(port: str, out: str | Path, spec: TrialSpec, *, mocap: MocapSou
         raise PneumaError(f"{existing[0]} exists: choose another --out, or pass --overwrite to replace it")
     if not (max_gap_s > 0):
         raise PneumaError(f"the mocap gap limit must be a positive number of seconds, got {max_gap_s}")
-    device = connect(port)
+    device = connect(port, no_reset=no_reset)
     try:
         spec.check(device.info.fields["max_pressure_mpsi"], device.info.tick_hz)
         duration_ms = firmware_duration_ms(spec.duration_s, device.info.tick_hz)
@@ -625,7 +626,7 @@ def _reconnect(old: Device, rec: _Recorder, within_s: float, start: dict[str, An
     last_error: Exception | None = None
     while time.monotonic() - lost_at < within_s:
         try:
-            device = connect(old.url, info_timeout_s=min(3.0, within_s))
+            device = connect(old.url, info_timeout_s=min(3.0, within_s), no_reset=old.no_reset)
         except PneumaError as e:
             last_error = e
             time.sleep(0.2)

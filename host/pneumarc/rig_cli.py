@@ -94,7 +94,7 @@ def cmd_record(args: argparse.Namespace) -> int:
             url, args.out, spec, mocap=mocap, mocap_url=args.mocap if mocap else None, overwrite=args.overwrite,
             bodies=_record_bodies(mocap, bodies),
             reference_body=_record_body(mocap, args.reference), tip_body=_record_body(mocap, args.tip),
-            max_gap_s=args.max_gap, progress=progress, notice=print)
+            max_gap_s=args.max_gap, progress=progress, notice=print, no_reset=args.no_reset)
     finally:
         if progress is not None:
             progress.end()
@@ -189,7 +189,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("record", help="run one trial and record telemetry with mocap ground truth",
                        epilog=RECORD_EPILOG + "\n" + _record.EXIT_CODES,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--port", help=PORT_HELP)
+    add_port_arguments(p, PORT_HELP)
     p.add_argument("--waveform", choices=_record.WAVEFORMS, default="circular", help="the paper's excitation")
     p.add_argument("--pmax", type=positive_number, default=10.0, metavar="PSI", help="peak pressure (default 10)")
     p.add_argument("--duration", type=positive_number, default=_record.DEFAULT_DURATION_S, metavar="S",
