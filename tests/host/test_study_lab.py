@@ -56,5 +56,6 @@ def test_study_of_the_lab_logs(tmp_path: Path) -> None:
     assert doc["groups"] == ["undeclared"], "no log declares a topology: none is put under the paper's"
     notes = "\n".join(doc["notes"])
     assert "the column is driven" in notes and "oct16_circular_1-sensing-column" in notes
-    assert "take a new value on" in notes
+    # the import's sanity findings (meta.sanity), repeated by the study: the logger's sample-and-hold and rate
+    assert "pouch readings repeat for" in notes and "not the nominal 100 Hz" in notes
     assert "undeclared (n=3)" in printed and "{P5}, {P2, P5}" in printed
