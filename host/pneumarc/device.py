@@ -122,8 +122,10 @@ class _Reader(threading.Thread):
                 self.bytes += len(chunk)
                 for frame in self.stream.feed(chunk):
                     self.out.put((rx, frame))
-        except (serial.SerialException, OSError, TypeError, AttributeError) as e:
-            if not self.stop.is_set():  # closing the port under the reader raises too
+        except (serial.SerialException, OSError, TypeError, AttributeError, ValueError) as e:
+            # Closing the port under the reader raises too: pyserial's socket:// read then selects on fd -1
+            # (ValueError), a device port's read on a closed fd is an OSError or a TypeError.
+            if not self.stop.is_set():
                 self.out.put((time.monotonic(), LinkLost(f"the link went away: {e}")))
 
 
