@@ -5,7 +5,7 @@
 #                                          # of simulated time, then `N passed, N failed`
 #
 # Builds both images with PlatformIO (the offline_* envs through tools/pio_offline.py, or the
-# stock envs with PNEUMARC_PIO_ONLINE=1) into build/reset_to_zero/pio, so that it never touches
+# stock envs with PNEUMARC_PIO_ONLINE=1) into build/simavr_images (tools/simavr/build_images.sh), so that it never touches
 # anyone's .pio/build, and the harness reset_run.c, which runs each image from its first
 # instruction with the DACs holding the codes a DTR reset leaves them (see its comment).
 # Checks, per board: every DAC at 0x60-0x62 is written with 0; each before the firmware's first
@@ -29,15 +29,8 @@ fail() {
   exit 1
 }
 
-if [ "${PNEUMARC_PIO_ONLINE:-0}" = 1 ]; then
-  PIO=(python3 -m platformio) UNO=uno MEGA=megaatmega2560
-else
-  PIO=(python3 tools/pio_offline.py) UNO=offline_uno MEGA=offline_megaatmega2560
-fi
-if ! PLATFORMIO_BUILD_DIR="$PWD/$OUT/pio" "${PIO[@]}" run -e "$UNO" -e "$MEGA" >"$OUT/pio.log" 2>&1; then
-  tail -n 20 "$OUT/pio.log" >&2
-  fail "the firmware did not build (log: $OUT/pio.log)"
-fi
+source tools/simavr/build_images.sh
+build_images || fail "the firmware did not build (log: $IMAGES/pio.log)"
 
 cc -O2 -Wall -Wextra -Werror -Isim/devices -o "$OUT/reset_run" tools/simavr/reset_run.c sim/devices/*.c -lsimavr ||
   fail "cannot build reset_run (libsimavr-dev)"
@@ -48,7 +41,7 @@ check() { # name condition-result message
 }
 for board in uno:atmega328p:$UNO mega:atmega2560:$MEGA; do
   IFS=: read -r name mcu env <<<"$board"
-  if ! "$OUT/reset_run" "$mcu" "$OUT/pio/$env/firmware.elf" 1 >"$OUT/$name.txt" 2>&1; then
+  if ! "$OUT/reset_run" "$mcu" "$IMAGES/$env/firmware.elf" 1 >"$OUT/$name.txt" 2>&1; then
     check "$name" 0 "reset_run failed: $(tail -n 1 "$OUT/$name.txt")"
     continue
   fi

@@ -6,7 +6,7 @@
 #                                            # the same for the Mega, then `N passed, N failed`
 #
 # Builds both images with PlatformIO (the offline_* envs through tools/pio_offline.py, or the
-# stock envs with PNEUMARC_PIO_ONLINE=1) into build/stack_check/pio, so that it never touches
+# stock envs with PNEUMARC_PIO_ONLINE=1) into build/simavr_images (tools/simavr/build_images.sh), so that it never touches
 # anyone's .pio/build, and the simavr harness stack_run.c. stack_check.py then runs each image
 # for 5 simulated seconds with a host on the UART (a start_waveform among other commands) and
 # the virtual rig's ADS1115/MCP4725 models (sim/devices) on I2C, and again with nothing on the bus; see its docstring. Fails
@@ -23,19 +23,12 @@ fail() {
   exit 1
 }
 
-if [ "${PNEUMARC_PIO_ONLINE:-0}" = 1 ]; then
-  PIO=(python3 -m platformio) UNO=uno MEGA=megaatmega2560
-else
-  PIO=(python3 tools/pio_offline.py) UNO=offline_uno MEGA=offline_megaatmega2560
-fi
-if ! PLATFORMIO_BUILD_DIR="$PWD/$OUT/pio" "${PIO[@]}" run -e "$UNO" -e "$MEGA" >"$OUT/pio.log" 2>&1; then
-  tail -n 20 "$OUT/pio.log" >&2
-  fail "the firmware did not build (log: $OUT/pio.log)"
-fi
-awk '/^Processing /{env = $2} /^(RAM|Flash):/{print env ": " $0}' "$OUT/pio.log"
+source tools/simavr/build_images.sh
+build_images || fail "the firmware did not build (log: $IMAGES/pio.log)"
+awk '/^Processing /{env = $2} /^(RAM|Flash):/{print env ": " $0}' "$IMAGES/pio.log"
 
 cc -O2 -Wall -Wextra -Werror -Isim/devices -o "$OUT/stack_run" tools/simavr/stack_run.c sim/devices/*.c -lsimavr ||
   fail "cannot build stack_run (libsimavr-dev)"
 
 python3 tools/simavr/stack_check.py --harness "$OUT/stack_run" --min-free "${STACK_MIN_FREE:-128}" \
-  uno="$OUT/pio/$UNO/firmware.elf" mega="$OUT/pio/$MEGA/firmware.elf"
+  uno="$IMAGES/$UNO/firmware.elf" mega="$IMAGES/$MEGA/firmware.elf"

@@ -45,6 +45,7 @@
 #include <string.h>
 
 #include "ads1115_model.h"
+#include "harness_load.h"
 #include "i2c_model.h"
 #include "mcp4725_model.h"
 
@@ -160,11 +161,6 @@ static void on_twi_out(struct avr_irq_t* irq, uint32_t value, void* param) {
 
 /* ---- the run ----------------------------------------------------------------------------- */
 
-static void no_sleep(avr_t* avr, avr_cycle_count_t how_long) {
-  (void)avr;
-  (void)how_long;
-}
-
 static unsigned stack_pointer(const avr_t* avr) { return avr->data[R_SPL] | (unsigned)avr->data[R_SPH] << 8; }
 
 /* The I/O address written by the `out` instruction at the PC, or -1 for any other instruction.
@@ -213,32 +209,14 @@ int main(int argc, char** argv) {
     fprintf(stderr, "stack_run: cannot write %s\n", argv[6]);
     return 2;
   }
-  elf_firmware_t firmware;
-  memset(&firmware, 0, sizeof firmware);
-  if (elf_read_firmware(argv[2], &firmware) != 0) {
-    fprintf(stderr, "stack_run: cannot read %s\n", argv[2]);
-    return 2;
-  }
-  avr_t* avr = avr_make_mcu_by_name(argv[1]);
-  if (avr == NULL) {
-    fprintf(stderr, "stack_run: simavr does not know the MCU '%s'\n", argv[1]);
-    return 2;
-  }
+  avr_t* avr = harness_load("stack_run", argv[1], argv[2], kCpuHz);
+  if (avr == NULL) return 2;
   g_avr = avr;
-  avr_init(avr);
-  avr->log = LOG_ERROR;
-  avr->sleep = no_sleep;
-  firmware.frequency = kCpuHz;
-  avr_load_firmware(avr, &firmware);
   if (heap_start < 0x100 || heap_start > avr->ramend) {
     fprintf(stderr, "stack_run: HEAP_START 0x%x is outside the RAM (RAMEND 0x%x)\n", heap_start, avr->ramend);
     return 2;
   }
 
-  uint32_t flags = 0;
-  avr_ioctl(avr, AVR_IOCTL_UART_GET_FLAGS('0'), &flags);
-  flags &= ~(uint32_t)(AVR_UART_FLAG_POLL_SLEEP | AVR_UART_FLAG_STDIO);
-  avr_ioctl(avr, AVR_IOCTL_UART_SET_FLAGS('0'), &flags);
   avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT), on_uart_out, NULL);
   avr_irq_t* uart_in = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_INPUT);
   avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_TWI_GETIRQ(0), TWI_IRQ_OUTPUT), on_twi_out, NULL);
