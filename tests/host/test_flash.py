@@ -317,10 +317,15 @@ def test_a_reset_starts_the_board_again_from_a_replaced_image(image_name: str, n
             telemetry = []
             while len(telemetry) < 30:
                 telemetry += [f for _, f in device.poll(0.5) if f.type == "telemetry"]
+            after_us = rig.sim_us
         assert rig.board.reloads == 1 and rig.board.base_us >= before_us
         adc1 = int(wire.FLAGS["faults"].adc1_error)
         assert all(f.fields["faults"] & adc1 for f in telemetry[5:]), "the NACK fault was applied to the new board"
-        assert telemetry[0].time_us < 200_000, "device time starts over at the reset"
+        # The reset came after before_us, so a clock that starts over at it reads at most the
+        # simulated time since then; one that ran from the rig's start would read more. (How
+        # far into it the first frame comes depends on the load: a boot frame lost to a slow
+        # open() costs the host a second before it asks for info.)
+        assert before_us > 0 and telemetry[-1].time_us <= after_us - before_us, "device time starts over at the reset"
     finally:
         rig.close()
 
