@@ -1,5 +1,7 @@
-# The native board, as the library the rig loads (build/sim/libboard_native.so) and as a
-# process (build/sim/board_native), and the virtual rig's tests (make -C sim test).
+# The native board (the Board class, native_board.cpp), as the library the rig loads
+# (build/sim/libboard_native.so, from native_board_library.cpp) and as a process
+# (build/sim/board_native, main() in native_board_main.cpp), and the virtual rig's tests
+# (make -C sim test).
 # Included by sim/Makefile, which sets REPO, OUT, CORE, DEVICES and COMMON.
 # -pic: the objects go into a shared library too; objects of a checkout built before that
 # (without -fPIC, which no .d file records) stay out of it.
@@ -32,13 +34,13 @@ $(NATIVE_OBJ)/%.o: $(REPO)/sim/%.cpp
 
 BOARD_OBJS := $(NATIVE_OBJ)/native_board.o $(CORE_OBJS) $(COMMON_OBJS)
 native: $(OUT)/board_native $(OUT)/libboard_native.so
-$(OUT)/board_native: $(NATIVE_OBJ)/board_native.o $(BOARD_OBJS)
+$(OUT)/board_native: $(NATIVE_OBJ)/native_board_main.o $(BOARD_OBJS)
 	$(SIM_CXX) $^ -o $@
 # Only the pneumarc_board_* functions are exported: two boards built from different headers
 # can then be loaded side by side without one's firmware symbols binding to the other's.
-$(OUT)/libboard_native.so: $(NATIVE_OBJ)/board_native_lib.o $(BOARD_OBJS) $(REPO)/sim/board_native_lib.map
-	$(SIM_CXX) -shared -Wl,--version-script=$(REPO)/sim/board_native_lib.map \
-		$(NATIVE_OBJ)/board_native_lib.o $(BOARD_OBJS) -o $@
+$(OUT)/libboard_native.so: $(NATIVE_OBJ)/native_board_library.o $(BOARD_OBJS) $(REPO)/sim/native_board_library.map
+	$(SIM_CXX) -shared -Wl,--version-script=$(REPO)/sim/native_board_library.map \
+		$(NATIVE_OBJ)/native_board_library.o $(BOARD_OBJS) -o $@
 
 # ---- tests of the device models (tests/sim/test_devices.cpp, googletest) ---------------------
 GTEST_LIBS ?= -lgtest -lgtest_main -pthread

@@ -4,8 +4,8 @@
 //
 // A Board runs the protocol's orchestrator-to-board messages one at a time (handle()) and sends
 // its own messages to a BoardOutput: the board process's writes them to stdout
-// (board_native.cpp), the in-process library's to a buffer its caller reads
-// (board_native_lib.cpp). A Board without an output runs steps only (the --bench).
+// (native_board_main.cpp), the in-process library's to a buffer its caller reads
+// (native_board_library.cpp). A Board without an output runs steps only (the --bench).
 //
 // Simulated time is kept in picoseconds (2^64 ps = 213 days), so that the 86.8 us of a UART byte
 // and the 22.5 us of an I2C byte at 400 kHz add up without drift. The firmware's clock is the

@@ -35,7 +35,7 @@ from pneumarc.errors import PneumaError
 Backend = Literal["native", "avr"]
 BACKENDS: tuple[str, ...] = ("native", "avr")
 BUILD_DIR = paths.REPO / "build" / "sim"
-NATIVE_LIBRARY = "libboard_native.so"  # the native board the rig loads (sim/board_native_lib.h)
+NATIVE_LIBRARY = "libboard_native.so"  # the native board the rig loads (sim/native_board_library.h)
 # The Mega image that sim/avr.mk builds (PlatformIO's path for the offline env).
 DEFAULT_FIRMWARE_ELF = paths.REPO / ".pio" / "build" / "offline_megaatmega2560" / "firmware.elf"
 

@@ -1,6 +1,6 @@
 """The native board in the rig's own process: ``build/sim/libboard_native.so`` through ctypes.
 
-The library (``sim/board_native_lib.h``) is the board process's ``Board`` with the protocol's
+The library (``sim/native_board_library.h``) is the board process's ``Board`` with the protocol's
 messages in memory: the rig hands it the same ``R``/``F``/``P`` bytes it would write to the
 process's stdin and gets back the same ``U``/``S``/``E`` bytes it would read from its stdout,
 so :class:`LibraryBoard` is :class:`pneumarc.sim.board.BoardProcess` with the pipes replaced
@@ -30,7 +30,7 @@ from pathlib import Path
 
 from pneumarc.sim.board import BoardError, BoardProcess, _image_stamp
 
-ABI = 1  # PNEUMARC_BOARD_LIB_ABI in sim/board_native_lib.h
+ABI = 1  # PNEUMARC_BOARD_LIB_ABI in sim/native_board_library.h
 LIBRARY_SUFFIX = ".so"
 
 

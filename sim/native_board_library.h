@@ -7,8 +7,8 @@
  *   pneumarc_board_free(b);
  *
  * Each board is independent (several may run in one process, each on one thread at a time). */
-#ifndef PNEUMARC_SIM_BOARD_NATIVE_LIB_H
-#define PNEUMARC_SIM_BOARD_NATIVE_LIB_H
+#ifndef PNEUMARC_SIM_NATIVE_BOARD_LIBRARY_H
+#define PNEUMARC_SIM_NATIVE_BOARD_LIBRARY_H
 
 #include <stddef.h>
 #include <stdint.h>

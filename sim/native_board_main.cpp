@@ -1,6 +1,7 @@
-// The virtual rig's native board process (sim/PROTOCOL.md): native_board.h's Board, speaking
-// the protocol on stdin/stdout. The rig itself loads the same Board in its own process
-// (board_native_lib.cpp); this process is for driving the protocol by hand and for its tests.
+// main() of the native board process, build/sim/board_native (sim/PROTOCOL.md): native_board.h's
+// Board, speaking the protocol on stdin/stdout. The rig itself loads the same Board in its own
+// process (native_board_library.cpp); this process is for driving the protocol by hand and for
+// its tests.
 //
 //   build/sim/board_native              speak the protocol on stdin/stdout
 //   build/sim/board_native --bench N    run N 10 ms steps with constant inputs and a circular

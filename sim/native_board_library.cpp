@@ -1,6 +1,6 @@
-// The native board in the rig's process (board_native_lib.h): native_board.h's Board with its
-// messages parsed from and written to memory.
-#include "board_native_lib.h"
+// The native board as a library in the rig's process (native_board_library.h): native_board.h's
+// Board with its messages parsed from and written to memory.
+#include "native_board_library.h"
 
 #include <stdio.h>
 #include <string.h>
