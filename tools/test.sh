@@ -3,7 +3,14 @@
 #
 # Runs tools/setup.sh, then every suite in SUITES below. Each suite prints its own summary;
 # the last line is the total, `N passed, N failed` (a googletest case, a pytest test, a build
-# and a lint run each count as one test). Exits non-zero if anything failed.
+# and a lint run each count as one test). Exits non-zero if anything failed. A benchmark's line
+# in the summary says `benchmark, not counted`: its figures are printed, never counted as a
+# passed test, but a benchmark that crashes or does not build counts as one failure.
+#
+#   bash tools/test.sh --quick   the everyday loop (under 3 minutes): setup (a few seconds when
+#                                all is there), then QUICK_SUITES: generated files, googletest
+#                                without sanitizers, clang-format, ruff, and the pytest tests not
+#                                marked slow, avr or rig (markers in pyproject.toml). CI runs all.
 #
 #   PNEUMARC_PIO_ONLINE=1     use the stock PlatformIO envs (native, uno, megaatmega2560) and
 #                             the registry, instead of the offline_* twins
@@ -11,6 +18,18 @@
 #                             failures (the default, 1, counts them: style is part of the tests)
 set -uo pipefail
 cd "$(dirname "$0")/.." || exit 1
+
+QUICK=0
+case "${1:-}" in
+  --quick) QUICK=1 ;;
+  "") ;;
+  *)
+    echo "usage: bash tools/test.sh [--quick]" >&2
+    exit 2
+    ;;
+esac
+# The quick tier's pytest selection (markers registered in pyproject.toml).
+QUICK_MARKERS="not slow and not avr and not rig"
 
 LOG_DIR=.pio/test-logs
 mkdir -p "$LOG_DIR"
@@ -54,6 +73,20 @@ lint_result() {
 note() {
   SUMMARY+=("$(printf '%-21s %s' "$1" "$2")")
   echo "--> ${SUMMARY[-1]}"
+}
+# bench SUITE LOG CMD...: runs a benchmark, which prints figures and asserts none. It ran: a
+# summary line `benchmark, not counted` (no pass). It crashed or did not build: one failure.
+bench() {
+  local name=$1 log=$LOG_DIR/$2 t
+  shift 2
+  t=$(now)
+  "$@" 2>&1 | tee "$log"
+  local rc=${PIPESTATUS[0]}
+  if [ "$rc" -eq 0 ]; then
+    note "$name" "benchmark, not counted: $* (figures in $log), $(secs "$t")"
+  else
+    record "$name" 0 1 "benchmark $* did not run to its end (exit $rc, log: $log), $(secs "$t")"
+  fi
 }
 
 # ---- suites: each one calls `record` once per result line it wants in the summary ----------
@@ -106,7 +139,7 @@ suite_clang_format() {  # Google style, 120 columns (.clang-format)
     # Generated files are checked against their generator (suite_generated), not restyled.
     head -n 3 "$f" | grep -q 'GENERATED' && continue
     clang-format --dry-run -Werror "$f" >/dev/null 2>&1 || bad+=("$f")
-  done < <(find firmware tests/firmware sim tests/sim tools/simavr tools/fuzz_firmware -type f \( -name '*.[ch]' -o -name '*.[ch]pp' -o -name '*.cc' -o -name '*.inc' \) | sort)
+  done < <(find firmware tests/firmware sim tests/sim tests/simavr tools/simavr tools/fuzz_firmware -type f \( -name '*.[ch]' -o -name '*.[ch]pp' -o -name '*.cc' -o -name '*.inc' \) | sort)
   if ((${#bad[@]})); then
     printf '  needs clang-format -i: %s\n' "${bad[@]}"
     lint_result clang-format 0 "${#bad[@]} file(s) not formatted"
@@ -143,12 +176,13 @@ suite_sim_devices() {  # the virtual rig's C device models (googletest), and its
   record "sim devices" "${passed:-0}" "${failed:-0}" "build/sim/test_devices, $(secs "$t")"
 }
 
-suite_pytest() {  # host-side tests in tests/host, virtual-rig tests in tests/sim
-  local log=$LOG_DIR/pytest.log t rc dirs=()
+suite_pytest() {  # host-side tests in tests/host, virtual-rig tests in tests/sim (--quick: QUICK_MARKERS)
+  local log=$LOG_DIR/pytest.log t rc dirs=() select=()
   t=$(now)
   for d in tests/host tests/sim; do [ -d "$d" ] && dirs+=("$d"); done
   ((${#dirs[@]})) || { note pytest "no tests/host or tests/sim"; return; }
-  python3 -m pytest -q "${dirs[@]}" 2>&1 | tee "$log"
+  if [ "$QUICK" = 1 ]; then log=$LOG_DIR/pytest_quick.log select=(-m "$QUICK_MARKERS"); fi
+  python3 -m pytest -q --durations=15 "${select[@]}" "${dirs[@]}" 2>&1 | tee "$log"
   rc=${PIPESTATUS[0]}
   if [ "$rc" -eq 5 ]; then  # pytest: no tests collected
     note pytest "no tests collected in tests/host"
@@ -160,11 +194,17 @@ suite_pytest() {  # host-side tests in tests/host, virtual-rig tests in tests/si
   passed=$(count passed)
   failed=$(($(count failed) + $(count 'errors?')))
   if [ "$rc" -ne 0 ] && [ "$failed" -eq 0 ]; then failed=1; fi
-  record pytest "$passed" "$failed" "$(secs "$t")"
+  local deselected
+  deselected=$(count deselected)
+  if ((deselected)); then
+    record pytest "$passed" "$failed" "-m \"$QUICK_MARKERS\": $deselected deselected, $(secs "$t")"
+  else
+    record pytest "$passed" "$failed" "$(secs "$t")"
+  fi
 }
 
 suite_default_header() {  # firmware/include/readout_weights.h is what host train makes from shared/fixtures/
-  counted "default header" default_header.log bash tools/check_default_header.sh
+  counted "default header" default_header.log bash tests/checks/default_header.sh
 }
 
 suite_generated() {  # generated files must be what their generators make from shared/ today
@@ -198,54 +238,50 @@ suite_fuzz_firmware() {  # a fixed slice of the firmware link fuzz run (tools/fu
   counted "fuzz firmware" fuzz_firmware.log bash tools/fuzz_firmware.sh 20000
 }
 
-suite_simavr() {  # the AVR images under simavr: readout bit-exactness vs a Python reference, tick bench
-  counted simavr simavr.log bash tools/simavr/bench.sh
+suite_simavr() {  # the readout on both AVRs under simavr gives a Python reference's values bit for bit
+  counted simavr simavr.log bash tests/simavr/readout_exact.sh
+}
+
+suite_simavr_bench() {  # cycles of the readout and of one firmware tick on both AVRs (a benchmark; before pytest,
+  # whose test_train_cli compares build/simavr/bench_atmega2560.log with the published figures)
+  bench "simavr bench" simavr_bench.log bash tools/simavr/bench.sh
 }
 
 suite_simavr_reset() {  # the real Uno and Mega images under simavr: every DAC at 0 within 5 ms of reset
-  counted "simavr reset" simavr_reset.log bash tools/simavr/reset_to_zero.sh
+  counted "simavr reset" simavr_reset.log bash tests/simavr/reset_to_zero.sh
 }
 
 suite_weights_guard() {  # a weights header of another format version must not build
-  counted "weights guard" weights_guard.log bash tools/check_weights_guard.sh
+  counted "weights guard" weights_guard.log bash tests/checks/weights_guard.sh
 }
 
 suite_simavr_waveform() {  # the waveform generator on both AVRs gives the PC's values bit for bit
   local log=$LOG_DIR/simavr_waveform.log t
   t=$(now)
-  if bash tools/simavr/waveform_crosscheck.sh >"$log" 2>&1; then
+  if bash tests/simavr/waveform_crosscheck.sh >"$log" 2>&1; then
     record "simavr waveform" 1 0 "AVR == PC on every case, $(secs "$t")"
   else
     tail -n 20 "$log"
-    record "simavr waveform" 0 1 "tools/simavr/waveform_crosscheck.sh failed (log: $log), $(secs "$t")"
+    record "simavr waveform" 0 1 "tests/simavr/waveform_crosscheck.sh failed (log: $log), $(secs "$t")"
   fi
 }
 
 suite_simavr_stack() {  # the real Uno and Mega images under simavr: >= 128 bytes of stack left, weights < 64 KB
-  counted "simavr stack" simavr_stack.log bash tools/simavr/stack_check.sh
+  counted "simavr stack" simavr_stack.log bash tests/simavr/stack_check.sh
 }
 
-suite_twin_diversity() {  # prints r_bar and PC1 of 200 s trials on the twin beside the paper's
-  local log=$LOG_DIR/twin_diversity.log t
-  t=$(now)
-  if python3 -u tools/check_twin_diversity.py 2>&1 | tee "$log"; then
-    record "twin diversity" 1 0 "tools/check_twin_diversity.py (numbers printed, not asserted), $(secs "$t")"
-  else
-    record "twin diversity" 0 1 "tools/check_twin_diversity.py: a trial failed (log: $log), $(secs "$t")"
-  fi
+suite_twin_diversity() {  # prints r_bar and PC1 of 200 s trials on the twin beside the paper's (a benchmark)
+  bench "twin diversity" twin_diversity.log python3 -u tools/check_twin_diversity.py
 }
 
-suite_sim_bench() {  # prints the virtual rig's speed on both backends (a benchmark, not a test)
-  local log=$LOG_DIR/sim_bench.log t
-  t=$(now)
-  if python3 -m pneumarc.cli sim --bench 10 2>&1 | tee "$log"; then
-    record "sim bench" 1 0 "host sim --bench 10 (speed printed, not asserted), $(secs "$t")"
-  else
-    record "sim bench" 0 1 "host sim --bench 10 failed (log: $log), $(secs "$t")"
-  fi
+suite_sim_bench() {  # prints the virtual rig's speed on both backends (a benchmark)
+  bench "sim bench" sim_bench.log python3 -m pneumarc.cli sim --bench 10
 }
 
-SUITES=(generated default_header native native_asan fuzz_firmware avr weights_guard simavr simavr_waveform simavr_stack simavr_reset sim_devices clang_format ruff pytest twin_diversity sim_bench)
+SUITES=(generated default_header native native_asan fuzz_firmware avr weights_guard simavr simavr_bench simavr_waveform simavr_stack simavr_reset sim_devices clang_format ruff pytest twin_diversity sim_bench)
+# The everyday loop (--quick): no sanitizers, no firmware or simavr builds, no virtual rig.
+QUICK_SUITES=(generated native clang_format ruff pytest)
+if [ "$QUICK" = 1 ]; then SUITES=("${QUICK_SUITES[@]}"); fi
 
 # ---- run ----------------------------------------------------------------------------------
 for suite in "${SUITES[@]}"; do
@@ -255,7 +291,7 @@ for suite in "${SUITES[@]}"; do
   "suite_$suite"
   us=$(($(now) - start))
   # PlatformIO's suites take seconds offline; far longer means it went looking for the registry.
-  case $suite in native | native_asan | avr | weights_guard | simavr | simavr_waveform | simavr_stack)
+  case $suite in native | native_asan | avr | weights_guard | simavr | simavr_waveform | simavr_stack | simavr_bench)
     if ((us > 45000000)); then echo "!! suite $suite took $(secs "$start"): did PlatformIO try the registry?"; fi ;;
   esac
 done

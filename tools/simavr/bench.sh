@@ -1,17 +1,17 @@
 #!/usr/bin/env bash
-# Readout on AVR under simavr: cycle table and bit-exactness check, for the atmega2560 and
-# the atmega328p at 16 MHz, built with Debian's avr-gcc -Os (no Arduino core); then the cost
-# of one whole firmware tick (tick_bench.sh).
+# Readout on AVR under simavr: cycle table for the atmega2560 and the atmega328p at 16 MHz,
+# built with Debian's avr-gcc -Os (no Arduino core); then the cost of one whole firmware tick
+# (tick_bench.sh). A benchmark: it prints figures and judges none of them.
 #
-#   bash tools/simavr/bench.sh            # tables + per-board results, then the total
+#   bash tools/simavr/bench.sh            # the readout's table, then the tick's
 #
-# Builds tools/simavr/sim_run (libsimavr harness), generates the expected values with the
-# Python reference (gen_bench_vectors.py -> build/simavr/bench_vectors.h), builds
-# bench_main.cpp with the core's readout for each board and runs it. The last line is
-# `N passed, N failed` over both boards, the tick bench's runs included; the exit status is
-# non-zero if anything failed or did not build. Takes a few seconds.
+# Builds tools/simavr/sim_run (libsimavr harness), the vectors (gen_bench_vectors.py ->
+# build/simavr/bench_vectors.h) and bench_main.cpp with the core's readout for each board, and
+# runs it (log: build/simavr/bench_<board>.log). The exit status is non-zero if a program did
+# not build or did not run to its end (then its figures mean nothing). The same program's
+# bit-exactness verdict is a test: tests/simavr/readout_exact.sh. Takes a few seconds.
 set -uo pipefail
-cd "$(dirname "$0")/../.."
+cd "$(dirname "$0")/../.." || exit 1
 
 OUT=build/simavr
 CORE=firmware/lib/pneumarc_core/src
@@ -21,15 +21,14 @@ mkdir -p "$OUT"
 
 fail() {
   echo "bench: $*" >&2
-  echo "0 passed, 1 failed"
   exit 1
 }
 
 cc -O2 -Wall -Wextra -Werror -o "$OUT/sim_run" tools/simavr/sim_run.c -lsimavr || fail "cannot build sim_run (libsimavr-dev)"
-python3 tools/simavr/gen_bench_vectors.py >"$OUT/bench_vectors.h.tmp" || fail "cannot generate the expected values"
+python3 tools/simavr/gen_bench_vectors.py >"$OUT/bench_vectors.h.tmp" || fail "cannot generate the vectors"
 mv "$OUT/bench_vectors.h.tmp" "$OUT/bench_vectors.h"
 
-PASSED=0 FAILED=0
+BROKEN=0
 for mcu in "${BOARDS[@]}"; do
   elf="$OUT/bench_$mcu.elf"
   if ! avr-g++ -mmcu="$mcu" -DF_CPU=16000000UL -std=gnu++14 -Os -Wall -Wextra -Werror \
@@ -37,21 +36,14 @@ for mcu in "${BOARDS[@]}"; do
     -I"$CORE" -Ifirmware/include -I"$OUT" \
     tools/simavr/bench_main.cpp "$CORE/readout.cpp" "$CORE/status.cpp" "$CORE/readout_avr.S" -o "$elf"; then
     echo "bench: $mcu: build failed" >&2
-    FAILED=$((FAILED + 1))
+    BROKEN=$((BROKEN + 1))
     continue
   fi
-  "$OUT/sim_run" "$mcu" "$elf" >"$OUT/bench_$mcu.log" 2>&1
-  rc=$?
-  grep -v '^cycles \|^Loaded ' "$OUT/bench_$mcu.log" | sed "s/^/$mcu: /"
-  line=$(grep -E '^[0-9]+ passed, [0-9]+ failed$' "$OUT/bench_$mcu.log" | tail -1)
-  if [ -z "$line" ]; then
-    echo "bench: $mcu: no result line (sim_run exit $rc)" >&2
-    FAILED=$((FAILED + 1))
-    continue
+  # The program's verdict lines are tests/simavr/readout_exact.sh's; here only that it ran.
+  if ! "$OUT/sim_run" "$mcu" "$elf" >"$OUT/bench_$mcu.log" 2>&1; then
+    echo "bench: $mcu: the bench did not run to its end (log: $OUT/bench_$mcu.log)" >&2
+    BROKEN=$((BROKEN + 1))
   fi
-  read -r p _ f _ <<<"$line"
-  PASSED=$((PASSED + p)) FAILED=$((FAILED + f))
-  if [ "$rc" -ne 0 ] && [ "$f" -eq 0 ]; then FAILED=$((FAILED + 1)); fi  # non-zero exit, nothing reported
 done
 
 echo
@@ -67,18 +59,9 @@ echo " push = clamp, centre and store one tick; kernel = the AVR multiply-accumu
 echo " portable_c = the same sum as a plain int64 C loop, for comparison)"
 echo
 
-# One firmware tick (its own table); its last line is its own `N passed, N failed`.
-tick_out=$(bash tools/simavr/tick_bench.sh 2>&1)
-tick_rc=$?
-printf '%s\n' "$tick_out" | grep -vE '^[0-9]+ passed, [0-9]+ failed$'
-line=$(printf '%s\n' "$tick_out" | grep -E '^[0-9]+ passed, [0-9]+ failed$' | tail -1)
-if [ -z "$line" ]; then
-  echo "bench: the tick bench printed no result line (exit $tick_rc)" >&2
-  FAILED=$((FAILED + 1))
-else
-  read -r p _ f _ <<<"$line"
-  PASSED=$((PASSED + p)) FAILED=$((FAILED + f))
-  if [ "$tick_rc" -ne 0 ] && [ "$f" -eq 0 ]; then FAILED=$((FAILED + 1)); fi
+# One firmware tick (its own table); it exits non-zero when the firmware did not really tick.
+bash tools/simavr/tick_bench.sh || BROKEN=$((BROKEN + 1))
+if [ "$BROKEN" -ne 0 ]; then
+  echo "bench: $BROKEN program(s) did not build or run; their figures are missing or not to be trusted" >&2
+  exit 1
 fi
-echo "$PASSED passed, $FAILED failed"
-[ "$FAILED" -eq 0 ]

@@ -1,6 +1,9 @@
-// Cycle benchmark and correctness check of the readout on AVR, run under simavr (sim_run.c).
-// Plain avr-libc, no Arduino core. Talks to the harness through three general-purpose I/O
-// registers that exist at the same address on the atmega328p and the atmega2560:
+// Cycle benchmark and correctness check of the readout on AVR, run under simavr (sim_run.c):
+// tests/simavr/readout_exact.sh judges its verdict, tools/simavr/bench.sh prints its cycles.
+// One program for both, because the figures depend on what the compiler inlines in this
+// translation unit (Readout::push has other callers here). Plain avr-libc, no Arduino core.
+// Talks to the harness through three general-purpose I/O registers that exist at the same
+// address on the atmega328p and the atmega2560:
 //   GPIOR0  cycle marker: 1 = start, 2 = stop and print the cycles, 3 = stop and calibrate
 //   GPIOR1  console: one character per write
 //   GPIOR2  exit status: the harness stops the simulation on the first write

@@ -7,9 +7,9 @@
 #
 # Builds tick_bench_main.cpp with the whole portable core for each board, runs it under
 # tools/simavr/sim_run and prints the table, the hand bus budget next to it, and the image's
-# flash and RAM. The bench fails (and this script counts a failure) when the firmware did not
-# really run its ticks; the cycle figures themselves are not checked against any limit. The
-# last line is `N passed, N failed`, one per board. Takes a few seconds, mostly compiling.
+# flash and RAM. A benchmark: the cycle figures are not checked against any limit; the exit
+# status is non-zero when a board's image did not build or the firmware did not really run its
+# ticks (then its figures mean nothing). Takes a few seconds, mostly compiling.
 set -uo pipefail
 cd "$(dirname "$0")/../.." || exit 1
 
@@ -25,7 +25,6 @@ trap 'rm -rf "$WORK"' EXIT
 
 if ! cc -O2 -Wall -Wextra -Werror -o "$WORK/sim_run" tools/simavr/sim_run.c -lsimavr; then
   echo "tick bench: cannot build sim_run (libsimavr-dev)" >&2
-  echo "0 passed, 1 failed"
   exit 1
 fi
 
@@ -51,7 +50,7 @@ LABELS=(
   "ack_poll|poll that drains one ack (not in tick)"
 )
 
-PASSED=0 FAILED=0
+BROKEN=0
 for mcu in "${BOARDS[@]}"; do
   elf="$WORK/tick_bench_$mcu.elf"
   log="$WORK/tick_bench_$mcu.log"
@@ -60,17 +59,15 @@ for mcu in "${BOARDS[@]}"; do
     -I"$CORE" -Ifirmware/include -Itools/simavr \
     tools/simavr/tick_bench_main.cpp "$CORE"/*.cpp "$CORE"/*.S -o "$elf"; then
     echo "tick bench: $mcu: build failed" >&2
-    FAILED=$((FAILED + 1))
+    BROKEN=$((BROKEN + 1))
     continue
   fi
   "$WORK/sim_run" "$mcu" "$elf" >"$log" 2>&1
   rc=$?
   grep -v -P '^(row|info)\t|^Loaded ' "$log" | sed "s/^/$mcu: /"
-  if [ "$rc" -eq 0 ] && grep -q '^tick bench: ok' "$log"; then
-    PASSED=$((PASSED + 1))
-  else
+  if [ "$rc" -ne 0 ] || ! grep -q '^tick bench: ok' "$log"; then
     echo "tick bench: $mcu: FAILED (sim_run exit $rc); the figures below are not to be trusted" >&2
-    FAILED=$((FAILED + 1))
+    BROKEN=$((BROKEN + 1))
   fi
 done
 
@@ -138,6 +135,4 @@ for mcu in "${BOARDS[@]}"; do
     if [ -f "$WORK/tick_bench_$mcu.$ext" ]; then mv -f "$WORK/tick_bench_$mcu.$ext" "$OUT/tick_bench_$mcu.$ext"; fi
   done
 done
-echo
-echo "$PASSED passed, $FAILED failed"
-[ "$FAILED" -eq 0 ]
+[ "$BROKEN" -eq 0 ]

@@ -515,7 +515,7 @@ TEST(ReadoutHash, CanonicalSerialisation) {
 }
 
 // The checked-in header is `host train`'s model of the fixture trial (shared/fixtures/README.md);
-// tools/check_default_header.sh keeps it that. Whatever its numbers, the firmware must run exactly
+// tests/checks/default_header.sh keeps it that. Whatever its numbers, the firmware must run exactly
 // them: the model it reads is the header's, hashed as the header says, and its estimate of a
 // steady input is shared/readout_format.md §1 worked out here from the header's constants.
 TEST(DefaultModel, IsTheCheckedInHeaderAndMatchesItsHash) {

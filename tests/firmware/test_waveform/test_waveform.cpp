@@ -398,7 +398,7 @@ TEST(SineTable, EntriesAreRoundedSine) {
 }
 
 // ---------------------------------------------------------------------------------------------
-// Bit-identity with the AVR. avr_digests.h was recorded by tools/simavr/waveform_crosscheck.sh,
+// Bit-identity with the AVR. avr_digests.h was recorded by tests/simavr/waveform_crosscheck.sh,
 // which runs waveform_digest.h on the atmega328p and the atmega2560 under simavr (avr-gcc 5.4
 // -Os) and on the PC, and requires all three to agree; here the PC build is checked against it.
 

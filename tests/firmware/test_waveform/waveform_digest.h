@@ -1,7 +1,7 @@
 // A digest of everything the firmware computes per tick for a waveform (the milli-psi of
 // segments 2-4 and their DAC codes under the default calibration), over one period plus a
 // few ticks past the wrap. Built for the PC (test_waveform.cpp) and for the AVR under simavr
-// (tools/simavr/waveform_crosscheck_main.cpp), so that the two can be compared.
+// (tests/simavr/waveform_crosscheck_main.cpp), so that the two can be compared.
 #pragma once
 
 #include <stdint.h>

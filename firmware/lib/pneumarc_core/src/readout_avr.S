@@ -14,7 +14,7 @@
 ; the callers): rows * lags <= 511 and 0 <= rowStride - lags <= 127. The weights are in program
 ; memory and are read with `lpm`, so they must lie in the first 64 KB of flash (avr-gcc puts
 ; progmem data right after the vectors; verifyDefaultReadoutModel() at start-up and
-; tools/simavr/stack_check.sh on both boards' images check it); the samples are in RAM.
+; tests/simavr/stack_check.sh on both boards' images check it); the samples are in RAM.
 ;
 ; How it stays exact without sign-extending every product:
 ;  * Each 16x16 signed product p (|p| <= 2^30) is formed in 32 bits with muls/mul/mulsu

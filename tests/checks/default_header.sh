@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The checked-in readout weights are what `host train` makes from the project's own fixture.
 #
-#   bash tools/check_default_header.sh [HEADER]   # prints what differs, then `N passed, N failed`
+#   bash tests/checks/default_header.sh [HEADER]   # prints what differs, then `N passed, N failed`
 #
 # HEADER defaults to firmware/include/readout_weights.h (another path: to see a copy fail).
 # firmware/include/readout_weights.h is generated (its banner names the command) from the
@@ -12,7 +12,7 @@
 #
 #   host train shared/fixtures/vrig_sealed_p2_circular --header firmware/include/readout_weights.h --overwrite
 set -uo pipefail
-cd "$(dirname "$0")/.." || exit 1
+cd "$(dirname "$0")/../.." || exit 1
 export PYTHONPATH="$PWD/host${PYTHONPATH:+:$PYTHONPATH}"
 
 FIXTURE=shared/fixtures/vrig_sealed_p2_circular
@@ -21,7 +21,7 @@ HEADER=${1:-firmware/include/readout_weights.h}
 if python3 -m pneumarc.cli train "$FIXTURE" --sensors 1,2,3,4,5 --lags 20 --alpha 0.01 --check "$HEADER"; then
   echo "1 passed, 0 failed"
 else
-  echo "check_default_header: $HEADER is not what \`host train $FIXTURE\` generates (see above)" >&2
+  echo "default_header: $HEADER is not what \`host train $FIXTURE\` generates (see above)" >&2
   echo "0 passed, 1 failed"
   exit 1
 fi

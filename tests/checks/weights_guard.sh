@@ -3,7 +3,7 @@
 # checked-in one builds: compiles readout.cpp against the real header, then against copies
 # whose PNEUMARC_WEIGHTS_FORMAT is 1 (the format before) and missing. Prints `N passed, N failed`.
 set -uo pipefail
-cd "$(dirname "$0")/.."
+cd "$(dirname "$0")/../.." || exit 1
 SRC=firmware/lib/pneumarc_core/src
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT

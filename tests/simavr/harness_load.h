@@ -1,7 +1,7 @@
-// The start of every simavr harness under tools/simavr/: read an ELF, make the MCU, load it
+// The start of every simavr harness under tests/simavr/: read an ELF, make the MCU, load it
 // with sleeps that do not pace to wall time and a UART that neither polls nor echoes to stdio.
-#ifndef PNEUMARC_TOOLS_SIMAVR_HARNESS_LOAD_H_
-#define PNEUMARC_TOOLS_SIMAVR_HARNESS_LOAD_H_
+#ifndef PNEUMARC_TESTS_SIMAVR_HARNESS_LOAD_H_
+#define PNEUMARC_TESTS_SIMAVR_HARNESS_LOAD_H_
 
 #include <simavr/avr_uart.h>
 #include <simavr/sim_avr.h>
@@ -40,4 +40,4 @@ static avr_t* harness_load(const char* tool, const char* mcu, const char* elf, u
   return avr;
 }
 
-#endif  // PNEUMARC_TOOLS_SIMAVR_HARNESS_LOAD_H_
+#endif  // PNEUMARC_TESTS_SIMAVR_HARNESS_LOAD_H_

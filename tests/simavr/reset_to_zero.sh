@@ -1,11 +1,11 @@
 #!/usr/bin/env bash
 # Time from a reset to all three DACs at 0, for the real Uno and Mega images under simavr.
 #
-#   bash tools/simavr/reset_to_zero.sh     # per board: each MCP4725's first write of code 0 in ms
+#   bash tests/simavr/reset_to_zero.sh     # per board: each MCP4725's first write of code 0 in ms
 #                                          # of simulated time, then `N passed, N failed`
 #
 # Builds both images with PlatformIO (the offline_* envs through tools/pio_offline.py, or the
-# stock envs with PNEUMARC_PIO_ONLINE=1) into build/simavr_images (tools/simavr/build_images.sh), so that it never touches
+# stock envs with PNEUMARC_PIO_ONLINE=1) into build/simavr_images (tests/simavr/build_images.sh), so that it never touches
 # anyone's .pio/build, and the harness reset_run.c, which runs each image from its first
 # instruction with the DACs holding the codes a DTR reset leaves them (see its comment).
 # Checks, per board: every DAC at 0x60-0x62 is written with 0; each before the firmware's first
@@ -29,10 +29,10 @@ fail() {
   exit 1
 }
 
-source tools/simavr/build_images.sh
+source tests/simavr/build_images.sh
 build_images || fail "the firmware did not build (log: $IMAGES/pio.log)"
 
-cc -O2 -Wall -Wextra -Werror -Isim/devices -o "$OUT/reset_run" tools/simavr/reset_run.c sim/devices/*.c -lsimavr ||
+cc -O2 -Wall -Wextra -Werror -Isim/devices -o "$OUT/reset_run" tests/simavr/reset_run.c sim/devices/*.c -lsimavr ||
   fail "cannot build reset_run (libsimavr-dev)"
 
 passed=0 failed=0

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Stack high-water mark of the real firmware images under simavr (run by stack_check.sh).
 
-    python3 tools/simavr/stack_check.py --harness build/stack_check/stack_run \\
+    python3 tests/simavr/stack_check.py --harness build/stack_check/stack_run \\
         uno=build/stack_check/pio/offline_uno/firmware.elf mega=...
 
 For each board the sketch (firmware/src/main.cpp: Wire, Serial, the whole firmware) runs for

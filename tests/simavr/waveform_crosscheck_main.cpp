@@ -1,5 +1,5 @@
 // Waveform + regulator bit-identity and cycle counts, run on the AVR under sim_run.c and on the
-// PC natively (tools/simavr/waveform_crosscheck.sh builds it both ways and compares).
+// PC natively (tests/simavr/waveform_crosscheck.sh builds it both ways and compares).
 //
 // Prints one line per case of tests/firmware/test_waveform/waveform_digest.h,
 //   digest <kind> <pmax_mpsi> <period_ticks> 0x<digest>
@@ -9,7 +9,7 @@
 // measured with Timer1 at the CPU clock (the cost of reading TCNT1 twice is subtracted).
 #include <stdint.h>
 
-#include "../../tests/firmware/test_waveform/waveform_digest.h"
+#include "../firmware/test_waveform/waveform_digest.h"
 
 #if defined(__AVR__)
 #include <avr/io.h>
