@@ -26,10 +26,11 @@ from test_flash_helpers import (HEADER, REPO, TEST_WEIGHTS, FakeBoard, fake_plat
                                 stated_hash)
 from test_train_helpers import write_synthetic
 
-from pneumarc import flash as flash_lib
 from pneumarc import wire
 from pneumarc.cli import main
 from pneumarc.device import connect
+from pneumarc.flash import build as flash_build
+from pneumarc.flash.header import read_header
 from pneumarc.sim.board import ReflashableCommand
 from pneumarc.sim.rig import VirtualRig
 
@@ -165,7 +166,7 @@ def test_a_header_whose_hash_is_not_its_numbers_is_refused(project: Path, tmp_pa
 def test_no_platformio(project: Path, model: Path, capsys, monkeypatch, ref_wire) -> None:
     monkeypatch.delenv("PNEUMARC_PIO", raising=False)
     monkeypatch.setattr(shutil, "which", lambda _name: None)
-    monkeypatch.setattr(flash_lib, "_has_module", lambda _name: False)
+    monkeypatch.setattr(flash_build, "_has_module", lambda _name: False)
     before = installed(project)
     board = FakeBoard(ref_wire, 0)
     try:
@@ -211,11 +212,11 @@ def test_not_a_project(model: Path, tmp_path: Path, capsys) -> None:
 def test_a_model_folder_its_model_json_and_its_header_are_the_same_header(model: Path) -> None:
     text = (model / "readout_weights.h").read_text()
     for given in (model, model / "model.json", model / "readout_weights.h"):
-        h = flash_lib.read_header(given)
+        h = read_header(given)
         assert h.text == text and h.hash == stated_hash(text), given
     (model / "readout_weights.h").rename(model / "moved.h")  # a folder with only model.json: exported again
     try:
-        assert flash_lib.read_header(model).text == text
+        assert read_header(model).text == text
     finally:
         (model / "moved.h").rename(model / "readout_weights.h")
 
@@ -225,10 +226,10 @@ def test_the_build_log_names_what_went_wrong() -> None:
           "of .pio/build/offline_uno/firmware.elf section `.bss' is not within region `data'\n"
           "collect2: error: ld returned 1 exit status\n*** [.pio/build/offline_uno/firmware.elf] Error 1\n"
           "==================== [FAILED] Took 2.01 seconds ====================\n")
-    assert flash_lib.last_error_line(ld) == ("ld: address 0x800d1f of .pio/build/offline_uno/firmware.elf section "
+    assert flash_build.last_error_line(ld) == ("ld: address 0x800d1f of .pio/build/offline_uno/firmware.elf section "
                                              "`.bss' is not within region `data'")
-    assert flash_lib.last_error_line("make: *** [x] Error 2\nsomething else\n") == "something else"
-    assert flash_lib.last_error_line("") == "no output"
+    assert flash_build.last_error_line("make: *** [x] Error 2\nsomething else\n") == "something else"
+    assert flash_build.last_error_line("") == "no output"
 
 
 # --- a real PlatformIO build (offline), which builds but has no uploader ---------------------

@@ -21,9 +21,10 @@ from pathlib import Path
 import pytest
 from test_flash_helpers import HEADER, REPO, TEST_WEIGHTS, stated_hash
 
-from pneumarc import flash as flash_lib
 from pneumarc.device import connect
 from pneumarc.errors import PneumaError
+from pneumarc.flash import virtual_rig
+from pneumarc.flash.header import read_header
 from pneumarc.sim import rigs
 from pneumarc.sim.board import ReflashableCommand
 from pneumarc.sim.rig import VirtualRig
@@ -63,10 +64,10 @@ def test_a_failed_hash_check_restores_the_previous_image_and_it_runs(rig, tmp_pa
     before = image.read_bytes()
     other = tmp_path / "other"
     make_native(REPO / "sim", other, ALL5.parent)  # an image that runs other weights than the header's
-    monkeypatch.setattr(flash_lib, "build_sim_image", lambda *_a, **_k: other / "libboard_native.so")
-    header = flash_lib.read_header(P1P2P5)
+    monkeypatch.setattr(virtual_rig, "build_sim_image", lambda *_a, **_k: other / "libboard_native.so")
+    header = read_header(P1P2P5)
     with pytest.raises(PneumaError) as e:
-        flash_lib.flash_virtual_rig(header, r.serial_url, log=lambda _line: None, rigs_dir=rigs_dir,
+        virtual_rig.flash_virtual_rig(header, r.serial_url, log=lambda _line: None, rigs_dir=rigs_dir,
                                     build_root=tmp_path / "flash")
     default, wrong = stated_hash(HEADER.read_text()), stated_hash(ALL5.read_text())
     message = str(e.value)
@@ -85,7 +86,7 @@ def test_a_build_that_did_not_compile_the_new_header_is_a_build_error(fault: str
     r, image, rigs_dir = rig
     before = image.read_bytes()
     build_root = tmp_path / "flash"
-    flash_lib.build_sim_image(flash_lib.read_header(ALL5), "native", build_root)  # an earlier flash's build
+    virtual_rig.build_sim_image(read_header(ALL5), "native", build_root)  # an earlier flash's build
     obj = build_root / "sim-native" / "obj"
     elsewhere = tmp_path / "elsewhere" / "build" / "flash" / "sim-native" / "include"
     if fault == "deps name another checkout":  # and that checkout's header is there, older than the objects
@@ -95,9 +96,9 @@ def test_a_build_that_did_not_compile_the_new_header_is_a_build_error(fault: str
         for dep in obj.rglob("*.d"):
             dep.write_text(dep.read_text().replace(str(build_root / "sim-native" / "include"), str(elsewhere)))
     else:
-        monkeypatch.setattr(flash_lib, "_run", lambda *_a, **_k: None)  # "make" exits 0 having built nothing
+        monkeypatch.setattr(virtual_rig, "run_build", lambda *_a, **_k: None)  # "make" exits 0 having built nothing
     with pytest.raises(PneumaError) as e:
-        flash_lib.flash_virtual_rig(flash_lib.read_header(P1P2P5), r.serial_url, log=lambda _line: None,
+        virtual_rig.flash_virtual_rig(read_header(P1P2P5), r.serial_url, log=lambda _line: None,
                                     rigs_dir=rigs_dir, build_root=build_root)
     message = str(e.value)
     assert "did not compile the new header" in message and "hash" not in message, message

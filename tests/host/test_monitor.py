@@ -38,7 +38,7 @@ def test_plot_view_draws_the_pressures_and_both_angles(monkeypatch) -> None:
 
     mpl = pytest.importorskip("matplotlib", reason="the plot window needs matplotlib (the plot extra)")
     mpl.use("Agg", force=True)
-    from pneumarc.monitor import PlotView, Snapshot
+    from pneumarc.record.monitor import PlotView, Snapshot
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # Agg is non-interactive: show() and pause() only warn

@@ -20,8 +20,8 @@ from pneumarc import wire
 from pneumarc.calibration import Calibration
 from pneumarc.cli import main
 from pneumarc.errors import PneumaError
-from pneumarc.monitor import Snapshot, TerminalView, _theta_hat_note
-from pneumarc.readout_provenance import describe, find_readout, metadata, outside_note
+from pneumarc.record.monitor import Snapshot, TerminalView, _theta_hat_note
+from pneumarc.record.readout_provenance import describe, find_readout, metadata, outside_note
 from pneumarc.train import generate_header, load, parse_header, save, train
 from pneumarc.train.dataset import TrialSamples
 from pneumarc.train.fixed import FixedModel, emulate_range_flag
@@ -248,7 +248,7 @@ def test_a_board_is_found_by_its_hash_in_the_checkouts_headers(fixture_readout, 
 
 def test_host_monitor_says_why_theta_hat_is_not_to_be_trusted(fixture_readout, tmp_path) -> None:
     rng = InputRange((0, 1, 2, 3, 4), (10,) * 5, (20,) * 5)
-    from pneumarc.readout_provenance import KnownReadout
+    from pneumarc.record.readout_provenance import KnownReadout
 
     known = KnownReadout(1, "h", rng, ())
     inside, high = [15] * 5, [15, 25, 15, 15, 5]

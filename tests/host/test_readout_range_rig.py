@@ -107,7 +107,7 @@ def test_host_info_monitor_and_record_show_the_readouts_provenance_and_the_flag(
 
 def test_the_default_board_flags_a_rig_far_from_its_trained_p0(native: list[str]) -> None:
     # the case: the checked-in readout (trained at P0 = 2 psi) on a twin charged to 3 psi
-    from pneumarc.readout_provenance import describe, find_readout
+    from pneumarc.record.readout_provenance import describe, find_readout
 
     header = parse_header((REPO / "firmware" / "include" / "readout_weights.h").read_text())
     assert header.input_range is not None, "the default header carries its training range"

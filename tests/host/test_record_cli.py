@@ -72,7 +72,7 @@ def test_a_duration_the_firmware_refuses_is_refused_before_the_port_opens(capsys
     (1.0, 128, 1000), (0.01, 128, 125),  # 128 Hz: whole ms in whole ticks come in 125 ms = 16 ticks
 ])
 def test_durations_become_whole_ticks_of_u32_milliseconds(seconds: float, tick_hz: int, ms: int) -> None:
-    from pneumarc.record import firmware_duration_ms
+    from pneumarc.record.session import firmware_duration_ms
 
     assert firmware_duration_ms(seconds, tick_hz) == ms
 
@@ -154,8 +154,8 @@ class BadDatagramsSource:
 
 @pytestmark_rig
 def test_bad_mocap_datagrams_are_in_the_metadata_and_the_progress_line(tmp_path) -> None:
-    from pneumarc.record import TrialSpec, record_trial
-    from pneumarc.rig_cli import ProgressLine
+    from pneumarc.record.session import TrialSpec, record_trial
+    from pneumarc.record.cli import ProgressLine
 
     shown = io.StringIO()
     with running_rig(mocap=False, speed=None) as run:

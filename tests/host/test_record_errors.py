@@ -154,7 +154,7 @@ def test_port_resolution() -> None:
 
 def test_durations_go_to_the_firmware_in_whole_ticks() -> None:
     """The firmware takes a duration only when it is a whole number of ticks (10 ms at 100 Hz)."""
-    from pneumarc.record import whole_ticks_ms
+    from pneumarc.record.session import whole_ticks_ms
 
     assert [whole_ticks_ms(s, 100) for s in (200, 3.344, 3.346, 0.001)] == [200_000, 3340, 3350, 10]
     assert whole_ticks_ms(1.0, 128) == 1000 and whole_ticks_ms(0.01, 128) % 125 == 0  # 128 Hz: 125 ms = 16 ticks

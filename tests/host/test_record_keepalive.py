@@ -28,7 +28,7 @@ def rows(out) -> int:
 
 def test_a_recorder_whose_disk_stalls_keeps_the_firmware_alive(tmp_path, monkeypatch) -> None:
     from pneumarc import trial
-    from pneumarc.record import TrialSpec, record_trial
+    from pneumarc.record.session import TrialSpec, record_trial
 
     flush = trial.TrialWriter.flush
     stalls = {"left": 1}

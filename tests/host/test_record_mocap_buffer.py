@@ -8,7 +8,7 @@ from typing import NamedTuple
 import numpy as np
 import pytest
 
-from pneumarc.record import _MocapBuffer
+from pneumarc.record.session import _MocapBuffer
 
 
 class Body(NamedTuple):

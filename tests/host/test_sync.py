@@ -1,4 +1,4 @@
-"""Clock fits on receive times (pneumarc.sync) against streams whose clocks are known.
+"""Clock fits on receive times (pneumarc.record.sync) against streams whose clocks are known.
 
 Each stream is made here: events on a source clock that maps to the host clock by a chosen
 offset and rate (the drift of a resonator: up to 0.5 %), arriving with a latency that is never
@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pneumarc.sync import Aligner, EnvelopeFit
+from pneumarc.record.sync import Aligner, EnvelopeFit
 
 TICK_S = 0.01
 

@@ -1,12 +1,8 @@
 """``host campaign`` and ``host study``: thin wrappers over :mod:`pneumarc.study`.
 
-- ``host campaign DIR [--preset demo|paper] [--port PORT --mocap URL] [--jobs N] [--speed X]``
-  records the preset's trials into DIR (:func:`pneumarc.study.campaign.run_campaign`), on the
-  virtual rig unless a port is given; run again, it records only what is missing or half-written.
-- ``host study TRIAL|DIR... [--out DIR] [--json]`` computes the paper's metrics and statistics
-  (:func:`pneumarc.study.analysis.run_study`) and prints Table 2 beside the paper's; ``--out``
-  writes ``report.md``, ``study.json`` and the figures. ``--bench`` times the fast ablation
-  against the straightforward one.
+``host campaign DIR`` records a preset's trials, resumably (:func:`pneumarc.study.campaign.run_campaign`);
+``host study TRIAL|DIR...`` prints Table 2 beside the paper's (:func:`pneumarc.study.aggregation.run_study`),
+``--out`` writes the report and figures, ``--bench`` times the ablation (:mod:`pneumarc.study.bench`).
 """
 
 from __future__ import annotations
@@ -21,8 +17,11 @@ from pathlib import Path
 
 from pneumarc.cli_types import positive_number
 from pneumarc.errors import PneumaError
-from pneumarc.record import TOPOLOGIES, WAVEFORMS
+from pneumarc.record.session import TOPOLOGIES, WAVEFORMS
 from pneumarc.study import campaign as _campaign
+from pneumarc.study import figures, report
+from pneumarc.study.aggregation import run_study
+from pneumarc.study.bench import bench
 
 CAMPAIGN_EPILOG = """\
 examples:
@@ -155,20 +154,13 @@ def cmd_campaign(args: argparse.Namespace) -> int:
 
 def cmd_study(args: argparse.Namespace) -> int:
     if args.bench is not None:
-        from pneumarc.study.ablation import bench
-
         if args.bench < 1:
             raise PneumaError(f"--bench {args.bench}: expected 1 or more trials")
         bench(args.bench, args.bench_seconds)
         return 0
-    from pneumarc.study import report
-    from pneumarc.study.analysis import run_study
-
     if not args.trials:
         raise PneumaError("give the trials to study: host study DIR (a campaign folder) or trial files")
     if args.figures:
-        from pneumarc.study import figures
-
         figures.require()
     if args.out is not None and not args.overwrite:
         for name in ("report.md", "study.json"):
@@ -183,8 +175,6 @@ def cmd_study(args: argparse.Namespace) -> int:
         print(report.to_text(study))
     if args.out is not None:
         if args.figures is None:
-            from pneumarc.study import figures
-
             if not figures.available():
                 print("host study: no figures: matplotlib is not installed (pip install matplotlib)", file=sys.stderr)
         title = args.title or f"Study of {', '.join(str(t) for t in args.trials)}"

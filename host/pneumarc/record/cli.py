@@ -9,8 +9,8 @@ from typing import Any
 
 from pneumarc.cli_types import add_port_arguments, positive_number
 from pneumarc import ports as _ports
-from pneumarc import readout_provenance as _provenance
-from pneumarc import record as _record
+from pneumarc.record import readout_provenance as _provenance
+from pneumarc.record import session as _session
 from pneumarc.device import connect
 from pneumarc.errors import PneumaError
 
@@ -67,7 +67,7 @@ class ProgressLine:
     def __init__(self, stream: Any = sys.stderr, width: int = 24) -> None:
         self.stream, self.width = stream, width
 
-    def __call__(self, p: _record.Progress) -> None:
+    def __call__(self, p: _session.Progress) -> None:
         frac = min(1.0, p.elapsed_s / p.duration_s) if p.duration_s else 0.0
         bar = "#" * round(frac * self.width)
         hat = f"{p.theta_hat_deg:7.2f}" if p.theta_hat_deg is not None else "      -"
@@ -82,7 +82,7 @@ class ProgressLine:
 
 
 def cmd_record(args: argparse.Namespace) -> int:
-    spec = _record.TrialSpec(waveform=args.waveform, pmax_psi=args.pmax, duration_s=args.duration,
+    spec = _session.TrialSpec(waveform=args.waveform, pmax_psi=args.pmax, duration_s=args.duration,
                              topology=args.topology, p0_psi=args.p0)
     spec.check()
     url = _ports.resolve_port(args.port)
@@ -90,7 +90,7 @@ def cmd_record(args: argparse.Namespace) -> int:
     mocap = _open_mocap(args.mocap, [*bodies, args.reference, args.tip])
     progress = None if args.no_progress else ProgressLine(sys.stdout)  # stderr: only why it failed
     try:
-        result = _record.record_trial(
+        result = _session.record_trial(
             url, args.out, spec, mocap=mocap, mocap_url=args.mocap if mocap else None, overwrite=args.overwrite,
             bodies=_record_bodies(mocap, bodies),
             reference_body=_record_body(mocap, args.reference), tip_body=_record_body(mocap, args.tip),
@@ -100,10 +100,10 @@ def cmd_record(args: argparse.Namespace) -> int:
             progress.end()
         if mocap is not None:
             mocap.close()
-    print(_record.summary(result))  # stdout: the summary; stderr: why it stopped early
+    print(_session.summary(result))  # stdout: the summary; stderr: why it stopped early
     if not result.complete:
         print(f"host record: incomplete: {result.stop_reason}", file=sys.stderr)
-    return _record.exit_code(result)
+    return _session.exit_code(result)
 
 
 def _open_mocap(url: str | None, bodies: list) -> Any:
@@ -132,12 +132,12 @@ def _record_bodies(mocap: Any, bodies: list) -> list[int]:
 
 
 def cmd_monitor(args: argparse.Namespace) -> int:
-    from pneumarc import monitor as _monitor
+    from pneumarc.record import monitor as _monitor
 
     url = _ports.resolve_port(args.port)
     spec = None
     if args.waveform:
-        spec = _record.TrialSpec(waveform=args.waveform, pmax_psi=args.pmax, duration_s=args.duration or 3600.0)
+        spec = _session.TrialSpec(waveform=args.waveform, pmax_psi=args.pmax, duration_s=args.duration or 3600.0)
         spec.check()
     views: list = [_monitor.TerminalView()]
     if args.plot or (not args.no_plot and _monitor.display_available()):
@@ -178,7 +178,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--mocap", metavar="URL", help="NatNet stream for θ, or none")
     p.add_argument("--reference", default="1", help="rigid body of the fixed reference (default 1)")
     p.add_argument("--tip", default="3", help="rigid body of the end effector (default 3)")
-    p.add_argument("--waveform", choices=_record.WAVEFORMS, help="also run this waveform (default: just watch)")
+    p.add_argument("--waveform", choices=_session.WAVEFORMS, help="also run this waveform (default: just watch)")
     p.add_argument("--pmax", type=positive_number, default=10.0, metavar="PSI", help="its peak pressure (default 10)")
     p.add_argument("--duration", type=positive_number, metavar="S", help="stop after S seconds (default: Ctrl-C)")
     plot = p.add_mutually_exclusive_group()
@@ -187,20 +187,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_monitor)
 
     p = sub.add_parser("record", help="run one trial and record telemetry with mocap ground truth",
-                       epilog=RECORD_EPILOG + "\n" + _record.EXIT_CODES,
+                       epilog=RECORD_EPILOG + "\n" + _session.EXIT_CODES,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     add_port_arguments(p, PORT_HELP)
-    p.add_argument("--waveform", choices=_record.WAVEFORMS, default="circular", help="the paper's excitation")
+    p.add_argument("--waveform", choices=_session.WAVEFORMS, default="circular", help="the paper's excitation")
     p.add_argument("--pmax", type=positive_number, default=10.0, metavar="PSI", help="peak pressure (default 10)")
-    p.add_argument("--duration", type=positive_number, default=_record.DEFAULT_DURATION_S, metavar="S",
+    p.add_argument("--duration", type=positive_number, default=_session.DEFAULT_DURATION_S, metavar="S",
                    help="trial length in seconds (default 200, the paper's)")
-    p.add_argument("--topology", choices=_record.TOPOLOGIES, help="the sensing column as built (a hardware setting)")
+    p.add_argument("--topology", choices=_session.TOPOLOGIES, help="the sensing column as built (a hardware setting)")
     p.add_argument("--p0", type=float, metavar="PSI", help="the sealed column's charge (a hardware setting)")
     p.add_argument("--mocap", metavar="URL", help="NatNet stream, e.g. natnet://127.0.0.1:1511, or none")
     p.add_argument("--bodies", default="1,2,3", help="rigid bodies to record, ids or names (default 1,2,3)")
     p.add_argument("--reference", default="1", help="rigid body of the fixed reference (default 1)")
     p.add_argument("--tip", default="3", help="rigid body of the end effector (default 3)")
-    p.add_argument("--max-gap", type=positive_number, default=_record.DEFAULT_MAX_GAP_S, metavar="S",
+    p.add_argument("--max-gap", type=positive_number, default=_session.DEFAULT_MAX_GAP_S, metavar="S",
                    help="never interpolate mocap across a gap longer than this (default 0.1 s)")
     p.add_argument("--out", required=True, metavar="PATH", help="trial name: writes PATH.csv, PATH.json, "
                    "PATH.mocap.csv")

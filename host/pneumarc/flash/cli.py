@@ -1,4 +1,4 @@
-"""``host flash``: a thin wrapper over :func:`pneumarc.flash.flash`."""
+"""``host flash``: its parser, a thin wrapper over :func:`pneumarc.flash.target.flash`."""
 
 from __future__ import annotations
 
@@ -6,13 +6,15 @@ import argparse
 import sys
 from pathlib import Path
 
-from pneumarc import flash as _flash
 from pneumarc import paths
+from pneumarc.flash import target as _flash
+from pneumarc.flash.board import DEFAULT_ENV
+from pneumarc.flash.build import PIO_ENV_VAR
 from pneumarc.ports import PORT_ENV
 
 EPILOG = f"""\
 examples:
-  host flash --model models/m1                        # the one Arduino plugged in, env {_flash.DEFAULT_ENV}
+  host flash --model models/m1                        # the one Arduino plugged in, env {DEFAULT_ENV}
   host flash --env uno --port /dev/ttyUSB0 --model models/m1/readout_weights.h
   host flash --port socket://127.0.0.1:40547 --model models/m1   # the virtual rig `host sim` serves there
   host flash                                          # re-flash firmware/include/readout_weights.h as it is
@@ -20,7 +22,7 @@ examples:
 a real board: the header is installed as firmware/include/readout_weights.h, then
 `pio run -e ENV -t upload --upload-port PORT` builds and uploads; if that fails, the previous
 header is put back and the build's last error line is shown (the whole log: build/flash/pio.log).
-PlatformIO is `pio` or `platformio` on PATH, else `python -m platformio`; ${_flash.PIO_ENV_VAR} overrides
+PlatformIO is `pio` or `platformio` on PATH, else `python -m platformio`; ${PIO_ENV_VAR} overrides
 it. The offline_* envs build through tools/pio_offline.py but have no uploader.
 
 a virtual rig: its board's image is rebuilt against the header in build/flash/ (firmware/include
@@ -44,7 +46,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    "firmware/include/readout_weights.h)")
     p.add_argument("--port", help=f"serial port, or a virtual rig's socket:// URL (default: ${PORT_ENV}, else the one "
                    "Arduino plugged in)")
-    p.add_argument("--env", metavar="ENV", help=f"PlatformIO env of a real board (default: {_flash.DEFAULT_ENV}; "
+    p.add_argument("--env", metavar="ENV", help=f"PlatformIO env of a real board (default: {DEFAULT_ENV}; "
                    "a virtual rig's board is built for its backend)")
     p.add_argument("--project", type=Path, default=paths.REPO, metavar="DIR",
                    help="the PlatformIO project to build (default: this checkout)")

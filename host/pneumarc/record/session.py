@@ -6,7 +6,7 @@ trial done (or ``duration_s`` of device time has passed):
 
 - every telemetry frame becomes one row of the trial file, with pressures in psi;
 - every mocap frame is written to the raw mocap file and feeds the clock fits
-  (:class:`pneumarc.sync.Aligner`); a row waits at most ``hold_s`` for the mocap frames around
+  (:class:`pneumarc.record.sync.Aligner`); a row waits at most ``hold_s`` for the mocap frames around
   its tick, then gets the interpolated θ and poses (or none: ``mocap_valid = 0``);
 - the firmware is pinged from a thread of its own (:class:`_KeepAlive`), by device time and
   by host time, so its watchdog stays fed while the main loop waits on the disk or the
@@ -40,9 +40,9 @@ from pneumarc import __version__, wire
 from pneumarc.calibration import DAC_UNKNOWN, Calibration
 from pneumarc.device import Device, LinkLost, connect
 from pneumarc.errors import PneumaError
-from pneumarc.readout_provenance import find_readout
-from pneumarc.readout_provenance import metadata as readout_metadata
-from pneumarc.sync import Aligner, telemetry_emit_delay_s
+from pneumarc.record.readout_provenance import find_readout
+from pneumarc.record.readout_provenance import metadata as readout_metadata
+from pneumarc.record.sync import Aligner, telemetry_emit_delay_s
 from pneumarc.trial import DEFAULT_BODIES, TrialPaths, TrialWriter
 
 WAVEFORMS = ("axial", "circular", "triangular")

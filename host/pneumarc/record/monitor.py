@@ -26,8 +26,8 @@ from pneumarc import wire
 from pneumarc.calibration import Calibration
 from pneumarc.device import connect
 from pneumarc.errors import PneumaError
-from pneumarc.readout_provenance import find_readout, outside_note
-from pneumarc.record import TrialSpec, whole_ticks_ms
+from pneumarc.record.readout_provenance import find_readout, outside_note
+from pneumarc.record.session import TrialSpec, whole_ticks_ms
 
 
 @dataclass
