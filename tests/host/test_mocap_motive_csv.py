@@ -22,9 +22,8 @@ import numpy as np
 import pytest
 
 from pneumarc.errors import PneumaError
-from pneumarc.mocap.motive_csv import read_motive_csv
-from pneumarc.sim.motive_csv import MotiveCsvWriter
-from pneumarc.sim.plant import RigidBodyPose
+from pneumarc.mocap.motive_csv import MotiveCsvWriter, read_motive_csv
+from pneumarc.sim.plant import RIGID_BODY_NAMES, RigidBodyPose
 
 RB8 = ["Rigid Body"] * 8
 COMPONENTS = "Rotation,Rotation,Rotation,Rotation,Position,Position,Position,Mean Marker Error"
@@ -228,7 +227,7 @@ POSES = [
 
 def test_the_virtual_rigs_export_reads_back(tmp_path: Path) -> None:
     path = tmp_path / "rig.csv"
-    writer = MotiveCsvWriter(path, 50.0)
+    writer = MotiveCsvWriter(path, 50.0, RIGID_BODY_NAMES)
     writer.write(1000.0, POSES[0])
     writer.write(1000.02, POSES[1])
     writer.close()

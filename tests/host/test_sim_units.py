@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 
 from pneumarc.errors import PneumaError
+from pneumarc.mocap.motive_csv import MotiveCsvWriter
 from pneumarc.sim import natnet_server, signal_chain
 from pneumarc.sim.faults import LinkFaultRates, LinkFaults
-from pneumarc.sim.motive_csv import MotiveCsvWriter
-from pneumarc.sim.plant import RigidBodyPose, bending_angle_deg, check_p0, to_motive
+from pneumarc.sim.plant import RIGID_BODY_NAMES, RigidBodyPose, bending_angle_deg, check_p0, to_motive
 from pneumarc.sim.rig import MocapOptions
 
 # --- the analog chain (shared/calibration.md) ---------------------------------------------
@@ -273,7 +273,7 @@ def test_mocap_rate_must_divide_the_step_rate(rate: int) -> None:
 
 def test_motive_csv_has_the_1_2x_layout(tmp_path) -> None:
     path = tmp_path / "take.csv"
-    writer = MotiveCsvWriter(path, 100)
+    writer = MotiveCsvWriter(path, 100, RIGID_BODY_NAMES)
     for k in range(3):
         writer.write(1000.0 + k / 100, BODIES)
     writer.close()

@@ -1,48 +1,51 @@
-"""Motive's CSV export (format 1.2x) of rigid bodies, read into a :class:`MocapSeries`.
-
-The layout (OptiTrack, "Data Export: CSV"; every row starts with two cells for the frame
-and the time)::
-
-    Format Version,1.23,Take Name,...,Capture Frame Rate,100.000000,...,Rotation Type,Quaternion,
-        Length Units,Meters,...                                       (key, value pairs)
-    (blank)
-    ,Type,Rigid Body,Rigid Body,...,Marker,...
-    ,Name,RB 1,RB 1,...
-    ,ID,1,1,...
-    ,,Rotation,Rotation,Rotation,Rotation,Position,Position,Position,Mean Marker Error,...
-    Frame,Time (Seconds),X,Y,Z,W,X,Y,Z,,...
-    0,0.000000,qx,qy,qz,qw,x,y,z,err,...
-
-Each rigid body's columns are found by their Type, Name, ID, component and axis cells, not by
-position; columns of any other type (markers, rigid-body markers, bones) and the mean marker
-error are skipped. Quaternions are x, y, z, w (scalar last); positions are converted from the
-file's ``Length Units`` (meters, centimeters or millimeters) to metres. An occluded frame has
-empty cells: the body is untracked there, with a NaN pose (so is a body with some of its seven
-cells empty, or a row cut short).
-
-IDs: Motive writes a rigid body's streaming id (an integer) in the ID row, and some 2.x
-releases its hexadecimal asset id instead; such an id is read as a hexadecimal integer, and
-the body is easier selected by name.
+"""Motive's CSV export of rigid bodies (format 1.2x): :func:`read_motive_csv` reads one into a
+:class:`MocapSeries`; :class:`MotiveCsvWriter` writes one as a stream goes (the virtual rig's
+``host sim --motive-csv``). Both follow the one layout defined below.
 """
 
 from __future__ import annotations
 
 import csv
+import datetime as _dt
 import math
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TextIO
+from typing import Protocol, TextIO
 
 import numpy as np
 
 from pneumarc.errors import PneumaError
 from pneumarc.mocap.frames import BodyKey, MocapFrame, MocapSeries, select_bodies
 
+# The layout (OptiTrack, "Data Export: CSV"; every row starts with two cells for the frame and
+# the time), seven header rows then one row per frame:
+#
+#     Format Version,1.23,Take Name,...,Capture Frame Rate,100.000000,...,Rotation Type,Quaternion,
+#         Length Units,Meters,...                                       (key, value pairs)
+#     (blank)
+#     ,Type,Rigid Body,Rigid Body,...,Marker,...
+#     ,Name,RB 1,RB 1,...
+#     ,ID,1,1,...
+#     ,,Rotation,Rotation,Rotation,Rotation,Position,Position,Position,Mean Marker Error,...
+#     Frame,Time (Seconds),X,Y,Z,W,X,Y,Z,,...
+#     0,0.000000,qx,qy,qz,qw,x,y,z,err,...
+#
+# Quaternions are x, y, z, w (scalar last) and come before positions. Motive writes a rigid
+# body's streaming id (an integer) in the ID row, some 2.x releases its hexadecimal asset id.
+FORMAT_VERSION = "1.23"  # what the writer writes; the reader takes any 1.2x
+HEADER_ROWS = 7  # metadata, blank, Type, Name, ID, component, axis
+LABELS = ("Type", "Name", "ID")  # column B of rows 3-5
+FRAME_COLUMNS = ("Frame", "Time (Seconds)")  # columns A and B of the axis row
+RIGID_BODY = "Rigid Body"  # a rigid body's cells in the Type row
+ROTATION, POSITION, MARKER_ERROR = "Rotation", "Position", "Mean Marker Error"
+QUAT_AXES = ("X", "Y", "Z", "W")
+POS_AXES = ("X", "Y", "Z")
+POSE_COLUMNS = tuple((ROTATION, a) for a in QUAT_AXES) + tuple((POSITION, a) for a in POS_AXES)
+"""A rigid body's seven pose columns as (component, axis): qx, qy, qz, qw, x, y, z."""
+BODY_COLUMNS = (*POSE_COLUMNS, (MARKER_ERROR, ""))
+"""The columns the writer gives each rigid body, in order: the pose, then the mean marker error."""
 LENGTH_UNITS_M = {"meters": 1.0, "centimeters": 0.01, "millimeters": 0.001}
-_HEADER_ROWS = 7  # metadata, blank, Type, Name, ID, component, axis
-_QUAT_AXES = ("X", "Y", "Z", "W")
-_POS_AXES = ("X", "Y", "Z")
 
 
 @dataclass(frozen=True)
@@ -102,9 +105,9 @@ def _read_info(row: list[str], source: str) -> dict[str, str]:
 def _body_columns(rows: list[list[str]], source: str) -> dict[int, tuple[str, list[int]]]:
     """id -> (name, the 7 columns qx, qy, qz, qw, x, y, z) of every rigid body in the header."""
     types, names, ids, comps, axes = rows[2:7]
-    if [r[1].strip() if len(r) > 1 else "" for r in (types, names, ids)] != ["Type", "Name", "ID"]:
+    if tuple(r[1].strip() if len(r) > 1 else "" for r in (types, names, ids)) != LABELS:
         raise PneumaError(f"{_where(source, 3)}: expected the Type, Name and ID rows in rows 3-5 (column B)")
-    if len(axes) < 2 or axes[0].strip() != "Frame" or not axes[1].strip().startswith("Time"):
+    if len(axes) < 2 or axes[0].strip() != FRAME_COLUMNS[0] or not axes[1].strip().startswith("Time"):
         raise PneumaError(f"{_where(source, 7)}: expected the header row 'Frame,Time (Seconds),...'")
     found: dict[int, tuple[str, dict[tuple[str, str], int]]] = {}
 
@@ -112,10 +115,10 @@ def _body_columns(rows: list[list[str]], source: str) -> dict[int, tuple[str, li
         return r[c].strip() if c < len(r) else ""
 
     for c in range(2, len(axes)):
-        if cell(types, c) != "Rigid Body":
+        if cell(types, c) != RIGID_BODY:
             continue
         comp, axis = cell(comps, c), cell(axes, c)
-        if comp not in ("Rotation", "Position"):
+        if comp not in (ROTATION, POSITION):
             continue  # Mean Marker Error, Marker Quality
         rb_id = _parse_id(cell(ids, c), source, c)
         name = cell(names, c)
@@ -127,12 +130,11 @@ def _body_columns(rows: list[list[str]], source: str) -> dict[int, tuple[str, li
         cols[(comp, axis)] = c
     out = {}
     for rb_id, (name, cols) in found.items():
-        want = [("Rotation", a) for a in _QUAT_AXES] + [("Position", a) for a in _POS_AXES]
-        missing = [f"{c} {a}" for c, a in want if (c, a) not in cols]
+        missing = [f"{c} {a}" for c, a in POSE_COLUMNS if (c, a) not in cols]
         if missing:
             raise PneumaError(f"{source}: rigid body {rb_id} ({name}) has no {', '.join(missing)} column "
                               "(export with Rotation Type Quaternion)")
-        out[rb_id] = (name, [cols[k] for k in want])
+        out[rb_id] = (name, [cols[k] for k in POSE_COLUMNS])
     return out
 
 
@@ -150,7 +152,14 @@ def read_motive_csv(source: str | Path | TextIO, bodies: Sequence[BodyKey] | Non
     """Reads a Motive CSV export (a path, or an open text stream); ``bodies`` selects rigid
     bodies by id or by name (None: all, by id). Every error is a one-line PneumaError naming
     the row and column (as a spreadsheet shows them); a file that is not UTF-8 text names the
-    first byte that is not."""
+    first byte that is not.
+
+    Each rigid body's columns are found by their Type, Name, ID, component and axis cells, not
+    by position; columns of any other type (markers, rigid-body markers, bones) and the mean
+    marker error are skipped. Positions are converted from the file's ``Length Units`` to
+    metres. An occluded frame has empty cells: the body is untracked there, with a NaN pose (so
+    is a body with some of its seven cells empty, or a row cut short). A hexadecimal asset id in
+    the ID row is read as a hexadecimal integer; such a body is easier selected by name."""
     if isinstance(source, str | Path):
         path = Path(source)
         try:
@@ -202,10 +211,10 @@ def _read_rows(reader: Iterator[list[str]], name: str, bodies: Sequence[BodyKey]
     rows = []
     for row in reader:
         rows.append(row)
-        if len(rows) == _HEADER_ROWS:
+        if len(rows) == HEADER_ROWS:
             break
-    if len(rows) < _HEADER_ROWS:
-        raise PneumaError(f"{name}: {len(rows)} rows, expected Motive's {_HEADER_ROWS} header rows")
+    if len(rows) < HEADER_ROWS:
+        raise PneumaError(f"{name}: {len(rows)} rows, expected Motive's {HEADER_ROWS} header rows")
     info = _read_info(rows[0], name)
     rotation = info.get("Rotation Type", "")
     if rotation != "Quaternion":
@@ -217,10 +226,9 @@ def _read_rows(reader: Iterator[list[str]], name: str, bodies: Sequence[BodyKey]
     columns = _body_columns(rows, name)
     ids = select_bodies({i: n for i, (n, _) in columns.items()}, bodies, name)
     picked = [columns[i][1] for i in ids]
-    labels = [[f"{columns[i][0]} {c}" for c in ("Rotation X", "Rotation Y", "Rotation Z", "Rotation W",
-                                                  "Position X", "Position Y", "Position Z")] for i in ids]
+    labels = [[f"{columns[i][0]} {c} {a}" for c, a in POSE_COLUMNS] for i in ids]
     numbers, times, poses, tracked = [], [], [], []
-    for r, row in enumerate(reader, start=_HEADER_ROWS + 1):
+    for r, row in enumerate(reader, start=HEADER_ROWS + 1):
         if not any(cell.strip() for cell in row):
             continue
         numbers.append(int(_number(row[0], name, r, 0, "Frame")))
@@ -245,3 +253,83 @@ def _read_rows(reader: Iterator[list[str]], name: str, bodies: Sequence[BodyKey]
         frame_number=np.asarray(numbers, np.int64),
     )
     return MotiveTake(name, info, scale, series)
+
+
+class PoseLike(Protocol):
+    """A rigid body's pose as the writer takes it: Motive's frame, metres, quaternion x, y, z, w."""
+
+    @property
+    def position(self) -> tuple[float, float, float]: ...
+
+    @property
+    def orientation(self) -> tuple[float, float, float, float]: ...
+
+
+_TOTAL_WIDTH = 10  # the frame totals' placeholders: unknown while streaming, filled in by close()
+
+
+class MotiveCsvWriter:
+    """Writes a Motive CSV export as frames come: one row per frame for the rigid bodies ``bodies``
+    (id -> name, in column order) at ``frame_rate_hz``, in metres with quaternions; ``Time
+    (Seconds)`` counts from the first frame written. The frame totals in the metadata row are
+    ten-digit placeholders until :meth:`close` fills them in."""
+
+    def __init__(self, path: str | Path, frame_rate_hz: float, bodies: Mapping[int, str],
+                 take_name: str = "virtual_rig") -> None:
+        self.path = Path(path)
+        self.ids = tuple(bodies)
+        self.frames = 0
+        self._t0: float | None = None
+        try:
+            self._f = open(self.path, "w", newline="", encoding="utf-8")  # noqa: SIM115 - closed by close()
+        except OSError as e:
+            raise PneumaError(f"cannot write the Motive CSV {self.path}: {e.strerror}") from e
+        now = _dt.datetime.now()
+        start = now.strftime("%Y-%m-%d %I.%M.%S.") + f"{now.microsecond // 1000:03d}" + now.strftime(" %p")
+        placeholder = "0" * _TOTAL_WIDTH
+        meta = [
+            "Format Version", FORMAT_VERSION, "Take Name", take_name, "Take Notes", "",
+            "Capture Frame Rate", f"{frame_rate_hz:.6f}", "Export Frame Rate", f"{frame_rate_hz:.6f}",
+            "Capture Start Time", start, "Capture Start Frame", "0",
+            "Total Frames in Take", placeholder, "Total Exported Frames", placeholder,
+            "Rotation Type", "Quaternion", "Length Units", "Meters", "Coordinate Space", "Global",
+        ]
+        head = ",".join(meta)
+        self._totals_at = [head.index(placeholder), head.rindex(placeholder)]
+        per = len(BODY_COLUMNS)
+        type_row, name_row, id_row = (
+            [RIGID_BODY] * per * len(self.ids),
+            [bodies[i] for i in self.ids for _ in range(per)],
+            [str(i) for i in self.ids for _ in range(per)],
+        )
+        rows = [
+            head,
+            "",
+            *(",".join(["", label, *cells]) for label, cells in zip(LABELS, (type_row, name_row, id_row), strict=True)),
+            ",".join(["", "", *(c for _ in self.ids for c, _ in BODY_COLUMNS)]),
+            ",".join([*FRAME_COLUMNS, *(a for _ in self.ids for _, a in BODY_COLUMNS)]),
+        ]
+        self._f.write("\n".join(rows) + "\n")
+
+    def write(self, mocap_time_s: float, bodies: Sequence[PoseLike]) -> None:
+        """One frame: ``bodies`` in the order of ``ids``, at mocap time ``mocap_time_s``."""
+        if self._t0 is None:
+            self._t0 = mocap_time_s
+        cells = [str(self.frames), f"{mocap_time_s - self._t0:.6f}"]
+        for b in bodies:
+            qx, qy, qz, qw = b.orientation
+            x, y, z = b.position
+            cells.append(f"{qx:.6f},{qy:.6f},{qz:.6f},{qw:.6f},{x:.6f},{y:.6f},{z:.6f},0.000000")
+        self._f.write(",".join(cells) + "\n")
+        self.frames += 1
+
+    def close(self) -> None:
+        """Fills in the frame totals and closes the file."""
+        if self._f.closed:
+            return
+        self._f.close()
+        total = str(self.frames).rjust(_TOTAL_WIDTH, "0").encode()
+        with open(self.path, "r+b") as f:
+            for at in self._totals_at:
+                f.seek(at)
+                f.write(total)
