@@ -1,6 +1,6 @@
 """A driver for the board processes of build/sim (sim/PROTOCOL.md) and a decoder for their frames.
 
-Shared by tests/sim/test_board_native.py and tests/sim/test_board_avr.py. Like them it uses the
+Shared by tests/sim/test_board.py and tests/sim/test_link_flood.py. Like them it uses the
 standard library and the PyPI `cobs` package only, never the host package `pneumarc`, so that the
 boards are tested independently of the host's codecs: frame layouts come from
 shared/wire_format.json, COBS is `cobs.cobs` and the CRC-16/CCITT-FALSE of shared/wire_format.md
@@ -11,7 +11,10 @@ shared/golden/frames.tsv.
 from __future__ import annotations
 
 import binascii
+import importlib.util
 import json
+import os
+import shutil
 import struct
 import subprocess
 from collections.abc import Sequence
@@ -32,6 +35,28 @@ STEP_US = 10_000
 ONE_VOLT_UV = 1_000_000
 UNWRITTEN = 0xFFFF  # what a board's DAC model reports before the firmware writes it
 MAX_UART_MESSAGE = 512  # bytes in one U message, sim/PROTOCOL.md
+
+NATIVE_BOARD = REPO / "build" / "sim" / "board_native"
+AVR_BOARD = REPO / "build" / "sim" / "board_avr"
+# The image the simavr board runs: the Mega's, or PNEUMARC_AVR_ELF=path (then `make -C sim avr-board`
+# builds only the board).
+AVR_ELF_OVERRIDE = os.environ.get("PNEUMARC_AVR_ELF")
+MEGA_ELF = REPO / ".pio" / "build" / "offline_megaatmega2560" / "firmware.elf"
+AVR_ELF = Path(AVR_ELF_OVERRIDE) if AVR_ELF_OVERRIDE else MEGA_ELF
+
+
+def avr_missing_prerequisite() -> str | None:
+    """Why the simavr board or its image cannot be built here, or None."""
+    if not Path("/usr/include/simavr/sim_avr.h").is_file():
+        return "libsimavr-dev (simavr 1.6) is not installed: apt-get install libsimavr-dev"
+    if AVR_ELF_OVERRIDE and not AVR_ELF.is_file():
+        return f"PNEUMARC_AVR_ELF={AVR_ELF_OVERRIDE} is not a file"
+    if not AVR_ELF.is_file():
+        if shutil.which("avr-gcc") is None:
+            return f"{AVR_ELF} is missing and avr-gcc (gcc-avr) is not installed to build it"
+        if importlib.util.find_spec("platformio") is None:
+            return f"{AVR_ELF} is missing and PlatformIO is not installed to build it (pip install platformio==6.2.0)"
+    return None
 
 
 def crc16(data: bytes) -> int:

@@ -42,13 +42,11 @@ def _native() -> list[str]:
 
 
 def _avr() -> list[str]:
-    import test_board_avr  # the Mega image's board and its prerequisites
-
-    reason = test_board_avr._missing_prerequisite()
+    reason = board_driver.avr_missing_prerequisite()  # the Mega image's board and its prerequisites
     if reason:
         pytest.skip(reason)
     subprocess.run(["make", "-s", "-C", str(REPO / "sim"), "avr"], check=True)
-    return [str(test_board_avr.BOARD), str(test_board_avr.ELF)]
+    return [str(board_driver.AVR_BOARD), str(board_driver.AVR_ELF)]
 
 
 def _uno() -> list[str]:
@@ -63,6 +61,7 @@ def _uno() -> list[str]:
 
 
 BOARDS = {"native": _native, "avr": _avr, "uno": _uno}
+pytestmark = pytest.mark.rig
 
 
 @dataclass
@@ -87,7 +86,11 @@ class Flood:
         return f"{self.backend}, {self.command} flood"
 
 
-@pytest.fixture(scope="module", params=[(b, c) for b in BOARDS for c in FLOODS], ids="-".join)
+@pytest.fixture(
+    scope="module",
+    params=[pytest.param((b, c), marks=[pytest.mark.avr] if b != "native" else []) for b in BOARDS for c in FLOODS],
+    ids="-".join,
+)
 def flood(request) -> Flood:
     """One board: 0.3 s idle, FLOOD_S of one command at line rate, 0.3 s quiet, stop, get_stats."""
     backend, name = request.param

@@ -1,0 +1,525 @@
+"""Drives the virtual rig's two board processes through the board-process protocol (sim/PROTOCOL.md):
+build/sim/board_native (the core compiled for the PC) and build/sim/board_avr (the Mega image under
+simavr). The scenarios both boards share are parametrised over the backend; the rest are each board's own.
+
+Standard library (and the PyPI `cobs` package) only, through tests/sim/board_driver.py: frame layouts
+come from shared/wire_format.json, COBS is the `cobs` package and the CRC-16/CCITT-FALSE is
+`binascii.crc_hqx(data, 0xFFFF)` (shared/wire_format.md); host commands are the golden frames of
+shared/golden/frames.tsv. Expected values come from the datasheets and the paper, not from the firmware:
+1.0 V at the ADS1115's +-6.144 V range is round(1e6 uV / 187.5 uV) = 5333 counts (SBAS444D §9.3.3), and
+the circular waveform is Eq. 4 with Table 1's phases at 136.5 codes/psi (shared/calibration.md). Run with
+    python3 -m pytest -q tests/sim/test_board.py
+The fixtures build each board with `make -C sim native` or `make -C sim avr` first; the avr cases skip
+when libsimavr-dev or the AVR toolchain is missing. PNEUMARC_AVR_ELF=path runs another image on the
+simavr board instead (then only the board is built).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import shutil
+import struct
+import subprocess
+from pathlib import Path
+
+import board_driver
+import pytest
+from board_driver import (
+    AVR_BOARD,
+    AVR_ELF,
+    AVR_ELF_OVERRIDE,
+    EVENT,
+    FAULT_BIT,
+    FRAMES,
+    REPO,
+    STATUS_BIT,
+    STEP_US,
+    UNWRITTEN,
+    WIRE,
+    BoardError,
+    Frame,
+    golden_frame,
+    host_frame,
+)
+
+pytestmark = pytest.mark.rig
+
+TICK_HZ = 100
+# ADS1115 at +-6.144 V (the firmware's default PGA): LSB = 6.144 V / 32768 = 187.5 uV (SBAS444D
+# §9.3.3), so 1.0 V reads round(5333.33) = 5333.
+COUNTS_AT_1V = 5333
+CODES_PER_PSI = 136.5  # 4095 codes / 30 psi, shared/calibration.md
+FAULT_NACK, FAULT_STUCK, FAULT_RESET = 1, 2, 3
+BACKENDS = [pytest.param("native"), pytest.param("avr", marks=pytest.mark.avr)]
+
+
+class NativeBoard(board_driver.Board):
+    """One board_native process; a frame that does not decode lands in bad_frames (the board
+    fixture fails the test on any)."""
+
+    def __init__(self):
+        super().__init__([board_driver.NATIVE_BOARD], strict=False, timeout_s=10)
+
+
+class AvrBoard(board_driver.Board):
+    """One board_avr process running elf; each step records how many frames had come by its S."""
+
+    def __init__(self, elf: Path = AVR_ELF, *extra: str, strict: bool = True):
+        super().__init__(
+            [AVR_BOARD, elf, *extra], strict=strict, first_ping_seq=101, step_frames=True, capture_stderr=True
+        )
+
+
+def new_board(backend: str, strict: bool | None = None) -> board_driver.Board:
+    """A fresh board; strict=None is the backend's default (native collects bad frames, avr raises)."""
+    if backend == "native":
+        return NativeBoard()
+    return AvrBoard() if strict is None else AvrBoard(strict=strict)
+
+
+def eq4_codes(t_s: float, pmax_psi: float = 10.0, period_s: float = 10.0) -> list[float]:
+    """The paper's circular waveform (Eq. 4, Table 1) for segments 2, 3, 4, in DAC codes."""
+    return [
+        CODES_PER_PSI * pmax_psi / 2 * (1 + math.sin(2 * math.pi * t_s / period_s + phase))
+        for phase in (0.0, 2 * math.pi / 3, 4 * math.pi / 3)
+    ]
+
+
+@pytest.fixture(scope="module")
+def built_native() -> None:
+    subprocess.run(["make", "-s", "-C", str(REPO / "sim"), "native"], check=True)
+
+
+@pytest.fixture(scope="module")
+def built_avr() -> None:
+    reason = board_driver.avr_missing_prerequisite()
+    if reason:
+        pytest.skip(reason)
+    # Builds build/sim/board_avr and, if missing or stale, the Mega image; a compile error
+    # in the board is a failure, not a skip.
+    target = "avr-board" if AVR_ELF_OVERRIDE else "avr"
+    subprocess.run(["make", "-s", "-C", str(REPO / "sim"), target], check=True)
+
+
+@pytest.fixture(params=BACKENDS)
+def backend(request: pytest.FixtureRequest) -> str:
+    """Each backend, its board built first."""
+    request.getfixturevalue(f"built_{request.param}")
+    return request.param
+
+
+@pytest.fixture
+def board(backend: str):
+    b = new_board(backend)
+    yield b
+    assert b.close() == 0
+    assert b.bad_frames == []
+
+
+@pytest.fixture
+def native_board(built_native):
+    b = NativeBoard()
+    yield b
+    assert b.close() == 0
+    assert b.bad_frames == []
+
+
+@pytest.fixture
+def avr_board(built_avr):
+    b = AvrBoard()
+    yield b
+    assert b.close() == 0
+
+
+# ---- both boards -----------------------------------------------------------------------------
+
+
+def test_codecs_match_the_golden_frames():
+    ping = golden_frame("ping")
+    assert host_frame("ping", 1) == ping
+    start = Frame(golden_frame("start_circular_10psi")[:-1])
+    assert start.name == "start_waveform"
+    assert start.fields == {"waveform": 2, "pmax_mpsi": 10000, "duration_ms": 200000, "period_ms": 10000}
+    assert host_frame("start_waveform", start.seq, start.time_us, struct.pack("<BHII", 2, 10000, 200000, 10000)) == (
+        golden_frame("start_circular_10psi")
+    )
+
+
+def test_other_inputs_reach_their_pouches(board, backend):
+    # P1..P4 = ADC#0 AIN0..3, P5 = ADC#1 AIN0; ADC#1 AIN1..3 feed nothing. At 187.5 uV per LSB:
+    # 0.5 V -> 2666.67, 1.5 V -> 8000, 2.5 V -> 13333.3, 4.5 V -> 24000, -0.1 V -> -533.3.
+    inputs = (500_000, 1_500_000, 2_500_000, 4_500_000, -100_000, 9_000_000, 0, 0)
+    board.run(0.2 if backend == "native" else 0.3, inputs_uv=inputs)
+    assert board.of("telemetry")[-1].fields["adc_counts"] == [2667, 8000, 13333, 24000, -533]
+
+
+def test_stuck_adc0_times_out_and_recovers(board, backend):
+    board.run(0.2)
+    board.fault(FAULT_STUCK, 0x48, 1)
+    mark = len(board.frames)
+    board.run(1.0)
+    telemetry = board.of("telemetry", mark)
+    # The first round waits for the conversion to its deadline (3.3 ms at 860 SPS) and reports
+    # adc_timeout; every later round finds the device still converting (OS = 0) at its idle
+    # check and reports adc0_error. P1..P4 stay stale throughout; P5 on ADC#1 is read.
+    stale_p1_p4 = sum(1 << FAULT_BIT[f"pouch{i}_stale"] for i in range(1, 5))
+    timeout_bit = 1 << FAULT_BIT["adc_timeout"]
+    faults = [t.fields["faults"] for t in telemetry]
+    hit = next(i for i, f in enumerate(faults) if f & timeout_bit)
+    if backend == "native":
+        # The native board's steps start on the tick grid: the second frame sees the timeout,
+        # with all of ADC#0's pouches stale.
+        assert hit == 1 and faults[1] == stale_p1_p4 | timeout_bit, faults[:5]
+    else:
+        # On the Mega, which frame sees the timeout, and which of P1..P4 that round had already
+        # read, depends on where in the tick the fault landed: one of the first three frames,
+        # with only ADC#0's pouches stale.
+        assert hit < 3, faults[:5]
+        assert faults[hit] & ~timeout_bit and not faults[hit] & ~(timeout_bit | stale_p1_p4), faults[:5]
+    for f in faults[hit + 1 :]:
+        assert f == stale_p1_p4 | (1 << FAULT_BIT["adc0_error"]), faults
+    assert board.of("stats", mark)[-1].fields["adc_timeouts"] >= 1
+    board.fault(FAULT_STUCK, 0x48, 0)
+    mark = len(board.frames)
+    board.run(0.3)
+    assert board.of("telemetry", mark)[-1].fields["faults"] == 0
+
+
+def test_reset_restarts_the_firmware(backend):
+    board = new_board(backend, strict=False)
+    board.run(0.5)
+    board.fault(FAULT_RESET, 0, 0)
+    mark = len(board.frames)
+    s = board.step()
+    assert s["sim_us"] == 510_000  # the rig's time runs on
+    if backend == "native":
+        assert s["dac"] == [0, 0, 0]
+    else:
+        assert s["flags"] & 1
+        board.run(0.05)  # the Mega's begin() takes 5 ms, and the info frame 4 ms on the line
+    # A telemetry frame on the line at the power cycle may be cut short: at most one bad
+    # frame. The firmware sends a delimiter before its boot event, so the fragment never
+    # swallows it: the boot event and the info frame always arrive.
+    assert len(board.bad_frames) <= 1
+    first = board.frames[mark : mark + 2]
+    assert [f.name for f in first] == ["event", "info"] and first[0].fields["code"] == EVENT["boot"]
+    assert first[0].seq == 0  # a new firmware counts from 0
+    assert first[0].time_us < STEP_US  # and its clock started over
+    board.run(0.3 if backend == "avr" else 0.2)
+    assert board.of("telemetry", mark)[-1].fields["adc_counts"] == [COUNTS_AT_1V] * 5
+    assert board.close() == 0
+
+
+def test_eof_on_stdin_exits_zero(backend):
+    b = new_board(backend)
+    b.step()
+    b.proc.stdin.close()
+    assert b.proc.wait(timeout=30) == 0
+    b.close()
+
+
+def test_unknown_message_is_fatal(backend):
+    b = new_board(backend)
+    b.send(b"X")
+    b.proc.stdin.flush()
+    with pytest.raises(BoardError, match="unknown message tag 0x58"):
+        b.read_step()
+    assert b.proc.wait(timeout=30) == 1
+    b.close()
+
+
+# ---- the native board ------------------------------------------------------------------------
+
+
+def test_boot_sends_step_zero_then_info(native_board):
+    assert native_board.last_step == {"sim_us": 0, "dac": [UNWRITTEN] * 3, "flags": 0}
+    s = native_board.step()
+    assert s["sim_us"] == STEP_US
+    assert s["dac"] == [0, 0, 0]  # begin() zeroes every DAC
+    assert s["flags"] & 1
+    events = native_board.of("event")
+    assert events and events[0].fields["code"] == EVENT["boot"] and events[0].fields["arg"] == 0
+    info = native_board.of("info")
+    assert len(info) == 1
+    assert info[0].fields["board"] == WIRE["enums"]["board"]["native"]
+    assert info[0].fields["adc_address"] == [0x48, 0x49]
+    assert info[0].fields["dac_address"] == [0x60, 0x61, 0x62]
+    assert info[0].fields["tick_budget_ok"] == 1
+
+
+def test_constant_inputs_give_5333_counts_at_100_hz(native_board):
+    steps = native_board.run(2.0)
+    assert [s["sim_us"] for s in steps] == [STEP_US * (i + 1) for i in range(200)]
+    telemetry = native_board.of("telemetry")
+    assert 199 <= len(telemetry) <= 201
+    for t in telemetry:
+        assert t.fields["adc_counts"] == [COUNTS_AT_1V] * 5, t
+        assert t.fields["faults"] == 0, t
+        assert t.fields["dac_code"] == [0, 0, 0]
+    times = [t.time_us for t in telemetry]
+    assert all(b - a == STEP_US for a, b in zip(times, times[1:], strict=False))
+    assert not native_board.of("error")
+
+
+def test_waveform_follows_while_pinged_and_stops_without_host(native_board):
+    native_board.run(0.1)
+    native_board.write_uart(golden_frame("start_circular_10psi"))
+    seen = []
+    for _ in range(6):  # 3 s, a ping every 0.5 s
+        seen += native_board.run(0.5)
+        native_board.ping()
+    acks = [a for a in native_board.of("ack") if a.fields["cmd_type"] == FRAMES["start_waveform"]["id"]]
+    assert len(acks) == 1
+    codes = [tuple(s["dac"]) for s in seen]
+    assert any(c != (0, 0, 0) for c in codes)
+    assert len(set(codes)) > 50  # the circular waveform moves every tick
+    # The DAC models hold what the firmware says in telemetry it wrote; a tick's telemetry
+    # leaves the UART in the next step.
+    s = native_board.step()
+    native_board.step()
+    # The firmware's grid starts when its begin() is done, not on a step boundary: the last
+    # tick that started before the step ended is the one whose codes the DACs hold.
+    last = max((t for t in native_board.of("telemetry") if t.time_us < s["sim_us"]), key=lambda t: t.time_us)
+    assert s["sim_us"] - last.time_us <= STEP_US
+    assert last.fields["dac_code"] == s["dac"]
+    assert all(t.fields["status"] & (1 << STATUS_BIT["waveform_active"]) for t in native_board.of("telemetry")[-250:])
+
+    # No more pings: the host watchdog (1 s) zeroes the outputs.
+    mark = len(native_board.frames)
+    after = native_board.run(1.2)
+    assert after[85]["dac"] != [0, 0, 0]  # 0.86 s after the last ping: still running
+    zero_at = next(i for i, s in enumerate(after) if s["dac"] == [0, 0, 0])
+    assert zero_at * STEP_US <= 1_000_000 + 2 * STEP_US
+    assert all(s["dac"] == [0, 0, 0] for s in after[zero_at:])
+    timeouts = [e for e in native_board.of("event", mark) if e.fields["code"] == EVENT["host_timeout"]]
+    assert len(timeouts) == 1
+
+
+def test_nack_on_adc1_flags_adc1_error_while_ticking_continues(native_board):
+    native_board.run(0.2)
+    native_board.fault(1, 0x49, 1)
+    mark = len(native_board.frames)
+    native_board.run(1.0)
+    telemetry = native_board.of("telemetry", mark)
+    assert 99 <= len(telemetry) <= 101
+    for t in telemetry[1:]:  # the tick in flight when the fault came may still have read P5
+        faults = t.fields["faults"]
+        assert faults & (1 << FAULT_BIT["adc1_error"]), t
+        assert faults & (1 << FAULT_BIT["pouch5_stale"]), t
+        assert not faults & (1 << FAULT_BIT["adc0_error"]), t
+        assert t.fields["adc_counts"][:4] == [COUNTS_AT_1V] * 4
+    stats = native_board.of("stats", mark)
+    assert stats and stats[-1].fields["adc_nacks"] > 0
+
+    native_board.fault(1, 0x49, 0)
+    mark = len(native_board.frames)
+    native_board.run(0.2)
+    assert native_board.of("telemetry", mark)[-1].fields["faults"] == 0
+
+
+# ---- the Mega image under simavr: one long session, 3 s idle, 10 s of the circular waveform,
+# 1 s of a NACK on 0x49 -------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def session(built_avr):
+    b = AvrBoard()
+    b.run(3.0)
+    marks = {"start": len(b.steps)}
+    b.write_uart(golden_frame("start_circular_10psi"))
+    b.run_pinged(10.5)
+    marks["nack"], marks["nack_frame"] = len(b.steps), len(b.frames)
+    b.fault(FAULT_NACK, 0x49, 1)
+    b.run(1.0)
+    marks["clear"], marks["clear_frame"] = len(b.steps), len(b.frames)
+    b.fault(FAULT_NACK, 0x49, 0)
+    b.run(0.5)
+    b.write_uart(host_frame("get_stats", 999))
+    b.run(0.1)
+    assert b.close() == 0
+    return b, marks
+
+
+@pytest.mark.avr
+def test_session_steps_are_the_orchestrators_time(session):
+    b, _ = session
+    assert b.first == {"sim_us": 0, "dac": [UNWRITTEN] * 3, "flags": 0, "frames": 0}
+    assert [s["sim_us"] for s in b.steps] == [STEP_US * (i + 1) for i in range(len(b.steps))]
+    assert b.steps[-1]["sim_us"] >= 10_000_000
+    assert all(s["flags"] & 1 for s in b.steps)  # the Mega sketch prints its boot frames at once
+
+
+@pytest.mark.avr
+def test_every_frame_valid_and_numbered_consecutively(session):
+    b, _ = session
+    # Frame() already checked COBS, CRC, type and length of every frame the board sent.
+    assert len(b.frames) > 1500
+    seqs = [f.seq for f in b.frames]
+    assert seqs[0] == 0
+    assert all(later == (earlier + 1) % 65536 for earlier, later in zip(seqs, seqs[1:], strict=False)), seqs
+    assert [f.name for f in b.frames[:2]] == ["event", "info"]
+    assert b.frames[0].fields["code"] == EVENT["boot"] and b.frames[0].fields["arg"] == 0
+    info = b.frames[1].fields
+    assert info["board"] == WIRE["enums"]["board"]["megaatmega2560"]
+    assert info["adc_address"] == [0x48, 0x49] and info["dac_address"] == [0x60, 0x61, 0x62]
+    assert info["tick_budget_ok"] == 1
+
+
+@pytest.mark.avr
+def test_telemetry_at_100_hz_on_the_device_clock(session):
+    b, _ = session
+    telemetry = b.of("telemetry")
+    seconds = b.steps[-1]["sim_us"] / 1e6
+    assert abs(len(telemetry) - seconds * TICK_HZ) <= 2, (len(telemetry), seconds)
+    times = [t.time_us for t in telemetry]
+    assert all(later - earlier == STEP_US for earlier, later in zip(times, times[1:], strict=False))
+    # Every whole simulated second of the session brings 100 of them (the last may be cut).
+    counts, since = [], 0
+    for s in b.steps:
+        if s["sim_us"] % 1_000_000 == 0:
+            counts.append(sum(1 for f in b.frames[since : s["frames"]] if f.name == "telemetry"))
+            since = s["frames"]
+    assert len(counts) >= 14 and all(c == TICK_HZ for c in counts[1:]), counts
+
+
+BOOT_TICKS = 2  # the first one or two; see test_the_first_ticks_after_boot_are_on_time
+
+
+BOOT_TICKS = 2  # the first one or two; see test_the_first_ticks_after_boot_are_on_time
+
+
+@pytest.mark.avr
+def test_no_tick_overruns_and_no_errors(session):
+    b, _ = session
+    telemetry = b.of("telemetry")[BOOT_TICKS:]
+    for bit in ("tick_overrun", "tick_late", "tick_budget_exceeded"):
+        assert not any(t.status(bit) for t in telemetry), bit
+    stats = b.of("stats")
+    assert len(stats) >= 14  # one a second and one for get_stats
+    first, last = stats[0].fields, stats[-1].fields
+    for counter in ("ticks_overrun", "ticks_late", "ticks_missed"):
+        assert last[counter] == first[counter] == 0, (counter, first, last)
+    assert last["rx_crc_errors"] == last["rx_framing_errors"] == last["rx_length_errors"] == 0
+    assert last["tx_dropped"] == 0 and last["adc_timeouts"] == 0 and last["dac_nacks"] == 0
+    assert not b.of("error")
+
+
+@pytest.mark.avr
+def test_the_first_ticks_after_boot_are_on_time(session):
+    b, _ = session
+    first = b.of("telemetry")[:BOOT_TICKS]
+    assert not any(t.status("tick_late") or t.status("tick_overrun") for t in first), first
+    assert all(t.fields["faults"] == 0 for t in first), first
+    assert b.of("stats")[-1].fields["ticks_overrun"] == 0
+
+
+@pytest.mark.avr
+def test_one_volt_reads_5333_counts(session):
+    b, marks = session
+    before_fault = [f for f in b.frames[: marks["nack_frame"]] if f.name == "telemetry"][BOOT_TICKS:]
+    assert len(before_fault) > 1300
+    for t in before_fault:
+        assert t.fields["adc_counts"] == [COUNTS_AT_1V] * 5, t
+        assert t.fields["faults"] == 0, t
+
+
+@pytest.mark.avr
+def test_circular_waveform_follows_eq4(session):
+    b, marks = session
+    acks = [a for a in b.of("ack") if a.fields["cmd_type"] == FRAMES["start_waveform"]["id"]]
+    assert len(acks) == 1
+    pings = [a for a in b.of("ack") if a.fields["cmd_type"] == FRAMES["ping"]["id"]]
+    assert [a.fields["cmd_seq"] for a in pings] == list(range(101, 101 + 21))
+    telemetry = b.of("telemetry")
+    first = next(i for i, t in enumerate(telemetry) if t.status("waveform_active"))
+    active = telemetry[first:]
+    active = active[: next((i for i, t in enumerate(active) if not t.status("waveform_active")), len(active))]
+    assert len(active) >= 10 * TICK_HZ + 100, len(active)  # the whole 10 s period and more
+    worst = 0.0
+    for k, t in enumerate(active):
+        expected = eq4_codes(k / TICK_HZ)
+        for got, want in zip(t.fields["dac_code"], expected, strict=True):
+            worst = max(worst, abs(got - want))
+            assert abs(got - want) <= 1.0, (k, t.fields["dac_code"], expected)
+    assert worst > 0.25  # the codes are rounded, not copied from a float formula
+    # The MCP4725 models hold what the firmware says it wrote: every S between two ticks
+    # shows a code triple of the telemetry, in the telemetry's order.
+    # Over the first period (a triple does not repeat within it):
+    order: dict[tuple, int] = {}
+    for i, t in enumerate(active[: 10 * TICK_HZ]):
+        order.setdefault(tuple(t.fields["dac_code"]), i)
+    assert len(order) == 10 * TICK_HZ
+    held = [order.get(tuple(s["dac"])) for s in b.steps[marks["start"] + 5 : marks["start"] + 9 * TICK_HZ]]
+    assert None not in held
+    assert held == sorted(held) and len(set(held)) > 850
+
+
+@pytest.mark.avr
+def test_nack_on_0x49_flags_adc1_error_while_ticking_continues(session):
+    b, marks = session
+    during = [f for f in b.frames[marks["nack_frame"] : marks["clear_frame"]] if f.name == "telemetry"]
+    assert 99 <= len(during) <= 101
+    for t in during[1:]:  # the tick in flight when the fault came may have read P5 already
+        assert t.fault("adc1_error") and t.fault("pouch5_stale"), t
+        assert not t.fault("adc0_error"), t
+        assert t.fields["adc_counts"] == [COUNTS_AT_1V] * 5, t  # P5 repeats its last good value
+    assert b.of("stats", marks["nack_frame"])[-1].fields["adc_nacks"] > 0
+    after = [f for f in b.frames[marks["clear_frame"] :] if f.name == "telemetry"]
+    assert after[-1].fields["faults"] == 0
+
+
+# ---- the Mega image under simavr: shorter runs on a fresh board each -------------------------
+
+
+@pytest.mark.avr
+def test_a_burst_of_received_bytes_is_delivered_without_loss(avr_board):
+    avr_board.run(0.2)
+    burst = b"".join(host_frame("ping", seq) for seq in range(1, 61))  # 60 x 11 bytes in one go
+    avr_board.write_uart(burst)
+    avr_board.run(0.5)  # 660 bytes take 57 ms at 115200 baud
+    avr_board.write_uart(host_frame("get_stats", 61))
+    avr_board.run(0.1)
+    stats = avr_board.of("stats")[-1].fields
+    assert stats["rx_frames"] == 61
+    assert stats["rx_crc_errors"] == stats["rx_framing_errors"] == stats["rx_length_errors"] == 0
+    # 60 acks of 18 bytes answer 660 bytes in the time they take: more than the line carries
+    # besides telemetry, so the firmware drops some and counts them; the rest come in order.
+    acks = [a.fields["cmd_seq"] for a in avr_board.of("ack")]
+    assert acks == sorted(acks) and set(acks) <= set(range(1, 61))
+    assert len(acks) + stats["replies_dropped"] == 60 and stats["tx_dropped"] == 0
+
+
+@pytest.mark.avr
+def test_missing_elf_is_fatal_and_named(built_avr, tmp_path):
+    missing = tmp_path / "nothing.elf"
+    with pytest.raises(BoardError, match=re.escape(str(missing))):
+        AvrBoard(missing)
+
+
+@pytest.mark.avr
+def test_an_image_that_never_prints_is_reported(built_avr, tmp_path):
+    if shutil.which("avr-gcc") is None:
+        pytest.skip("avr-gcc (gcc-avr) is not installed")
+    src = tmp_path / "silent.c"
+    src.write_text("int main(void) { for (;;) { } }\n")
+    elf = tmp_path / "silent.elf"
+    subprocess.run(["avr-gcc", "-mmcu=atmega2560", "-Os", str(src), "-o", str(elf)], check=True)
+    b = AvrBoard(elf)
+    with pytest.raises(BoardError, match="no UART byte in 3 s; is it the Mega sketch"):
+        b.run(3.1)
+    assert b.steps[-1]["sim_us"] >= 2_990_000 and b.steps[-1]["flags"] == 0
+    assert b.close() == 1
+
+
+@pytest.mark.avr
+def test_bench_runs_faster_than_real_time(built_avr):
+    command = [str(AVR_BOARD), str(AVR_ELF), "--bench", "2"]
+    out = subprocess.run(command, capture_output=True, text=True, check=True).stdout
+    m = re.search(r"([0-9.]+)x real time .* (\d+) UART bytes, (\d+) frames", out)
+    assert m, out
+    # 2 s: 200 ticks (the last one's frame may still be on the line), a stats frame a second,
+    # and a few frames at boot.
+    assert 200 <= int(m.group(3)) <= 210, out
+    # The target is 3x on an idle machine (about 4.5x measured); only real time is asserted.
+    assert float(m.group(1)) > 1.0, out
