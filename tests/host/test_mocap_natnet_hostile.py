@@ -3,7 +3,7 @@ line naming what is wrong, in work bounded by its length, and the client counts 
 keeps delivering the good frames that follow and closes within a second.
 
 Packets are built byte by byte from the published layout by the builders of
-``test_mocap_natnet_packets.py``; the byte offsets written here come from that layout.
+``natnet_helpers.py``; the byte offsets written here come from that layout.
 """
 
 from __future__ import annotations
@@ -16,13 +16,12 @@ import time
 from collections.abc import Callable
 
 import pytest
-from test_mocap_natnet_packets import (
+from natnet_helpers import (
     BODIES,
     THREE,
     VERSIONS,
     fake_server,
     frame_packet,
-    free_udp_port,
     message,
     model_definitions_packet,
     server_info_packet,
@@ -35,6 +34,7 @@ from pneumarc.errors import PneumaError
 from pneumarc.mocap import natnet_bitstream as nb
 from pneumarc.mocap import natnet_decode as nd
 from pneumarc.mocap.natnet_client import NatNetClient
+from pneumarc.sim.natnet_server import free_udp_port
 
 IDS = [f"{a}.{b}" for a, b in VERSIONS]
 BIG = 0x7FFFFFFF

@@ -1,7 +1,7 @@
 """pneumarc's NatNet decoder beside two independent ones on the same real-format packets:
 ``natnetsdk`` (OptiTrack's Python client, Apache-2.0) and PyPI ``natnet`` (MIT).
 
-The packets are the spec-built ones of ``test_mocap_natnet_packets.py`` and random well-formed
+The packets are the spec-built ones of ``natnet_helpers.py`` and random well-formed
 ones of ``tools/fuzz_natnet.py`` (every section and data set type filled). Where a reference is
 known to depart from ``PacketClient.cpp`` it is read the way that matches the C++: a 4.0 frame
 through natnetsdk's 3.1 path (it reads a precision timestamp from 4.0 on), and PyPI natnet's
@@ -18,7 +18,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from test_mocap_natnet_packets import BODIES, VERSIONS, frame_packet, model_definitions_packet
+from natnet_helpers import BODIES, VERSIONS, frame_packet, model_definitions_packet
 
 from pneumarc.mocap import natnet_bitstream as nb
 from pneumarc.mocap import natnet_decode as nd

@@ -20,7 +20,7 @@ from contextlib import contextmanager
 
 import numpy as np
 import pytest
-from test_mocap_natnet_packets import GROUP, free_udp_port, needs_multicast
+from natnet_helpers import GROUP, needs_multicast
 from test_sim_rig import read_until, start_circular, telemetry_until
 
 from pneumarc.errors import PneumaError
@@ -28,6 +28,7 @@ from pneumarc.link import Link
 from pneumarc.mocap.angle import series_bending_angle_deg
 from pneumarc.mocap.frames import MocapFrame, MocapSeries
 from pneumarc.mocap.natnet_client import NatNetClient
+from pneumarc.sim.natnet_server import free_udp_port
 from pneumarc.sim.rig import MocapOptions, StepRecord, VirtualRig
 
 OFFSET_S = 500.0
