@@ -39,7 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "host"))
 import numpy as np  # noqa: E402
 
 from pneumarc import wire  # noqa: E402
-from pneumarc.diversity import mean_pairwise_correlation, pc1_variance_share  # noqa: E402
+from pneumarc.study.metrics import mean_pairwise_correlation, pc1_variance_share  # noqa: E402
 from pneumarc.errors import PneumaError  # noqa: E402
 
 PROG = "check_twin_diversity"

@@ -18,9 +18,10 @@ from sklearn.metrics import r2_score
 from sklearn.preprocessing import StandardScaler
 from test_train_helpers import reference_pipeline
 
-from pneumarc.study.ablation import (GramStats, SubsetScore, all_subsets, bench, best_subsets, feature_columns,
-                                     reference_scores, subset_scores)
-from pneumarc.study.analysis import analyse_trial, trial_problems
+from pneumarc.study.ablation import all_subsets, best_subsets, feature_columns, reference_scores, subset_scores
+from pneumarc.study.bench import bench
+from pneumarc.study.per_trial import analyse_trial, trial_problems
+from pneumarc.study.regression import GramStats, SubsetScore
 from pneumarc.train import train
 from pneumarc.train.synthetic import synthetic_trial, write_trial
 from pneumarc.trial import read_trial

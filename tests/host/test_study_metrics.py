@@ -26,6 +26,8 @@ from sklearn.preprocessing import StandardScaler
 
 from pneumarc.errors import PneumaError
 from pneumarc.study import metrics as M
+from pneumarc.study.per_trial import analyse_trial
+from pneumarc.train.synthetic import synthetic_trial
 
 
 def test_nmse_is_equation_8() -> None:
@@ -147,11 +149,18 @@ def test_sensitivity_pouch_spread_and_bending_variability() -> None:
     assert M.bending_variability(np.r_[theta, np.nan]) == pytest.approx(np.sqrt(np.mean((theta - theta.mean()) ** 2)))
 
 
-def test_the_diversity_metrics_are_pneumarc_diversity_s() -> None:
-    from pneumarc import diversity
-
-    assert M.mean_pairwise_correlation is diversity.mean_pairwise_correlation
-    assert M.pc1_variance_share is diversity.pc1_variance_share
+def test_the_study_takes_r_bar_and_pc1_over_the_rows_between_the_margins() -> None:
+    # The rows whose time since the first row is within [10 s, last - 10 s] (the paper drops the
+    # first and last 10 s), r̄ by numpy's corrcoef and PC1 by numpy's covariance: written here.
+    trial = synthetic_trial("margins", 40.0, 5)
+    result = analyse_trial(trial)
+    rel = trial.ticks["t_s"] - trial.ticks["t_s"][0]
+    psi = trial.pressures_psi()[(rel >= 10.0) & (rel <= rel[-1] - 10.0)]
+    assert len(psi) > 1500  # 20 s at 100 Hz
+    r = np.corrcoef(psi, rowvar=False)
+    assert result.r_bar == pytest.approx(np.mean([r[i, j] for i, j in combinations(range(5), 2)]), abs=1e-12)
+    lam = np.linalg.eigvalsh(np.cov(psi, rowvar=False))
+    assert result.pc1 == pytest.approx(lam[-1] / lam.sum(), abs=1e-12)
 
 
 def test_bad_signals_are_one_line_errors() -> None:

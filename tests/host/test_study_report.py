@@ -25,8 +25,10 @@ import pytest
 import scipy.stats as st
 
 from pneumarc.cli import main
-from pneumarc.study.ablation import SubsetScore, all_subsets
-from pneumarc.study.analysis import TrialResult, aggregate, run_study
+from pneumarc.study.ablation import all_subsets
+from pneumarc.study.aggregation import aggregate, run_study
+from pneumarc.study.per_trial import TrialResult
+from pneumarc.study.regression import SubsetScore
 from pneumarc.study.report import table2
 from pneumarc.train import train
 from pneumarc.train.synthetic import synthetic_trial, write_trial

@@ -10,11 +10,14 @@ from __future__ import annotations
 import importlib.util
 from collections.abc import Sequence
 from pathlib import Path
+from types import ModuleType
+from typing import Any
 
 import numpy as np
 
 from pneumarc.errors import PneumaError
-from pneumarc.study.analysis import StudyResult, TrialResult, representative
+from pneumarc.study.aggregation import StudyResult, representative
+from pneumarc.study.per_trial import TrialResult
 
 COLORS = {"coupled": "#d95f02", "sealed": "#1b9e77", "undeclared": "#7570b3"}
 
@@ -29,7 +32,9 @@ def require() -> None:
                           "or pass --no-figures")
 
 
-def _plt():
+def _plt() -> ModuleType:
+    """matplotlib.pyplot on the Agg backend."""
+    # matplotlib is an optional dependency (pneumarc[plot]): imported here, when a figure is drawn
     import matplotlib
 
     matplotlib.use("Agg")
@@ -38,7 +43,8 @@ def _plt():
     return plt
 
 
-def _box(ax, data: Sequence[Sequence[float]], labels: Sequence[str], colors: Sequence[str]) -> None:
+def _box(ax: Any, data: Sequence[Sequence[float]], labels: Sequence[str], colors: Sequence[str]) -> None:
+    """Box plots of ``data`` on ``ax`` (a matplotlib Axes: Any, since matplotlib is optional)."""
     keep = [(d, lab, c) for d, lab, c in zip(data, labels, colors, strict=True) if len(d)]
     if not keep:
         ax.text(0.5, 0.5, "no data", ha="center", va="center", transform=ax.transAxes)

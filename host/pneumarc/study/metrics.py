@@ -1,32 +1,8 @@
-"""The paper's metrics (Sec. 3.2, Eqs. 8-12) on arrays: one function each.
+"""The paper's metrics (Sec. 3.2, Eqs. 8-12) on arrays, one function each: NMSE, MC, r̄, PC1, CCC, PR,
+sensitivity and the spreads of Fig. 4a and Sec. 4.2.
 
-Signals are ``(n_samples, n_pouches)`` arrays, P1..P5 in that order for the rig; the study
-(:mod:`pneumarc.study.analysis`) passes the post-transient rows of a trial (the first and last
-10 s dropped), pressures in psi.
-
-- :func:`nmse` (Eq. 8) is the training pipeline's (:func:`pneumarc.train.nmse`): the mean of θ is
-  the test set's own.
-- :func:`memory_capacity` (Eq. 9): for each delay k = 1..K a fixed readout (the pipeline's
-  StandardScaler + Ridge α = 0.01) reconstructs every input u_j(t - k) from the current state
-  S(t) alone (no tapped delay), fitted on the first floor(0.7 n) samples and scored by R² on the
-  rest; R²(k) is averaged over the inputs, floored at 0 and summed over k. Here R² is the
-  coefficient of determination on the held-out samples, 1 - SSE / Σ (u - ū_test)², i.e.
-  1 - NMSE of that reconstruction. The samples are those t whose K previous rows exist, the
-  same set for every k. The fits go through :class:`pneumarc.study.ablation.GramStats`.
-- :func:`mean_pairwise_correlation` (Eq. 10, r̄) and :func:`pc1_variance_share` are
-  :mod:`pneumarc.diversity`'s.
-- :func:`mean_ccc` (Eq. 11): Lin's concordance correlation coefficient averaged over the pairs
-  i < j, **with population moments** (divisor n for means, variances and the covariance), as in
-  Lin (1989): ρ_c = 2 σ_ij / (σ_i² + σ_j² + (μ_i - μ_j)²). With n - 1 in the (co)variances
-  instead, the value changes by a factor close to 1 only when the means differ; the paper does
-  not say which it used.
-- :func:`participation_ratio` (Eq. 12): (Σ λ)² / Σ λ² of the eigenvalues of the pouch-signal
-  covariance matrix (the divisor cancels).
-- :func:`mean_sensitivity`: the mean over pouches of |b| of the least-squares line
-  p_i = a + b·θ (psi/deg), on the rows with a valid θ.
-- :func:`mean_pouch_std` (Fig. 4a) and :func:`bending_variability` (Sec. 4.2, "bending
-  variability"): population standard deviations, of each pouch's pressure averaged over the
-  pouches, and of θ.
+Signals are ``(n_samples, n_pouches)`` arrays, P1..P5 in that order for the rig, pressures in psi;
+cutting a trial's window (the first and last 10 s dropped) is the caller's (:mod:`pneumarc.study.per_trial`).
 """
 
 from __future__ import annotations
@@ -36,29 +12,108 @@ from itertools import combinations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from pneumarc.diversity import mean_pairwise_correlation, pc1_variance_share
 from pneumarc.errors import PneumaError
-from pneumarc.train.ridge import nmse
+from pneumarc.study.regression import GramStats
+from pneumarc.train.ridge import nmse  # Eq. 8, the training pipeline's: the mean of θ is the test set's own
 
 DELAYS = 40  # K: 0.4 s of input history at 100 Hz
 ALPHA = 0.01  # the paper's fixed ridge penalty
 
-__all__ = ["ALPHA", "DELAYS", "bending_variability", "delay_r2", "mean_ccc", "mean_pairwise_correlation",
-           "mean_pouch_std", "mean_sensitivity", "memory_capacity", "memory_from_r2", "nmse", "participation_ratio",
-           "pc1_variance_share"]
+MIN_SAMPLES = 3  # two points always correlate perfectly; three are the least that can say anything
+
+__all__ = ["ALPHA", "DELAYS", "bending_variability", "ccc", "correlation_matrix", "delay_r2", "lagged_targets",
+           "mean_ccc", "mean_pairwise_correlation", "mean_pouch_std", "mean_sensitivity", "memory_capacity",
+           "memory_from_r2", "nmse", "participation_ratio", "pc1_variance_share"]
 
 
 def _check_signals(signals: ArrayLike) -> np.ndarray:
+    """``signals`` as a float array (n_samples, n_pouches), checked; raises PneumaError."""
     x = np.asarray(signals, dtype=float)
-    if x.ndim != 2 or x.shape[1] < 2 or x.shape[0] < 3:
-        raise PneumaError(f"pouch signals: expected (samples >= 3, pouches >= 2), got shape {x.shape}")
+    if x.ndim != 2:
+        raise PneumaError(f"pouch signals: expected a 2-D array (samples x pouches), got {x.ndim} dimension(s) "
+                          f"of shape {x.shape}")
+    n, m = x.shape
+    if m < 2:
+        raise PneumaError(f"pouch signals: expected at least 2 pouches (columns), got {m}")
+    if n < MIN_SAMPLES:
+        raise PneumaError(f"pouch signals: expected at least {MIN_SAMPLES} samples (rows), got {n}")
     if not np.all(np.isfinite(x)):
-        raise PneumaError("pouch signals: NaN or infinite values")
+        bad = sorted({int(j) + 1 for j in np.nonzero(~np.isfinite(x))[1]})
+        raise PneumaError(f"pouch signals: expected finite values, got NaN or inf in pouch(es) {bad}")
     return x
 
 
+def _centred_unit_columns(x: np.ndarray) -> np.ndarray:
+    """Each column minus its mean, scaled to unit Euclidean norm (a z-score up to a factor
+    sqrt(n), which cancels in a correlation). A constant column has no correlation: error."""
+    centred = x - x.mean(axis=0)
+    norms = np.linalg.norm(centred, axis=0)
+    # A column that is constant up to rounding of its mean: relative to its own magnitude.
+    scale = np.maximum(np.abs(x).max(axis=0), np.finfo(float).tiny)
+    flat = norms <= np.sqrt(x.shape[0]) * scale * 1e-12
+    if np.any(flat):
+        pouches = [int(j) + 1 for j in np.nonzero(flat)[0]]
+        raise PneumaError(f"pouch signals: pouch(es) {pouches} (1-based column) did not change over the "
+                          f"{x.shape[0]} samples; a constant signal has no correlation")
+    return centred / norms
+
+
+def correlation_matrix(signals: ArrayLike) -> np.ndarray:
+    """The (n_pouches, n_pouches) Pearson correlation matrix of the z-scored signals.
+
+    Raises PneumaError for a signal array that is not (samples >= 3, pouches >= 2), holds a
+    non-finite value, or has a pouch that never changes.
+    """
+    u = _centred_unit_columns(_check_signals(signals))
+    r = u.T @ u
+    np.fill_diagonal(r, 1.0)
+    return np.clip(r, -1.0, 1.0)
+
+
+def mean_pairwise_correlation(signals: ArrayLike) -> float:
+    """The paper's r_bar (Eq. 10): the mean of the Pearson correlations r_ij over the C(m, 2) pairs
+    i < j of the m pouches, computed on z-scored signals. 1 for identical waveforms, about 0
+    for independent ones; offsets and positive or negative gains per pouch change only signs.
+
+    >>> t = np.linspace(0.0, 1.0, 200, endpoint=False)
+    >>> s = np.sin(2 * np.pi * t)
+    >>> x = np.column_stack([s, 2 * s + 1, -s])
+    >>> round(mean_pairwise_correlation(x), 6), round(pc1_variance_share(x), 6)
+    (-0.333333, 1.0)
+    """
+    r = correlation_matrix(signals)
+    upper = np.triu_indices(r.shape[0], k=1)
+    return float(r[upper].mean())
+
+
+def pc1_variance_share(signals: ArrayLike, *, standardize: bool = False) -> float:
+    """The fraction (0..1, not %) of the variance explained by the first principal component.
+
+    ``lambda_1 / trace(C)``, with C the covariance of the pouch signals (``standardize=False``,
+    the default, the matrix the participation ratio uses: the signals' own units, so a pouch
+    that swings more weighs more) or their
+    correlation matrix (``standardize=True``). 1 when the pouches move as one mode;
+    1 / n_pouches at the least (equal variance in every direction). A pouch that never
+    moves counts with zero variance; ``standardize=True`` refuses it, as r_bar does.
+    """
+    x = _check_signals(signals)
+    if standardize:
+        c = correlation_matrix(x)
+    else:
+        centred = x - x.mean(axis=0)
+        c = centred.T @ centred / (x.shape[0] - 1)
+    total = float(np.trace(c))
+    if not total > 0.0:
+        raise PneumaError(f"pouch signals: no variance over the {x.shape[0]} samples; PC1 share undefined")
+    largest = float(np.linalg.eigvalsh(c)[-1])
+    return min(1.0, largest / total)
+
+
 def ccc(x: ArrayLike, y: ArrayLike) -> float:
-    """Lin's concordance correlation of two signals, population moments (module docstring)."""
+    """Lin's concordance correlation of two signals, **with population moments** (divisor n for
+    the means, variances and the covariance), as in Lin (1989): ρ_c = 2 σ_ij / (σ_i² + σ_j² + (μ_i - μ_j)²).
+    With n - 1 in the (co)variances instead, the value changes by a factor close to 1 only when
+    the means differ; the paper does not say which it used."""
     a, b = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
     ma, mb = a.mean(), b.mean()
     va, vb = np.mean((a - ma) ** 2), np.mean((b - mb) ** 2)
@@ -76,7 +131,7 @@ def mean_ccc(signals: ArrayLike) -> float:
 
 
 def participation_ratio(signals: ArrayLike) -> float:
-    """(Σ λ_i)² / Σ λ_i² over the eigenvalues of the pouch covariance (Eq. 12): 1 to m."""
+    """(Σ λ_i)² / Σ λ_i² over the eigenvalues of the pouch covariance (Eq. 12; the divisor cancels): 1 to m."""
     x = _check_signals(signals)
     c = np.cov(x, rowvar=False)
     lam = np.clip(np.linalg.eigvalsh(c), 0.0, None)
@@ -100,12 +155,12 @@ def mean_sensitivity(signals: ArrayLike, theta: ArrayLike) -> float:
 
 
 def mean_pouch_std(signals: ArrayLike) -> float:
-    """The pouches' standard deviations (population), averaged (Fig. 4a)."""
+    """The pouches' standard deviations (population), averaged (Fig. 4a's pouch spread)."""
     return float(np.mean(np.std(_check_signals(signals), axis=0)))
 
 
 def bending_variability(theta: ArrayLike) -> float:
-    """The standard deviation (population) of θ over the finite values."""
+    """The standard deviation (population) of θ over the finite values (Sec. 4.2, "bending variability")."""
     t = np.asarray(theta, dtype=float)
     t = t[np.isfinite(t)]
     if len(t) < 2:
@@ -131,8 +186,6 @@ def delay_r2(state: ArrayLike, inputs: ArrayLike, delays: int = DELAYS, alpha: f
     u = np.asarray(inputs, dtype=float)
     if s.ndim != 2 or u.ndim != 2 or len(s) != len(u):
         raise PneumaError(f"memory capacity: state {s.shape} and inputs {u.shape} must be (T, m) and (T, J)")
-    from pneumarc.study.ablation import GramStats
-
     t = np.arange(delays, len(s))
     if len(t) < 4:
         raise PneumaError(f"memory capacity: {len(s)} rows, too few for {delays} delays")
@@ -148,5 +201,13 @@ def lagged_targets(u: np.ndarray, rows: np.ndarray, delays: int) -> np.ndarray:
 
 
 def memory_capacity(state: ArrayLike, inputs: ArrayLike, delays: int = DELAYS, alpha: float = ALPHA) -> float:
-    """Eq. 9 on a contiguous series: :func:`delay_r2` summed by :func:`memory_from_r2`."""
+    """The memory capacity (Eq. 9) of a contiguous series: :func:`delay_r2` summed by :func:`memory_from_r2`.
+
+    For each delay k = 1..K a fixed readout (the pipeline's StandardScaler + Ridge α = 0.01)
+    reconstructs every input u_j(t - k) from the current state S(t) alone (no tapped delay),
+    fitted on the first floor(0.7 n) samples and scored by R² on the rest; R²(k) is averaged over
+    the inputs, floored at 0 and summed over k. R² is the coefficient of determination on the
+    held-out samples, 1 - SSE / Σ (u - ū_test)², i.e. 1 - NMSE of that reconstruction. The samples
+    are those t whose K previous rows exist, the same set for every k; the fits go through
+    :class:`pneumarc.study.regression.GramStats`."""
     return memory_from_r2(delay_r2(state, inputs, delays, alpha))

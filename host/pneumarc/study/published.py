@@ -14,6 +14,7 @@ them, except the derived ratios noted here (which the paper also prints).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TypedDict
 
 
 @dataclass(frozen=True)
@@ -25,6 +26,36 @@ class Published:
 
 
 P = Published
+
+
+class Topology(TypedDict):
+    """Sec. 4.1's numbers: scalars, per topology, or per waveform and topology."""
+
+    median_nmse_reduction: Published
+    wilcoxon_nmse_p: Published
+    mean_mc_ratio: Published
+    kruskal_waveform_p: dict[str, Published]
+    median_nmse_by_waveform: dict[str, dict[str, Published]]
+    spearman_rbar_nmse: Published
+    spearman_rbar_nmse_p: Published
+    spearman_pr_nmse: Published
+    spearman_pr_nmse_p: Published
+    pc1_percent_representative_coupled: Published
+    pc1_percent_coupled: Published
+
+
+class Ablation(TypedDict):
+    """Sec. 4.3's numbers: the best subsets (0-based pouches) per m, and the medians per m."""
+
+    best: dict[int, tuple[int, ...]]
+    best_where: str
+    sealed_median_nmse: dict[int, Published]
+    coupled_median_nmse_range: Published
+    m2_share_of_improvement: Published
+    sealed_median_mc: dict[int, Published]
+    sealed_median_mc_m1: Published
+    coupled_median_mc_range: Published
+
 
 PAPER = "Hebbal Manjunath et al., Towards Effective Physical Reservoir Computing with a Pneumatic Soft Robot"
 TRIALS = P(36, "Sec. 2.2 ¶3 (2 topologies x 3 waveforms x 3 P0 x 2 p_max)")
@@ -43,7 +74,7 @@ TABLE2: dict[str, dict[str, Published]] = {
 }
 
 # Sec. 4.1 (Results, "Topology sets reservoir-state richness") and Fig. 2.
-TOPOLOGY = {
+TOPOLOGY: Topology = {
     "median_nmse_reduction": P(0.82, "Sec. 4.1 ¶1 (and the abstract): 82 % lower median NMSE, sealed vs coupled"),
     "wilcoxon_nmse_p": P(7.6e-6, "Sec. 4.1 ¶1: paired Wilcoxon signed-rank, two-sided, coupled vs sealed NMSE"),
     "mean_mc_ratio": P(4.5, "Sec. 1 ¶5: a 4.5x larger MC (22.9 / 5.1, Table 2)"),
@@ -64,7 +95,7 @@ TOPOLOGY = {
 }
 
 # Sec. 4.2 ("Robot stiffness and actuation range shape the operating regime") and Fig. 4.
-REGIME = {
+REGIME: dict[str, dict[str, Published]] = {
     "coupled_r_bar_p0": {"1": P(0.986, "Sec. 4.2 ¶2: mean r̄, coupled, P0 = 1"),
                          "3": P(0.995, "Sec. 4.2 ¶2: mean r̄, coupled, P0 = 3")},
     "coupled_mean_mc_p0": {"1": P(10.6, "Sec. 4.2 ¶2: mean MC, coupled, P0 = 1"),
@@ -81,7 +112,7 @@ REGIME = {
 }
 
 # Sec. 4.3 ("Instrumented-sensor count limits observed diversity") and Fig. 5.
-ABLATION = {
+ABLATION: Ablation = {
     "best": {1: (4,), 2: (1, 4), 3: (1, 2, 4), 4: (0, 1, 2, 4), 5: (0, 1, 2, 3, 4)},  # 0-based: P5; P2,P5; ...
     "best_where": "Sec. 4.3 ¶2: {P5}, {P2, P5}, {P2, P3, P5}, {P1, P2, P3, P5}, {P1..P5} (lowest median NMSE over "
                   "the 18 sealed trials)",

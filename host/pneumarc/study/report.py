@@ -17,6 +17,7 @@ linearly; a statistic that cannot be computed on these trials says why instead o
 
 from __future__ import annotations
 
+import csv
 import math
 import os
 from collections.abc import Sequence
@@ -26,8 +27,9 @@ from typing import Any
 import numpy as np
 
 from pneumarc.errors import PneumaError
+from pneumarc.study import figures as _figures
 from pneumarc.study import published as PUB
-from pneumarc.study.analysis import StudyResult
+from pneumarc.study.aggregation import StudyResult
 from pneumarc.trial import write_json_atomic
 
 FIGURES = ("fig2_performance.png", "fig3_diversity.png", "fig4_regime.png", "fig5_ablation.png")
@@ -154,14 +156,17 @@ def markdown(study: StudyResult, title: str = "Study", command: str | None = Non
         paper = PUB.TOPOLOGY["kruskal_waveform_p"].get(g)
         rows.append([f"Kruskal-Wallis over waveforms, NMSE, {g}", _test_cell(t["kruskal_waveform"][g]),
                      f"p = {_p(paper.value)}" if paper else "-"])
-    for key, label in (("spearman_rbar_nmse", "Spearman r̄ vs NMSE"), ("spearman_pr_nmse", "Spearman PR vs NMSE")):
-        rho, p = PUB.TOPOLOGY[key].value, PUB.TOPOLOGY[f"{key}_p"].value
-        rows.append([label, _test_cell(t[key], "rho"), f"ρ = {rho}, p = {_p(p)} (n = 36)"])
+    for key, label, paper_rho, paper_p in (
+            ("spearman_rbar_nmse", "Spearman r̄ vs NMSE", PUB.TOPOLOGY["spearman_rbar_nmse"],
+             PUB.TOPOLOGY["spearman_rbar_nmse_p"]),
+            ("spearman_pr_nmse", "Spearman PR vs NMSE", PUB.TOPOLOGY["spearman_pr_nmse"],
+             PUB.TOPOLOGY["spearman_pr_nmse_p"])):
+        rows.append([label, _test_cell(t[key], "rho"), f"ρ = {paper_rho.value}, p = {_p(paper_p.value)} (n = 36)"])
     for g, rep in t["representative"].items():
         if rep:
-            paper = PUB.TOPOLOGY["pc1_percent_representative_coupled"].value if g == "coupled" else None
+            pc1 = PUB.TOPOLOGY["pc1_percent_representative_coupled"].value if g == "coupled" else None
             rows.append([f"PC1, representative {g} trial ({rep['name']})", f"{rep['pc1_percent']:.1f} %",
-                         f"{paper:.1f} %" if paper else "-"])
+                         f"{pc1:.1f} %" if pc1 else "-"])
     out += ["## Sec. 4.1: topology", "", _md_table(["Statistic", "Ours", "Paper"], rows), ""]
     waveforms = sorted({w for g in t["by_waveform"].values() for w in g})
     if waveforms:
@@ -183,19 +188,19 @@ def markdown(study: StudyResult, title: str = "Study", command: str | None = Non
     rows = []
     for g, by_p0 in r["p0"].items():
         for p0, v in by_p0.items():
-            paper = []
+            printed: list[str] = []
             if g == "coupled":
                 for key, label in (("coupled_r_bar_p0", "r̄"), ("coupled_mean_mc_p0", "MC"),
                                    ("coupled_median_nmse_p0", "NMSE")):
                     pv = PUB.REGIME[key].get(p0)
                     if pv:
-                        paper.append(f"{label} {pv.value:g}")
+                        printed.append(f"{label} {pv.value:g}")
             elif g == "sealed":
                 pv = PUB.REGIME["sealed_median_nmse_p0"].get(p0)
                 if pv:
-                    paper.append(f"NMSE {pv.value:g}")
+                    printed.append(f"NMSE {pv.value:g}")
             rows.append([g, p0, str(v["trials"]), _mean_sd(v["r_bar"], 3), _mean_sd(v["mc"], 1),
-                         _median(v["nmse"], 3), _mean_sd(v["pouch_std_psi"], 3), ", ".join(paper) or "-"])
+                         _median(v["nmse"], 3), _mean_sd(v["pouch_std_psi"], 3), ", ".join(printed) or "-"])
     out += ["## Sec. 4.2: stiffness (P0) and actuation range (p_max)", ""]
     if rows:
         out += [_md_table(["Topology", "P0 (psi)", "Trials", "Mean r̄", "Mean MC", "Median NMSE",
@@ -307,8 +312,6 @@ def write_report(study: StudyResult, out: str | os.PathLike[str], *, overwrite: 
     the four figures into the folder ``out`` (made if missing); returns the files written."""
     folder = Path(out)
     if figures is None:
-        from pneumarc.study import figures as _figures
-
         figures = _figures.available()
     names = ["report.md", "study.json", "trials.csv", *(FIGURES if figures else ())]
     if folder.exists() and not folder.is_dir():
@@ -318,14 +321,10 @@ def write_report(study: StudyResult, out: str | os.PathLike[str], *, overwrite: 
             if (folder / n).exists():
                 raise PneumaError(f"{folder / n} exists: choose another --out, or pass --overwrite to replace it")
     if figures:
-        from pneumarc.study import figures as _figures
-
         _figures.require()
     folder.mkdir(parents=True, exist_ok=True)
     written = []
     if figures:
-        from pneumarc.study import figures as _figures
-
         written += _figures.write_all(study, folder)
     text = markdown(study, title, command, [p.name for p in written])
     tmp = folder / "report.md.tmp"
@@ -342,8 +341,6 @@ TRIAL_CSV_COLUMNS = ("trial", "topology", "p0_psi", "waveform", "pmax_psi", "dur
 
 def write_trials_csv(study: StudyResult, path: Path) -> None:
     """One row per trial with its settings and metrics (empty: not available), for a spreadsheet."""
-    import csv
-
     with open(path, "w", encoding="utf-8", newline="") as f:
         w = csv.writer(f, lineterminator="\n")
         w.writerow(TRIAL_CSV_COLUMNS)

@@ -1,4 +1,4 @@
-"""The signal-diversity metrics (pneumarc.diversity) and tools/check_twin_diversity.py.
+"""The signal-diversity metrics r̄ and PC1 (pneumarc.study.metrics) and tools/check_twin_diversity.py.
 
 The metrics are checked against implementations written here (numpy's corrcoef on signals
 z-scored by hand; PC1 from the SVD of the centred data and from the eigenvalues of numpy's
@@ -22,7 +22,7 @@ from types import ModuleType
 import numpy as np
 import pytest
 
-from pneumarc.diversity import correlation_matrix, mean_pairwise_correlation, pc1_variance_share
+from pneumarc.study.metrics import correlation_matrix, mean_pairwise_correlation, pc1_variance_share
 from pneumarc.errors import PneumaError
 
 REPO = Path(__file__).resolve().parents[2]
