@@ -3,6 +3,7 @@ writes them (``import_helpers.write_h5``), listed, imported one by one or all, a
 
 from __future__ import annotations
 
+import h5py
 import numpy as np
 import pytest
 
@@ -10,8 +11,6 @@ from import_helpers import WIRING_3678, Rig, logger_attrs, raw_columns, write_h5
 from pneumarc.cli import main
 from pneumarc.importer.h5_archive import list_experiments, read_experiment
 from pneumarc.trial import read_trial
-
-pytest.importorskip("h5py", reason="h5py is in requirements.txt; without it HDF5 archives are not readable")
 
 EXP_A = "exp_041_axial_Nov12_15h17m"
 EXP_B = "exp_042_circular_Nov12_15h40m"
@@ -95,8 +94,6 @@ def test_bytes_attributes_and_float64_data_read_the_same(tmp_path) -> None:
 
 
 def broken(tmp_path, what: str):
-    import h5py
-
     path = tmp_path / "2025_December.h5"
     if what == "csv":
         path = tmp_path / "log.csv"

@@ -194,7 +194,7 @@ def test_frame_of_data_decodes_by_the_published_layout(version: tuple[int, int])
 
 @pytest.mark.parametrize("version", [(3, 1), (4, 1)])
 def test_the_natnet_client_library_decodes_our_packets(version: tuple[int, int]) -> None:
-    natnet = pytest.importorskip("natnet", reason="PyPI natnet (MIT), listed in requirements-dev.txt")
+    import natnet  # PyPI natnet (MIT), listed in requirements-dev.txt
     from natnet.packet_buffer import PacketBuffer
 
     buf = PacketBuffer(natnet_server.encode_server_info(version, 1511))
