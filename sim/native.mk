@@ -55,8 +55,8 @@ $(OUT)/test_devices: $(NATIVE_OBJ)/test_devices.o $(DEVICE_OBJS)
 test: test-devices test-board-native
 test-devices: $(OUT)/test_devices
 	$(OUT)/test_devices
-# The native board through the protocol (tests/sim/test_board_native.py, pytest).
+# The native board through the protocol (the native cases of tests/sim/test_board.py, pytest).
 test-board-native: $(OUT)/board_native
-	cd $(REPO) && python3 -m pytest -q tests/sim/test_board_native.py
+	cd $(REPO) && python3 -m pytest -q tests/sim/test_board.py -k native
 
 -include $(wildcard $(NATIVE_OBJ)/*.d $(NATIVE_OBJ)/*/*.d)

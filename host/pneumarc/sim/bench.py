@@ -1,27 +1,7 @@
 """How fast the virtual rig runs, and where its time goes (``host sim --bench SECONDS``).
 
-For each backend, a rig runs ``SECONDS`` of simulated time as fast as it can (``pacing="none"``)
-with a client process that starts the paper's circular waveform at 10 psi, pings the firmware
-to keep its watchdog fed and reads everything, the mocap stream's datagrams included (sent to
-a port nobody reads, each would also cost the kernel an ICMP error: a host reads them). The
-loop's time is split into the twin's own ``step`` calls, the board (native: the firmware's
-step in this process and the decoding of its answer; avr: writing the step to the simavr
-process and reading its answer, i.e. what of simavr's step the twin's, run meanwhile, does
-not hide) and the rest (sockets, framing, mocap, the loop itself). The twin alone then
-replays the same DAC codes, so the report can say what the rig adds to the twin's own cost,
-beside the targets of the virtual rig's issue (:data:`TARGETS`).
-
-The rig and the replay take turns, ``CHUNK_S`` of simulated time at a time: after each chunk
-of the rig, a second twin (carried on from its own previous chunk, so that it replays the whole
-run's codes in order from the same start as the rig's twin) replays that chunk's codes. On a
-shared 2-vCPU VM the twin's own speed drifts by 10-30 % within seconds as the neighbours come
-and go; taking turns every half second of simulated time (30-40 ms of wall time) puts the rig
-and the twin alone under the same conditions, where one replay after the whole run compared
-the rig with the machine of another moment, in either direction. (Until December the replay
-counted the faster of two twins per chunk: with noise this large, the minimum of two runs
-against one run of the rig biased the comparison against the rig by several per cent.) The
-0.2 s that the board holds still after the client connects (``CONNECT_SETTLE_S``, once per
-connection, idle) is not timed; it used to count as 2-3 % of a 20 s run.
+Each backend against the target of :data:`TARGETS`, beside the twin alone replaying the same
+DAC codes (:func:`bench`; ``sim/README.md`` has the figures of this machine).
 """
 
 from __future__ import annotations
@@ -33,8 +13,8 @@ import time
 from dataclasses import dataclass
 
 from pneumarc.errors import PneumaError
-from pneumarc.sim.board import BACKENDS
-from pneumarc.sim.plant import STEP_US, Plant
+from pneumarc.sim.board import BACKENDS, Backend
+from pneumarc.sim.plant import STEP_US, Plant, Topology
 from pneumarc.sim.rig import MocapOptions, StepRecord, VirtualRig
 
 _PING_EVERY_BYTES = 1000  # ~0.3 s of telemetry: well inside the firmware's 1 s watchdog
@@ -137,9 +117,28 @@ def _replay(plant: Plant, codes: list[tuple[int, int, int]]) -> float:
     return time.perf_counter() - t0
 
 
-def bench(backend: str, sim_s: float = 20.0, topology: str = "sealed", p0_psi: float = 2.0,
+def bench(backend: Backend, sim_s: float = 20.0, topology: Topology = "sealed", p0_psi: float = 2.0,
           seed: int | None = 0, client_poll_s: float = CLIENT_POLL_S) -> BenchResult:
-    """Runs one backend for ``sim_s`` simulated seconds; see the module docstring."""
+    """Runs one backend for ``sim_s`` simulated seconds.
+
+    The rig runs as fast as it can (``pacing="none"``) with a client process that starts the
+    paper's circular waveform at 10 psi, pings the firmware to keep its watchdog fed and reads
+    everything, the mocap stream's datagrams included (sent to a port nobody reads, each would
+    also cost the kernel an ICMP error: a host reads them). The loop's time is split into the
+    twin's own ``step`` calls, the board (native: the firmware's step in this process and the
+    decoding of its answer; avr: writing the step to the simavr process and reading its answer,
+    i.e. what of simavr's step the twin's, run meanwhile, does not hide) and the rest (sockets,
+    framing, mocap, the loop itself).
+
+    The rig and a second twin take turns, ``CHUNK_S`` of simulated time at a time: after each
+    chunk of the rig, the second twin (carried on from its own previous chunk, so that it
+    replays the whole run's codes in order from the same start as the rig's twin) replays that
+    chunk's codes alone. On a shared 2-vCPU VM the twin's own speed drifts by 10-30 % within
+    seconds as the neighbours come and go; taking turns every half second of simulated time
+    (30-40 ms of wall time) puts the rig and the twin alone under the same conditions. The 0.2 s
+    that the board holds still after the client connects (``CONNECT_SETTLE_S``, once per
+    connection, idle) is not timed.
+    """
     codes: list[tuple[int, int, int]] = []
 
     def keep(record: StepRecord) -> None:
@@ -161,7 +160,7 @@ def bench(backend: str, sim_s: float = 20.0, topology: str = "sealed", p0_psi: f
                 raise PneumaError("bench: the TCP client could not connect")
         # The board holds still for CONNECT_SETTLE_S after a connect (a bootloader's pause): idle
         # wall time once per connection, not a cost of the steps, so it is not timed.
-        while (hold := rig._stall_until - time.monotonic()) > 0:
+        while (hold := rig._pace.stall_until - time.monotonic()) > 0:
             rig._io(hold)
         codes.clear()
         first_step = rig.stats.steps
@@ -184,7 +183,7 @@ def bench(backend: str, sim_s: float = 20.0, topology: str = "sealed", p0_psi: f
     return BenchResult(backend, steps * STEP_US / 1e6, wall, steps, twin_s, board_s, alone)
 
 
-def bench_report(sim_s: float = 20.0, topology: str = "sealed", p0_psi: float = 2.0, seed: int | None = 0) -> str:
+def bench_report(sim_s: float = 20.0, topology: Topology = "sealed", p0_psi: float = 2.0, seed: int | None = 0) -> str:
     """Both backends, one line each (a backend that cannot be built says why)."""
     lines = [f"virtual rig benchmark: {sim_s:g} s simulated per backend, {topology}, P0 = {p0_psi:g} psi, "
              "circular waveform at 10 psi, mocap at 100 Hz"]

@@ -70,7 +70,7 @@ class LibraryBoard(BoardProcess):
         self._stamp = _image_stamp(self._images)
         self._buf = bytearray()
         self._pending = bytearray()
-        self._out = ctypes.c_void_p()
+        self._out_ptr = ctypes.c_void_p()
         path = Path(self.command[0])
         try:
             lib = _load(path, private_copy=bool(self._images))
@@ -93,7 +93,7 @@ class LibraryBoard(BoardProcess):
         if not board:
             raise BoardError(f"{self.name}: out of memory for a board")
         self._lib, self._board, self._free, self._run = lib, board, free, run
-        self._out_ref = ctypes.byref(self._out)
+        self._out_ref = ctypes.byref(self._out_ptr)
         self._write(b"")  # collects the first S
         first = self._read_until_step()
         if first.sim_us != self.base_us:
@@ -107,7 +107,7 @@ class LibraryBoard(BoardProcess):
             if board is not None:
                 n = self._run(board, data, len(data), self._out_ref)
                 if n:
-                    self._buf += ctypes.string_at(self._out.value, n)
+                    self._buf += ctypes.string_at(self._out_ptr, n)
         if board is None:
             raise self._died("is closed")
 

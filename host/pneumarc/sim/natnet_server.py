@@ -24,7 +24,7 @@ model definitions (message 5, the reply to message 4)
     (3.0+).
 
 Clocks: every time in a frame is the mocap clock, which the rig sets to its simulated time
-plus a fixed offset (:mod:`pneumarc.sim.rig`). The high-resolution clock ticks at 1 MHz, so
+plus a fixed offset (``sim/README.md``, "Time"). The high-resolution clock ticks at 1 MHz, so
 the three stamps are microseconds of that clock.
 
 The endpoint is named by a URL, ``natnet://HOST:DATA_PORT?command_port=N&bitstream=M.m``:
@@ -95,7 +95,9 @@ def parse_version(text: str) -> tuple[int, int]:
 
 
 @functools.lru_cache(maxsize=16)
-def _frame_layout(version: tuple[int, int], n_bodies: int) -> tuple[struct.Struct, tuple[int, ...], tuple[int, ...]]:
+def _frame_layout(
+    version: tuple[int, int], n_bodies: int
+) -> tuple[struct.Struct, tuple[int, int], tuple[int, ...], tuple[int, ...]]:
     """The frame-of-data packet for ``n_bodies`` rigid bodies as one struct (the layout in the
     module docstring), with the fixed fields before and after the bodies: the rig sends a frame
     every step, and one ``pack`` costs a fraction of packing and joining the parts."""
@@ -123,7 +125,7 @@ def encode_frame_of_data(
     """One frame-of-data packet (message 7) carrying ``bodies`` and the mocap clock's stamps."""
     bodies = tuple(bodies)
     frame, head, before, after = _frame_layout(version, len(bodies))
-    values = [*head, frame_number, *before]
+    values: list[int | float] = [*head, frame_number, *before]
     for b in bodies:
         values += (b.id, *b.position, *b.orientation, 0.0, _RB_TRACKED)
     values += after

@@ -29,7 +29,7 @@ from pneumarc.errors import PneumaError
 from pneumarc.sim import signal_chain
 
 Topology = Literal["sealed", "coupled"]
-TOPOLOGIES: tuple[str, ...] = ("sealed", "coupled")
+TOPOLOGIES: tuple[Topology, ...] = ("sealed", "coupled")
 # Our name -> the twin's: "parallel" is the paper's independently sealed topology.
 TWIN_TOPOLOGY = {"sealed": "parallel", "coupled": "coupled"}
 P0_MIN_PSI = 1.0

@@ -1,97 +1,13 @@
-"""The virtual rig: the real firmware on a board, the lab's twin as the plant.
+"""The virtual rig: the real firmware on a board, the lab's twin as the plant (``sim/README.md``).
 
-The board is the native one loaded into this process (``build/sim/libboard_native.so``,
-:mod:`pneumarc.sim.board_library`) or a board process (the avr backend's simavr, or any
-``command``); both speak ``sim/PROTOCOL.md``.
-
-Every 10 ms step of simulated time (``STEP_US``), the loop
-
-1. applies the faults due at the step's start and hands the board the host's bytes (at most
-   what 115200 baud carries in 10 ms), as ``R`` / ``F`` messages;
-2. sends ``P``: the ADS1115 inputs of the plant's current state, and the go-ahead. The board
-   runs the firmware for 10 ms, returns the UART bytes it sent (``U``) and its DAC codes (``S``);
-3. passes the UART bytes to the serial client (``socket://127.0.0.1:PORT``; unpaced, five
-   steps' bytes at a time: see *Host receive time*);
-4. steps the twin 10 ms with the regulators at the pressures of those DAC codes; its new
-   pouch pressures are what the ADCs see during the next step;
-5. sends the mocap frame of the new state (NatNet over UDP), every step or at ``rate_hz``
-   (unpaced, after the batch's serial bytes).
-
-By default (``pipeline=True``) step 4 runs while the board runs step 2, with the codes the
-DACs held at the step's start, and the twin is built with its regulator transport delay one
-step shorter (0.49 s instead of 0.5 s): each code then reaches the arm at the same simulated
-time as in the order above, and the trajectory is the same to the last bit (a test checks
-this), while a board process's step and the twin's overlap. (The native board, loaded in this
-process, runs its step before the twin's; the result is the same.)
-
-Time
-----
-**Simulated time** ``t`` (:attr:`VirtualRig.sim_us`) counts from the board's start, in steps
-of 10 ms; the board and the twin always agree on it. It advances only when the loop steps:
-
-- with a serial client connected, as fast as the machine can, but never while more than
-  ``buffer_seconds`` of the link's bytes are waiting for the client (on top of what the
-  kernel's socket buffers hold: ours is kept at a few KB, the client's is its own): the rig
-  stops stepping until the client has read them, so a slow host slows the simulation
-  instead of losing data;
-- with a client connected that has sent bytes but none for ``HOST_LEAD_US`` (0.5 s) of
-  simulated time, at real time until it sends again: a host that falls silent (a stalled
-  process, a loaded PC) is timed by the wall clock, as on the bench, so the firmware's 1 s
-  watchdog trips only for a silence that would trip it there, however fast the rig ran;
-- with a client that has taken no byte for 1 s of wall time while bytes wait for it (a hung
-  client, ``SerialServer.hung``), at real time, dropping what does not fit in the buffer
-  (counted in ``serial.unread_dropped``), as an Arduino keeps sending into a full USB-serial
-  buffer: its watchdog trips as on the bench;
-- with no client connected (never connected, or gone), at real time, as a board on the bench
-  runs on while nobody listens: the firmware's host-silence watchdog (1 s of simulated time)
-  trips as it would on the bench;
-- ``speed=X`` (``host sim --speed X``) paces to X times the wall clock always, client or not:
-  step ``n`` after the pace started is due ``n * 10 ms / X`` of wall time after it, so the
-  steps come at a steady ``10 ms / X``; ``pacing="realtime"`` (``--realtime``) is ``speed=1``,
-  and ``pacing="none"`` never paces (batch runs and the benchmark). A paced loop still stops
-  for a client that does not read and for a stall, and takes up the pace from where it goes
-  on, without catching up. A loop more than 0.2 s of wall time behind its pace (the machine
-  cannot run that fast) starts the pace over from now instead of rushing to catch up; it
-  counts these in :attr:`RigStats.pace_resyncs` and says so in the log, at most once every
-  5 s: ``virtual rig: cannot keep 6x real time (running 4.1x)``.
-
-**Device time** (telemetry ``time_us``, the firmware's ``micros()``) is simulated time since
-the board's last reset: ``t_dev = t - t_boot`` (mod 2^32 in the frames), where ``t_boot``
-(:attr:`VirtualRig.boot_us`) is the start of the step at which the board was reset. The rig
-resets the board (the ``F`` reset) whenever a serial client connects, as a real Arduino
-resets when its port opens (DTR), so the host always sees the boot frames first.
-
-**Mocap time** is simulated time plus a fixed offset, ``t_mocap = t + clock_offset_s``
-(default 1000 s): the NatNet frame of the state at ``t`` carries ``timestamp = t_mocap``
-(seconds) and the camera mid-exposure stamp ``t_mocap`` in microseconds (the server's
-high-resolution clock runs at 1 MHz). With ``latency_ms = L`` the frame is sent at the end of
-the first step at or after ``t + L`` (the "data received" stamp is ``t_mocap + L``, the
-transmit stamp the mocap time of that step's end); without, right after that step's serial
-bytes (unpaced: in the same batch, after all of its serial bytes).
-Frame numbers count mocap frames from 0. The Motive CSV lists frames at their exposure time.
-
-**Host receive time** is the wall clock of the host. With a ``speed``, the rig releases the
-serial bytes and the mocap frames of a step together, in order of simulated time, so the order
-in which the host receives them is the order of simulated time, at a steady spacing (10 ms of
-simulated time per ``10 ms / speed`` of wall time; within a step, the bytes of each of its
-five 2 ms parts when that part's end is due, the mocap frame with the last); so does a rig
-without a client, at real time. Unpaced (no speed, and a client connected or
-``pacing="none"``), it releases them five steps at a time (``UNPACED_BATCH_STEPS``: the
-serial bytes of the five steps, then their mocap frames), and reads the host's bytes as often;
-an injected fault first releases what came before it. The spacing is then set by the client's reading. A host should
-therefore align the streams by device time and mocap time, which differ by the constant
-``clock_offset_s + t_boot`` on the virtual rig, or by receive time only when it runs the rig
-at a ``speed``.
+:class:`VirtualRig` steps the board and the twin; its pace, its sockets and its fault schedule
+are :mod:`~pneumarc.sim.pacing`, :mod:`~pneumarc.sim.sockets` and :mod:`~pneumarc.sim.schedule`.
 """
 
 from __future__ import annotations
 
-import heapq
-import itertools
 import math
 import os
-import queue
-import select
 import sys
 import threading
 import time
@@ -99,11 +15,11 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
 
 import numpy as np
 
 from pneumarc.errors import PneumaError
+from pneumarc.mocap.motive_csv import MotiveCsvWriter
 from pneumarc.sim import natnet_server
 from pneumarc.sim.board import (
     BACKENDS,
@@ -119,35 +35,34 @@ from pneumarc.sim.board import (
 )
 from pneumarc.sim.board_library import is_library, open_board
 from pneumarc.sim.faults import Direction, LinkFaultRates, LinkFaults, check_direction
-from pneumarc.sim.motive_csv import MotiveCsvWriter
-from pneumarc.sim.plant import STEP_HZ, STEP_US, Plant, Topology, check_p0, check_topology
+from pneumarc.sim.pacing import IDLE_WAIT_S, PACINGS, Pace, Pacing, check_speed
+from pneumarc.sim.plant import (
+    RIGID_BODY_NAMES,
+    STEP_HZ,
+    STEP_US,
+    Plant,
+    RigidBodyPose,
+    Topology,
+    check_p0,
+    check_topology,
+)
+from pneumarc.sim.schedule import Schedule
 from pneumarc.sim.serial_server import SerialServer
+from pneumarc.sim.sockets import Outbox, SocketPoller
 
-Pacing = Literal["auto", "realtime", "none"]
-PACINGS: tuple[str, ...] = ("auto", "realtime", "none")
 BAUD_RATE = 115200
 UART_BYTE_US = 10 * 1_000_000 / BAUD_RATE  # 8N1: ten bit times
 MAX_RX_BYTES_PER_STEP = int(STEP_US // UART_BYTE_US)  # 115: what the wire carries in 10 ms
 BOOT_DEADLINE_US = 3_000_000  # a firmware that sends nothing for 3 s after reset does not start
-_RESYNC_BEHIND_S = 0.2  # paced: further behind than this (wall time), stop trying to catch up
-_PACE_WARNING_EVERY_S = 5.0  # wall time between two "cannot keep the pace" log lines
-# Wall time the board stays in reset after a client connects. An Arduino's bootloader waits
-# 0.5-1 s; 50 ms was once enough for pyserial's open() to discard what had arrived before the
-# boot frames, but not on a loaded 2-CPU CI machine, which lost an info frame that way.
+# Wall time the board stays in reset after a client connects, as an Arduino's bootloader waits
+# (0.5-1 s): pyserial's open() discards what arrived before it returns, and on a loaded 2-CPU
+# machine a shorter hold lost an info frame that way.
 CONNECT_SETTLE_S = 0.2
-_IDLE_WAIT_S = 0.05
 SUBSTEPS_WHEN_PACED = 5  # a paced rig releases the link's bytes every 2 ms of simulated time
 # An unpaced rig releases the link's bytes and the mocap frames every 5 steps (50 ms of simulated
 # time, 3-4 ms of wall time at 15x real time) and looks at its sockets as often: one send(2) and
 # one poll(2) for five steps instead of five of each.
 UNPACED_BATCH_STEPS = 5
-# An unpaced rig runs ahead of its client's latest bytes by at most this much simulated time,
-# half the firmware's 1 s host watchdog, then at real time until the client sends again: a
-# host that falls silent (a stalled process, a loaded PC) is timed by the wall clock, as on the
-# bench, however much faster than real time the rig ran before (sim/README.md, "Time").
-HOST_LEAD_US = 500_000
-_POLL_IN = getattr(select, "POLLIN", 1)
-_POLL_IN_OUT = _POLL_IN | getattr(select, "POLLOUT", 4)
 
 
 @dataclass(frozen=True)
@@ -220,27 +135,6 @@ class RigStats:
     host_silent_steps: int = 0  # unpaced steps run at real time: the client had been silent for HOST_LEAD_US
     hung_client_steps: int = 0  # steps run at real time for a client that read nothing (serial.hung)
     link: dict[str, dict[str, int]] = field(default_factory=dict)
-
-
-def check_speed(speed: float, what: str = "speed") -> float:
-    """``speed`` as a float if it is a pace (0 < speed < inf), else a PneumaError naming the range."""
-    try:
-        value = float(speed)
-    except (TypeError, ValueError):
-        value = math.nan
-    if not 0.0 < value < math.inf:
-        shown = f"{value:g}" if not math.isnan(value) or isinstance(speed, float) else repr(speed)
-        raise PneumaError(f"{what} {shown} is out of range: expected a multiple of real time above 0 and finite "
-                          "(e.g. 0.5, 1, 4)")
-    return value
-
-
-def _seconds_to_us(at_s: float | None, now_us: int) -> int:
-    if at_s is None:
-        return now_us
-    if not (at_s >= 0 and math.isfinite(at_s)):
-        raise PneumaError(f"a fault time must be a non-negative number of simulated seconds, got {at_s}")
-    return int(round(at_s * 1e6))
 
 
 class VirtualRig:
@@ -319,8 +213,6 @@ class VirtualRig:
         if mocap is not None:
             mocap.check()
         self.backend = backend
-        self.pacing = pacing
-        self.speed = speed
         self.mocap = mocap
         self.on_step = on_step
         self.log = log if log is not None else (lambda line: print(f"host sim: {line}", file=sys.stderr))
@@ -334,30 +226,18 @@ class VirtualRig:
         self.sim_us = 0
         self.boot_us = 0
         self._h2d = bytearray()
-        self._commands: queue.SimpleQueue[Callable[[], None]] = queue.SimpleQueue()
-        self._events: list[tuple[int, int, Callable[[], None]]] = []
-        self._event_seq = itertools.count()
-        self._stall_until = 0.0
-        self._anchor: tuple[float, int] | None = None  # (wall, sim_us) where the pace started
-        self._pace_warned = -math.inf
-        self._mocap_pending: deque = deque()
-        self._d2h_out = bytearray()  # an unpaced batch: the link's bytes and the mocap packets
-        self._frames_out: list[bytes] = []
-        self._batched = 0  # steps in the batch
+        self._schedule = Schedule(lambda: self.sim_us)
+        self._pace = Pace(speed, pacing, self.log, self._count_resync)
+        self._mocap_pending: deque[tuple[int, tuple[RigidBodyPose, ...]]] = deque()
         self._frame_number = 0
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._error: BaseException | None = None
-        self.serial: SerialServer | None = None
+        # serial and board always exist once the constructor returns; natnet and csv may not.
+        self.serial: SerialServer
+        self.board: BoardProcess
         self.natnet: natnet_server.NatNetServer | None = None
         self.csv: MotiveCsvWriter | None = None
-        self.board: BoardProcess | None = None
-        self._poller = None
-        self._polled_client = (-1, 0)  # the serial descriptor (client or listener) and events the poller has
-        self._fallback: str | None = None  # why the loop runs at real time: "hung" or "silent" client
-        self._host_spoke = False  # the client has sent a byte since it connected
-        self._host_rx_us = 0  # simulated time of the client's latest bytes
-        self._anchor_speed: float | None = None  # the speed the pace of _anchor is kept at
         try:
             line_bytes_per_s = BAUD_RATE / 10
             self.serial = SerialServer(serial_host, serial_port, buffer_limit=int(buffer_seconds * line_bytes_per_s),
@@ -367,16 +247,12 @@ class VirtualRig:
                 self.natnet = natnet_server.NatNetServer(mocap.host, mocap.data_port, mocap.command_port,
                                                          mocap.version, unicast=mocap.unicast)
                 if mocap.motive_csv is not None:
-                    self.csv = MotiveCsvWriter(mocap.motive_csv, mocap.rate_hz)
+                    self.csv = MotiveCsvWriter(mocap.motive_csv, mocap.rate_hz, RIGID_BODY_NAMES)
                 self._mocap_every_us = STEP_US * (STEP_HZ // mocap.rate_hz)
                 self._latency_us = int(round(mocap.latency_ms * 1000))
                 self._offset_us = int(round(mocap.clock_offset_s * 1e6))
-            # The sockets to check before each step, registered once (select() when waiting).
-            self._poller = select.poll() if hasattr(select, "poll") else None
-            self._natnet_fd = self.natnet.fileno() if self.natnet is not None else -1
-            if self._poller is not None:
-                if self.natnet is not None:
-                    self._poller.register(self._natnet_fd, _POLL_IN)
+            self._sockets = SocketPoller(self.serial, self.natnet, self._host_bytes)
+            self._outbox = Outbox(self.serial, self.natnet)
             self.pipeline = pipeline
             self.plant = Plant(topology, p0_psi, seed=twin_seed, codes_one_step_early=pipeline)
             if command is None:
@@ -389,6 +265,16 @@ class VirtualRig:
         except BaseException:
             self.close()
             raise
+
+    # --- pace ----------------------------------------------------------------------------------
+    @property
+    def speed(self) -> float | None:
+        """The multiple of real time the rig keeps; None: paced by the client (see ``pacing``)."""
+        return self._pace.speed
+
+    @property
+    def pacing(self) -> Pacing:
+        return self._pace.pacing
 
     # --- endpoints -------------------------------------------------------------------------
     @property
@@ -412,12 +298,7 @@ class VirtualRig:
 
     # --- fault injection (any thread) --------------------------------------------------------
     def _at(self, at_s: float | None, action: Callable[[], None]) -> None:
-        def schedule() -> None:
-            heapq.heappush(self._events, (_seconds_to_us(at_s, self.sim_us), next(self._event_seq), action))
-
-        if at_s is not None:
-            _seconds_to_us(at_s, 0)  # reject a bad time in the caller's thread
-        self._commands.put(schedule)
+        self._schedule.at(at_s, action)
 
     def nack(self, addr: int, at_s: float | None = None, until_s: float | None = None) -> None:
         """The I2C device at ``addr`` stops answering at ``at_s`` (and again from ``until_s``)."""
@@ -457,14 +338,14 @@ class VirtualRig:
 
     def set_link_rates(self, rates: LinkFaultRates) -> None:
         """Per-byte drop and corruption rates from the next step on."""
-        self._commands.put(lambda: setattr(self.faults, "rates", rates))
+        self._schedule.command(lambda: setattr(self.faults, "rates", rates))
 
     def stall(self, wall_s: float, at_s: float | None = None) -> None:
         """From ``at_s``, the board freezes for ``wall_s`` seconds of wall time: no steps, no bytes,
         no mocap; simulated time stands still and goes on afterwards where it stopped."""
         if not (wall_s >= 0 and math.isfinite(wall_s)):
             raise PneumaError(f"a stall lasts a non-negative number of seconds, got {wall_s}")
-        self._at(at_s, lambda: setattr(self, "_stall_until", time.monotonic() + wall_s))
+        self._at(at_s, lambda: self._pace.stall(wall_s))
 
     # --- the loop --------------------------------------------------------------------------
     def _check_boot(self) -> None:
@@ -473,7 +354,7 @@ class VirtualRig:
                 raise BoardError(f"{self.board.name}: the firmware does not start: no UART byte in "
                                  f"{BOOT_DEADLINE_US / 1e6:g} s of simulated time")
             self._step()
-        self._release()
+        self._outbox.release()
 
     def _reset(self) -> None:
         self.board.queue_fault(FAULT_RESET)
@@ -481,167 +362,36 @@ class VirtualRig:
 
     def _client_connected(self) -> None:
         self.stats.client_connects += 1
-        self._host_spoke = False
         self._reset()  # like the DTR auto-reset of an Arduino when its port opens
-        self._anchor = None
         # Hold still briefly, as an Arduino's bootloader does after the reset: pyserial's
         # open() of a socket:// port discards whatever input has already arrived, so boot
         # frames sent within that call would be lost to the host.
-        self._stall_until = max(self._stall_until, time.monotonic() + CONNECT_SETTLE_S)
+        self._pace.client_connected(CONNECT_SETTLE_S)
 
     def _client_gone(self) -> None:
         self._h2d.clear()
-        self._anchor = None
+        self._pace.restart()
 
-    def _drain_commands(self) -> None:
-        commands = self._commands
-        while not commands.empty():  # this thread is the only reader: not empty, so get() has one
-            commands.get_nowait()()
-
-    def _wait_s(self, now: float) -> float:
-        """How long to wait before the next step (0: step now)."""
-        if now < self._stall_until:
-            self._anchor = None
-            return self._stall_until - now
-        serial = self.serial
-        connected = serial.connected
-        if connected and serial.backlogged:
-            serial.flush()  # offered again: what tells a slow client from a hung one
-        hung = connected and serial.hung
-        if connected and serial.backlogged and not hung:
-            self._anchor = None
-            return _IDLE_WAIT_S
-        speed = self.speed
-        self._fallback = None
-        if hung:  # a client that reads nothing: the bench's board runs on, in real time
-            speed = 1.0
-            self._fallback = "hung"
-        elif speed is None:
-            silent = connected and self._host_spoke and self.sim_us - self._host_rx_us > HOST_LEAD_US
-            if self.pacing == "none" or (connected and not silent):
-                self._anchor = None
-                return 0.0
-            self._fallback = "silent" if connected else None
-            # auto, no client, or a client silent for HOST_LEAD_US: a board on the bench runs on
-            # in real time, and its watchdog times the host's silence by the wall clock
-            speed = 1.0
-        anchor = self._anchor
-        if anchor is None or self._anchor_speed != speed:
-            self._anchor = anchor = (now, self.sim_us)
-            self._anchor_speed = speed
-        due = anchor[0] + (self.sim_us - anchor[1]) / (1e6 * speed)
-        if now - due > _RESYNC_BEHIND_S:
-            self._resync(now, speed)
-            return 0.0
-        return due - now if due > now else 0.0
-
-    def _sleep_until_due(self, sim_us: int) -> None:
-        """Within a paced step: wait until simulated time ``sim_us`` is due on the wall clock."""
-        anchor, speed = self._anchor, self._anchor_speed
-        if anchor is None or speed is None:
-            return
-        wait = anchor[0] + (sim_us - anchor[1]) / (1e6 * speed) - time.monotonic()
-        if 0.0 < wait < _RESYNC_BEHIND_S:
-            time.sleep(wait)
-
-    def _resync(self, now: float, speed: float) -> None:
-        """The loop is too far behind its pace: the pace starts over from now."""
-        wall0, sim0 = self._anchor
-        self._anchor = (now, self.sim_us)
+    def _count_resync(self) -> None:
         self.stats.pace_resyncs += 1
-        if now - self._pace_warned >= _PACE_WARNING_EVERY_S:
-            self._pace_warned = now
-            running = (self.sim_us - sim0) / 1e6 / (now - wall0)
-            self.log(f"virtual rig: cannot keep {speed:g}x real time (running {running:.1f}x)")
 
     def _io(self, timeout: float) -> None:
         """Waits up to ``timeout`` for the sockets and services them."""
-        if timeout <= 0.0 and self._poller is not None:
-            self._io_now()
-            return
-        rlist: list = self.serial.read_fds()
-        if self.natnet is not None:
-            rlist.append(self.natnet)
-        try:
-            readable, writable, _ = select.select(rlist, self.serial.write_fds(), [], timeout)
-        except InterruptedError:
-            return
-        natnet_ready = False
-        for ready in readable:
-            if ready is self.natnet:
-                natnet_ready = True
-        if natnet_ready:
-            self.natnet.service()
-        if writable or len(readable) > natnet_ready:
-            data = self.serial.poll()
-            if data:
-                self._host_bytes(data)
-
-    def _io_now(self) -> None:
-        """:meth:`_io` without waiting, as the loop calls it before every step: one poll(2) on
-        descriptors registered once (the client's when it changes), not a select() of lists
-        built anew each time."""
-        serial = self.serial
-        # One serial descriptor at a time: the client's, or the listener's while none is connected.
-        fd = serial.client_fd if serial.client_fd >= 0 else serial.listen_fd
-        events = _POLL_IN_OUT if serial.pending else _POLL_IN
-        if (fd, events) != self._polled_client:
-            old = self._polled_client[0]
-            if old >= 0:
-                try:
-                    self._poller.unregister(old)
-                except KeyError:
-                    pass
-            if fd >= 0:
-                self._poller.register(fd, events)
-            self._polled_client = (fd, events)
-        if fd < 0:
-            serial.poll()  # neither listening nor connected: it tries to listen again
-        ready = self._poller.poll(0)
-        if not ready:
-            return
-        natnet_ready = serial_ready = False
-        for ready_fd, _ in ready:
-            if ready_fd == self._natnet_fd:
-                natnet_ready = True
-            else:
-                serial_ready = True
-        if natnet_ready:
-            self.natnet.service()
-        if serial_ready:
-            data = serial.poll()
-            if data:
-                self._host_bytes(data)
+        self._sockets.service(timeout)
 
     def _host_bytes(self, data: bytes) -> None:
         self._h2d += data
-        self._host_spoke = True
-        self._host_rx_us = self.sim_us
-
-    def _release(self) -> None:
-        """Sends the unpaced batch: the link's bytes, then the mocap packets of its steps."""
-        self._batched = 0
-        if self._d2h_out:
-            self.serial.send(bytes(self._d2h_out))
-            self._d2h_out.clear()
-        if self._frames_out:
-            for packet in self._frames_out:
-                self.natnet.send_frame(packet)
-            self._frames_out.clear()
-
-    def _unpaced(self) -> bool:
-        """The loop runs flat out (no speed, and a client or ``pacing="none"``): it batches."""
-        return self.speed is None and self._anchor is None
+        self._pace.host_sent(self.sim_us)
 
     def _step(self) -> None:
         t = self.sim_us
-        batch = self._unpaced()
-        if self._batched and not batch:
-            self._release()  # the pace changed (a client left, or came while paced): finish the batch first
-        if self._events and self._events[0][0] <= t:
-            self._release()  # what the link carried before a fault (a pulled cable, a reset) got through
-            while self._events and self._events[0][0] <= t:
-                heapq.heappop(self._events)[2]()
+        pace, outbox, schedule = self._pace, self._outbox, self._schedule
+        batch = pace.unpaced
+        if outbox.steps and not batch:
+            outbox.release()  # the pace changed (a client left, or came while paced): finish the batch first
+        if schedule.due(t):
+            outbox.release()  # what the link carried before a fault (a pulled cable, a reset) got through
+            schedule.run_due(t)
         if self._h2d:
             chunk = bytes(self._h2d[:MAX_RX_BYTES_PER_STEP])
             del self._h2d[:MAX_RX_BYTES_PER_STEP]
@@ -652,7 +402,7 @@ class VirtualRig:
         # A paced rig runs the board in parts of the step and releases each part's bytes when
         # its end is due, so bytes reach the host about when the firmware sent them (a 10 ms
         # step would hold a frame finished just after a step boundary back by a whole step).
-        parts = SUBSTEPS_WHEN_PACED if self.speed is not None and self._anchor is not None else 1
+        parts = SUBSTEPS_WHEN_PACED if pace.at_speed else 1
         part_us = STEP_US // parts
         board_s = twin_s = 0.0
         for part in range(parts):
@@ -672,10 +422,10 @@ class VirtualRig:
                                  f"{end_us - part_us}; expected {end_us}")
             self.sim_us = end_us
             if part < parts - 1:
-                self._sleep_until_due(end_us)
+                pace.sleep_until_due(end_us)
             if result.uart:
                 if batch:
-                    self._d2h_out += self.faults.apply(result.uart, "d2h")
+                    outbox.add_uart(self.faults.apply(result.uart, "d2h"))
                 else:
                     self.serial.send(self.faults.apply(result.uart, "d2h"))
         if not result.uart_sent and self.sim_us - self.boot_us >= BOOT_DEADLINE_US:
@@ -686,29 +436,29 @@ class VirtualRig:
             plant.step(result.dac_codes)
             twin_s += time.perf_counter() - t4
         stats.steps += 1
-        if self._fallback == "hung":
+        if pace.fallback == "hung":
             stats.hung_client_steps += 1
-        elif self._fallback == "silent":
+        elif pace.fallback == "silent":
             stats.host_silent_steps += 1
         # The library's step; for a process, the pipes and what of its step the twin's does not hide.
         stats.board_s += board_s
         stats.twin_s += twin_s
         if self.natnet is not None:
-            self._mocap(batched=batch)
+            self._mocap(self.natnet, batched=batch)
         if self.on_step is not None:
             p = self.plant
             self.on_step(StepRecord(self.sim_us, self.sim_us - self.boot_us, result.dac_codes, p.commanded_psi,
                                     p.reservoir_psi, tuple(p.inputs_uv), p.tip_pos, p.tip_quat))
         if not batch:
             return
-        self._batched += 1
-        if self._batched >= UNPACED_BATCH_STEPS:
-            self._release()
+        outbox.steps += 1
+        if outbox.steps >= UNPACED_BATCH_STEPS:
+            outbox.release()
 
-    def _mocap(self, batched: bool) -> None:
+    def _mocap(self, natnet: natnet_server.NatNetServer, batched: bool) -> None:
         now = self.sim_us
         if now % self._mocap_every_us == 0:
-            bodies = self.plant.rigid_bodies()
+            bodies: tuple[RigidBodyPose, ...] = self.plant.rigid_bodies()
             self._mocap_pending.append((now, bodies))
             if self.csv is not None:
                 self.csv.write((self._offset_us + now) / 1e6, bodies)
@@ -718,11 +468,11 @@ class VirtualRig:
             stamp = self._offset_us + exposure_us
             packet = natnet_server.encode_frame_of_data(
                 self._frame_number, bodies, stamp / 1e6, stamp, stamp + self._latency_us, self._offset_us + now,
-                self.natnet.version)
+                natnet.version)
             if batched:
-                self._frames_out.append(packet)
+                self._outbox.add_frame(packet)
             else:
-                self.natnet.send_frame(packet)
+                natnet.send_frame(packet)
             self._frame_number += 1
             self.stats.mocap_frames += 1
 
@@ -734,30 +484,31 @@ class VirtualRig:
         if self._cpu is not None:
             pin_to_cpu(self._cpu)  # this thread only: a client thread in this process stays free
         until_us = None if until_s is None else int(round(until_s * 1e6))
-        self._anchor = None  # a pace starts with the loop, not where an earlier serve() left it
+        pace, outbox, schedule, serial = self._pace, self._outbox, self._schedule, self.serial
+        pace.restart()  # a pace starts with the loop, not where an earlier serve() left it
         started = time.perf_counter()
         try:
             while not stop.is_set() and not self._stop.is_set():
                 if until_us is not None and self.sim_us >= until_us:
                     break
-                self._drain_commands()
+                schedule.drain_commands()
                 now = time.monotonic()
-                wait = self._wait_s(now)
+                wait = pace.wait_s(now, self.sim_us, serial)
                 if wait > 0.0:
-                    self._release()
-                    held = self.serial.connected and self.serial.backlogged
-                    self._io(min(wait, _IDLE_WAIT_S))
+                    outbox.release()
+                    held = serial.connected and serial.backlogged
+                    self._io(min(wait, IDLE_WAIT_S))
                     if held:
                         self.stats.held_for_client_s += time.monotonic() - now
                     continue
-                if self._batched == 0 or not self._unpaced():  # unpaced, the sockets are looked at once a batch
+                if outbox.steps == 0 or not pace.unpaced:  # unpaced, the sockets are looked at once a batch
                     self._io(0.0)
                 # Again: a thread that asks for a fault and then sends bytes (corrupt the next
                 # frame, then write it) must find the fault in place when _io has read them.
-                self._drain_commands()
+                schedule.drain_commands()
                 self._step()
         finally:
-            self._release()
+            outbox.release()
             self.stats.loop_s += time.perf_counter() - started
             # Unpin: a thread that served a native rig (the bench's main thread) would
             # otherwise pass its one CPU on to every board it starts later, and an avr board
@@ -793,7 +544,8 @@ class VirtualRig:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=10.0)
-        for part in (self.board, self.serial, self.natnet, self.csv):
+        # getattr: a constructor that failed may not have got to the board or the serial port.
+        for part in (getattr(self, "board", None), getattr(self, "serial", None), self.natnet, self.csv):
             if part is not None:
                 part.close()
         error, self._error = self._error, None
