@@ -33,7 +33,7 @@ from pneumarc import paths
 from pneumarc.errors import PneumaError
 
 Backend = Literal["native", "avr"]
-BACKENDS: tuple[str, ...] = ("native", "avr")
+BACKENDS: tuple[Backend, ...] = ("native", "avr")
 BUILD_DIR = paths.REPO / "build" / "sim"
 NATIVE_LIBRARY = "libboard_native.so"  # the native board the rig loads (sim/native_board_library.h)
 # The Mega image that sim/avr.mk builds (PlatformIO's path for the offline env).
@@ -92,9 +92,9 @@ class ReflashableCommand(list):
         self.images = tuple(Path(p) for p in images)
 
 
-def _image_stamp(paths: Sequence[Path]) -> tuple:
+def _image_stamp(paths: Sequence[Path]) -> tuple[tuple[int, int, int] | None, ...]:
     """What changes when a file is replaced or rewritten: inode, size, modification time."""
-    out = []
+    out: list[tuple[int, int, int] | None] = []
     for path in paths:
         try:
             st = path.stat()
@@ -180,8 +180,11 @@ class BoardProcess:
             raise BoardError(f"cannot start {self.name}: {e.strerror}") from e
         if cpu is not None:
             pin_to_cpu(cpu, self._proc.pid)
-        self._in = self._proc.stdin.fileno()
-        self._out = self._proc.stdout.fileno()
+        stdin, stdout, stderr = self._proc.stdin, self._proc.stdout, self._proc.stderr
+        assert stdin is not None and stdout is not None and stderr is not None  # all three are PIPE
+        self._stdin, self._stdout, self._stderr = stdin, stdout, stderr
+        self._in = stdin.fileno()
+        self._out = stdout.fileno()
         os.set_blocking(self._out, False)
         self._stderr_thread = threading.Thread(target=self._drain_stderr, name=f"{self.name}-stderr", daemon=True)
         self._stderr_thread.start()
@@ -207,7 +210,7 @@ class BoardProcess:
             self.log(f"{self.name}: new firmware image, board restarted from it")
 
     def _drain_stderr(self) -> None:
-        for raw in self._proc.stderr:
+        for raw in self._stderr:
             self._stderr_tail.append(raw.decode("utf-8", "replace").rstrip())
 
     # --- queued messages, sent with the next step ---
@@ -336,11 +339,11 @@ class BoardProcess:
         if self._proc.poll() is None:
             try:
                 os.write(self._in, _HEAD.pack(TAG_QUIT, 0))
-                self._proc.stdin.close()
+                self._stdin.close()
             except OSError:
                 pass
             self._reap()
-        for stream in (self._proc.stdout, self._proc.stdin):
+        for stream in (self._stdout, self._stdin):
             try:
                 stream.close()
             except OSError:
