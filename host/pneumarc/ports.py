@@ -9,7 +9,7 @@ none, is an error that says what was found.
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 from pneumarc.errors import PneumaError
@@ -64,7 +64,8 @@ def list_ports() -> list[PortInfo]:
     return sorted(ports, key=lambda p: (p.board is None, p.device))
 
 
-def resolve_port(port: str | None, ports: Sequence[PortInfo] | None = None, env: dict[str, str] | None = None) -> str:
+def resolve_port(port: str | None, ports: Sequence[PortInfo] | None = None,
+                 env: Mapping[str, str] | None = None) -> str:
     """``port`` if given, else ``$PNEUMARC_PORT``, else the single likely Arduino (see the module)."""
     if port:
         return port

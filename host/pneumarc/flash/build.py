@@ -12,16 +12,14 @@ import shlex
 import shutil
 import subprocess
 import sys
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 
 from pneumarc import paths
 from pneumarc.errors import PneumaError
 
-try:
+if sys.platform != "win32":  # Windows has no flock: two flashes of two virtual rigs at once are not guarded there
     import fcntl
-except ImportError:  # Windows: no flock; two flashes of two virtual rigs at once are not guarded there
-    fcntl = None  # type: ignore[assignment]  # the module is absent there, and locked() checks for None
 
 PIO_ENV_VAR = "PNEUMARC_PIO"  # the PlatformIO command to run, e.g. "python3 -m platformio"
 BUILD_TIMEOUT_S = 900.0
@@ -55,7 +53,7 @@ def _has_module(name: str) -> bool:
     return importlib.util.find_spec(name) is not None
 
 
-def find_platformio(env: str, project: Path = paths.REPO, environ: dict[str, str] | None = None,
+def find_platformio(env: str, project: Path = paths.REPO, environ: Mapping[str, str] | None = None,
                     which: Callable[[str], str | None] | None = None,
                     has_module: Callable[[str], bool] | None = None) -> list[str]:
     """The PlatformIO command line for ``env``: ``$PNEUMARC_PIO`` if set; for an ``offline_*``
@@ -119,7 +117,7 @@ def locked(folder: Path) -> Iterator[None]:
     """One build at a time in ``folder`` (two ``host flash`` of two rigs share it)."""
     folder.mkdir(parents=True, exist_ok=True)
     with open(folder / ".lock", "w") as f:
-        if fcntl is None:
+        if sys.platform == "win32":
             yield
             return
         fcntl.flock(f, fcntl.LOCK_EX)

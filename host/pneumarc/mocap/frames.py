@@ -29,6 +29,16 @@ BodyKey = int | str
 """A rigid body named by its id (int) or by its name (str)."""
 
 
+def _floats3(v: Sequence[float]) -> tuple[float, float, float]:
+    x, y, z = v
+    return float(x), float(y), float(z)
+
+
+def _floats4(v: Sequence[float]) -> tuple[float, float, float, float]:
+    x, y, z, w = v
+    return float(x), float(y), float(z), float(w)
+
+
 @dataclass(frozen=True)
 class RigidBody:
     """One rigid body in one frame: Motive's frame, metres, quaternion x, y, z, w."""
@@ -195,8 +205,8 @@ class MocapSeries:
         out = []
         for k in range(len(self)):
             bodies = {
-                rb_id: RigidBody(rb_id, self.names[j], tuple(map(float, self.position_m[k, j])),
-                                 tuple(map(float, self.orientation_xyzw[k, j])), bool(self.tracked[k, j]))
+                rb_id: RigidBody(rb_id, self.names[j], _floats3(self.position_m[k, j]),
+                                 _floats4(self.orientation_xyzw[k, j]), bool(self.tracked[k, j]))
                 for j, rb_id in enumerate(self.ids)
             }
             rx = None if self.host_rx_s is None or math.isnan(self.host_rx_s[k]) else float(self.host_rx_s[k])

@@ -46,12 +46,14 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import TypeVar
 
 from pneumarc.errors import PneumaError
 from pneumarc.mocap import natnet_decode as nd
 from pneumarc.mocap.frames import NAN3, NAN4, BodyKey, MocapFrame, RigidBody, select_bodies
 from pneumarc.mocap.natnet_url import BITSTREAMS, NatNetURL, parse_natnet_url
 
+_T = TypeVar("_T")
 _RETRY_S = 0.25  # a request not answered by then is sent again (UDP)
 _KEEPALIVE_S = 1.0
 _POLL_S = 0.05  # the receiver thread's longest wait: how soon close() is noticed
@@ -221,6 +223,9 @@ class NatNetClient:
         return s
 
     def _send(self, packet: bytes) -> None:
+        if self._cmd is None:
+            raise PneumaError(f"cannot send to the NatNet server {self.url.server}:{self.url.command_port}: the "
+                              "client's sockets are not open")
         try:
             self._cmd.sendto(packet, self._server_addr)
         except OSError as e:
@@ -232,8 +237,7 @@ class NatNetClient:
         self.last_bad_datagram = reason
         self.bad_datagrams += 1
 
-    def _request(self, packet: bytes, want: tuple[int, ...], what: str,
-                 decode: Callable[[int, bytes], object]) -> object:
+    def _request(self, packet: bytes, want: tuple[int, ...], what: str, decode: Callable[[int, bytes], _T]) -> _T:
         """Sends ``packet`` until a reply with an id in ``want`` comes to the command socket and
         ``decode(message_id, payload)`` takes it; a reply it refuses is a bad datagram."""
         deadline = time.monotonic() + self.timeout_s
@@ -332,6 +336,8 @@ class NatNetClient:
                 self._error = PneumaError(f"the mocap receiver stopped: {e}")
 
     def _send_quietly(self, packet: bytes) -> None:
+        if self._cmd is None:
+            return
         try:
             self._cmd.sendto(packet, self._server_addr)
         except OSError:  # a lost keep-alive or request is sent again later, as UDP is

@@ -11,6 +11,7 @@ aligns).
 
 from __future__ import annotations
 
+import enum
 import math
 import os
 import sys
@@ -27,7 +28,7 @@ from pneumarc.calibration import Calibration
 from pneumarc.device import connect
 from pneumarc.errors import PneumaError
 from pneumarc.record.readout_provenance import find_readout, outside_note
-from pneumarc.record.session import TrialSpec, whole_ticks_ms
+from pneumarc.record.session import TrialSpec, field_int, whole_ticks_ms
 
 
 @dataclass
@@ -47,7 +48,7 @@ class Snapshot:
     theta_hat_note: str = ""  # "OUT OF TRAINING RANGE (P2 above)" while flagged; "unchecked" without a range
 
 
-def _flag_names(flags: type, value: int) -> list[str]:
+def _flag_names(flags: type[enum.IntFlag], value: int) -> list[str]:
     return [f.name for f in flags if f.value & value and f.name]
 
 
@@ -105,10 +106,11 @@ def monitor(port: str, on_snapshot: Callable[[Snapshot], None], *, mocap: Any = 
                     t_s=((last.time_us - (first_us or 0)) % wire.TIME_MODULUS) / 1e6,
                     pressures_psi=tuple(float(v) for v in cal.counts_to_psi(np.array(f["adc_counts"]))),
                     commanded_psi=tuple(float(v) for v in cal.dac_to_psi(np.array(f["dac_code"]))),
-                    theta_hat_deg=f["theta_mdeg"] / 1000.0, theta_deg=theta,
+                    theta_hat_deg=field_int(f, "theta_mdeg") / 1000.0, theta_deg=theta,
                     frame_rate_hz=float(len(arrivals)), frames=frames,
                     drops=stats.seq_gaps + stats.error_count,
-                    status=_flag_names(wire.Status, f["status"]), faults=_flag_names(wire.Faults, f["faults"]),
+                    status=_flag_names(wire.Status, field_int(f, "status")),
+                    faults=_flag_names(wire.Faults, field_int(f, "faults")),
                     theta_hat_note=_theta_hat_note(f, checked, known)))
     finally:
         device.close()

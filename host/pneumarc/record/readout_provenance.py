@@ -66,7 +66,8 @@ def find_readout(weights_hash: int, project: Path = paths.REPO, extra: Sequence[
             shown = Path(path).relative_to(project) if Path(path).is_relative_to(project) else Path(path)
             found.append(KnownReadout(weights_hash, str(shown), parsed.input_range, parsed.provenance))
     with_range = [k for k in found if k.input_range is not None]
-    return (with_range or found or [None])[0]
+    picked = with_range or found
+    return picked[0] if picked else None
 
 
 def describe(info: Mapping[str, Any], known: KnownReadout | None) -> list[str]:

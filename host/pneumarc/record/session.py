@@ -29,7 +29,7 @@ import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Protocol
@@ -67,6 +67,22 @@ exit codes:
   {EXIT_FAILED}  failed: nothing was recorded (bad input, no or foreign firmware, a busy port, a start the
      firmware refused); one line on stderr
 """
+
+
+def field_int(fields: Mapping[str, wire.FieldValue], name: str) -> int:
+    """A scalar field of a decoded frame (:attr:`wire.Frame.fields` holds ints, and tuples for arrays)."""
+    v = fields[name]
+    if isinstance(v, tuple):
+        raise PneumaError(f"the frame's field {name!r} is an array, not a number (shared/wire_format.json)")
+    return v
+
+
+def field_ints(fields: Mapping[str, wire.FieldValue], name: str) -> tuple[int, ...]:
+    """An array field of a decoded frame."""
+    v = fields[name]
+    if not isinstance(v, tuple):
+        raise PneumaError(f"the frame's field {name!r} is a number, not an array (shared/wire_format.json)")
+    return v
 
 
 class MocapFrameLike(Protocol):
@@ -345,11 +361,11 @@ class _Recorder:
         elif frame.type == "stats":
             f = frame.fields
             if self.first_stats is None:
-                self.first_stats = dict(f)
+                self.first_stats = {k: v for k, v in f.items() if isinstance(v, int)}
             for ours, theirs in (("overruns", "ticks_overrun"), ("ticks_late", "ticks_late"),
                                  ("ticks_missed", "ticks_missed"), ("tx_dropped", "tx_dropped"),
                                  ("host_timeouts", "host_timeouts"), ("replies_dropped", "replies_dropped")):
-                self.counts[ours] = (f[theirs] - self.first_stats[theirs]) % wire.TIME_MODULUS
+                self.counts[ours] = (field_int(f, theirs) - self.first_stats[theirs]) % wire.TIME_MODULUS
         elif frame.type == "event":
             code = frame.fields["code"]
             if code == wire.EventCode.trial_done and self.done_at_us is None:
@@ -365,22 +381,23 @@ class _Recorder:
             self.first_device_us = dev_us
             self.t0_host = rx  # host_rx_s counts from the first tick's arrival
         self.counts["frames"] += 1
-        if f["status"] & wire.Status.readout_out_of_range:
+        if field_int(f, "status") & wire.Status.readout_out_of_range:
             self.counts["readout_out_of_range_ticks"] += 1
         self.aligner.add_telemetry(dev_us / 1e6, rx)
         codes = np.array(f["dac_code"], dtype=float)
         cmd = self.cal.dac_to_psi(codes)
         counts = np.array(f["adc_counts"], dtype=float)
         psi = self.cal.counts_to_psi(counts)
+        dac_codes, adc_counts = field_ints(f, "dac_code"), field_ints(f, "adc_counts")
         row: dict[str, Any] = {"t_s": (dev_us - self.first_device_us) / 1e6, "device_time_us": dev_us,
                                "seq": frame.seq, "host_rx_s": rx - self.t0_host,
-                               "theta_hat_deg": f["theta_mdeg"] / 1000.0, "status": f["status"],
+                               "theta_hat_deg": field_int(f, "theta_mdeg") / 1000.0, "status": f["status"],
                                "faults": f["faults"], "_rx": rx}
         for j, s in enumerate((2, 3, 4)):
-            row[f"dac_code_{s}"] = None if f["dac_code"][j] == DAC_UNKNOWN else f["dac_code"][j]
+            row[f"dac_code_{s}"] = None if dac_codes[j] == DAC_UNKNOWN else dac_codes[j]
             row[f"p_cmd_{s}_psi"] = cmd[j]
         for i in range(5):
-            row[f"count_{i + 1}"] = f["adc_counts"][i]
+            row[f"count_{i + 1}"] = adc_counts[i]
             row[f"p{i + 1}_psi"] = psi[i]
         self.pending.append(row)
         self.last_theta_hat = row["theta_hat_deg"]
@@ -403,7 +420,7 @@ class _Recorder:
             rb = m.bodies.get(b)
             tracked = rb is not None and rb.tracked
             row[f"rb{b}_tracked"] = int(tracked)
-            if tracked:
+            if rb is not None and tracked:
                 for name, v in zip(("x", "y", "z"), rb.position, strict=True):
                     row[f"rb{b}_{name}"] = v
                 for name, v in zip(("qx", "qy", "qz", "qw"), rb.orientation, strict=True):
@@ -483,15 +500,17 @@ class _Recorder:
             end_us = self.first_device_us + int(self.spec.duration_s * 1e6)
         return self.unwrap.value >= end_us + int(_STOP_GRACE_S * 1e6)
 
-    def reconnected(self, device: Device, gap_s: float) -> None:
+    def reconnected(self, device: Device, gap_s: float) -> int:
         """The board came back after a lost link (and has reset): continue the device clock across
-        the gap by host time, and record the gap."""
+        the gap by host time, and record the gap. Returns where the device clock continues from."""
         self.device = device
         last = self.unwrap.value
         self.unwrap = _Unwrap()
-        self.unwrap.continue_from = last + int(gap_s * 1e6)
+        resumed_us = last + int(gap_s * 1e6)
+        self.unwrap.continue_from = resumed_us
         self.aligner = Aligner(emit_delay_s=self.emit_delay_s)  # a new boot: new device clock
         self.gaps.append({"after_t_s": (last - (self.first_device_us or last)) / 1e6, "host_gap_s": gap_s})
+        return resumed_us
 
 
 def record_trial(port: str, out: str | Path, spec: TrialSpec, *, mocap: MocapSource | None = None,
@@ -632,8 +651,8 @@ def _reconnect(old: Device, rec: _Recorder, within_s: float, start: dict[str, An
             time.sleep(0.2)
             continue
         gap = time.monotonic() - lost_at
-        rec.reconnected(device, gap)
-        elapsed_s = (rec.unwrap.continue_from - (rec.first_device_us or 0)) / 1e6
+        resumed_us = rec.reconnected(device, gap)
+        elapsed_s = (resumed_us - (rec.first_device_us or 0)) / 1e6
         left_s = spec.duration_s - elapsed_s
         if left_s > 1.0 / device.info.tick_hz:
             _start(device, whole_ticks_ms(left_s, device.info.tick_hz), start)

@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 
@@ -43,6 +44,7 @@ the tick's start (its conversions end 1.2-4.6 ms later; see shared/sync.md)."""
 _RESET_BACK_S = 1.0  # a source clock that goes back further than this has restarted
 _RATE_SPAN_S = 2.0  # a fit's own rate needs envelope points spanning this much source time
 _BREAK_BUCKETS = 3  # this many newest buckets all off the line (by outlier_s) start a new fit
+_Time = TypeVar("_Time", float, np.ndarray)  # one instant, or many
 
 
 @dataclass(frozen=True)
@@ -52,10 +54,10 @@ class Line:
     a: float
     b: float
 
-    def to_host(self, src: float | np.ndarray) -> float | np.ndarray:
+    def to_host(self, src: _Time) -> _Time:
         return self.a + self.b * src
 
-    def to_src(self, host: float | np.ndarray) -> float | np.ndarray:
+    def to_src(self, host: _Time) -> _Time:
         return (host - self.a) / self.b
 
 
@@ -205,7 +207,7 @@ class Aligner:
         """How much source time the shorter of the two fits spans (a fit's rate firms up with it)."""
         return min(self.device.span_s, self.mocap.span_s)
 
-    def mocap_time_of(self, device_s: float | np.ndarray) -> float | np.ndarray | None:
+    def mocap_time_of(self, device_s: _Time) -> _Time | None:
         """The mocap-clock instant of the samples of the tick at ``device_s`` (its time_us), or None."""
         dev, moc = self.device.line(), self.mocap.line()
         if dev is None or moc is None:
