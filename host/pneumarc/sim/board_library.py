@@ -1,21 +1,7 @@
 """The native board in the rig's own process: ``build/sim/libboard_native.so`` through ctypes.
 
-The library (``sim/native_board_library.h``) is the board process's ``Board`` with the protocol's
-messages in memory: the rig hands it the same ``R``/``F``/``P`` bytes it would write to the
-process's stdin and gets back the same ``U``/``S``/``E`` bytes it would read from its stdout,
-so :class:`LibraryBoard` is :class:`pneumarc.sim.board.BoardProcess` with the pipes replaced
-by one function call per step. It saves what a process costs each step: two pipe writes, a
-poll, two reads and the switches to another process and back, which on this machine are
-about three times the firmware's own 6-7 us, and slow the twin's next step besides.
-
-A board from a :class:`pneumarc.sim.board.ReflashableCommand` is loaded from a private copy of
-its image, so that a replaced image is loaded anew at the next reset (the dynamic loader hands
-back the library it already has for a path it has loaded); the copy is made beside the image
-(``/tmp`` may be mounted ``noexec``) and deleted once mapped.
-
-A process that dies leaves a :class:`BoardError`; a board freed while a step runs would take
-the interpreter with it. :meth:`LibraryBoard.close` may therefore be called from any thread: a
-lock keeps it from freeing the board during a call.
+:class:`LibraryBoard` is :class:`pneumarc.sim.board.BoardProcess` with the pipes replaced by
+one function call per step (``sim/native_board_library.h``).
 """
 
 from __future__ import annotations
@@ -57,6 +43,23 @@ class LibraryBoard(BoardProcess):
     The step runs inside :meth:`start_step` (holding the GIL: it takes a few microseconds);
     :meth:`finish_step` then only reads its answer, so the rig's pipelined loop gives the same
     trajectory as with a process. ``cpu`` is ignored: there is no other process to keep close.
+
+    The library (``sim/native_board_library.h``) is the board process's ``Board`` with the protocol's
+    messages in memory: the rig hands it the same ``R``/``F``/``P`` bytes it would write to the
+    process's stdin and gets back the same ``U``/``S``/``E`` bytes it would read from its stdout,
+    so :class:`LibraryBoard` is :class:`pneumarc.sim.board.BoardProcess` with the pipes replaced
+    by one function call per step. It saves what a process costs each step: two pipe writes, a
+    poll, two reads and the switches to another process and back, which on this machine are
+    about three times the firmware's own 6-7 us, and slow the twin's next step besides.
+
+    A board from a :class:`pneumarc.sim.board.ReflashableCommand` is loaded from a private copy of
+    its image, so that a replaced image is loaded anew at the next reset (the dynamic loader hands
+    back the library it already has for a path it has loaded); the copy is made beside the image
+    (``/tmp`` may be mounted ``noexec``) and deleted once mapped.
+
+    A process that dies leaves a :class:`BoardError`; a board freed while a step runs would take
+    the interpreter with it. :meth:`LibraryBoard.close` may therefore be called from any thread: a
+    lock keeps it from freeing the board during a call.
     """
 
     def __init__(self, command: Sequence[str], log: Callable[[str], None] | None = None,

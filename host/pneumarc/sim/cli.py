@@ -1,10 +1,8 @@
 """``host sim``: serve the virtual rig (or benchmark it) from the command line.
 
-A thin wrapper over :class:`pneumarc.sim.rig.VirtualRig`. stdout gets exactly two lines, the
-serial URL and the mocap URL, then the rig serves until SIGINT or SIGTERM; everything else
-goes to stderr. The board runs a copy of its image in ``build/sim/rigs/`` that ``host flash
---port`` (the first line) replaces with one built against another weights header; the board
-restarts from it at the next connection (:mod:`pneumarc.sim.rigs`).
+A thin wrapper over :class:`pneumarc.sim.rig.VirtualRig`: stdout gets exactly two lines, the
+serial URL and the mocap URL, then the rig serves until SIGINT or SIGTERM; everything else goes
+to stderr. ``sim/README.md`` says how ``host flash --port`` reflashes its board (:mod:`pneumarc.sim.rigs`).
 """
 
 from __future__ import annotations

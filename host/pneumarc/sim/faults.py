@@ -1,10 +1,6 @@
 """Fault injection on the virtual rig's serial link: dropped and corrupted bytes.
 
-Each direction (``h2d``: host to device, ``d2h``: device to host) has a per-byte drop rate and
-a per-byte corruption rate, drawn from the injected generator, and a count of bytes still to
-drop or corrupt from a scheduled fault ("drop the next 3 bytes from t = 2.0 s"). A corrupted
-byte is XORed with a random non-zero value, so it may become a frame delimiter, as noise on a
-real line can make one.
+Per-byte rates and scheduled faults for each direction: :class:`LinkFaults`.
 """
 
 from __future__ import annotations
@@ -48,7 +44,14 @@ class LinkFaultRates:
 
 
 class LinkFaults:
-    """Applies :class:`LinkFaultRates` and scheduled byte faults to the bytes of each direction."""
+    """Applies :class:`LinkFaultRates` and scheduled byte faults to the bytes of each direction.
+
+    Each direction (``h2d``: host to device, ``d2h``: device to host) has a per-byte drop rate and
+    a per-byte corruption rate, drawn from the injected generator, and a count of bytes still to
+    drop or corrupt from a scheduled fault ("drop the next 3 bytes from t = 2.0 s"). A corrupted
+    byte is XORed with a random non-zero value, so it may become a frame delimiter, as noise on a
+    real line can make one.
+    """
 
     def __init__(self, rates: LinkFaultRates | None = None, rng: np.random.Generator | None = None) -> None:
         self.rates = rates or LinkFaultRates()

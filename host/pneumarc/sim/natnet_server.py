@@ -1,36 +1,7 @@
 """A NatNet server for the virtual rig's mocap: Motive's streaming bitstream, 3.x and 4.1.
 
-Packets are little-endian, ``message_id u16, payload_bytes u16, payload``, written to the
-layout that OptiTrack's NatNet SDK decodes (its ``NatNetClient.py`` of SDK 4.1; NatNet 3.x is
-the same without the 4.x additions):
-
-frame of data (message 7)
-    ``frame_number i32``; then for marker sets, legacy "other" markers, rigid bodies,
-    skeletons, [assets, 4.1+], labeled markers, force plates and devices: ``count i32``
-    [``byte_count i32``, 4.1+] and the items. Only rigid bodies have items here, each
-    ``id i32, x y z f32, qx qy qz qw f32, mean_marker_error f32, params i16`` (bit 0: tracked).
-    Suffix: ``timecode u32, timecode_sub u32, timestamp f64`` (seconds),
-    ``stamp_camera_mid_exposure u64, stamp_data_received u64, stamp_transmit u64`` (3.0+, in
-    ticks of the server's high-resolution clock), ``precision_timestamp_secs u32,
-    precision_timestamp_fractional_secs u32`` (4.x; the fraction in units of 2^-32 s),
-    ``params i16``.
-server info (message 1, the reply to a connect/ping, message 0)
-    ``name char[256], server_version u8[4], natnet_version u8[4]``, and from 3.0 on the rest
-    of the SDK's ``sSender_Server``: ``high_res_clock_frequency u64, data_port u16,
-    is_multicast u8, multicast_group u8[4]``.
-model definitions (message 5, the reply to message 4)
-    ``count i32``, then per rigid body ``type i32 = 1`` [``byte_count i32``, 4.1+], ``name``
-    (NUL-terminated), ``id i32, parent_id i32, offset x y z f32``, ``marker_count i32 = 0``
-    (3.0+).
-
-Clocks: every time in a frame is the mocap clock, which the rig sets to its simulated time
-plus a fixed offset (``sim/README.md``, "Time"). The high-resolution clock ticks at 1 MHz, so
-the three stamps are microseconds of that clock.
-
-The endpoint is named by a URL, ``natnet://HOST:DATA_PORT?command_port=N&bitstream=M.m``:
-frames arrive as UDP datagrams on ``DATA_PORT`` at ``HOST`` (127.0.0.1 on the virtual rig);
-commands (connect, model definitions, bitstream queries) go to ``HOST:command_port``.
-:func:`parse_natnet_url` reads it back.
+:class:`NatNetServer` streams the frames and answers the command port; its docstring has the
+packets' layout. :func:`parse_natnet_url` reads the endpoint's ``natnet://`` URL.
 """
 
 from __future__ import annotations
@@ -98,9 +69,10 @@ def parse_version(text: str) -> tuple[int, int]:
 def _frame_layout(
     version: tuple[int, int], n_bodies: int
 ) -> tuple[struct.Struct, tuple[int, int], tuple[int, ...], tuple[int, ...]]:
-    """The frame-of-data packet for ``n_bodies`` rigid bodies as one struct (the layout in the
-    module docstring), with the fixed fields before and after the bodies: the rig sends a frame
-    every step, and one ``pack`` costs a fraction of packing and joining the parts."""
+    """The frame-of-data packet for ``n_bodies`` rigid bodies as one struct (the layout in
+    :class:`NatNetServer`'s docstring), with the fixed fields before and after the bodies: the
+    rig sends a frame every step, and one ``pack`` costs a fraction of packing and joining the
+    parts."""
     major, minor = version
     sized = (major, minor) >= (4, 1)
     empty = (0, 0) if sized else (0,)  # count [, byte_count]: an empty list
@@ -122,7 +94,12 @@ def encode_frame_of_data(
     stamp_transmit: int,
     version: tuple[int, int] = DEFAULT_VERSION,
 ) -> bytes:
-    """One frame-of-data packet (message 7) carrying ``bodies`` and the mocap clock's stamps."""
+    """One frame-of-data packet (message 7) carrying ``bodies`` and the mocap clock's stamps.
+
+    Clocks: every time in a frame is the mocap clock, which the rig sets to its simulated time
+    plus a fixed offset (``sim/README.md``, "Time"). The high-resolution clock ticks at 1 MHz, so
+    the three stamps are microseconds of that clock.
+    """
     bodies = tuple(bodies)
     frame, head, before, after = _frame_layout(version, len(bodies))
     values: list[int | float] = [*head, frame_number, *before]
@@ -214,6 +191,34 @@ class NatNetServer:
     ``unicast`` the server also sends every frame to each client that connected through the
     command port, as Motive does in unicast mode (clients keep themselves subscribed with
     keep-alives); without it a client listens on the data port, as with Motive's multicast.
+
+    The endpoint is named by a URL, ``natnet://HOST:DATA_PORT?command_port=N&bitstream=M.m``:
+    frames arrive as UDP datagrams on ``DATA_PORT`` at ``HOST`` (127.0.0.1 on the virtual rig);
+    commands (connect, model definitions, bitstream queries) go to ``HOST:command_port``.
+    :func:`parse_natnet_url` reads it back.
+
+    Packets are little-endian, ``message_id u16, payload_bytes u16, payload``, written to the
+    layout that OptiTrack's NatNet SDK decodes (its ``NatNetClient.py`` of SDK 4.1; NatNet 3.x is
+    the same without the 4.x additions):
+
+    frame of data (message 7)
+        ``frame_number i32``; then for marker sets, legacy "other" markers, rigid bodies,
+        skeletons, [assets, 4.1+], labeled markers, force plates and devices: ``count i32``
+        [``byte_count i32``, 4.1+] and the items. Only rigid bodies have items here, each
+        ``id i32, x y z f32, qx qy qz qw f32, mean_marker_error f32, params i16`` (bit 0: tracked).
+        Suffix: ``timecode u32, timecode_sub u32, timestamp f64`` (seconds),
+        ``stamp_camera_mid_exposure u64, stamp_data_received u64, stamp_transmit u64`` (3.0+, in
+        ticks of the server's high-resolution clock), ``precision_timestamp_secs u32,
+        precision_timestamp_fractional_secs u32`` (4.x; the fraction in units of 2^-32 s),
+        ``params i16``.
+    server info (message 1, the reply to a connect/ping, message 0)
+        ``name char[256], server_version u8[4], natnet_version u8[4]``, and from 3.0 on the rest
+        of the SDK's ``sSender_Server``: ``high_res_clock_frequency u64, data_port u16,
+        is_multicast u8, multicast_group u8[4]``.
+    model definitions (message 5, the reply to message 4)
+        ``count i32``, then per rigid body ``type i32 = 1`` [``byte_count i32``, 4.1+], ``name``
+        (NUL-terminated), ``id i32, parent_id i32, offset x y z f32``, ``marker_count i32 = 0``
+        (3.0+).
     """
 
     def __init__(

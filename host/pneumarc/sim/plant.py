@@ -1,21 +1,7 @@
 """The plant of the virtual rig: the lab's calibrated twin (PyPI ``soft-robotic-arm``), unchanged.
 
-Nothing of the arm is modelled here. :class:`Plant` turns the board's DAC codes into the
-three commanded pressures (:mod:`pneumarc.sim.signal_chain`), calls ``twin.step([p2, p3, p4])``
-once per 10 ms step, and turns what the twin returns into what the rig's sensors would give:
-
-- ``reservoir_pressures`` (the five sensing-column pouches, psi) -> the eight ADS1115 inputs in
-  microvolts, through the transducer model and the firmware's pouch map. The twin's own
-  documentation numbers them P1..P5 ("columns are pouches P1--P5"), which is the order used.
-- ``tip_pos`` / ``tip_quat`` (MuJoCo world frame: Z up, metres, quaternion w, x, y, z) -> the
-  three OptiTrack rigid bodies of the real rig in Motive's default Y-up frame (see
-  :func:`to_motive`): 1 the fixed top reference and 2 the arm's base, both fixed, 3 the end
-  effector.
-
-The twin is calibrated on the paper's sealed-column charges P0 = 1, 2 and 3 psi (its
-calibration interpolates the charge-dependent relaxation over exactly those three points, and
-the lab states "the recorded validation range uses 1-3 psi reservoir charges"), so a P0
-outside 1..3 psi is refused rather than extrapolated.
+Nothing of the arm is modelled here: :class:`Plant` turns DAC codes into the twin's commanded
+pressures and its state into ADC inputs and rigid-body poses.
 """
 
 from __future__ import annotations
@@ -101,6 +87,23 @@ def check_topology(topology: str) -> str:
 
 class Plant:
     """The twin, stepped with DAC codes, read out as ADC inputs and rigid-body poses.
+
+    It turns the board's DAC codes into the
+    three commanded pressures (:mod:`pneumarc.sim.signal_chain`), calls ``twin.step([p2, p3, p4])``
+    once per 10 ms step, and turns what the twin returns into what the rig's sensors would give:
+
+    - ``reservoir_pressures`` (the five sensing-column pouches, psi) -> the eight ADS1115 inputs in
+      microvolts, through the transducer model and the firmware's pouch map. The twin's own
+      documentation numbers them P1..P5 ("columns are pouches P1--P5"), which is the order used.
+    - ``tip_pos`` / ``tip_quat`` (MuJoCo world frame: Z up, metres, quaternion w, x, y, z) -> the
+      three OptiTrack rigid bodies of the real rig in Motive's default Y-up frame (see
+      :func:`to_motive`): 1 the fixed top reference and 2 the arm's base, both fixed, 3 the end
+      effector.
+
+    The twin is calibrated on the paper's sealed-column charges P0 = 1, 2 and 3 psi (its
+    calibration interpolates the charge-dependent relaxation over exactly those three points, and
+    the lab states "the recorded validation range uses 1-3 psi reservoir charges"), so a P0
+    outside 1..3 psi is refused rather than extrapolated.
 
     Args:
         topology: ``sealed`` (the twin's ``parallel``) or ``coupled``.

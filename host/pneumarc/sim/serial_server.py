@@ -3,13 +3,6 @@
 One client at a time, as a serial port opened exclusively: while a client is connected the
 port does not listen, so a second one is refused at connect time (``host`` commands report
 "port busy"); it listens again when the client goes. Everything is non-blocking.
-
-Bytes for the client wait in a buffer that :attr:`backlogged` reports full at
-``buffer_limit`` bytes: the rig then stops stepping, so a slow client slows the simulation
-instead of losing data. A client that has taken no byte for ``hung_after_s`` of wall time
-while bytes wait is :attr:`hung`: the rig runs on, and what does not fit in the buffer is
-dropped and counted (:attr:`unread_dropped`), as an overflowing USB-serial buffer drops it.
-The kernel's socket buffers come on top of the limit; the server keeps its own send buffer small.
 """
 
 from __future__ import annotations
@@ -30,6 +23,13 @@ class SerialServer:
 
     ``on_connect`` runs when a client connects, ``on_disconnect`` when it goes; ``log`` gets a
     line for each, for a client found hung, and when the port cannot listen again.
+
+    Bytes for the client wait in a buffer that :attr:`backlogged` reports full at
+    ``buffer_limit`` bytes: the rig then stops stepping, so a slow client slows the simulation
+    instead of losing data. A client that has taken no byte for ``hung_after_s`` of wall time
+    while bytes wait is :attr:`hung`: the rig runs on, and what does not fit in the buffer is
+    dropped and counted (:attr:`unread_dropped`), as an overflowing USB-serial buffer drops it.
+    The kernel's socket buffers come on top of the limit; the server keeps its own send buffer small.
     """
 
     def __init__(

@@ -1,20 +1,7 @@
 """The rig's analog chain as the virtual rig models it, from ``shared/calibration.md``.
 
-Two directions, both at the documented defaults:
-
-- **DAC code -> commanded pressure** (regulators of segments 2, 3, 4): the inverse of the
-  firmware's code formula, ``p_psi = (code - offset) / gain`` with offset 0 codes and gain
-  136.5 codes/psi (4095 codes over 30 psi). A code of ``0xFFFF`` is what the board reports for
-  an MCP4725 that has not been written since power-up: the regulator then sees 0 V, 0 psi.
-- **Pouch pressure -> transducer volts -> ADS1115 input** (pouches P1..P5): a 0-30 psi
-  ratiometric transducer on a 5 V supply, ``V = 0.5 V + psi * 4 V / 30 psi``, held between
-  the supply rails (0 V and 5 V). The board process turns microvolts into counts as the
-  ADS1115 does (``round(uV / 187.5)`` at PGA +/-6.144 V), so this module stops at microvolts.
-
-The pouch map says which ADS1115 input each pouch drives: P1..P4 on ADS1115 #0 AIN0..AIN3,
-P5 on ADS1115 #1 AIN0 (``firmware_config.h``: ``kDefaultPouchMap``; the info frame's
-``pouch_map`` encodes each entry as ``adc_index << 4 | channel``). The board protocol's ``P``
-message carries eight inputs, ADS1115 #0 AIN0..3 then #1 AIN0..3; unused inputs sit at 0 V.
+DAC code -> commanded pressure (:func:`dac_code_to_psi`) and pouch pressure -> ADS1115 input
+(:func:`pouch_inputs_uv`), both at the documented defaults.
 """
 
 from __future__ import annotations
@@ -48,6 +35,11 @@ def dac_code_to_psi(
 
     ``0xFFFF`` (never written) and anything at or below the zero-pressure code give 0 psi.
 
+    The regulators of segments 2, 3, 4: the inverse of the firmware's code formula,
+    ``p_psi = (code - offset) / gain`` with offset 0 codes and gain 136.5 codes/psi (4095 codes
+    over 30 psi). A code of ``0xFFFF`` is what the board reports for an MCP4725 that has not been
+    written since power-up: the regulator then sees 0 V, 0 psi.
+
     >>> dac_code_to_psi(1365), dac_code_to_psi(0xFFFF)
     (10.0, 0.0)
     """
@@ -60,7 +52,13 @@ def dac_code_to_psi(
 
 
 def pressure_to_volts(psi: float) -> float:
-    """Transducer output (V) at gauge pressure ``psi``: the 0.5-4.5 V line, held in 0..5 V."""
+    """Transducer output (V) at gauge pressure ``psi``: the 0.5-4.5 V line, held in 0..5 V.
+
+    Pouches P1..P5 (pressure -> transducer volts -> ADS1115 input): a 0-30 psi ratiometric
+    transducer on a 5 V supply, ``V = 0.5 V + psi * 4 V / 30 psi``, held between
+    the supply rails (0 V and 5 V). The board process turns microvolts into counts as the
+    ADS1115 does (``round(uV / 187.5)`` at PGA +/-6.144 V), so this module stops at microvolts.
+    """
     volts = TRANSDUCER_ZERO_V + psi * (TRANSDUCER_FULL_V - TRANSDUCER_ZERO_V) / TRANSDUCER_SPAN_PSI
     if volts < 0.0:
         return 0.0
@@ -73,7 +71,13 @@ def pressure_to_microvolts(psi: float) -> int:
 
 
 def pouch_inputs_uv(pouch_psi: Sequence[float], pouch_map: Sequence[int] = DEFAULT_POUCH_MAP) -> list[int]:
-    """The eight ADS1115 inputs (uV) for pouch pressures P1..P5 wired as ``pouch_map`` says."""
+    """The eight ADS1115 inputs (uV) for pouch pressures P1..P5 wired as ``pouch_map`` says.
+
+    The pouch map says which ADS1115 input each pouch drives: P1..P4 on ADS1115 #0 AIN0..AIN3,
+    P5 on ADS1115 #1 AIN0 (``firmware_config.h``: ``kDefaultPouchMap``; the info frame's
+    ``pouch_map`` encodes each entry as ``adc_index << 4 | channel``). The board protocol's ``P``
+    message carries eight inputs, ADS1115 #0 AIN0..3 then #1 AIN0..3; unused inputs sit at 0 V.
+    """
     if len(pouch_psi) != len(pouch_map):
         raise ValueError(f"expected {len(pouch_map)} pouch pressures (P1..P{len(pouch_map)}), got {len(pouch_psi)}")
     inputs = [0] * ADC_INPUTS
