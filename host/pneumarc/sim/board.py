@@ -1,19 +1,7 @@
 """The orchestrator's side of the board-process protocol (``sim/PROTOCOL.md``).
 
-:class:`BoardProcess` starts a board process, ``build/sim/board_avr FIRMWARE.elf`` or
-``build/sim/board_native`` (:func:`board_command` builds the boards with ``make -C sim
-native|avr`` when they are missing; for the native backend it names ``libboard_native.so``,
-which :class:`pneumarc.sim.board_library.LibraryBoard` loads into this process instead, behind
-this class's interface),
-and runs one step at a time: queued ``R`` (UART bytes for the firmware) and ``F`` (faults)
-messages, then ``P`` (step length and the eight ADC inputs); it collects the ``U`` bytes the
-firmware sent during the step and returns at the step's ``S``. A board that exits, writes a
-malformed message or sends ``E`` becomes a :class:`BoardError` saying what it said.
-
-A board started from a :class:`ReflashableCommand` can be flashed while it runs, as an Arduino
-is: ``host flash`` replaces its image files (a copy of ``libboard_native.so`` or of the Mega
-ELF), and at the next reset (the ``F`` reset a connecting client causes, as DTR does) the board
-is started again from them instead (:meth:`BoardProcess.queue_fault`).
+:class:`BoardProcess` starts a board process and runs it one step at a time;
+:func:`board_command` names the backend's board and builds it when it is missing.
 """
 
 from __future__ import annotations
@@ -152,7 +140,22 @@ def board_command(backend: Backend, firmware_elf: str | Path | None = None, buil
 
 
 class BoardProcess:
-    """One board process, stepped by :meth:`step`; ``log`` receives its ``L`` lines."""
+    """One board process, stepped by :meth:`step`; ``log`` receives its ``L`` lines.
+
+    It starts a board process, ``build/sim/board_avr FIRMWARE.elf`` or
+    ``build/sim/board_native`` (:func:`board_command` builds the boards with ``make -C sim
+    native|avr`` when they are missing; for the native backend it names ``libboard_native.so``,
+    which :class:`pneumarc.sim.board_library.LibraryBoard` loads into this process instead, behind
+    this class's interface), and runs one step at a time: queued ``R`` (UART bytes for the firmware) and ``F`` (faults)
+    messages, then ``P`` (step length and the eight ADC inputs); it collects the ``U`` bytes the
+    firmware sent during the step and returns at the step's ``S``. A board that exits, writes a
+    malformed message or sends ``E`` becomes a :class:`BoardError` saying what it said.
+
+    A board started from a :class:`ReflashableCommand` can be flashed while it runs, as an Arduino
+    is: ``host flash`` replaces its image files (a copy of ``libboard_native.so`` or of the Mega
+    ELF), and at the next reset (the ``F`` reset a connecting client causes, as DTR does) the board
+    is started again from them instead (:meth:`BoardProcess.queue_fault`).
+    """
 
     def __init__(self, command: Sequence[str], log: Callable[[str], None] | None = None,
                  cpu: int | None = None) -> None:
