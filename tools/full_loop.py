@@ -29,10 +29,10 @@ import argparse
 import json
 import os
 import shlex
-import signal
 import subprocess
 import sys
 import time
+from contextlib import ExitStack
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
@@ -40,6 +40,9 @@ sys.path.insert(0, str(REPO / "host"))
 
 import numpy as np  # noqa: E402
 
+from pneumarc import paths  # noqa: E402
+from pneumarc.errors import PneumaError  # noqa: E402
+from pneumarc.sim.spawn import HostSim, host_sim, package_env, sim_command  # noqa: E402
 from pneumarc.train import emulate_windows, load, nmse  # noqa: E402
 from pneumarc.train.dataset import MARGIN_S, trial_samples  # noqa: E402
 from pneumarc.trial import read_trial  # noqa: E402
@@ -52,14 +55,6 @@ class Failed(Exception):
     """A command of the loop failed: its message is the reason."""
 
 
-def _free_udp_port() -> int:
-    import socket
-
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _say(line: str, quiet: bool) -> None:
     if not quiet:
         print(line, flush=True)
@@ -68,7 +63,7 @@ def _say(line: str, quiet: bool) -> None:
 def host(args: list[str], quiet: bool) -> str:
     """Runs ``host ARGS`` and returns its stdout; Failed with its stderr's last line if it fails."""
     _say("$ host " + shlex.join(args), quiet)
-    done = subprocess.run([*HOST, *args], capture_output=True, text=True, cwd=REPO)
+    done = subprocess.run([*HOST, *args], capture_output=True, text=True, cwd=REPO, env=package_env())
     for line in done.stdout.splitlines():
         _say("  " + line, quiet)
     if done.returncode != 0:
@@ -77,19 +72,17 @@ def host(args: list[str], quiet: bool) -> str:
     return done.stdout
 
 
-def start_sim(args: argparse.Namespace, quiet: bool) -> tuple[subprocess.Popen, str, str]:
-    argv = ["sim", "--backend", args.backend, "--topology", args.topology, "--p0", f"{args.p0:g}", "--seed",
-            str(args.seed), "--speed", f"{args.speed:g}", "--mocap-port", str(_free_udp_port()),
-            "--natnet-command-port", "0"]
-    _say("$ host " + shlex.join(argv) + " &", quiet)
-    proc = subprocess.Popen([*HOST, *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
-    port, mocap = proc.stdout.readline().strip(), proc.stdout.readline().strip()
-    if not port.startswith("socket://") or not mocap.startswith("natnet://"):
-        proc.kill()
-        err = [ln for ln in proc.stderr.read().splitlines() if ln.strip()]
-        raise Failed(f"host sim did not start: {err[-1] if err else 'no output'}")
-    _say(f"  {port}\n  {mocap}", quiet)
-    return proc, port, mocap
+def start_sim(args: argparse.Namespace, quiet: bool, stack: ExitStack) -> HostSim:
+    """``host sim`` in the background (stopped when ``stack`` closes); Failed if it does not start."""
+    options = {"backend": args.backend, "topology": args.topology, "p0_psi": args.p0, "seed": args.seed,
+               "speed": args.speed}
+    _say("$ host " + shlex.join(sim_command(**options)[3:]) + " &", quiet)
+    try:
+        sim = stack.enter_context(host_sim(**options, cwd=REPO, stop_timeout_s=15.0))
+    except PneumaError as e:
+        raise Failed(str(e)) from None
+    _say(f"  {sim.serial_url}\n  {sim.mocap_url}", quiet)
+    return sim
 
 
 def record(port: str, mocap: str, out: Path, seconds: float, args: argparse.Namespace, quiet: bool) -> None:
@@ -126,11 +119,12 @@ def score(trial_path: Path, model_dir: Path) -> dict:
 
 def run(args: argparse.Namespace) -> dict:
     quiet = args.json
-    work = args.work or REPO / "build" / "full_loop" / time.strftime("%Y%m%d-%H%M%S")
+    work = args.work or paths.build_dir() / "full_loop" / time.strftime("%Y%m%d-%H%M%S")
     work.mkdir(parents=True, exist_ok=True)
     started = time.monotonic()
-    sim, port, mocap = start_sim(args, quiet)
-    try:
+    with ExitStack() as stack:
+        sim = start_sim(args, quiet, stack)
+        port, mocap = sim.serial_url, sim.mocap_url
         _say(f"\n==> 1. a {args.train_seconds:g} s trial to train on", quiet)
         record(port, mocap, work / "train", args.train_seconds, args, quiet)
         _say("\n==> 2. the paper's readout, trained and quantised", quiet)
@@ -139,12 +133,6 @@ def run(args: argparse.Namespace) -> dict:
         host(["flash", "--port", port, "--model", str(work / "model")], quiet)
         _say(f"\n==> 4. a {args.test_seconds:g} s trial with the new weights on the chip", quiet)
         record(port, mocap, work / "test", args.test_seconds, args, quiet)
-    finally:
-        sim.send_signal(signal.SIGTERM)
-        try:
-            sim.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            sim.kill()
     result = score(work / "test", work / "model")
     result["seconds"] = time.monotonic() - started
     result["work"] = str(work)

@@ -23,6 +23,11 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "host"))
+
+from pneumarc.errors import PneumaError  # noqa: E402
+from pneumarc.sim.spawn import host_sim, package_env  # noqa: E402
+
 BUSY = "import time\nend = time.monotonic() + {s}\nwhile time.monotonic() < end:\n    sum(i * i for i in range(5000))\n"
 
 
@@ -56,23 +61,17 @@ def soak(runs: int = 50, duration_s: float = 60.0, load: int = 0, folder: Path |
     """Runs the soak (module docstring); returns one :class:`Run` per trial."""
     burners = [subprocess.Popen([sys.executable, "-c", BUSY.format(s=runs * (duration_s + 30) + 60)])
                for _ in range(load)]
-    sim = subprocess.Popen(_host("sim", "--mocap-port", "0", "--natnet-command-port", "0", *sim_args),
-                           stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     out: list[Run] = []
     try:
-        with tempfile.TemporaryDirectory(prefix="soak_record_") as tmp:
+        with host_sim(*sim_args) as sim, tempfile.TemporaryDirectory(prefix="soak_record_") as tmp:
             where = Path(folder) if folder is not None else Path(tmp)
             where.mkdir(parents=True, exist_ok=True)
-            port = sim.stdout.readline().strip()
-            mocap = sim.stdout.readline().strip()
-            if not port.startswith("socket://") or not mocap.startswith("natnet://"):
-                raise SystemExit(f"host sim did not start (exit {sim.poll()})")
             for i in range(runs):
                 name = where / f"run_{i:03d}"
                 started = time.monotonic()
-                proc = subprocess.run(_host("record", "--port", port, "--mocap", mocap, "--duration", f"{duration_s:g}",
-                                            "--out", str(name), "--overwrite", "--no-progress"),
-                                      capture_output=True, text=True)
+                proc = subprocess.run(_host("record", "--port", sim.serial_url, "--mocap", sim.mocap_url, "--duration",
+                                            f"{duration_s:g}", "--out", str(name), "--overwrite", "--no-progress"),
+                                      capture_output=True, text=True, env=package_env())
                 meta_path = name.with_suffix(".json")
                 meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
                 reason = proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else meta.get("stop_reason", "")
@@ -80,12 +79,6 @@ def soak(runs: int = 50, duration_s: float = 60.0, load: int = 0, folder: Path |
                 out.append(run)
                 log(run.line())
     finally:
-        sim.terminate()
-        try:
-            sim.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            sim.kill()
-            sim.wait()
         for b in burners:
             b.kill()
             b.wait()
@@ -100,7 +93,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--keep", type=Path, default=None, metavar="DIR", help="keep the trials in DIR")
     args = p.parse_args(argv)
     started = time.monotonic()
-    runs = soak(args.runs, args.duration, args.load, args.keep)
+    try:
+        runs = soak(args.runs, args.duration, args.load, args.keep)
+    except PneumaError as e:
+        print(f"soak_record: {e}", file=sys.stderr)
+        return 2
     done = sum(r.complete for r in runs)
     worst = max((r.keep_alive.get("thread_longest_gap_s", 0.0) for r in runs), default=0.0)
     print(f"{done} of {len(runs)} recordings of {args.duration:g} s completed (load {args.load}); longest keep-alive "

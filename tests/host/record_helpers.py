@@ -8,7 +8,6 @@ no interpreter, GIL or clock hooks with the rig.
 
 from __future__ import annotations
 
-import socket
 import subprocess
 import sys
 import threading
@@ -18,13 +17,9 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from pneumarc.sim.natnet_server import free_udp_port
 from pneumarc.sim.rig import MocapOptions, StepRecord, VirtualRig
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from pneumarc.sim.spawn import package_env
 
 
 @dataclass
@@ -70,6 +65,7 @@ def running_rig(backend: str = "native", *, topology: str = "sealed", p0_psi: fl
 
 
 def host_record(out: Path, port: str, *args: str) -> subprocess.Popen:
-    """``host record`` in a subprocess, without a progress bar."""
+    """``host record`` in a subprocess (this checkout's package), without a progress bar."""
     return subprocess.Popen([sys.executable, "-m", "pneumarc.cli", "record", "--port", port, "--out", str(out),
-                             "--no-progress", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             "--no-progress", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=package_env())

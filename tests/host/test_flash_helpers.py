@@ -16,7 +16,6 @@ from __future__ import annotations
 import json
 import os
 import re
-import socket
 import subprocess
 import sys
 import threading
@@ -24,6 +23,8 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+
+from pneumarc.sim import spawn
 
 REPO = Path(__file__).resolve().parents[2]
 HEADER = REPO / "firmware" / "include" / "readout_weights.h"
@@ -41,33 +42,17 @@ def stated_hash(text: str) -> int:
 
 
 def host(*args: str, timeout: float = 300.0, env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
+    """``host ARGS`` from this checkout's package (its folder first on PYTHONPATH)."""
     return subprocess.run([sys.executable, "-m", "pneumarc.cli", *args], capture_output=True, text=True,
-                          timeout=timeout, cwd=REPO, env=env)
-
-
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+                          timeout=timeout, cwd=REPO, env=spawn.package_env(env))
 
 
 @contextmanager
 def host_sim(*args: str) -> Iterator[tuple[str, str, subprocess.Popen]]:
-    """``host sim ARGS`` in the background: yields (serial URL, mocap URL, process); SIGTERM after."""
-    proc = subprocess.Popen([sys.executable, "-m", "pneumarc.cli", "sim", "--mocap-port", str(_free_udp_port()),
-                             "--natnet-command-port", "0", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, cwd=REPO)
-    try:
-        port, mocap = proc.stdout.readline().strip(), proc.stdout.readline().strip()
-        assert port.startswith("socket://127.0.0.1:"), proc.stderr.read() if proc.poll() is not None else port
-        yield port, mocap, proc
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+    """``host sim ARGS`` in the background (pneumarc.sim.spawn): yields (serial URL, mocap URL,
+    process); stopped after."""
+    with spawn.host_sim(*args, cwd=REPO, stop_timeout_s=20.0) as sim:
+        yield sim.serial_url, sim.mocap_url, sim.proc
 
 
 class FakeBoard:

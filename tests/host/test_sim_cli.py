@@ -4,17 +4,14 @@ its two endpoints, streams, writes a Motive CSV and stops cleanly on SIGTERM."""
 from __future__ import annotations
 
 import signal
-import subprocess
-import sys
 import time
 
 import pytest
 from test_sim_rig import free_udp_socket
 from test_sim_units import decode_natnet_frame
 
-
-cli = pytest.importorskip("pneumarc.cli", reason="host/pneumarc/cli.py, the entry point, is not in the tree")
-main = cli.main
+from pneumarc.cli import main
+from pneumarc.sim.spawn import host_sim
 
 
 def test_help_lists_the_choices(capsys) -> None:
@@ -65,29 +62,21 @@ def test_bad_input_is_one_line(capsys, argv: list[str], message: str) -> None:
 def test_host_sim_prints_its_endpoints_and_stops_cleanly_on_sigterm(native: list[str], tmp_path) -> None:
     udp = free_udp_socket()
     csv_path = tmp_path / "take.csv"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "pneumarc.cli", "sim", "--p0", "1.5", "--topology", "coupled",
-         "--natnet-command-port", "0", "--mocap-port", str(udp.getsockname()[1]), "--natnet-version", "3",
-         "--motive-csv", str(csv_path)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )
     try:
-        serial_url = proc.stdout.readline().strip()
-        mocap_url = proc.stdout.readline().strip()
-        assert serial_url.startswith("socket://127.0.0.1:")
-        assert mocap_url == f"natnet://127.0.0.1:{udp.getsockname()[1]}?command_port=" + mocap_url.split("=")[1].split(
-            "&")[0] + "&bitstream=3.1"
-        time.sleep(0.5)
-        udp.settimeout(2.0)
-        packet = udp.recv(65536)
-        assert decode_natnet_frame(packet, 3, 1)["bodies"].keys() == {1, 2, 3}
-        proc.send_signal(signal.SIGTERM)
-        assert proc.wait(timeout=10) == 0
+        with host_sim("--natnet-version", "3", "--motive-csv", str(csv_path), topology="coupled", p0_psi=1.5,
+                      mocap_port=udp.getsockname()[1]) as sim:
+            assert sim.serial_url.startswith("socket://127.0.0.1:")
+            assert sim.mocap_url == f"natnet://127.0.0.1:{udp.getsockname()[1]}?command_port=" + \
+                sim.mocap_url.split("=")[1].split("&")[0] + "&bitstream=3.1"
+            time.sleep(0.5)
+            udp.settimeout(2.0)
+            packet = udp.recv(65536)
+            assert decode_natnet_frame(packet, 3, 1)["bodies"].keys() == {1, 2, 3}
+            sim.proc.send_signal(signal.SIGTERM)
+            assert sim.proc.wait(timeout=10) == 0
+            assert sim.proc.stdout is not None and sim.proc.stdout.read() == ""
     finally:
-        if proc.poll() is None:
-            proc.kill()
         udp.close()
-    assert proc.stdout.read() == ""
     rows = csv_path.read_text().splitlines()
     assert rows[6].startswith("Frame,Time (Seconds),X,Y,Z,W") and len(rows) > 20
 
@@ -96,21 +85,11 @@ def test_mocap_port_0_streams_to_a_free_port_that_the_url_names(native: list[str
     import socket
     from urllib.parse import urlsplit
 
-    proc = subprocess.Popen([sys.executable, "-m", "pneumarc.cli", "sim", "--mocap-port", "0",
-                             "--natnet-command-port", "0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        proc.stdout.readline()
-        mocap_url = proc.stdout.readline().strip()
-        port = urlsplit(mocap_url).port
-        assert port is not None and 0 < port < 65536, mocap_url
+    with host_sim(mocap_port=0) as sim:
+        port = urlsplit(sim.mocap_url).port
+        assert port is not None and 0 < port < 65536, sim.mocap_url
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as udp:  # a client can listen there
             udp.bind(("127.0.0.1", port))
             udp.settimeout(5.0)
             assert decode_natnet_frame(udp.recv(65536), 4, 1)["bodies"].keys() == {1, 2, 3}
-    finally:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+    assert sim.returncode == 0, sim.returncode

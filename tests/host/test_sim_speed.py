@@ -25,10 +25,11 @@ from test_sim_units import decode_natnet_frame
 
 from pneumarc.errors import PneumaError
 from pneumarc.sim.rig import MocapOptions, StepRecord, VirtualRig, check_speed
+from pneumarc.sim.spawn import host_sim
 
 SPEED = 4.0
 STEP_S = 0.01
-RESYNC_SLACK_S = 0.3  # a paced loop resyncs 0.2 s behind (rig._RESYNC_BEHIND_S); + a slow step
+RESYNC_SLACK_S = 0.3  # a paced loop resyncs 0.2 s behind (pacing.RESYNC_BEHIND_S); + a slow step
 
 # Reads the serial port for a while and prints when each read returned and how many bytes it got.
 CLIENT = """
@@ -178,25 +179,19 @@ def test_host_sim_speed_paces_the_mocap_stream(native: list[str]) -> None:
     """``host sim --speed 4`` with nobody on the serial port: the frames' mocap clock runs at
     4x the wall clock (without --speed the rig would run at real time here)."""
     udp = free_udp_socket()
-    proc = subprocess.Popen([sys.executable, "-m", "pneumarc.cli", "sim", "--speed", "4", "--natnet-command-port", "0",
-                             "--mocap-port", str(udp.getsockname()[1])],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        assert proc.stdout.readline().startswith("socket://")
-        proc.stdout.readline()
-        udp.settimeout(5.0)
-        udp.recv(65536)
-        frames: list[tuple[float, float]] = []
-        end = time.monotonic() + 1.5
-        while time.monotonic() < end:
-            packet = udp.recv(65536)
-            frames.append((time.monotonic(), decode_natnet_frame(packet, 4, 1)["timestamp"]))
-        proc.send_signal(signal.SIGTERM)
-        assert proc.wait(timeout=10) == 0
-        stderr = proc.stderr.read()
+        with host_sim(speed=4.0, mocap_port=udp.getsockname()[1]) as sim:
+            udp.settimeout(5.0)
+            udp.recv(65536)
+            frames: list[tuple[float, float]] = []
+            end = time.monotonic() + 1.5
+            while time.monotonic() < end:
+                packet = udp.recv(65536)
+                frames.append((time.monotonic(), decode_natnet_frame(packet, 4, 1)["timestamp"]))
+            sim.proc.send_signal(signal.SIGTERM)
+            assert sim.proc.wait(timeout=10) == 0
+            stderr = sim.stderr()
     finally:
-        if proc.poll() is None:
-            proc.kill()
         udp.close()
     (wall0, mocap0), (wall1, mocap1) = frames[0], frames[-1]
     rate = (mocap1 - mocap0) / (wall1 - wall0)

@@ -4,7 +4,7 @@ A **plan** (:func:`plan`) is the list of trials of a preset: ``paper`` is the pa
 x 3 waveforms x P0 in {1, 2, 3} psi x p_max in {5, 10} psi = 36 trials of 200 s (Sec. 2.2);
 ``demo`` is 12 trials of 60 s (P0 1 and 3, p_max 10), a few minutes on the virtual rig. Each
 trial is named after its settings (``sealed_p1_circular_pmax10``) and recorded by
-:func:`pneumarc.record.record_trial` into ``DIR/NAME.csv``, ``.json``, ``.mocap.csv``.
+:func:`pneumarc.record.session.record_trial` into ``DIR/NAME.csv``, ``.json``, ``.mocap.csv``.
 
 **Resuming.** Run again on the same folder, a campaign skips every trial whose sidecar says
 ``complete`` and whose declared settings are the planned ones, and records the rest. A
@@ -32,7 +32,6 @@ import json
 import multiprocessing
 import os
 import platform
-import subprocess
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -42,7 +41,8 @@ from typing import Any
 
 from pneumarc import __version__
 from pneumarc.errors import PneumaError
-from pneumarc.record import PERIOD_S, TOPOLOGIES, WATCHDOG_STOPPED, WAVEFORMS, RecordResult, TrialSpec
+from pneumarc.record.session import PERIOD_S, TOPOLOGIES, WATCHDOG_STOPPED, WAVEFORMS, RecordResult, TrialSpec
+from pneumarc.sim.spawn import host_sim
 from pneumarc.trial import FORMAT_NAME, TrialPaths, write_json_atomic
 
 MANIFEST = "campaign.json"
@@ -129,7 +129,7 @@ def plan(preset: str = "paper", *, duration_s: float | None = None, seed: int = 
     if duration < MIN_DURATION_S:
         raise PneumaError(f"--duration {duration:g}: host study drops 10 s at each end of a trial and then needs "
                           f"0.4 s of history: record at least {MIN_DURATION_S:g} s (the paper: 200 s)")
-    out = []
+    out: list[PlannedTrial] = []
     for topology in topologies:
         for p0 in p0s_psi or p.p0s_psi:
             for waveform in waveforms:
@@ -227,38 +227,20 @@ def _keep_alive_of(name: Path) -> dict[str, Any]:
 def _record_virtual_once(t: PlannedTrial, out: Path, backend: str, speed: float, python: str,
                          attempt: int) -> dict[str, Any]:
     from pneumarc.mocap.natnet_client import NatNetClient
-    from pneumarc.record import record_trial
+    from pneumarc.record.session import record_trial
 
     log_path = out / LOG_DIR / (f"{t.name}.sim.log" if attempt == 1 else f"{t.name}.attempt{attempt}.sim.log")
     log_path.parent.mkdir(exist_ok=True)
-    cmd = [python, "-m", "pneumarc.cli", "sim", "--backend", backend, "--topology", t.topology, "--p0", f"{t.p0_psi:g}",
-           "--seed", str(t.seed), "--speed", f"{speed:g}", "--mocap-port", "0", "--natnet-command-port", "0"]
-    # host sim from this very package, whichever checkout pip installed last
-    package_root = str(Path(__file__).resolve().parents[2])
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (package_root, os.environ.get("PYTHONPATH")) if p)}
     started = time.monotonic()
-    with open(log_path, "w", encoding="utf-8") as log:
-        sim = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log, text=True, env=env)
-        mocap = None
+    with host_sim(backend=backend, topology=t.topology, p0_psi=t.p0_psi, seed=t.seed, speed=speed, log=log_path,
+                  python=python) as sim:
+        cmd = sim.command
+        mocap = NatNetClient(sim.mocap_url, [1, 2, 3])
         try:
-            port = sim.stdout.readline().strip() if sim.stdout else ""
-            mocap_url = sim.stdout.readline().strip() if sim.stdout else ""
-            if not port.startswith("socket://") or not mocap_url.startswith("natnet://"):
-                sim.wait(timeout=10)
-                raise PneumaError(f"host sim did not start (exit {sim.returncode}): see {log_path}")
-            mocap = NatNetClient(mocap_url, [1, 2, 3])
-            result = record_trial(port, out / t.name, t.spec(), mocap=mocap, mocap_url=mocap_url,
+            result = record_trial(sim.serial_url, out / t.name, t.spec(), mocap=mocap, mocap_url=sim.mocap_url,
                                   overwrite=attempt > 1)
         finally:
-            if mocap is not None:
-                mocap.close()
-            if sim.poll() is None:
-                sim.terminate()
-                try:
-                    sim.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    sim.kill()
-                    sim.wait()
+            mocap.close()
     entry = _summary(result, time.monotonic() - started)
     text = log_path.read_text(encoding="utf-8", errors="replace")
     entry["pace_warnings"] = text.count("cannot keep")
@@ -268,7 +250,7 @@ def _record_virtual_once(t: PlannedTrial, out: Path, backend: str, speed: float,
 
 def record_real(t: PlannedTrial, folder: str, port: str, mocap_url: str | None) -> dict[str, Any]:
     """One trial on the rig at ``port`` (mocap from ``mocap_url``, or none)."""
-    from pneumarc.record import record_trial
+    from pneumarc.record.session import record_trial
 
     mocap = None
     started = time.monotonic()
@@ -448,7 +430,11 @@ def run_campaign(folder: str | os.PathLike[str], trials: Sequence[PlannedTrial],
                            f"Enter to record {count} trial(s) (Ctrl-C to stop): ")
                 last_setting = (t.topology, t.p0_psi)
                 try:
-                    entry = recorder(t, str(out)) if recorder else record_real(t, str(out), rig.port, rig.mocap_url)
+                    if recorder is not None:
+                        entry = recorder(t, str(out))
+                    else:
+                        assert rig.port is not None, "a rig that is not virtual has a port"
+                        entry = record_real(t, str(out), rig.port, rig.mocap_url)
                     finish(t, entry, None, i)
                 except PneumaError as e:
                     finish(t, None, str(e), i)
