@@ -22,7 +22,7 @@ from pneumarc.errors import PneumaError
 
 Backend = Literal["native", "avr"]
 BACKENDS: tuple[Backend, ...] = ("native", "avr")
-BUILD_DIR = paths.REPO / "build" / "sim"
+BUILD_DIR = paths.build_dir() / "sim"
 NATIVE_LIBRARY = "libboard_native.so"  # the native board the rig loads (sim/native_board_library.h)
 # The Mega image that sim/avr.mk builds (PlatformIO's path for the offline env).
 DEFAULT_FIRMWARE_ELF = paths.REPO / ".pio" / "build" / "offline_megaatmega2560" / "firmware.elf"
@@ -105,8 +105,8 @@ class StepResult:
 
 def _make(target: str) -> None:
     try:
-        done = subprocess.run(["make", "-C", str(paths.REPO / "sim"), target], capture_output=True, text=True,
-                              timeout=900)
+        done = subprocess.run(["make", "-C", str(paths.REPO / "sim"), f"OUT={BUILD_DIR}", target], capture_output=True,
+                              text=True, timeout=900)
     except FileNotFoundError as e:
         raise BoardError(f"cannot build the {target} board: `make` is not installed") from e
     except subprocess.TimeoutExpired as e:

@@ -28,7 +28,7 @@ from pneumarc import paths
 from pneumarc.errors import PneumaError
 from pneumarc.sim.board import ReflashableCommand
 
-RIGS_DIR = paths.REPO / "build" / "sim" / "rigs"
+RIGS_DIR = paths.build_dir() / "sim" / "rigs"
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
 
 
