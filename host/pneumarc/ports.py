@@ -1,9 +1,8 @@
-"""Finding the rig's serial port: ``host ports`` and the ``--port`` default.
+"""Finding the rig's serial port: ``host ports`` and the ``--port`` default of ``host`` commands.
 
-``--port`` takes a device path (``/dev/ttyACM0``, ``COM3``) or a pyserial URL (the virtual
-rig's ``socket://127.0.0.1:PORT``). Without it, ``$PNEUMARC_PORT`` is used; without that, the
-one port whose USB VID:PID is a known Arduino or Arduino-clone bridge. Several candidates, or
-none, is an error that says what was found.
+``--port`` takes a device path (``/dev/ttyACM0``, ``COM3``) or a pyserial URL (the virtual rig's
+``socket://127.0.0.1:PORT``); without it, ``$PNEUMARC_PORT``, else the one likely Arduino
+(:func:`resolve_port`).
 """
 
 from __future__ import annotations
@@ -66,7 +65,8 @@ def list_ports() -> list[PortInfo]:
 
 def resolve_port(port: str | None, ports: Sequence[PortInfo] | None = None,
                  env: Mapping[str, str] | None = None) -> str:
-    """``port`` if given, else ``$PNEUMARC_PORT``, else the single likely Arduino (see the module)."""
+    """``port`` if given, else ``$PNEUMARC_PORT``, else the one port whose USB VID:PID is a known
+    Arduino or Arduino-clone bridge. Several candidates, or none, is an error that says what was found."""
     if port:
         return port
     env = os.environ if env is None else env

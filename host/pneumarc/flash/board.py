@@ -30,7 +30,14 @@ def _check_port(url: str) -> None:
 def flash_board(header: Header, url: str, env: str = DEFAULT_ENV, project: Path = paths.REPO,
                 log: Log = print, reboot_timeout_s: float = REBOOT_TIMEOUT_S) -> FlashResult:
     """Installs ``header`` in ``project``, builds and uploads ``env`` with PlatformIO to the board
-    at ``url`` and checks its info frame (see the module docstring)."""
+    at ``url`` and checks its info frame.
+
+    The previous header is kept in memory and in ``build/flash/previous_readout_weights.h``; if
+    PlatformIO fails it is put back, and the error names the build's last error line (the whole
+    output is in ``build/flash/pio.log``). The stock envs (``megaatmega2560``, ``uno``) need
+    PlatformIO's registry once, as any PlatformIO user has; the ``offline_*`` twins of this
+    repository build through ``tools/pio_offline.py`` but cannot upload (their platform has no
+    uploader), so they are for checking that a header builds."""
     started = time.monotonic()
     if "://" in url:
         raise PneumaError(f"{url}: PlatformIO uploads to a serial device (e.g. /dev/ttyACM0), not to a URL")

@@ -43,6 +43,9 @@ def wait_for_board(url: str, timeout_s: float) -> int:
 
 
 def check_reported(reported: int, header: Header, where: str) -> None:
+    """PneumaError unless the board reports the header's ``kReadoutWeightsHash``: the firmware
+    computes that hash of the model it actually runs (``verifyDefaultReadoutModel``), so a match
+    shows the new weights are live."""
     if reported != header.hash:
         raise PneumaError(f"{where} reports weights hash 0x{reported:08X} after flashing, the header "
                           f"0x{header.hash:08X}: the new weights are not running")

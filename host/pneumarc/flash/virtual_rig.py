@@ -83,7 +83,16 @@ def _check_compiled(what: str, header: Path, image: Path, objects: Path) -> None
 
 def flash_virtual_rig(header: Header, url: str, env: str | None = None, log: Log = print,
                       rigs_dir: Path = rigs.RIGS_DIR, build_root: Path | None = None) -> FlashResult:
-    """Flashes the virtual rig serving ``url`` (see the module docstring)."""
+    """Flashes the virtual rig serving ``url`` (``socket://127.0.0.1:PORT``, the first line
+    ``host sim`` prints).
+
+    The image of the rig's board is built against the header in ``build/flash/`` (the native
+    board with ``make -C sim``, the Mega image with PlatformIO's offline env; the header's folder
+    is searched first with ``-iquote``, so ``firmware/include`` is not touched) and replaces the
+    copy the rig runs (:mod:`pneumarc.sim.rigs`). A failed build, or one that did not compile the
+    new header (the image is older than it, or a dependency file names another one), leaves the
+    rig's image as it was; a hash check that fails puts the previous image back and resets the
+    board into it."""
     started = time.monotonic()
     rig = rigs.find(url, rigs_dir)
     if env is not None and not (rig.backend == "avr" and env in (DEFAULT_ENV, SIM_AVR_ENV)):

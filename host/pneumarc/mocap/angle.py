@@ -1,17 +1,7 @@
-"""The bending angle of the paper's Eq. 3, for arrays of quaternions.
+"""The bending angle of the paper's Eq. 3, for arrays of quaternions (x, y, z, w, scalar last).
 
-With q1 and q3 the orientations of the reference rigid body (1, the fixed top) and the end
-effector (3), both unit quaternions x, y, z, w (scalar last, as NatNet and Motive give them):
-
-    q_rel = q1^-1 (x) q3,    theta = (180 / pi) * 2 * acos(|q_rel,w|)
-
-which is the angle of the rotation from body 1 to body 3, in [0, 180] degrees; q and -q give
-the same angle. The inputs are normalised first; a zero or non-finite quaternion gives NaN.
-``theta`` is evaluated as ``2 * atan2(|q_rel,xyz|, |q_rel,w|)``, the same angle for a unit
-q_rel, which keeps its precision for small angles, where acos is flat.
-
-(:func:`pneumarc.sim.plant.bending_angle_deg` is the virtual rig's own scalar copy: the
-simulator does not depend on the host's package.)
+:func:`pneumarc.sim.plant.bending_angle_deg` is the virtual rig's own scalar copy: the simulator
+does not depend on the host's package.
 """
 
 from __future__ import annotations
@@ -52,7 +42,17 @@ def multiply(a: ArrayLike, b: ArrayLike) -> np.ndarray:
 
 
 def bending_angle_deg(q1_xyzw: ArrayLike, q3_xyzw: ArrayLike) -> np.ndarray:
-    """Eq. 3 for quaternions (..., 4), x, y, z, w, broadcast against each other: degrees."""
+    """Eq. 3 for quaternions (..., 4), x, y, z, w, broadcast against each other: degrees.
+
+    With q1 and q3 the orientations of the reference rigid body (1, the fixed top) and the end
+    effector (3)::
+
+        q_rel = q1^-1 (x) q3,    theta = (180 / pi) * 2 * acos(|q_rel,w|)
+
+    the angle of the rotation from body 1 to body 3, in [0, 180] degrees; q and -q give the same
+    angle. The inputs are normalised first; a zero or non-finite quaternion gives NaN. ``theta``
+    is evaluated as ``2 * atan2(|q_rel,xyz|, |q_rel,w|)``, the same angle for a unit q_rel, which
+    keeps its precision for small angles, where acos is flat."""
     rel = multiply(conjugate(normalise(q1_xyzw)), normalise(q3_xyzw))
     vec = np.linalg.norm(rel[..., :3], axis=-1)
     return np.degrees(2.0 * np.arctan2(vec, np.abs(rel[..., 3])))

@@ -1,15 +1,6 @@
-"""What every mocap source delivers: frames of rigid-body poses, and the same as numpy arrays.
-
-A :class:`MocapFrame` is one frame of one source (a NatNet datagram, a Motive CSV row); a
-:class:`MocapSeries` is many frames of a fixed set of rigid bodies as arrays, which is what
-:mod:`pneumarc.mocap.angle` and :mod:`pneumarc.mocap.resample` work on. Poses are in Motive's
-frame as it streams or exports them: metres, quaternions in NatNet's x, y, z, w order (scalar
-last). A body that is not tracked in a frame keeps ``tracked = False``; its pose is NaN when
-the source gave none (an occluded CSV row, a body missing from a datagram) and otherwise what
-the source sent, which is not a measurement.
-
-:func:`select_bodies` resolves a selection of rigid bodies by id or by name against what a
-source has, with one error message for every source.
+"""What every mocap source delivers: frames of rigid-body poses (:class:`MocapFrame`), and the
+same as numpy arrays (:class:`MocapSeries`), in Motive's frame: metres, quaternions x, y, z, w.
+:func:`select_bodies` picks rigid bodies by id or by name, with one error message for every source.
 """
 
 from __future__ import annotations
@@ -121,7 +112,11 @@ class MocapSeries:
 
     ``time_s`` is the time each frame stands for on the mocap clock (see :meth:`from_frames`);
     ``position_m`` (N, B, 3), ``orientation_xyzw`` (N, B, 4) and ``tracked`` (N, B) are indexed
-    by frame, then by body in the order of ``ids``.
+    by frame, then by body in the order of ``ids``; :mod:`pneumarc.mocap.angle` and
+    :mod:`pneumarc.mocap.resample` work on this form. Poses are as the source streams or exports
+    them. A body that is not tracked in a frame has ``tracked = False``; its pose is NaN when the
+    source gave none (an occluded CSV row, a body missing from a datagram) and otherwise what the
+    source sent, which is not a measurement.
     """
 
     time_s: np.ndarray

@@ -1,14 +1,8 @@
 """NatNet bitstreams 3.0, 3.1, 4.0 and 4.1: frames of data (message 7) and model definitions
-(message 5) read with every count and length checked against the bytes that remain.
-
-The layout is the NatNet SDK 4.1 ``PacketClient.cpp`` (OptiTrack's packet-level sample client;
-``NatNetTypes.h`` for the fields); what changed between the bitstreams is listed in
-``tests/host/test_mocap_natnet_packets.py``. A count is checked (count times the least size
-of one item must fit in the bytes left) before its loop runs, and each item is read through
-bounded reads, so the work on a datagram never exceeds its length: the readers count their
-steps (each consumes at least one byte) and the fuzz run ``tools/fuzz_natnet.py`` checks them.
-From 4.1, every section and data set states its byte count: it bounds what is read inside it
-and must equal what was read. Anything else is a :class:`NatNetDecodeError`; nothing prints.
+(message 5) read with every count and length checked against the bytes that remain, so the work
+on a datagram never exceeds its length. The layout is the NatNet SDK 4.1 ``PacketClient.cpp``
+(``NatNetTypes.h`` for the fields); what changed between the bitstreams is listed in
+``tests/host/test_mocap_natnet_packets.py``.
 """
 
 from __future__ import annotations
@@ -39,7 +33,13 @@ _DATASET_RIGID_BODY = 1
 
 
 class NatNetDecodeError(PneumaError):
-    """A datagram that does not decode as the bitstream it was read as (one line)."""
+    """A datagram that does not decode as the bitstream it was read as (one line); nothing here prints.
+
+    A count is checked (count times the least size of one item must fit in the bytes left)
+    before its loop runs, and each item is read through bounded reads: the readers count their
+    steps (each consumes at least one byte) and the fuzz run ``tools/fuzz_natnet.py`` checks
+    them. From 4.1, every section and data set states its byte count: it bounds what is read
+    inside it and must equal what was read. Anything else is this error."""
 
     steps: int = 0
     """The reader's steps when it stopped (see :class:`FrameData`)."""

@@ -3,32 +3,6 @@
 >>> with NatNetClient("natnet://127.0.0.1:1511?command_port=1510", bodies=("RB 1", 3)) as mocap:  # doctest: +SKIP
 ...     frame = mocap.get(timeout=1.0)
 ...     frame.bodies[3].orientation
-
-The URL is described in :mod:`pneumarc.mocap.natnet_url`. Opening connects (server info),
-agrees the bitstream (asking the server to change it when the URL names another one), reads
-the model definitions, resolves ``bodies`` (ids or names; None for all) and starts a receiver
-thread; every step has a deadline (``timeout_s``), so a server that does not answer, or a stream
-without the selected bodies, is a one-line PneumaError, never a hang. Frames then go to
-``on_frame`` (called on the receiver thread) or, without it, to a thread-safe queue read with
-:meth:`NatNetClient.get`.
-
-``host_rx_s`` is on ``time.monotonic()``'s clock and is when the datagram arrived: on Linux
-the kernel stamps each datagram as it comes in (``SO_TIMESTAMPNS``, wall clock), and the time
-it then waited for the receiver thread is subtracted from ``time.monotonic()`` at the read, so
-a thread held up (by the GIL, by a slow ``on_frame``) does not shift the stamps. Elsewhere it
-is ``time.monotonic()`` when ``recvmsg`` returns. A stamp is never earlier than the one of the
-datagram before it on the same socket: the two clocks are read one after the other, and a
-thread preempted between the reads would otherwise put a datagram of a burst (the virtual
-rig's unpaced batches, a Wi-Fi link's bunching) a few tens of microseconds before the last.
-
-Decoding is :mod:`pneumarc.mocap.natnet_bitstream`'s, which bounds the work on a datagram by
-its length. A malformed datagram (too short for its header, an unknown message id, a frame or
-model definitions that do not decode) is counted in :attr:`NatNetClient.bad_datagrams`, its
-reason kept in :attr:`NatNetClient.last_bad_datagram`, and skipped; both can be read from any
-thread. The receiver reads a bounded batch between looks at its stop flag, so a flood cannot
-hold it, and :meth:`NatNetClient.close` returns within a second whatever ``on_frame`` does.
-In unicast the client sends a keep-alive every second, as the SDK's client does, and a
-disconnect when it closes.
 """
 
 from __future__ import annotations
@@ -94,7 +68,16 @@ class NatNetStats:
 
 
 def _stamp_arrivals(s: socket.socket) -> None:
-    """Asks the kernel to stamp each datagram's arrival (see the module docstring)."""
+    """Asks the kernel to stamp each datagram's arrival.
+
+    ``host_rx_s`` is on ``time.monotonic()``'s clock and is when the datagram arrived: on Linux
+    the kernel stamps each datagram as it comes in (``SO_TIMESTAMPNS``, wall clock), and the time
+    it then waited for the receiver thread is subtracted from ``time.monotonic()`` at the read, so
+    a thread held up (by the GIL, by a slow ``on_frame``) does not shift the stamps. Elsewhere it
+    is ``time.monotonic()`` when ``recvmsg`` returns. A stamp is never earlier than the one of the
+    datagram before it on the same socket: the two clocks are read one after the other, and a
+    thread preempted between the reads would otherwise put a datagram of a burst (the virtual
+    rig's unpaced batches, a Wi-Fi link's bunching) a few tens of microseconds before the last."""
     if _SO_TIMESTAMPNS is not None:
         try:
             s.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
@@ -125,7 +108,22 @@ def _resolve(host: str) -> str:
 
 
 class NatNetClient:
-    """Receives a NatNet stream; see the module docstring.
+    """Receives a NatNet stream.
+
+    Opening connects (server info), agrees the bitstream (asking the server to change it when the
+    URL names another one), reads the model definitions, resolves ``bodies`` and starts a receiver
+    thread; every step has a deadline (``timeout_s``), so a server that does not answer, or a
+    stream without the selected bodies, is a one-line PneumaError, never a hang. Frames then go to
+    ``on_frame`` (called on the receiver thread) or, without it, to a thread-safe queue read with
+    :meth:`get`. Arrival times: see :func:`_stamp_arrivals`.
+
+    A malformed datagram (too short for its header, an unknown message id, a frame or model
+    definitions that do not decode; :mod:`pneumarc.mocap.natnet_bitstream` bounds the work on it
+    by its length) is counted in :attr:`bad_datagrams`, its reason kept in
+    :attr:`last_bad_datagram`, and skipped; both can be read from any thread. The receiver reads
+    a bounded batch between looks at its stop flag, so a flood cannot hold it, and :meth:`close`
+    returns within a second whatever ``on_frame`` does. In unicast the client sends a keep-alive
+    every second, as the SDK's client does, and a disconnect when it closes.
 
     Args:
         url: ``natnet://...`` (:mod:`pneumarc.mocap.natnet_url`).
@@ -144,7 +142,7 @@ class NatNetClient:
         self.timeout_s = float(timeout_s)
         self.stats = NatNetStats()
         self.bad_datagrams: int = 0
-        """Datagrams counted and skipped as malformed (see the module docstring)."""
+        """Datagrams counted and skipped as malformed (see the class docstring)."""
         self.last_bad_datagram: str | None = None
         """The reason, one line, of the latest of them; None while there is none."""
         self.frames: queue.Queue[MocapFrame] = queue.Queue(maxsize=max(1, queue_size))

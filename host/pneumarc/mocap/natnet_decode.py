@@ -1,13 +1,7 @@
-"""NatNet messages to and from pneumarc: the header, the requests, server info (message 1),
-and frames (message 7) and model definitions (message 5) as :class:`MocapFrame` and names.
-
-Frames and model definitions are read by :mod:`pneumarc.mocap.natnet_bitstream`, which checks
-every count and length against the bytes that remain before it loops, so that one malformed
-datagram costs at most its length in work and is a :class:`NatNetDecodeError`; nothing here
-prints. ``natnetsdk`` (OptiTrack's Python client) and PyPI ``natnet`` decode the same packets
-in the tests, as independent references: the first trusts the counts in a packet (an 8-byte
-payload kept it busy for minutes) and prints to stdout, the second does not read 4.1's
-precision timestamp, and neither reads a 4.0 frame as the C++ ``PacketClient.cpp`` does.
+"""NatNet messages to and from pneumarc: the header, the requests, server info (message 1), and
+frames (message 7) and model definitions (message 5) as :class:`MocapFrame` and names, read
+through :mod:`pneumarc.mocap.natnet_bitstream` (a malformed datagram is a
+:class:`NatNetDecodeError`, at most its length in work; nothing here prints).
 """
 
 from __future__ import annotations
@@ -127,6 +121,11 @@ def decode_frame(payload: bytes, bitstream: tuple[int, int], clock_hz: int | Non
     model definitions) names the bodies, ``"RB <id>"`` when missing. Rigid bodies inside
     skeletons and assets are not included. Raises NatNetDecodeError unless the whole payload
     is read (but for an end-of-data tag), which also catches a frame read as the wrong bitstream.
+
+    ``natnetsdk`` (OptiTrack's Python client) and PyPI ``natnet`` decode the same packets in the
+    tests, as independent references: the first trusts the counts in a packet (an 8-byte
+    payload kept it busy for minutes) and prints to stdout, the second does not read 4.1's
+    precision timestamp, and neither reads a 4.0 frame as the C++ ``PacketClient.cpp`` does.
     """
     return frame_from_data(nb.read_frame(payload, bitstream), bitstream, clock_hz, names, host_rx_s)
 

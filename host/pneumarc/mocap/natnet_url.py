@@ -1,25 +1,6 @@
-"""The URL that names a NatNet stream, as ``host sim`` prints it and as a user types it.
-
-Two forms::
-
-    natnet://HOST[:DATA_PORT][?command_port=N][&bitstream=M.m]
-    natnet://GROUP[:DATA_PORT]?server=SERVER[&command_port=N][&interface=LOCAL_IP][&bitstream=M.m]
-
-**Unicast** (HOST is not a multicast address): the server (Motive, or the virtual rig) is at
-HOST and takes commands on ``HOST:command_port``. Frames come back to the client's command
-socket, as Motive sends them in unicast mode (and the virtual rig with ``--natnet-unicast``),
-and, when HOST is an address of this machine, also to ``HOST:DATA_PORT``, where the virtual
-rig sends them by default (``natnet://127.0.0.1:1511?command_port=1510&bitstream=4.1``).
-
-**Multicast** (GROUP in 224.0.0.0/4, Motive's default 239.255.42.99): frames arrive on
-``GROUP:DATA_PORT``, joined on the interface ``LOCAL_IP``; commands go to
-``SERVER:command_port``. ``interface`` defaults to 127.0.0.1 when SERVER is a loopback address
-and to any interface (0.0.0.0, the route to the group decides) otherwise.
-
-Defaults: DATA_PORT 1511, command_port 1510 (Motive's). ``bitstream`` (``3.0``, ``3.1``,
-``4.0``, ``4.1``; ``3`` and ``4`` mean 3.1 and 4.1) is the bitstream to decode: when the
-server streams another one, the client asks it to change (Motive 3.x and the virtual rig do);
-without ``bitstream``, the client decodes what the server says it streams.
+"""The URL that names a NatNet stream, as ``host sim`` prints it and as a user types it:
+``natnet://HOST[:DATA_PORT]...`` for unicast, ``natnet://GROUP[:DATA_PORT]?server=SERVER...`` for
+multicast; the grammar is :func:`parse_natnet_url`'s.
 """
 
 from __future__ import annotations
@@ -41,7 +22,7 @@ _KEYS = ("command_port", "bitstream", "server", "interface")
 
 @dataclass(frozen=True)
 class NatNetURL:
-    """A parsed mocap URL (see the module docstring)."""
+    """A parsed mocap URL (see :func:`parse_natnet_url`)."""
 
     host: str
     """The server (unicast) or the multicast group."""
@@ -93,7 +74,29 @@ def _ip(text: str) -> ipaddress.IPv4Address | None:
 
 
 def parse_natnet_url(url: str) -> NatNetURL:
-    """Reads a mocap URL; a bad one raises a one-line PneumaError naming both valid forms."""
+    """Reads a mocap URL; a bad one raises a one-line PneumaError naming both valid forms.
+
+    Two forms::
+
+        natnet://HOST[:DATA_PORT][?command_port=N][&bitstream=M.m]
+        natnet://GROUP[:DATA_PORT]?server=SERVER[&command_port=N][&interface=LOCAL_IP][&bitstream=M.m]
+
+    **Unicast** (HOST is not a multicast address): the server (Motive, or the virtual rig) is at
+    HOST and takes commands on ``HOST:command_port``. Frames come back to the client's command
+    socket, as Motive sends them in unicast mode (and the virtual rig with ``--natnet-unicast``),
+    and, when HOST is an address of this machine, also to ``HOST:DATA_PORT``, where the virtual
+    rig sends them by default (``natnet://127.0.0.1:1511?command_port=1510&bitstream=4.1``).
+
+    **Multicast** (GROUP in 224.0.0.0/4, Motive's default 239.255.42.99): frames arrive on
+    ``GROUP:DATA_PORT``, joined on the interface ``LOCAL_IP``; commands go to
+    ``SERVER:command_port``. ``interface`` defaults to 127.0.0.1 when SERVER is a loopback address
+    and to any interface (0.0.0.0, the route to the group decides) otherwise.
+
+    Defaults: DATA_PORT 1511, command_port 1510 (Motive's). ``bitstream`` (``3.0``, ``3.1``,
+    ``4.0``, ``4.1``; ``3`` and ``4`` mean 3.1 and 4.1) is the bitstream to decode: when the
+    server streams another one, the client asks it to change (Motive 3.x and the virtual rig do);
+    without ``bitstream``, the client decodes what the server says it streams.
+    """
     try:
         parts = urlsplit(url)
         port = parts.port

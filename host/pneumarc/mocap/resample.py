@@ -1,20 +1,6 @@
-"""Mocap onto another clock's sample times (the telemetry ticks), and never across a gap.
-
-The target times must already be on the mocap clock. For each target time ``t`` the valid
-samples that bracket it are the last at or before ``t`` and the first at or after it; a target
-is valid when both exist and lie at most ``max_gap_s`` apart (a target on a valid sample is
-valid). Invalid targets get NaN and ``mocap_valid = 0``: before the first sample, after the
-last, and inside any gap longer than ``max_gap_s``. A sample is valid where the bodies it
-concerns are tracked (and finite), so untracked frames make gaps like missing ones.
-
-Between the bracketing samples ``theta`` and positions are interpolated linearly, and
-quaternions by normalised linear interpolation (nlerp: the second one negated when their dot
-product is negative, so the shorter arc is taken). Over one mocap period nlerp is within a
-hair of slerp and needs no special case for equal quaternions. ``theta`` is interpolated as
-an angle (it is not recomputed from interpolated quaternions).
-
-:func:`collapse_repeats` finds the frames of a log that samples mocap faster than it streams
-(the lab's 100 Hz logger over about 50 Hz of Motive repeats each frame's values).
+"""Mocap onto another clock's sample times (the telemetry ticks), and never across a gap:
+:func:`resample` (the rules are there); :func:`collapse_repeats` finds the frames of a log that
+samples mocap faster than it streams.
 """
 
 from __future__ import annotations
@@ -47,7 +33,7 @@ def bracket(t: ArrayLike, valid: ArrayLike, target: ArrayLike, max_gap_s: float 
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """For samples at increasing times ``t`` (N) of which ``valid`` (N, bool) count, and target
     times ``target`` (M): ``(i, j, w, ok)``, the bracketing samples' indices into ``t``, the
-    weight of ``j`` (0..1) and whether the target is valid (see the module docstring)."""
+    weight of ``j`` (0..1) and whether the target is valid (see :func:`resample`)."""
     t = np.asarray(t, dtype=float)
     valid = np.asarray(valid, dtype=bool)
     target = np.asarray(target, dtype=float)
@@ -129,7 +115,21 @@ class ResampledMocap:
 def resample(series: MocapSeries, target_s: ArrayLike, *, max_gap_s: float = DEFAULT_MAX_GAP_S,
              reference: BodyKey = 1, tip: BodyKey = 3) -> ResampledMocap:
     """``series`` at the times ``target_s`` (on the mocap clock), with the bending angle between
-    ``reference`` and ``tip`` (ids or names); see the module docstring for the rules."""
+    ``reference`` and ``tip`` (ids or names).
+
+    The target times must already be on the mocap clock. For each target time ``t`` the valid
+    samples that bracket it are the last at or before ``t`` and the first at or after it; a target
+    is valid when both exist and lie at most ``max_gap_s`` apart (a target on a valid sample is
+    valid). Invalid targets get NaN and ``mocap_valid = 0``: before the first sample, after the
+    last, and inside any gap longer than ``max_gap_s``. A sample is valid where the bodies it
+    concerns are tracked (and finite), so untracked frames make gaps like missing ones.
+
+    Between the bracketing samples ``theta`` and positions are interpolated linearly, and
+    quaternions by normalised linear interpolation (nlerp: the second one negated when their dot
+    product is negative, so the shorter arc is taken). Over one mocap period nlerp is within a
+    hair of slerp and needs no special case for equal quaternions. ``theta`` is interpolated as
+    an angle (it is not recomputed from interpolated quaternions).
+    """
     target = np.asarray(target_s, dtype=float)
     if target.ndim != 1:
         raise PneumaError(f"target times: expected a 1-D array, got shape {target.shape}")

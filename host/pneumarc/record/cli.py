@@ -1,4 +1,5 @@
-"""``host ports``, ``host info``, ``host record``: thin wrappers over ports, device and record."""
+"""``host ports``, ``host info``, ``host monitor``, ``host record``: their parsers, thin wrappers over
+:mod:`pneumarc.ports`, :mod:`pneumarc.device` and this package."""
 
 from __future__ import annotations
 

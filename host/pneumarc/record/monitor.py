@@ -1,12 +1,8 @@
-"""``host monitor``: the rig live — pouch pressures, on-chip θ̂ and mocap θ — with no file written.
+"""``host monitor`` as a library: the rig live (pouch pressures, on-chip θ̂, mocap θ), no file written.
 
-:func:`monitor` connects, optionally starts a waveform (to see the sensors respond), and calls
-``on_snapshot`` about ten times a second with a :class:`Snapshot` of the latest tick; it keeps
-the firmware's watchdog fed and stops the outputs when it returns (duration over, Ctrl-C, a
-lost link). :class:`TerminalView` draws snapshots in a terminal; :class:`PlotView` in a
-matplotlib window (``pip install matplotlib``) where a display exists. Mocap θ here is the
-latest frame's, not aligned to the tick: a live view, not a measurement (``host record``
-aligns).
+:func:`monitor` hands on a :class:`Snapshot` of the latest tick about ten times a second;
+:class:`TerminalView` draws snapshots in a terminal, :class:`PlotView` in a matplotlib window. Mocap
+θ is the latest frame's, not aligned to the tick: a live view, not a measurement (``host record`` aligns).
 """
 
 from __future__ import annotations
@@ -55,9 +51,11 @@ def _flag_names(flags: type[enum.IntFlag], value: int) -> list[str]:
 def monitor(port: str, on_snapshot: Callable[[Snapshot], None], *, mocap: Any = None, duration_s: float | None = None,
             waveform: TrialSpec | None = None, every_s: float = 0.1, reference_body: int = 1,
             tip_body: int = 3, no_reset: bool = False) -> int:
-    """Watches the rig on ``port`` until ``duration_s`` of host time (None: until Ctrl-C).
-    ``mocap``: an open NatNet client (its ``drain()`` is read), or None. Returns the frame count.
-    The outputs are stopped on the way out (the Device's close); ``no_reset``: see connect()."""
+    """Watches the rig on ``port`` until ``duration_s`` of host time (None: until Ctrl-C), calling
+    ``on_snapshot`` every ``every_s``; with ``waveform`` it starts that waveform first (to see the
+    sensors respond). It keeps the firmware's watchdog fed, and the outputs are stopped on the way
+    out (duration over, Ctrl-C, a lost link: the Device's close). ``mocap``: an open NatNet client
+    (its ``drain()`` is read), or None. Returns the frame count. ``no_reset``: see connect()."""
     from pneumarc.mocap.angle import bending_angle_deg
 
     if duration_s is not None and not duration_s > 0:

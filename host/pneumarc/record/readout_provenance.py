@@ -1,13 +1,8 @@
 """Which readout a board runs, and what it was trained on: its weights hash looked up in local headers.
 
-The firmware reports only its ``weights_hash`` and whether it checks its training range
-(``readout_range_check``). Every header ``host train`` writes carries its training range and the
-trials it came from (``shared/readout_format.md`` §8), and ``host flash`` leaves the header it
-flashed where :data:`HEADERS` looks: the project's ``firmware/include/readout_weights.h`` (the
-default, and what a real board was last flashed with), the virtual rigs' builds in
-``build/flash/sim-*/include/`` and the header a real-board flash replaced. :func:`find_readout`
-returns the first of them whose numbers hash to the board's. ``host info``, ``host monitor`` and
-``host record`` use it.
+The firmware reports only its ``weights_hash``; the headers ``host train`` writes carry their
+training range and trials (``shared/readout_format.md`` §8). ``host info``, ``host monitor`` and
+``host record`` look the hash up here (:func:`find_readout`).
 """
 
 from __future__ import annotations
@@ -24,7 +19,9 @@ from pneumarc.train.input_range import InputRange
 
 HEADERS = ("build/flash/sim-native/include/readout_weights.h", "build/flash/sim-avr/include/readout_weights.h",
            "firmware/include/readout_weights.h", "build/flash/previous_readout_weights.h")
-"""Where a board's header is looked for, relative to the project, first match wins."""
+"""Where a board's header is looked for, relative to the project, first match wins: the virtual
+rigs' builds, the project's header (the default, and what a real board was last flashed with),
+and the header a real-board flash replaced; ``host flash`` leaves what it flashed in one of them."""
 HEADERS_ENV = "PNEUMARC_HEADERS"
 """More places to look first (``os.pathsep``-separated): a header, or a folder of ``host train --out``
 folders (``DIR/readout_weights.h`` and ``DIR/*/readout_weights.h``), e.g. the lab's models folder."""

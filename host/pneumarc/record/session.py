@@ -1,22 +1,7 @@
-"""``host record``: one trial from a rig, real or virtual, with mocap ground truth.
+"""``host record`` as a library: one trial from a rig, real or virtual, with mocap ground truth.
 
-:func:`record_trial` connects (waiting for the info frame after the DTR reset), opens the
-mocap stream, starts the waveform on the firmware, and then, until the firmware reports the
-trial done (or ``duration_s`` of device time has passed):
-
-- every telemetry frame becomes one row of the trial file, with pressures in psi;
-- every mocap frame is written to the raw mocap file and feeds the clock fits
-  (:class:`pneumarc.record.sync.Aligner`); a row waits at most ``hold_s`` for the mocap frames around
-  its tick, then gets the interpolated θ and poses (or none: ``mocap_valid = 0``);
-- the firmware is pinged from a thread of its own (:class:`_KeepAlive`), by device time and
-  by host time, so its watchdog stays fed while the main loop waits on the disk or the
-  scheduler, and on a rig running faster than real time too;
-- the files are flushed every ``flush_s`` (:class:`pneumarc.trial.TrialWriter`).
-
-On Ctrl-C, an error or a lost link it sends ``stop`` (DACs to zero; a link that is gone is
-left to the firmware's watchdog), writes what it has and marks the trial incomplete. The
-duration is checked against what the firmware takes before the port is opened
-(:func:`firmware_duration_ms`); a start the firmware refuses leaves no trial behind.
+:func:`record_trial` runs the trial and writes the trial files (``shared/trial_format.md``),
+with mocap put on the telemetry's ticks by clock fits (``shared/sync.md``).
 """
 
 from __future__ import annotations
@@ -520,7 +505,23 @@ def record_trial(port: str, out: str | Path, spec: TrialSpec, *, mocap: MocapSou
                  progress: Callable[[Progress], None] | None = None,
                  on_device: Callable[[Device], None] | None = None, reconnect_s: float = 5.0,
                  notice: Callable[[str], None] | None = None, no_reset: bool = False) -> RecordResult:
-    """Records one trial from ``port`` into ``out`` (see the module docstring).
+    """Records one trial from ``port`` into ``out``: connects (waiting for the info frame after the
+    DTR reset), starts the waveform on the firmware, and then, until the firmware reports the
+    trial done (or ``duration_s`` of device time has passed):
+
+    - every telemetry frame becomes one row of the trial file, with pressures in psi;
+    - every mocap frame is written to the raw mocap file and feeds the clock fits
+      (:class:`pneumarc.record.sync.Aligner`); a row waits at most ``hold_s`` for the mocap frames
+      around its tick, then gets the interpolated θ and poses (or none: ``mocap_valid = 0``);
+    - the firmware is pinged from a thread of its own (:class:`_KeepAlive`), by device time and
+      by host time, so its watchdog stays fed while the main loop waits on the disk or the
+      scheduler, and on a rig running faster than real time too;
+    - the files are flushed every ``flush_s`` (:class:`pneumarc.trial.TrialWriter`).
+
+    On Ctrl-C, an error or a lost link it sends ``stop`` (DACs to zero; a link that is gone is
+    left to the firmware's watchdog), writes what it has and marks the trial incomplete. The
+    duration is checked against what the firmware takes before the port is opened
+    (:func:`firmware_duration_ms`); a start the firmware refuses leaves no trial behind.
 
     ``mocap``: an open mocap source (its frames are read with ``drain()``), or None to record
     without ground truth. A lost link is reopened for up to ``reconnect_s`` (the gap is kept in

@@ -1,19 +1,8 @@
 """Putting mocap on the telemetry's tick grid: clock fits on host receive times (``shared/sync.md``).
 
-Three clocks meet on the host: the device's (telemetry ``time_us``), the mocap system's (NatNet
-exposure and transmit stamps) and the host's monotonic clock, which stamps every arrival of
-either stream. Each source clock maps to the host clock as ``host = a + b * src`` (b carries the
-drift of the device's resonator or of the mocap clock; a the offset) plus a latency that is
-never negative and is often near its minimum. :class:`EnvelopeFit` fits that line to the
-*lower envelope* of the (source time, receive time) pairs: per bucket of source time it keeps
-the earliest arrival relative to the source clock, and fits a line through those minima,
-dropping buckets that sit well above it (a burst of late arrivals). The minimum latency stays in
-``a``; for the serial link it is a fraction of a tick (USB and the frame's transmission), for
-NatNet the transmit stamp already excludes Motive's processing time.
-
-With a fit for each stream, a tick's sample instant on the device clock maps to the host clock
-and from there to the mocap clock (:meth:`Aligner.mocap_time_of`), where the mocap samples are
-interpolated (:mod:`pneumarc.mocap`).
+Each source clock (the device's, the mocap system's) maps to the host's as ``host = a + b * src``
+plus a latency that is never negative; :class:`EnvelopeFit` fits that line to the lower envelope
+of the arrivals, and :class:`Aligner` maps a tick's instant through the host clock to the mocap clock.
 """
 
 from __future__ import annotations
