@@ -28,8 +28,10 @@ from pneumarc.errors import PneumaError
 
 try:
     import termios
+
+    _HAVE_TERMIOS = True
 except ImportError:  # Windows
-    termios = None
+    _HAVE_TERMIOS = False
 
 _EVENT = wire.FRAME_TYPES["event"].id
 _EVENT_BOOT = int(wire.EventCode.boot)
@@ -278,7 +280,7 @@ def _open_device(path: str, baudrate: int, timeout: float | None, no_reset: bool
 def set_hupcl(port: Any, on: bool) -> bool | None:
     """Sets the termios HUPCL flag (drop DTR on close) of an open POSIX port; returns whether it
     was set before, or None where there is no termios (Windows) or the port is no terminal."""
-    if termios is None or not hasattr(port, "fileno"):
+    if not _HAVE_TERMIOS or not hasattr(port, "fileno"):
         return None
     try:
         fd = port.fileno()

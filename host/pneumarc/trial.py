@@ -388,7 +388,8 @@ def integrity_problem(trial: Trial) -> str | None:
         why = (f"it stopped early: {reason}" if reason else
                "its writer never finished (killed mid-write: no stop reason was recorded)")
         return f"{name} is incomplete: {why}; {last}"
-    counts = meta.get("counts") if isinstance(meta.get("counts"), dict) else {}
+    said_counts = meta.get("counts")
+    counts = said_counts if isinstance(said_counts, dict) else {}
     for key, have, file in (("rows", len(trial), trial.paths.csv.name),
                             ("mocap_rows", len(next(iter(trial.mocap.values()))) if trial.mocap else None,
                              trial.paths.mocap.name)):

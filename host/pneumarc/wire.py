@@ -203,24 +203,32 @@ for _f in FRAME_TYPES.values():
 DEVICE_TYPES: frozenset[int] = frozenset(f.id for f in FRAME_TYPES.values() if f.direction == "device")
 HOST_TYPES: frozenset[int] = frozenset(f.id for f in FRAME_TYPES.values() if f.direction == "host")
 
-FrameId = enum.IntEnum("FrameId", {f.name: f.id for f in FRAME_TYPES.values()})
+
+# The enums below are made at run time from the JSON (enum's functional API). A type checker reads
+# the members of such an enum from literals only, so to it these classes are Any: a member name is
+# checked by the KeyErrors below and by the tests, not by mypy.
+def _int_enum(name: str, members: Mapping[str, int]) -> Any:
+    return enum.IntEnum(name, dict(members))
+
+
+def _int_flag(name: str, bits: Mapping[str, int]) -> Any:
+    return enum.IntFlag(name, {k: 1 << bit for k, bit in bits.items()})
+
+
+FrameId: Any = _int_enum("FrameId", {f.name: f.id for f in FRAME_TYPES.values()})
 """Frame type ids by name: ``FrameId.telemetry == 1``."""
-ENUMS: dict[str, type[enum.IntEnum]] = {
-    name: enum.IntEnum(name, values) for name, values in SPEC["enums"].items()
-}
+ENUMS: dict[str, type[enum.IntEnum]] = {name: _int_enum(name, values) for name, values in SPEC["enums"].items()}
 """The JSON's enums by name: ``ENUMS["waveform"].circular``."""
-FLAGS: dict[str, type[enum.IntFlag]] = {
-    name: enum.IntFlag(name, {k: 1 << bit for k, bit in bits.items()}) for name, bits in SPEC["flags"].items()
-}
+FLAGS: dict[str, type[enum.IntFlag]] = {name: _int_flag(name, bits) for name, bits in SPEC["flags"].items()}
 """The JSON's flag words by name, bit numbers turned into masks: ``FLAGS["status"].outputs_zero == 4``."""
 
 # Short names for the enums and flags in use; a KeyError here means the JSON renamed one.
-Waveform = ENUMS["waveform"]
-Board = ENUMS["board"]
-ErrorCode = ENUMS["error_code"]
-EventCode = ENUMS["event_code"]
-Status = FLAGS["status"]
-Faults = FLAGS["faults"]
+Waveform: Any = ENUMS["waveform"]
+Board: Any = ENUMS["board"]
+ErrorCode: Any = ENUMS["error_code"]
+EventCode: Any = ENUMS["event_code"]
+Status: Any = FLAGS["status"]
+Faults: Any = FLAGS["faults"]
 
 
 def frame_spec(frame_type: str | int) -> FrameSpec:

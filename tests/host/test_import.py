@@ -7,6 +7,7 @@ own logs are in test_import_lab.py.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -246,6 +247,16 @@ def test_world_reference_measures_from_motives_frame(tmp_path: Path, mapping_fil
     expected = [angle(tip(a)) for a in (10.0, 20.0, 30.0)]
     assert expected[0] > 40.0  # the reference's 40 degrees now count
     np.testing.assert_allclose(log.ticks["theta_deg"][[0, 2, 4]], expected, atol=1e-6)
+
+
+@pytest.mark.parametrize("change", [{"tip_body": None}, {"reference_body": None}, {"reference_body": 2}])
+def test_a_mapping_made_in_python_without_its_tip_or_reference_is_one_error(
+        tmp_path: Path, mapping_file: Path, change: dict[str, int | None]) -> None:
+    """load_mapping refuses these; a LogMapping built in Python with bodies but no tip, no
+    reference, or one that is not mapped gets a PneumaError naming both, not a ValueError."""
+    mapping = dataclasses.replace(load_mapping(mapping_file), **change)
+    with pytest.raises(PneumaError, match=r"the tip \(.*\) and the reference \(.*\) must be mapped bodies \[1, 3\]"):
+        parse_log(startup_log(tmp_path), mapping)
 
 
 # --- bad input, through the command line ---------------------------------------------------------

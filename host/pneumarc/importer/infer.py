@@ -89,6 +89,7 @@ def _bodies(header: list[str]) -> tuple[dict[int, tuple[str, ...]], int | str | 
     ids = sorted(bodies)
     if not how.startswith("mocap_1.."):
         how = f"{bodies[ids[0]][0]}..{bodies[ids[-1]][-1]} (7 per body)"
+    ref: int | str
     if 1 in bodies and 3 in bodies:
         ref, tip = 1, 3
     elif len(ids) == 1:
@@ -246,11 +247,11 @@ def infer_mapping(header: list[str], cols: dict[str, np.ndarray], where: str) ->
             raise PneumaError(f"{where}: {e}") from None
     commands, sensing, ev.commands = _commands(header)
     bodies, ref, tip, ev.mocap = _bodies(header)
-    m = LogMapping(name="inferred", time="time", pouches=tuple(ev.chosen),  # type: ignore[arg-type]
-                   commands=commands, sensing_command=sensing, bodies=bodies, reference_body=ref, tip_body=tip,
-                   description=f"inferred by host import from the header and data of {where}",
-                   defaults=TrialDefaults(waveform_from_name=WAVEFORMS), origin="inferred")
-    return m, ev
+    mapping = LogMapping(name="inferred", time="time", pouches=tuple(ev.chosen),
+                         commands=commands, sensing_command=sensing, bodies=bodies, reference_body=ref, tip_body=tip,
+                         description=f"inferred by host import from the header and data of {where}",
+                         defaults=TrialDefaults(waveform_from_name=WAVEFORMS), origin="inferred")
+    return mapping, ev
 
 
 def choose_named(names: list[str], cols: dict[str, np.ndarray], start: int) -> Evidence:

@@ -253,15 +253,20 @@ def _mocap(mapping: LogMapping, cols: dict[str, np.ndarray], time: np.ndarray, s
         for k, s in enumerate(POSE):
             ticks[f"rb{b}_{s}"] = pos[:, k] if k < 3 else quat[:, k - 3]
     # theta on every frame where the reference and the tip are tracked, then onto the rows
-    jt = bodies.index(mapping.tip_body)
+    tip, ref = mapping.tip_body, mapping.reference_body
+    if tip not in tracked or not (ref == WORLD or (isinstance(ref, int) and ref in tracked)):
+        # load_mapping and inference never give such a mapping; a LogMapping made in Python may
+        raise PneumaError(f"{mapping.origin or mapping.name}: the tip ({tip!r}) and the reference ({ref!r}) must be "
+                          f"mapped bodies {bodies} (the reference may be {WORLD!r})")
+    jt = bodies.index(tip)
     q_tip = frame_values[:, 7 * jt + 3: 7 * jt + 7]
-    both = tracked[mapping.tip_body].copy()
-    if mapping.reference_body == WORLD:
-        q_ref = np.array([0.0, 0.0, 0.0, 1.0])
-    else:
-        jr = bodies.index(mapping.reference_body)
+    both = tracked[tip].copy()
+    if isinstance(ref, int):
+        jr = bodies.index(ref)
         q_ref = frame_values[:, 7 * jr + 3: 7 * jr + 7]
-        both &= tracked[mapping.reference_body]
+        both &= tracked[ref]
+    else:
+        q_ref = np.array([0.0, 0.0, 0.0, 1.0])
     theta_frames = np.where(both, bending_angle_deg(q_ref, q_tip), np.nan)
     theta, valid = interpolate(ft, theta_frames, both & np.isfinite(theta_frames), t, max_gap_s)
     ticks["theta_deg"] = theta
@@ -343,9 +348,9 @@ def parse_log(src: str | os.PathLike[str], mapping: LogMapping | str | os.PathLi
     }
     for i, c in enumerate(mapping.pouches, 1):
         ticks[f"p{i}_psi"] = cols[c][start:]
-    for s, c in zip((2, 3, 4), mapping.commands, strict=True):
-        if c:
-            ticks[f"p_cmd_{s}_psi"] = cols[c][start:]
+    for s, command in zip((2, 3, 4), mapping.commands, strict=True):
+        if command:
+            ticks[f"p_cmd_{s}_psi"] = cols[command][start:]
     counts: dict[str, Any] = {
         "source_rows": source_rows, "start_rows_dropped": start, "torn_rows_dropped": torn,
         "frames": n, "seq_gaps": 0,

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import os
 import re
+import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from importlib import resources
@@ -71,8 +72,8 @@ class LogMapping:
 
     name: str
     time: str
-    pouches: tuple[str, str, str, str, str]
-    commands: tuple[str | None, str | None, str | None]
+    pouches: tuple[str, ...]  # five: P1..P5
+    commands: tuple[str | None, ...]  # three: segments 2, 3, 4
     description: str = ""
     sensing_command: str | None = None
     bodies: Mapping[int, tuple[str, ...]] = field(default_factory=dict)
@@ -115,8 +116,9 @@ class LogMapping:
             d["mocap"] = {"bodies": {str(b): list(cols) for b, cols in self.bodies.items()},
                           "reference": self.reference_body, "tip": self.tip_body}
         t = self.defaults
-        trial = {k: v for k, v in (("topology", t.topology), ("p0_psi", t.p0_psi), ("waveform", t.waveform),
-                                   ("pmax_psi", t.pmax_psi), ("period_s", t.period_s)) if v is not None}
+        known = (("topology", t.topology), ("p0_psi", t.p0_psi), ("waveform", t.waveform),
+                 ("pmax_psi", t.pmax_psi), ("period_s", t.period_s))
+        trial: dict[str, Any] = {k: v for k, v in known if v is not None}
         if t.waveform_from_name:
             trial["waveform_from_name"] = list(t.waveform_from_name)
         if trial:
@@ -156,19 +158,30 @@ def _expect(d: Mapping[str, Any], allowed: set[str], where: str) -> None:
         raise PneumaError(f"{where}: unknown key {unknown[0]!r} (expected one of {', '.join(sorted(allowed))})")
 
 
-def _name(value: Any, where: str, *, optional: bool = False) -> str | None:
-    if optional and (value is None or value == ""):
-        return None
+def _name(value: Any, where: str) -> str:
     if not isinstance(value, str) or not value.strip():
         raise PneumaError(f"{where}: expected a column name, got {value!r}")
     return value.strip()
 
 
-def _names(value: Any, n: int, what: str, where: str, *, optional: bool = False) -> tuple[str | None, ...]:
+def _optional_name(value: Any, where: str) -> str | None:
+    """A column name, or None (given as None or "") for a column that is not logged."""
+    return None if value is None or value == "" else _name(value, where)
+
+
+def _entries(value: Any, n: int, what: str, where: str) -> list[Any]:
     if not isinstance(value, list) or len(value) != n:
         got = f"{len(value)} entries" if isinstance(value, list) else repr(value)
         raise PneumaError(f"{where}: expected {n} column names ({what}), got {got}")
-    return tuple(_name(v, f"{where}[{i}]", optional=optional) for i, v in enumerate(value))
+    return value
+
+
+def _names(value: Any, n: int, what: str, where: str) -> tuple[str, ...]:
+    return tuple(_name(v, f"{where}[{i}]") for i, v in enumerate(_entries(value, n, what, where)))
+
+
+def _optional_names(value: Any, n: int, what: str, where: str) -> tuple[str | None, ...]:
+    return tuple(_optional_name(v, f"{where}[{i}]") for i, v in enumerate(_entries(value, n, what, where)))
 
 
 def _number(value: Any, where: str, lo: float, hi: float) -> float:
@@ -222,7 +235,7 @@ def _bodies(d: Any, where: str) -> dict[int, tuple[str, ...]]:
             out[body] = tuple(cols + s for s in POSE_SUFFIXES)
         else:
             what = "x, y, z, qx, qy, qz, qw"
-            out[body] = tuple(str(c) for c in _names(cols, 7, what, f"{where}.{key}"))
+            out[body] = _names(cols, 7, what, f"{where}.{key}")
     return dict(sorted(out.items()))
 
 
@@ -240,9 +253,9 @@ def mapping_from_dict(d: Mapping[str, Any], origin: str = "") -> LogMapping:
     if not isinstance(description, str):
         raise PneumaError(f"{where}: description: expected text")
     pouches = _names(d["pouches"], 5, "P1..P5", f"{where}: pouches")
-    commands = _names(d.get("commands", ["", "", ""]), 3, "segments 2, 3, 4; \"\" if not logged",
-                      f"{where}: commands", optional=True)
-    sensing = _name(d.get("sensing_command"), f"{where}: sensing_command", optional=True)
+    commands = _optional_names(d.get("commands", ["", "", ""]), 3, "segments 2, 3, 4; \"\" if not logged",
+                               f"{where}: commands")
+    sensing = _optional_name(d.get("sensing_command"), f"{where}: sensing_command")
     bodies: dict[int, tuple[str, ...]] = {}
     ref: int | str | None = None
     tip: int | None = None
@@ -259,8 +272,8 @@ def mapping_from_dict(d: Mapping[str, Any], origin: str = "") -> LogMapping:
         if tip_value == WORLD:
             raise PneumaError(f"{where}: mocap.tip: expected a rigid body id, got \"world\"")
         tip = int(tip_value)
-    m = LogMapping(name=name, time=_name(d["time"], f"{where}: time"), pouches=pouches,  # type: ignore[arg-type]
-                   commands=commands, description=description.strip(), sensing_command=sensing,  # type: ignore[arg-type]
+    m = LogMapping(name=name, time=_name(d["time"], f"{where}: time"), pouches=pouches,
+                   commands=commands, description=description.strip(), sensing_command=sensing,
                    bodies=bodies, reference_body=ref, tip_body=tip,
                    defaults=_trial(d.get("trial", {}), f"{where}: trial"), origin=origin)
     _check_bodies(m, f"{where}: mocap")
@@ -278,14 +291,14 @@ def mapping_from_dict(d: Mapping[str, Any], origin: str = "") -> LogMapping:
 
 
 def _toml(text: str, where: str) -> dict[str, Any]:
-    try:
+    if sys.version_info >= (3, 11):
         import tomllib
-    except ModuleNotFoundError:  # Python 3.10
-        raise PneumaError("reading a TOML mapping needs Python 3.11 or newer") from None
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise PneumaError(f"{where}: not valid TOML ({e})") from None
+
+        try:
+            return tomllib.loads(text)
+        except tomllib.TOMLDecodeError as e:
+            raise PneumaError(f"{where}: not valid TOML ({e})") from None
+    raise PneumaError("reading a TOML mapping needs Python 3.11 or newer")
 
 
 def load_mapping(path: str | os.PathLike[str]) -> LogMapping:

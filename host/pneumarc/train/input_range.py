@@ -141,9 +141,10 @@ def provenance(trials: Sequence[dict[str, Any]]) -> list[str]:
 
 def trial_provenance(meta: dict[str, Any]) -> dict[str, Any]:
     """Topology, P0, waveform and recording date from a trial's metadata (what its recorder was told)."""
-    trial = meta.get("trial") if isinstance(meta.get("trial"), dict) else {}
+    trial, source = meta.get("trial"), meta.get("source")
+    trial = trial if isinstance(trial, dict) else {}
+    source = source if isinstance(source, dict) else {}
     recorded = trial.get("start_time_utc")
-    source = meta.get("source") if isinstance(meta.get("source"), dict) else {}
     return {"topology": trial.get("topology"), "p0_psi": trial.get("p0_psi"), "waveform": trial.get("waveform"),
             "recorded_utc": recorded if isinstance(recorded, str) else source.get("recorded_utc")}
 

@@ -271,7 +271,8 @@ def quantise(model: FloatModel, calibration: Calibration | None = None, shift: i
     else:
         tried = candidates[:2] if scheme == "error-feedback" else candidates[:1]
     real = np.append(w_mdeg.ravel(), b_mdeg)
-    moments, n_samples = second_moments(centres.tolist(), windows) if scheme == "error-feedback" else (None, 0)
+    moments, n_samples = (second_moments(centres.tolist(), windows)
+                          if scheme == "error-feedback" and windows is not None else (None, 0))
     best = None
     for s in tried:
         if moments is None:
@@ -283,7 +284,7 @@ def quantise(model: FloatModel, calibration: Calibration | None = None, shift: i
             rms = math.sqrt(max(float(e @ moments @ e) / n_samples, 0.0))  # mdeg, on the training samples
         if abs(int(q[-1])) >= BIAS_LIMIT:
             continue
-        if best is None or (rms is not None and rms < best[2]):
+        if best is None or (rms is not None and best[2] is not None and rms < best[2]):
             best = (s, q, rms, clamped)
     if best is None:
         raise PneumaError("cannot quantise: the bias exceeds 2^46 after error-feedback rounding")

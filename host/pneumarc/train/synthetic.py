@@ -63,9 +63,10 @@ def synthetic_ticks(seconds: float = 200.0, rng: int | np.random.Generator | Non
 
 
 def synthetic_trial(name: str | os.PathLike[str] = "synthetic", seconds: float = 200.0,
-                    rng: int | np.random.Generator | None = None, **kwargs: float) -> Trial:
-    """A synthetic trial in memory, named ``name`` (nothing is written)."""
-    ticks = synthetic_ticks(seconds, rng, **kwargs)
+                    rng: int | np.random.Generator | None = None, *, arm: int = 0, **kwargs: float) -> Trial:
+    """A synthetic trial in memory, named ``name`` (nothing is written); ``arm`` and the keywords
+    (``p0_psi``, ``pmax_psi``, ``period_s``) are :func:`synthetic_ticks`'s."""
+    ticks = synthetic_ticks(seconds, rng, arm=arm, **kwargs)
     meta = {"format": "pneumarc-trial", "format_version": 1, "complete": True,
             "source": {"kind": "synthetic"}, "calibration": Calibration.nominal(0).to_dict()}
     return Trial(TrialPaths.of(name), meta, ticks, {})
