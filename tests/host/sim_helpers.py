@@ -1,32 +1,101 @@
-"""A trial on the virtual rig, scheduled on simulated time, for the acceptance tests.
-
-:func:`run_trial` connects a client through the rig's ``socket://`` port at a fixed simulated
-time and sends every host command at a fixed device time: the commands go out from the rig's
-own loop (its ``on_step`` callback), after the step that ends at their time, and the callback
-waits until the rig's socket has them and has the rig read them, so the firmware receives them
-during the next step. Host
-timing (how fast this process reads) then changes nothing the board or the twin sees: two trials
-with the same arguments get the same commands at the same device times, on either backend, and
-the same twin (seed, topology, P0) from the same simulated time on. What still differs between
-two boards is their own timing (where the tick grid starts, how long a conversion round takes),
-which is what the acceptance tests look at.
+"""Helpers of the virtual rig's tests: frames read from the rig's port, the ADC counts that
+shared/calibration.md expects, a NatNet frame decoder written from OptiTrack's layout, and a
+trial scheduled on simulated time for the acceptance tests (:func:`run_trial`).
 """
 
 from __future__ import annotations
 
 import select
+import socket
+import struct
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-
-from test_sim_rig import read_until
 
 from pneumarc import wire
 from pneumarc.link import Link, LinkStats
 from pneumarc.sim.rig import StepRecord, VirtualRig
 
 CONNECT_AT_S = 0.1  # simulated time of the connection (and so of the board's reset)
+
+
+# --- frames from the rig's port, its mocap stream, the ADC counts ------------------------------
+def expected_counts(psi: float) -> int:
+    """calibration.md: V = 0.5 V + psi * 4 V / 30 psi, sent in whole microvolts; 187.5 uV per count."""
+    microvolts = round((0.5 + psi * 4.0 / 30.0) * 1e6)
+    return round(microvolts / 187.5)
+
+
+def free_udp_socket() -> socket.socket:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    s.setblocking(False)
+    return s
+
+
+def read_until(link: Link, done: Callable[[wire.Frame], bool], limit_s: float = 30.0) -> list[wire.Frame]:
+    frames: list[wire.Frame] = []
+    deadline = time.monotonic() + limit_s
+    while time.monotonic() < deadline:
+        frame = link.frames.read_frame()
+        if frame is None:
+            continue
+        frames.append(frame)
+        if done(frame):
+            return frames
+    raise AssertionError(f"gave up after {limit_s} s of wall time; last frames: {frames[-3:]}")
+
+
+def telemetry_until(device_s: float) -> Callable[[wire.Frame], bool]:
+    return lambda f: f.type == "telemetry" and f.time_us >= device_s * 1e6
+
+
+def start_circular(link: Link) -> wire.Frame:
+    return link.commands.send("start_waveform", waveform="circular", pmax_mpsi=10_000, duration_ms=0,
+                              period_ms=10_000)
+
+
+def decode_natnet_frame(packet: bytes, major: int, minor: int) -> dict:
+    """Frame of data (message 7) per OptiTrack's NatNet SDK 4.1 client, for a frame that carries
+    rigid bodies only; the other sections must be empty."""
+    message_id, size = struct.unpack_from("<HH", packet)
+    assert message_id == 7 and size == len(packet) - 4
+    off = 4
+    sized = (major, minor) >= (4, 1)
+
+    def section() -> int:
+        nonlocal off
+        (count,) = struct.unpack_from("<i", packet, off)
+        off += 8 if sized else 4
+        return count
+
+    (frame,) = struct.unpack_from("<i", packet, off)
+    off += 4
+    assert section() == 0  # marker sets
+    assert section() == 0  # legacy other markers
+    bodies = {}
+    for _ in range(section()):
+        rb_id, x, y, z, qx, qy, qz, qw, _err, params = struct.unpack_from("<i3f4ffh", packet, off)
+        off += 38
+        bodies[rb_id] = ((x, y, z), (qx, qy, qz, qw), bool(params & 1))
+    assert section() == 0  # skeletons
+    if sized:
+        assert section() == 0  # assets
+    for _ in range(3):  # labeled markers, force plates, devices
+        assert section() == 0
+    _timecode, _sub, timestamp = struct.unpack_from("<IId", packet, off)
+    off += 16
+    stamps = struct.unpack_from("<QQQ", packet, off)
+    off += 24
+    if major >= 4:
+        off += 8  # precision timestamp
+    off += 2  # params
+    assert off == len(packet)
+    return {"frame": frame, "bodies": bodies, "timestamp": timestamp, "stamps": stamps}
+
+
+# --- a trial scheduled on simulated time --------------------------------------------------------
 
 
 @dataclass(frozen=True)
@@ -79,6 +148,16 @@ class Trial:
 def run_trial(command: list[str], backend: str, commands: Sequence[Command], *, topology: str = "sealed",
               p0_psi: float = 2.0, seed: int = 5, limit_s: float = 60.0, pin_cpu: bool | None = False) -> Trial:
     """Runs ``commands`` on a fresh rig; reads until the stats frame that answers the last one.
+
+    It connects a client through the rig's ``socket://`` port at a fixed simulated time and sends
+    every host command at a fixed device time: the commands go out from the rig's own loop (its
+    ``on_step`` callback), after the step that ends at their time, and the callback waits until the
+    rig's socket has them and has the rig read them, so the firmware receives them during the next
+    step. Host timing (how fast this process reads) then changes nothing the board or the twin sees:
+    two trials with the same arguments get the same commands at the same device times, on either
+    backend, and the same twin (seed, topology, P0) from the same simulated time on. What still
+    differs between two boards is their own timing (where the tick grid starts, how long a
+    conversion round takes), which is what the acceptance tests look at.
 
     ``pin_cpu`` is False by default, unlike the rig's own default for the native board:
     shared_cpu() gives every rig on the machine the same (last) CPU, so with other rigs running

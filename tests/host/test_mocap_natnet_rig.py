@@ -21,7 +21,7 @@ from contextlib import contextmanager
 import numpy as np
 import pytest
 from natnet_helpers import GROUP, needs_multicast
-from test_sim_rig import read_until, start_circular, telemetry_until
+from sim_helpers import read_until, start_circular, telemetry_until
 
 from pneumarc.errors import PneumaError
 from pneumarc.link import Link

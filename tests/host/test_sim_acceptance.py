@@ -33,8 +33,7 @@ from types import ModuleType
 
 import numpy as np
 import pytest
-from sim_helpers import Trial, circular_trial, run_trial
-from test_sim_rig import expected_counts
+from sim_helpers import Trial, circular_trial, expected_counts, run_trial
 
 from pneumarc import wire
 from pneumarc.errors import PneumaError

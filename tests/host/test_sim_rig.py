@@ -12,11 +12,12 @@ import math
 import socket
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
 
 import pytest
-from test_sim_units import decode_natnet_frame
+from sim_helpers import (decode_natnet_frame, expected_counts, free_udp_socket, read_until, start_circular,
+                         telemetry_until)
 
 from pneumarc import wire
 from pneumarc.errors import PneumaError
@@ -38,19 +39,6 @@ def test_the_flag_bits_used_here_are_the_wire_formats() -> None:
                                                                          FAULT_RX_ERROR)
 
 
-def expected_counts(psi: float) -> int:
-    """calibration.md: V = 0.5 V + psi * 4 V / 30 psi, sent in whole microvolts; 187.5 uV per count."""
-    microvolts = round((0.5 + psi * 4.0 / 30.0) * 1e6)
-    return round(microvolts / 187.5)
-
-
-def free_udp_socket() -> socket.socket:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    s.setblocking(False)
-    return s
-
-
 @contextmanager
 def rig_running(command: list[str], backend: str = "native", **kwargs) -> Iterator[tuple[VirtualRig, list[StepRecord]]]:
     records: list[StepRecord] = []
@@ -62,28 +50,6 @@ def rig_running(command: list[str], backend: str = "native", **kwargs) -> Iterat
         yield rig, records
     finally:
         rig.close()
-
-
-def read_until(link: Link, done: Callable[[wire.Frame], bool], limit_s: float = 30.0) -> list[wire.Frame]:
-    frames: list[wire.Frame] = []
-    deadline = time.monotonic() + limit_s
-    while time.monotonic() < deadline:
-        frame = link.frames.read_frame()
-        if frame is None:
-            continue
-        frames.append(frame)
-        if done(frame):
-            return frames
-    raise AssertionError(f"gave up after {limit_s} s of wall time; last frames: {frames[-3:]}")
-
-
-def telemetry_until(device_s: float) -> Callable[[wire.Frame], bool]:
-    return lambda f: f.type == "telemetry" and f.time_us >= device_s * 1e6
-
-
-def start_circular(link: Link) -> wire.Frame:
-    return link.commands.send("start_waveform", waveform="circular", pmax_mpsi=10_000, duration_ms=0,
-                              period_ms=10_000)
 
 
 def check_boot_and_counts(rig: VirtualRig, records: list[StepRecord], board_id: int) -> None:

@@ -2,7 +2,7 @@
 NatNet and Motive encodings, link faults and the command line's checks.
 
 Expected values come from shared/calibration.md, the paper and the published NatNet layout,
-not from the code under test. NatNet packets are decoded by ``decode_natnet_frame`` below,
+not from the code under test. NatNet packets are decoded by ``sim_helpers.decode_natnet_frame``,
 written from OptiTrack's layout (NatNet SDK 4.1 NatNetClient.py), and by the PyPI ``natnet``
 client (MIT) when it is installed (requirements-dev.txt).
 """
@@ -15,6 +15,7 @@ import struct
 
 import numpy as np
 import pytest
+from sim_helpers import decode_natnet_frame
 
 from pneumarc.errors import PneumaError
 from pneumarc.mocap.motive_csv import MotiveCsvWriter
@@ -129,45 +130,6 @@ def test_bending_angle_is_eq3(angle_deg: float) -> None:
 
 
 # --- NatNet, decoded from the published layout -----------------------------------------------
-
-
-def decode_natnet_frame(packet: bytes, major: int, minor: int) -> dict:
-    """Frame of data (message 7) per OptiTrack's NatNet SDK 4.1 client, for a frame that carries
-    rigid bodies only; the other sections must be empty."""
-    message_id, size = struct.unpack_from("<HH", packet)
-    assert message_id == 7 and size == len(packet) - 4
-    off = 4
-    sized = (major, minor) >= (4, 1)
-
-    def section() -> int:
-        nonlocal off
-        (count,) = struct.unpack_from("<i", packet, off)
-        off += 8 if sized else 4
-        return count
-
-    (frame,) = struct.unpack_from("<i", packet, off)
-    off += 4
-    assert section() == 0  # marker sets
-    assert section() == 0  # legacy other markers
-    bodies = {}
-    for _ in range(section()):
-        rb_id, x, y, z, qx, qy, qz, qw, _err, params = struct.unpack_from("<i3f4ffh", packet, off)
-        off += 38
-        bodies[rb_id] = ((x, y, z), (qx, qy, qz, qw), bool(params & 1))
-    assert section() == 0  # skeletons
-    if sized:
-        assert section() == 0  # assets
-    for _ in range(3):  # labeled markers, force plates, devices
-        assert section() == 0
-    _timecode, _sub, timestamp = struct.unpack_from("<IId", packet, off)
-    off += 16
-    stamps = struct.unpack_from("<QQQ", packet, off)
-    off += 24
-    if major >= 4:
-        off += 8  # precision timestamp
-    off += 2  # params
-    assert off == len(packet)
-    return {"frame": frame, "bodies": bodies, "timestamp": timestamp, "stamps": stamps}
 
 
 BODIES = (
