@@ -1,8 +1,8 @@
 """`host`: the PneumaRC command line, in the esptool manner.
 
-Each subcommand lives in its own module, which exposes `register(subparsers)` adding its
-parser with `set_defaults(func=...)`; the function receives the parsed arguments and returns
-an exit code. A PneumaError anywhere becomes one line on stderr and exit code 2.
+Each package's `cli` module (COMMAND_MODULES) exposes `register(subparsers)`, adding the parsers
+of its commands with `set_defaults(func=...)`; the function receives the parsed arguments and
+returns an exit code. A PneumaError anywhere becomes one line on stderr and exit code 2.
 """
 
 from __future__ import annotations

@@ -8,12 +8,12 @@ import json
 import sys
 from typing import Any
 
-from pneumarc.cli_types import add_port_arguments, positive_number
 from pneumarc import ports as _ports
-from pneumarc.record import readout_provenance as _provenance
-from pneumarc.record import session as _session
+from pneumarc.cli_types import add_port_arguments, positive_number
 from pneumarc.device import connect
 from pneumarc.errors import PneumaError
+from pneumarc.record import readout_provenance as _provenance
+from pneumarc.record import session as _session
 
 PORT_HELP = f"serial port or pyserial URL (default: ${_ports.PORT_ENV}, else the one Arduino plugged in)"
 
