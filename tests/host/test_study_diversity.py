@@ -3,18 +3,19 @@
 The metrics are checked against implementations written here (numpy's corrcoef on signals
 z-scored by hand; PC1 from the SVD of the centred data and from the eigenvalues of numpy's
 covariance), and against cases whose answers follow from the definitions alone. The check
-script's windowing is driven with made-up telemetry, its counts -> psi with the numbers of
-shared/calibration.md, and the whole script once, for 20 s, on the native board.
+script's window is driven with made-up trials, the calibration the recorder turns its counts
+into psi with is checked with the numbers of shared/calibration.md, and the whole script runs
+once, for 20 s, on the native board.
 """
 
 from __future__ import annotations
 
+import doctest
 import importlib.util
 import math
 import re
 import subprocess
 import sys
-import time
 from itertools import combinations
 from pathlib import Path
 from types import ModuleType
@@ -22,8 +23,11 @@ from types import ModuleType
 import numpy as np
 import pytest
 
-from pneumarc.study.metrics import correlation_matrix, mean_pairwise_correlation, pc1_variance_share
+from pneumarc.calibration import Calibration
 from pneumarc.errors import PneumaError
+from pneumarc.study import metrics
+from pneumarc.study.metrics import correlation_matrix, mean_pairwise_correlation, pc1_variance_share
+from pneumarc.trial import Trial, TrialPaths
 
 REPO = Path(__file__).resolve().parents[2]
 SCRIPT = REPO / "tools" / "check_twin_diversity.py"
@@ -129,6 +133,12 @@ def test_independent_white_noise_is_uncorrelated_and_has_no_leading_mode() -> No
     assert 1 / m <= pc1_variance_share(x, standardize=True) < (1 + 3 * math.sqrt(m / n)) ** 2 / m
 
 
+def test_the_docstring_example_holds() -> None:
+    # r̄ of (s, 2s + 1, -s): pairs +1, -1, -1 -> -1/3; one mode: PC1 is all of the variance
+    run = doctest.testmod(metrics)
+    assert run.attempted >= 1 and run.failed == 0
+
+
 def test_the_share_is_never_below_one_over_the_pouch_count() -> None:
     rng = np.random.default_rng(7)
     for _ in range(50):
@@ -160,88 +170,104 @@ def test_a_pouch_that_never_moves_has_no_correlation_but_no_variance_either() ->
 
 
 # --- the check script, without a rig -----------------------------------------------------------
-def test_counts_to_psi_follows_calibration_md(tool: ModuleType) -> None:
+def test_counts_to_psi_follows_calibration_md() -> None:
+    # What the recorder turns the script's counts into psi with (pneumarc.calibration, nominal):
     # shared/calibration.md section 2: 0 psi <-> 0.5 V <-> 2666.7 counts, 30 psi <-> 4.5 V <->
     # 24 000 counts, one count = 1.40625 mpsi; psi = counts * 1.40625e-3 - 3.75.
-    psi = tool.counts_to_psi([8000 / 3, 24_000, 0, 10_000])
-    assert psi == pytest.approx([0.0, 30.0, -3.75, 10_000 * 1.40625e-3 - 3.75], abs=1e-12)
-    assert tool.counts_to_psi([1001])[0] - tool.counts_to_psi([1000])[0] == pytest.approx(1.40625e-3)
+    cal = Calibration.nominal(0)
+    psi = cal.counts_to_psi(np.array([8000 / 3, 24_000, 0, 10_000, 4000]))
     volts = 4000 * 187.5e-6
-    assert tool.counts_to_psi([4000])[0] == pytest.approx((volts - 0.5) * 30 / 4)
+    assert psi == pytest.approx([0.0, 30.0, -3.75, 10_000 * 1.40625e-3 - 3.75, (volts - 0.5) * 30 / 4], abs=1e-12)
+    step = cal.counts_to_psi(np.full(5, 1001.0)) - cal.counts_to_psi(np.full(5, 1000.0))
+    assert step == pytest.approx([1.40625e-3] * 5)
 
 
-def ticks(tool: ModuleType, seconds: float, before: int = 50, after: int = 30, t0_us: int = 1_234_567):
-    """Telemetry of a trial: idle ticks, then ``seconds`` with the waveform active, then idle.
-    Pouch i's count at tick k is 1000 * (i + 1) + k, so a window's first row tells its start."""
-    active = tool.WAVEFORM_ACTIVE
-    n_active = round(seconds * 100)
-    out = []
-    for k in range(-before, n_active + after):
-        status = active if 0 <= k < n_active else 0
-        out.append(tool.Tick(t0_us + 10_000 * k, status, 0, tuple(1000 * (i + 1) + k for i in range(5))))
-    return out
+def made_up_trial(seconds: float, before: int = 2, after: int = 50, t0_us: int = 1_234_567,
+                  rng: int = 0) -> Trial:
+    """A recorded trial as the recorder writes one: ``before`` idle rows, ``seconds`` with the
+    waveform active, ``after`` idle rows (its 0.5 s after the end), one row per 10 ms. The
+    pressures are one sine, scaled and offset per pouch, plus noise."""
+    n = before + round(seconds * 100) + after
+    k = np.arange(n)
+    active = (k >= before) & (k < n - after)
+    wave = np.sin(2 * np.pi * 0.1 * k / 100)
+    noise = np.random.default_rng(rng).standard_normal((n, 5))
+    ticks = {"t_s": k / 100, "device_time_us": (t0_us + 10_000 * k).astype(float),
+             "status": np.where(active, 1.0, 0.0), "faults": np.zeros(n),
+             **{f"p{i}_psi": 2.0 + i + (i + 1) * wave + 0.1 * noise[:, i - 1] for i in range(1, 6)}}
+    meta = {"format": "pneumarc-trial", "complete": True, "firmware": {"tick_hz": 100},
+            "trial": {"topology": "sealed"}, "calibration": Calibration.nominal(0).to_dict()}
+    return Trial(TrialPaths.of("made_up"), meta, ticks, {})
+
+
+def changed(trial: Trial, row: int, change: str) -> Trial:
+    """``trial`` with one row dropped, repeated, or with a fault, a host timeout or the waveform off."""
+    ticks = {name: col.copy() for name, col in trial.ticks.items()}
+    if change == "drop":
+        ticks = {name: np.delete(col, row) for name, col in ticks.items()}
+    elif change == "repeat":
+        ticks = {name: np.insert(col, row, col[row]) for name, col in ticks.items()}
+        ticks["t_s"][row + 1:] += 0.01  # the recorder's own clock runs on; the device's repeats
+    elif change == "fault":
+        ticks["faults"][row] = 1 << 4  # pouch 5 stale
+    elif change == "timeout":
+        ticks["status"][row] = 1 + 8
+    else:
+        ticks["status"][row] = 0
+    return Trial(trial.paths, trial.meta, ticks, {})
+
+
+# 30 s active between 2 idle rows and 50: rows 0..3051 at t_s = row / 100. A discard halfway between
+# ticks keeps every row from 10.01 s (row 1001) to 30.51 - 10.005 = 20.505 s (row 2050).
+DISCARD = 10.005
 
 
 def test_the_window_drops_the_first_and_last_seconds(tool: ModuleType) -> None:
-    counts = tool.window(ticks(tool, 30.0), seconds=30.0, discard_s=10.0)
-    assert counts.shape == (1000, 5)  # 10 s at 100 frames per second
-    assert counts[0].tolist() == [1000 * (i + 1) + 1000 for i in range(5)]  # tick 1000: 10 s in
-    assert counts[-1, 0] == 1000 + 1999
+    assert tool.window(made_up_trial(30.0), DISCARD).tolist() == list(range(1001, 2051))
 
 
 @pytest.mark.parametrize(("change", "message"), [
-    ("drop", r"expected 1000 telemetry frames"),
-    ("repeat", r"expected 1000 telemetry frames"),
-    ("fault", r"faults 0x0010"),
-    ("timeout", r"host timeout"),
-    ("inactive", r"waveform inactive"),
+    ("drop", r"telemetry not one frame per 10000 us: 20000 us between the rows at 14\.99 s and 15\.01 s"),
+    ("repeat", r"telemetry not one frame per 10000 us: 0 us between the rows at 15\.00 s and 15\.01 s"),
+    ("fault", r"faults 0x0010 at 15\.00 s"),
+    ("timeout", r"host timeout at 15\.00 s"),
+    ("inactive", r"waveform inactive at 15\.00 s"),
 ])
 def test_a_bad_tick_in_the_window_fails_the_trial(tool: ModuleType, change: str, message: str) -> None:
-    trial = ticks(tool, 30.0)
-    k = 50 + 1500  # 15 s into the trial
-    t = trial[k]
-    if change == "drop":
-        del trial[k]
-    elif change == "repeat":
-        trial.insert(k, t)
-    elif change == "fault":
-        trial[k] = tool.Tick(t.time_us, t.status, 1 << 4, t.adc_counts)  # pouch 5 stale
-    elif change == "timeout":
-        trial[k] = tool.Tick(t.time_us, t.status | tool.HOST_TIMEOUT, 0, t.adc_counts)
-    else:
-        trial[k] = tool.Tick(t.time_us, 0, 0, t.adc_counts)
+    trial = changed(made_up_trial(30.0), 1500, change)  # 15 s into the file
     with pytest.raises(tool.TrialError, match=message):
-        tool.window(trial, seconds=30.0, discard_s=10.0)
+        tool.window(trial, DISCARD)
 
 
 def test_faults_outside_the_window_do_not_matter(tool: ModuleType) -> None:
-    trial = ticks(tool, 30.0)
-    for k in (0, 50 + 500, 50 + 2800, len(trial) - 1):  # idle, 5 s in, 28 s in, idle
-        t = trial[k]
-        trial[k] = tool.Tick(t.time_us, t.status, 1 << 6, t.adc_counts)
-    assert tool.window(trial, seconds=30.0, discard_s=10.0).shape == (1000, 5)
+    trial = made_up_trial(30.0)
+    for k in (0, 500, 2800, 3051):  # idle, 5 s in, 28 s in, idle
+        trial.ticks["faults"][k] = 1 << 6
+    assert len(tool.window(trial, DISCARD)) == 1050
 
 
 def test_a_trial_that_never_started_fails(tool: ModuleType) -> None:
-    idle = [tool.Tick(10_000 * k, 0, 0, (0,) * 5) for k in range(100)]
-    with pytest.raises(tool.TrialError, match="no telemetry with the waveform active"):
-        tool.window(idle, seconds=30.0, discard_s=10.0)
+    idle = made_up_trial(30.0)
+    idle.ticks["status"][:] = 0
+    with pytest.raises(tool.TrialError, match=r"waveform inactive at 10\.01 s"):
+        tool.window(idle, DISCARD)
 
 
-def test_waiting_bytes_reads_what_has_arrived_in_one_call(tool: ModuleType) -> None:
-    from pneumarc.link import open_port
+def test_the_script_reports_r_bar_and_pc1_of_the_window(tool: ModuleType) -> None:
+    trial = made_up_trial(30.0)
+    result = tool.analyse(trial, DISCARD)
+    psi = np.column_stack([trial.ticks[f"p{i}_psi"][1001:2051] for i in range(1, 6)])
+    assert (result.ok, result.topology, result.frames) == (True, "sealed", 1050)
+    assert result.r_bar == pytest.approx(ref_r_bar(psi), abs=1e-12)
+    assert result.pc1_percent == pytest.approx(100 * ref_pc1_svd(psi), abs=1e-10)
+    assert result.calibration == "nominal at ADS1115 PGA field 0"
 
-    port = open_port("loop://", timeout=0.2)
-    try:
-        reader = tool.WaitingBytes(port)
-        port.write(bytes(range(1, 101)))
-        assert reader.read(4096) == bytes(range(1, 101))
-        assert port.timeout == 0.2, "the port's timeout is put back"
-        started = time.monotonic()
-        assert reader.read(4096) == b""
-        assert time.monotonic() - started >= 0.15, "an idle read waits for the port's timeout"
-    finally:
-        reader.close()
+
+def test_an_incomplete_trial_fails(tool: ModuleType) -> None:
+    trial = made_up_trial(30.0)
+    trial.meta.update(complete=False, stop_reason="interrupted (Ctrl-C)")
+    with pytest.raises(tool.TrialError, match="is incomplete: it stopped early: interrupted"):
+        tool.analyse(trial, DISCARD)
 
 
 def test_a_trial_too_short_for_its_discards_is_a_usage_error() -> None:
@@ -265,5 +291,7 @@ def test_a_20_s_trial_prints_both_topologies(native: list[str]) -> None:
         r_bar, pc1, frames = float(row[2]), float(row[3]), int(row[4])
         assert math.isfinite(r_bar) and -1.0 <= r_bar <= 1.0, topology
         assert math.isfinite(pc1) and 20.0 <= pc1 <= 100.0, topology  # 1/5 .. all of it
-        assert frames == 1000, topology  # 20 s - 2 x 5 s at 100 frames per second
+        # 20 s - 2 x 5 s at 100 frames per second, plus what the margins, counted from the file's
+        # first and last rows, keep of the recorder's 0.5 s after the end and its rows before the start
+        assert 1000 <= frames <= 1000 + 60, topology
     assert "not the lab's arm" in run.stdout
