@@ -1,6 +1,7 @@
 """NatNet packets built byte by byte from the published layout, a fake Motive server made of one
-UDP socket, and whether this machine delivers multicast on the loopback interface (helpers of the
-NatNet tests; this module has no tests of its own).
+UDP socket, whether this machine delivers multicast on the loopback interface, and a virtual rig
+streaming NatNet (:func:`rig`, :func:`run_waveform`): helpers of the NatNet tests, with no tests
+of their own.
 
 The layout is the one the NatNet SDK 4.1 documents in its sample clients (the C++
 ``PacketClient.cpp``, and the Python ``NatNetClient.py``: ``__unpack_mocap_data`` and the
@@ -31,9 +32,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pytest
+from sim_helpers import read_until, start_circular, telemetry_until
 
+from pneumarc.link import Link
 from pneumarc.mocap.natnet_client import NatNetClient
 from pneumarc.sim.natnet_server import free_udp_port
+from pneumarc.sim.rig import MocapOptions, StepRecord, VirtualRig
 
 VERSIONS = [(3, 0), (3, 1), (4, 0), (4, 1)]
 GROUP = "239.255.42.99"
@@ -274,3 +278,51 @@ def loopback_multicast_works() -> bool:
 
 needs_multicast = pytest.mark.skipif(not loopback_multicast_works(),
                                      reason="this machine does not deliver multicast on the loopback interface")
+
+
+# --- the virtual rig's NatNet stream ----------------------------------------------------------
+
+
+OFFSET_S = 500.0
+
+
+class Rig:
+    """A started rig whose mocap options default to a free data port, any command port and
+    ``OFFSET_S``; :meth:`stop` stops it (the mocap stream with it)."""
+
+    def __init__(self, native: list[str], **mocap) -> None:
+        self.records: list[StepRecord] = []
+        options = MocapOptions(**{"data_port": free_udp_port(), "command_port": 0, "clock_offset_s": OFFSET_S,
+                                  **mocap})
+        self.rig = VirtualRig("native", "sealed", 2.0, seed=5, command=native, mocap=options,
+                              on_step=self.records.append, log=lambda _line: None, pin_cpu=False)
+        self.rig.start()
+        self._running = True
+
+    def stop(self) -> None:
+        if self._running:
+            self._running = False
+            self.rig.close()
+
+
+@contextmanager
+def rig(native: list[str], **mocap) -> Iterator[Rig]:
+    r = Rig(native, **mocap)
+    try:
+        yield r
+    finally:
+        r.stop()
+
+
+def run_waveform(r: Rig, until_s: float = 2.1) -> None:
+    """Connects to the board, starts the circular waveform, reads telemetry to ``until_s`` and
+    stops the rig: with no serial client it would stream on at real time."""
+    with Link.open(r.rig.serial_url, timeout=0.5) as link:
+        read_until(link, lambda f: f.type == "info", limit_s=10)
+        start_circular(link)
+        t = 0.3
+        while t <= until_s:
+            read_until(link, telemetry_until(t))
+            link.commands.send("ping")
+            t += 0.3
+    r.stop()

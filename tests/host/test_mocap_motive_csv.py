@@ -244,7 +244,7 @@ def test_the_virtual_rigs_export_reads_back(tmp_path: Path) -> None:
 
 
 def test_the_virtual_rigs_csv_of_a_trial_matches_the_twin(native: list[str], tmp_path: Path) -> None:
-    from test_mocap_natnet_rig import rig, run_waveform  # the rig's tests' helpers
+    from natnet_helpers import rig, run_waveform  # the NatNet rig tests' helpers
 
     path = tmp_path / "trial.csv"
     with rig(native, motive_csv=path) as r:

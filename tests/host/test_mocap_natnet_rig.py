@@ -15,66 +15,17 @@ import select
 import socket
 import threading
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 
 import numpy as np
 import pytest
-from natnet_helpers import GROUP, needs_multicast
-from sim_helpers import read_until, start_circular, telemetry_until
+from natnet_helpers import GROUP, OFFSET_S, needs_multicast, rig, run_waveform
 
 from pneumarc.errors import PneumaError
-from pneumarc.link import Link
 from pneumarc.mocap.angle import series_bending_angle_deg
 from pneumarc.mocap.frames import MocapFrame, MocapSeries
 from pneumarc.mocap.natnet_client import NatNetClient
 from pneumarc.sim.natnet_server import free_udp_port
-from pneumarc.sim.rig import MocapOptions, StepRecord, VirtualRig
-
-OFFSET_S = 500.0
-
-
-class Rig:
-    """A started rig whose mocap options default to a free data port, any command port and
-    ``OFFSET_S``; :meth:`stop` stops it (the mocap stream with it)."""
-
-    def __init__(self, native: list[str], **mocap) -> None:
-        self.records: list[StepRecord] = []
-        options = MocapOptions(**{"data_port": free_udp_port(), "command_port": 0, "clock_offset_s": OFFSET_S,
-                                  **mocap})
-        self.rig = VirtualRig("native", "sealed", 2.0, seed=5, command=native, mocap=options,
-                              on_step=self.records.append, log=lambda _line: None, pin_cpu=False)
-        self.rig.start()
-        self._running = True
-
-    def stop(self) -> None:
-        if self._running:
-            self._running = False
-            self.rig.close()
-
-
-@contextmanager
-def rig(native: list[str], **mocap) -> Iterator[Rig]:
-    r = Rig(native, **mocap)
-    try:
-        yield r
-    finally:
-        r.stop()
-
-
-def run_waveform(r: Rig, until_s: float = 2.1) -> None:
-    """Connects to the board, starts the circular waveform, reads telemetry to ``until_s`` and
-    stops the rig: with no serial client it would stream on at real time."""
-    with Link.open(r.rig.serial_url, timeout=0.5) as link:
-        read_until(link, lambda f: f.type == "info", limit_s=10)
-        start_circular(link)
-        t = 0.3
-        while t <= until_s:
-            read_until(link, telemetry_until(t))
-            link.commands.send("ping")
-            t += 0.3
-    r.stop()
-
+from pneumarc.sim.rig import StepRecord
 
 def drain_until_quiet(client: NatNetClient, quiet_s: float = 0.3) -> list[MocapFrame]:
     frames: list[MocapFrame] = []

@@ -7,8 +7,7 @@ import signal
 import time
 
 import pytest
-from test_sim_rig import free_udp_socket
-from test_sim_units import decode_natnet_frame
+from sim_helpers import decode_natnet_frame, free_udp_socket
 
 from pneumarc.cli import main
 from pneumarc.sim.spawn import host_sim

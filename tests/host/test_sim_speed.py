@@ -20,8 +20,7 @@ import sys
 import time
 
 import pytest
-from test_sim_rig import free_udp_socket
-from test_sim_units import decode_natnet_frame
+from sim_helpers import decode_natnet_frame, free_udp_socket
 
 from pneumarc.errors import PneumaError
 from pneumarc.sim.rig import MocapOptions, StepRecord, VirtualRig, check_speed
