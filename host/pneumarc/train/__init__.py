@@ -1,12 +1,8 @@
 """``host train``: the paper's readout fitted on trials, quantised for the firmware, as a header.
 
-- :func:`train` (``pneumarc.train.pipeline``): trials -> :class:`TrainedReadout` (float model,
-  fixed-point model, scores); :func:`save` / :func:`load` its ``model.json``;
-- :func:`quantise` (``pneumarc.train.quantise``): float model -> integers, with the overflow proof;
-- :func:`emulate` / :func:`emulate_windows` (``pneumarc.train.fixed``): the firmware's integer
-  readout in numpy, bit for bit; :func:`model_hash`: its ``kReadoutWeightsHash``;
-- :func:`generate_header` / :func:`parse_header` / :func:`check_header` (``pneumarc.train.header``);
-- :func:`search` (``pneumarc.train.search``): sensor subsets x lag counts, NMSE beside on-chip cost.
+:func:`train`, :func:`save`/:func:`load` (``pipeline``), :func:`quantise`, :func:`emulate` and :func:`model_hash`
+(``fixed``), :func:`generate_header`/:func:`parse_header`/:func:`check_header` (``header``), :func:`search`.
+The format they implement: ``shared/readout_format.md``.
 """
 
 from pneumarc.train.fixed import Emulation, FixedModel, emulate, emulate_windows, model_hash

@@ -1,12 +1,4 @@
-"""``host train --bench``: how long the whole training takes on the paper's study size.
-
-The study is 36 trials of 200 s at 100 Hz (720,000 ticks). :func:`bench` makes that many
-synthetic trials (``pneumarc.train.synthetic``; making them is not timed), trains the paper's
-model on all of them at once (5 pouches x 20 lags: read, samples, fit, scores, quantisation and
-the fixed-point scores), generates the header, and prints the time of each stage. Reading trial
-files is timed apart, on one trial written to a temporary folder and read back with
-``pneumarc.trial.read_trial``, and scaled to the study, since the trials are made in memory.
-"""
+"""``host train --bench``: how long the whole training takes on the paper's study size (:func:`bench`)."""
 
 from __future__ import annotations
 
@@ -46,7 +38,15 @@ def bench(trials: int = 36, seconds: float = 200.0, rng: int | np.random.Generat
 
     The training runs ``repeat`` times: the first pays for memory the process has not touched yet
     (in a virtual machine that is most of it), the later ones show the steady-state cost. The
-    result holds the first (cold) run, ``warm_s`` the fastest of the others."""
+    result holds the first (cold) run, ``warm_s`` the fastest of the others.
+
+    The study is 36 trials of 200 s at 100 Hz (720,000 ticks). This makes that many
+    synthetic trials (``pneumarc.train.synthetic``; making them is not timed), trains the paper's
+    model on all of them at once (5 pouches x 20 lags: read, samples, fit, scores, quantisation and
+    the fixed-point scores), generates the header, and prints the time of each stage. Reading trial
+    files is timed apart, on one trial written to a temporary folder and read back with
+    ``pneumarc.trial.read_trial``, and scaled to the study, since the trials are made in memory.
+    """
     g = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
     log(f"making {trials} synthetic trials of {seconds:g} s (not timed) ...")
     ps = [(1.0, 5.0), (2.0, 5.0), (3.0, 5.0), (1.0, 10.0), (2.0, 10.0), (3.0, 10.0)]  # the study's P0 x p_max

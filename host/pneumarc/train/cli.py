@@ -1,18 +1,7 @@
 """``host train`` and ``host export``: thin wrappers over :mod:`pneumarc.train`.
 
-- ``host train TRIAL... [--sensors 2,3,5] [--lags 20] [--alpha 0.01] [--out DIR] [--json]``
-  trains the paper's readout (:func:`pneumarc.train.train`), prints the train and test NMSE of
-  the float and the fixed-point models and the overflow proof, and with ``--out DIR`` writes
-  ``DIR/model.json`` and ``DIR/readout_weights.h``; ``--header PATH`` writes the header
-  elsewhere, ``--check HEADER`` compares an existing header with what this training generates.
-  ``--search`` tabulates sensor subsets x lag counts with their on-chip cost; ``--bench`` times
-  the training on the paper's study size.
-- ``host export MODEL`` regenerates the header from a saved ``model.json``.
-
-Nothing is written unless everything before it succeeded, and an existing file is replaced
-only with ``--overwrite``. A fixed-point model that misses its accuracy targets (max |Δθ| <=
-0.05 deg, test NMSE +0.1 % at most) writes nothing and exits 3, unless ``--accept-missed-targets``
-(the header's banner then says so).
+What they do, with examples, is their ``--help`` (``EPILOG`` below) and the README's command table.
+Nothing is written unless everything before it succeeded; an existing file is replaced only with ``--overwrite``.
 """
 
 from __future__ import annotations

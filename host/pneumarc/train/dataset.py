@@ -1,25 +1,5 @@
-"""From trial files to the paper's training samples (Sec. 3.1), trial by trial.
-
-For each trial, in this order:
-
-1. **Margins.** With ``t_rel = t_s - t_s[0]``, the rows with ``margin <= t_rel <= t_rel[-1] - margin``
-   are kept (the paper discards the first and last 10 s); nothing outside them is used, not even
-   as a lag. A trial no longer than the two margins is an error.
-2. **Signals.** The selected pouches' columns: raw ADS1115 counts (``count_N``), clamped to
-   0..32767 as the firmware clamps them before centring, or pressures (``pN_psi``) for a trial
-   without counts (an imported lab log). A NaN or infinite value in a kept row of a selected
-   column is an error: the readout needs every lag of every sample.
-3. **Target.** ``theta_deg``. A row without valid mocap (``theta_deg`` empty, i.e. NaN, or
-   ``mocap_valid`` = 0) is no target: its sample is dropped, but its pressures still serve as
-   the lags of later samples (the firmware samples them whatever the mocap does). An infinite
-   θ is an error.
-4. **Tapped delay.** Sample ``t`` is ``x(t) = [S(t), S(t-1), ..., S(t-L+1)]`` (Eq. 6, lag-major:
-   the m selected pouches at lag 0, then at lag 1, ...). It exists when all L rows are kept rows
-   and, for a trial of firmware ticks (not an imported log), they are consecutive ticks by
-   ``device_time_us`` (a telemetry frame lost on the link would shift every older lag by a
-   tick); the first L-1 kept rows have no sample.
-5. **Split.** Chronological: the first ``floor(0.7 n)`` of the trial's n samples train, the rest
-   test. Several trials are each split on their own, then concatenated.
+"""From trial files to the paper's training samples (Sec. 3.1), trial by trial; the rules (margins,
+signals, target, tapped delay, split) are :func:`trial_samples`'s.
 """
 
 from __future__ import annotations
@@ -263,7 +243,29 @@ def _breaks(trial: Trial, kept: np.ndarray) -> np.ndarray:
 
 def trial_samples(trial: Trial, sensors: Sequence[int], lags: int, source: str,
                   margin_s: float = MARGIN_S) -> TrialSamples:
-    """The samples of one trial (module docstring, steps 1-5); PneumaError when there are none."""
+    """The samples of one trial (steps 1-5 below); PneumaError when there are none.
+
+    In this order:
+
+    1. **Margins.** With ``t_rel = t_s - t_s[0]``, the rows with ``margin <= t_rel <= t_rel[-1] - margin``
+       are kept (the paper discards the first and last 10 s); nothing outside them is used, not even
+       as a lag. A trial no longer than the two margins is an error.
+    2. **Signals.** The selected pouches' columns: raw ADS1115 counts (``count_N``), clamped to
+       0..32767 as the firmware clamps them before centring, or pressures (``pN_psi``) for a trial
+       without counts (an imported lab log). A NaN or infinite value in a kept row of a selected
+       column is an error: the readout needs every lag of every sample.
+    3. **Target.** ``theta_deg``. A row without valid mocap (``theta_deg`` empty, i.e. NaN, or
+       ``mocap_valid`` = 0) is no target: its sample is dropped, but its pressures still serve as
+       the lags of later samples (the firmware samples them whatever the mocap does). An infinite
+       θ is an error.
+    4. **Tapped delay.** Sample ``t`` is ``x(t) = [S(t), S(t-1), ..., S(t-L+1)]`` (Eq. 6, lag-major:
+       the m selected pouches at lag 0, then at lag 1, ...). It exists when all L rows are kept rows
+       and, for a trial of firmware ticks (not an imported log), they are consecutive ticks by
+       ``device_time_us`` (a telemetry frame lost on the link would shift every older lag by a
+       tick); the first L-1 kept rows have no sample.
+    5. **Split.** Chronological: the first ``floor(0.7 n)`` of the trial's n samples train, the rest
+       test. Several trials are each split on their own, then concatenated.
+    """
     name = trial_name(trial)
     info: dict[str, Any] = {"rows": len(trial)}
     kept = _kept_rows(name, _column(trial, "t_s"), margin_s)

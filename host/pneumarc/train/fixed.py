@@ -1,18 +1,6 @@
-"""The firmware's integer readout on the host, bit for bit (weights format v2).
-
-``shared/readout_format.md`` is the specification; this module is its host side:
-
-- :class:`FixedModel`: the numbers of a ``readout_weights.h`` (sensors, lags, centres, int16
-  weights, bias, shift), validated as the firmware's ``validateReadoutModel`` validates them;
-- :func:`model_hash`: ``kReadoutWeightsHash``, CRC-32/ISO-HDLC over the canonical bytes (§6);
-- :func:`emulate`: θ̂ in millidegrees, ``warming`` and ``saturated`` after every tick of raw
-  counts from a reset on, exactly as the firmware computes them (§1, §3);
-- :func:`emulate_windows`: θ̂ for full windows of counts (no warming), what the training
-  pipeline compares with the float model.
-
-Everything is exact integer arithmetic in int64: |W| <= 32768 and |d| <= 32767 give products
-below 2^30, at most 511 of them give |acc| < 2^39, and |bias| < 2^46 keeps acc + bias + 2^29
-far inside int64 (§2). numpy's integer matmul has no rounding, and wraps only past 2^63.
+"""The firmware's integer readout on the host, bit for bit (weights format v2): the host side of
+``shared/readout_format.md``. :class:`FixedModel` (a header's numbers, validated as the firmware does),
+:func:`model_hash` (§6), :func:`emulate` and :func:`emulate_windows` (§1, §3).
 """
 
 from __future__ import annotations
@@ -162,7 +150,12 @@ class Emulation:
 def emulate(model: FixedModel, raw: ArrayLike) -> Emulation:
     """The firmware's readout on ``raw`` (T, 5) ADS1115 counts (indexed by pouch, as telemetry's
     ``adc_counts``), tick by tick from a reset: lags before the first tick are d = 0 and
-    ``warming`` is set for ticks 1..L-1 (§1)."""
+    ``warming`` is set for ticks 1..L-1 (§1).
+
+    Everything is exact integer arithmetic in int64: |W| <= 32768 and |d| <= 32767 give products
+    below 2^30, at most 511 of them give |acc| < 2^39, and |bias| < 2^46 keeps acc + bias + 2^29
+    far inside int64 (§2). numpy's integer matmul has no rounding, and wraps only past 2^63.
+    """
     counts = _as_counts(raw, "raw counts")
     if counts.ndim != 2 or counts.shape[1] != MAX_SENSORS:
         raise PneumaError(f"raw counts: expected (ticks, {MAX_SENSORS}) by pouch, got shape {counts.shape}")

@@ -1,15 +1,7 @@
-"""``firmware/include/readout_weights.h`` from a trained readout, and back.
+"""``firmware/include/readout_weights.h`` from a trained readout, and back (``shared/readout_format.md`` §5).
 
-:func:`generate_header` writes the header of ``shared/readout_format.md`` §5: a banner with the
-command that trains the model, the training metadata and the overflow proof as comments, no
-timestamp (the same model gives the same bytes), ``#define PNEUMARC_WEIGHTS_FORMAT 2`` (which
-``readout.cpp`` checks with ``#error``), the constants, and ``static_assert``s on every
-dimension and range. ``kReadoutWeightsHash`` is :func:`pneumarc.train.fixed.model_hash`, the
-hash the firmware checks at start-up and reports in its info frame.
-
-:func:`parse_header` reads a header's numbers back (any generator's, the hand-written default
-included); :func:`check_header` compares a header on disk with what a model generates, byte
-for byte, which is what CI does with the checked-in header.
+:func:`generate_header` writes it; :func:`parse_header` reads any header's numbers back (the hand-written
+default included); :func:`check_header` compares one on disk with what a model generates, byte for byte.
 """
 
 from __future__ import annotations
@@ -120,7 +112,15 @@ def targets_missed(readout: TrainedReadout) -> str | None:
 def generate_header(readout: TrainedReadout, accept_missed_targets: bool = False) -> str:
     """The text of ``readout_weights.h`` for ``readout`` (which must have a fixed-point model).
     PneumaError when it misses its accuracy targets, unless ``accept_missed_targets`` (the banner
-    then says so)."""
+    then says so).
+
+    The header is that of ``shared/readout_format.md`` §5: a banner with the
+    command that trains the model, the training metadata and the overflow proof as comments, no
+    timestamp (the same model gives the same bytes), ``#define PNEUMARC_WEIGHTS_FORMAT 2`` (which
+    ``readout.cpp`` checks with ``#error``), the constants, and ``static_assert``s on every
+    dimension and range. ``kReadoutWeightsHash`` is :func:`pneumarc.train.fixed.model_hash`, the
+    hash the firmware checks at start-up and reports in its info frame.
+    """
     q = readout.quantised
     if q is None:
         raise PneumaError(f"no header: {readout.fixed_unavailable or 'the model was not quantised'}")

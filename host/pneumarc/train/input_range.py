@@ -1,12 +1,7 @@
-"""The training inputs' per-pouch range and provenance: what a readout was fitted on.
+"""The training inputs' per-pouch range and provenance: what a readout was fitted on (``shared/readout_format.md`` §8).
 
-:func:`training_range` takes, per selected pouch, the lowest and highest clamped count that the
-training samples fed to the readout (every row that is a lag of a training sample; an imported
-log's psi through the calibration the model is quantised with), and widens it by
-:func:`margin_counts`. The firmware flags a tick whose counts leave it (``readout_out_of_range``,
-``shared/readout_format.md`` §8); :func:`pneumarc.train.fixed.emulate_range_flag` is that flag on
-the host. :func:`header_lines` and :func:`parse_header_range` carry both into and out of
-``readout_weights.h``.
+:func:`training_range` takes the range; :func:`header_lines` and :func:`parse_header_range` carry it
+into and out of ``readout_weights.h``.
 """
 
 from __future__ import annotations
@@ -102,7 +97,16 @@ def covered_rows(idx: np.ndarray, lags: int, n_rows: int) -> np.ndarray:
 def training_range(samples: Sequence[Any], sensors: Sequence[int], source: str,
                    calibration: Calibration | None) -> InputRange | None:
     """The checked range over the training part of ``samples`` (:class:`pneumarc.train.dataset.TrialSamples`),
-    in counts; None for a psi model without a calibration (it has no counts, and no header)."""
+    in counts; None for a psi model without a calibration (it has no counts, and no header).
+
+    :func:`training_range` takes, per selected pouch, the lowest and highest clamped count that the
+    training samples fed to the readout (every row that is a lag of a training sample; an imported
+    log's psi through the calibration the model is quantised with), and widens it by
+    :func:`margin_counts`. The firmware flags a tick whose counts leave it (``readout_out_of_range``,
+    ``shared/readout_format.md`` §8); :func:`pneumarc.train.fixed.emulate_range_flag` is that flag on
+    the host. :func:`header_lines` and :func:`parse_header_range` carry both into and out of
+    ``readout_weights.h``.
+    """
     if source == "psi" and calibration is None:
         return None
     lo = np.full(len(sensors), np.inf)

@@ -1,12 +1,5 @@
-"""``host train`` as a library: trials in, a float readout, its fixed-point twin and the scores out.
-
-:func:`train` runs the paper's fixed pipeline (``pneumarc.train.dataset`` for the samples,
-``pneumarc.train.ridge`` for the fit) and, when the model reads ADC counts (or a calibration
-turns its psi into counts), quantises it for the firmware (``pneumarc.train.quantise``) and
-scores the integer model, through the bit-exact emulation (``pneumarc.train.fixed``), on the
-same test samples as the float one. :class:`TrainedReadout` is the result; it is saved as
-``model.json`` and :func:`pneumarc.train.header.generate_header` turns it into
-``readout_weights.h``.
+"""``host train`` as a library: trials in, a float readout, its fixed-point twin and the scores out
+(:func:`train`, :class:`TrainedReadout`).
 """
 
 from __future__ import annotations
@@ -216,6 +209,14 @@ def train(trials: Sequence[Trial | str | os.PathLike[str]], sensors: Sequence[in
     is how the integers are chosen (``error-feedback`` over the training samples, or ``nearest``:
     ``pneumarc.train.quantise``); the fixed-point model is scored against the float one on the
     same inputs, the counts the firmware reads. Raises PneumaError on bad input.
+
+    :func:`train` runs the paper's fixed pipeline (``pneumarc.train.dataset`` for the samples,
+    ``pneumarc.train.ridge`` for the fit) and, when the model reads ADC counts (or a calibration
+    turns its psi into counts), quantises it for the firmware (``pneumarc.train.quantise``) and
+    scores the integer model, through the bit-exact emulation (``pneumarc.train.fixed``), on the
+    same test samples as the float one. :class:`TrainedReadout` is the result; it is saved as
+    ``model.json`` and :func:`pneumarc.train.header.generate_header` turns it into
+    ``readout_weights.h``.
     """
     clock = _Stages(timings)
     requested_source = source

@@ -1,33 +1,5 @@
-"""Folding a float readout into the firmware's integers, with the proof that nothing overflows.
-
-``shared/readout_format.md`` §4 gives the folding; for a model over counts with per-feature
-means μ_ik and scales σ_ik (lag k of sensor i) and a chosen ``shift``:
-
-- ``centre[i] = round(mean_k μ_ik)`` clamped to 0..32767 (one centre per sensor: the
-  firmware centres a sample once, when it enters the history);
-- ``W[i][k] ≈ 1000 · 2^shift · β_ik / σ_ik``;
-- ``bias ≈ 1000 · 2^shift · (β₀ + Σ_ik β_ik · (centre[i] − μ_ik) / σ_ik)``, which
-  absorbs the rounding of the centres and the lag-to-lag differences of the means;
-- ``shift`` = the largest in 0..30 with every rounded |W| <= 32767 and |bias| < 2^46
-  (error-feedback also tries one less and keeps the better of the two on the training samples).
-
-How the real values become integers (the scheme): ``nearest`` rounds each on its own, half up
-(floor(x + 1/2)); ``error-feedback`` (the default with training samples) rounds them in turn
-and moves each rounding error onto the values not yet rounded, the bias last, optimally for the
-training inputs' second moments (OPTQ, Frantar et al., ICLR 2023). The firmware computes the
-same either way. If no shift fits even at 0, :func:`quantise` raises PneumaError naming the
-weights and the largest shift that would fit (which is then negative: outside the format).
-
-A model over psi is folded through a counts -> psi calibration ``psi = gain · (counts − offset)``
-(``shared/calibration.md`` §2): μ_counts = offset + μ_psi / gain, σ_counts = σ_psi / gain.
-
-**The proof** (:class:`OverflowProof`), over every sequence of counts the ADCs can produce
-(int16, clamped to 0..32767 before centring, so d_i ranges over [−centre_i, 32767 − centre_i]
-independently at every lag): the accumulator's exact range is
-``[Σ min(W·lo, W·hi), Σ max(W·lo, W·hi)]``, attained by some input; from it follow the ranges
-of y = acc + bias and of θ̂. The report gives each bound beside its limit and the headroom in
-bits: the AVR kernel's 40-bit register (|acc| < 2^39), int64 for y (the firmware's rounding
-needs |y| < 2^62), and int32 for θ̂ (beyond it the firmware saturates and flags the tick).
+"""Folding a float readout into the firmware's integers, with the proof that nothing overflows
+(``shared/readout_format.md`` §2, §4): :func:`quantise`, :class:`OverflowProof`.
 """
 
 from __future__ import annotations
@@ -216,7 +188,7 @@ def _error_feedback(target: np.ndarray, moments: np.ndarray) -> tuple[np.ndarray
 
 def quantise(model: FloatModel, calibration: Calibration | None = None, shift: int | None = None,
              windows: Iterable[np.ndarray] | None = None, scheme: str | None = None) -> Quantised:
-    """The fixed-point model of ``model`` (module docstring); ``shift`` forces a shift (tests).
+    """The fixed-point model of ``model`` (below); ``shift`` forces a shift (tests).
 
     ``windows``, the training samples as raw counts (n, m, L) (an iterable of arrays, one per
     trial), selects the ``error-feedback`` scheme (the default when given); without them, or with
@@ -225,6 +197,35 @@ def quantise(model: FloatModel, calibration: Calibration | None = None, shift: i
     Raises PneumaError when the model cannot be put in the firmware's format: a weight too large
     for int16 at every shift >= 0 (names the weights and the largest shift that would fit), a bias
     beyond 2^46 mdeg, or a model over psi without a calibration.
+
+    ``shared/readout_format.md`` §4 gives the folding; for a model over counts with per-feature
+    means μ_ik and scales σ_ik (lag k of sensor i) and a chosen ``shift``:
+
+    - ``centre[i] = round(mean_k μ_ik)`` clamped to 0..32767 (one centre per sensor: the
+      firmware centres a sample once, when it enters the history);
+    - ``W[i][k] ≈ 1000 · 2^shift · β_ik / σ_ik``;
+    - ``bias ≈ 1000 · 2^shift · (β₀ + Σ_ik β_ik · (centre[i] − μ_ik) / σ_ik)``, which
+      absorbs the rounding of the centres and the lag-to-lag differences of the means;
+    - ``shift`` = the largest in 0..30 with every rounded |W| <= 32767 and |bias| < 2^46
+      (error-feedback also tries one less and keeps the better of the two on the training samples).
+
+    How the real values become integers (the scheme): ``nearest`` rounds each on its own, half up
+    (floor(x + 1/2)); ``error-feedback`` (the default with training samples) rounds them in turn
+    and moves each rounding error onto the values not yet rounded, the bias last, optimally for the
+    training inputs' second moments (OPTQ, Frantar et al., ICLR 2023). The firmware computes the
+    same either way. If no shift fits even at 0, :func:`quantise` raises PneumaError naming the
+    weights and the largest shift that would fit (which is then negative: outside the format).
+
+    A model over psi is folded through a counts -> psi calibration ``psi = gain · (counts − offset)``
+    (``shared/calibration.md`` §2): μ_counts = offset + μ_psi / gain, σ_counts = σ_psi / gain.
+
+    **The proof** (:class:`OverflowProof`), over every sequence of counts the ADCs can produce
+    (int16, clamped to 0..32767 before centring, so d_i ranges over [−centre_i, 32767 − centre_i]
+    independently at every lag): the accumulator's exact range is
+    ``[Σ min(W·lo, W·hi), Σ max(W·lo, W·hi)]``, attained by some input; from it follow the ranges
+    of y = acc + bias and of θ̂. The report gives each bound beside its limit and the headroom in
+    bits: the AVR kernel's 40-bit register (|acc| < 2^39), int64 for y (the firmware's rounding
+    needs |y| < 2^62), and int32 for θ̂ (beyond it the firmware saturates and flags the tick).
     """
     scheme = scheme or ("error-feedback" if windows is not None else "nearest")
     if scheme not in SCHEMES:

@@ -1,11 +1,5 @@
-"""The paper's readout in floating point: standardised features, ridge with a bias, NMSE (Eq. 8).
-
-:func:`fit` is scikit-learn's ``StandardScaler`` (mean and population standard deviation of
-the training features) followed by ``Ridge(alpha, fit_intercept=True)``: the paper's "ridge
-regression with α = 0.01 after feature standardization". :class:`FloatModel` keeps what the
-two fitted objects hold (means, scales, coefficients, intercept) and predicts with the same
-operations in the same order, so a model saved to JSON and read back predicts bit for bit
-what the fitted scikit-learn objects predict.
+"""The paper's readout in floating point: standardised features, ridge with a bias, NMSE (Eq. 8);
+:func:`fit` and :class:`FloatModel`.
 """
 
 from __future__ import annotations
@@ -116,7 +110,15 @@ def fit(features: np.ndarray, theta: np.ndarray, sensors: Sequence[int], lags: i
 
     ``overwrite=True`` lets both work in place on ``features`` (``copy=False``, ``copy_X=False``),
     which is then garbage: the same arithmetic on the same numbers, without two more copies of
-    the largest array of the pipeline (363 MB for the paper's 36 trials)."""
+    the largest array of the pipeline (363 MB for the paper's 36 trials).
+
+    :func:`fit` is scikit-learn's ``StandardScaler`` (mean and population standard deviation of
+    the training features) followed by ``Ridge(alpha, fit_intercept=True)``: the paper's "ridge
+    regression with α = 0.01 after feature standardization". :class:`FloatModel` keeps what the
+    two fitted objects hold (means, scales, coefficients, intercept) and predicts with the same
+    operations in the same order, so a model saved to JSON and read back predicts bit for bit
+    what the fitted scikit-learn objects predict.
+    """
     if not (math.isfinite(alpha) and alpha >= 0):
         raise PneumaError(f"--alpha {alpha}: expected a finite value >= 0")
     if len(theta) < 2:

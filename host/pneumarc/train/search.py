@@ -1,22 +1,5 @@
-"""``host train --search``: sensor subsets x lag counts, test NMSE beside the on-chip cost.
-
-Every configuration is trained and scored by the very pipeline ``host train --sensors S --lags L``
-runs (:func:`pneumarc.train.pipeline.train`), so a number in the table is the number that
-command prints. The cost of a configuration on the board:
-
-- **cycles** of the readout per tick on the atmega2560 (16 MHz, avr-gcc -Os): ``push`` (clamp,
-  centre, store the m samples) plus ``estimate`` (the multiply-accumulate kernel, bias, rounding,
-  shift 16, saturation), from the cost model :data:`CYCLE_MODEL`, a least-squares fit of
-  ``cycles = a + b·m·L + c·m`` to the simavr benchmark's measurements (``bash
-  tools/simavr/bench.sh``; :data:`MEASURED_CYCLES`, also in shared/readout_format.md §7). The
-  four measured shapes are fitted to the cycle by a = 610.1, b = 33.84 per term and c = 96.0
-  per sensor; a rounding shift other than 16 costs up to 13 more (shift 24 is the slowest).
-- **flash bytes** of the model's data: 2·m·L for the weight table (program memory on AVR) plus
-  3·m for the sensors and centres (initialised data, copied to RAM at start-up) plus 18 for
-  the rest of the model (bias, shift, lags, count, pointers). The code does not change with the
-  shape.
-- **RAM bytes**: the history, 5 pouches x 2L samples x 2 bytes = 20·L (the mirrored ring buffer
-  is sized for all five pouches whatever m is), plus the 3·m bytes of sensors and centres.
+"""``host train --search``: sensor subsets x lag counts, test NMSE beside the on-chip cost (:func:`search`;
+the cycle measurements: ``shared/readout_format.md`` §7).
 """
 
 from __future__ import annotations
@@ -103,7 +86,26 @@ def subsets(max_sensors: int = 5) -> list[tuple[int, ...]]:
 def search(trials: Sequence[Trial | str | os.PathLike[str]], lags: Sequence[int] = DEFAULT_LAGS,
            sensor_sets: Sequence[Sequence[int]] | None = None, alpha: float = 0.01, source: str = "auto",
            calibration: str | None = None) -> list[Candidate]:
-    """Trains every sensor subset x lag count; candidates sorted by cycles, the Pareto front marked."""
+    """Trains every sensor subset x lag count; candidates sorted by cycles, the Pareto front marked.
+
+    Every configuration is trained and scored by the very pipeline ``host train --sensors S --lags L``
+    runs (:func:`pneumarc.train.pipeline.train`), so a number in the table is the number that
+    command prints. The cost of a configuration on the board:
+
+    - **cycles** of the readout per tick on the atmega2560 (16 MHz, avr-gcc -Os): ``push`` (clamp,
+      centre, store the m samples) plus ``estimate`` (the multiply-accumulate kernel, bias, rounding,
+      shift 16, saturation), from the cost model :data:`CYCLE_MODEL`, a least-squares fit of
+      ``cycles = a + b·m·L + c·m`` to the simavr benchmark's measurements (``bash
+      tools/simavr/bench.sh``; :data:`MEASURED_CYCLES`, also in shared/readout_format.md §7). The
+      four measured shapes are fitted to the cycle by a = 610.1, b = 33.84 per term and c = 96.0
+      per sensor; a rounding shift other than 16 costs up to 13 more (shift 24 is the slowest).
+    - **flash bytes** of the model's data: 2·m·L for the weight table (program memory on AVR) plus
+      3·m for the sensors and centres (initialised data, copied to RAM at start-up) plus 18 for
+      the rest of the model (bias, shift, lags, count, pointers). The code does not change with the
+      shape.
+    - **RAM bytes**: the history, 5 pouches x 2L samples x 2 bytes = 20·L (the mirrored ring buffer
+      is sized for all five pouches whatever m is), plus the 3·m bytes of sensors and centres.
+    """
     if not lags:
         raise PneumaError("--search-lags: give at least one lag count")
     sets = [tuple(s) for s in (sensor_sets if sensor_sets is not None else subsets())]

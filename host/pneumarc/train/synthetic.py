@@ -1,12 +1,6 @@
-"""Synthetic trials for the benchmark and the tests: a toy five-pouch reservoir, no twin needed.
-
-:func:`synthetic_trial` makes a :class:`pneumarc.trial.Trial` in memory (or writes one with
-:func:`write_trial`) with the columns ``host train`` reads: ``t_s``, ``seq``, ``count_1..5``
-(ADS1115 counts at ±6.144 V, the nominal 0.5-4.5 V transducer), ``p1..p5_psi``, ``theta_deg``
-and ``mocap_valid``. The pouches low-pass the paper's circular excitation (Eq. 4, three phases)
-with different gains and time constants; θ is a smooth function of the recent pouch pressures
-plus noise, so a linear readout over lags fits it well but not perfectly. It stands in for
-data in timing and plumbing tests only; no number it gives says anything about the arm.
+"""Synthetic trials for the benchmark and the tests: a toy five-pouch reservoir, no twin needed
+(:func:`synthetic_trial`, :func:`synthetic_ticks`). It stands in for data in timing and plumbing
+tests only; no number it gives says anything about the arm.
 """
 
 from __future__ import annotations
@@ -28,9 +22,17 @@ def _rng(rng: int | np.random.Generator | None) -> np.random.Generator:
 
 def synthetic_ticks(seconds: float = 200.0, rng: int | np.random.Generator | None = None, *, arm: int = 0,
                     p0_psi: float = 2.0, pmax_psi: float = 10.0, period_s: float = 10.0) -> dict[str, np.ndarray]:
-    """The tick columns of one synthetic trial (module docstring). ``arm`` seeds the reservoir's
+    """The tick columns of one synthetic trial. ``arm`` seeds the reservoir's
     gains, time constants and θ map (the same arm for every trial that passes the same one);
-    ``rng`` the noise."""
+    ``rng`` the noise.
+
+    :func:`synthetic_trial` makes a :class:`pneumarc.trial.Trial` of them in memory (or writes one
+    with :func:`write_trial`) with the columns ``host train`` reads: ``t_s``, ``seq``, ``count_1..5``
+    (ADS1115 counts at ±6.144 V, the nominal 0.5-4.5 V transducer), ``p1..p5_psi``, ``theta_deg``
+    and ``mocap_valid``. The pouches low-pass the paper's circular excitation (Eq. 4, three phases)
+    with different gains and time constants; θ is a smooth function of the recent pouch pressures
+    plus noise, so a linear readout over lags fits it well but not perfectly.
+    """
     g = _rng(rng)
     a_rng = np.random.default_rng(arm)
     n = int(round(seconds / TICK_S))
