@@ -1,14 +1,7 @@
 """The paper's published numbers, each with where it is printed: the only place they are written.
 
-Hebbal Manjunath, Wang, Li, Zhang, *Towards Effective Physical Reservoir Computing with a
-Pneumatic Soft Robot* (IFAC). The copy we have is the LaTeX source, without page numbers, so a
-number is located by its table, figure or section and paragraph ("Sec. 4.1 ¶1" is the first
-paragraph of Results, "Topology sets reservoir-state richness"). Values are as printed
-(rounded); "± x" is the paper's spread across trials (it does not say whether the standard
-deviation is the sample or the population one; ours is the sample one).
-
-The report (:mod:`pneumarc.study.report`) shows these beside ours and never computes with
-them, except the derived ratios noted here (which the paper also prints).
+The report (:mod:`pneumarc.study.report`) shows them beside ours and never computes with them,
+except the derived ratios noted here (which the paper also prints).
 """
 
 from __future__ import annotations
@@ -57,6 +50,12 @@ class Ablation(TypedDict):
     coupled_median_mc_range: Published
 
 
+# Hebbal Manjunath, Wang, Li, Zhang, *Towards Effective Physical Reservoir Computing with a Pneumatic
+# Soft Robot* (IFAC). The copy we have is the LaTeX source, without page numbers, so a number is
+# located by its table, figure or section and paragraph ("Sec. 4.1 ¶1" is the first paragraph of
+# Results, "Topology sets reservoir-state richness"). Values are as printed (rounded); "± x" is the
+# paper's spread across trials (it does not say whether the standard deviation is the sample or the
+# population one; ours is the sample one).
 PAPER = "Hebbal Manjunath et al., Towards Effective Physical Reservoir Computing with a Pneumatic Soft Robot"
 TRIALS = P(36, "Sec. 2.2 ¶3 (2 topologies x 3 waveforms x 3 P0 x 2 p_max)")
 TRIALS_PER_TOPOLOGY = P(18, "Table 2 caption")

@@ -1,18 +1,8 @@
-"""The study's report: the paper's tables and statistics with ours beside them, as Markdown and JSON.
+"""The study's report: the paper's tables and statistics with ours beside them (:mod:`pneumarc.study.published`),
+as Markdown (:func:`markdown`, :func:`table2`), JSON (:func:`to_json`) and files (:func:`write_report`).
 
-- :func:`table2` : Table 2 (median NMSE, mean MC, r̄, CCC, sensitivity per topology), ours
-  beside the paper's (:mod:`pneumarc.study.published`);
-- :func:`markdown` : the whole report: the trials and what to know about them, Table 2, the
-  statistics of Sec. 4.1-4.3 (each with the paper's value where it gives one), the ablation's
-  subsets, and every trial's metrics;
-- :func:`to_json` : the same numbers, machine-readable (``study.json``);
-- :func:`write_report` : ``report.md``, ``study.json``, ``trials.csv`` (a row per trial) and, when
-  matplotlib is installed, the
-  figures (``fig2_performance.png`` ... ``fig5_ablation.png``, after the paper's Figs. 2-5).
-  It refuses to replace an existing file unless ``overwrite``, and checks that before writing any.
-
-Conventions: "mean ± sd" uses the sample standard deviation; medians and quartiles interpolate
-linearly; a statistic that cannot be computed on these trials says why instead of a number.
+"mean ± sd" uses the sample standard deviation; medians and quartiles interpolate linearly; a
+statistic that cannot be computed on these trials says why instead of a number.
 """
 
 from __future__ import annotations
@@ -121,7 +111,9 @@ def _pouches(sensors: Sequence[int] | Sequence[str]) -> str:
 
 def markdown(study: StudyResult, title: str = "Study", command: str | None = None,
              figures: Sequence[str] = ()) -> str:
-    """The whole report (module docstring)."""
+    """The whole report: the trials and what to know about them, Table 2, the statistics of
+    Sec. 4.1-4.3 (each with the paper's value where it gives one), the ablation's subsets, and
+    every trial's metrics."""
     a = study.aggregates
     out = [f"# {title}", ""]
     if command:
@@ -276,6 +268,7 @@ def _g(v: Any) -> str:
 
 
 def to_json(study: StudyResult, command: str | None = None) -> dict[str, Any]:
+    """The report's numbers, machine-readable (``study.json``), the paper's beside ours."""
     def published(obj: Any) -> Any:
         if isinstance(obj, PUB.Published):
             return {"value": obj.value, "sd": obj.sd, "where": obj.where, **({"text": obj.text} if obj.text else {})}
@@ -308,8 +301,11 @@ def _clean(obj: Any) -> Any:
 
 def write_report(study: StudyResult, out: str | os.PathLike[str], *, overwrite: bool = False,
                  figures: bool | None = None, title: str = "Study", command: str | None = None) -> list[Path]:
-    """Writes ``report.md``, ``study.json`` and (``figures`` True, or None and matplotlib present)
-    the four figures into the folder ``out`` (made if missing); returns the files written."""
+    """Writes ``report.md``, ``study.json``, ``trials.csv`` (a row per trial) and (``figures`` True,
+    or None and matplotlib present) the four figures (``fig2_performance.png`` ...
+    ``fig5_ablation.png``, after the paper's Figs. 2-5) into the folder ``out`` (made if missing);
+    returns the files written. It refuses to replace an existing file unless ``overwrite``, and
+    checks that before writing any."""
     folder = Path(out)
     if figures is None:
         figures = _figures.available()

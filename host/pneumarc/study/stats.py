@@ -1,26 +1,8 @@
-"""The paper's statistics, written out: Wilcoxon signed-rank, Kruskal-Wallis, Spearman, summaries.
+"""The paper's statistics (Sec. 4), written out: Wilcoxon signed-rank, Kruskal-Wallis, Spearman, summaries.
 
-The paper (Sec. 4) reports two-sided paired Wilcoxon signed-rank tests (coupled vs sealed over
-matched trials; p_max 5 vs 10 psi within a topology), Kruskal-Wallis tests (waveform within a
-topology) and Spearman rank correlations (r̄ and PR against NMSE over all trials). Its
-p-values are those of the usual conventions, which are the ones here (and scipy.stats's
-defaults, against which tests/host/test_study_stats.py checks every function):
-
-- **Wilcoxon** (:func:`wilcoxon`): differences of exactly 0 are dropped ("wilcox"), |d| ranked
-  with ties at their average rank; the statistic is min(R+, R-). The p-value is exact (the
-  distribution of R+ over the 2^n sign patterns) when n <= 50 and no |d| ties, or when n <= 13
-  (then with the tied ranks as they are); otherwise the normal approximation with the tie
-  correction of the variance and no continuity correction. With 18 pairs all one way, the exact
-  p is 2 / 2^18 = 7.6e-6, the paper's topology p.
-- **Kruskal-Wallis** (:func:`kruskal`): H on average ranks with the tie correction, p from the
-  chi-square distribution with k - 1 degrees of freedom.
-- **Spearman** (:func:`spearman`): the Pearson correlation of average ranks; p two-sided from
-  Student's t with n - 2 degrees of freedom, t = rho * sqrt((n - 2) / (1 - rho^2)).
-- **Summaries** (:func:`summary`): median and quartiles by linear interpolation (numpy's
-  default), mean and the sample standard deviation (n - 1), the paper's "mean ± std".
-
-The special functions (regularised incomplete gamma and beta) are the continued fractions of
-Numerical Recipes (3rd ed., Sec. 6.2 and 6.4), good to ~1e-14 relative here.
+Each p-value follows the usual convention (scipy.stats's defaults, which tests/host/test_study_stats.py
+checks every function against); the special functions (regularised incomplete gamma and beta) are the
+continued fractions of Numerical Recipes (3rd ed., Sec. 6.2 and 6.4), good to ~1e-14 relative here.
 """
 
 from __future__ import annotations
@@ -185,7 +167,15 @@ def _signed_rank_counts(ranks2: np.ndarray) -> np.ndarray:
 
 
 def wilcoxon(x: ArrayLike, y: ArrayLike | None = None) -> TestResult:
-    """Two-sided Wilcoxon signed-rank test of x - y (or x) against 0 (module docstring)."""
+    """Two-sided Wilcoxon signed-rank test of x - y (or x) against 0, as the paper pairs trials
+    (coupled vs sealed over matched trials; p_max 5 vs 10 psi within a topology).
+
+    Differences of exactly 0 are dropped ("wilcox"), |d| ranked with ties at their average rank;
+    the statistic is min(R+, R-). The p-value is exact (the distribution of R+ over the 2^n sign
+    patterns) when n <= 50 and no |d| ties, or when n <= 13 (then with the tied ranks as they
+    are); otherwise the normal approximation with the tie correction of the variance and no
+    continuity correction. With 18 pairs all one way, the exact p is 2 / 2^18 = 7.6e-6, the
+    paper's topology p."""
     d = _finite(x, "wilcoxon")
     if y is not None:
         other = _finite(y, "wilcoxon")
@@ -216,7 +206,9 @@ def wilcoxon(x: ArrayLike, y: ArrayLike | None = None) -> TestResult:
 
 
 def kruskal(*groups: ArrayLike) -> TestResult:
-    """Kruskal-Wallis H test over two or more groups (module docstring)."""
+    """Kruskal-Wallis H test over two or more groups (the paper: waveforms within a topology): H on
+    average ranks with the tie correction, p from the chi-square distribution with k - 1 degrees
+    of freedom."""
     arrays = [_finite(g, "kruskal") for g in groups]
     if len(arrays) < 2:
         raise PneumaError(f"kruskal: needs at least 2 groups, got {len(arrays)}")
@@ -240,7 +232,9 @@ def kruskal(*groups: ArrayLike) -> TestResult:
 
 
 def spearman(x: ArrayLike, y: ArrayLike) -> TestResult:
-    """Spearman's rank correlation rho and its two-sided p (t with n - 2 df)."""
+    """Spearman's rank correlation rho (the Pearson correlation of average ranks; the paper: r̄ and
+    PR against NMSE) and its two-sided p from Student's t with n - 2 degrees of freedom,
+    t = rho * sqrt((n - 2) / (1 - rho^2))."""
     a, b = _finite(x, "spearman"), _finite(y, "spearman")
     if len(a) != len(b):
         raise PneumaError(f"spearman: {len(a)} and {len(b)} values")
@@ -273,7 +267,8 @@ class Summary:
 
 
 def summary(values: Sequence[float] | np.ndarray) -> Summary | None:
-    """Median, quartiles, mean and sample SD of the finite values; None when there are none."""
+    """Median, quartiles (linear interpolation, numpy's default), mean and sample SD (n - 1, the
+    paper's "mean ± std") of the finite values; None when there are none."""
     a = np.asarray(values, dtype=float)
     a = a[np.isfinite(a)]
     if len(a) == 0:
