@@ -1,10 +1,8 @@
 """``host import``: the lab's existing logs into trial files (``shared/trial_format.md``).
 
-- :func:`import_log` converts one log and writes the trial; :func:`parse_log` does the
-  conversion in memory only; with no mapping both infer it (:func:`infer_mapping`).
-- :class:`LogMapping` says which columns are what; :func:`load_mapping` reads one from TOML,
-  :func:`preset` returns a shipped one (``oct16-raw``, ``oct25-cleaned``; :func:`preset_names`).
-- :func:`list_experiments` and :func:`read_experiment` read the logger's HDF5 archives.
+:func:`import_log` (written) and :func:`parse_log` (in memory), inferring the mapping without one
+(:func:`infer_mapping`); :class:`LogMapping` from :func:`load_mapping` or :func:`preset`; the HDF5
+archives through :func:`list_experiments` and :func:`read_experiment`. The README's "Importing the lab's logs".
 """
 
 from pneumarc.importer.h5_archive import list_experiments, read_experiment

@@ -1,11 +1,6 @@
-"""The lab logger's monthly HDF5 archives (``experiments/YYYY_Month.h5``) as import sources.
-
-One group per experiment (``exp_041_axial_Nov12_15h17m``) holds a 2-D dataset ``data`` (one row
-per logger tick) whose column names are the group's ``columns`` attribute, and attributes
-``timestamp``, ``wave_function`` (``experiment_type`` in some logger versions), ``arduino_ids``,
-``target_pressures`` (``target_pressures_psi``), ``mocap_enabled`` (Jeevan-HM/Soft-Robotic-Arm
-main.py ``DataLogger``; experiments/h5_to_csv.py reads them back). :func:`list_experiments` and
-:func:`read_experiment`; every problem is a one-line PneumaError.
+"""The lab logger's monthly HDF5 archives (``experiments/YYYY_Month.h5``) as import sources:
+:func:`list_experiments`, and :func:`read_experiment` (which gives the layout); every problem
+is a one-line PneumaError.
 """
 
 from __future__ import annotations
@@ -133,7 +128,14 @@ def list_experiments(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
 
 
 def read_experiment(path: str | os.PathLike[str], name: str) -> tuple[SourceTable, dict[str, Any]]:
-    """The experiment ``name`` of the archive ``path``: its columns, and its attributes for the metadata."""
+    """The experiment ``name`` of the archive ``path``: its columns, and its attributes for the metadata.
+
+    One group per experiment (``exp_041_axial_Nov12_15h17m``) holds a 2-D dataset ``data`` (one row
+    per logger tick) whose column names are the group's ``columns`` attribute, and attributes
+    ``timestamp``, ``wave_function`` (``experiment_type`` in some logger versions), ``arduino_ids``,
+    ``target_pressures`` (``target_pressures_psi``), ``mocap_enabled`` (Jeevan-HM/Soft-Robotic-Arm
+    main.py ``DataLogger``; experiments/h5_to_csv.py reads them back).
+    """
     p = Path(path)
     where = f"{p}:{name}"
     with _open(p) as f, _damaged(where):

@@ -1,9 +1,7 @@
 """Which columns of a lab log are what, read from its header and its data (``host import`` without
 ``--preset``/``--mapping``); the rules and their sources: ``shared/trial_format.md``, "Imported trials".
-
-:func:`wanted_columns` names the columns worth reading; :func:`infer_mapping` returns the
-:class:`~pneumarc.importer.mapping.LogMapping` and the :class:`Evidence` for it, or raises
-PneumaError listing the candidates when the data cannot say which five channels are the column.
+:func:`wanted_columns` names the columns worth reading; :func:`infer_mapping` returns the mapping and
+the :class:`Evidence` for it, or raises PneumaError listing the candidates when the data cannot tell.
 """
 
 from __future__ import annotations

@@ -1,42 +1,6 @@
-"""Lab logs into trial files (``shared/trial_format.md``): the library under ``host import``.
-
-The lab's PC logger writes one CSV row per control tick (about 100 Hz) with the time, the
-commanded and measured pressures in psi, and the latest motion-capture pose it had. Importing:
-
-1. **Columns.** A :class:`~pneumarc.importer.mapping.LogMapping` says which column is which
-   (a preset, a mapping file, or inferred from the log by :mod:`pneumarc.importer.infer`);
-   a mapped column missing from the file, or a cell that is not a number, is an error naming
-   the file, the line and the column. An empty cell, ``nan`` or ``inf`` is a missing value.
-2. **Start-up rows.** The logger writes 0.0 for a channel until its Arduino has answered, so the
-   first rows of a log hold zeros that are not readings. The rig counts as running from the
-   first row by which *every one of the five mapped pouch columns has held a non-zero value*
-   (the latest of the five "first non-zero" rows); the rows before it are dropped and counted
-   (``counts.start_rows_dropped``). A live transducer does not read exactly 0.000 psi (the lab
-   logs show offsets of several hundredths), so a later exact zero is kept as data, and counted
-   (``counts.pouch_zero_cells``) in case it was a failed read. The logger also writes its latest
-   readings on every row, new or not (in the lab's logs a channel changes about every 17 rows,
-   5-6 Hz): those rows are kept as logged, and ``counts.pouch_updates`` (rows where any pouch
-   changed) and ``source.pouch_update_rate_hz`` say how many bring new values.
-3. **Mocap.** Motive streamed at about 50 Hz under the 100 Hz log, so consecutive rows repeat
-   a frame. A new frame is a row whose mapped mocap values (all bodies together) differ from
-   the previous row's; each run of repeats collapses to its first row (the first time the
-   logger had that frame), which dates the frame. A body whose seven values are all 0 in a
-   frame was not tracked (Motive's "untracked"): a gap, not a pose. The frames go to
-   ``NAME.mocap.csv``; on each kept row the poses and theta are interpolated linearly between
-   the two tracked frames around it (theta between the thetas of those frames, as ``host
-   record`` does), never across more than ``max_gap_s``, and ``mocap_valid`` says where that
-   worked (:func:`pneumarc.mocap.resample.collapse_repeats` and ``interpolate``/``nlerp``).
-4. **Theta** is the paper's Eq. 3, theta = (180/pi)·2·acos(|w of q_ref^-1 ⊗ q_tip|), between the
-   mapped reference and tip bodies (1 and 3 in the lab's rig), or from Motive's world frame
-   when the mapping's reference is ``"world"`` (a log that kept the tip body only); the
-   formula is :func:`pneumarc.mocap.angle.bending_angle_deg`.
-5. **Times** must increase from row to row (an error names the row otherwise).
-
-Clocks: ``t_s`` and ``device_time_us`` are the log's ``time`` column, which is the *logging PC's*
-clock (seconds since the logger started), not a device clock; ``seq`` is the source row index
-(its data rows counted from 0, wrapping at 2^16 like telemetry). There are no ADC counts, DAC
-codes or on-chip estimates in the logs: those columns stay empty (the psi are the logger's, see
-``calibration`` in the metadata).
+"""Lab logs into trial files (``shared/trial_format.md``, "Imported trials"): the library under ``host import``.
+:func:`parse_log` converts a log in memory and says how (columns, start-up rows, mocap, theta,
+times, clocks); :func:`import_log` writes the trial.
 """
 
 from __future__ import annotations
@@ -312,8 +276,47 @@ def parse_log(src: str | os.PathLike[str], mapping: LogMapping | str | os.PathLi
               max_gap_s: float = DEFAULT_MAX_GAP_S, table: SourceTable | None = None) -> ImportedLog:
     """Reads the lab log ``src`` with ``mapping`` (a :class:`LogMapping`, a preset name or a TOML
     path; None: inferred from the log, :mod:`pneumarc.importer.infer`) and converts it in memory:
-    start-up rows dropped, mocap collapsed and interpolated onto the rows, theta computed (module
-    docstring). ``table`` gives the columns already read (an HDF5 experiment). Raises PneumaError."""
+    start-up rows dropped, mocap collapsed and interpolated onto the rows, theta computed (below).
+    ``table`` gives the columns already read (an HDF5 experiment). Raises PneumaError.
+
+    The lab's PC logger writes one CSV row per control tick (about 100 Hz) with the time, the
+    commanded and measured pressures in psi, and the latest motion-capture pose it had. Importing:
+
+    1. **Columns.** A :class:`~pneumarc.importer.mapping.LogMapping` says which column is which
+       (a preset, a mapping file, or inferred from the log by :mod:`pneumarc.importer.infer`);
+       a mapped column missing from the file, or a cell that is not a number, is an error naming
+       the file, the line and the column. An empty cell, ``nan`` or ``inf`` is a missing value.
+    2. **Start-up rows.** The logger writes 0.0 for a channel until its Arduino has answered, so the
+       first rows of a log hold zeros that are not readings. The rig counts as running from the
+       first row by which *every one of the five mapped pouch columns has held a non-zero value*
+       (the latest of the five "first non-zero" rows); the rows before it are dropped and counted
+       (``counts.start_rows_dropped``). A live transducer does not read exactly 0.000 psi (the lab
+       logs show offsets of several hundredths), so a later exact zero is kept as data, and counted
+       (``counts.pouch_zero_cells``) in case it was a failed read. The logger also writes its latest
+       readings on every row, new or not (in the lab's logs a channel changes about every 17 rows,
+       5-6 Hz): those rows are kept as logged, and ``counts.pouch_updates`` (rows where any pouch
+       changed) and ``source.pouch_update_rate_hz`` say how many bring new values.
+    3. **Mocap.** Motive streamed at about 50 Hz under the 100 Hz log, so consecutive rows repeat
+       a frame. A new frame is a row whose mapped mocap values (all bodies together) differ from
+       the previous row's; each run of repeats collapses to its first row (the first time the
+       logger had that frame), which dates the frame. A body whose seven values are all 0 in a
+       frame was not tracked (Motive's "untracked"): a gap, not a pose. The frames go to
+       ``NAME.mocap.csv``; on each kept row the poses and theta are interpolated linearly between
+       the two tracked frames around it (theta between the thetas of those frames, as ``host
+       record`` does), never across more than ``max_gap_s``, and ``mocap_valid`` says where that
+       worked (:func:`pneumarc.mocap.resample.collapse_repeats` and ``interpolate``/``nlerp``).
+    4. **Theta** is the paper's Eq. 3, theta = (180/pi)·2·acos(|w of q_ref^-1 ⊗ q_tip|), between the
+       mapped reference and tip bodies (1 and 3 in the lab's rig), or from Motive's world frame
+       when the mapping's reference is ``"world"`` (a log that kept the tip body only); the
+       formula is :func:`pneumarc.mocap.angle.bending_angle_deg`.
+    5. **Times** must increase from row to row (an error names the row otherwise).
+
+    Clocks: ``t_s`` and ``device_time_us`` are the log's ``time`` column, which is the *logging PC's*
+    clock (seconds since the logger started), not a device clock; ``seq`` is the source row index
+    (its data rows counted from 0, wrapping at 2^16 like telemetry). There are no ADC counts, DAC
+    codes or on-chip estimates in the logs: those columns stay empty (the psi are the logger's, see
+    ``calibration`` in the metadata).
+    """
     src = Path(src)
     resolved = None if mapping is None else resolve_mapping(mapping)
     if not (isinstance(max_gap_s, int | float) and 0 < max_gap_s <= 10):

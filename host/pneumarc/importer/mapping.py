@@ -1,25 +1,7 @@
 """Which columns of a lab log are what: the explicit column mapping of ``host import``.
 
-A mapping is a small TOML file (the presets in ``presets/`` are examples to copy)::
-
-    name = "my-layout"
-    description = "what this layout is and where it comes from"
-    time = "time"                                          # seconds, increasing
-    pouches = ["p1", "p2", "p3", "p4", "p5"]               # sensing column P1 (distal) .. P5 (proximal), psi
-    commands = ["cmd2", "cmd3", "cmd4"]                    # commanded psi of segments 2, 3, 4 ("" = not logged)
-    sensing_command = "cmd1"                               # optional: the sensing column's own regulator
-
-    [mocap]                                                # optional: no [mocap], no theta
-    bodies = { 1 = "mocap_1_", 3 = "mocap_3_" }            # id = column prefix (+ x y z qx qy qz qw) or 7 names
-    reference = 1                                          # body id, or "world" (Motive's frame); default 1
-    tip = 3                                                # default 3
-
-    [trial]                                                # optional metadata defaults
-    waveform_from_name = ["axial", "circular"]             # first word found in the log's file name
-    # topology = "sealed"   p0_psi = 2.0   waveform = "axial"   pmax_psi = 10.0   period_s = 10.0
-
-Unknown keys are refused (a typo must not silently drop a column). :func:`load_mapping` reads
-a file, :func:`preset` a shipped preset by name, :func:`preset_names` lists them.
+A mapping is a small TOML file (:func:`load_mapping` gives its keys; the presets in ``presets/``
+are examples to copy); :func:`preset` returns a shipped one, :func:`preset_names` lists them.
 """
 
 from __future__ import annotations
@@ -302,7 +284,28 @@ def _toml(text: str, where: str) -> dict[str, Any]:
 
 
 def load_mapping(path: str | os.PathLike[str]) -> LogMapping:
-    """Reads a mapping TOML file (module docstring for the keys). Raises PneumaError."""
+    """Reads a mapping TOML file. Raises PneumaError.
+
+    A mapping is a small TOML file (the presets in ``presets/`` are examples to copy)::
+
+        name = "my-layout"
+        description = "what this layout is and where it comes from"
+        time = "time"                                          # seconds, increasing
+        pouches = ["p1", "p2", "p3", "p4", "p5"]               # sensing column P1 (distal) .. P5 (proximal), psi
+        commands = ["cmd2", "cmd3", "cmd4"]                    # commanded psi of segments 2, 3, 4 ("" = not logged)
+        sensing_command = "cmd1"                               # optional: the sensing column's own regulator
+
+        [mocap]                                                # optional: no [mocap], no theta
+        bodies = { 1 = "mocap_1_", 3 = "mocap_3_" }            # id = column prefix (+ x y z qx qy qz qw) or 7 names
+        reference = 1                                          # body id, or "world" (Motive's frame); default 1
+        tip = 3                                                # default 3
+
+        [trial]                                                # optional metadata defaults
+        waveform_from_name = ["axial", "circular"]             # first word found in the log's file name
+        # topology = "sealed"   p0_psi = 2.0   waveform = "axial"   pmax_psi = 10.0   period_s = 10.0
+
+    Unknown keys are refused (a typo must not silently drop a column).
+    """
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
