@@ -1,14 +1,5 @@
-"""Counts and codes into physical units on the host, from ``shared/calibration.md``.
-
-- **ADS1115 counts -> pouch pressure** (section 2): ``psi = gain * (counts - offset)``, nominal
-  ``offset = 2666.67`` counts (0.5 V) and ``gain = 1.40625e-3`` psi/count (187.5 uV per count
-  at PGA +/-6.144 V, 30 psi over 4 V). Per-sensor values replace the nominal ones when the lab
-  has fitted them.
-- **MCP4725 code -> commanded pressure** (section 1): ``psi = (code - offset) / gain`` with
-  offset 0 and 136.5 codes/psi. ``0xFFFF`` in telemetry means "unknown" and maps to NaN.
-
-A :class:`Calibration` is stored in every trial's metadata, so a trial file says which
-numbers turned its counts into psi.
+"""Counts and codes into physical units on the host, from ``shared/calibration.md``: :class:`Calibration`.
+It is stored in every trial's metadata, so a trial file says which numbers turned its counts into psi.
 """
 
 from __future__ import annotations
@@ -44,7 +35,15 @@ def nominal_sensor(pga: int = 0) -> tuple[float, float]:
 
 @dataclass(frozen=True)
 class Calibration:
-    """Per-pouch ADC calibration (P1..P5) and per-channel regulator calibration (segments 2-4)."""
+    """Per-pouch ADC calibration (P1..P5) and per-channel regulator calibration (segments 2-4).
+
+    - **ADS1115 counts -> pouch pressure** (section 2): ``psi = gain * (counts - offset)``, nominal
+      ``offset = 2666.67`` counts (0.5 V) and ``gain = 1.40625e-3`` psi/count (187.5 uV per count
+      at PGA +/-6.144 V, 30 psi over 4 V). Per-sensor values replace the nominal ones when the lab
+      has fitted them.
+    - **MCP4725 code -> commanded pressure** (section 1): ``psi = (code - offset) / gain`` with
+      offset 0 and 136.5 codes/psi. ``0xFFFF`` in telemetry means "unknown" and maps to NaN.
+    """
 
     sensor_offset_counts: tuple[float, ...] = field(default_factory=lambda: (nominal_sensor()[0],) * POUCHES)
     sensor_gain_psi_per_count: tuple[float, ...] = field(default_factory=lambda: (nominal_sensor()[1],) * POUCHES)

@@ -1,13 +1,5 @@
-"""A PneumaRC board on a port: connect, wait for its info frame, command it, keep it alive.
-
-:func:`connect` opens the port (a device path or a pyserial URL such as the virtual rig's
-``socket://``), which resets an Arduino through DTR; instead of sleeping it waits for the
-firmware's info frame (sent at boot, and on ``get_info``), checks the protocol version, and
-returns a :class:`Device`; ``no_reset=True`` opens it without the reset where the OS allows
-(:data:`pneumarc.link.NO_RESET_LIMITS`). Closing a Device sends ``stop`` first, so no session
-ends with the regulators driven, whatever ended it (an error, Ctrl-C). A reader thread stamps
-every chunk of bytes with the host's monotonic clock as it arrives and decodes it
-(:class:`pneumarc.link.FrameStream`), so :meth:`Device.poll` returns ``(host_rx_s, frame)`` pairs.
+"""A PneumaRC board on a port: connect, wait for its info frame, command it, keep it alive
+(:func:`connect`, :class:`Device`; the link: the README's "The link" and ``shared/wire_format.md``).
 """
 
 from __future__ import annotations
@@ -303,11 +295,20 @@ def _open(url: str, no_reset: bool = False) -> Link:
 
 
 def connect(url: str, *, info_timeout_s: float = INFO_TIMEOUT_S, no_reset: bool = False) -> Device:
-    """Opens ``url`` and waits for the firmware's info frame (see the module docstring); with
+    """Opens ``url`` and waits for the firmware's info frame (below); with
     ``no_reset``, the board keeps running, so the info frame is asked for at once.
 
     Raises PneumaError when nothing answers within ``info_timeout_s``, when the bytes that
     arrive are not PneumaRC frames, or when the firmware speaks another protocol version.
+
+    It opens the port (a device path or a pyserial URL such as the virtual rig's
+    ``socket://``), which resets an Arduino through DTR; instead of sleeping it waits for the
+    firmware's info frame (sent at boot, and on ``get_info``), checks the protocol version, and
+    returns a :class:`Device`; ``no_reset=True`` opens it without the reset where the OS allows
+    (:data:`pneumarc.link.NO_RESET_LIMITS`). Closing a Device sends ``stop`` first, so no session
+    ends with the regulators driven, whatever ended it (an error, Ctrl-C). A reader thread stamps
+    every chunk of bytes with the host's monotonic clock as it arrives and decodes it
+    (:class:`pneumarc.link.FrameStream`), so :meth:`Device.poll` returns ``(host_rx_s, frame)`` pairs.
     """
     link = _open(url, no_reset)
     frames: queue.Queue = queue.Queue()

@@ -1,15 +1,5 @@
-"""The serial link, host side: a frame reader that never raises on bad bytes, and a command writer.
-
-Both work on any byte source or sink: a pyserial port (:func:`open_port` takes
-``/dev/ttyACM0``, ``socket://127.0.0.1:PORT`` and ``loop://`` alike), a socket wrapper, a
-file, or nothing at all (:meth:`FrameStream.feed`). Port discovery, reconnects and the wait
-after the DTR reset are not done here.
-
->>> stream = FrameStream()
->>> [f.type for f in stream.feed(b"\\x02\\x55\\x00" + wire.encode_frame("event", 0, 42, {"code": 1, "arg": 0}))]
-['event']
->>> stream.stats.errors["length"], stream.stats.dropped_bytes
-(1, 2)
+"""The serial link, host side: a frame reader that never raises on bad bytes (:class:`FrameStream`),
+and a command writer (:class:`CommandWriter`); the link itself: the README's "The link".
 """
 
 from __future__ import annotations
@@ -87,6 +77,17 @@ class FrameStream:
     Bad input never raises: a rejected frame is counted in :attr:`stats` and kept in
     :attr:`last_error`, and bytes are dropped up to the next delimiter. Errors of the source
     itself (a port that went away) do propagate.
+
+    Both work on any byte source or sink: a pyserial port (:func:`open_port` takes
+    ``/dev/ttyACM0``, ``socket://127.0.0.1:PORT`` and ``loop://`` alike), a socket wrapper, a
+    file, or nothing at all (:meth:`FrameStream.feed`). Port discovery, reconnects and the wait
+    after the DTR reset are not done here.
+
+    >>> stream = FrameStream()
+    >>> [f.type for f in stream.feed(b"\\x02\\x55\\x00" + wire.encode_frame("event", 0, 42, {"code": 1, "arg": 0}))]
+    ['event']
+    >>> stream.stats.errors["length"], stream.stats.dropped_bytes
+    (1, 2)
     """
 
     def __init__(self, source: ByteSource | None = None, *, accept: wire.Direction | None = "device",

@@ -1,20 +1,5 @@
-"""The trial file: one CSV row per telemetry tick, a JSON sidecar, and the raw mocap stream.
-
-A trial ``NAME`` is three files side by side (the format is ``shared/trial_format.md``):
-
-- ``NAME.csv``: one header row of column names, then one row per telemetry frame on the
-  firmware's tick grid. Empty cells are missing values (an unknown DAC code, mocap occluded or
-  out of reach, a column an imported log does not have). ``pandas.read_csv`` and MATLAB's
-  ``readtable`` read it as it is.
-- ``NAME.json``: the metadata (topology, P0, waveform, firmware, calibration, counters, clock
-  fits) and a description with the unit of every column. ``"complete": false`` until the
-  trial ends; rewritten atomically (write, then rename) at every flush, so it always parses.
-- ``NAME.mocap.csv``: every motion-capture frame as received (its own clocks and the host
-  receive time), so the alignment onto the tick grid can be redone from the raw data.
-
-Writing is incremental: :class:`TrialWriter` flushes both CSVs and rewrites the sidecar at
-least once a second, so a process that dies (even by SIGKILL) leaves files that read back with
-everything up to its last second.
+"""The trial file: one CSV row per telemetry tick, a JSON sidecar, and the raw mocap stream (the
+format: ``shared/trial_format.md``). :class:`TrialWriter` writes one, :func:`read_trial` reads it back.
 """
 
 from __future__ import annotations
@@ -175,11 +160,27 @@ class _CsvOut:
 
 
 class TrialWriter:
-    """Writes one trial incrementally (see the module docstring).
+    """Writes one trial incrementally.
 
     ``metadata`` becomes the sidecar (``format``, ``columns``, ``complete`` and ``counts`` are
     added); :meth:`set_counts` and :meth:`update_metadata` change what the next flush writes.
     Refuses to replace an existing trial unless ``overwrite``.
+
+    A trial ``NAME`` is three files side by side:
+
+    - ``NAME.csv``: one header row of column names, then one row per telemetry frame on the
+      firmware's tick grid. Empty cells are missing values (an unknown DAC code, mocap occluded or
+      out of reach, a column an imported log does not have). ``pandas.read_csv`` and MATLAB's
+      ``readtable`` read it as it is.
+    - ``NAME.json``: the metadata (topology, P0, waveform, firmware, calibration, counters, clock
+      fits) and a description with the unit of every column. ``"complete": false`` until the
+      trial ends; rewritten atomically (write, then rename) at every flush, so it always parses.
+    - ``NAME.mocap.csv``: every motion-capture frame as received (its own clocks and the host
+      receive time), so the alignment onto the tick grid can be redone from the raw data.
+
+    Writing is incremental: the writer flushes both CSVs and rewrites the sidecar at
+    least once a second, so a process that dies (even by SIGKILL) leaves files that read back with
+    everything up to its last second.
     """
 
     def __init__(self, path: str | os.PathLike[str], metadata: Mapping[str, Any], *,

@@ -1,18 +1,8 @@
-"""The PneumaRC wire format, read at import time from ``shared/wire_format.json``.
+"""The PneumaRC wire format, read at import time from ``shared/wire_format.json`` (``shared/wire_format.md``).
 
-Nothing about the layout is written here: frame types, field order and types, enums and flag
-bits all come from the JSON, which is also what the firmware's generated ``wire_format.h``
-and the golden vectors in ``shared/golden/frames.tsv`` are made from.
-
-A frame on the link is ``COBS(header || payload || crc16_le(header || payload)) || 0x00``
-with the CRC-16/CCITT-FALSE of ``binascii.crc_hqx(data, 0xFFFF)``. :func:`encode_frame`
-builds those bytes, delimiter included; :func:`decode_frame` checks one frame (delimiter
-removed) by the firmware's rules, in the firmware's order (COBS and size, length, CRC, type,
-payload length), and raises a :class:`FrameError` whose ``kind`` is the counter it belongs to.
-
->>> frame = decode_frame(encode_frame("ping", seq=1, time_us=0, fields={})[:-1])
->>> frame.type, frame.seq
-('ping', 1)
+Nothing about the layout is written here: frame types, fields, enums and flag bits all come from the
+JSON, as the firmware's generated ``wire_format.h`` and ``shared/golden/frames.tsv`` do.
+:func:`encode_frame` and :func:`decode_frame` give the framing.
 """
 
 from __future__ import annotations
@@ -345,6 +335,16 @@ def decode_frame(frame: bytes, direction: Direction | None = None) -> Frame:
     (what the firmware reads); None accepts every known type. Raises a :class:`FrameError`
     subclass: :class:`FramingError` (bad COBS, too long), :class:`LengthError`,
     :class:`CrcError` or :class:`FrameTypeError`, checked in that order as the firmware does.
+
+    A frame on the link is ``COBS(header || payload || crc16_le(header || payload)) || 0x00``
+    with the CRC-16/CCITT-FALSE of ``binascii.crc_hqx(data, 0xFFFF)``. :func:`encode_frame`
+    builds those bytes, delimiter included; :func:`decode_frame` checks one frame (delimiter
+    removed) by the firmware's rules, in the firmware's order (COBS and size, length, CRC, type,
+    payload length), and raises a :class:`FrameError` whose ``kind`` is the counter it belongs to.
+
+    >>> frame = decode_frame(encode_frame("ping", seq=1, time_us=0, fields={})[:-1])
+    >>> frame.type, frame.seq
+    ('ping', 1)
     """
     if len(frame) > MAX_ENCODED_BYTES:
         raise FramingError(f"frame: expected at most {MAX_ENCODED_BYTES} bytes between delimiters "
