@@ -201,7 +201,8 @@ def test_enum_fields_take_member_names(golden):
      r"set_pressures.pressure_mpsi\[2\]: expected 0..65535 \(u16\), got -1"),
     ("set_pressures", 0, {"pressure_mpsi": 5, "duration_ms": 0}, r"expected 3 values \(u16\[3\]\), got 5"),
     ("start_waveform", 0, {"waveform": "square", "pmax_mpsi": 1, "duration_ms": 0, "period_ms": 1},
-     r"start_waveform.waveform: expected one of idle, axial, circular, triangular \(enum waveform\), got 'square'"),
+     r"start_waveform.waveform: expected one of idle, axial, circular, triangular "
+     r"\(enum waveform\), got 'square'"),
     ("start_waveform", 0, {"waveform": 1.5, "pmax_mpsi": 1, "duration_ms": 0, "period_ms": 1},
      r"start_waveform.waveform: expected an integer \(u8\), got 1.5"),
 ])
