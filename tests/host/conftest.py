@@ -7,7 +7,10 @@
   the wire bytes of any frame);
 - the generated reference shared/wire_format.md, parsed (fixture ``wire_md``);
 - the virtual rig's board commands (fixtures ``native`` and ``avr``: built by ``make -C sim``
-  if missing; the test is skipped, saying why, when a board cannot be built here).
+  if missing; the test is skipped, saying why, when a board cannot be built here);
+- the test tiers (markers in pyproject.toml): a test that uses ``native`` is marked ``rig``, one
+  that uses ``avr`` ``avr`` and ``rig``, the same for a ``backend`` parameter, and the tests of
+  MARKS below as listed; a test that starts a VirtualRig without the ``rig`` mark fails.
 """
 
 from __future__ import annotations
@@ -142,3 +145,66 @@ def native() -> list[str]:
 @pytest.fixture(scope="session")
 def avr() -> list[str]:
     return _board("avr")
+
+
+# ---- test tiers -----------------------------------------------------------------------------
+
+# Tests that start a board or take long without saying so by a fixture or a `backend` parameter
+# (module::name, or module for all of its tests) -> their marks. `slow`: about 10 s or more of its
+# own in a --durations run on this 2-core machine shared by other jobs (2 s and more when idle: a
+# PlatformIO build, a training, the lab's logs, a subprocess importing the whole package).
+MARKS: dict[str, tuple[str, ...]] = {
+    "test_sim_acceptance.py::test_dac_codes_are_the_same_tick_for_tick": ("rig", "avr"),
+    "test_sim_acceptance.py::test_theta_is_the_same_where_the_count_histories_are": ("rig", "avr"),
+    "test_sim_acceptance.py::test_a_trial_does_not_depend_on_the_host_timing": ("rig", "avr"),
+    "test_train_bench.py": ("slow",),  # 36 synthetic trials of 200 s, trained and timed
+    "test_import_lab.py": ("slow",),  # the lab's logs (skipped when they are not beside the checkout)
+    "test_train_lab.py": ("slow",),
+    "test_study_lab.py": ("slow",),
+    "test_quant_corpus.py::test_lab_logs_meet_the_targets": ("slow",),
+    "test_study_ablation.py::test_every_subset_agrees_with_the_straightforward_loop": ("slow",),
+    "test_monitor.py::test_plot_view_draws_the_pressures_and_both_angles": ("slow",),
+    "test_flash.py::test_a_model_too_big_for_the_uno_does_not_link": ("slow",),  # a PlatformIO build
+    "test_flash.py::test_offline_platformio_builds_the_header_but_cannot_upload": ("slow",),
+    "test_flash_rig_safety.py::test_a_copied_checkout_rebuilds_against_its_own_sources": ("slow",),
+    "test_session_end.py::test_every_command_sends_stop_last": ("slow",),  # five `host` subprocesses
+    "test_no_reset_cli.py::test_no_reset_on_a_virtual_rigs_port_is_a_one_line_error": ("slow",),
+    "test_train_cli.py::test_search_prints_nmse_beside_the_cost": ("slow",),
+    "test_study_report.py::test_host_study_writes_the_report": ("slow",),
+}
+_FIXTURE_MARKS = {"native": ("rig",), "avr": ("rig", "avr"), "avr_default": ("rig", "avr")}
+HOST_TESTS = Path(__file__).resolve().parent
+
+
+def _marks_for(item: pytest.Item) -> set[str]:
+    marks: set[str] = set()
+    for fixture in getattr(item, "fixturenames", ()):
+        marks.update(_FIXTURE_MARKS.get(fixture, ()))
+    callspec = getattr(item, "callspec", None)
+    backend = callspec.params.get("backend") if callspec is not None else None
+    marks.update(_FIXTURE_MARKS.get(backend, ()) if isinstance(backend, str) else ())
+    module = item.path.name
+    marks.update(MARKS.get(module, ()))
+    marks.update(MARKS.get(f"{module}::{getattr(item, 'originalname', item.name)}", ()))
+    return marks
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Marks the tests of tests/host by _marks_for (test_test_layout.py checks that MARKS names real tests)."""
+    for item in items:
+        if HOST_TESTS in item.path.parents:
+            for name in sorted(_marks_for(item)):
+                item.add_marker(name)
+
+
+@pytest.fixture(autouse=True)
+def _unmarked_tests_start_no_rig(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The rig mark is honest: a test without it that starts a VirtualRig fails, saying so."""
+    if request.node.get_closest_marker("rig") is not None:
+        return
+    from pneumarc.sim.rig import VirtualRig
+
+    def refuse(self: VirtualRig) -> VirtualRig:
+        pytest.fail(f"{request.node.nodeid} starts a VirtualRig: mark it rig (tests/host/conftest.py MARKS)")
+
+    monkeypatch.setattr(VirtualRig, "start", refuse)
