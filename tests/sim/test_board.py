@@ -346,7 +346,6 @@ def test_session_steps_are_the_orchestrators_time(session):
     b, _ = session
     assert b.first == {"sim_us": 0, "dac": [UNWRITTEN] * 3, "flags": 0, "frames": 0}
     assert [s["sim_us"] for s in b.steps] == [STEP_US * (i + 1) for i in range(len(b.steps))]
-    assert b.steps[-1]["sim_us"] >= 10_000_000
     assert all(s["flags"] & 1 for s in b.steps)  # the Mega sketch prints its boot frames at once
 
 

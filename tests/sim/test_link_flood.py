@@ -105,9 +105,10 @@ def flood(request) -> Flood:
         burst = bytearray()
         while sent_bytes + size <= allowed:
             seq += 1
-            burst += host_frame(name, seq, payload=payload)
+            frame = host_frame(name, seq, payload=payload)
+            assert len(frame) == size, f"{name}: {len(frame)} bytes on the wire, FLOODS says {size}"
+            burst += frame
             sent_bytes += size
-        assert len(burst) % size == 0
         board.write_uart(bytes(burst))
         board.step()
     end = len(board.frames)
