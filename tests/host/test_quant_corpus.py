@@ -164,4 +164,5 @@ def test_lab_logs_meet_the_targets(lab_trials: dict[str, Path], name: str, layou
     assert m["max_abs_delta_deg"] <= MAX_DELTA_DEG and m["nmse_rel_increase"] <= MAX_REL_NMSE and m["targets"]["met"]
     assert new.quantised.proof.holds and not new.quantised.proof.can_saturate
     # the logs' psi (3-4 decimals) are not exactly the psi of whole counts: that rounding is reported apart
-    assert m["input_rounding_max_deg"] is not None and m["input_rounding_max_deg"] >= 0
+    # (a maximum of absolute values: what is checked is that there is some)
+    assert m["input_rounding_max_deg"] is not None and m["input_rounding_max_deg"] > 0
