@@ -17,15 +17,14 @@ import random
 import sys
 from pathlib import Path
 
+import natnet  # PyPI natnet (MIT), requirements-dev.txt
+import natnetsdk.NatNetClient as natnetsdk_client  # natnetsdk, requirements-dev.txt
 import pytest
+from natnet.packet_buffer import PacketBuffer
 from natnet_helpers import BODIES, VERSIONS, frame_packet, model_definitions_packet
 
 from pneumarc.mocap import natnet_bitstream as nb
 from pneumarc.mocap import natnet_decode as nd
-
-natnetsdk_client = pytest.importorskip("natnetsdk.NatNetClient", reason="natnetsdk (requirements.txt)")
-natnet = pytest.importorskip("natnet", reason="PyPI natnet (MIT), listed in requirements-dev.txt")
-from natnet.packet_buffer import PacketBuffer  # noqa: E402 (after the skip)
 
 IDS = [f"{a}.{b}" for a, b in VERSIONS]
 U64 = 2**64 - 1
