@@ -71,18 +71,26 @@ def field_ints(fields: Mapping[str, wire.FieldValue], name: str) -> tuple[int, .
 
 
 class MocapFrameLike(Protocol):
-    host_rx_s: float | None
-    frame_number: int
-    timestamp_s: float
-    exposure_s: float
-    transmit_s: float | None
-    bodies: dict
+    """One mocap frame as the recorder reads it (read-only: :class:`pneumarc.mocap.frames.MocapFrame`)."""
+
+    @property
+    def host_rx_s(self) -> float | None: ...
+    @property
+    def frame_number(self) -> int: ...
+    @property
+    def timestamp_s(self) -> float: ...
+    @property
+    def exposure_s(self) -> float: ...
+    @property
+    def transmit_s(self) -> float | None: ...
+    @property
+    def bodies(self) -> dict: ...
 
 
 class MocapSource(Protocol):
     """What the recorder reads mocap from (:mod:`pneumarc.mocap`'s NatNet client)."""
 
-    def drain(self) -> list[MocapFrameLike]: ...
+    def drain(self) -> Sequence[MocapFrameLike]: ...
 
     def close(self) -> None: ...
 
