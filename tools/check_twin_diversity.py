@@ -2,17 +2,18 @@
 """Signal diversity of the recorded pouch pressures on the virtual rig, beside the paper's: a benchmark.
 
     python3 tools/check_twin_diversity.py [--seconds 200] [--discard 10] [--seed 1] [--backend native|avr]
-                                          [--jobs 2] [--speed X] [--keep DIR] [--json]
+                                          [--jobs 2] [--keep DIR] [--json]
 
 For each topology (coupled, sealed) one circular trial (P0 = 1 psi, p_max = 10 psi, T = 10 s),
-recorded as ``host campaign`` records it (:func:`pneumarc.study.campaign.run_campaign`: ``host sim``
-and ``host record``, the counts turned into psi by the calibration in the trial's metadata,
-:mod:`pneumarc.calibration`). On the rows between the margins (the first and last ``--discard``
-seconds dropped, as ``host study`` drops them: :func:`pneumarc.study.per_trial.rows_between_margins`)
-it computes the paper's mean inter-pouch correlation r_bar and PC1 variance share
-(:mod:`pneumarc.study.metrics`), and prints them beside the paper's (:mod:`pneumarc.study.published`:
-coupled r_bar 0.992 +/- 0.005 and PC1 about 99 %, sealed r_bar 0.931 +/- 0.055, over its 18 trials per
-topology). Nothing is tuned to match; nothing is asserted on the numbers.
+recorded as ``host record`` records it from ``host sim`` (:func:`pneumarc.sim.spawn.host_sim`,
+:func:`pneumarc.record.session.record_trial`; no mocap, which r_bar and PC1 do not need, so the rig
+runs as fast as the recorder reads; the counts turned into psi by :mod:`pneumarc.calibration`).
+On the rows between the margins (the first and last ``--discard`` seconds dropped, as ``host study``
+drops them: :func:`pneumarc.study.per_trial.rows_between_margins`) it computes the paper's mean
+inter-pouch correlation r_bar and PC1 variance share (:mod:`pneumarc.study.metrics`) and prints them
+beside the paper's (:mod:`pneumarc.study.published`: coupled r_bar 0.992 +/- 0.005 and PC1 about
+99 %, sealed r_bar 0.931 +/- 0.055, over its 18 trials per topology). Nothing is tuned to match;
+nothing is asserted on the numbers.
 
 Exit status: 0 when every trial ran cleanly, whatever the numbers; 1 when a trial failed (a rig
 that cannot start, an incomplete trial, frames lost, a host timeout or ADC faults in the window);
@@ -22,8 +23,10 @@ that cannot start, an incomplete trial, frames lost, a host timeout or ADC fault
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import json
 import math
+import multiprocessing
 import sys
 import tempfile
 import time
@@ -39,8 +42,10 @@ import numpy as np  # noqa: E402
 from pneumarc import wire  # noqa: E402
 from pneumarc.calibration import Calibration  # noqa: E402
 from pneumarc.errors import PneumaError  # noqa: E402
+from pneumarc.record.session import TrialSpec, record_trial  # noqa: E402
+from pneumarc.sim.spawn import host_sim  # noqa: E402
 from pneumarc.study import published as PUB  # noqa: E402
-from pneumarc.study.campaign import PlannedTrial, Rig, run_campaign, trial_name  # noqa: E402
+from pneumarc.study.campaign import trial_name  # noqa: E402
 from pneumarc.study.metrics import mean_pairwise_correlation, pc1_variance_share  # noqa: E402
 from pneumarc.study.per_trial import rows_between_margins  # noqa: E402
 from pneumarc.trial import Trial, integrity_problem, read_trial  # noqa: E402
@@ -51,9 +56,6 @@ P0_PSI = 1.0
 PMAX_PSI = 10.0
 PERIOD_S = 10.0  # T = 10 s, f = 0.1 Hz (paper, Eq. 4)
 WAVEFORM = "circular"
-# native: as fast as the board, the twin and the recorder go on two cores (r_bar and PC1 need no
-# mocap, so a rig that falls behind this pace costs nothing); avr: the campaign's own default
-DEFAULT_SPEED = {"native": 8.0, "avr": None}
 HOST_TIMEOUT = int(wire.Status.host_timeout)
 WAVEFORM_ACTIVE = int(wire.Status.waveform_active)
 # The recorder keeps a few idle rows before the waveform starts and 0.5 s after it ends, and the
@@ -128,37 +130,48 @@ def analyse(trial: Trial, discard_s: float) -> TrialResult:
                        calibration=cal.source)
 
 
-def planned(seconds: float, seed: int) -> list[PlannedTrial]:
-    """One circular trial per topology, both with the twin's seed ``seed``."""
-    return [PlannedTrial(trial_name(t, P0_PSI, WAVEFORM, PMAX_PSI), t, P0_PSI, WAVEFORM, PMAX_PSI, seconds,
-                         PERIOD_S, seed) for t in TOPOLOGIES]
+def run_topology(folder: Path, backend: str, topology: str, seconds: float, discard_s: float,
+                 seed: int) -> TrialResult:
+    """Records one topology's trial into ``folder`` (replacing one of the same name) and analyses it;
+    a failed trial comes back with ``ok=False``."""
+    name = trial_name(topology, P0_PSI, WAVEFORM, PMAX_PSI)
+    spec = TrialSpec(waveform=WAVEFORM, pmax_psi=PMAX_PSI, duration_s=seconds, topology=topology, p0_psi=P0_PSI,
+                     period_s=PERIOD_S)
+    t0 = time.monotonic()
+    link: dict[str, Any] = {}
+    try:
+        with host_sim(backend=backend, topology=topology, p0_psi=P0_PSI, seed=seed,
+                      log=folder / f"{name}.sim.log") as sim:
+            recorded = record_trial(sim.serial_url, folder / name, spec, overwrite=True)
+        c = recorded.counts
+        link = {k: c.get(k) for k in ("rows", "seq_gaps", "duplicates", "link_lost", "overruns", "tx_dropped",
+                                      "host_timeouts")}
+        link["link_errors"] = sum((c.get("link_errors") or {}).values())
+        if not recorded.complete:
+            raise TrialError(f"incomplete: {recorded.stop_reason}")
+        if link["seq_gaps"] or link["link_errors"] or link["link_lost"]:
+            raise TrialError(f"link errors: {link['seq_gaps']} frames missing by seq, {link['link_errors']} bad "
+                             f"frames, the link lost {link['link_lost']} time(s)")
+        result = analyse(read_trial(folder / name), discard_s)
+    except TrialError as e:
+        result = TrialResult(topology, ok=False, error=str(e))
+    except PneumaError as e:  # the rig or the metrics: report, do not hide the other trial
+        result = TrialResult(topology, ok=False, error=f"{type(e).__name__}: {e}")
+    result.link = link
+    result.wall_s = time.monotonic() - t0
+    return result
 
 
-def run_all(folder: Path, backend: str, seconds: float, discard_s: float, seed: int, jobs: int,
-            speed: float | None) -> list[TrialResult]:
-    """Records both trials into ``folder`` (a campaign: what is there already is kept) and analyses them."""
-    trials = planned(seconds, seed)
-    campaign = run_campaign(folder, trials, Rig(backend=backend, speed=speed, jobs=jobs),
-                            log=lambda line: print(line, file=sys.stderr))
-    entries = campaign.manifest.get("trials", {})
-    results = []
-    for t in trials:
-        entry = entries.get(t.name, {})
-        link = {k: entry.get(k) for k in ("rows", "seq_gaps", "link_errors", "overruns", "pace_warnings")}
-        try:
-            if t.name in campaign.failed:
-                raise TrialError(f"incomplete: {entry.get('stop_reason')}")
-            if entry.get("seq_gaps") or entry.get("link_errors"):
-                raise TrialError(f"link errors: {entry.get('seq_gaps')} frames missing by seq, "
-                                 f"{entry.get('link_errors')} bad frames")
-            result = analyse(read_trial(folder / t.name), discard_s)
-        except PneumaError as e:  # the trial or the metrics: report, do not hide the other trial
-            result = TrialResult(t.topology, ok=False, error=str(e) if isinstance(e, TrialError) else
-                                 f"{type(e).__name__}: {e}")
-        result.link = link
-        result.wall_s = float(entry.get("wall_s") or 0.0)
-        results.append(result)
-    return results
+def run_all(folder: Path, backend: str, seconds: float, discard_s: float, seed: int,
+            jobs: int) -> list[TrialResult]:
+    """Both topologies into ``folder``, ``jobs`` at once (each in a process of its own, its rig in another)."""
+    jobs = max(1, min(jobs, len(TOPOLOGIES)))
+    if jobs == 1:
+        return [run_topology(folder, backend, t, seconds, discard_s, seed) for t in TOPOLOGIES]
+    context = multiprocessing.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+        futures = [pool.submit(run_topology, folder, backend, t, seconds, discard_s, seed) for t in TOPOLOGIES]
+        return [f.result() for f in futures]
 
 
 def _fmt(value: float | None, spec: str) -> str:
@@ -195,12 +208,9 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     p.add_argument("--backend", choices=("native", "avr"), default="native",
                    help="native: the firmware core built for the PC; avr: the Mega image under simavr")
     p.add_argument("--jobs", type=int, default=2, help="trials at once (default: 2)")
-    p.add_argument("--speed", type=float, default=None, metavar="X",
-                   help="each rig's pace, x real time (default: 8 native, about as fast as it goes; the "
-                   "campaign's 1 avr)")
     p.add_argument("--keep", type=Path, default=None, metavar="DIR",
-                   help="record into DIR and keep the trials (host study DIR reads them; run again, complete "
-                   "trials are reused); default: a temporary folder")
+                   help="record into DIR and keep the trials there (replacing this script's earlier ones; host study "
+                   "DIR reads them, without ground truth); default: a temporary folder")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     args = p.parse_args(argv)
     if not (math.isfinite(args.seconds) and math.isfinite(args.discard) and args.discard >= MIN_DISCARD_S):
@@ -211,33 +221,24 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
                 f"{args.discard:g} s at each end; at least 1 s must remain")
     if args.jobs < 1:
         p.error(f"--jobs must be at least 1, got {args.jobs}")
-    if args.speed is not None and not (math.isfinite(args.speed) and args.speed > 0):
-        p.error(f"--speed must be a finite number above 0, got {args.speed:g}")
-    if args.speed is None:
-        args.speed = DEFAULT_SPEED[args.backend]
     return args
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
     t0 = time.monotonic()
-    try:
-        if args.keep is not None:
-            results = run_all(args.keep, args.backend, args.seconds, args.discard, args.seed, args.jobs, args.speed)
-        else:
-            with tempfile.TemporaryDirectory(prefix="twin_diversity_") as tmp:
-                results = run_all(Path(tmp), args.backend, args.seconds, args.discard, args.seed, args.jobs,
-                                  args.speed)
-    except PneumaError as e:  # the campaign could not start (a folder holding other trials, ...)
-        print(f"{PROG}: {e}", file=sys.stderr)
-        return 1
+    if args.keep is not None:
+        args.keep.mkdir(parents=True, exist_ok=True)
+        results = run_all(args.keep, args.backend, args.seconds, args.discard, args.seed, args.jobs)
+    else:
+        with tempfile.TemporaryDirectory(prefix="twin_diversity_") as tmp:
+            results = run_all(Path(tmp), args.backend, args.seconds, args.discard, args.seed, args.jobs)
     wall = time.monotonic() - t0
     source = "the lab's calibrated twin of the arm on the virtual rig, not the lab's arm"
     if args.json:
         print(json.dumps({
             "trial": {"waveform": WAVEFORM, "p0_psi": P0_PSI, "pmax_psi": PMAX_PSI, "period_s": PERIOD_S,
-                      "seconds": args.seconds, "discard_s": args.discard, "backend": args.backend, "seed": args.seed,
-                      "speed": args.speed},
+                      "seconds": args.seconds, "discard_s": args.discard, "backend": args.backend, "seed": args.seed},
             "pc1_definition": "largest eigenvalue / trace of the covariance of the pouch pressures (psi); "
                               "pc1_percent_zscored: of their correlation matrix",
             "results": [asdict(r) | {"paper": paper(r.topology)} for r in results],

@@ -292,6 +292,7 @@ def test_a_20_s_trial_prints_both_topologies(native: list[str]) -> None:
         assert math.isfinite(r_bar) and -1.0 <= r_bar <= 1.0, topology
         assert math.isfinite(pc1) and 20.0 <= pc1 <= 100.0, topology  # 1/5 .. all of it
         # 20 s - 2 x 5 s at 100 frames per second, plus what the margins, counted from the file's
-        # first and last rows, keep of the recorder's 0.5 s after the end and its rows before the start
-        assert 1000 <= frames <= 1000 + 60, topology
+        # first and last rows, keep of the recorder's 0.5 s after the end and of its idle rows before
+        # the start (a few tenths of a second, as the host's timing falls)
+        assert 1000 <= frames <= 1000 + 150, topology
     assert "not the lab's arm" in run.stdout
