@@ -17,7 +17,7 @@ import tty
 from types import ModuleType
 
 from cobs import cobs
-from test_flash_helpers import INFO
+from flash_helpers import INFO
 
 
 def _zeros(reference: ModuleType, frame: str) -> dict:

@@ -22,9 +22,9 @@ import time
 from pathlib import Path
 
 import pytest
-from test_flash_helpers import (HEADER, REPO, TEST_WEIGHTS, FakeBoard, fake_platformio, host, host_sim,
+from flash_helpers import (HEADER, REPO, TEST_WEIGHTS, FakeBoard, fake_platformio, host, host_sim,
                                 stated_hash)
-from test_train_helpers import write_synthetic
+from train_helpers import write_synthetic
 
 from pneumarc import wire
 from pneumarc.cli import main

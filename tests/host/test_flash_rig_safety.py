@@ -8,7 +8,7 @@
 - ``make -C sim`` in a copy of a checkout (its build folder copied along) rebuilds against the
   copy's own sources: no dependency file under its build folder names the first checkout.
 
-Expected hashes are the ones the headers state (read with a regex, test_flash_helpers).
+Expected hashes are the ones the headers state (read with a regex, flash_helpers).
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
-from test_flash_helpers import HEADER, REPO, TEST_WEIGHTS, stated_hash
+from flash_helpers import HEADER, REPO, TEST_WEIGHTS, stated_hash
 
 from pneumarc.device import connect
 from pneumarc.errors import PneumaError

@@ -4,7 +4,7 @@ one-line error where it cannot work (a virtual rig's socket:// port has no DTR l
 from __future__ import annotations
 
 import pytest
-from test_flash_helpers import host
+from flash_helpers import host
 
 
 @pytest.mark.parametrize("argv", [

@@ -5,7 +5,7 @@ cases of ``tests/host/data/quant_corpus/`` (``tools/make_quant_corpus.py``), and
 ``../shared/data/lab/`` with ground truth, imported through a preset or a mapping written here
 (``sep29_test_4_11.csv`` has none: every mocap cell is 0). The targets are the issue's; the fixed
 readout is evaluated with the plain-integer reference ``tools/simavr/readout_ref.py`` and the float
-one with pandas + scikit-learn (``test_train_helpers.reference_pipeline``), not with the pipeline's
+one with pandas + scikit-learn (``train_helpers.reference_pipeline``), not with the pipeline's
 own code. ``pytest -s`` prints the table: both schemes, every case.
 """
 
@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_train_helpers import REPO, reference_pipeline
+from train_helpers import REPO, reference_pipeline
 
 from pneumarc.calibration import Calibration
 from pneumarc.cli import main

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_train_helpers import CORE, REPO, compile_readout, write_synthetic
+from train_helpers import CORE, REPO, compile_readout, write_synthetic
 
 from pneumarc.cli import main
 from pneumarc.errors import PneumaError

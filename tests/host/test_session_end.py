@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 from pty_board import PtyBoard
 from record_helpers import running_rig
-from test_flash_helpers import HEADER, REPO, TEST_WEIGHTS, fake_platformio, host, stated_hash
+from flash_helpers import HEADER, REPO, TEST_WEIGHTS, fake_platformio, host, stated_hash
 
 from pneumarc.device import connect
 

@@ -1,6 +1,6 @@
 """The fast ablation (pneumarc.study.ablation: one Gram matrix per trial, subsets as sub-blocks)
 against the straightforward loop written here: pandas reads the trial file, each subset gets its
-own StandardScaler + Ridge(0.01) (tests/host/test_train_helpers.reference_pipeline for NMSE; the
+own StandardScaler + Ridge(0.01) (tests/host/train_helpers.reference_pipeline for NMSE; the
 MC loop below, one fit per delay and input, scored with sklearn's r2_score). They must agree to
 1e-9 on every one of the 31 subsets. The benchmark (``host study --bench``) runs small here and
 prints its times; nothing asserts on time.
@@ -16,7 +16,7 @@ import pytest
 from sklearn.linear_model import Ridge
 from sklearn.metrics import r2_score
 from sklearn.preprocessing import StandardScaler
-from test_train_helpers import reference_pipeline
+from train_helpers import reference_pipeline
 
 from pneumarc.study.ablation import all_subsets, best_subsets, feature_columns, reference_scores, subset_scores
 from pneumarc.study.bench import bench

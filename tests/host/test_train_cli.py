@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_train_helpers import write_synthetic
+from train_helpers import write_synthetic
 
 from pneumarc.cli import main
 from pneumarc.train import load, parse_header, train

@@ -2,7 +2,7 @@
 
 The logs are not part of the project (no licence): every test here skips, saying so, when the
 folder is absent. Run with ``pytest -s`` to see the numbers. The whole pipeline is checked against
-the independent pandas + scikit-learn version of tests/host/test_train_helpers.py to 1e-9, and the
+the independent pandas + scikit-learn version of tests/host/train_helpers.py to 1e-9, and the
 test NMSE against the lab README: "about 0.06-0.13 on the two October-16 logs, about 1.0 on the
 October-25 log". The logs carry psi only (the lab's logger converted its ADS1115 counts with the
 nominal 0.5-4.5 V formula, shared/calibration.md), so the model reads psi; with ``--calibration
@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_train_helpers import reference_pipeline
+from train_helpers import reference_pipeline
 
 from pneumarc.calibration import Calibration
 from pneumarc.cli import main

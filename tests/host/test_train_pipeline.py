@@ -1,5 +1,5 @@
 """``pneumarc.train.train`` against the paper's pipeline written out independently (pandas and
-scikit-learn, from the CSV as pandas reads it: tests/host/test_train_helpers.py), on trial files
+scikit-learn, from the CSV as pandas reads it: tests/host/train_helpers.py), on trial files
 with lost mocap, a lost telemetry frame and negative counts; and the fixed-point model's scores
 against a folding and an integer readout written here from shared/readout_format.md §1 and §4
 (with tools/simavr/readout_ref.py's plain-integer arithmetic)."""
@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_train_helpers import REPO, reference_pipeline, write_synthetic
+from train_helpers import REPO, reference_pipeline, write_synthetic
 
 from pneumarc.errors import PneumaError
 from pneumarc.train import train
