@@ -171,6 +171,7 @@ MARKS: dict[str, tuple[str, ...]] = {
     "test_no_reset_cli.py::test_no_reset_on_a_virtual_rigs_port_is_a_one_line_error": ("slow",),
     "test_train_cli.py::test_search_prints_nmse_beside_the_cost": ("slow",),
     "test_study_report.py::test_host_study_writes_the_report": ("slow",),
+    "test_paths.py::test_the_rigs_registry_is_written_and_read_under_the_build_dir_setting": ("slow",),  # 7 s idle
 }
 _FIXTURE_MARKS = {"native": ("rig",), "avr": ("rig", "avr"), "avr_default": ("rig", "avr")}
 HOST_TESTS = Path(__file__).resolve().parent
