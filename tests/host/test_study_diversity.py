@@ -144,7 +144,8 @@ def test_the_share_is_never_below_one_over_the_pouch_count() -> None:
     for _ in range(50):
         x = rng.standard_normal((rng.integers(3, 40), 5)) * rng.uniform(0.1, 10, size=5)
         assert 0.2 - 1e-12 <= pc1_variance_share(x) <= 1.0
-        assert -1.0 <= mean_pairwise_correlation(x) <= 1.0
+        r = np.corrcoef(x, rowvar=False)[np.triu_indices(5, k=1)]  # numpy's Pearson r, the reference
+        assert mean_pairwise_correlation(x) == pytest.approx(r.mean(), abs=1e-12)
 
 
 @pytest.mark.parametrize(("signals", "message"), [
