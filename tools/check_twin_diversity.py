@@ -103,13 +103,22 @@ def window(trial: Trial, discard_s: float) -> np.ndarray:
     steps = np.diff(trial.ticks["device_time_us"][rows])
     if len(steps) and not np.all(np.abs(steps - tick_us) < 0.5):
         i = int(np.argmax(np.abs(steps - tick_us) >= 0.5))
-        raise TrialError(f"telemetry not one frame per {tick_us:g} us: {steps[i]:.0f} us between the rows at "
-                         f"{t_s[rows[i]]:.2f} s and {t_s[rows[i + 1]]:.2f} s of the trial")
+        raise TrialError(
+            f"telemetry not one frame per {tick_us:g} us: {steps[i]:.0f} us between the rows at "
+            f"{t_s[rows[i]]:.2f} s and {t_s[rows[i + 1]]:.2f} s of the trial"
+        )
     status = trial.ticks["status"][rows].astype(np.int64)
     faults = trial.ticks["faults"][rows].astype(np.int64)
     for k in range(len(rows)):
-        problem = ("host timeout" if status[k] & HOST_TIMEOUT else "waveform inactive"
-                   if not status[k] & WAVEFORM_ACTIVE else f"faults 0x{faults[k]:04X}" if faults[k] else None)
+        problem = (
+            "host timeout"
+            if status[k] & HOST_TIMEOUT
+            else "waveform inactive"
+            if not status[k] & WAVEFORM_ACTIVE
+            else f"faults 0x{faults[k]:04X}"
+            if faults[k]
+            else None
+        )
         if problem:
             raise TrialError(f"{problem} at {t_s[rows[k]]:.2f} s of the trial")
     return rows
@@ -124,34 +133,44 @@ def analyse(trial: Trial, discard_s: float) -> TrialResult:
     rows = window(trial, discard_s)
     psi = trial.pressures_psi()[rows]
     cal = Calibration.from_dict(trial.meta["calibration"])
-    return TrialResult(topology, ok=True, frames=len(rows), r_bar=mean_pairwise_correlation(psi),
-                       pc1_percent=100.0 * pc1_variance_share(psi),
-                       pc1_percent_zscored=100.0 * pc1_variance_share(psi, standardize=True),
-                       calibration=cal.source)
+    return TrialResult(
+        topology,
+        ok=True,
+        frames=len(rows),
+        r_bar=mean_pairwise_correlation(psi),
+        pc1_percent=100.0 * pc1_variance_share(psi),
+        pc1_percent_zscored=100.0 * pc1_variance_share(psi, standardize=True),
+        calibration=cal.source,
+    )
 
 
-def run_topology(folder: Path, backend: str, topology: str, seconds: float, discard_s: float,
-                 seed: int) -> TrialResult:
+def run_topology(folder: Path, backend: str, topology: str, seconds: float, discard_s: float, seed: int) -> TrialResult:
     """Records one topology's trial into ``folder`` (replacing one of the same name) and analyses it;
     a failed trial comes back with ``ok=False``."""
     name = trial_name(topology, P0_PSI, WAVEFORM, PMAX_PSI)
-    spec = TrialSpec(waveform=WAVEFORM, pmax_psi=PMAX_PSI, duration_s=seconds, topology=topology, p0_psi=P0_PSI,
-                     period_s=PERIOD_S)
+    spec = TrialSpec(
+        waveform=WAVEFORM, pmax_psi=PMAX_PSI, duration_s=seconds, topology=topology, p0_psi=P0_PSI, period_s=PERIOD_S
+    )
     t0 = time.monotonic()
     link: dict[str, Any] = {}
     try:
-        with host_sim(backend=backend, topology=topology, p0_psi=P0_PSI, seed=seed,
-                      log=folder / f"{name}.sim.log") as sim:
+        with host_sim(
+            backend=backend, topology=topology, p0_psi=P0_PSI, seed=seed, log=folder / f"{name}.sim.log"
+        ) as sim:
             recorded = record_trial(sim.serial_url, folder / name, spec, overwrite=True)
         c = recorded.counts
-        link = {k: c.get(k) for k in ("rows", "seq_gaps", "duplicates", "link_lost", "overruns", "tx_dropped",
-                                      "host_timeouts")}
+        link = {
+            k: c.get(k)
+            for k in ("rows", "seq_gaps", "duplicates", "link_lost", "overruns", "tx_dropped", "host_timeouts")
+        }
         link["link_errors"] = sum((c.get("link_errors") or {}).values())
         if not recorded.complete:
             raise TrialError(f"incomplete: {recorded.stop_reason}")
         if link["seq_gaps"] or link["link_errors"] or link["link_lost"]:
-            raise TrialError(f"link errors: {link['seq_gaps']} frames missing by seq, {link['link_errors']} bad "
-                             f"frames, the link lost {link['link_lost']} time(s)")
+            raise TrialError(
+                f"link errors: {link['seq_gaps']} frames missing by seq, {link['link_errors']} bad "
+                f"frames, the link lost {link['link_lost']} time(s)"
+            )
         result = analyse(read_trial(folder / name), discard_s)
     except TrialError as e:
         result = TrialResult(topology, ok=False, error=str(e))
@@ -162,8 +181,7 @@ def run_topology(folder: Path, backend: str, topology: str, seconds: float, disc
     return result
 
 
-def run_all(folder: Path, backend: str, seconds: float, discard_s: float, seed: int,
-            jobs: int) -> list[TrialResult]:
+def run_all(folder: Path, backend: str, seconds: float, discard_s: float, seed: int, jobs: int) -> list[TrialResult]:
     """Both topologies into ``folder``, ``jobs`` at once (each in a process of its own, its rig in another)."""
     jobs = max(1, min(jobs, len(TOPOLOGIES)))
     if jobs == 1:
@@ -186,39 +204,74 @@ def table(results: Sequence[TrialResult]) -> list[str]:
         p = paper(r.topology)
         paper_r = f"{p['r_bar']:.3f} ± {p['r_bar_sd']:.3f}"
         paper_pc1 = f"~{p['pc1_percent']:.0f}" if p["pc1_percent"] is not None else "-"
-        rows.append((r.topology, _fmt(r.r_bar, ".4f"), paper_r, _fmt(r.pc1_percent, ".2f"), paper_pc1,
-                     str(r.frames) if r.ok else "failed"))
+        rows.append(
+            (
+                r.topology,
+                _fmt(r.r_bar, ".4f"),
+                paper_r,
+                _fmt(r.pc1_percent, ".2f"),
+                paper_pc1,
+                str(r.frames) if r.ok else "failed",
+            )
+        )
     widths = [max(len(row[i]) for row in rows) for i in range(len(head))]
-    return ["  ".join(cell.ljust(w) if i == 0 else cell.rjust(w) for i, (cell, w) in enumerate(zip(row, widths,
-                                                                                                    strict=True)))
-            for row in rows]
+    return [
+        "  ".join(
+            cell.ljust(w) if i == 0 else cell.rjust(w) for i, (cell, w) in enumerate(zip(row, widths, strict=True))
+        )
+        for row in rows
+    ]
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog=PROG, description=(__doc__ or "").splitlines()[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter,
-                                epilog="The numbers come from the lab's calibrated twin of the arm (the virtual rig), "
-                                "not from the lab's arm.")
+    p = argparse.ArgumentParser(
+        prog=PROG,
+        description=(__doc__ or "").splitlines()[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="The numbers come from the lab's calibrated twin of the arm (the virtual rig), not from the lab's arm.",
+    )
     p.add_argument("--seconds", type=float, default=200.0, help="trial length in device seconds (default: 200)")
-    p.add_argument("--discard", type=float, default=10.0, metavar="SECONDS",
-                   help=f"seconds dropped at the start and at the end, at least {MIN_DISCARD_S:g} (default: 10)")
-    p.add_argument("--seed", type=int, default=1,
-                   help="seed of the twin's sensor noise (default: 1); the tick at which the waveform starts "
-                   "depends on the host's timing, so repeated runs can differ in the last digits")
-    p.add_argument("--backend", choices=("native", "avr"), default="native",
-                   help="native: the firmware core built for the PC; avr: the Mega image under simavr")
+    p.add_argument(
+        "--discard",
+        type=float,
+        default=10.0,
+        metavar="SECONDS",
+        help=f"seconds dropped at the start and at the end, at least {MIN_DISCARD_S:g} (default: 10)",
+    )
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=1,
+        help="seed of the twin's sensor noise (default: 1); the tick at which the waveform starts "
+        "depends on the host's timing, so repeated runs can differ in the last digits",
+    )
+    p.add_argument(
+        "--backend",
+        choices=("native", "avr"),
+        default="native",
+        help="native: the firmware core built for the PC; avr: the Mega image under simavr",
+    )
     p.add_argument("--jobs", type=int, default=2, help="trials at once (default: 2)")
-    p.add_argument("--keep", type=Path, default=None, metavar="DIR",
-                   help="record into DIR and keep the trials there (replacing this script's earlier ones; host study "
-                   "DIR reads them, without ground truth); default: a temporary folder")
+    p.add_argument(
+        "--keep",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="record into DIR and keep the trials there (replacing this script's earlier ones; host study "
+        "DIR reads them, without ground truth); default: a temporary folder",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     args = p.parse_args(argv)
     if not (math.isfinite(args.seconds) and math.isfinite(args.discard) and args.discard >= MIN_DISCARD_S):
-        p.error(f"--seconds and --discard must be finite and --discard >= {MIN_DISCARD_S:g} (the recorded trial "
-                f"begins and ends with idle rows), got {args.seconds:g}, {args.discard:g}")
+        p.error(
+            f"--seconds and --discard must be finite and --discard >= {MIN_DISCARD_S:g} (the recorded trial "
+            f"begins and ends with idle rows), got {args.seconds:g}, {args.discard:g}"
+        )
     if args.seconds - 2 * args.discard < 1.0:
-        p.error(f"--seconds {args.seconds:g} leaves {args.seconds - 2 * args.discard:g} s after discarding "
-                f"{args.discard:g} s at each end; at least 1 s must remain")
+        p.error(
+            f"--seconds {args.seconds:g} leaves {args.seconds - 2 * args.discard:g} s after discarding "
+            f"{args.discard:g} s at each end; at least 1 s must remain"
+        )
     if args.jobs < 1:
         p.error(f"--jobs must be at least 1, got {args.jobs}")
     return args
@@ -236,18 +289,33 @@ def main(argv: Sequence[str] | None = None) -> int:
     wall = time.monotonic() - t0
     source = "the lab's calibrated twin of the arm on the virtual rig, not the lab's arm"
     if args.json:
-        print(json.dumps({
-            "trial": {"waveform": WAVEFORM, "p0_psi": P0_PSI, "pmax_psi": PMAX_PSI, "period_s": PERIOD_S,
-                      "seconds": args.seconds, "discard_s": args.discard, "backend": args.backend, "seed": args.seed},
-            "pc1_definition": "largest eigenvalue / trace of the covariance of the pouch pressures (psi); "
-                              "pc1_percent_zscored: of their correlation matrix",
-            "results": [asdict(r) | {"paper": paper(r.topology)} for r in results],
-            "wall_s": round(wall, 2),
-            "source": source,
-        }, indent=2))
+        print(
+            json.dumps(
+                {
+                    "trial": {
+                        "waveform": WAVEFORM,
+                        "p0_psi": P0_PSI,
+                        "pmax_psi": PMAX_PSI,
+                        "period_s": PERIOD_S,
+                        "seconds": args.seconds,
+                        "discard_s": args.discard,
+                        "backend": args.backend,
+                        "seed": args.seed,
+                    },
+                    "pc1_definition": "largest eigenvalue / trace of the covariance of the pouch pressures (psi); "
+                    "pc1_percent_zscored: of their correlation matrix",
+                    "results": [asdict(r) | {"paper": paper(r.topology)} for r in results],
+                    "wall_s": round(wall, 2),
+                    "source": source,
+                },
+                indent=2,
+            )
+        )
     else:
-        print(f"{WAVEFORM} trial, P0 = {P0_PSI:g} psi, p_max = {PMAX_PSI:g} psi, {args.seconds:g} s "
-              f"(first and last {args.discard:g} s discarded), {args.backend} board, seed {args.seed}")
+        print(
+            f"{WAVEFORM} trial, P0 = {P0_PSI:g} psi, p_max = {PMAX_PSI:g} psi, {args.seconds:g} s "
+            f"(first and last {args.discard:g} s discarded), {args.backend} board, seed {args.seed}"
+        )
         print("\n".join(table(results)))
         print("PC1_%: largest eigenvalue of the pouch pressures' covariance over its trace (--json: also z-scored).")
         print("paper: mean +/- SD over its 18 trials per topology; PC1 from its representative coupled trial.")

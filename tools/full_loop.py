@@ -74,8 +74,13 @@ def host(args: list[str], quiet: bool) -> str:
 
 def start_sim(args: argparse.Namespace, quiet: bool, stack: ExitStack) -> HostSim:
     """``host sim`` in the background (stopped when ``stack`` closes); Failed if it does not start."""
-    options = {"backend": args.backend, "topology": args.topology, "p0_psi": args.p0, "seed": args.seed,
-               "speed": args.speed}
+    options = {
+        "backend": args.backend,
+        "topology": args.topology,
+        "p0_psi": args.p0,
+        "seed": args.seed,
+        "speed": args.speed,
+    }
     _say("$ host " + shlex.join(sim_command(**options)[3:]) + " &", quiet)
     try:
         sim = stack.enter_context(host_sim(**options, cwd=REPO, stop_timeout_s=15.0))
@@ -86,9 +91,31 @@ def start_sim(args: argparse.Namespace, quiet: bool, stack: ExitStack) -> HostSi
 
 
 def record(port: str, mocap: str, out: Path, seconds: float, args: argparse.Namespace, quiet: bool) -> None:
-    host(["record", "--port", port, "--mocap", mocap, "--bodies", "1,3", "--waveform", "circular", "--pmax", "10",
-          "--duration", f"{seconds:g}", "--topology", args.topology, "--p0", f"{args.p0:g}", "--out", str(out),
-          "--no-progress"], quiet)
+    host(
+        [
+            "record",
+            "--port",
+            port,
+            "--mocap",
+            mocap,
+            "--bodies",
+            "1,3",
+            "--waveform",
+            "circular",
+            "--pmax",
+            "10",
+            "--duration",
+            f"{seconds:g}",
+            "--topology",
+            args.topology,
+            "--p0",
+            f"{args.p0:g}",
+            "--out",
+            str(out),
+            "--no-progress",
+        ],
+        quiet,
+    )
 
 
 def score(trial_path: Path, model_dir: Path) -> dict:
@@ -107,11 +134,17 @@ def score(trial_path: Path, model_dir: Path) -> dict:
     kept = np.flatnonzero((t_rel >= MARGIN_S) & (t_rel <= t_rel[-1] - MARGIN_S))
     chip_hat = np.asarray(trial.ticks["theta_hat_deg"], dtype=float)[kept[samples.idx]]
     hashes = trial.meta.get("firmware", {}).get("weights_hash")
-    out = {"trial": str(trial_path), "samples": int(len(theta)), "weights_hash_in_trial": hashes,
-           "weights_hash_of_model": f"0x{fixed.hash:08X}", "nmse_float": nmse(theta, float_hat),
-           "nmse_fixed": nmse(theta, fixed_hat), "nmse_on_chip": nmse(theta, chip_hat),
-           "max_abs_chip_minus_fixed_deg": float(np.max(np.abs(chip_hat - fixed_hat))),
-           "max_abs_chip_minus_float_deg": float(np.max(np.abs(chip_hat - float_hat)))}
+    out = {
+        "trial": str(trial_path),
+        "samples": int(len(theta)),
+        "weights_hash_in_trial": hashes,
+        "weights_hash_of_model": f"0x{fixed.hash:08X}",
+        "nmse_float": nmse(theta, float_hat),
+        "nmse_fixed": nmse(theta, fixed_hat),
+        "nmse_on_chip": nmse(theta, chip_hat),
+        "max_abs_chip_minus_fixed_deg": float(np.max(np.abs(chip_hat - fixed_hat))),
+        "max_abs_chip_minus_float_deg": float(np.max(np.abs(chip_hat - float_hat))),
+    }
     out["on_chip_vs_float"] = (out["nmse_on_chip"] - out["nmse_float"]) / out["nmse_float"]
     out["ok"] = bool(hashes == out["weights_hash_of_model"] and abs(out["on_chip_vs_float"]) <= REL_TOLERANCE)
     return out
@@ -164,13 +197,20 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\n==> the second trial, {r['samples']} samples after the 10 s margins: NMSE (Eq. 8) against mocap θ")
     print(f"  float model (host)              {r['nmse_float']:.5f}")
     print(f"  fixed point (host's emulation)  {r['nmse_fixed']:.5f}")
-    print(f"  on-chip θ̂ (streamed)            {r['nmse_on_chip']:.5f}   ({100 * r['on_chip_vs_float']:+.4f} % of the "
-          f"float model's; max |on-chip - float| {r['max_abs_chip_minus_float_deg']:.4f} deg)")
-    same = "the model's" if r["weights_hash_in_trial"] == r["weights_hash_of_model"] else \
-        f"NOT the model's {r['weights_hash_of_model']}"
+    print(
+        f"  on-chip θ̂ (streamed)            {r['nmse_on_chip']:.5f}   ({100 * r['on_chip_vs_float']:+.4f} % of the "
+        f"float model's; max |on-chip - float| {r['max_abs_chip_minus_float_deg']:.4f} deg)"
+    )
+    same = (
+        "the model's"
+        if r["weights_hash_in_trial"] == r["weights_hash_of_model"]
+        else f"NOT the model's {r['weights_hash_of_model']}"
+    )
     print(f"  weights hash in the trial's metadata: {r['weights_hash_in_trial']}, {same}")
-    print(f"  {'OK' if r['ok'] else 'FAILED'}: on-chip within {100 * REL_TOLERANCE:g} % of the float model "
-          f"({r['seconds']:.0f} s; files in {os.path.relpath(r['work'], REPO)})")
+    print(
+        f"  {'OK' if r['ok'] else 'FAILED'}: on-chip within {100 * REL_TOLERANCE:g} % of the float model "
+        f"({r['seconds']:.0f} s; files in {os.path.relpath(r['work'], REPO)})"
+    )
     return 0 if r["ok"] else 1
 
 

@@ -199,8 +199,9 @@ def _rb_description(o: _Out, rng: random.Random, v: tuple[int, int], rb_id: int,
             o.cstr(_name(rng))
 
 
-def build_model_definitions(rng: random.Random, v: tuple[int, int], unknown: bool = True,
-                            types: tuple[int, ...] = (0, 1, 1, 1, 2, 3, 4, 5, 6)) -> Sample:
+def build_model_definitions(
+    rng: random.Random, v: tuple[int, int], unknown: bool = True, types: tuple[int, ...] = (0, 1, 1, 1, 2, 3, 4, 5, 6)
+) -> Sample:
     """Message 5 with data sets drawn from ``types`` (and, in 4.1, with ``unknown``, one of a type
     NatNet does not define, which its byte count lets a reader skip); expected: the rigid bodies."""
     sized = v >= (4, 1)
@@ -298,7 +299,7 @@ def mutate(rng: random.Random, s: Sample, how: str) -> bytes:
     if how == "none":
         return s.packet
     if how == "truncate":
-        cut = bytes(data[:rng.randint(0, len(data) - 1)])
+        cut = bytes(data[: rng.randint(0, len(data) - 1)])
         return _with_size(bytearray(cut)) if rng.random() < 0.8 else cut
     if how == "bitflip":
         for _ in range(rng.randint(1, 4)):
@@ -318,11 +319,12 @@ def mutate(rng: random.Random, s: Sample, how: str) -> bytes:
         if rng.random() < 0.5:
             data[i:i] = rng.randbytes(rng.randint(1, 16))
         else:
-            del data[i:i + rng.randint(1, 16)]
+            del data[i : i + rng.randint(1, 16)]
         return _with_size(data)
     # random bytes, under a real header half the time
-    body = rng.randbytes(rng.choice((rng.randint(0, 16), rng.randint(0, 1500), rng.randint(0, 1500),
-                                     rng.randint(0, 65531))))
+    body = rng.randbytes(
+        rng.choice((rng.randint(0, 16), rng.randint(0, 1500), rng.randint(0, 1500), rng.randint(0, 65531)))
+    )
     if rng.random() < 0.5:
         return struct.pack("<HH", rng.choice((1, 5, 7)), len(body)) + body
     return body
@@ -354,7 +356,13 @@ def matches(s: Sample, result: object) -> bool:
     i: nd.ServerInfo = result
     name, app, natnet, clock, port, group = s.expected
     return (i.name, i.server_version, i.natnet_version, i.clock_hz, i.data_port, i.multicast_group) == (
-        name, app, natnet, clock, port, group)
+        name,
+        app,
+        natnet,
+        clock,
+        port,
+        group,
+    )
 
 
 @dataclass
@@ -420,8 +428,10 @@ def run(n: int, seed: int = 1) -> Result:
                 if "\n" in str(e):
                     out.failures.append(f"a multi-line error: {str(e)!r}")
             except Exception as e:  # noqa: BLE001 - anything but PneumaError is what the fuzz run looks for
-                out.failures.append(f"{type(e).__name__}: {e} on {how} {KINDS.get(s.message_id)} {s.version} "
-                                    f"read as {read_as}: {packet.hex()}")
+                out.failures.append(
+                    f"{type(e).__name__}: {e} on {how} {KINDS.get(s.message_id)} {s.version} "
+                    f"read as {read_as}: {packet.hex()}"
+                )
                 continue
             else:
                 dt, cpu = time.perf_counter() - t0, time.thread_time() - c0
@@ -440,8 +450,13 @@ def run(n: int, seed: int = 1) -> Result:
                     out.worst_cpu_s, out.worst_cpu, worst_packet = cpu, what, (packet, read_as)
             out.cpu_s.append(cpu)
             if len(slowest) < _SLOWEST or cpu > slowest[0][0]:
-                item = (cpu, out.count, packet, read_as,
-                        f"{KINDS.get(s.message_id)} {s.version[0]}.{s.version[1]}, {how}, {len(packet)} bytes")
+                item = (
+                    cpu,
+                    out.count,
+                    packet,
+                    read_as,
+                    f"{KINDS.get(s.message_id)} {s.version[0]}.{s.version[1]}, {how}, {len(packet)} bytes",
+                )
                 (heapq.heappush if len(slowest) < _SLOWEST else heapq.heapreplace)(slowest, item)
         out.total_s = time.perf_counter() - started
         if out.count:
@@ -459,8 +474,10 @@ def run(n: int, seed: int = 1) -> Result:
 
 def report(r: Result, seed: int) -> str:
     versions = " ".join(f"{a}.{b}" for a, b in VERSIONS)
-    lines = [f"fuzz_natnet: {r.count:,} datagrams (seed {seed}; bitstreams {versions}): {r.decoded:,} decoded, "
-             f"{r.refused:,} refused with a PneumaError, {len(r.failures)} failures"]
+    lines = [
+        f"fuzz_natnet: {r.count:,} datagrams (seed {seed}; bitstreams {versions}): {r.decoded:,} decoded, "
+        f"{r.refused:,} refused with a PneumaError, {len(r.failures)} failures"
+    ]
     per = Counter()
     for (how, _v, _k), c in r.by.items():
         per[how] += c
@@ -468,13 +485,19 @@ def report(r: Result, seed: int) -> str:
     mean_us = r.total_s / max(r.count, 1) * 1e6
     cpu = sorted(r.cpu_s)
     p9999 = cpu[min(len(cpu) - 1, int(len(cpu) * 0.9999))] if cpu else 0.0
-    lines.append(f"  worst time per datagram: {r.worst_s * 1e3:.3f} ms wall ({r.worst}); "
-                 f"{r.worst_cpu_s * 1e3:.3f} ms CPU ({r.worst_cpu}), {r.worst_cpu_again_s * 1e3:.3f} ms when "
-                 f"decoded again")
-    lines.append(f"  the {_SLOWEST} slowest decoded again (least of 5 each): at most {r.slowest_again_s * 1e3:.3f} ms "
-                 f"({r.slowest_again})")
-    lines.append(f"  CPU time per decode: median {cpu[len(cpu) // 2] * 1e6 if cpu else 0:.1f} us, "
-                 f"99.99 % under {p9999 * 1e6:.1f} us")
+    lines.append(
+        f"  worst time per datagram: {r.worst_s * 1e3:.3f} ms wall ({r.worst}); "
+        f"{r.worst_cpu_s * 1e3:.3f} ms CPU ({r.worst_cpu}), {r.worst_cpu_again_s * 1e3:.3f} ms when "
+        f"decoded again"
+    )
+    lines.append(
+        f"  the {_SLOWEST} slowest decoded again (least of 5 each): at most {r.slowest_again_s * 1e3:.3f} ms "
+        f"({r.slowest_again})"
+    )
+    lines.append(
+        f"  CPU time per decode: median {cpu[len(cpu) // 2] * 1e6 if cpu else 0:.1f} us, "
+        f"99.99 % under {p9999 * 1e6:.1f} us"
+    )
     lines.append(f"  mean {mean_us:.1f} us per datagram with its generation; {r.count / r.total_s:,.0f} datagrams/s")
     lines.append(f"  most reader steps per payload byte: {r.most_steps_per_byte:.3f} (bound 1)")
     lines += [f"  FAILURE: {f}" for f in r.failures[:10]]

@@ -57,34 +57,108 @@ def fmt_fields(name: str, seq: int, time_us: int, values: dict) -> str:
 
 
 VALID = [
-    ("telemetry_typical", "telemetry", 1, 10000,
-     {"dac_code": [682, 0, 1365], "adc_counts": [3404, 3399, 3410, 3395, 3420], "theta_mdeg": 12345,
-      "status": 0x0001, "faults": 0x0000}),
-    ("telemetry_extremes", "telemetry", 65535, 0xFFFFFFFF,
-     {"dac_code": [0, 4095, 2048], "adc_counts": [-32768, 32767, -1, 0, 1], "theta_mdeg": -2147483648,
-      "status": 0x0FFF, "faults": 0x07FF}),
-    ("telemetry_zero_run", "telemetry", 0, 0,
-     {"dac_code": [0, 0, 0], "adc_counts": [0, 0, 0, 0, 0], "theta_mdeg": 0, "status": 0x0004, "faults": 0x0001}),
-    ("info_mega_default", "info", 2, 1500,
-     {"firmware_version": [0, 1, 0], "protocol_version": 2, "board": 2, "tick_hz": 100, "tick_budget_ok": 1,
-      "acquisition_us": 6000, "readout_lags": 20, "readout_sensor_mask": 0x1F, "weights_format": 2,
-      "weights_hash": 0xDEADBEEF, "pouch_map": [0x00, 0x01, 0x02, 0x03, 0x10], "adc_address": [0x48, 0x49],
-      "adc_pga": 0, "adc_data_rate": 7, "dac_address": [0x60, 0x61, 0x62], "host_timeout_ms": 1000,
-      "max_pressure_mpsi": [12000, 12000, 12000], "readout_range_check": 1}),
+    (
+        "telemetry_typical",
+        "telemetry",
+        1,
+        10000,
+        {
+            "dac_code": [682, 0, 1365],
+            "adc_counts": [3404, 3399, 3410, 3395, 3420],
+            "theta_mdeg": 12345,
+            "status": 0x0001,
+            "faults": 0x0000,
+        },
+    ),
+    (
+        "telemetry_extremes",
+        "telemetry",
+        65535,
+        0xFFFFFFFF,
+        {
+            "dac_code": [0, 4095, 2048],
+            "adc_counts": [-32768, 32767, -1, 0, 1],
+            "theta_mdeg": -2147483648,
+            "status": 0x0FFF,
+            "faults": 0x07FF,
+        },
+    ),
+    (
+        "telemetry_zero_run",
+        "telemetry",
+        0,
+        0,
+        {"dac_code": [0, 0, 0], "adc_counts": [0, 0, 0, 0, 0], "theta_mdeg": 0, "status": 0x0004, "faults": 0x0001},
+    ),
+    (
+        "info_mega_default",
+        "info",
+        2,
+        1500,
+        {
+            "firmware_version": [0, 1, 0],
+            "protocol_version": 2,
+            "board": 2,
+            "tick_hz": 100,
+            "tick_budget_ok": 1,
+            "acquisition_us": 6000,
+            "readout_lags": 20,
+            "readout_sensor_mask": 0x1F,
+            "weights_format": 2,
+            "weights_hash": 0xDEADBEEF,
+            "pouch_map": [0x00, 0x01, 0x02, 0x03, 0x10],
+            "adc_address": [0x48, 0x49],
+            "adc_pga": 0,
+            "adc_data_rate": 7,
+            "dac_address": [0x60, 0x61, 0x62],
+            "host_timeout_ms": 1000,
+            "max_pressure_mpsi": [12000, 12000, 12000],
+            "readout_range_check": 1,
+        },
+    ),
     ("ack_start", "ack", 7, 123456, {"cmd_type": 131, "cmd_seq": 41, "cmd_time_us": 987654321}),
     ("error_pmax", "error", 8, 123999, {"cmd_type": 131, "cmd_seq": 42, "code": 2, "detail": 12000}),
-    ("stats_counts", "stats", 100, 1000000,
-     {"rx_frames": 12, "rx_crc_errors": 1, "rx_framing_errors": 2, "rx_length_errors": 3, "rx_type_errors": 4,
-      "ticks": 100, "ticks_late": 0, "ticks_overrun": 0, "ticks_missed": 0, "adc_nacks": 5, "adc_timeouts": 6,
-      "dac_nacks": 0, "tx_dropped": 0, "host_timeouts": 1, "replies_dropped": 7}),
+    (
+        "stats_counts",
+        "stats",
+        100,
+        1000000,
+        {
+            "rx_frames": 12,
+            "rx_crc_errors": 1,
+            "rx_framing_errors": 2,
+            "rx_length_errors": 3,
+            "rx_type_errors": 4,
+            "ticks": 100,
+            "ticks_late": 0,
+            "ticks_overrun": 0,
+            "ticks_missed": 0,
+            "adc_nacks": 5,
+            "adc_timeouts": 6,
+            "dac_nacks": 0,
+            "tx_dropped": 0,
+            "host_timeouts": 1,
+            "replies_dropped": 7,
+        },
+    ),
     ("event_boot", "event", 0, 42, {"code": 1, "arg": 0}),
     ("event_host_timeout", "event", 300, 3000000, {"code": 3, "arg": 1000}),
     ("ping", "ping", 1, 0, {}),
     ("get_info", "get_info", 2, 10, {}),
-    ("start_circular_10psi", "start_waveform", 3, 20000,
-     {"waveform": 2, "pmax_mpsi": 10000, "duration_ms": 200000, "period_ms": 10000}),
-    ("start_triangular_5psi", "start_waveform", 4, 20001,
-     {"waveform": 3, "pmax_mpsi": 5000, "duration_ms": 0, "period_ms": 10000}),
+    (
+        "start_circular_10psi",
+        "start_waveform",
+        3,
+        20000,
+        {"waveform": 2, "pmax_mpsi": 10000, "duration_ms": 200000, "period_ms": 10000},
+    ),
+    (
+        "start_triangular_5psi",
+        "start_waveform",
+        4,
+        20001,
+        {"waveform": 3, "pmax_mpsi": 5000, "duration_ms": 0, "period_ms": 10000},
+    ),
     ("stop", "stop", 5, 30000, {}),
     ("set_pressures", "set_pressures", 6, 40000, {"pressure_mpsi": [1000, 0, 2500], "duration_ms": 5000}),
     ("get_stats", "get_stats", 7, 50000, {}),
@@ -92,13 +166,15 @@ VALID = [
 
 
 def invalid() -> list[tuple[str, str, bytes]]:
-    good = frame_body("start_waveform", 9, 1, {"waveform": 1, "pmax_mpsi": 5000, "duration_ms": 1000,
-                                                "period_ms": 10000})
+    good = frame_body(
+        "start_waveform", 9, 1, {"waveform": 1, "pmax_mpsi": 5000, "duration_ms": 1000, "period_ms": 10000}
+    )
     crc = binascii.crc_hqx(good, 0xFFFF)
     flipped = bytearray(good + struct.pack("<H", crc))
     flipped[8] ^= 0x10
-    short = frame_body("start_waveform", 9, 1, {"waveform": 1, "pmax_mpsi": 5000, "duration_ms": 1000,
-                                                 "period_ms": 10000})[:-2]
+    short = frame_body(
+        "start_waveform", 9, 1, {"waveform": 1, "pmax_mpsi": 5000, "duration_ms": 1000, "period_ms": 10000}
+    )[:-2]
     unknown = struct.pack("<BHI", 0x7F, 9, 1)
     return [
         ("bad_crc", "crc", cobs.encode(bytes(flipped)) + b"\x00"),
@@ -111,11 +187,14 @@ def invalid() -> list[tuple[str, str, bytes]]:
 
 
 def render() -> str:
-    lines = ["# GENERATED by `python3 tools/make_golden.py` from shared/wire_format.json. Do not edit.",
-             "# name\texpect\twire_hex (COBS frame + 0x00)\tfields"]
+    lines = [
+        "# GENERATED by `python3 tools/make_golden.py` from shared/wire_format.json. Do not edit.",
+        "# name\texpect\twire_hex (COBS frame + 0x00)\tfields",
+    ]
     for name, frame, seq, t, values in VALID:
-        lines.append("\t".join([name, "ok", wire(frame_body(frame, seq, t, values)).hex(),
-                                fmt_fields(frame, seq, t, values)]))
+        lines.append(
+            "\t".join([name, "ok", wire(frame_body(frame, seq, t, values)).hex(), fmt_fields(frame, seq, t, values)])
+        )
     for name, expect, raw in invalid():
         lines.append("\t".join([name, expect, raw.hex(), "-"]))
     return "\n".join(lines) + "\n"

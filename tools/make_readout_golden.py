@@ -75,8 +75,18 @@ class SplitMix64:
 
 
 class Case:
-    def __init__(self, name: str, kind: str, sensors: list[int], lags: int, centres: list[int],
-                 weights: list[list[int]], bias: int, shift: int, raw: list[list[int]]) -> None:
+    def __init__(
+        self,
+        name: str,
+        kind: str,
+        sensors: list[int],
+        lags: int,
+        centres: list[int],
+        weights: list[list[int]],
+        bias: int,
+        shift: int,
+        raw: list[list[int]],
+    ) -> None:
         assert lags in LAG_COUNTS, f"{name}: the firmware test instantiates Readout<L> for L in {LAG_COUNTS}"
         assert len(centres) == len(sensors) and all(len(w) == lags for w in weights) and len(weights) == len(sensors)
         assert all(-(1 << 15) <= w < (1 << 15) for row in weights for w in row)
@@ -92,11 +102,19 @@ class Case:
         def j(values) -> str:
             return ",".join(str(int(v)) for v in values)
 
-        fields = [f"sensors={j(self.sensors)}", f"lags={self.lags}", f"centres={j(self.centres)}",
-                  f"weights={j(w for row in self.weights for w in row)}", f"bias={self.bias}",
-                  f"shift={self.shift}", f"hash={h}", f"raw={j(v for t in self.raw for v in t)}",
-                  f"theta={j(t for t, _, _ in out)}", f"warming={j(w for _, w, _ in out)}",
-                  f"saturated={j(s for _, _, s in out)}"]
+        fields = [
+            f"sensors={j(self.sensors)}",
+            f"lags={self.lags}",
+            f"centres={j(self.centres)}",
+            f"weights={j(w for row in self.weights for w in row)}",
+            f"bias={self.bias}",
+            f"shift={self.shift}",
+            f"hash={h}",
+            f"raw={j(v for t in self.raw for v in t)}",
+            f"theta={j(t for t, _, _ in out)}",
+            f"warming={j(w for _, w, _ in out)}",
+            f"saturated={j(s for _, _, s in out)}",
+        ]
         return f"{self.name}\t{self.kind}\t{' '.join(fields)}"
 
 
@@ -104,15 +122,40 @@ def spec_cases(g: SplitMix64) -> list[Case]:
     ticks = [[g.int(0, 32767) for _ in range(5)] for _ in range(8)]
     for t, v in zip(ticks, (1000, 1010, 990, -5, 32767, 0, 1003, 997), strict=True):
         t[3] = v
-    default = Case("default_header", "spec", [0, 1, 2, 3, 4], 20, [2667] * 5, [[0] * 20 for _ in range(5)], 0, 16,
-                   [[g.int(-100, 32767) for _ in range(5)] for _ in range(45)])
+    default = Case(
+        "default_header",
+        "spec",
+        [0, 1, 2, 3, 4],
+        20,
+        [2667] * 5,
+        [[0] * 20 for _ in range(5)],
+        0,
+        16,
+        [[g.int(-100, 32767) for _ in range(5)] for _ in range(45)],
+    )
     return [Case("worked_example", "spec", [3], 2, [1000], [[1, -2]], -5, 3, ticks), default]
 
 
 def random_cases(g: SplitMix64) -> list[Case]:
     out = []
-    shapes = [(1, 1), (2, 1), (5, 1), (1, 2), (3, 2), (2, 3), (4, 3), (5, 7), (1, 20), (3, 20), (5, 20), (4, 40),
-              (2, 64), (5, 64), (1, 102), (5, 102)]
+    shapes = [
+        (1, 1),
+        (2, 1),
+        (5, 1),
+        (1, 2),
+        (3, 2),
+        (2, 3),
+        (4, 3),
+        (5, 7),
+        (1, 20),
+        (3, 20),
+        (5, 20),
+        (4, 40),
+        (2, 64),
+        (5, 64),
+        (1, 102),
+        (5, 102),
+    ]
     for n, (m, lags) in enumerate(shapes):
         sensors = g.subset(m)
         centres = [g.int(0, 32767) for _ in sensors]
@@ -145,22 +188,83 @@ def adversarial_cases(g: SplitMix64) -> list[Case]:
     lo, hi = -32768, 32767
     out = [
         # |acc| at the proof's extreme: 510 · 32768 · 32767 = 547,608,330,240 < 2^39, both signs
-        Case("acc_max_positive_510", "adversarial", all5, 102, [32767] * 5, [[lo] * 102 for _ in all5], 0, 30,
-             [[lo] * 5 for _ in range(110)] + [[-1] * 5, [0] * 5, [hi] * 5]),
-        Case("acc_max_negative_510", "adversarial", all5, 102, [0] * 5, [[lo] * 102 for _ in all5], 0, 30,
-             [[hi] * 5 for _ in range(110)] + [[0] * 5]),
-        Case("acc_max_with_bias_limit", "adversarial", all5, 102, [32767] * 5, [[lo] * 102 for _ in all5],
-             (1 << 46) - 1, 0, [[lo] * 5 for _ in range(104)]),
-        Case("acc_min_with_bias_limit", "adversarial", all5, 102, [0] * 5, [[lo] * 102 for _ in all5],
-             -(1 << 46) + 1, 30, [[hi] * 5 for _ in range(104)]),
-        Case("alternating_full_scale", "adversarial", all5, 20, [16384, 0, 32767, 16383, 1],
-             [[hi if (i + k) % 2 else lo for k in range(20)] for i in range(5)], -(1 << 45), 24,
-             [[hi if (t + p) % 2 else lo for p in range(5)] for t in range(45)]),
-        Case("clamp_negative_and_full_scale", "adversarial", [0, 2, 4], 3, [0, 32767, 2667],
-             [[1, 2, 3], [-1, -2, -3], [7, 0, -7]], 0, 0,
-             [[v] * 5 for v in (-32768, -1, 0, 1, 2666, 2667, 2668, 32766, 32767, -5, 32767, -32768)]),
-        Case("warming_only", "adversarial", [1, 3], 20, [100, 200], [[g.int(-500, 500) for _ in range(20)]] * 2, 77,
-             2, [[g.int(0, 1000) for _ in range(5)] for _ in range(12)]),
+        Case(
+            "acc_max_positive_510",
+            "adversarial",
+            all5,
+            102,
+            [32767] * 5,
+            [[lo] * 102 for _ in all5],
+            0,
+            30,
+            [[lo] * 5 for _ in range(110)] + [[-1] * 5, [0] * 5, [hi] * 5],
+        ),
+        Case(
+            "acc_max_negative_510",
+            "adversarial",
+            all5,
+            102,
+            [0] * 5,
+            [[lo] * 102 for _ in all5],
+            0,
+            30,
+            [[hi] * 5 for _ in range(110)] + [[0] * 5],
+        ),
+        Case(
+            "acc_max_with_bias_limit",
+            "adversarial",
+            all5,
+            102,
+            [32767] * 5,
+            [[lo] * 102 for _ in all5],
+            (1 << 46) - 1,
+            0,
+            [[lo] * 5 for _ in range(104)],
+        ),
+        Case(
+            "acc_min_with_bias_limit",
+            "adversarial",
+            all5,
+            102,
+            [0] * 5,
+            [[lo] * 102 for _ in all5],
+            -(1 << 46) + 1,
+            30,
+            [[hi] * 5 for _ in range(104)],
+        ),
+        Case(
+            "alternating_full_scale",
+            "adversarial",
+            all5,
+            20,
+            [16384, 0, 32767, 16383, 1],
+            [[hi if (i + k) % 2 else lo for k in range(20)] for i in range(5)],
+            -(1 << 45),
+            24,
+            [[hi if (t + p) % 2 else lo for p in range(5)] for t in range(45)],
+        ),
+        Case(
+            "clamp_negative_and_full_scale",
+            "adversarial",
+            [0, 2, 4],
+            3,
+            [0, 32767, 2667],
+            [[1, 2, 3], [-1, -2, -3], [7, 0, -7]],
+            0,
+            0,
+            [[v] * 5 for v in (-32768, -1, 0, 1, 2666, 2667, 2668, 32766, 32767, -5, 32767, -32768)],
+        ),
+        Case(
+            "warming_only",
+            "adversarial",
+            [1, 3],
+            20,
+            [100, 200],
+            [[g.int(-500, 500) for _ in range(20)]] * 2,
+            77,
+            2,
+            [[g.int(0, 1000) for _ in range(5)] for _ in range(12)],
+        ),
     ]
     # rounding ties (y = odd multiple of 2^(shift-1)) and their neighbours, at every shift: with W = [[1]]
     # and centre 16384, d = raw - 16384 and y = d + bias; bias = -3 · 2^(shift-1) puts y = -1.5 · 2^shift
@@ -176,13 +280,32 @@ def adversarial_cases(g: SplitMix64) -> list[Case]:
     top, bottom = (1 << 31) - 1, -(1 << 31)
     out += [
         Case("int32_max_edge_shift0", "adversarial", [0], 1, [0], [[hi]], top - hi, 0, [[v] * 5 for v in (0, 1, 2, 3)]),
-        Case("int32_min_edge_shift0", "adversarial", [4], 1, [0], [[lo]], bottom - lo, 0,
-             [[v] * 5 for v in (0, 1, 2, 3)]),
+        Case(
+            "int32_min_edge_shift0", "adversarial", [4], 1, [0], [[lo]], bottom - lo, 0, [[v] * 5 for v in (0, 1, 2, 3)]
+        ),
         # shift 4: theta = (y + 8) >> 4; y = 16·(2^31 - 1) - 8 + 16·d' ... bias chosen so raw 1 lands on top exactly
-        Case("int32_max_edge_shift4", "adversarial", [1], 1, [0], [[16]], 16 * top - 8 - 16, 4,
-             [[v] * 5 for v in (0, 1, 2)]),
-        Case("int32_min_edge_shift4", "adversarial", [3], 1, [0], [[-16]], 16 * bottom - 8 + 16, 4,
-             [[v] * 5 for v in (0, 1, 2)]),
+        Case(
+            "int32_max_edge_shift4",
+            "adversarial",
+            [1],
+            1,
+            [0],
+            [[16]],
+            16 * top - 8 - 16,
+            4,
+            [[v] * 5 for v in (0, 1, 2)],
+        ),
+        Case(
+            "int32_min_edge_shift4",
+            "adversarial",
+            [3],
+            1,
+            [0],
+            [[-16]],
+            16 * bottom - 8 + 16,
+            4,
+            [[v] * 5 for v in (0, 1, 2)],
+        ),
     ]
     return out
 

@@ -89,10 +89,16 @@ class Spec:
 
 
 SPECS = (
-    Spec("all5", 0x5EED_7E57_3E1C_0001, (0, 1, 2, 3, 4), 20, 12, 10_000,
-         "every one of the five pouches and every lag"),
-    Spec("p1p2p5", 0x5EED_7E57_3E1C_0002, (0, 1, 4), 20, 14, -5_000,
-         "pouches P1, P2, P5, the ones both virtual-rig boards sample in the same plant step"),
+    Spec("all5", 0x5EED_7E57_3E1C_0001, (0, 1, 2, 3, 4), 20, 12, 10_000, "every one of the five pouches and every lag"),
+    Spec(
+        "p1p2p5",
+        0x5EED_7E57_3E1C_0002,
+        (0, 1, 4),
+        20,
+        14,
+        -5_000,
+        "pouches P1, P2, P5, the ones both virtual-rig boards sample in the same plant step",
+    ),
 )
 
 
@@ -127,11 +133,17 @@ def render(spec: Spec) -> str:
     """The header of ``spec``'s model: pneumarc.train.header's layout, under a banner that says
     these are test weights."""
     m = model(spec)
-    about = "\n".join("// " + line for line in textwrap.wrap(
-        f'TEST WEIGHTS "{spec.name}" for the virtual rig\'s acceptance tests (tests/host/test_sim_acceptance.py), '
-        f"not a trained model: pseudo-random weights (splitmix64, seed 0x{spec.seed:016X}) that make the on-chip "
-        f"readout's output depend on {spec.about}. They estimate nothing.", width=117, break_on_hyphens=False)
-        + [f"Build the boards with it by `{COMMAND} --build`."])
+    about = "\n".join(
+        "// " + line
+        for line in textwrap.wrap(
+            f'TEST WEIGHTS "{spec.name}" for the virtual rig\'s acceptance tests (tests/host/test_sim_acceptance.py), '
+            f"not a trained model: pseudo-random weights (splitmix64, seed 0x{spec.seed:016X}) that make the on-chip "
+            f"readout's output depend on {spec.about}. They estimate nothing.",
+            width=117,
+            break_on_hyphens=False,
+        )
+        + [f"Build the boards with it by `{COMMAND} --build`."]
+    )
     pouches = ", ".join(f"P{s + 1}" for s in m.sensors)
     rest = ", ".join(str(TWIN_REST_COUNTS[s]) for s in m.sensors)
     banner = f"""\
@@ -172,8 +184,14 @@ def _newest_mtime(paths: list[Path]) -> float:
 
 def _firmware_sources(header: Path) -> list[Path]:
     """What the Mega image is made of (the same list as sim/avr.mk's AVR_FW_SRCS), and the header."""
-    globs = ["firmware/src/*", "firmware/include/*", "firmware/lib/*/src/*", "platforms/avr/*.json",
-             "platforms/avr/boards/*", "platforms/avr/builder/*"]
+    globs = [
+        "firmware/src/*",
+        "firmware/include/*",
+        "firmware/lib/*/src/*",
+        "platforms/avr/*.json",
+        "platforms/avr/boards/*",
+        "platforms/avr/builder/*",
+    ]
     return [REPO / "platformio.ini", header, *(p for g in globs for p in REPO.glob(g))]
 
 

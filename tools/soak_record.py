@@ -48,19 +48,28 @@ class Run:
     def line(self) -> str:
         k = self.keep_alive
         gap, loop = k.get("thread_longest_gap_s", float("nan")), k.get("main_loop_longest_s", float("nan"))
-        return (f"run {self.index:3d}: exit {self.exit_code}, {self.wall_s:6.1f} s wall, keep-alive gap {gap:.3f} s, "
-                f"main loop {loop:.3f} s{'' if self.complete else ': ' + self.reason}")
+        return (
+            f"run {self.index:3d}: exit {self.exit_code}, {self.wall_s:6.1f} s wall, keep-alive gap {gap:.3f} s, "
+            f"main loop {loop:.3f} s{'' if self.complete else ': ' + self.reason}"
+        )
 
 
 def _host(*args: str) -> list[str]:
     return [sys.executable, "-m", "pneumarc.cli", *args]
 
 
-def soak(runs: int = 50, duration_s: float = 60.0, load: int = 0, folder: Path | None = None,
-         sim_args: tuple[str, ...] = (), log=print) -> list[Run]:
+def soak(
+    runs: int = 50,
+    duration_s: float = 60.0,
+    load: int = 0,
+    folder: Path | None = None,
+    sim_args: tuple[str, ...] = (),
+    log=print,
+) -> list[Run]:
     """Runs the soak (module docstring); returns one :class:`Run` per trial."""
-    burners = [subprocess.Popen([sys.executable, "-c", BUSY.format(s=runs * (duration_s + 30) + 60)])
-               for _ in range(load)]
+    burners = [
+        subprocess.Popen([sys.executable, "-c", BUSY.format(s=runs * (duration_s + 30) + 60)]) for _ in range(load)
+    ]
     out: list[Run] = []
     try:
         with host_sim(*sim_args) as sim, tempfile.TemporaryDirectory(prefix="soak_record_") as tmp:
@@ -69,9 +78,24 @@ def soak(runs: int = 50, duration_s: float = 60.0, load: int = 0, folder: Path |
             for i in range(runs):
                 name = where / f"run_{i:03d}"
                 started = time.monotonic()
-                proc = subprocess.run(_host("record", "--port", sim.serial_url, "--mocap", sim.mocap_url, "--duration",
-                                            f"{duration_s:g}", "--out", str(name), "--overwrite", "--no-progress"),
-                                      capture_output=True, text=True, env=package_env())
+                proc = subprocess.run(
+                    _host(
+                        "record",
+                        "--port",
+                        sim.serial_url,
+                        "--mocap",
+                        sim.mocap_url,
+                        "--duration",
+                        f"{duration_s:g}",
+                        "--out",
+                        str(name),
+                        "--overwrite",
+                        "--no-progress",
+                    ),
+                    capture_output=True,
+                    text=True,
+                    env=package_env(),
+                )
                 meta_path = name.with_suffix(".json")
                 meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
                 reason = proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else meta.get("stop_reason", "")
@@ -100,8 +124,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     done = sum(r.complete for r in runs)
     worst = max((r.keep_alive.get("thread_longest_gap_s", 0.0) for r in runs), default=0.0)
-    print(f"{done} of {len(runs)} recordings of {args.duration:g} s completed (load {args.load}); longest keep-alive "
-          f"gap {worst:.3f} s; {time.monotonic() - started:.0f} s wall")
+    print(
+        f"{done} of {len(runs)} recordings of {args.duration:g} s completed (load {args.load}); longest keep-alive "
+        f"gap {worst:.3f} s; {time.monotonic() - started:.0f} s wall"
+    )
     return 0 if done == len(runs) else 1
 
 

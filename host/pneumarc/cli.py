@@ -15,8 +15,14 @@ from pneumarc import __version__
 from pneumarc.errors import PneumaError
 
 # Modules that provide subcommands; each has register(subparsers).
-COMMAND_MODULES = ("pneumarc.record.cli", "pneumarc.sim.cli", "pneumarc.importer.cli", "pneumarc.train.cli",
-                   "pneumarc.flash.cli", "pneumarc.study.cli")
+COMMAND_MODULES = (
+    "pneumarc.record.cli",
+    "pneumarc.sim.cli",
+    "pneumarc.importer.cli",
+    "pneumarc.train.cli",
+    "pneumarc.flash.cli",
+    "pneumarc.study.cli",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

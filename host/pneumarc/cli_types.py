@@ -21,6 +21,9 @@ def positive_number(text: str) -> float:
 def add_port_arguments(parser: argparse.ArgumentParser, port_help: str) -> None:
     """``--port`` and ``--no-reset``, the same on every command that opens the board's port."""
     parser.add_argument("--port", help=port_help)
-    parser.add_argument("--no-reset", action="store_true",
-                        help="open the port without resetting the board (its DTR reset) where the OS allows; the "
-                        "firmware keeps running what it runs. " + " ".join(NO_RESET_LIMITS.split()))
+    parser.add_argument(
+        "--no-reset",
+        action="store_true",
+        help="open the port without resetting the board (its DTR reset) where the OS allows; the "
+        "firmware keeps running what it runs. " + " ".join(NO_RESET_LIMITS.split()),
+    )

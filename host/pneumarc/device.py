@@ -73,8 +73,13 @@ class DeviceInfo:
     def to_metadata(self) -> dict[str, Any]:
         """Everything in the frame, plus readable names, for a trial's metadata."""
         d = {k: list(v) if isinstance(v, tuple) else v for k, v in self.fields.items()}
-        d.update(firmware_version=self.firmware_version, board=self.board, weights_hash=self.weights_hash,
-                 pouch_wiring=self.pouch_map(), readout_sensors=self.readout_sensors())
+        d.update(
+            firmware_version=self.firmware_version,
+            board=self.board,
+            weights_hash=self.weights_hash,
+            pouch_wiring=self.pouch_map(),
+            readout_sensors=self.readout_sensors(),
+        )
         return d
 
     def summary(self) -> str:
@@ -90,7 +95,8 @@ class DeviceInfo:
             f"ADS1115 at 0x{f['adc_address'][0]:02X}, 0x{f['adc_address'][1]:02X} (PGA field {f['adc_pga']}, "
             f"DR field {f['adc_data_rate']}); MCP4725 at " + ", ".join(f"0x{a:02X}" for a in f["dac_address"]),
             f"host watchdog {f['host_timeout_ms']} ms; max pressure "
-            + ", ".join(f"{m / 1000:g}" for m in f["max_pressure_mpsi"]) + " psi (segments 2, 3, 4)",
+            + ", ".join(f"{m / 1000:g}" for m in f["max_pressure_mpsi"])
+            + " psi (segments 2, 3, 4)",
         ]
         return "\n".join(lines)
 
@@ -124,8 +130,16 @@ class _Reader(threading.Thread):
 class Device:
     """A connected board. Use :func:`connect`; close with :meth:`close` or ``with``."""
 
-    def __init__(self, url: str, link: Link, info: DeviceInfo, reader: _Reader, frames: queue.Queue,
-                 early: list[tuple[float, wire.Frame]], no_reset: bool = False) -> None:
+    def __init__(
+        self,
+        url: str,
+        link: Link,
+        info: DeviceInfo,
+        reader: _Reader,
+        frames: queue.Queue,
+        early: list[tuple[float, wire.Frame]],
+        no_reset: bool = False,
+    ) -> None:
         self.url = url
         self.no_reset = no_reset
         self.link = link
@@ -204,8 +218,9 @@ class Device:
                             name = wire.ErrorCode(code).name
                         except ValueError:
                             name = f"error code {code}"
-                        raise PneumaError(f"the firmware refused {frame_type}: {name} "
-                                          f"(detail {frame.fields['detail']})")
+                        raise PneumaError(
+                            f"the firmware refused {frame_type}: {name} (detail {frame.fields['detail']})"
+                        )
                     kept.append(got)
                     return frame
                 kept.append(got)
@@ -287,8 +302,10 @@ def _open(url: str, no_reset: bool = False) -> Link:
         if "busy" in text.lower() or "exclusively lock" in text:
             raise PneumaError(f"{text} (another program, e.g. a serial monitor, has the port open?)") from None
         if url.startswith("socket://") and "refused" in text.lower():  # a virtual rig takes one client at a time
-            raise PneumaError(f"{url}: port busy, or nothing serves it (connection refused): is another program "
-                              "connected to this virtual rig, or has host sim stopped?") from None
+            raise PneumaError(
+                f"{url}: port busy, or nothing serves it (connection refused): is another program "
+                "connected to this virtual rig, or has host sim stopped?"
+            ) from None
         if "No such file" in text or "could not open port" in text:
             raise PneumaError(f"{text}: `host ports` lists the serial ports here") from None
         raise
@@ -326,12 +343,16 @@ def connect(url: str, *, info_timeout_s: float = INFO_TIMEOUT_S, no_reset: bool 
             now = time.monotonic()
             if now - start >= info_timeout_s:
                 if reader.bytes == 0:
-                    raise PneumaError(f"no frame in {info_timeout_s:g} s at {wire.BAUD_RATE} baud on {url}: "
-                                      "is PneumaRC firmware flashed?")
+                    raise PneumaError(
+                        f"no frame in {info_timeout_s:g} s at {wire.BAUD_RATE} baud on {url}: "
+                        "is PneumaRC firmware flashed?"
+                    )
                 stats = link.frames.stats
-                raise PneumaError(f"{url}: {reader.bytes} bytes in {info_timeout_s:g} s but no info frame "
-                                  f"({stats.frames} valid frames, {stats.error_count} rejected): not PneumaRC "
-                                  f"firmware, or not at {wire.BAUD_RATE} baud?")
+                raise PneumaError(
+                    f"{url}: {reader.bytes} bytes in {info_timeout_s:g} s but no info frame "
+                    f"({stats.frames} valid frames, {stats.error_count} rejected): not PneumaRC "
+                    f"firmware, or not at {wire.BAUD_RATE} baud?"
+                )
             if not asked and early and now - start >= GET_INFO_AFTER_S:
                 link.commands.send("get_info")
                 asked = True
@@ -356,8 +377,10 @@ def connect(url: str, *, info_timeout_s: float = INFO_TIMEOUT_S, no_reset: bool 
     if version != wire.PROTOCOL_VERSION:
         reader.stop.set()
         link.close()
-        raise PneumaError(f"{url}: the firmware speaks protocol version {version}, this host speaks "
-                          f"{wire.PROTOCOL_VERSION}: update the host, or flash matching firmware (host flash)")
+        raise PneumaError(
+            f"{url}: the firmware speaks protocol version {version}, this host speaks "
+            f"{wire.PROTOCOL_VERSION}: update the host, or flash matching firmware (host flash)"
+        )
     # Frames before the info frame (a boot event) precede the trial: drop them.
     return Device(url, link, DeviceInfo(dict(info.fields)), reader, frames, [], no_reset)
 

@@ -90,8 +90,9 @@ class FrameStream:
     (1, 2)
     """
 
-    def __init__(self, source: ByteSource | None = None, *, accept: wire.Direction | None = "device",
-                 read_size: int = 256) -> None:
+    def __init__(
+        self, source: ByteSource | None = None, *, accept: wire.Direction | None = "device", read_size: int = 256
+    ) -> None:
         self.source = source
         self.accept: wire.Direction | None = accept
         self.read_size = read_size
@@ -130,8 +131,10 @@ class FrameStream:
             return
         try:
             if n > wire.MAX_ENCODED_BYTES:
-                raise wire.FramingError(f"frame: expected at most {wire.MAX_ENCODED_BYTES} bytes between "
-                                        f"delimiters ({wire.MAX_FRAME_BYTES} before COBS), got {n}")
+                raise wire.FramingError(
+                    f"frame: expected at most {wire.MAX_ENCODED_BYTES} bytes between "
+                    f"delimiters ({wire.MAX_FRAME_BYTES} before COBS), got {n}"
+                )
             frame = wire.decode_frame(bytes(self._buf), self.accept)
         except wire.FrameError as e:
             self.stats.errors[e.kind] += 1
@@ -227,8 +230,9 @@ class CommandWriter:
         return wire.decode_frame(data[:-1], "host")
 
 
-def open_port(url: str, *, timeout: float | None = 0.1, baudrate: int = wire.BAUD_RATE, no_reset: bool = False,
-              **kwargs: Any) -> serial.Serial:
+def open_port(
+    url: str, *, timeout: float | None = 0.1, baudrate: int = wire.BAUD_RATE, no_reset: bool = False, **kwargs: Any
+) -> serial.Serial:
     """Opens ``url``: a device (``/dev/ttyACM0``, ``COM3``) with ``serial.Serial``, or a URL
     (``socket://HOST:PORT``, the virtual rig's, or ``loop://``) with ``serial.serial_for_url``.
     ``timeout`` is the read timeout in seconds, after which :class:`FrameStream` reports the
@@ -239,8 +243,10 @@ def open_port(url: str, *, timeout: float | None = 0.1, baudrate: int = wire.BAU
         if "://" not in url:
             return _open_device(url, baudrate, timeout, no_reset, kwargs)
         if no_reset:
-            raise PneumaError(f"--no-reset: {url} has no DTR line to hold (a virtual rig resets its board at every "
-                              "connection, as an Arduino does when DTR is pulsed): drop --no-reset")
+            raise PneumaError(
+                f"--no-reset: {url} has no DTR line to hold (a virtual rig resets its board at every "
+                "connection, as an Arduino does when DTR is pulsed): drop --no-reset"
+            )
         return serial.serial_for_url(url, baudrate=baudrate, timeout=timeout, **kwargs)
     except (serial.SerialException, ValueError, OSError) as e:
         raise PneumaError(f"cannot open {url}: {e}") from e
@@ -311,8 +317,14 @@ def pulse_dtr(port: Any, low_s: float = DTR_PULSE_S) -> None:
 class Link:
     """A port with its :class:`FrameStream` (``frames``) and :class:`CommandWriter` (``commands``)."""
 
-    def __init__(self, port: Any, *, accept: wire.Direction | None = "device", first_seq: int = 0,
-                 clock_us: Callable[[], int] = monotonic_us) -> None:
+    def __init__(
+        self,
+        port: Any,
+        *,
+        accept: wire.Direction | None = "device",
+        first_seq: int = 0,
+        clock_us: Callable[[], int] = monotonic_us,
+    ) -> None:
         self.port = port
         self.frames = FrameStream(port, accept=accept)
         self.commands = CommandWriter(port, first_seq=first_seq, clock_us=clock_us)

@@ -63,8 +63,9 @@ def list_ports() -> list[PortInfo]:
     return sorted(ports, key=lambda p: (p.board is None, p.device))
 
 
-def resolve_port(port: str | None, ports: Sequence[PortInfo] | None = None,
-                 env: Mapping[str, str] | None = None) -> str:
+def resolve_port(
+    port: str | None, ports: Sequence[PortInfo] | None = None, env: Mapping[str, str] | None = None
+) -> str:
     """``port`` if given, else ``$PNEUMARC_PORT``, else the one port whose USB VID:PID is a known
     Arduino or Arduino-clone bridge. Several candidates, or none, is an error that says what was found."""
     if port:
@@ -84,5 +85,7 @@ def resolve_port(port: str | None, ports: Sequence[PortInfo] | None = None,
 
 def _none_found(ports: Sequence[PortInfo]) -> str:
     seen = ", ".join(p.device for p in ports) or "none"
-    raise PneumaError(f"no Arduino found (serial ports: {seen}): plug the rig in, or give --port "
-                      f"(or ${PORT_ENV}); `host sim` prints a virtual rig's port")
+    raise PneumaError(
+        f"no Arduino found (serial ports: {seen}): plug the rig in, or give --port "
+        f"(or ${PORT_ENV}); `host sim` prints a virtual rig's port"
+    )

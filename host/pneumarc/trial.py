@@ -44,19 +44,21 @@ BASE_COLUMNS: tuple[Column, ...] = (
     Column("device_time_us", "us", "telemetry time_us, the tick's start, unwrapped past 2^32", "d"),
     Column("seq", "1", "telemetry frame counter as sent (u16, wraps)", "d"),
     Column("host_rx_s", "s", "host monotonic receive time, since the trial's start", ".6f"),
-    *(Column(f"dac_code_{s}", "code", f"MCP4725 code of segment {s}'s regulator (empty: unknown)", "d")
-      for s in (2, 3, 4)),
-    *(Column(f"p_cmd_{s}_psi", "psi", f"segment {s}'s commanded pressure from its DAC code", ".4f")
-      for s in (2, 3, 4)),
+    *(
+        Column(f"dac_code_{s}", "code", f"MCP4725 code of segment {s}'s regulator (empty: unknown)", "d")
+        for s in (2, 3, 4)
+    ),
+    *(Column(f"p_cmd_{s}_psi", "psi", f"segment {s}'s commanded pressure from its DAC code", ".4f") for s in (2, 3, 4)),
     *(Column(f"count_{i}", "count", f"raw ADS1115 counts of pouch P{i}", "d") for i in range(1, 6)),
-    *(Column(f"p{i}_psi", "psi", f"pouch P{i} pressure from its counts (calibration in metadata)", ".5f")
-      for i in range(1, 6)),
+    *(
+        Column(f"p{i}_psi", "psi", f"pouch P{i} pressure from its counts (calibration in metadata)", ".5f")
+        for i in range(1, 6)
+    ),
     Column("theta_hat_deg", "deg", "on-chip readout (telemetry theta_mdeg / 1000)", ".3f"),
     Column("status", "flags", "telemetry status word (shared/wire_format.md)", "d"),
     Column("faults", "flags", "telemetry faults word (shared/wire_format.md)", "d"),
     Column("theta_deg", "deg", "bending angle from mocap (paper Eq. 3), on this tick (empty: no valid mocap)", ".4f"),
-    Column("mocap_time_s", "s", "the mocap-clock instant this tick's sample was aligned to (sync in metadata)",
-           ".6f"),
+    Column("mocap_time_s", "s", "the mocap-clock instant this tick's sample was aligned to (sync in metadata)", ".6f"),
     Column("mocap_valid", "1", "1 when theta_deg and the poses come from tracked mocap within the gap limit", "d"),
 )
 
@@ -183,9 +185,16 @@ class TrialWriter:
     everything up to its last second.
     """
 
-    def __init__(self, path: str | os.PathLike[str], metadata: Mapping[str, Any], *,
-                 bodies: Sequence[int] = DEFAULT_BODIES, overwrite: bool = False, flush_every_s: float = 1.0,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        metadata: Mapping[str, Any],
+        *,
+        bodies: Sequence[int] = DEFAULT_BODIES,
+        overwrite: bool = False,
+        flush_every_s: float = 1.0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         self.paths = TrialPaths.of(path)
         existing = self.paths.existing()
         if existing and not overwrite:
@@ -196,8 +205,14 @@ class TrialWriter:
         self.bodies = tuple(bodies)
         self.flush_every_s = flush_every_s
         self.clock = clock
-        self.meta: dict[str, Any] = {"format": FORMAT_NAME, "format_version": FORMAT_VERSION, "complete": False,
-                                     "stop_reason": None, **metadata, "counts": dict(metadata.get("counts", {}))}
+        self.meta: dict[str, Any] = {
+            "format": FORMAT_NAME,
+            "format_version": FORMAT_VERSION,
+            "complete": False,
+            "stop_reason": None,
+            **metadata,
+            "counts": dict(metadata.get("counts", {})),
+        }
         ticks, mocap = tick_columns(self.bodies), mocap_columns(self.bodies)
         self.meta["files"] = {"ticks": self.paths.csv.name, "mocap": self.paths.mocap.name}
         self.meta["columns"] = {c.name: {"unit": c.unit, "description": c.description} for c in ticks}
@@ -281,8 +296,9 @@ def _read_csv(path: Path) -> tuple[dict[str, np.ndarray], int]:
     try:
         text = path.read_text(encoding="utf-8")
     except UnicodeDecodeError as e:
-        raise PneumaError(f"{path}: not a trial CSV (not UTF-8 text: byte {e.start} is 0x{e.object[e.start]:02x})") \
-            from None
+        raise PneumaError(
+            f"{path}: not a trial CSV (not UTF-8 text: byte {e.start} is 0x{e.object[e.start]:02x})"
+        ) from None
     except OSError as e:
         raise PneumaError(f"cannot read {path}: {e.strerror}") from None
     header, _, body = text.partition("\n")
@@ -340,8 +356,9 @@ def read_trial(path: str | os.PathLike[str]) -> Trial:
     if meta.get("format") != FORMAT_NAME:
         raise PneumaError(f"{paths.meta}: not a PneumaRC trial (format {meta.get('format')!r})")
     if meta.get("format_version") != FORMAT_VERSION:
-        raise PneumaError(f"{paths.meta}: trial format version {meta.get('format_version')}, this host reads "
-                          f"version {FORMAT_VERSION}")
+        raise PneumaError(
+            f"{paths.meta}: trial format version {meta.get('format_version')}, this host reads version {FORMAT_VERSION}"
+        )
     if not paths.csv.exists():
         raise PneumaError(f"{paths.csv} not found: the sidecar {paths.meta.name} has no ticks file beside it")
     ticks, torn = _read_csv(paths.csv)
@@ -354,15 +371,17 @@ def read_sidecar(path: Path) -> dict[str, Any]:
     try:
         text = path.read_bytes().decode("utf-8")
     except UnicodeDecodeError as e:
-        raise PneumaError(f"{path}: not a trial sidecar (not UTF-8 text: byte {e.start} is "
-                          f"0x{e.object[e.start]:02x})") from None
+        raise PneumaError(
+            f"{path}: not a trial sidecar (not UTF-8 text: byte {e.start} is 0x{e.object[e.start]:02x})"
+        ) from None
     except OSError as e:
         raise PneumaError(f"cannot read {path}: {e.strerror}") from None
     try:
         meta = json.loads(text)
     except (json.JSONDecodeError, RecursionError) as e:
-        where = (f"line {e.lineno}, column {e.colno}: {e.msg}" if isinstance(e, json.JSONDecodeError)
-                 else "nested too deep")
+        where = (
+            f"line {e.lineno}, column {e.colno}: {e.msg}" if isinstance(e, json.JSONDecodeError) else "nested too deep"
+        )
         raise PneumaError(f"{path}: not valid JSON ({where})") from None
     if not isinstance(meta, dict):
         raise PneumaError(f"{path}: not a trial sidecar (a JSON {_json_kind(meta)}, expected an object)")
@@ -370,8 +389,9 @@ def read_sidecar(path: Path) -> dict[str, Any]:
 
 
 def _json_kind(v: Any) -> str:
-    return {list: "array", str: "string", bool: "boolean", type(None): "null", int: "number",
-            float: "number"}.get(type(v), type(v).__name__)
+    return {list: "array", str: "string", bool: "boolean", type(None): "null", int: "number", float: "number"}.get(
+        type(v), type(v).__name__
+    )
 
 
 def integrity_problem(trial: Trial) -> str | None:
@@ -380,27 +400,32 @@ def integrity_problem(trial: Trial) -> str | None:
     name = trial.paths.csv.with_suffix("").as_posix()
     meta = trial.meta
     t_s = trial.ticks.get("t_s")
-    last = (f"its last row is at t = {float(t_s[-1]):.2f} s" if t_s is not None and len(t_s)
-            else "it has no rows")
+    last = f"its last row is at t = {float(t_s[-1]):.2f} s" if t_s is not None and len(t_s) else "it has no rows"
     if "complete" not in meta:
         return f"{name}: its sidecar has no 'complete' key, so nothing says the trial ended normally; {last}"
     if meta["complete"] is not True:
         reason = meta.get("stop_reason")
-        why = (f"it stopped early: {reason}" if reason else
-               "its writer never finished (killed mid-write: no stop reason was recorded)")
+        why = (
+            f"it stopped early: {reason}"
+            if reason
+            else "its writer never finished (killed mid-write: no stop reason was recorded)"
+        )
         return f"{name} is incomplete: {why}; {last}"
     said_counts = meta.get("counts")
     counts = said_counts if isinstance(said_counts, dict) else {}
-    for key, have, file in (("rows", len(trial), trial.paths.csv.name),
-                            ("mocap_rows", len(next(iter(trial.mocap.values()))) if trial.mocap else None,
-                             trial.paths.mocap.name)):
+    for key, have, file in (
+        ("rows", len(trial), trial.paths.csv.name),
+        ("mocap_rows", len(next(iter(trial.mocap.values()))) if trial.mocap else None, trial.paths.mocap.name),
+    ):
         said = counts.get(key)
         if have is None or not isinstance(said, int):
             continue
         if have != said:
             torn = " (and a torn last line)" if key == "rows" and trial.torn_rows else ""
-            return (f"{name}: {file} holds {have} rows{torn}, its sidecar counts {said}: "
-                    f"the files were changed or cut after the trial ended")
+            return (
+                f"{name}: {file} holds {have} rows{torn}, its sidecar counts {said}: "
+                f"the files were changed or cut after the trial ended"
+            )
     if trial.torn_rows:
         return f"{name}: {trial.paths.csv.name} ends in a torn line although the trial is marked complete"
     return None

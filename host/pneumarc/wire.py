@@ -133,7 +133,7 @@ class Frame:
 
     @property
     def direction(self) -> Direction:
-        """"device" for frames the device sends, "host" for commands."""
+        """ "device" for frames the device sends, "host" for commands."""
         return FRAME_TYPES[self.type].direction
 
 
@@ -176,7 +176,11 @@ for _f in SPEC["frames"]:
         doc=_f.get("doc", ""),
         fields=tuple(
             FieldSpec(
-                name=x["name"], type=x["type"], count=x.get("count"), enum=x.get("enum"), flags=x.get("flags"),
+                name=x["name"],
+                type=x["type"],
+                count=x.get("count"),
+                enum=x.get("enum"),
+                flags=x.get("flags"),
                 doc=x.get("doc", ""),
             )
             for x in _f["fields"]
@@ -188,8 +192,9 @@ if len(FRAME_TYPES_BY_ID) != len(FRAME_TYPES) or len(FRAME_TYPES) != len(SPEC["f
     raise PneumaError(f"{paths.WIRE_FORMAT}: frame names and ids must be unique")
 for _f in FRAME_TYPES.values():
     if _f.frame_size > MAX_FRAME_BYTES:
-        raise PneumaError(f"{paths.WIRE_FORMAT}: {_f.name}: expected at most {MAX_FRAME_BYTES} bytes, "
-                          f"got {_f.frame_size}")
+        raise PneumaError(
+            f"{paths.WIRE_FORMAT}: {_f.name}: expected at most {MAX_FRAME_BYTES} bytes, got {_f.frame_size}"
+        )
 DEVICE_TYPES: frozenset[int] = frozenset(f.id for f in FRAME_TYPES.values() if f.direction == "device")
 HOST_TYPES: frozenset[int] = frozenset(f.id for f in FRAME_TYPES.values() if f.direction == "host")
 
@@ -257,8 +262,9 @@ def encode_payload(frame_type: str | int, fields: Mapping[str, Any]) -> bytes:
     spec = frame_spec(frame_type)
     unknown = set(fields) - {f.name for f in spec.fields}
     if unknown:
-        raise EncodeError(f"{spec.name}: expected fields {[f.name for f in spec.fields]}, got unknown "
-                          f"{sorted(unknown)}")
+        raise EncodeError(
+            f"{spec.name}: expected fields {[f.name for f in spec.fields]}, got unknown {sorted(unknown)}"
+        )
     flat: list[int] = []
     for f in spec.fields:
         where = f"{spec.name}.{f.name}"
@@ -283,8 +289,11 @@ def encode_frame(frame_type: str | int, seq: int, time_us: int, fields: Mapping[
     ``time_us`` 0..2**32-1 (wrapping is the sender's business). Raises :class:`EncodeError`.
     """
     spec = frame_spec(frame_type)
-    header = _HEADER.pack(spec.id, _int(f"{spec.name} header.seq", "u16", seq, None),
-                          _int(f"{spec.name} header.time_us", "u32", time_us, None))
+    header = _HEADER.pack(
+        spec.id,
+        _int(f"{spec.name} header.seq", "u16", seq, None),
+        _int(f"{spec.name} header.time_us", "u32", time_us, None),
+    )
     body = header + encode_payload(spec.id, fields)
     return cobs.encode(body + struct.pack("<H", crc16(body))) + b"\x00"
 
@@ -308,8 +317,10 @@ def decode_body(body: bytes, direction: Direction | None = None) -> Frame:
     if len(body) > MAX_FRAME_BYTES:
         raise FramingError(f"frame: expected at most {MAX_FRAME_BYTES} bytes before COBS, got {len(body)}")
     if len(body) < HEADER_SIZE + CRC_SIZE:
-        raise LengthError(f"frame: expected at least {HEADER_SIZE + CRC_SIZE} bytes "
-                          f"({HEADER_SIZE} header + {CRC_SIZE} CRC), got {len(body)}")
+        raise LengthError(
+            f"frame: expected at least {HEADER_SIZE + CRC_SIZE} bytes "
+            f"({HEADER_SIZE} header + {CRC_SIZE} CRC), got {len(body)}"
+        )
     data, (sent,) = body[:-CRC_SIZE], struct.unpack("<H", body[-CRC_SIZE:])
     computed = crc16(data)
     if computed != sent:
@@ -320,8 +331,9 @@ def decode_body(body: bytes, direction: Direction | None = None) -> Frame:
         known = ", ".join(str(i) for i in FRAME_TYPES_BY_ID)
         raise FrameTypeError(f"frame type: expected one of {known}, got {type_id} (0x{type_id:02x})")
     if direction is not None and spec.direction != direction:
-        raise FrameTypeError(f"frame type: expected a {direction} frame, got {spec.direction} frame "
-                             f"{spec.name} ({type_id})")
+        raise FrameTypeError(
+            f"frame type: expected a {direction} frame, got {spec.direction} frame {spec.name} ({type_id})"
+        )
     payload = data[HEADER_SIZE:]
     if len(payload) != spec.payload_size:
         raise LengthError(f"{spec.name} payload: expected {spec.payload_size} bytes, got {len(payload)}")
@@ -347,8 +359,10 @@ def decode_frame(frame: bytes, direction: Direction | None = None) -> Frame:
     ('ping', 1)
     """
     if len(frame) > MAX_ENCODED_BYTES:
-        raise FramingError(f"frame: expected at most {MAX_ENCODED_BYTES} bytes between delimiters "
-                           f"({MAX_FRAME_BYTES} before COBS), got {len(frame)}")
+        raise FramingError(
+            f"frame: expected at most {MAX_ENCODED_BYTES} bytes between delimiters "
+            f"({MAX_FRAME_BYTES} before COBS), got {len(frame)}"
+        )
     try:
         body = cobs.decode(frame)
     except cobs.DecodeError as e:
@@ -362,8 +376,7 @@ def frame_dtype(frame_type: str | int) -> np.dtype:
     decodes many frames at once. The caller checks CRC and length first (:func:`decode_body`)."""
     spec = frame_spec(frame_type)
     header = [(h["name"], _TYPES[h["type"]][1]) for h in SPEC["header"]]
-    payload = [(f.name, _TYPES[f.type][1], (f.count,)) if f.count else (f.name, _TYPES[f.type][1])
-               for f in spec.fields]
+    payload = [(f.name, _TYPES[f.type][1], (f.count,)) if f.count else (f.name, _TYPES[f.type][1]) for f in spec.fields]
     names = [x[0] for x in header + payload] + ["crc"]
     if len(set(names)) != len(names):
         raise EncodeError(f"{spec.name}: field names clash with the header or crc: {names}")

@@ -116,13 +116,17 @@ def wire_md() -> WireMd:
         for m in re.finditer(
             r"^## `(?P<name>\w+)` \(type (?P<id>\d+), (?P<dir>device|host) to \w+\)\n\n"
             r".*?Payload (?P<payload>\d+) bytes, (?P<frame>\d+) with header and CRC\.",
-            text, re.M | re.S)
+            text,
+            re.M | re.S,
+        )
     }
 
     def listing(section: str, value: str) -> dict[str, dict[str, int]]:
         body = text.split(f"## {section}", 1)[1].split("\n## ", 1)[0]
-        return {m[1]: {k: int(v) for k, v in re.findall(rf"(\w+) = {value}", m[2])}
-                for m in re.finditer(r"^- `(\w+)`: (.*)$", body, re.M)}
+        return {
+            m[1]: {k: int(v) for k, v in re.findall(rf"(\w+) = {value}", m[2])}
+            for m in re.finditer(r"^- `(\w+)`: (.*)$", body, re.M)
+        }
 
     return WireMd(max_bytes, frames, listing("Enums", r"(\d+)"), listing("Flags", r"bit (\d+)"))
 

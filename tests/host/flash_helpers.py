@@ -30,11 +30,26 @@ REPO = Path(__file__).resolve().parents[2]
 HEADER = REPO / "firmware" / "include" / "readout_weights.h"
 TEST_WEIGHTS = REPO / "tests" / "sim" / "weights"
 WIRE_PROTOCOL = json.loads((REPO / "shared" / "wire_format.json").read_text())["protocol_version"]
-INFO = {"firmware_version": (0, 1, 0), "protocol_version": WIRE_PROTOCOL, "board": 2, "tick_hz": 100,
-        "tick_budget_ok": 1, "acquisition_us": 7513, "readout_lags": 20, "readout_sensor_mask": 31, "weights_format": 2,
-        "weights_hash": 0, "pouch_map": (0, 1, 2, 3, 16), "adc_address": (0x48, 0x49), "adc_pga": 0,
-        "adc_data_rate": 7, "dac_address": (0x60, 0x61, 0x62), "host_timeout_ms": 1000,
-        "max_pressure_mpsi": (12000, 12000, 12000), "readout_range_check": 0}
+INFO = {
+    "firmware_version": (0, 1, 0),
+    "protocol_version": WIRE_PROTOCOL,
+    "board": 2,
+    "tick_hz": 100,
+    "tick_budget_ok": 1,
+    "acquisition_us": 7513,
+    "readout_lags": 20,
+    "readout_sensor_mask": 31,
+    "weights_format": 2,
+    "weights_hash": 0,
+    "pouch_map": (0, 1, 2, 3, 16),
+    "adc_address": (0x48, 0x49),
+    "adc_pga": 0,
+    "adc_data_rate": 7,
+    "dac_address": (0x60, 0x61, 0x62),
+    "host_timeout_ms": 1000,
+    "max_pressure_mpsi": (12000, 12000, 12000),
+    "readout_range_check": 0,
+}
 
 
 def stated_hash(text: str) -> int:
@@ -43,8 +58,14 @@ def stated_hash(text: str) -> int:
 
 def host(*args: str, timeout: float = 300.0, env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
     """``host ARGS`` from this checkout's package (its folder first on PYTHONPATH)."""
-    return subprocess.run([sys.executable, "-m", "pneumarc.cli", *args], capture_output=True, text=True,
-                          timeout=timeout, cwd=REPO, env=spawn.package_env(env))
+    return subprocess.run(
+        [sys.executable, "-m", "pneumarc.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=REPO,
+        env=spawn.package_env(env),
+    )
 
 
 @contextmanager
@@ -97,7 +118,7 @@ class FakeBoard:
         os.close(self.slave)
 
 
-FAKE_PIO = r'''
+FAKE_PIO = r"""
 import json, os, sys
 from pathlib import Path
 args = sys.argv[1:]
@@ -115,7 +136,7 @@ if os.environ.get("FAKE_PIO_MODE") == "fail":
 print("Uploading .pio/build/megaatmega2560/firmware.hex")
 print("avrdude: 21754 bytes of flash verified")
 print("========================= [SUCCESS] Took 1.00 seconds =========================")
-'''
+"""
 
 
 def fake_platformio(folder: Path, mode: str = "ok") -> tuple[dict[str, str], Path]:

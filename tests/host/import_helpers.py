@@ -27,8 +27,14 @@ def hamilton(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a ⊗ b for rows of quaternions x, y, z, w."""
     ax, ay, az, aw = a.T
     bx, by, bz, bw = b.T
-    return np.column_stack([aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
-                            aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz])
+    return np.column_stack(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ]
+    )
 
 
 @dataclass
@@ -88,10 +94,11 @@ class Rig:
         q1 = np.tile([0.0, math.sin(h), 0.0, math.cos(h)], (n, 1))
         a = np.radians(self.theta_deg[frame]) / 2
         q3 = hamilton(q1, np.column_stack([np.sin(a), np.zeros(n), np.zeros(n), np.cos(a)]))
-        out = {1: np.column_stack([np.full(n, 0.5), np.full(n, 1.23), np.full(n, 0.3), q1]),
-               2: np.column_stack([np.full(n, 0.55), np.full(n, 1.13), np.full(n, 0.26),
-                                   np.tile([0, 0, 0, 1.0], (n, 1))]),
-               3: np.column_stack([0.6 + 0.01 * np.sin(OMEGA * self.t[frame]), np.full(n, 0.8), np.full(n, 0.3), q3])}
+        out = {
+            1: np.column_stack([np.full(n, 0.5), np.full(n, 1.23), np.full(n, 0.3), q1]),
+            2: np.column_stack([np.full(n, 0.55), np.full(n, 1.13), np.full(n, 0.26), np.tile([0, 0, 0, 1.0], (n, 1))]),
+            3: np.column_stack([0.6 + 0.01 * np.sin(OMEGA * self.t[frame]), np.full(n, 0.8), np.full(n, 0.3), q3]),
+        }
         if self.mocap == "zero":
             out = {b: np.zeros_like(v) for b, v in out.items()}
         elif self.mocap == "gaps":
@@ -103,17 +110,49 @@ class Rig:
 
 # clean_data.py (commit 17c62a3 era, ARDUINO_IDS [3, 6, 7, 8]): Segment 1 = pm_3_1..pm_3_4, pm_7_1;
 # Segment 2 = pm_7_2..pm_8_2; pm_8_4 -> Segment 3, pm_8_3 -> Segment 4; pm_6_* dropped (not wired)
-WIRING_3678 = {(3, 1): "s1", (3, 2): "s2", (3, 3): "s3", (3, 4): "s4", (7, 1): "s5", (7, 2): "g1", (7, 3): "g2",
-               (7, 4): "g3", (8, 1): "g4", (8, 2): "g5", (8, 4): "c3", (8, 3): "c4"}
+WIRING_3678 = {
+    (3, 1): "s1",
+    (3, 2): "s2",
+    (3, 3): "s3",
+    (3, 4): "s4",
+    (7, 1): "s5",
+    (7, 2): "g1",
+    (7, 3): "g2",
+    (7, 4): "g3",
+    (8, 1): "g4",
+    (8, 2): "g5",
+    (8, 4): "c3",
+    (8, 3): "c4",
+}
 # clean_data.py (experiments/cleaned_data version, ARDUINO_IDS [4, 7, 8]): pm_4_1 -> Segment 4,
 # pm_4_2 -> segment 3, pm_4_3, pm_4_4, pm_7_1, pm_7_2, pm_7_3 -> Segment 1 pouches 1-5, the rest Segment 2
-WIRING_478 = {(4, 1): "c4", (4, 2): "c3", (4, 3): "s1", (4, 4): "s2", (7, 1): "s3", (7, 2): "s4", (7, 3): "s5",
-              (7, 4): "g1", (8, 1): "g2", (8, 2): "g3", (8, 3): "g4", (8, 4): "g5"}
+WIRING_478 = {
+    (4, 1): "c4",
+    (4, 2): "c3",
+    (4, 3): "s1",
+    (4, 4): "s2",
+    (7, 1): "s3",
+    (7, 2): "s4",
+    (7, 3): "s5",
+    (7, 4): "g1",
+    (8, 1): "g2",
+    (8, 2): "g3",
+    (8, 3): "g4",
+    (8, 4): "g5",
+}
 
 
-def raw_columns(rig: Rig, ids: list[int], wiring: dict[tuple[int, int], str], *, mocap: str = "mocap_N_",
-                commands: bool = True, numbered: bool = False, step_id: bool = False,
-                extra: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
+def raw_columns(
+    rig: Rig,
+    ids: list[int],
+    wiring: dict[tuple[int, int], str],
+    *,
+    mocap: str = "mocap_N_",
+    commands: bool = True,
+    numbered: bool = False,
+    step_id: bool = False,
+    extra: tuple[str, ...] = (),
+) -> dict[str, np.ndarray]:
     """The raw logger's columns in its order; channels not in ``wiring`` read 'dead'."""
     cols: dict[str, np.ndarray] = {}
     if step_id:
@@ -180,8 +219,13 @@ def write_csv(path: Path, cols: dict[str, np.ndarray], *, padded: bool = False, 
     return path
 
 
-def write_h5(path: Path, experiments: dict[str, tuple[dict[str, np.ndarray], dict]], *,
-             dtype: str = "float32", bytes_attrs: bool = False) -> Path:
+def write_h5(
+    path: Path,
+    experiments: dict[str, tuple[dict[str, np.ndarray], dict]],
+    *,
+    dtype: str = "float32",
+    bytes_attrs: bool = False,
+) -> Path:
     """An archive as main.py writes it: per experiment a group with 'data' and the attributes."""
     import h5py
 
@@ -200,8 +244,19 @@ def write_h5(path: Path, experiments: dict[str, tuple[dict[str, np.ndarray], dic
 def logger_attrs(wave: str, ids: list[int], mocap: bool = True, *, old: bool = False) -> dict:
     """The group attributes main.py writes (``old``: the _init_hdf5 names experiment_type, target_pressures_psi)."""
     if old:
-        return {"timestamp": "2025-11-12T15:17:03.123456", "experiment_type": wave, "duration_seconds": 120.0,
-                "mocap_enabled": mocap, "arduino_ids": ids, "target_pressures_psi": [3.0] * len(ids),
-                "description": "Experiment in progress..."}
-    return {"timestamp": "2025-11-12T15:17:03.123456", "wave_function": wave, "arduino_ids": ids,
-            "target_pressures": [3.0] * len(ids), "mocap_enabled": mocap}
+        return {
+            "timestamp": "2025-11-12T15:17:03.123456",
+            "experiment_type": wave,
+            "duration_seconds": 120.0,
+            "mocap_enabled": mocap,
+            "arduino_ids": ids,
+            "target_pressures_psi": [3.0] * len(ids),
+            "description": "Experiment in progress...",
+        }
+    return {
+        "timestamp": "2025-11-12T15:17:03.123456",
+        "wave_function": wave,
+        "arduino_ids": ids,
+        "target_pressures": [3.0] * len(ids),
+        "mocap_enabled": mocap,
+    }

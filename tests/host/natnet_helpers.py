@@ -32,12 +32,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pytest
-from sim_helpers import read_until, start_circular, telemetry_until
 
 from pneumarc.link import Link
 from pneumarc.mocap.natnet_client import NatNetClient
 from pneumarc.sim.natnet_server import free_udp_port
 from pneumarc.sim.rig import MocapOptions, StepRecord, VirtualRig
+from sim_helpers import read_until, start_circular, telemetry_until
 
 VERSIONS = [(3, 0), (3, 1), (4, 0), (4, 1)]
 GROUP = "239.255.42.99"
@@ -77,9 +77,17 @@ def labeled_marker(v: tuple[int, int], marker_id: int, pos: tuple[float, float, 
     return out + (struct.pack("<f", 0.0002) if v[0] >= 3 else b"")  # residual (3.0+)
 
 
-def frame_packet(v: tuple[int, int], frame_number: int, bodies: Sequence[Body], timestamp: float,
-                 stamps: tuple[int, int, int] = (0, 0, 0), precision: tuple[int, int] = (0, 0),
-                 params: int = 0, extras: bool = True, end_tag: bool = False) -> bytes:
+def frame_packet(
+    v: tuple[int, int],
+    frame_number: int,
+    bodies: Sequence[Body],
+    timestamp: float,
+    stamps: tuple[int, int, int] = (0, 0, 0),
+    precision: tuple[int, int] = (0, 0),
+    params: int = 0,
+    extras: bool = True,
+    end_tag: bool = False,
+) -> bytes:
     """Message 7. With ``extras``, every other section has items too: a marker set, a legacy
     marker, a skeleton with a rigid body of its own (id 1001), an asset (4.1), a labeled
     marker, a force plate and a device. ``end_tag`` appends Motive's end-of-data tag."""
@@ -92,8 +100,12 @@ def frame_packet(v: tuple[int, int], frame_number: int, bodies: Sequence[Body], 
     out += section([skel] if extras else [], v)
     if v >= (4, 1):  # assets: id, rigid bodies (id, pos, quat, error, params), markers (id, pos, size, params,
         # residual)
-        asset = (struct.pack("<ii", 5, 1) + struct.pack("<i3f4ffh", 2001, 1, 1, 1, 0, 0, 0, 1, 0.0, 1)
-                 + struct.pack("<i", 1) + struct.pack("<i3ffhf", 3001, 2, 2, 2, 0.01, 0, 0.0))
+        asset = (
+            struct.pack("<ii", 5, 1)
+            + struct.pack("<i3f4ffh", 2001, 1, 1, 1, 0, 0, 0, 1, 0.0, 1)
+            + struct.pack("<i", 1)
+            + struct.pack("<i3ffhf", 3001, 2, 2, 2, 0.01, 0, 0.0)
+        )
         out += section([asset] if extras else [], v)
     out += section([labeled_marker(v, (1 << 16) | 5, (1.5, 2.5, 3.5))] if extras else [], v)
     plate = struct.pack("<ii", 7, 1) + struct.pack("<i2f", 2, 0.5, 0.25)  # id, channels; frames, values
@@ -111,8 +123,9 @@ def frame_packet(v: tuple[int, int], frame_number: int, bodies: Sequence[Body], 
     return message(7, out)
 
 
-def server_info_packet(v: tuple[int, int], clock_hz: int = 10_000_000, data_port: int = 1511,
-                       group: str | None = None) -> bytes:
+def server_info_packet(
+    v: tuple[int, int], clock_hz: int = 10_000_000, data_port: int = 1511, group: str | None = None
+) -> bytes:
     """Message 1: sSender (name[256], app version u8[4], NatNet version u8[4]); from 3.0 the rest
     of sSender_Server: clock frequency u64, data port u16, is multicast u8, group u8[4]."""
     payload = b"Motive".ljust(256, b"\0") + bytes((3, 1, 0, 0)) + bytes((v[0], v[1], 0, 0))
@@ -276,8 +289,9 @@ def loopback_multicast_works() -> bool:
         tx.close()
 
 
-needs_multicast = pytest.mark.skipif(not loopback_multicast_works(),
-                                     reason="this machine does not deliver multicast on the loopback interface")
+needs_multicast = pytest.mark.skipif(
+    not loopback_multicast_works(), reason="this machine does not deliver multicast on the loopback interface"
+)
 
 
 # --- the virtual rig's NatNet stream ----------------------------------------------------------
@@ -292,10 +306,18 @@ class Rig:
 
     def __init__(self, native: list[str], **mocap) -> None:
         self.records: list[StepRecord] = []
-        options = MocapOptions(**{"data_port": free_udp_port(), "command_port": 0, "clock_offset_s": OFFSET_S,
-                                  **mocap})
-        self.rig = VirtualRig("native", "sealed", 2.0, seed=5, command=native, mocap=options,
-                              on_step=self.records.append, log=lambda _line: None, pin_cpu=False)
+        options = MocapOptions(**{"data_port": free_udp_port(), "command_port": 0, "clock_offset_s": OFFSET_S, **mocap})
+        self.rig = VirtualRig(
+            "native",
+            "sealed",
+            2.0,
+            seed=5,
+            command=native,
+            mocap=options,
+            on_step=self.records.append,
+            log=lambda _line: None,
+            pin_cpu=False,
+        )
         self.rig.start()
         self._running = True
 

@@ -17,6 +17,7 @@ import tty
 from types import ModuleType
 
 from cobs import cobs
+
 from flash_helpers import INFO
 
 

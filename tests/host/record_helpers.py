@@ -42,9 +42,19 @@ class RigRun:
 
 
 @contextmanager
-def running_rig(backend: str = "native", *, topology: str = "sealed", p0_psi: float = 1.0, seed: int = 3,
-                pacing: str = "auto", speed: float | None = 1.0, mocap: bool = True, latency_ms: float = 0.0,
-                rate_hz: int = 100, **kwargs) -> Iterator[RigRun]:
+def running_rig(
+    backend: str = "native",
+    *,
+    topology: str = "sealed",
+    p0_psi: float = 1.0,
+    seed: int = 3,
+    pacing: str = "auto",
+    speed: float | None = 1.0,
+    mocap: bool = True,
+    latency_ms: float = 0.0,
+    rate_hz: int = 100,
+    **kwargs,
+) -> Iterator[RigRun]:
     records: list[tuple[float, StepRecord]] = []
     lock = threading.Lock()
 
@@ -52,10 +62,23 @@ def running_rig(backend: str = "native", *, topology: str = "sealed", p0_psi: fl
         with lock:
             records.append((time.monotonic(), record))
 
-    options = MocapOptions(data_port=free_udp_port(), command_port=0, latency_ms=latency_ms,
-                           rate_hz=rate_hz) if mocap else None
-    rig = VirtualRig(backend, topology, p0_psi, seed=seed, pacing=pacing, speed=speed, mocap=options, on_step=keep,
-                     log=lambda _line: None, **kwargs)
+    options = (
+        MocapOptions(data_port=free_udp_port(), command_port=0, latency_ms=latency_ms, rate_hz=rate_hz)
+        if mocap
+        else None
+    )
+    rig = VirtualRig(
+        backend,
+        topology,
+        p0_psi,
+        seed=seed,
+        pacing=pacing,
+        speed=speed,
+        mocap=options,
+        on_step=keep,
+        log=lambda _line: None,
+        **kwargs,
+    )
     run = RigRun(rig, records, lock)
     rig.start()
     try:
@@ -66,6 +89,10 @@ def running_rig(backend: str = "native", *, topology: str = "sealed", p0_psi: fl
 
 def host_record(out: Path, port: str, *args: str) -> subprocess.Popen:
     """``host record`` in a subprocess (this checkout's package), without a progress bar."""
-    return subprocess.Popen([sys.executable, "-m", "pneumarc.cli", "record", "--port", port, "--out", str(out),
-                             "--no-progress", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=package_env())
+    return subprocess.Popen(
+        [sys.executable, "-m", "pneumarc.cli", "record", "--port", port, "--out", str(out), "--no-progress", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=package_env(),
+    )

@@ -52,8 +52,7 @@ def telemetry_until(device_s: float) -> Callable[[wire.Frame], bool]:
 
 
 def start_circular(link: Link) -> wire.Frame:
-    return link.commands.send("start_waveform", waveform="circular", pmax_mpsi=10_000, duration_ms=0,
-                              period_ms=10_000)
+    return link.commands.send("start_waveform", waveform="circular", pmax_mpsi=10_000, duration_ms=0, period_ms=10_000)
 
 
 def decode_natnet_frame(packet: bytes, major: int, minor: int) -> dict:
@@ -107,12 +106,18 @@ class Command:
     fields: dict = field(default_factory=dict)
 
 
-def circular_trial(start_s: float, end_s: float, ping_every_s: float = 0.25, pmax_mpsi: int = 10_000,
-                   period_ms: int = 10_000) -> list[Command]:
+def circular_trial(
+    start_s: float, end_s: float, ping_every_s: float = 0.25, pmax_mpsi: int = 10_000, period_ms: int = 10_000
+) -> list[Command]:
     """The paper's circular waveform from ``start_s``, pings every ``ping_every_s`` (the firmware's
     watchdog trips after 1 s of host silence) and a get_stats at ``end_s`` (device seconds)."""
-    commands = [Command(round(start_s * 1e6), "start_waveform",
-                        {"waveform": "circular", "pmax_mpsi": pmax_mpsi, "duration_ms": 0, "period_ms": period_ms})]
+    commands = [
+        Command(
+            round(start_s * 1e6),
+            "start_waveform",
+            {"waveform": "circular", "pmax_mpsi": pmax_mpsi, "duration_ms": 0, "period_ms": period_ms},
+        )
+    ]
     step_us = round(ping_every_s * 1e6)
     commands += [Command(t, "ping") for t in range(step_us, round(end_s * 1e6), step_us)]
     commands.append(Command(round(end_s * 1e6), "get_stats"))
@@ -145,8 +150,17 @@ class Trial:
         return {r.sim_us - self.boot_us: r for r in self.records if r.sim_us >= self.boot_us}
 
 
-def run_trial(command: list[str], backend: str, commands: Sequence[Command], *, topology: str = "sealed",
-              p0_psi: float = 2.0, seed: int = 5, limit_s: float = 60.0, pin_cpu: bool | None = False) -> Trial:
+def run_trial(
+    command: list[str],
+    backend: str,
+    commands: Sequence[Command],
+    *,
+    topology: str = "sealed",
+    p0_psi: float = 2.0,
+    seed: int = 5,
+    limit_s: float = 60.0,
+    pin_cpu: bool | None = False,
+) -> Trial:
     """Runs ``commands`` on a fresh rig; reads until the stats frame that answers the last one.
 
     It connects a client through the rig's ``socket://`` port at a fixed simulated time and sends
@@ -185,8 +199,18 @@ def run_trial(command: list[str], backend: str, commands: Sequence[Command], *, 
             select.select(rig.serial.read_fds(), [], [], 2.0)
             rig._io(0.0)  # and has read them: unpaced, its own poll waits for the end of a 5-step batch
 
-    rig = VirtualRig(backend, topology, p0_psi, seed=seed, command=command, on_step=on_step, mocap=None,
-                     pacing="none", log=lambda _line: None, pin_cpu=pin_cpu)
+    rig = VirtualRig(
+        backend,
+        topology,
+        p0_psi,
+        seed=seed,
+        command=command,
+        on_step=on_step,
+        mocap=None,
+        pacing="none",
+        log=lambda _line: None,
+        pin_cpu=pin_cpu,
+    )
     state["rig"] = rig
     started = time.monotonic()
     try:
@@ -210,8 +234,9 @@ def run_trial(command: list[str], backend: str, commands: Sequence[Command], *, 
             rig.start()  # its first step accepts the client and resets the board
             # The answer to the last command: rx_frames counts the get_stats too. (Not by time: the
             # simavr board's clock runs about 1.1 ms behind simulated time since the reset.)
-            frames = read_until(link, lambda f: f.type == "stats" and f.fields["rx_frames"] >= len(commands),
-                                limit_s=limit_s)
+            frames = read_until(
+                link, lambda f: f.type == "stats" and f.fields["rx_frames"] >= len(commands), limit_s=limit_s
+            )
             stats = link.frames.stats
         boot_us = rig.boot_us
     finally:

@@ -27,8 +27,13 @@ def test_the_paper_s_plan() -> None:
     trials = plan("paper")
     assert len(trials) == 36 and len({t.name for t in trials}) == 36
     combos = {(t.topology, t.waveform, t.p0_psi, t.pmax_psi) for t in trials}
-    assert combos == {(a, b, c, d) for a in ("coupled", "sealed") for b in ("axial", "circular", "triangular")
-                      for c in (1.0, 2.0, 3.0) for d in (5.0, 10.0)}
+    assert combos == {
+        (a, b, c, d)
+        for a in ("coupled", "sealed")
+        for b in ("axial", "circular", "triangular")
+        for c in (1.0, 2.0, 3.0)
+        for d in (5.0, 10.0)
+    }
     assert {t.duration_s for t in trials} == {200.0} and {t.period_s for t in trials} == {10.0}
     assert [t.seed for t in trials] == list(range(36))
     assert trials[0].name == "coupled_p1_axial_pmax5"
@@ -38,8 +43,11 @@ def test_the_paper_s_plan() -> None:
     demo = plan("demo")
     assert len(demo) == 12 and {t.duration_s for t in demo} == {60.0}
     narrow = plan("paper", duration_s=30, topologies=["sealed"], p0s_psi=[2], pmaxes_psi=[10])
-    assert [t.name for t in narrow] == ["sealed_p2_axial_pmax10", "sealed_p2_circular_pmax10",
-                                        "sealed_p2_triangular_pmax10"]
+    assert [t.name for t in narrow] == [
+        "sealed_p2_axial_pmax10",
+        "sealed_p2_circular_pmax10",
+        "sealed_p2_triangular_pmax10",
+    ]
     with pytest.raises(PneumaError, match="unknown topology"):
         plan("paper", topologies=["manifold"])
     with pytest.raises(PneumaError, match="--preset"):
@@ -97,8 +105,11 @@ def test_resume_skips_complete_trials_and_re_records_half_written_ones(tmp_path:
     assert read_trial(tmp_path / trials[1].name).meta["complete"]
     manifest = json.loads((tmp_path / MANIFEST).read_text())
     assert manifest["trials"][trials[1].name]["status"] == "complete"
-    assert manifest["trials"][trials[1].name]["moved_aside"] == [str(kept), str(kept.with_suffix(""))[:-2] + ".1.json",
-                                                                 str(kept.with_suffix(""))[:-2] + ".1.mocap.csv"]
+    assert manifest["trials"][trials[1].name]["moved_aside"] == [
+        str(kept),
+        str(kept.with_suffix(""))[:-2] + ".1.json",
+        str(kept.with_suffix(""))[:-2] + ".1.mocap.csv",
+    ]
 
     rec3 = FakeRecorder()
     r3 = run_campaign(tmp_path, trials, recorder=rec3, log=lambda _: None)
@@ -113,7 +124,8 @@ def test_a_complete_trial_with_other_settings_stops_everything(tmp_path: Path) -
     meta["trial"]["pmax_psi"] = 5.0
     meta_path.write_text(json.dumps(meta))
     (tmp_path / f"{trials[0].name}.json").write_text(
-        (tmp_path / f"{trials[0].name}.json").read_text().replace('"complete": true', '"complete": false'))
+        (tmp_path / f"{trials[0].name}.json").read_text().replace('"complete": true', '"complete": false')
+    )
     before = sorted(p.name for p in tmp_path.rglob("*"))
     rec = FakeRecorder()
     with pytest.raises(PneumaError, match=r"exists with other settings \(pmax_psi 5.0, planned 10.0\)"):
@@ -124,14 +136,16 @@ def test_a_complete_trial_with_other_settings_stops_everything(tmp_path: Path) -
 def test_a_real_rig_asks_for_each_hardware_change(tmp_path: Path) -> None:
     trials = plan("paper", duration_s=25, waveforms=["axial"], pmaxes_psi=[10])  # 2 topologies x 3 P0
     asked: list[str] = []
-    run_campaign(tmp_path, trials, Rig(port="/dev/ttyACM0"), recorder=FakeRecorder(), prompt=asked.append,
-                 log=lambda _: None)
+    run_campaign(
+        tmp_path, trials, Rig(port="/dev/ttyACM0"), recorder=FakeRecorder(), prompt=asked.append, log=lambda _: None
+    )
     assert len(asked) == 6
     assert asked[0].startswith("Set the sensing column to coupled, charged to P0 = 1 psi")
     assert "sealed, charged to P0 = 3 psi" in asked[-1]
     asked.clear()
-    run_campaign(tmp_path, trials, Rig(port="/dev/ttyACM0"), recorder=FakeRecorder(), prompt=asked.append,
-                 log=lambda _: None)
+    run_campaign(
+        tmp_path, trials, Rig(port="/dev/ttyACM0"), recorder=FakeRecorder(), prompt=asked.append, log=lambda _: None
+    )
     assert asked == [], "nothing left to record: nothing to set up"
 
 
@@ -147,8 +161,9 @@ def test_ctrl_c_on_a_real_rig_stops_the_campaign(tmp_path: Path) -> None:
 
     rec = Interrupted()
     with pytest.raises(KeyboardInterrupt):
-        run_campaign(tmp_path, trials, Rig(port="/dev/ttyACM0"), recorder=rec, prompt=lambda _: None,
-                     log=lambda _: None)
+        run_campaign(
+            tmp_path, trials, Rig(port="/dev/ttyACM0"), recorder=rec, prompt=lambda _: None, log=lambda _: None
+        )
     assert rec.calls == [trials[0].name, trials[1].name], "record_trial stopped on Ctrl-C: no next trial"
     status = {n: e["status"] for n, e in json.loads((tmp_path / MANIFEST).read_text())["trials"].items()}
     assert status == {trials[0].name: "complete", trials[1].name: "incomplete", trials[2].name: "interrupted"}
@@ -188,7 +203,8 @@ def test_two_trials_in_parallel_on_the_virtual_rig(native: list[str], tmp_path: 
 
 
 def test_a_virtual_trial_the_watchdog_ended_because_the_recorder_stalled_is_recorded_again(
-        native: list[str], tmp_path: Path, monkeypatch) -> None:
+    native: list[str], tmp_path: Path, monkeypatch
+) -> None:
     import time
 
     from pneumarc.device import Device

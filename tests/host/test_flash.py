@@ -22,10 +22,8 @@ import time
 from pathlib import Path
 
 import pytest
-from flash_helpers import (HEADER, REPO, TEST_WEIGHTS, FakeBoard, fake_platformio, host, host_sim,
-                                stated_hash)
-from train_helpers import write_synthetic
 
+from flash_helpers import HEADER, REPO, TEST_WEIGHTS, FakeBoard, fake_platformio, host, host_sim, stated_hash
 from pneumarc import wire
 from pneumarc.cli import main
 from pneumarc.device import connect
@@ -33,6 +31,7 @@ from pneumarc.flash import build as flash_build
 from pneumarc.flash.header import read_header
 from pneumarc.sim.board import ReflashableCommand
 from pneumarc.sim.rig import VirtualRig
+from train_helpers import write_synthetic
 
 ALL5 = TEST_WEIGHTS / "all5" / "readout_weights.h"
 P1P2P5 = TEST_WEIGHTS / "p1p2p5" / "readout_weights.h"
@@ -83,8 +82,9 @@ def test_help_names_the_options(capsys) -> None:
         assert word in out
 
 
-def test_flash_installs_builds_uploads_and_checks_the_hash(project: Path, model: Path, tmp_path: Path, capsys,
-                                                           monkeypatch, ref_wire) -> None:
+def test_flash_installs_builds_uploads_and_checks_the_hash(
+    project: Path, model: Path, tmp_path: Path, capsys, monkeypatch, ref_wire
+) -> None:
     env, log = fake_platformio(tmp_path)
     monkeypatch.setenv("PNEUMARC_PIO", env["PNEUMARC_PIO"])
     monkeypatch.setenv("FAKE_PIO_LOG", env["FAKE_PIO_LOG"])
@@ -98,15 +98,25 @@ def test_flash_installs_builds_uploads_and_checks_the_hash(project: Path, model:
     out = capsys.readouterr().out
     assert f"flashed megaatmega2560 on {board.path}: the board reports weights hash 0x{stated_hash(new):08X}" in out
     (call,) = calls(log)
-    assert call["args"] == ["run", "-d", str(project), "-e", "megaatmega2560", "-t", "upload", "--upload-port",
-                            board.path]
+    assert call["args"] == [
+        "run",
+        "-d",
+        str(project),
+        "-e",
+        "megaatmega2560",
+        "-t",
+        "upload",
+        "--upload-port",
+        board.path,
+    ]
     assert call["header"] == new, "PlatformIO built the new header"
     assert installed(project) == new.encode(), "the new header stays installed"
     assert (project / "build" / "flash" / "previous_readout_weights.h").read_bytes() == before
 
 
-def test_a_board_that_reports_another_hash_is_an_error(project: Path, model: Path, tmp_path: Path, capsys,
-                                                       monkeypatch, ref_wire) -> None:
+def test_a_board_that_reports_another_hash_is_an_error(
+    project: Path, model: Path, tmp_path: Path, capsys, monkeypatch, ref_wire
+) -> None:
     env, _ = fake_platformio(tmp_path)
     for key in ("PNEUMARC_PIO", "FAKE_PIO_LOG"):
         monkeypatch.setenv(key, env[key])
@@ -120,8 +130,9 @@ def test_a_board_that_reports_another_hash_is_an_error(project: Path, model: Pat
     assert f"reports weights hash 0x{old_hash:08X} after flashing, the header 0x{new_hash:08X}" in err
 
 
-def test_a_failed_build_puts_the_previous_header_back(project: Path, model: Path, tmp_path: Path, capsys,
-                                                      monkeypatch, ref_wire) -> None:
+def test_a_failed_build_puts_the_previous_header_back(
+    project: Path, model: Path, tmp_path: Path, capsys, monkeypatch, ref_wire
+) -> None:
     env, log = fake_platformio(tmp_path, "fail")
     for key in ("PNEUMARC_PIO", "FAKE_PIO_LOG", "FAKE_PIO_MODE"):
         monkeypatch.setenv(key, env[key])
@@ -138,8 +149,9 @@ def test_a_failed_build_puts_the_previous_header_back(project: Path, model: Path
 
 
 @pytest.mark.parametrize("where", ["model folder", "header file"])
-def test_a_header_of_an_incompatible_firmware_is_refused_before_anything(project: Path, tmp_path: Path, capsys,
-                                                                         monkeypatch, where: str) -> None:
+def test_a_header_of_an_incompatible_firmware_is_refused_before_anything(
+    project: Path, tmp_path: Path, capsys, monkeypatch, where: str
+) -> None:
     env, log = fake_platformio(tmp_path)
     for key in ("PNEUMARC_PIO", "FAKE_PIO_LOG"):
         monkeypatch.setenv(key, env[key])
@@ -171,8 +183,9 @@ def test_no_platformio(project: Path, model: Path, capsys, monkeypatch, ref_wire
     board = FakeBoard(ref_wire, 0)
     try:
         for env in ("megaatmega2560", "offline_megaatmega2560"):
-            err = one_line_error(capsys, ["flash", "--project", str(project), "--env", env, "--port", board.path,
-                                          "--model", str(model)])
+            err = one_line_error(
+                capsys, ["flash", "--project", str(project), "--env", env, "--port", board.path, "--model", str(model)]
+            )
             assert "PlatformIO is not installed" in err and "pip install platformio" in err
     finally:
         board.close()
@@ -190,8 +203,9 @@ def test_no_board(project: Path, model: Path, tmp_path: Path, capsys, monkeypatc
     for key in ("PNEUMARC_PIO", "FAKE_PIO_LOG"):
         monkeypatch.setenv(key, env[key])
     before = installed(project)
-    err = one_line_error(capsys, ["flash", "--project", str(project), "--port", "/dev/ttyPNEUMARC-NOPE", "--model",
-                                  str(model)])
+    err = one_line_error(
+        capsys, ["flash", "--project", str(project), "--port", "/dev/ttyPNEUMARC-NOPE", "--model", str(model)]
+    )
     assert "/dev/ttyPNEUMARC-NOPE" in err and "`host ports` lists the serial ports here" in err
     monkeypatch.delenv("PNEUMARC_PORT", raising=False)
     monkeypatch.setattr("pneumarc.ports.list_ports", lambda: [])
@@ -222,12 +236,15 @@ def test_a_model_folder_its_model_json_and_its_header_are_the_same_header(model:
 
 
 def test_the_build_log_names_what_went_wrong() -> None:
-    ld = ("Linking .pio/build/offline_uno/firmware.elf\n/usr/lib/gcc/avr/5.4.0/../../../avr/bin/ld: address 0x800d1f "
-          "of .pio/build/offline_uno/firmware.elf section `.bss' is not within region `data'\n"
-          "collect2: error: ld returned 1 exit status\n*** [.pio/build/offline_uno/firmware.elf] Error 1\n"
-          "==================== [FAILED] Took 2.01 seconds ====================\n")
-    assert flash_build.last_error_line(ld) == ("ld: address 0x800d1f of .pio/build/offline_uno/firmware.elf section "
-                                             "`.bss' is not within region `data'")
+    ld = (
+        "Linking .pio/build/offline_uno/firmware.elf\n/usr/lib/gcc/avr/5.4.0/../../../avr/bin/ld: address 0x800d1f "
+        "of .pio/build/offline_uno/firmware.elf section `.bss' is not within region `data'\n"
+        "collect2: error: ld returned 1 exit status\n*** [.pio/build/offline_uno/firmware.elf] Error 1\n"
+        "==================== [FAILED] Took 2.01 seconds ====================\n"
+    )
+    assert flash_build.last_error_line(ld) == (
+        "ld: address 0x800d1f of .pio/build/offline_uno/firmware.elf section `.bss' is not within region `data'"
+    )
     assert flash_build.last_error_line("make: *** [x] Error 2\nsomething else\n") == "something else"
     assert flash_build.last_error_line("") == "no output"
 
@@ -247,8 +264,20 @@ def test_offline_platformio_builds_the_header_but_cannot_upload(pio_project: Pat
     before = installed(pio_project)
     master, slave = os.openpty()
     try:
-        err = one_line_error(capsys, ["flash", "--project", str(pio_project), "--env", "offline_megaatmega2560",
-                                      "--port", os.ttyname(slave), "--model", str(model)])
+        err = one_line_error(
+            capsys,
+            [
+                "flash",
+                "--project",
+                str(pio_project),
+                "--env",
+                "offline_megaatmega2560",
+                "--port",
+                os.ttyname(slave),
+                "--model",
+                str(model),
+            ],
+        )
     finally:
         os.close(master)
         os.close(slave)
@@ -266,8 +295,20 @@ def test_a_model_too_big_for_the_uno_does_not_link(pio_project: Path, tmp_path: 
     before = installed(pio_project)
     master, slave = os.openpty()
     try:
-        err = one_line_error(capsys, ["flash", "--project", str(pio_project), "--env", "offline_uno", "--port",
-                                      os.ttyname(slave), "--model", str(tmp_path / "big")])
+        err = one_line_error(
+            capsys,
+            [
+                "flash",
+                "--project",
+                str(pio_project),
+                "--env",
+                "offline_uno",
+                "--port",
+                os.ttyname(slave),
+                "--model",
+                str(tmp_path / "big"),
+            ],
+        )
     finally:
         os.close(master)
         os.close(slave)
@@ -278,15 +319,20 @@ def test_a_model_too_big_for_the_uno_does_not_link(pio_project: Path, tmp_path: 
 
 # --- the virtual rig -------------------------------------------------------------------------
 def _build_native_board(include: Path, out: Path, image: str = "board_native") -> Path:
-    done = subprocess.run(["make", "-s", "-C", str(REPO / "sim"), f"OUT={out}", f"SIM_CXX=g++ -iquote {include}",
-                           f"{out}/{image}"], capture_output=True, text=True, timeout=600)
+    done = subprocess.run(
+        ["make", "-s", "-C", str(REPO / "sim"), f"OUT={out}", f"SIM_CXX=g++ -iquote {include}", f"{out}/{image}"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert done.returncode == 0, done.stderr[-2000:]
     return out / image
 
 
 @pytest.mark.parametrize("image_name", ["libboard_native.so", "board_native"], ids=["library", "process"])
-def test_a_reset_starts_the_board_again_from_a_replaced_image(image_name: str, native: list[str],
-                                                              tmp_path: Path) -> None:
+def test_a_reset_starts_the_board_again_from_a_replaced_image(
+    image_name: str, native: list[str], tmp_path: Path
+) -> None:
     """A ReflashableCommand's board restarts from its image at the next reset when the image changed,
     at the rig's current simulated time, with the faults in force; an unchanged image is not restarted.
     The same for the native board loaded in the rig's process and for the native board process."""
@@ -296,8 +342,15 @@ def test_a_reset_starts_the_board_again_from_a_replaced_image(image_name: str, n
     image = tmp_path / "flash" / image_name
     image.parent.mkdir()
     shutil.copy2(source, image)
-    rig = VirtualRig("native", "sealed", 2.0, seed=3, command=ReflashableCommand([str(image)], [image]), mocap=None,
-                     log=lambda _line: None)
+    rig = VirtualRig(
+        "native",
+        "sealed",
+        2.0,
+        seed=3,
+        command=ReflashableCommand([str(image)], [image]),
+        mocap=None,
+        log=lambda _line: None,
+    )
     rig.start()
     try:
         with connect(rig.serial_url) as device:
@@ -373,11 +426,22 @@ def test_a_virtual_rig_that_is_gone(tmp_path: Path) -> None:
         port = s.getsockname()[1]
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
     entry = rigs_dir / f"{port}.json"
-    entry.write_text(json.dumps({"url": f"socket://127.0.0.1:{port}", "pid": int(dead.stdout), "backend": "native",
-                                 "command": ["x"], "images": [str(tmp_path / "x")]}))
+    entry.write_text(
+        json.dumps(
+            {
+                "url": f"socket://127.0.0.1:{port}",
+                "pid": int(dead.stdout),
+                "backend": "native",
+                "command": ["x"],
+                "images": [str(tmp_path / "x")],
+            }
+        )
+    )
     try:
         done = host("flash", "--port", f"socket://127.0.0.1:{port}", "--model", str(ALL5))
     finally:
         entry.unlink(missing_ok=True)
-    assert done.returncode == 2 and f"the virtual rig that served it (host sim, pid {int(dead.stdout)}) is gone" \
-        in done.stderr
+    assert (
+        done.returncode == 2
+        and f"the virtual rig that served it (host sim, pid {int(dead.stdout)}) is gone" in done.stderr
+    )

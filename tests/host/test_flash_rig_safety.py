@@ -19,8 +19,8 @@ import subprocess
 from pathlib import Path
 
 import pytest
-from flash_helpers import HEADER, REPO, TEST_WEIGHTS, stated_hash
 
+from flash_helpers import HEADER, REPO, TEST_WEIGHTS, stated_hash
 from pneumarc.device import connect
 from pneumarc.errors import PneumaError
 from pneumarc.flash import virtual_rig
@@ -35,8 +35,12 @@ P1P2P5 = TEST_WEIGHTS / "p1p2p5" / "readout_weights.h"
 
 def make_native(sim_dir: Path, out: Path, include: Path | None = None) -> None:
     cxx = ["SIM_CXX=g++" + (f" -iquote {include}" if include else "")]
-    done = subprocess.run(["make", "-s", "-C", str(sim_dir), f"OUT={out}", *cxx, f"{out}/libboard_native.so"],
-                          capture_output=True, text=True, timeout=600)
+    done = subprocess.run(
+        ["make", "-s", "-C", str(sim_dir), f"OUT={out}", *cxx, f"{out}/libboard_native.so"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert done.returncode == 0, done.stderr[-2000:]
 
 
@@ -67,13 +71,16 @@ def test_a_failed_hash_check_restores_the_previous_image_and_it_runs(rig, tmp_pa
     monkeypatch.setattr(virtual_rig, "build_sim_image", lambda *_a, **_k: other / "libboard_native.so")
     header = read_header(P1P2P5)
     with pytest.raises(PneumaError) as e:
-        virtual_rig.flash_virtual_rig(header, r.serial_url, log=lambda _line: None, rigs_dir=rigs_dir,
-                                    build_root=tmp_path / "flash")
+        virtual_rig.flash_virtual_rig(
+            header, r.serial_url, log=lambda _line: None, rigs_dir=rigs_dir, build_root=tmp_path / "flash"
+        )
     default, wrong = stated_hash(HEADER.read_text()), stated_hash(ALL5.read_text())
     message = str(e.value)
     assert "\n" not in message
-    assert f"reports weights hash 0x{wrong:08X} after flashing, the header 0x{stated_hash(P1P2P5.read_text()):08X}" \
+    assert (
+        f"reports weights hash 0x{wrong:08X} after flashing, the header 0x{stated_hash(P1P2P5.read_text()):08X}"
         in message
+    )
     assert f"the previous image is back and running (weights hash 0x{default:08X})" in message
     assert image.read_bytes() == before
     with connect(r.serial_url) as device:
@@ -81,8 +88,9 @@ def test_a_failed_hash_check_restores_the_previous_image_and_it_runs(rig, tmp_pa
 
 
 @pytest.mark.parametrize("fault", ["deps name another checkout", "build did nothing"])
-def test_a_build_that_did_not_compile_the_new_header_is_a_build_error(fault: str, rig, tmp_path: Path,
-                                                                      monkeypatch) -> None:
+def test_a_build_that_did_not_compile_the_new_header_is_a_build_error(
+    fault: str, rig, tmp_path: Path, monkeypatch
+) -> None:
     r, image, rigs_dir = rig
     before = image.read_bytes()
     build_root = tmp_path / "flash"
@@ -98,8 +106,9 @@ def test_a_build_that_did_not_compile_the_new_header_is_a_build_error(fault: str
     else:
         monkeypatch.setattr(virtual_rig, "run_build", lambda *_a, **_k: None)  # "make" exits 0 having built nothing
     with pytest.raises(PneumaError) as e:
-        virtual_rig.flash_virtual_rig(read_header(P1P2P5), r.serial_url, log=lambda _line: None,
-                                    rigs_dir=rigs_dir, build_root=build_root)
+        virtual_rig.flash_virtual_rig(
+            read_header(P1P2P5), r.serial_url, log=lambda _line: None, rigs_dir=rigs_dir, build_root=build_root
+        )
     message = str(e.value)
     assert "did not compile the new header" in message and "hash" not in message, message
     if fault == "deps name another checkout":

@@ -35,18 +35,32 @@ tip = 3
 [trial]
 waveform_from_name = ["axial", "circular"]
 """
-HEADER = ["t", "a1", "a2", "a3", "a4", "a5", "c2", "c3", "other",
-          *(f"r{b}_{s}" for b in (1, 3) for s in ("x", "y", "z", "qx", "qy", "qz", "qw"))]
+HEADER = [
+    "t",
+    "a1",
+    "a2",
+    "a3",
+    "a4",
+    "a5",
+    "c2",
+    "c3",
+    "other",
+    *(f"r{b}_{s}" for b in (1, 3) for s in ("x", "y", "z", "qx", "qy", "qz", "qw")),
+]
 
 
 def hamilton(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a ⊗ b, quaternions x, y, z, w (written out here, not taken from pneumarc)."""
     ax, ay, az, aw = a
     bx, by, bz, bw = b
-    return np.array([aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw,
-                     aw * bw - ax * bx - ay * by - az * bz])
+    return np.array(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ]
+    )
 
 
 def axis_angle(axis: str, deg: float) -> np.ndarray:
@@ -94,17 +108,20 @@ def startup_log(tmp_path: Path) -> Path:
     f1 = pose(0.05, tip(5.0))
     f2, f3, f4 = pose(0.10, tip(10.0)), pose(0.20, tip(20.0)), pose(0.30, tip(30.0))
     ref = pose(1.0, Q1)
-    return write_log(tmp_path / "circular_tiny.csv", [
-        row(0.00, [0, 0, 0, 0, 0], (0, 0), zeros7(), zeros7()),
-        row(0.01, [0, 0, 0, 0, 0], (5, 6), ref, f1),
-        row(0.02, [1.0, 1.1, 1.2, 1.3, 0], (5, 6), ref, f1),
-        row(0.03, LIVE, (5, 6), ref, f2),  # the first row with all five pouches: the start
-        row(0.04, LIVE, (5, 6), ref, f2),
-        row(0.05, LIVE, (5, 6), ref, f3),
-        row(0.06, LIVE, (5, 6), ref, f3),
-        row(0.07, LIVE, (5, 6), ref, f4),
-        row(0.08, LIVE, (5, 6), ref, f4),  # after the last frame: nothing to interpolate towards
-    ])
+    return write_log(
+        tmp_path / "circular_tiny.csv",
+        [
+            row(0.00, [0, 0, 0, 0, 0], (0, 0), zeros7(), zeros7()),
+            row(0.01, [0, 0, 0, 0, 0], (5, 6), ref, f1),
+            row(0.02, [1.0, 1.1, 1.2, 1.3, 0], (5, 6), ref, f1),
+            row(0.03, LIVE, (5, 6), ref, f2),  # the first row with all five pouches: the start
+            row(0.04, LIVE, (5, 6), ref, f2),
+            row(0.05, LIVE, (5, 6), ref, f3),
+            row(0.06, LIVE, (5, 6), ref, f3),
+            row(0.07, LIVE, (5, 6), ref, f4),
+            row(0.08, LIVE, (5, 6), ref, f4),  # after the last frame: nothing to interpolate towards
+        ],
+    )
 
 
 @pytest.fixture
@@ -116,14 +133,22 @@ def mapping_file(tmp_path: Path) -> Path:
 
 # --- the mapping --------------------------------------------------------------------------------
 
+
 def test_presets_are_shipped_and_name_the_lab_layouts() -> None:
     assert preset_names() == ["oct16-raw", "oct25-cleaned"]
     raw = preset("oct16-raw")
     assert raw.pouches == ("pm_4_1", "pm_4_2", "pm_4_3", "pm_4_4", "pm_7_1")
     assert raw.commands == ("pd_3", "pd_7", "pd_8")
     assert (raw.reference_body, raw.tip_body, tuple(raw.bodies)) == (1, 3, (1, 2, 3))
-    assert raw.bodies[2] == ("mocap_2_x", "mocap_2_y", "mocap_2_z", "mocap_2_qx", "mocap_2_qy", "mocap_2_qz",
-                             "mocap_2_qw")
+    assert raw.bodies[2] == (
+        "mocap_2_x",
+        "mocap_2_y",
+        "mocap_2_z",
+        "mocap_2_qx",
+        "mocap_2_qy",
+        "mocap_2_qz",
+        "mocap_2_qw",
+    )
     cleaned = preset("oct25-cleaned")
     assert cleaned.pouches == tuple(f"Measured_pressure_Segment_1_pouch_{i}" for i in range(1, 6))
     assert cleaned.commands == tuple(f"Desired_pressure_segment_{s}" for s in (2, 3, 4))
@@ -148,17 +173,20 @@ def test_body_columns_may_be_listed_one_by_one(tmp_path: Path) -> None:
     assert load_mapping(p).bodies[3] == tuple(cols)
 
 
-@pytest.mark.parametrize(("change", "message"), [
-    (("pouches = [", "pouchez = ["), "unknown key 'pouchez'"),
-    (('"a4", "a5"]', '"a4"]'), "expected 5 column names (P1..P5), got 4 entries"),
-    (('"c2", "c3", ""', '"c2", "a1", ""'), "column 'a1' is mapped twice (P1 and segment 3 command)"),
-    (("reference = 1", "reference = 2"), "reference body 2 is not one of the mapped bodies [1, 3]"),
-    (("reference = 1", 'reference = "top"'), "expected a rigid body id or \"world\", got 'top'"),
-    (("tip = 3", "tip = 1"), "the reference and the tip are the same body (1)"),
-    (('waveform_from_name = ["axial", "circular"]', 'topology = "shared"'), "expected one of sealed, coupled"),
-    (('name = "tiny"', 'name = "Tiny Layout"'), "expected one lower-case word"),
-    (('time = "t"', 'time = ['), "not valid TOML"),
-])
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (("pouches = [", "pouchez = ["), "unknown key 'pouchez'"),
+        (('"a4", "a5"]', '"a4"]'), "expected 5 column names (P1..P5), got 4 entries"),
+        (('"c2", "c3", ""', '"c2", "a1", ""'), "column 'a1' is mapped twice (P1 and segment 3 command)"),
+        (("reference = 1", "reference = 2"), "reference body 2 is not one of the mapped bodies [1, 3]"),
+        (("reference = 1", 'reference = "top"'), "expected a rigid body id or \"world\", got 'top'"),
+        (("tip = 3", "tip = 1"), "the reference and the tip are the same body (1)"),
+        (('waveform_from_name = ["axial", "circular"]', 'topology = "shared"'), "expected one of sealed, coupled"),
+        (('name = "tiny"', 'name = "Tiny Layout"'), "expected one lower-case word"),
+        (('time = "t"', "time = ["), "not valid TOML"),
+    ],
+)
 def test_bad_mapping_files_name_the_problem(tmp_path: Path, change: tuple[str, str], message: str) -> None:
     p = tmp_path / "bad.toml"
     assert change[0] in MAPPING
@@ -174,6 +202,7 @@ def test_unknown_preset_lists_the_valid_ones() -> None:
 
 
 # --- start-up rows and repeated mocap ---------------------------------------------------------
+
 
 def test_startup_rows_are_dropped_and_repeats_collapse(tmp_path: Path, mapping_file: Path) -> None:
     src = startup_log(tmp_path)
@@ -251,7 +280,8 @@ def test_world_reference_measures_from_motives_frame(tmp_path: Path, mapping_fil
 
 @pytest.mark.parametrize("change", [{"tip_body": None}, {"reference_body": None}, {"reference_body": 2}])
 def test_a_mapping_made_in_python_without_its_tip_or_reference_is_one_error(
-        tmp_path: Path, mapping_file: Path, change: dict[str, int | None]) -> None:
+    tmp_path: Path, mapping_file: Path, change: dict[str, int | None]
+) -> None:
     """load_mapping refuses these; a LogMapping built in Python with bodies but no tip, no
     reference, or one that is not mapped gets a PneumaError naming both, not a ValueError."""
     mapping = dataclasses.replace(load_mapping(mapping_file), **change)
@@ -260,6 +290,7 @@ def test_a_mapping_made_in_python_without_its_tip_or_reference_is_one_error(
 
 
 # --- bad input, through the command line ---------------------------------------------------------
+
 
 def run_cli(capsys: pytest.CaptureFixture[str], *argv: str | Path) -> tuple[int, str, str]:
     rc = main(["import", *map(str, argv)])
@@ -327,15 +358,21 @@ def test_the_log_itself_is_never_the_output(tmp_path: Path, mapping_file: Path, 
     assert src.read_bytes() == before
 
 
-@pytest.mark.parametrize(("argv", "message"), [
-    (["--preset", "oct99", "--out", "x"], "unknown preset 'oct99': choose one of oct16-raw, oct25-cleaned"),
-    ([], "give the trial to write: --out PATH"),  # no preset or mapping: inferred (test_import_infer.py)
-    (["--preset", "oct16-raw"], "give the trial to write: --out PATH"),
-    (["--mapping", "missing.toml", "--out", "x"], "mapping file missing.toml not found"),
-    (["--preset", "oct16-raw", "--out", "x", "--p0", "40"], "--p0: expected psi in 0..30, got 40"),
-    (["--preset", "oct16-raw", "--out", "x", "--waveform", "Two Words"], "--waveform: expected one lower-case word"),
-    (["--preset", "oct16-raw", "--out", "x", "--reference-body", "5"], "reference body 5 is not one of the mapped"),
-])
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--preset", "oct99", "--out", "x"], "unknown preset 'oct99': choose one of oct16-raw, oct25-cleaned"),
+        ([], "give the trial to write: --out PATH"),  # no preset or mapping: inferred (test_import_infer.py)
+        (["--preset", "oct16-raw"], "give the trial to write: --out PATH"),
+        (["--mapping", "missing.toml", "--out", "x"], "mapping file missing.toml not found"),
+        (["--preset", "oct16-raw", "--out", "x", "--p0", "40"], "--p0: expected psi in 0..30, got 40"),
+        (
+            ["--preset", "oct16-raw", "--out", "x", "--waveform", "Two Words"],
+            "--waveform: expected one lower-case word",
+        ),
+        (["--preset", "oct16-raw", "--out", "x", "--reference-body", "5"], "reference body 5 is not one of the mapped"),
+    ],
+)
 def test_bad_options_are_one_line(tmp_path: Path, capsys, monkeypatch, argv: list[str], message: str) -> None:
     monkeypatch.chdir(tmp_path)
     src = startup_log(tmp_path)
@@ -344,8 +381,9 @@ def test_bad_options_are_one_line(tmp_path: Path, capsys, monkeypatch, argv: lis
 
 
 def test_rig_never_running_and_time_going_back_are_errors(tmp_path: Path, mapping_file: Path) -> None:
-    dead = write_log(tmp_path / "dead.csv", [row(0.01 * k, [1, 1, 0, 1, 1], (1, 1), zeros7(), zeros7())
-                                            for k in range(4)])
+    dead = write_log(
+        tmp_path / "dead.csv", [row(0.01 * k, [1, 1, 0, 1, 1], (1, 1), zeros7(), zeros7()) for k in range(4)]
+    )
     with pytest.raises(PneumaError, match=r"column 'a3' \(P3\) is 0 or empty in every row"):
         parse_log(dead, load_mapping(mapping_file))
     back = write_log(tmp_path / "back.csv", [row(t, LIVE, (1, 1), zeros7(), zeros7()) for t in (0.0, 0.01, 0.01)])
@@ -376,9 +414,15 @@ def test_metadata_says_where_the_trial_comes_from(tmp_path: Path, mapping_file: 
     assert s["preset"] is None and s["mapping_file"] == str(mapping_file)
     assert s["mapping"] == load_mapping(mapping_file).to_dict()
     assert "PC clock" in s["clock"] and "non-zero" in s["start_rule"]
-    assert meta["trial"] | {"duration_s": None} == {"topology": "sealed", "p0_psi": None, "waveform": "axial",
-                                                   "pmax_psi": 10, "period_s": None, "duration_s": None,
-                                                   "start_time_utc": None}
+    assert meta["trial"] | {"duration_s": None} == {
+        "topology": "sealed",
+        "p0_psi": None,
+        "waveform": "axial",
+        "pmax_psi": 10,
+        "period_s": None,
+        "duration_s": None,
+        "start_time_utc": None,
+    }
     assert s["trial_fields_from"] == {"topology": "declared", "waveform": "declared", "pmax_psi": "declared"}
     assert meta["calibration"]["source"].startswith("as logged (psi)")
     assert (meta["mocap"]["reference_body"], meta["mocap"]["tip_body"], meta["mocap"]["bodies"]) == (1, 3, [1, 3])
@@ -398,6 +442,15 @@ def test_help_lists_presets_and_options(capsys) -> None:
         main(["import", "--help"])
     assert e.value.code == 0
     text = capsys.readouterr().out
-    for word in ("--preset", "--mapping", "--overwrite", "--max-gap", "{sealed,coupled}", "--p0", "--waveform",
-                 "oct16-raw", "oct25-cleaned"):
+    for word in (
+        "--preset",
+        "--mapping",
+        "--overwrite",
+        "--max-gap",
+        "{sealed,coupled}",
+        "--p0",
+        "--waveform",
+        "oct16-raw",
+        "oct25-cleaned",
+    ):
         assert word in text

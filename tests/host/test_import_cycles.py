@@ -44,7 +44,8 @@ def module_names(package_dir: Path) -> dict[str, Path]:
 
 def _is_type_checking(test: ast.expr) -> bool:
     return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
-        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"
+    )
 
 
 def _imports(tree: ast.Module) -> Iterable[tuple[ast.Import | ast.ImportFrom, bool]]:
@@ -197,15 +198,18 @@ def package_cycles(package_dir: Path) -> list[str]:
 
 
 # --- the finder itself ------------------------------------------------------------------------
-@pytest.mark.parametrize(("graph", "want"), [
-    ({"a": ["b"], "b": ["a"]}, [["a", "b", "a"]]),
-    ({"a": ["b"], "b": []}, []),
-    ({"a": ["a"]}, [["a", "a"]]),
-    ({"a": ["b"], "b": ["c"], "c": ["a"], "d": ["a"]}, [["a", "b", "c", "a"]]),
-    ({"a": ["b", "c"], "b": ["c"], "c": []}, []),  # a diamond is no cycle
-    ({"a": ["b"], "b": ["a"], "c": ["d"], "d": ["c"]}, [["a", "b", "a"], ["c", "d", "c"]]),
-    ({"a": ["b", "x"], "b": ["c"], "c": ["a"], "x": ["a"]}, [["a", "x", "a"]]),  # the shortest through a
-])
+@pytest.mark.parametrize(
+    ("graph", "want"),
+    [
+        ({"a": ["b"], "b": ["a"]}, [["a", "b", "a"]]),
+        ({"a": ["b"], "b": []}, []),
+        ({"a": ["a"]}, [["a", "a"]]),
+        ({"a": ["b"], "b": ["c"], "c": ["a"], "d": ["a"]}, [["a", "b", "c", "a"]]),
+        ({"a": ["b", "c"], "b": ["c"], "c": []}, []),  # a diamond is no cycle
+        ({"a": ["b"], "b": ["a"], "c": ["d"], "d": ["c"]}, [["a", "b", "a"], ["c", "d", "c"]]),
+        ({"a": ["b", "x"], "b": ["c"], "c": ["a"], "x": ["a"]}, [["a", "x", "a"]]),  # the shortest through a
+    ],
+)
 def test_the_cycle_finder_on_graphs_drawn_by_hand(graph: dict[str, list[str]], want: list[list[str]]) -> None:
     assert find_cycles(graph) == want
 
@@ -219,37 +223,47 @@ def write_package(root: Path, files: dict[str, str]) -> Path:
 
 
 def test_an_import_inside_a_function_closes_a_cycle(tmp_path: Path) -> None:
-    pkg = write_package(tmp_path, {
-        "__init__.py": "",
-        "a.py": "def f():\n    from pkg import b\n    return b\n",
-        "b.py": "from . import a\n",
-    })
+    pkg = write_package(
+        tmp_path,
+        {
+            "__init__.py": "",
+            "a.py": "def f():\n    from pkg import b\n    return b\n",
+            "b.py": "from . import a\n",
+        },
+    )
     assert package_cycles(pkg) == ["pkg.a (line 2, in a function) -> pkg.b (line 1) -> pkg.a"]
 
 
 def test_type_checking_imports_do_not_count_and_relative_imports_resolve(tmp_path: Path) -> None:
-    pkg = write_package(tmp_path, {
-        "__init__.py": "",
-        "sub/__init__.py": "from .x import X\n",
-        "sub/x.py": "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from ..y import Y\nX = 1\n",
-        "y.py": "from .sub import x\nY = 2\n",
-    })
+    pkg = write_package(
+        tmp_path,
+        {
+            "__init__.py": "",
+            "sub/__init__.py": "from .x import X\n",
+            "sub/x.py": "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from ..y import Y\nX = 1\n",
+            "y.py": "from .sub import x\nY = 2\n",
+        },
+    )
     edges = {(e.importer, e.target) for e in import_graph(pkg)}
     assert edges == {("pkg.sub", "pkg.sub.x"), ("pkg.y", "pkg.sub"), ("pkg.y", "pkg.sub.x")}
     assert package_cycles(pkg) == []
 
 
 def test_importing_a_submodule_runs_its_package(tmp_path: Path) -> None:
-    pkg = write_package(tmp_path, {
-        "__init__.py": "",
-        "study/__init__.py": "from pkg.study.report import R\n",
-        "study/report.py": "import pkg.train.fit\nR = 1\n",
-        "study/metrics.py": "M = 1\n",
-        "train/__init__.py": "",
-        "train/fit.py": "from pkg.study.metrics import M\n",
-    })
+    pkg = write_package(
+        tmp_path,
+        {
+            "__init__.py": "",
+            "study/__init__.py": "from pkg.study.report import R\n",
+            "study/report.py": "import pkg.train.fit\nR = 1\n",
+            "study/metrics.py": "M = 1\n",
+            "train/__init__.py": "",
+            "train/fit.py": "from pkg.study.metrics import M\n",
+        },
+    )
     assert package_cycles(pkg) == [
-        "pkg.study (line 1) -> pkg.study.report (line 1) -> pkg.train.fit (line 1) -> pkg.study"]
+        "pkg.study (line 1) -> pkg.study.report (line 1) -> pkg.train.fit (line 1) -> pkg.study"
+    ]
 
 
 # --- the package ------------------------------------------------------------------------------

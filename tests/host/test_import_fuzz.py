@@ -17,9 +17,14 @@ CASES = 40
 def damaged_log(path, seed: int):
     rng = random.Random(seed)
     rig = Rig(rows=rng.choice([1, 2, 5, 30, 200]), seed=seed, hold=rng.choice([1, 3]))
-    cols = raw_columns(rig, rng.choice([[3, 6, 7, 8], [4, 7, 8], [4]]), rng.choice([WIRING_3678, WIRING_478]),
-                       mocap=rng.choice(["mocap_N_", "mocapN", "numbered"]), numbered=rng.random() < 0.3,
-                       commands=rng.random() < 0.7)
+    cols = raw_columns(
+        rig,
+        rng.choice([[3, 6, 7, 8], [4, 7, 8], [4]]),
+        rng.choice([WIRING_3678, WIRING_478]),
+        mocap=rng.choice(["mocap_N_", "mocapN", "numbered"]),
+        numbered=rng.random() < 0.3,
+        commands=rng.random() < 0.7,
+    )
     names = list(cols)
     for _ in range(rng.randint(0, 6)):  # odd cells: missing, zero, huge, negative, infinite
         c = rng.choice(names)

@@ -24,8 +24,9 @@ def run_cli(capsys: pytest.CaptureFixture[str], *argv: object) -> tuple[int, str
 
 def logger_columns(rig: Rig, *, later: bool) -> dict[str, np.ndarray]:
     """DataLogger's columns; mocap NaN until the first message (main.py log(): math.nan)."""
-    cols = raw_columns(rig, [3, 6, 7, 8], WIRING_3678, step_id=True,
-                       extra=("config_seg1_psi", "config_max_psi") if later else ())
+    cols = raw_columns(
+        rig, [3, 6, 7, 8], WIRING_3678, step_id=True, extra=("config_seg1_psi", "config_max_psi") if later else ()
+    )
     for b in (1, 2, 3):
         for s in ("x", "y", "z", "qx", "qy", "qz", "qw"):
             cols[f"mocap_{b}_{s}"][:6] = np.nan
@@ -35,10 +36,13 @@ def logger_columns(rig: Rig, *, later: bool) -> dict[str, np.ndarray]:
 @pytest.fixture
 def archive(tmp_path):
     rig_a, rig_b = Rig(rows=900), Rig(rows=700, seed=2)
-    path = write_h5(tmp_path / "2025_November.h5", {
-        EXP_A: (logger_columns(rig_a, later=False), logger_attrs("axial", [3, 6, 7, 8], old=True)),
-        EXP_B: (logger_columns(rig_b, later=True), logger_attrs("circular", [3, 6, 7, 8])),
-    })
+    path = write_h5(
+        tmp_path / "2025_November.h5",
+        {
+            EXP_A: (logger_columns(rig_a, later=False), logger_attrs("axial", [3, 6, 7, 8], old=True)),
+            EXP_B: (logger_columns(rig_b, later=True), logger_attrs("circular", [3, 6, 7, 8])),
+        },
+    )
     return path, rig_a, rig_b
 
 
@@ -49,8 +53,17 @@ def test_list_names_every_experiment(archive, capsys) -> None:
     lines = out.splitlines()
     assert lines[0] == f"{path}: 2 experiments"
     # the helper wrote 900 and 700 rows; step_id, time, 4 pd, 16 pm, 21 mocap, mocap_time_rel_s (+2 config)
-    assert lines[1].split() == [EXP_A, "rows", "900", "columns", "44", "waveform", "axial", "timestamp",
-                                "2025-11-12T15:17:03.123456"]
+    assert lines[1].split() == [
+        EXP_A,
+        "rows",
+        "900",
+        "columns",
+        "44",
+        "waveform",
+        "axial",
+        "timestamp",
+        "2025-11-12T15:17:03.123456",
+    ]
     assert lines[2].split()[:7] == [EXP_B, "rows", "700", "columns", "46", "waveform", "circular"]
 
 
@@ -68,8 +81,7 @@ def test_one_experiment_imports_with_its_attributes(archive, tmp_path, capsys) -
     assert s["mapping"]["pouches"] == ["pm_3_1", "pm_3_2", "pm_3_3", "pm_3_4", "pm_7_1"]
     # float32 storage: psi to about 1e-6 relative; the six NaN mocap rows are start-up, then theta is valid
     cols = logger_columns(Rig(rows=900), later=False)  # the same rig again (its noise is seeded)
-    np.testing.assert_allclose(trial.pressures_psi()[:, 0], cols["pm_3_1"][rig.startup:].astype(np.float32),
-                               atol=1e-5)
+    np.testing.assert_allclose(trial.pressures_psi()[:, 0], cols["pm_3_1"][rig.startup :].astype(np.float32), atol=1e-5)
     assert trial.ticks["mocap_valid"][10:-2].all()  # the last row is after the last frame
     assert trial.meta["sanity"] == []
     assert "chosen P1..P5: pm_3_1, pm_3_2, pm_3_3, pm_3_4, pm_7_1" in out
@@ -86,8 +98,12 @@ def test_all_experiments_import_into_the_folder(archive, tmp_path, capsys) -> No
 def test_bytes_attributes_and_float64_data_read_the_same(tmp_path) -> None:
     """h5py returns bytes for fixed-length string attributes: they are decoded."""
     rig = Rig(rows=300)
-    path = write_h5(tmp_path / "a.h5", {EXP_A: (logger_columns(rig, later=False), logger_attrs("axial", [3, 6, 7, 8]))},
-                    dtype="float64", bytes_attrs=True)
+    path = write_h5(
+        tmp_path / "a.h5",
+        {EXP_A: (logger_columns(rig, later=False), logger_attrs("axial", [3, 6, 7, 8]))},
+        dtype="float64",
+        bytes_attrs=True,
+    )
     table, attrs = read_experiment(path, EXP_A)
     assert table.header[:3] == ["step_id", "time", "pd_3"] and attrs["wave_function"] == "axial"
     assert list_experiments(path)[0]["waveform"] == "axial"
@@ -117,16 +133,28 @@ def broken(tmp_path, what: str):
 
 BAD = [
     ("not HDF5", "text", ["--list"], "not a readable HDF5 archive (file signature not found)"),
-    ("missing experiment", "ok", ["--exp", "exp_999", "--out", "o"],
-     f"no experiment 'exp_999' (it has: {EXP_A}); --list lists them"),
+    (
+        "missing experiment",
+        "ok",
+        ["--exp", "exp_999", "--out", "o"],
+        f"no experiment 'exp_999' (it has: {EXP_A}); --list lists them",
+    ),
     ("group without data", "no data", ["--exp", EXP_A, "--out", "o"], "no 'data' dataset in the experiment's group"),
     ("group without columns", "no columns", ["--all", "--out", "o"], "the group has no 'columns' attribute"),
-    ("columns do not match", "short columns", ["--exp", EXP_A, "--out", "o"],
-     "the 'columns' attribute names 2 columns, the data has 44"),
+    (
+        "columns do not match",
+        "short columns",
+        ["--exp", EXP_A, "--out", "o"],
+        "the 'columns' attribute names 2 columns, the data has 44",
+    ),
     ("nothing chosen", "ok", ["--out", "o"], "say what to import, --exp NAME or --all"),
     ("no output folder", "ok", ["--all"], "give the folder of the trials: --out DIR"),
-    ("one mapping for all", "ok", ["--all", "--out", "o", "--save-mapping", "m.toml"],
-     "--save-mapping takes one experiment (--exp NAME), not --all"),
+    (
+        "one mapping for all",
+        "ok",
+        ["--all", "--out", "o", "--save-mapping", "m.toml"],
+        "--save-mapping takes one experiment (--exp NAME), not --all",
+    ),
     ("list on a CSV log", "csv", ["--list"], "--list, --exp and --all are for HDF5 archives (.h5)"),
 ]
 
@@ -154,7 +182,7 @@ def test_a_damaged_archive_is_a_one_line_error(tmp_path, capsys, damage: str) ->
     if how == "truncate":
         data = data[:at]
     else:
-        data[at:at + 200] = bytes(b ^ 0xFF for b in data[at:at + 200])
+        data[at : at + 200] = bytes(b ^ 0xFF for b in data[at : at + 200])
     path.write_bytes(bytes(data))
     for argv in (["--list"], ["--all", "--out", tmp_path / "o"]):
         rc, _, err = run_cli(capsys, path, *argv)
@@ -169,9 +197,13 @@ def test_all_is_refused_whole_when_one_experiment_has_no_mocap(tmp_path, capsys)
     """mocap_enabled false: the logger wrote no mocap columns (main.py); --all checks every experiment
     before writing any, so nothing is half imported."""
     no_mocap = {k: v for k, v in logger_columns(Rig(rows=400), later=False).items() if not k.startswith("mocap")}
-    path = write_h5(tmp_path / "a.h5", {
-        EXP_A: (logger_columns(Rig(rows=400), later=False), logger_attrs("axial", [3, 6, 7, 8])),
-        EXP_B: (no_mocap, logger_attrs("circular", [3, 6, 7, 8], mocap=False))})
+    path = write_h5(
+        tmp_path / "a.h5",
+        {
+            EXP_A: (logger_columns(Rig(rows=400), later=False), logger_attrs("axial", [3, 6, 7, 8])),
+            EXP_B: (no_mocap, logger_attrs("circular", [3, 6, 7, 8], mocap=False)),
+        },
+    )
     rc, _, err = run_cli(capsys, path, "--all", "--out", tmp_path / "o")
     assert rc == 2 and f"a.h5:{EXP_B}: the log has no mocap columns" in err and "--no-mocap-ok" in err
     assert not (tmp_path / "o").exists()
@@ -179,4 +211,5 @@ def test_all_is_refused_whole_when_one_experiment_has_no_mocap(tmp_path, capsys)
     assert rc == 0, err
     meta = read_trial(tmp_path / "o" / EXP_B).meta
     assert meta["source"]["archive"]["mocap_enabled"] is False and [f["code"] for f in meta["sanity"]] == [
-        "mocap_never_valid"]
+        "mocap_never_valid"
+    ]

@@ -45,35 +45,63 @@ def check_theta(trial, rig: Rig) -> None:
 LAYOUTS = {
     # main.py DataLogger (HDF5 era) columns written to CSV by experiments/h5_to_csv.py: step_id first
     "pd_A pm_A_C mocap_N_ [3,6,7,8]": (
-        lambda rig: raw_columns(rig, [3, 6, 7, 8], WIRING_3678, step_id=True), {},
-        ["pm_3_1", "pm_3_2", "pm_3_3", "pm_3_4", "pm_7_1"], ["pd_6", "pd_7", "pd_8"], "pd_3"),
+        lambda rig: raw_columns(rig, [3, 6, 7, 8], WIRING_3678, step_id=True),
+        {},
+        ["pm_3_1", "pm_3_2", "pm_3_3", "pm_3_4", "pm_7_1"],
+        ["pd_6", "pd_7", "pd_8"],
+        "pd_3",
+    ),
     # the October-16 order [4, 3, 7, 8], Arduino 3 unconnected: the column moves to Arduino 4
     "pd_A pm_A_C mocap_N_ [4,3,7,8]": (
-        lambda rig: raw_columns(rig, [4, 3, 7, 8], {((4 if a == 3 else a), c): r
-                                                      for (a, c), r in WIRING_3678.items()}), {"bom": True},
-        ["pm_4_1", "pm_4_2", "pm_4_3", "pm_4_4", "pm_7_1"], ["pd_3", "pd_7", "pd_8"], "pd_4"),
+        lambda rig: raw_columns(rig, [4, 3, 7, 8], {((4 if a == 3 else a), c): r for (a, c), r in WIRING_3678.items()}),
+        {"bom": True},
+        ["pm_4_1", "pm_4_2", "pm_4_3", "pm_4_4", "pm_7_1"],
+        ["pd_3", "pd_7", "pd_8"],
+        "pd_4",
+    ),
     # main.py th_data_exchange_high (CSV era): mocapN_x, np.array2string cells
     "pd_A pm_A_C mocapN [4,7,8]": (
-        lambda rig: raw_columns(rig, [4, 7, 8], WIRING_478, mocap="mocapN"), {"padded": True},
-        ["pm_4_3", "pm_4_4", "pm_7_1", "pm_7_2", "pm_7_3"], ["pd_4", "pd_7", "pd_8"], None),
+        lambda rig: raw_columns(rig, [4, 7, 8], WIRING_478, mocap="mocapN"),
+        {"padded": True},
+        ["pm_4_3", "pm_4_4", "pm_7_1", "pm_7_2", "pm_7_3"],
+        ["pd_4", "pd_7", "pd_8"],
+        None,
+    ),
     "pd_A pm_N mocap_1..21": (
-        lambda rig: raw_columns(rig, [4, 7, 8], WIRING_478, mocap="numbered", numbered=True), {},
-        ["pm_3", "pm_4", "pm_5", "pm_6", "pm_7"], ["pd_4", "pd_7", "pd_8"], None),
+        lambda rig: raw_columns(rig, [4, 7, 8], WIRING_478, mocap="numbered", numbered=True),
+        {},
+        ["pm_3", "pm_4", "pm_5", "pm_6", "pm_7"],
+        ["pd_4", "pd_7", "pd_8"],
+        None,
+    ),
     "no commands logged": (
-        lambda rig: raw_columns(rig, [4, 7, 8], WIRING_478, mocap="numbered", numbered=True, commands=False), {},
-        ["pm_3", "pm_4", "pm_5", "pm_6", "pm_7"], [None, None, None], None),
+        lambda rig: raw_columns(rig, [4, 7, 8], WIRING_478, mocap="numbered", numbered=True, commands=False),
+        {},
+        ["pm_3", "pm_4", "pm_5", "pm_6", "pm_7"],
+        [None, None, None],
+        None,
+    ),
     "cleaned mocap_rigid_body_": (
-        lambda rig: cleaned_columns(rig, "thesis"), {},
+        lambda rig: cleaned_columns(rig, "thesis"),
+        {},
         [f"Measured_pressure_Segment_1_pouch_{k}" for k in range(1, 6)],
-        [f"Desired_pressure_segment_{s}" for s in (2, 3, 4)], "Desired_pressure_segment_1"),
+        [f"Desired_pressure_segment_{s}" for s in (2, 3, 4)],
+        "Desired_pressure_segment_1",
+    ),
     "cleaned Rigid_body_N_": (
-        lambda rig: cleaned_columns(rig, "rigid"), {},
+        lambda rig: cleaned_columns(rig, "rigid"),
+        {},
         [f"Measured_pressure_Segment_1_pouch_{k}" for k in range(1, 6)],
-        [f"Desired_pressure_segment_{s}" for s in (2, 3, 4)], "Desired_pressure_segment_1"),
+        [f"Desired_pressure_segment_{s}" for s in (2, 3, 4)],
+        "Desired_pressure_segment_1",
+    ),
     "cleaned segment_1_2": (
-        lambda rig: cleaned_columns(rig, "sep"), {},
+        lambda rig: cleaned_columns(rig, "sep"),
+        {},
         [f"Measured_pressure_Segment_1_pouch_{k}" for k in range(1, 6)],
-        ["Desired_pressure_segment_1_2", "Desired_pressure_segment_3", "Desired_pressure_segment_4"], None),
+        ["Desired_pressure_segment_1_2", "Desired_pressure_segment_3", "Desired_pressure_segment_4"],
+        None,
+    ),
 }
 
 
@@ -90,8 +118,9 @@ def test_every_layout_imports_without_a_mapping(tmp_path, capsys, layout: str) -
     assert s["inferred"] is True and s["mapping"]["pouches"] == pouches
     assert s["mapping"]["commands"] == [c or "" for c in commands]
     assert s["mapping"].get("sensing_command") == sensing
-    np.testing.assert_allclose(trial.pressures_psi(), np.column_stack([cols[c][rig.startup:] for c in pouches]),
-                               atol=1e-4)
+    np.testing.assert_allclose(
+        trial.pressures_psi(), np.column_stack([cols[c][rig.startup :] for c in pouches]), atol=1e-4
+    )
     check_theta(trial, rig)
     assert trial.meta["trial"]["waveform"] == "circular"  # from the file name
     assert trial.meta["sanity"] == []  # 100 Hz, fresh readings every row, mocap valid, a clear choice
@@ -118,6 +147,7 @@ def test_the_saved_mapping_reads_back_to_the_same_import(tmp_path, capsys) -> No
 
 # --- data sanity ----------------------------------------------------------------------------------
 
+
 def codes(trial) -> list[str]:
     return [f["code"] for f in trial.meta["sanity"]]
 
@@ -134,8 +164,11 @@ def test_a_slow_log_and_sample_and_hold_are_reported_with_the_effective_rate(tmp
     assert set(found) == {"rate_off_nominal", "sample_and_hold"}
     assert "rows come at 32.0 Hz (median interval 31.25 ms), not the nominal 100 Hz" in found["rate_off_nominal"]
     assert "20 lags span 0.625 s" in found["rate_off_nominal"]
-    assert "repeat for 17.0 rows" in found["sample_and_hold"] and "new values at 1.9 Hz under 32.0 Hz rows" in \
-        found["sample_and_hold"] and "only 1.2 distinct readings" in found["sample_and_hold"]
+    assert (
+        "repeat for 17.0 rows" in found["sample_and_hold"]
+        and "new values at 1.9 Hz under 32.0 Hz rows" in found["sample_and_hold"]
+        and "only 1.2 distinct readings" in found["sample_and_hold"]
+    )
     assert "WARNING rate_off_nominal" in out and "WARNING sample_and_hold" in out
 
 
@@ -144,8 +177,10 @@ def test_a_dead_mapped_pouch_is_reported(tmp_path, capsys) -> None:
     cols = raw_columns(rig, [3, 6, 7, 8], WIRING_3678)
     src = write_csv(tmp_path / "log.csv", cols)
     mapping = tmp_path / "m.toml"
-    mapping.write_text('name = "dead"\ntime = "time"\npouches = ["pm_3_1", "pm_3_2", "pm_6_2", "pm_3_4", "pm_7_1"]\n'
-                       '[mocap]\nbodies = { 1 = "mocap_1_", 3 = "mocap_3_" }\n')
+    mapping.write_text(
+        'name = "dead"\ntime = "time"\npouches = ["pm_3_1", "pm_3_2", "pm_6_2", "pm_3_4", "pm_7_1"]\n'
+        '[mocap]\nbodies = { 1 = "mocap_1_", 3 = "mocap_3_" }\n'
+    )
     rc, out, err = run_cli(capsys, src, "--out", tmp_path / "t", "--mapping", mapping)
     assert rc == 0, err
     (finding,) = read_trial(tmp_path / "t").meta["sanity"]
@@ -188,6 +223,7 @@ def test_mocap_valid_on_part_of_the_rows_is_reported(tmp_path, capsys) -> None:
 
 # --- refusals: table-driven, one line, nothing written ------------------------------------------------
 
+
 def six_alike(rig: Rig) -> dict[str, np.ndarray]:
     """Six channels of one column signal (a column plus one more pouch on it): which five is undecidable."""
     wiring = {(3, c): f"s{c}" for c in range(1, 5)} | {(7, 1): "s5", (7, 2): "s3"}
@@ -210,16 +246,32 @@ def field_mismatch(tmp_path):
 
 
 REFUSALS = [
-    ("six channels alike", lambda p: write_csv(p / "log.csv", six_alike(Rig())),
-     ["cannot tell which five channels are the sensing column: 6 channels move together equally; candidates: "
-      "pm_3_1+pm_3_2+pm_3_3+pm_3_4+pm_7_1", "pm_3_2+pm_3_3+pm_3_4+pm_7_1+pm_7_2", "--mapping FILE.toml"]),
-    ("four channels only", lambda p: write_csv(p / "log.csv", four_only(Rig())),
-     ["no five live channels move together", "candidates: ", "--mapping FILE.toml"]),
+    (
+        "six channels alike",
+        lambda p: write_csv(p / "log.csv", six_alike(Rig())),
+        [
+            "cannot tell which five channels are the sensing column: 6 channels move together equally; candidates: "
+            "pm_3_1+pm_3_2+pm_3_3+pm_3_4+pm_7_1",
+            "pm_3_2+pm_3_3+pm_3_4+pm_7_1+pm_7_2",
+            "--mapping FILE.toml",
+        ],
+    ),
+    (
+        "four channels only",
+        lambda p: write_csv(p / "log.csv", four_only(Rig())),
+        ["no five live channels move together", "candidates: ", "--mapping FILE.toml"],
+    ),
     ("header and rows differ", field_mismatch, ["line 11 has 43 fields, the header 42"]),
-    ("no time column", lambda p: write_csv(p / "log.csv", {"t": np.arange(3.0), "pm_1": np.ones(3)}),
-     ["no 'time' column"]),
-    ("no pressure columns", lambda p: write_csv(p / "log.csv", {"time": np.arange(3.0), "x": np.ones(3)}),
-     ["no measured-pressure columns"]),
+    (
+        "no time column",
+        lambda p: write_csv(p / "log.csv", {"t": np.arange(3.0), "pm_1": np.ones(3)}),
+        ["no 'time' column"],
+    ),
+    (
+        "no pressure columns",
+        lambda p: write_csv(p / "log.csv", {"time": np.arange(3.0), "x": np.ones(3)}),
+        ["no measured-pressure columns"],
+    ),
 ]
 
 

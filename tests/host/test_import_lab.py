@@ -32,8 +32,10 @@ LOGS = [
     ("oct25_cleaned_experiment_1.csv", "oct25-cleaned", 13, None),
 ]
 
-pytestmark = pytest.mark.skipif(not LAB.is_dir(), reason=f"the lab's logs are not here ({LAB} is absent): "
-                                "nothing to import (they are not part of the project)")
+pytestmark = pytest.mark.skipif(
+    not LAB.is_dir(),
+    reason=f"the lab's logs are not here ({LAB} is absent): nothing to import (they are not part of the project)",
+)
 
 
 def read_raw(path: Path) -> dict[str, np.ndarray]:
@@ -66,8 +68,9 @@ def imported(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
 
 @pytest.mark.parametrize(("name", "preset_name", "dropped", "waveform"), LOGS)
-def test_lab_log_imports(imported: dict[str, Path], name: str, preset_name: str, dropped: int,
-                         waveform: str | None) -> None:
+def test_lab_log_imports(
+    imported: dict[str, Path], name: str, preset_name: str, dropped: int, waveform: str | None
+) -> None:
     trial = read_trial(imported[name])
     raw = read_raw(LAB / name)
     mapping = preset(preset_name)

@@ -21,8 +21,10 @@ from pneumarc.importer.log_import import read_source
 from pneumarc.trial import read_trial
 
 LAB = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "lab"
-pytestmark = pytest.mark.skipif(not LAB.is_dir(), reason=f"the lab's logs are not here ({LAB} is absent): "
-                                "nothing to import (they are not part of the project)")
+pytestmark = pytest.mark.skipif(
+    not LAB.is_dir(),
+    reason=f"the lab's logs are not here ({LAB} is absent): nothing to import (they are not part of the project)",
+)
 
 NAMED = [f"Measured_pressure_Segment_1_pouch_{k}" for k in range(1, 6)]
 # file -> (expected P1..P5, why)
@@ -46,8 +48,11 @@ EXPECTED = {
     # pm_7_2 is dead in this log; the importer flags the choice as uncertain.
     "sep29_test_4_11.csv": ["pm_4_2", "pm_4_3", "pm_4_4", "pm_7_1", "pm_7_3"],
 }
-PRESETS = {"oct16_circular_1-sensing-column.csv": "oct16-raw", "oct16_elliptical_1.csv": "oct16-raw",
-           "oct25_cleaned_experiment_1.csv": "oct25-cleaned"}
+PRESETS = {
+    "oct16_circular_1-sensing-column.csv": "oct16-raw",
+    "oct16_elliptical_1.csv": "oct16-raw",
+    "oct25_cleaned_experiment_1.csv": "oct25-cleaned",
+}
 
 
 def raw(name: str) -> dict[str, np.ndarray]:
@@ -67,7 +72,7 @@ def independent_choice(cols: dict[str, np.ndarray]) -> tuple[list[str], int]:
     keep = [k for k in range(len(live)) if max(r[k, m] for m in range(len(live)) if m != k) >= 0.95]
     wins = []
     for w in range(len(keep) - 4):
-        sub = r[np.ix_(keep[w:w + 5], keep[w:w + 5])][np.triu_indices(5, 1)]
+        sub = r[np.ix_(keep[w : w + 5], keep[w : w + 5])][np.triu_indices(5, 1)]
         if sub.min() >= 0.95:
             wins.append((w, sub.mean()))
     group = [wins[0]]
@@ -76,7 +81,7 @@ def independent_choice(cols: dict[str, np.ndarray]) -> tuple[list[str], int]:
             break
         group.append(v)
     best = max(group, key=lambda v: v[1])[0]
-    return [names[live[k]] for k in keep[best:best + 5]], len(group) + 4
+    return [names[live[k]] for k in keep[best : best + 5]], len(group) + 4
 
 
 @pytest.fixture(scope="module")
@@ -106,8 +111,13 @@ def test_the_inferred_import_equals_the_preset_import(parsed, name: str) -> None
     log, table = parsed[name]
     by_preset = parse_log(LAB / name, preset(PRESETS[name]), table=None)
     m, p = log.mapping, by_preset.mapping
-    assert (m.pouches, m.commands, m.sensing_command, m.reference_body, m.tip_body) == \
-        (p.pouches, p.commands, p.sensing_command, p.reference_body, p.tip_body)
+    assert (m.pouches, m.commands, m.sensing_command, m.reference_body, m.tip_body) == (
+        p.pouches,
+        p.commands,
+        p.sensing_command,
+        p.reference_body,
+        p.tip_body,
+    )
     for col, v in by_preset.ticks.items():
         np.testing.assert_array_equal(log.ticks[col], v, err_msg=col)
 
@@ -121,7 +131,7 @@ def test_sanity_findings_match_the_readme_and_the_data(parsed, name: str) -> Non
     found = {f["code"]: f["message"] for f in check(log)}
     cols = raw(name)
     t = cols["time"]
-    rate = 1 / np.median(np.diff(t[log.counts["start_rows_dropped"]:]))
+    rate = 1 / np.median(np.diff(t[log.counts["start_rows_dropped"] :]))
     assert ("rate_off_nominal" in found) == (abs(rate - 100) > 1), (name, rate)
     assert f"{rate:.1f} Hz" in found["rate_off_nominal"]
     pouches = [log.ticks[f"p{i}_psi"] for i in range(1, 6)]
@@ -144,7 +154,11 @@ def test_the_logs_without_ground_truth_or_with_a_bom_import_from_the_command_lin
     assert "WARNING mocap_never_valid" in out and "WARNING rate_off_nominal: rows come at 32.4 Hz" in out
     meta = read_trial(tmp_path / "sep29").meta
     assert meta["source"]["inferred"] and [f["code"] for f in meta["sanity"]] == [
-        "rate_off_nominal", "sample_and_hold", "mocap_never_valid", "pouch_choice_uncertain"]
+        "rate_off_nominal",
+        "sample_and_hold",
+        "mocap_never_valid",
+        "pouch_choice_uncertain",
+    ]
     assert main(["import", str(oct23), "--out", str(tmp_path / "oct23")]) == 0  # the BOM before 'time'
     out = capsys.readouterr().out
     assert "chosen P1..P5: pm_3_1, pm_3_2, pm_3_3, pm_3_4, pm_7_1" in out

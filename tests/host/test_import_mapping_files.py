@@ -12,7 +12,7 @@ LOG = "time,a1,a2,a3,a4,a5\n0.00,1,2,3,4,5\n0.01,1.1,2.1,3.1,4.1,5.1\n"
 
 CASES = [
     # (case, the mapping file's bytes, or None for a folder; what the one line says)
-    ("latin-1 text", "name = \"caf\xe9\"\n".encode("latin-1"), "not a mapping file (not UTF-8 TOML: byte 11 is 0xe9)"),
+    ("latin-1 text", 'name = "caf\xe9"\n'.encode("latin-1"), "not a mapping file (not UTF-8 TOML: byte 11 is 0xe9)"),
     ("binary", b"\xff\xfe\x00\x01\x02", "not a mapping file (not UTF-8 TOML: byte 0 is 0xff)"),
     ("torn TOML", b"name = [\n", "not valid TOML"),
     ("JSON, not TOML", b'{"name": "x"}', "not valid TOML"),
@@ -31,8 +31,9 @@ def test_a_bad_mapping_file_is_one_line(case, content, says, tmp_path: Path, cap
         mapping.write_bytes(content)
     before = sorted(p.name for p in tmp_path.iterdir())
     with pytest.raises(SystemExit) as e:
-        raise SystemExit(main(["import", str(tmp_path / "log.csv"), "--mapping", str(mapping),
-                               "--out", str(tmp_path / "t")]))
+        raise SystemExit(
+            main(["import", str(tmp_path / "log.csv"), "--mapping", str(mapping), "--out", str(tmp_path / "t")])
+        )
     err = capsys.readouterr().err.strip()
     assert e.value.code == 2, err
     assert len(err.splitlines()) == 1 and says in err and "m.toml" in err, err

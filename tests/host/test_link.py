@@ -23,8 +23,13 @@ from pneumarc import link, wire
 from pneumarc.errors import PneumaError
 from pneumarc.link import CommandWriter, FrameStream, Link, open_port
 
-TELEMETRY = {"dac_code": [682, 0, 1365], "adc_counts": [3404, 3399, 3410, 3395, 3420], "theta_mdeg": 12345,
-             "status": 1, "faults": 0}  # telemetry_typical's payload
+TELEMETRY = {
+    "dac_code": [682, 0, 1365],
+    "adc_counts": [3404, 3399, 3410, 3395, 3420],
+    "theta_mdeg": 12345,
+    "status": 1,
+    "faults": 0,
+}  # telemetry_typical's payload
 
 
 def device_vectors(golden):
@@ -63,6 +68,7 @@ def splits(mode: str, n: int) -> list[int]:
 
 
 # ---- the golden device frames with garbage between them ----------------------------------------
+
 
 def garbage_stream(golden, seed: int) -> tuple[bytes, int, int]:
     """All valid device frames, each after a block of random non-zero garbage ended by a delimiter
@@ -115,6 +121,7 @@ def test_random_bytes_never_raise_and_every_frame_is_counted():
 
 # ---- fault injection: corruption, loss, wrap -----------------------------------------------------
 
+
 def test_a_corrupted_byte_loses_exactly_that_frame(ref_wire):
     frames = telemetry_run(ref_wire, range(10))
     victim = frames[4]
@@ -141,16 +148,19 @@ def test_a_byte_corrupted_to_a_delimiter_loses_only_that_frame(ref_wire):
         assert stream.stats.seq_gaps == 1
 
 
-@pytest.mark.parametrize(("seqs", "gaps", "duplicates"), [
-    ([0, 1, 2, 3, 4, 5], 0, 0),
-    ([0, 1, 2, 3, 4, 6], 1, 0),  # one frame dropped
-    ([0, 1, 5, 6], 3, 0),  # three in a row
-    ([65533, 65534, 65535, 0, 1], 0, 0),  # u16 wrap is no gap
-    ([65534, 1], 2, 0),  # 65535 and 0 missing across the wrap
-    ([1, 2, 2, 3], 0, 1),
-    ([0, 1000, 1001], 999, 0),
-    ([7], 0, 0),
-])
+@pytest.mark.parametrize(
+    ("seqs", "gaps", "duplicates"),
+    [
+        ([0, 1, 2, 3, 4, 5], 0, 0),
+        ([0, 1, 2, 3, 4, 6], 1, 0),  # one frame dropped
+        ([0, 1, 5, 6], 3, 0),  # three in a row
+        ([65533, 65534, 65535, 0, 1], 0, 0),  # u16 wrap is no gap
+        ([65534, 1], 2, 0),  # 65535 and 0 missing across the wrap
+        ([1, 2, 2, 3], 0, 1),
+        ([0, 1000, 1001], 999, 0),
+        ([7], 0, 0),
+    ],
+)
 def test_sequence_gaps_and_duplicates(ref_wire, seqs, gaps, duplicates):
     stream = FrameStream()
     got = stream.feed(b"".join(telemetry_run(ref_wire, seqs)))
@@ -207,6 +217,7 @@ def test_host_frames_from_the_device_side_are_type_errors(golden):
 
 
 # ---- sources ------------------------------------------------------------------------------------
+
 
 class TrickleSource:
     """A pyserial-like source: ``in_waiting`` and ``read(n)`` handing out the data in given pieces."""
@@ -317,6 +328,7 @@ def test_open_port_errors_are_one_line():
 
 # ---- the command writer -----------------------------------------------------------------------
 
+
 def test_writer_makes_the_golden_host_frames(golden):
     hosts = host_vectors(golden)  # seq 1, 2, 3, ... in the file
     times = iter(v.fields["time_us"][0] for v in hosts)
@@ -325,8 +337,9 @@ def test_writer_makes_the_golden_host_frames(golden):
     sent = []
     for v in hosts:
         spec = wire.FRAME_TYPES_BY_ID[v.fields["type"][0]]
-        sent.append(writer.send(spec.name, {f.name: v.fields[f.name] if f.count else v.fields[f.name][0]
-                                            for f in spec.fields}))
+        sent.append(
+            writer.send(spec.name, {f.name: v.fields[f.name] if f.count else v.fields[f.name][0] for f in spec.fields})
+        )
     assert sink.getvalue() == b"".join(v.wire for v in hosts)
     assert [frame_as_golden(f) for f in sent] == [v.fields for v in hosts]
     # Read back as the firmware reads: host frames only, no gaps.

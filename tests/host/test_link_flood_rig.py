@@ -10,10 +10,10 @@ pings. tests/sim/test_link_flood.py does the same on the bare boards with an ind
 from __future__ import annotations
 
 import pytest
-from sim_helpers import Command, run_trial
 
 from pneumarc.errors import PneumaError
 from pneumarc.sim.board import board_command
+from sim_helpers import Command, run_trial
 
 PING_BYTES = 11  # 7-byte header + 2-byte CRC + 1 COBS byte + the delimiter (shared/wire_format.json)
 BYTE_US = 10 / 115200 * 1e6

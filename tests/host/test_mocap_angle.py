@@ -26,11 +26,13 @@ def axis_angle(axis: tuple[float, float, float], degrees: float) -> np.ndarray:
 def matrix(q: np.ndarray) -> np.ndarray:
     """The rotation matrix of the unit quaternion x, y, z, w (the usual Hamilton convention)."""
     x, y, z, w = q / np.linalg.norm(q)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def angle_between_by_matrices(q1: np.ndarray, q3: np.ndarray) -> float:
@@ -38,18 +40,21 @@ def angle_between_by_matrices(q1: np.ndarray, q3: np.ndarray) -> float:
     return math.degrees(math.acos(np.clip((np.trace(r) - 1) / 2, -1.0, 1.0)))
 
 
-@pytest.mark.parametrize(("q1", "q3", "theta"), [
-    (axis_angle((1, 0, 0), 0), axis_angle((1, 0, 0), 0), 0.0),
-    (axis_angle((1, 0, 0), 0), axis_angle((1, 0, 0), 90), 90.0),
-    (axis_angle((1, 0, 0), 0), axis_angle((0, 1, 1), 135), 135.0),
-    (axis_angle((1, 0, 0), 0), axis_angle((0, 0, 1), 180), 180.0),
-    (axis_angle((0, 1, 0), 30), axis_angle((0, 1, 0), 70), 40.0),  # same axis: the angles subtract
-    (axis_angle((0, 1, 0), 30), axis_angle((0, 1, 0), 30), 0.0),  # both turned alike: not bent
-    (axis_angle((1, 0, 0), 0), -axis_angle((1, 0, 0), 25), 25.0),  # -q is the same rotation
-    (axis_angle((1, 0, 0), 0), axis_angle((1, 1, 0), 270), 90.0),  # 270 one way is 90 the other
-    (axis_angle((1, 0, 0), 0), axis_angle((0.3, -0.2, 0.9), 0.001), 0.001),  # small: no acos cliff
-    (axis_angle((1, 0, 0), 0), 3.0 * axis_angle((0, 0, 1), 60), 60.0),  # not unit: normalised first
-])
+@pytest.mark.parametrize(
+    ("q1", "q3", "theta"),
+    [
+        (axis_angle((1, 0, 0), 0), axis_angle((1, 0, 0), 0), 0.0),
+        (axis_angle((1, 0, 0), 0), axis_angle((1, 0, 0), 90), 90.0),
+        (axis_angle((1, 0, 0), 0), axis_angle((0, 1, 1), 135), 135.0),
+        (axis_angle((1, 0, 0), 0), axis_angle((0, 0, 1), 180), 180.0),
+        (axis_angle((0, 1, 0), 30), axis_angle((0, 1, 0), 70), 40.0),  # same axis: the angles subtract
+        (axis_angle((0, 1, 0), 30), axis_angle((0, 1, 0), 30), 0.0),  # both turned alike: not bent
+        (axis_angle((1, 0, 0), 0), -axis_angle((1, 0, 0), 25), 25.0),  # -q is the same rotation
+        (axis_angle((1, 0, 0), 0), axis_angle((1, 1, 0), 270), 90.0),  # 270 one way is 90 the other
+        (axis_angle((1, 0, 0), 0), axis_angle((0.3, -0.2, 0.9), 0.001), 0.001),  # small: no acos cliff
+        (axis_angle((1, 0, 0), 0), 3.0 * axis_angle((0, 0, 1), 60), 60.0),  # not unit: normalised first
+    ],
+)
 def test_known_rotations(q1: np.ndarray, q3: np.ndarray, theta: float) -> None:
     assert bending_angle_deg(q1, q3) == pytest.approx(theta, abs=1e-9)
 
@@ -91,15 +96,20 @@ def test_the_sims_scalar_copy_agrees() -> None:
 
 
 def test_a_series_is_nan_where_either_body_is_untracked() -> None:
-    q = np.stack([
-        [axis_angle((1, 0, 0), 0), axis_angle((0, 0, 1), 5), axis_angle((0, 1, 0), 10)],
-        [axis_angle((1, 0, 0), 0), axis_angle((0, 0, 1), 15), axis_angle((0, 1, 0), 20)],
-        [axis_angle((1, 0, 0), 0), axis_angle((0, 0, 1), 25), axis_angle((0, 1, 0), 30)],
-    ])
+    q = np.stack(
+        [
+            [axis_angle((1, 0, 0), 0), axis_angle((0, 0, 1), 5), axis_angle((0, 1, 0), 10)],
+            [axis_angle((1, 0, 0), 0), axis_angle((0, 0, 1), 15), axis_angle((0, 1, 0), 20)],
+            [axis_angle((1, 0, 0), 0), axis_angle((0, 0, 1), 25), axis_angle((0, 1, 0), 30)],
+        ]
+    )
     tracked = np.array([[True, True, True], [False, True, True], [True, True, False]])
-    series = MocapSeries(np.array([0.0, 0.01, 0.02]), (1, 2, 3), ("RB 1", "RB 2", "RB 3"),
-                         np.zeros((3, 3, 3)), q, tracked)
+    series = MocapSeries(
+        np.array([0.0, 0.01, 0.02]), (1, 2, 3), ("RB 1", "RB 2", "RB 3"), np.zeros((3, 3, 3)), q, tracked
+    )
     theta = series_bending_angle_deg(series)
     assert theta[0] == pytest.approx(10.0) and np.isnan(theta[1]) and np.isnan(theta[2])
-    np.testing.assert_allclose(series_bending_angle_deg(series, "RB 2", 3), [
-        angle_between_by_matrices(q[0, 1], q[0, 2]), angle_between_by_matrices(q[1, 1], q[1, 2]), np.nan])
+    np.testing.assert_allclose(
+        series_bending_angle_deg(series, "RB 2", 3),
+        [angle_between_by_matrices(q[0, 1], q[0, 2]), angle_between_by_matrices(q[1, 1], q[1, 2]), np.nan],
+    )

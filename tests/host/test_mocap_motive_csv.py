@@ -95,8 +95,10 @@ def test_length_units_become_metres(units: str, scale: float) -> None:
 def test_a_millimetre_export_of_the_same_take_matches_the_metre_one() -> None:
     rows = PUBLISHED.splitlines()
     mm = [rows[0].replace("Length Units,Meters", "Length Units,Millimeters"), *rows[1:7]]
-    mm.append("0,0.000000,0,0,0,1,100.0,1200.0,300.0,0.12,110,1210,310,1.0,0.130526,0,0,0.991445,100.0,700.0,300.0,0.2,"
-              "500,500,500")
+    mm.append(
+        "0,0.000000,0,0,0,1,100.0,1200.0,300.0,0.12,110,1210,310,1.0,0.130526,0,0,0.991445,100.0,700.0,300.0,0.2,"
+        "500,500,500"
+    )
     s = read_motive_csv(text("\n".join(mm) + "\n")).series
     np.testing.assert_allclose(s.position_m[0], [[0.1, 1.2, 0.3], [0.1, 0.7, 0.3]], rtol=1e-12)
 
@@ -131,8 +133,11 @@ def test_a_body_that_is_not_there_is_one_line_naming_what_is() -> None:
     with pytest.raises(PneumaError) as e:
         read_motive_csv(text(PUBLISHED, "lab/take.csv"), bodies=("RB 1", "tip"))
     assert str(e.value) == "lab/take.csv has rigid bodies 1 (RB 1), 3 (RB 3); no rigid body named 'tip'"
-    with pytest.raises(PneumaError, match=r"^lab/take.csv has rigid bodies 1 \(RB 1\), 3 \(RB 3\); no rigid body "
-                                          r"with id 2$"):
+    with pytest.raises(
+        PneumaError,
+        match=r"^lab/take.csv has rigid bodies 1 \(RB 1\), 3 \(RB 3\); no rigid body "
+        r"with id 2$",
+    ):
         read_motive_csv(text(PUBLISHED, "lab/take.csv"), bodies=(2,))
 
 
@@ -154,18 +159,27 @@ def test_a_bad_cell_beside_empty_ones_is_still_an_error() -> None:
         read_motive_csv(text(bad))
 
 
-@pytest.mark.parametrize(("edit", "message"), [
-    (("Rotation Type,Quaternion", "Rotation Type,XYZ"),
-     "Rotation Type is XYZ; export with Rotation Type Quaternion"),
-    (("Length Units,Meters", "Length Units,Inches"),
-     "Length Units Inches: expected Meters, Centimeters or Millimeters"),
-    (("Format Version", "Version"), "row 1: expected Motive's CSV header starting 'Format Version'"),
-    (("Frame,Time (Seconds)", "Frame,Seconds"), "row 7: expected the header row 'Frame,Time (Seconds),...'"),
-    ((",Name,", ",Label,"), "expected the Type, Name and ID rows"),
-])
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (
+            ("Rotation Type,Quaternion", "Rotation Type,XYZ"),
+            "Rotation Type is XYZ; export with Rotation Type Quaternion",
+        ),
+        (
+            ("Length Units,Meters", "Length Units,Inches"),
+            "Length Units Inches: expected Meters, Centimeters or Millimeters",
+        ),
+        (("Format Version", "Version"), "row 1: expected Motive's CSV header starting 'Format Version'"),
+        (("Frame,Time (Seconds)", "Frame,Seconds"), "row 7: expected the header row 'Frame,Time (Seconds),...'"),
+        ((",Name,", ",Label,"), "expected the Type, Name and ID rows"),
+    ],
+)
 def test_a_file_that_is_not_the_format_says_what_is_wrong(edit: tuple[str, str], message: str) -> None:
-    with pytest.raises(PneumaError, match="^take.csv: .*" + message.replace("(", r"\(").replace(")", r"\)")
-                       .replace(".", r"\.").replace("*", r"\*")):
+    with pytest.raises(
+        PneumaError,
+        match="^take.csv: .*" + message.replace("(", r"\(").replace(")", r"\)").replace(".", r"\.").replace("*", r"\*"),
+    ):
         read_motive_csv(text(PUBLISHED.replace(*edit, 1)))
 
 
@@ -187,16 +201,22 @@ NOT_UTF8 = ": it is not UTF-8 text"
 TAIL = "; export the take from Motive as CSV"
 
 
-@pytest.mark.parametrize(("data", "message"), [
-    (LATIN1_NAME, f"{NOT_UTF8}: byte 0xdc at offset {PUBLISHED.index('arm_take')} (line 1) is not UTF-8{TAIL}"),
-    (LATIN1_ROW, f"{NOT_UTF8}: byte 0xb0 at offset {PUBLISHED.index('0.000120,0.11') + 13} (line 8) is not UTF-8"
-                 f"{TAIL}"),
-    (PUBLISHED.encode("utf-16"), f"{NOT_UTF8} but UTF-16 (a spreadsheet's \"Unicode text\"){TAIL}"),
-    (b"\x89PNG\r\n\x1a\n" + bytes(64), f"{NOT_UTF8}: byte 0x89 at offset 0 (line 1) is not UTF-8{TAIL}"),
-    (random.Random(11).randbytes(4096), NOT_UTF8),
-    (b"Format Version,1.23\x00\x00\n" * 10, "take.csv: Rotation Type is not given"),  # NUL is text to csv
-    (b"x" * 200_000, "take.csv: line 1: not a CSV file (field larger than field limit (131072))" + TAIL),
-], ids=["latin-1 take name", "latin-1 cell", "utf-16", "png", "random bytes", "nul bytes", "one huge field"])
+@pytest.mark.parametrize(
+    ("data", "message"),
+    [
+        (LATIN1_NAME, f"{NOT_UTF8}: byte 0xdc at offset {PUBLISHED.index('arm_take')} (line 1) is not UTF-8{TAIL}"),
+        (
+            LATIN1_ROW,
+            f"{NOT_UTF8}: byte 0xb0 at offset {PUBLISHED.index('0.000120,0.11') + 13} (line 8) is not UTF-8{TAIL}",
+        ),
+        (PUBLISHED.encode("utf-16"), f'{NOT_UTF8} but UTF-16 (a spreadsheet\'s "Unicode text"){TAIL}'),
+        (b"\x89PNG\r\n\x1a\n" + bytes(64), f"{NOT_UTF8}: byte 0x89 at offset 0 (line 1) is not UTF-8{TAIL}"),
+        (random.Random(11).randbytes(4096), NOT_UTF8),
+        (b"Format Version,1.23\x00\x00\n" * 10, "take.csv: Rotation Type is not given"),  # NUL is text to csv
+        (b"x" * 200_000, "take.csv: line 1: not a CSV file (field larger than field limit (131072))" + TAIL),
+    ],
+    ids=["latin-1 take name", "latin-1 cell", "utf-16", "png", "random bytes", "nul bytes", "one huge field"],
+)
 def test_a_file_that_is_not_utf8_text_is_one_line_naming_it(tmp_path: Path, data: bytes, message: str) -> None:
     path = tmp_path / "take.csv"
     path.write_bytes(data)

@@ -16,6 +16,7 @@ import time
 from collections.abc import Callable
 
 import pytest
+
 from natnet_helpers import (
     BODIES,
     THREE,
@@ -29,7 +30,6 @@ from natnet_helpers import (
     unicast_url,
     wait_frames,
 )
-
 from pneumarc.errors import PneumaError
 from pneumarc.mocap import natnet_bitstream as nb
 from pneumarc.mocap import natnet_decode as nd
@@ -71,14 +71,17 @@ def refused(decode: Callable[[], object]) -> nd.NatNetDecodeError:
 def test_the_issues_8_byte_payload_is_refused_before_any_loop(v: tuple[int, int]) -> None:
     payload = struct.pack("<ii", 1, BIG)  # frame 1, then a marker-set count of 2^31 - 1
     e = refused(lambda: nd.decode_frame(payload, v, 1_000_000))
-    assert str(e) == (f"frame of data does not decode as NatNet {v[0]}.{v[1]}: marker set count 2147483647 "
-                      f"at byte 4 needs at least {BIG * 5} bytes, 0 remain")
+    assert str(e) == (
+        f"frame of data does not decode as NatNet {v[0]}.{v[1]}: marker set count 2147483647 "
+        f"at byte 4 needs at least {BIG * 5} bytes, 0 remain"
+    )
     assert e.steps <= len(payload)
 
 
 @pytest.mark.parametrize("v", VERSIONS, ids=IDS)
-@pytest.mark.parametrize("value", [BIG, 1 << 20, 4, -1, -(1 << 31)], ids=["2^31-1", "2^20", "one-too-many", "-1",
-                                                                           "-2^31"])
+@pytest.mark.parametrize(
+    "value", [BIG, 1 << 20, 4, -1, -(1 << 31)], ids=["2^31-1", "2^20", "one-too-many", "-1", "-2^31"]
+)
 def test_a_rigid_body_count_beyond_the_bytes_is_refused(v: tuple[int, int], value: int) -> None:
     payload = payload_of(frame_packet(v, 7, BODIES, 1.0, extras=False))  # 3 bodies
     assert struct.unpack_from("<i", payload, rigid_body_count_at(v))[0] == 3
@@ -88,8 +91,9 @@ def test_a_rigid_body_count_beyond_the_bytes_is_refused(v: tuple[int, int], valu
     if value < 0:
         assert f"rigid body count {value} at byte {at} is negative" in str(e)
     elif v >= (4, 1) and value * 38 <= len(bad) - at - 4:  # fits the datagram, not the section's byte count
-        assert f"rigid body count {value} needs at least {value * 38} bytes; the section's byte count says 114" \
-            in str(e)
+        assert f"rigid body count {value} needs at least {value * 38} bytes; the section's byte count says 114" in str(
+            e
+        )
     elif value * 38 > len(bad) - at - 4:
         assert f"rigid body count {value} at byte {at} needs at least {value * 38} bytes" in str(e)
     else:  # 4 bodies' worth of bytes remain, but then the suffix is missing
@@ -116,11 +120,14 @@ def test_every_truncation_of_model_definitions_is_refused_never_empty(v: tuple[i
 
 
 # The bodies' block starts at byte 28 (frame number, two empty sections of 8 bytes, count, byte count).
-@pytest.mark.parametrize(("delta", "why"), [
-    (1, "the rigid body block ends at byte 142; its byte count says at byte 143"),
-    (-1, "rigid body count 3 needs at least 114 bytes; the section's byte count says 113"),
-    (10_000, "rigid body byte count 10114 at byte 24"),
-])
+@pytest.mark.parametrize(
+    ("delta", "why"),
+    [
+        (1, "the rigid body block ends at byte 142; its byte count says at byte 143"),
+        (-1, "rigid body count 3 needs at least 114 bytes; the section's byte count says 113"),
+        (10_000, "rigid body byte count 10114 at byte 24"),
+    ],
+)
 def test_a_41_byte_count_that_is_not_its_sections_length_is_refused(delta: int, why: str) -> None:
     payload = payload_of(frame_packet((4, 1), 1, BODIES, 1.0, extras=False))
     at = rigid_body_count_at((4, 1)) + 4
@@ -143,11 +150,14 @@ def test_model_definitions_of_an_unknown_data_set_type() -> None:
             assert "data set type 9 at byte" in str(e) and "is not one of NatNet's (0-6)" in str(e)
 
 
-@pytest.mark.parametrize(("packet", "why"), [
-    (b"", "NatNet packet of 0 bytes: expected at least the 4-byte header"),
-    (b"\x07\x00\x10", "NatNet packet of 3 bytes"),
-    (struct.pack("<HH", 7, 100) + bytes(8), "NatNet message 7 says 100 bytes of payload, the datagram has 8"),
-])
+@pytest.mark.parametrize(
+    ("packet", "why"),
+    [
+        (b"", "NatNet packet of 0 bytes: expected at least the 4-byte header"),
+        (b"\x07\x00\x10", "NatNet packet of 3 bytes"),
+        (struct.pack("<HH", 7, 100) + bytes(8), "NatNet message 7 says 100 bytes of payload, the datagram has 8"),
+    ],
+)
 def test_a_datagram_shorter_than_its_header_says_is_refused(packet: bytes, why: str) -> None:
     e = refused(lambda: nd.split_packet(packet))
     assert str(e).startswith(why)
@@ -170,7 +180,7 @@ def test_a_bitstream_this_decoder_does_not_read_is_refused() -> None:
 
 def test_a_name_without_its_nul_is_refused() -> None:
     payload = payload_of(model_definitions_packet((3, 1), [(1, "top")], marker_set=False))
-    cut = payload[:payload.index(b"top") + 3]  # the name runs to the end of the datagram
+    cut = payload[: payload.index(b"top") + 3]  # the name runs to the end of the datagram
     e = refused(lambda: nd.decode_model_definitions(cut, (3, 1)))
     assert "rigid body name at byte 8 has no terminating NUL in the 3 bytes that remain" in str(e)
 
@@ -181,8 +191,13 @@ def test_nothing_is_printed_while_decoding_good_and_hostile_packets(capfd: pytes
         defs = payload_of(model_definitions_packet(v, THREE))
         nd.decode_frame(good, v, 1_000_000)
         nd.decode_model_definitions(defs, v)
-        for bad in (good[:-7], struct.pack("<ii", 1, BIG), with_i32(good, rigid_body_count_at(v), BIG), defs[:9],
-                    with_i32(defs, 0, BIG)):
+        for bad in (
+            good[:-7],
+            struct.pack("<ii", 1, BIG),
+            with_i32(good, rigid_body_count_at(v), BIG),
+            defs[:9],
+            with_i32(defs, 0, BIG),
+        ):
             with pytest.raises(nd.NatNetDecodeError):
                 nd.decode_frame(bad, v, 1_000_000)
             with pytest.raises(nd.NatNetDecodeError):

@@ -12,6 +12,7 @@ import time
 
 import numpy as np
 import pytest
+
 from natnet_helpers import (
     BODIES,
     GROUP,
@@ -27,13 +28,11 @@ from natnet_helpers import (
     unicast_url,
     wait_frames,
 )
-
 from pneumarc.errors import PneumaError
 from pneumarc.mocap import natnet_decode
 from pneumarc.mocap.natnet_client import NatNetClient
 from pneumarc.mocap.natnet_url import parse_natnet_url
 from pneumarc.sim.natnet_server import free_udp_port
-
 
 # --- decoding ---------------------------------------------------------------------------------
 
@@ -42,8 +41,16 @@ from pneumarc.sim.natnet_server import free_udp_port
 @pytest.mark.parametrize("v", VERSIONS, ids=[f"{a}.{b}" for a, b in VERSIONS])
 def test_frame_of_data_decodes_by_the_published_layout(v: tuple[int, int], end_tag: bool) -> None:
     clock = 10_000_000  # 10 MHz
-    packet = frame_packet(v, 4242, BODIES, 1234.5625, stamps=(12_345_625_000, 12_345_630_000, 12_345_640_000),
-                          precision=(1234, 1 << 31), params=0x02, end_tag=end_tag)
+    packet = frame_packet(
+        v,
+        4242,
+        BODIES,
+        1234.5625,
+        stamps=(12_345_625_000, 12_345_630_000, 12_345_640_000),
+        precision=(1234, 1 << 31),
+        params=0x02,
+        end_tag=end_tag,
+    )
     mid, payload = natnet_decode.split_packet(packet)
     assert mid == 7
     frame = natnet_decode.decode_frame(payload, v, clock, {1: "top", 3: "tip"}, host_rx_s=5.0)
@@ -96,8 +103,9 @@ def test_a_truncated_packet_is_an_error() -> None:
 
 @pytest.mark.parametrize("v", VERSIONS, ids=[f"{a}.{b}" for a, b in VERSIONS])
 def test_server_info_by_the_published_layout(v: tuple[int, int]) -> None:
-    info = natnet_decode.decode_server_info(natnet_decode.split_packet(
-        server_info_packet(v, clock_hz=3_579_545, data_port=1600, group=GROUP))[1])
+    info = natnet_decode.decode_server_info(
+        natnet_decode.split_packet(server_info_packet(v, clock_hz=3_579_545, data_port=1600, group=GROUP))[1]
+    )
     assert info.name == "Motive" and info.server_version == (3, 1, 0, 0)
     assert info.bitstream == v
     assert (info.clock_hz, info.data_port, info.multicast_group) == (3_579_545, 1600, GROUP)
@@ -118,7 +126,7 @@ def test_model_definitions_by_the_published_layout(v: tuple[int, int]) -> None:
 def test_the_connect_request_is_the_sdks() -> None:
     packet = natnet_decode.encode_connect((4, 1))
     assert packet[:4] == struct.pack("<HH", 0, 271) and packet[4:8] == b"Ping"
-    assert packet[4 + 265:4 + 269] == bytes((4, 1, 0, 0))
+    assert packet[4 + 265 : 4 + 269] == bytes((4, 1, 0, 0))
     assert natnet_decode.encode_request(2, "Bitstream,3.1") == struct.pack("<HH", 2, 14) + b"Bitstream,3.1\0"
     assert natnet_decode.encode_request(10) == struct.pack("<HH", 10, 0)
 
@@ -126,18 +134,29 @@ def test_the_connect_request_is_the_sdks() -> None:
 # --- the URL ----------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize(("url", "want"), [
-    ("natnet://127.0.0.1:1511?command_port=1510&bitstream=4.1",
-     ("127.0.0.1", 1511, 1510, "127.0.0.1", (4, 1), False)),
-    ("natnet://127.0.0.1:40001?command_port=40002&bitstream=3.1",
-     ("127.0.0.1", 40001, 40002, "127.0.0.1", (3, 1), False)),
-    ("natnet://192.168.0.10", ("192.168.0.10", 1511, 1510, "192.168.0.10", None, False)),
-    ("natnet://192.168.0.10?bitstream=3", ("192.168.0.10", 1511, 1510, "192.168.0.10", (3, 1), False)),
-    ("natnet://239.255.42.99:1511?server=192.168.0.10&command_port=1510",
-     ("239.255.42.99", 1511, 1510, "192.168.0.10", None, True)),
-    ("natnet://239.255.42.99?server=127.0.0.1&bitstream=4",
-     ("239.255.42.99", 1511, 1510, "127.0.0.1", (4, 1), True)),
-])
+@pytest.mark.parametrize(
+    ("url", "want"),
+    [
+        (
+            "natnet://127.0.0.1:1511?command_port=1510&bitstream=4.1",
+            ("127.0.0.1", 1511, 1510, "127.0.0.1", (4, 1), False),
+        ),
+        (
+            "natnet://127.0.0.1:40001?command_port=40002&bitstream=3.1",
+            ("127.0.0.1", 40001, 40002, "127.0.0.1", (3, 1), False),
+        ),
+        ("natnet://192.168.0.10", ("192.168.0.10", 1511, 1510, "192.168.0.10", None, False)),
+        ("natnet://192.168.0.10?bitstream=3", ("192.168.0.10", 1511, 1510, "192.168.0.10", (3, 1), False)),
+        (
+            "natnet://239.255.42.99:1511?server=192.168.0.10&command_port=1510",
+            ("239.255.42.99", 1511, 1510, "192.168.0.10", None, True),
+        ),
+        (
+            "natnet://239.255.42.99?server=127.0.0.1&bitstream=4",
+            ("239.255.42.99", 1511, 1510, "127.0.0.1", (4, 1), True),
+        ),
+    ],
+)
 def test_mocap_urls(url: str, want: tuple) -> None:
     u = parse_natnet_url(url)
     assert (u.host, u.data_port, u.command_port, u.server, u.bitstream, u.multicast) == want
@@ -147,21 +166,25 @@ def test_mocap_urls(url: str, want: tuple) -> None:
 def test_multicast_interface_defaults() -> None:
     assert parse_natnet_url("natnet://239.255.42.99?server=127.0.0.1").interface == "127.0.0.1"
     assert parse_natnet_url("natnet://239.255.42.99?server=192.168.0.10").interface == "0.0.0.0"
-    assert parse_natnet_url("natnet://239.255.42.99?server=192.168.0.10&interface=192.168.0.5").interface == \
-        "192.168.0.5"
+    assert (
+        parse_natnet_url("natnet://239.255.42.99?server=192.168.0.10&interface=192.168.0.5").interface == "192.168.0.5"
+    )
 
 
-@pytest.mark.parametrize(("url", "why"), [
-    ("socket://127.0.0.1:1511", "not a natnet:// URL"),
-    ("natnet://", "not a natnet:// URL"),
-    ("natnet://127.0.0.1:99999", "Port out of range"),
-    ("natnet://127.0.0.1:1511?command_port=abc", "command_port 'abc' is not a number"),
-    ("natnet://127.0.0.1:1511?bitstream=2.9", "unsupported NatNet bitstream '2.9'"),
-    ("natnet://127.0.0.1:1511?port=3", "unknown parameter 'port'"),
-    ("natnet://239.255.42.99:1511", "server=HOST"),
-    ("natnet://127.0.0.1?server=10.0.0.1", "server= is for a multicast GROUP"),
-    ("natnet://239.255.42.99?server=127.0.0.1&interface=eth0", "interface 'eth0'"),
-])
+@pytest.mark.parametrize(
+    ("url", "why"),
+    [
+        ("socket://127.0.0.1:1511", "not a natnet:// URL"),
+        ("natnet://", "not a natnet:// URL"),
+        ("natnet://127.0.0.1:99999", "Port out of range"),
+        ("natnet://127.0.0.1:1511?command_port=abc", "command_port 'abc' is not a number"),
+        ("natnet://127.0.0.1:1511?bitstream=2.9", "unsupported NatNet bitstream '2.9'"),
+        ("natnet://127.0.0.1:1511?port=3", "unknown parameter 'port'"),
+        ("natnet://239.255.42.99:1511", "server=HOST"),
+        ("natnet://127.0.0.1?server=10.0.0.1", "server= is for a multicast GROUP"),
+        ("natnet://239.255.42.99?server=127.0.0.1&interface=eth0", "interface 'eth0'"),
+    ],
+)
 def test_a_bad_url_is_one_line_naming_both_forms(url: str, why: str) -> None:
     with pytest.raises(PneumaError) as e:
         parse_natnet_url(url)
@@ -248,8 +271,11 @@ def test_two_bodies_of_one_name_must_be_selected_by_id() -> None:
 def test_no_server_is_an_error_after_the_timeout() -> None:
     with fake_server(answer=False) as server:
         started = time.monotonic()
-        with pytest.raises(PneumaError, match=rf"no server info from the NatNet server at 127.0.0.1:{server.port} "
-                                              r"within 0.4 s"):
+        with pytest.raises(
+            PneumaError,
+            match=rf"no server info from the NatNet server at 127.0.0.1:{server.port} "
+            r"within 0.4 s",
+        ):
             NatNetClient(unicast_url(server), timeout_s=0.4)
         waited = time.monotonic() - started
         assert server.count(0) >= 2, "the connect request is sent again"
@@ -266,8 +292,10 @@ def test_the_client_asks_for_the_bitstream_of_its_url() -> None:
 
 
 def test_a_refused_bitstream_is_an_error() -> None:
-    with fake_server(version=(3, 1), accept_bitstream=False) as server, \
-            pytest.raises(PneumaError, match=r"streams bitstream 3.1 and refused 'Bitstream,4.1'"):
+    with (
+        fake_server(version=(3, 1), accept_bitstream=False) as server,
+        pytest.raises(PneumaError, match=r"streams bitstream 3.1 and refused 'Bitstream,4.1'"),
+    ):
         NatNetClient(unicast_url(server, "4.1"))
 
 
@@ -377,8 +405,11 @@ def test_frames_come_in_order_once_and_a_restart_is_followed() -> None:
 
 def test_frames_that_come_both_ways_are_taken_one_way() -> None:
     port = free_udp_port()
-    with fake_server() as server, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as to_data_port, \
-            NatNetClient(f"natnet://127.0.0.1:{port}?command_port={server.port}", bodies=(1,)) as client:
+    with (
+        fake_server() as server,
+        socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as to_data_port,
+        NatNetClient(f"natnet://127.0.0.1:{port}?command_port={server.port}", bodies=(1,)) as client,
+    ):
         server.send(stamped_frame((4, 1), 0))  # to the command socket: the way followed from now on
         wait_frames(client, 1)
         for k in (1, 2, 3):

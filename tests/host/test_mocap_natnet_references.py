@@ -21,8 +21,8 @@ import natnet  # PyPI natnet (MIT), requirements-dev.txt
 import natnetsdk.NatNetClient as natnetsdk_client  # natnetsdk, requirements-dev.txt
 import pytest
 from natnet.packet_buffer import PacketBuffer
-from natnet_helpers import BODIES, VERSIONS, frame_packet, model_definitions_packet
 
+from natnet_helpers import BODIES, VERSIONS, frame_packet, model_definitions_packet
 from pneumarc.mocap import natnet_bitstream as nb
 from pneumarc.mocap import natnet_decode as nd
 
@@ -47,8 +47,12 @@ FUZZ = load_fuzz()
 
 def frames(v: tuple[int, int]) -> list[bytes]:
     rng = random.Random(hash(v) & 0xFFFF)
-    spec = [frame_packet(v, 4242, BODIES, 1234.5625, stamps=(1, 2**63 + 5, U64), precision=(1234, 1 << 31),
-                         params=0x02, end_tag=tag) for tag in (False, True)]
+    spec = [
+        frame_packet(
+            v, 4242, BODIES, 1234.5625, stamps=(1, 2**63 + 5, U64), precision=(1234, 1 << 31), params=0x02, end_tag=tag
+        )
+        for tag in (False, True)
+    ]
     return [nd.split_packet(p)[1] for p in spec + [FUZZ.build_frame(rng, v).packet for _ in range(60)]]
 
 
@@ -93,8 +97,11 @@ def test_frames_decode_as_pypi_natnet_decodes_them(v: tuple[int, int]) -> None:
         assert (f.prefix.frame_number, bodies) == mine[:2]
         if v < (4, 1):  # natnet 0.3.0 does not read 4.1's precision timestamp, so not its suffix
             x = f.suffix
-            assert (x.timestamp, (x.stamp_camera_mid_exposure, x.stamp_data_received, x.stamp_transmit),
-                    x.param) == (mine[2], mine[3], mine[5] & 0xFFFF)
+            assert (x.timestamp, (x.stamp_camera_mid_exposure, x.stamp_data_received, x.stamp_transmit), x.param) == (
+                mine[2],
+                mine[3],
+                mine[5] & 0xFFFF,
+            )
             assert len(payload) - buf.pointer in (0, 4)
 
 

@@ -18,14 +18,15 @@ import time
 
 import numpy as np
 import pytest
-from natnet_helpers import GROUP, OFFSET_S, needs_multicast, rig, run_waveform
 
+from natnet_helpers import GROUP, OFFSET_S, needs_multicast, rig, run_waveform
 from pneumarc.errors import PneumaError
 from pneumarc.mocap.angle import series_bending_angle_deg
 from pneumarc.mocap.frames import MocapFrame, MocapSeries
 from pneumarc.mocap.natnet_client import NatNetClient
 from pneumarc.sim.natnet_server import free_udp_port
 from pneumarc.sim.rig import StepRecord
+
 
 def drain_until_quiet(client: NatNetClient, quiet_s: float = 0.3) -> list[MocapFrame]:
     frames: list[MocapFrame] = []
@@ -61,8 +62,10 @@ def check_against_the_twin(frames: list[MocapFrame], records: list[StepRecord], 
     assert rx == sorted(rx) and rx[-1] <= time.monotonic()
     # Eq. 3 with RB 1 at the identity is the angle of the twin's tip rotation.
     theta = series_bending_angle_deg(MocapSeries.from_frames(frames, (1, 3)), "RB 1", "RB 3")
-    want = [math.degrees(2 * math.acos(min(1.0, abs(by_time[round((f.timestamp_s - OFFSET_S) * 1e6)].tip_quat[0]))))
-            for f in frames]
+    want = [
+        math.degrees(2 * math.acos(min(1.0, abs(by_time[round((f.timestamp_s - OFFSET_S) * 1e6)].tip_quat[0]))))
+        for f in frames
+    ]
     np.testing.assert_allclose(theta, want, atol=1e-3)
     assert np.nanmax(theta) > 1.0, "the waveform bent the arm"
 
@@ -136,8 +139,9 @@ def test_the_rigs_stream_multicast_by_a_relay(native: list[str]) -> None:
         thread = threading.Thread(target=relay, daemon=True)
         thread.start()
         try:
-            url = (f"natnet://{GROUP}:{group_port}?server=127.0.0.1&command_port={r.rig.natnet.command_port}"
-                   "&bitstream=4.1")
+            url = (
+                f"natnet://{GROUP}:{group_port}?server=127.0.0.1&command_port={r.rig.natnet.command_port}&bitstream=4.1"
+            )
             with NatNetClient(url, bodies=("RB 1", "RB 3")) as client:
                 run_waveform(r)
                 frames = drain_until_quiet(client)

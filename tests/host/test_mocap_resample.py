@@ -134,12 +134,15 @@ def test_the_default_gap_is_a_tenth_of_a_second() -> None:
     assert r.mocap_valid.tolist() == [1, 0]
 
 
-@pytest.mark.parametrize(("rows", "keep"), [
-    ([1, 1, 2, 2, 2, 3], [True, False, True, False, False, True]),
-    ([1, 2, 1, 1], [True, True, True, False]),
-    ([np.nan, np.nan, 1, 1], [True, False, True, False]),  # NaN repeats NaN
-    ([5], [True]),
-])
+@pytest.mark.parametrize(
+    ("rows", "keep"),
+    [
+        ([1, 1, 2, 2, 2, 3], [True, False, True, False, False, True]),
+        ([1, 2, 1, 1], [True, True, True, False]),
+        ([np.nan, np.nan, 1, 1], [True, False, True, False]),  # NaN repeats NaN
+        ([5], [True]),
+    ],
+)
 def test_collapse_keeps_the_first_of_each_run(rows: list[float], keep: list[bool]) -> None:
     t = np.arange(len(rows)) * 0.01
     assert collapse_repeats(t, np.array(rows)[:, None]).tolist() == keep

@@ -15,9 +15,27 @@ from record_helpers import running_rig
 def test_monitor_shows_pressures_and_both_angles_and_stops_the_rig(native) -> None:
     with running_rig(speed=2.0) as run:
         proc = subprocess.run(
-            [sys.executable, "-m", "pneumarc.cli", "monitor", "--port", run.port, "--mocap", run.mocap,
-             "--waveform", "circular", "--pmax", "10", "--duration", "4", "--no-plot"],
-            capture_output=True, text=True, timeout=60)
+            [
+                sys.executable,
+                "-m",
+                "pneumarc.cli",
+                "monitor",
+                "--port",
+                run.port,
+                "--mocap",
+                run.mocap,
+                "--waveform",
+                "circular",
+                "--pmax",
+                "10",
+                "--duration",
+                "4",
+                "--no-plot",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
         steps = [r for _, r in run.steps()]
     assert proc.returncode == 0, proc.stderr
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("t ")]
@@ -45,8 +63,18 @@ def test_plot_view_draws_the_pressures_and_both_angles(monkeypatch) -> None:
         view = PlotView(window_s=0.5)
         for i in range(120):
             t = i / 100
-            view(Snapshot(t, tuple(1.0 + 0.1 * k + 0.01 * i for k in range(5)), (0.0, 0.0, 0.0), 2.0 + t,
-                          None if i % 10 == 0 else 2.5 + t, 100.0, i + 1, 0))
+            view(
+                Snapshot(
+                    t,
+                    tuple(1.0 + 0.1 * k + 0.01 * i for k in range(5)),
+                    (0.0, 0.0, 0.0),
+                    2.0 + t,
+                    None if i % 10 == 0 else 2.5 + t,
+                    100.0,
+                    i + 1,
+                    0,
+                )
+            )
     assert [line.get_label() for line in view.lines_p] == ["P1", "P2", "P3", "P4", "P5"]
     x, y = view.lines_p[4].get_data()
     assert x[0] >= 1.19 - 0.5 - 1e-9 and x[-1] == pytest.approx(1.19)  # the last window_s only

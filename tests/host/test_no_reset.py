@@ -14,10 +14,10 @@ import tty
 from types import SimpleNamespace
 
 import pytest
-from pty_board import PtyBoard
 
 from pneumarc import link
 from pneumarc.device import GET_INFO_AFTER_S, connect
+from pty_board import PtyBoard
 
 
 def set_hupcl(fd: int, on: bool) -> None:
@@ -54,14 +54,18 @@ def test_no_reset_clears_hupcl_and_a_later_default_open_sets_it_again(pty) -> No
     assert hupcl(slave)
 
 
-@pytest.mark.parametrize(("hupcl_before", "no_reset", "pulses"), [
-    (True, False, 0),   # a default open of a port that drops DTR at close: the OS's open resets the board
-    (False, False, 1),  # DTR was left up by a --no-reset session: pulse it, so the board resets as promised
-    (False, True, 0),
-    (True, True, 0),
-])
-def test_a_default_open_pulses_dtr_only_when_an_earlier_session_left_it_up(pty, monkeypatch, hupcl_before: bool,
-                                                                           no_reset: bool, pulses: int) -> None:
+@pytest.mark.parametrize(
+    ("hupcl_before", "no_reset", "pulses"),
+    [
+        (True, False, 0),  # a default open of a port that drops DTR at close: the OS's open resets the board
+        (False, False, 1),  # DTR was left up by a --no-reset session: pulse it, so the board resets as promised
+        (False, True, 0),
+        (True, True, 0),
+    ],
+)
+def test_a_default_open_pulses_dtr_only_when_an_earlier_session_left_it_up(
+    pty, monkeypatch, hupcl_before: bool, no_reset: bool, pulses: int
+) -> None:
     path, slave = pty
     set_hupcl(slave, hupcl_before)
     calls = []

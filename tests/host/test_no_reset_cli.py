@@ -4,14 +4,18 @@ one-line error where it cannot work (a virtual rig's socket:// port has no DTR l
 from __future__ import annotations
 
 import pytest
+
 from flash_helpers import host
 
 
-@pytest.mark.parametrize("argv", [
-    ["info", "--no-reset", "--port", "socket://127.0.0.1:9"],
-    ["monitor", "--no-reset", "--no-plot", "--duration", "1", "--port", "socket://127.0.0.1:9"],
-    ["record", "--no-reset", "--duration", "30", "--out", "never_written", "--port", "socket://127.0.0.1:9"],
-])
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["info", "--no-reset", "--port", "socket://127.0.0.1:9"],
+        ["monitor", "--no-reset", "--no-plot", "--duration", "1", "--port", "socket://127.0.0.1:9"],
+        ["record", "--no-reset", "--duration", "30", "--out", "never_written", "--port", "socket://127.0.0.1:9"],
+    ],
+)
 def test_no_reset_on_a_virtual_rigs_port_is_a_one_line_error(argv: list[str]) -> None:
     done = host(*argv, timeout=60)
     assert done.returncode == 2

@@ -34,10 +34,14 @@ print(rigs.register("socket://127.0.0.1:" + sys.argv[2], "native", ReflashableCo
 
 def run(code_or_args: str | list[str], settings: dict[str, str], *args: str) -> subprocess.CompletedProcess:
     env = {k: v for k, v in os.environ.items() if k not in ("PNEUMARC_PROJECT", "PNEUMARC_BUILD_DIR")}
-    cmd = ([sys.executable, "-m", "pneumarc.cli", *code_or_args] if isinstance(code_or_args, list)
-           else [sys.executable, "-c", code_or_args, *args])
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=120, cwd="/",
-                          env=package_env({**env, **settings}))
+    cmd = (
+        [sys.executable, "-m", "pneumarc.cli", *code_or_args]
+        if isinstance(code_or_args, list)
+        else [sys.executable, "-c", code_or_args, *args]
+    )
+    return subprocess.run(
+        cmd, capture_output=True, text=True, timeout=120, cwd="/", env=package_env({**env, **settings})
+    )
 
 
 def shown(settings: dict[str, str]) -> dict[str, str]:
@@ -47,9 +51,13 @@ def shown(settings: dict[str, str]) -> dict[str, str]:
 
 
 def test_the_folders_default_to_the_checkout_the_package_sits_in() -> None:
-    assert shown({}) == {"project": str(CHECKOUT), "build": str(CHECKOUT / "build"),
-                         "board": str(CHECKOUT / "build" / "sim"), "rigs": str(CHECKOUT / "build" / "sim" / "rigs"),
-                         "wire": str(CHECKOUT / "shared" / "wire_format.json")}
+    assert shown({}) == {
+        "project": str(CHECKOUT),
+        "build": str(CHECKOUT / "build"),
+        "board": str(CHECKOUT / "build" / "sim"),
+        "rigs": str(CHECKOUT / "build" / "sim" / "rigs"),
+        "wire": str(CHECKOUT / "shared" / "wire_format.json"),
+    }
 
 
 def test_the_build_folder_follows_the_project(tmp_path: Path) -> None:

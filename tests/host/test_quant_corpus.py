@@ -19,12 +19,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from train_helpers import REPO, reference_pipeline
 
 from pneumarc.calibration import Calibration
 from pneumarc.cli import main
 from pneumarc.train import train
 from pneumarc.train.pipeline import TrainedReadout
+from train_helpers import REPO, reference_pipeline
 
 sys.path.insert(0, str(REPO / "tools" / "simavr"))
 import readout_ref as ref  # noqa: E402
@@ -71,9 +71,19 @@ def fixed_theta_deg(r: TrainedReadout, windows: np.ndarray) -> np.ndarray:
     """θ̂ of the integer model on count windows (n, m, L), in Python integers (readout_ref)."""
     q = r.fixed
     w = [list(row) for row in q.weights]
-    return np.array([ref.finish(ref.dot(w, [[ref.centre(int(v), q.centres[i]) for v in row]
-                                            for i, row in enumerate(window)]), q.bias, q.shift)[0]
-                     for window in windows]) / 1000
+    return (
+        np.array(
+            [
+                ref.finish(
+                    ref.dot(w, [[ref.centre(int(v), q.centres[i]) for v in row] for i, row in enumerate(window)]),
+                    q.bias,
+                    q.shift,
+                )[0]
+                for window in windows
+            ]
+        )
+        / 1000
+    )
 
 
 def eq8(y: np.ndarray, hat: np.ndarray) -> float:
@@ -85,8 +95,10 @@ def row(name: str, r: TrainedReadout) -> str:
     verdict = "met" if m["targets"]["met"] else "MISSED"
     rounding = m.get("input_rounding_max_deg")
     log = f"  (the log's psi rounding alone: {rounding:.4f} deg)" if rounding is not None else ""
-    return (f"{name:36s} {r.quantised.scheme:15s} shift {r.fixed.shift:2d}  max |dθ| {m['max_abs_delta_deg']:.4f} deg  "
-            f"NMSE {100 * m['nmse_rel_increase']:+8.4f} %  {verdict}{log}")
+    return (
+        f"{name:36s} {r.quantised.scheme:15s} shift {r.fixed.shift:2d}  max |dθ| {m['max_abs_delta_deg']:.4f} deg  "
+        f"NMSE {100 * m['nmse_rel_increase']:+8.4f} %  {verdict}{log}"
+    )
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -97,8 +109,12 @@ def _print_table():
 
 
 def test_the_corpus_is_what_its_script_writes() -> None:
-    done = subprocess.run([sys.executable, str(REPO / "tools" / "make_quant_corpus.py"), "--check"],
-                          capture_output=True, text=True, timeout=120)
+    done = subprocess.run(
+        [sys.executable, str(REPO / "tools" / "make_quant_corpus.py"), "--check"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert done.returncode == 0, done.stderr
     assert len(SYNTHETIC) == 9
 
@@ -131,8 +147,13 @@ def test_synthetic_and_fixture_cases_meet_the_targets(name: str) -> None:
 
 def test_the_old_scheme_misses_on_the_synthetic_corpus() -> None:
     # the corpus is hard: rounding each weight on its own (format v1's scheme until now) misses on most of it
-    missed = [n for n in SYNTHETIC if not train([CORPUS / n], calibration="nominal" if n.startswith("psi_") else None,
-                                                scheme="nearest").metrics["targets"]["met"]]
+    missed = [
+        n
+        for n in SYNTHETIC
+        if not train([CORPUS / n], calibration="nominal" if n.startswith("psi_") else None, scheme="nearest").metrics[
+            "targets"
+        ]["met"]
+    ]
     assert len(missed) >= 4, missed
 
 

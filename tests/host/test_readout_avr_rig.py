@@ -11,11 +11,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from sim_helpers import circular_trial, run_trial
 
 from pneumarc import wire
 from pneumarc.train import emulate
 from pneumarc.train.header import parse_header
+from sim_helpers import circular_trial, run_trial
 
 HEADER = Path(__file__).resolve().parents[2] / "firmware" / "include" / "readout_weights.h"
 TICK_US = 10_000

@@ -102,10 +102,10 @@ def test_windows_give_the_same_values_once_warm() -> None:
         if len(raw) < lags:
             continue
         clip = raw[:, list(model.sensors)]
-        windows = np.stack([clip[t - lags + 1: t + 1][::-1].T for t in range(lags - 1, len(raw))])
+        windows = np.stack([clip[t - lags + 1 : t + 1][::-1].T for t in range(lags - 1, len(raw))])
         got = emulate_windows(model, windows)
-        assert got.theta_mdeg.tolist() == case.fields["theta"][lags - 1:], case.name
-        assert got.saturated.tolist() == [bool(v) for v in case.fields["saturated"][lags - 1:]], case.name
+        assert got.theta_mdeg.tolist() == case.fields["theta"][lags - 1 :], case.name
+        assert got.saturated.tolist() == [bool(v) for v in case.fields["saturated"][lags - 1 :]], case.name
 
 
 def test_the_spec_pages_hash_examples() -> None:

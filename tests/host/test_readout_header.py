@@ -16,11 +16,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from train_helpers import CORE, REPO, compile_readout, write_synthetic
 
 from pneumarc.cli import main
 from pneumarc.errors import PneumaError
 from pneumarc.train import check_header, emulate, generate_header, load, model_hash, parse_header, save, train
+from train_helpers import CORE, REPO, compile_readout, write_synthetic
 
 
 @pytest.fixture(scope="module")
@@ -54,18 +54,28 @@ def test_banner_and_metadata(trial: Path, readout, header: str) -> None:
     assert f"`host train {trial.as_posix()} --sensors 2,3,5 --lags 20 --alpha 0.01`" in flat
     assert not re.search(r"20\d\d-\d\d-\d\d|\d\d:\d\d:\d\d", header), "no timestamp"
     m = readout.metrics
-    for text in (f"trial: {trial.as_posix()} ({readout.trials[0]['rows']} rows, sha256 "
-                 f"{readout.trials[0]['sha256'][:16]})", "sensors: P2, P3, P5 (indices 1, 2, 4), n_tau = 20 lags",
-                 "alpha = 0.01", f"test {m['nmse_test_float']:.6g} (float)", f"test {m['nmse_test_fixed']:.6g}",
-                 f"train {m['nmse_train']:.6g}", "no overflow for any input the ADCs can produce", "under 2^39"):
+    for text in (
+        f"trial: {trial.as_posix()} ({readout.trials[0]['rows']} rows, sha256 {readout.trials[0]['sha256'][:16]})",
+        "sensors: P2, P3, P5 (indices 1, 2, 4), n_tau = 20 lags",
+        "alpha = 0.01",
+        f"test {m['nmse_test_float']:.6g} (float)",
+        f"test {m['nmse_test_fixed']:.6g}",
+        f"train {m['nmse_train']:.6g}",
+        "no overflow for any input the ADCs can produce",
+        "under 2^39",
+    ):
         assert re.sub(r"\s+", " ", text) in re.sub(r"\s+", " ", flat), text
     assert "#define PNEUMARC_WEIGHTS_FORMAT 2\n" in header
     assert "constexpr bool kReadoutTrained = true;" in header
     assert "kReadoutSensors[kReadoutSensorCount] = {1, 2, 4};" in header
     assert f"kReadoutWeightsHash = 0x{model_hash(readout.fixed):08X}u;" in header
-    for check in ("kReadoutSensorCount >= 1", "sizeof(kReadoutWeights) == 2 * kReadoutSensorCount * kReadoutLags",
-                  "kReadoutSensors[0] < kReadoutSensors[1] && kReadoutSensors[1] < kReadoutSensors[2]",
-                  "kReadoutSensorCount == 3 && kReadoutLags == 20", "kReadoutShift <= 30"):
+    for check in (
+        "kReadoutSensorCount >= 1",
+        "sizeof(kReadoutWeights) == 2 * kReadoutSensorCount * kReadoutLags",
+        "kReadoutSensors[0] < kReadoutSensors[1] && kReadoutSensors[1] < kReadoutSensors[2]",
+        "kReadoutSensorCount == 3 && kReadoutLags == 20",
+        "kReadoutShift <= 30",
+    ):
         assert check in header, check
     assert max(len(line) for line in lines) <= 120
 
@@ -86,17 +96,30 @@ def test_it_compiles_against_the_firmware(header: str, tmp_path: Path) -> None:
     assert done.returncode == 0, done.stderr
 
 
-@pytest.mark.parametrize(("edit", "message"), [
-    (lambda t: t.replace("#define PNEUMARC_WEIGHTS_FORMAT 2", "#define PNEUMARC_WEIGHTS_FORMAT 1"),
-     "not weights format v2"),
-    (lambda t: t.replace("#define PNEUMARC_WEIGHTS_FORMAT 2", "#define PNEUMARC_WEIGHTS_FORMAT 3"),
-     "not weights format v2"),
-    (lambda t: t.replace("#define PNEUMARC_WEIGHTS_FORMAT 2\n", ""), "not weights format v2"),
-    (lambda t: t.replace("constexpr uint8_t kReadoutLags = 20;", "constexpr uint8_t kReadoutLags = 21;"),
-     "the shape this header was generated for"),
-    (lambda t: t.replace("kReadoutSensors[kReadoutSensorCount] = {1, 2, 4};",
-                         "kReadoutSensors[kReadoutSensorCount] = {1, 4, 2};"), "ascending"),
-])
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (
+            lambda t: t.replace("#define PNEUMARC_WEIGHTS_FORMAT 2", "#define PNEUMARC_WEIGHTS_FORMAT 1"),
+            "not weights format v2",
+        ),
+        (
+            lambda t: t.replace("#define PNEUMARC_WEIGHTS_FORMAT 2", "#define PNEUMARC_WEIGHTS_FORMAT 3"),
+            "not weights format v2",
+        ),
+        (lambda t: t.replace("#define PNEUMARC_WEIGHTS_FORMAT 2\n", ""), "not weights format v2"),
+        (
+            lambda t: t.replace("constexpr uint8_t kReadoutLags = 20;", "constexpr uint8_t kReadoutLags = 21;"),
+            "the shape this header was generated for",
+        ),
+        (
+            lambda t: t.replace(
+                "kReadoutSensors[kReadoutSensorCount] = {1, 2, 4};", "kReadoutSensors[kReadoutSensorCount] = {1, 4, 2};"
+            ),
+            "ascending",
+        ),
+    ],
+)
 def test_a_wrong_header_does_not_build(header: str, tmp_path: Path, edit, message: str) -> None:
     changed = edit(header)
     assert changed != header
@@ -133,9 +156,23 @@ def _build_program(include: Path, out: Path) -> Path:
     src = out.parent / "main.cpp"
     src.write_text(MAIN_CPP)
     exe = out
-    done = subprocess.run([shutil.which("g++") or "g++", "-std=gnu++14", "-O1", f"-I{include}", f"-I{CORE}",
-                           str(src), str(CORE / "readout.cpp"), str(CORE / "status.cpp"), "-o", str(exe)],
-                          capture_output=True, text=True, timeout=180)
+    done = subprocess.run(
+        [
+            shutil.which("g++") or "g++",
+            "-std=gnu++14",
+            "-O1",
+            f"-I{include}",
+            f"-I{CORE}",
+            str(src),
+            str(CORE / "readout.cpp"),
+            str(CORE / "status.cpp"),
+            "-o",
+            str(exe),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
     assert done.returncode == 0, done.stderr[-3000:]
     return exe
 
@@ -146,8 +183,9 @@ def test_the_firmware_built_with_it_estimates_what_the_host_emulates(readout, he
     centres = np.array([5000, 5000, 5000, 5000, 5000])
     raw = np.clip(centres + np.cumsum(rng.integers(-80, 81, size=(400, 5)), axis=0), -200, 32767)
     raw[50] = (-32768, 32767, -1, 0, 32767)  # full scale and the clamp too
-    done = subprocess.run([str(exe)], input="\n".join(" ".join(map(str, r)) for r in raw), capture_output=True,
-                          text=True, timeout=60)
+    done = subprocess.run(
+        [str(exe)], input="\n".join(" ".join(map(str, r)) for r in raw), capture_output=True, text=True, timeout=60
+    )
     assert done.returncode == 0, done.stdout + done.stderr
     lines = done.stdout.splitlines()
     assert lines[0] == f"hash {readout.fixed.hash}", "the firmware accepted the header's hash at start-up"
@@ -162,7 +200,7 @@ def test_the_firmware_built_with_it_estimates_what_the_host_emulates(readout, he
 def test_a_hash_that_does_not_match_is_refused_by_both(header: str, tmp_path: Path) -> None:
     m = re.search(r"(kReadoutWeights\[kReadoutSensorCount\]\[kReadoutLags\] = \{\n    \{)(-?\d+)", header)
     assert m
-    changed = header[:m.start(2)] + str(int(m[2]) + 1) + header[m.end(2):]
+    changed = header[: m.start(2)] + str(int(m[2]) + 1) + header[m.end(2) :]
     with pytest.raises(PneumaError, match="hash to"):
         parse_header(changed)
     exe = _build_program(_write(tmp_path / "inc", changed), tmp_path / "readout_main")
@@ -195,8 +233,12 @@ def test_clang_format_leaves_it_alone(header: str, tmp_path: Path) -> None:
     exe = shutil.which("clang-format")
     assert exe, "clang-format is needed (tools/setup.sh installs it)"
     path = _write(tmp_path, header) / "readout_weights.h"
-    done = subprocess.run([exe, f"--style=file:{REPO / '.clang-format'}", "--dry-run", "-Werror", str(path)],
-                          capture_output=True, text=True, timeout=60)
+    done = subprocess.run(
+        [exe, f"--style=file:{REPO / '.clang-format'}", "--dry-run", "-Werror", str(path)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert done.returncode == 0, done.stderr[-2000:]
 
 

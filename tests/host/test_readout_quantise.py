@@ -19,11 +19,20 @@ from pneumarc.errors import PneumaError
 from pneumarc.train import FloatModel, emulate_windows, quantise
 
 
-def float_model(sensors: tuple[int, ...], lags: int, mean, scale, coef, intercept: float,
-                source: str = "counts") -> FloatModel:
+def float_model(
+    sensors: tuple[int, ...], lags: int, mean, scale, coef, intercept: float, source: str = "counts"
+) -> FloatModel:
     """Features lag-major: index k*m + i."""
-    return FloatModel(sensors, lags, 0.01, source, np.asarray(mean, float), np.asarray(scale, float),
-                      np.asarray(coef, float), float(intercept))
+    return FloatModel(
+        sensors,
+        lags,
+        0.01,
+        source,
+        np.asarray(mean, float),
+        np.asarray(scale, float),
+        np.asarray(coef, float),
+        float(intercept),
+    )
 
 
 def test_the_folding_of_section_4_by_hand() -> None:
@@ -86,8 +95,14 @@ def test_fixed_matches_float_within_the_rounding_bound() -> None:
 def test_the_proof_bounds_are_attained_by_some_adc_input() -> None:
     rng = np.random.default_rng(11)
     m, lags = 5, 20
-    model = float_model((0, 1, 2, 3, 4), lags, rng.uniform(2000, 9000, m * lags), rng.uniform(50, 500, m * lags),
-                        rng.normal(0, 20, m * lags), -4.0)
+    model = float_model(
+        (0, 1, 2, 3, 4),
+        lags,
+        rng.uniform(2000, 9000, m * lags),
+        rng.uniform(50, 500, m * lags),
+        rng.normal(0, 20, m * lags),
+        -4.0,
+    )
     q = quantise(model)
     p, fm = q.proof, q.model
     w = fm.weight_array()
@@ -155,8 +170,8 @@ def _resolve_rest(target: np.ndarray, z: np.ndarray) -> np.ndarray:
     for j in range(len(values)):
         out[j] = math.floor(values[j] + 0.5)
         if j + 1 < len(values):
-            residual = z @ target - z[:, :j + 1] @ out[:j + 1]
-            values[j + 1:] = np.linalg.lstsq(z[:, j + 1:], residual, rcond=None)[0]
+            residual = z @ target - z[:, : j + 1] @ out[: j + 1]
+            values[j + 1 :] = np.linalg.lstsq(z[:, j + 1 :], residual, rcond=None)[0]
     return out
 
 
@@ -185,8 +200,9 @@ def test_error_feedback_matches_an_independent_least_squares_refit() -> None:
     q = quantise(model, windows=[windows], shift=4)
     # the same folding of §4 (centre, W/2^s and bias in mdeg), then the independent rounding
     centre = math.floor(mean[0] + 0.5)
-    target = np.append(1000 * model.coef / 50.0 * 2**4,
-                       1000 * 2**4 * (7.0 + float(np.sum(model.coef * (centre - mean) / 50.0))))
+    target = np.append(
+        1000 * model.coef / 50.0 * 2**4, 1000 * 2**4 * (7.0 + float(np.sum(model.coef * (centre - mean) / 50.0)))
+    )
     z = np.hstack([windows[:, 0, :] - centre, np.ones((n, 1))])
     want = _resolve_rest(target, z)
     assert q.model.centres == (centre,)

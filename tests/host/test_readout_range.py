@@ -44,8 +44,15 @@ def _golden() -> list[tuple[str, dict[str, list[int]]]]:
         if not line or line.startswith("#"):
             continue
         name, fields = line.split("\t")
-        out.append((name, {k: [int(v) for v in vals.split(",")] for k, _, vals in
-                           (item.partition("=") for item in fields.split(" "))}))
+        out.append(
+            (
+                name,
+                {
+                    k: [int(v) for v in vals.split(",")]
+                    for k, _, vals in (item.partition("=") for item in fields.split(" "))
+                },
+            )
+        )
     return out
 
 
@@ -69,29 +76,34 @@ def test_the_range_object_flags_as_the_function_does() -> None:
     raw = np.array([(0, 999, 0, 100, 0), (0, 1500, 0, 100, 0), (0, 1500, 0, 100, 0), (0, 1500, 0, 100, 0)])
     flag, below, _ = RANGE.flags(raw, lags=3)
     assert flag.tolist() == [True, True, True, False] and below[0].tolist() == [False, True, False, False, False]
-    assert RANGE.outside((0, 999, 0, 30001, 0)) == ["P2 below", "P4 above"] and RANGE.outside((0,) * 5)[0] == \
-        "P2 below"
+    assert RANGE.outside((0, 999, 0, 30001, 0)) == ["P2 below", "P4 above"] and RANGE.outside((0,) * 5)[0] == "P2 below"
 
 
-@pytest.mark.parametrize(("raw", "lags", "message"), [
-    (np.zeros((4, 4)), 3, "expected (ticks, 5) by pouch"),
-    (np.full((2, 5), 0.5), 3, "counts must be integers"),
-    (np.full((2, 5), 40000), 3, "ADS1115 counts are int16"),
-    (np.zeros((2, 5), dtype=int), 0, "expected 1..102 lags"),
-])
+@pytest.mark.parametrize(
+    ("raw", "lags", "message"),
+    [
+        (np.zeros((4, 4)), 3, "expected (ticks, 5) by pouch"),
+        (np.full((2, 5), 0.5), 3, "counts must be integers"),
+        (np.full((2, 5), 40000), 3, "ADS1115 counts are int16"),
+        (np.zeros((2, 5), dtype=int), 0, "expected 1..102 lags"),
+    ],
+)
 def test_bad_counts_are_one_line_errors(raw, lags: int, message: str) -> None:
     with pytest.raises(PneumaError, match=re.escape(message)) as e:
         emulate_range_flag((1,), (0,), (10,), raw, lags)
     assert "\n" not in str(e.value)
 
 
-@pytest.mark.parametrize(("lo", "hi", "margin"), [
-    (4506, 4548, 11),  # span 42: ceil(42 / 4) = 11
-    (100, 132, 8),  # span 32: 32 / 4 = 8, the floor
-    (100, 133, 9),  # span 33: ceil(8.25) = 9
-    (500, 500, 8),  # a constant channel still gets 8 counts
-    (0, 32767, 8192),  # ceil(32767 / 4)
-])
+@pytest.mark.parametrize(
+    ("lo", "hi", "margin"),
+    [
+        (4506, 4548, 11),  # span 42: ceil(42 / 4) = 11
+        (100, 132, 8),  # span 32: 32 / 4 = 8, the floor
+        (100, 133, 9),  # span 33: ceil(8.25) = 9
+        (500, 500, 8),  # a constant channel still gets 8 counts
+        (0, 32767, 8192),  # ceil(32767 / 4)
+    ],
+)
 def test_the_margin_is_a_quarter_of_the_span_and_at_least_8_counts(lo: int, hi: int, margin: int) -> None:
     assert margin_counts(lo, hi) == margin
 
@@ -111,8 +123,18 @@ def test_the_range_covers_every_lag_of_the_training_samples_and_nothing_else() -
     # 10 rows of 2 sensors, L = 3, samples end at rows 2..9, the first 4 (rows 2..5) train: rows
     # 0..5 are their lags. Row 0 holds the lowest count, row 5 the highest; rows 6..9 (test only)
     # hold more extreme ones, which must not count.
-    rows = [[100, 500], [110, 510], [120, 520], [130, 530], [140, 540], [150, 590],
-            [10, 900], [999, 1], [120, 520], [120, 520]]
+    rows = [
+        [100, 500],
+        [110, 510],
+        [120, 520],
+        [130, 530],
+        [140, 540],
+        [150, 590],
+        [10, 900],
+        [999, 1],
+        [120, 520],
+        [120, 520],
+    ]
     assert covered_rows(np.array([2, 3, 4, 5]), 3, 10).tolist() == [True] * 6 + [False] * 4
     r = training_range([_samples(rows, list(range(2, 10)), 4, 3)], (1, 4), "counts", None)
     assert r.trained_min == (100, 500) and r.trained_max == (150, 590)
@@ -152,7 +174,11 @@ def test_training_on_the_fixture_records_its_range_and_provenance(fixture_readou
     meta = json.loads(FIXTURE.with_suffix(".json").read_text())["trial"]
     t = r.trials[0]
     assert (t["topology"], t["p0_psi"], t["waveform"], t["recorded_utc"]) == (
-        meta["topology"], meta["p0_psi"], meta["waveform"], meta["start_time_utc"])
+        meta["topology"],
+        meta["p0_psi"],
+        meta["waveform"],
+        meta["start_time_utc"],
+    )
     rng = r.input_range
     assert rng is not None and rng.sensors == (0, 1, 2, 3, 4)
     counts = np.stack(_fixture_counts(), axis=1)
@@ -173,7 +199,7 @@ def test_the_fixtures_own_test_part_is_in_range_and_a_1_psi_shift_is_not(fixture
     rng, lags = fixture_readout.input_range, fixture_readout.fixed.lags
     counts = np.stack(_fixture_counts(), axis=1).astype(np.int64)
     n = len(counts)
-    test_part = counts[int(0.75 * n): int(0.85 * n)]  # within the held-out 30 %, inside the 10 s margins
+    test_part = counts[int(0.75 * n) : int(0.85 * n)]  # within the held-out 30 %, inside the 10 s margins
     flag, _, _ = rng.flags(test_part, lags)
     print(f"\nfixture's held-out part: {100 * flag.mean():.2f} % of {len(flag)} ticks flagged")
     assert flag.mean() < 0.02
@@ -200,14 +226,23 @@ def test_a_header_without_a_range_has_none() -> None:
     assert parsed.input_range is None and parsed.provenance == ()
 
 
-@pytest.mark.parametrize(("edit", "message"), [
-    (lambda t: t.replace("constexpr int16_t kReadoutRangeMaxCounts", "constexpr int16_t kNothing"),
-     "defines PNEUMARC_READOUT_HAS_RANGE but has no kReadoutRangeMaxCounts"),
-    (lambda t: t.replace("kReadoutRangeMinCounts[kReadoutSensorCount] = {", "kReadoutRangeMinCounts[6] = {1, "),
-     "expected 5 range bounds"),
-    (lambda t: re.sub(r"(kReadoutRangeMaxCounts\[kReadoutSensorCount\] = \{)[^}]*", r"\g<1>1, 1, 1, 1, 1", t),
-     "expected 0 <= min <= max"),
-])
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (
+            lambda t: t.replace("constexpr int16_t kReadoutRangeMaxCounts", "constexpr int16_t kNothing"),
+            "defines PNEUMARC_READOUT_HAS_RANGE but has no kReadoutRangeMaxCounts",
+        ),
+        (
+            lambda t: t.replace("kReadoutRangeMinCounts[kReadoutSensorCount] = {", "kReadoutRangeMinCounts[6] = {1, "),
+            "expected 5 range bounds",
+        ),
+        (
+            lambda t: re.sub(r"(kReadoutRangeMaxCounts\[kReadoutSensorCount\] = \{)[^}]*", r"\g<1>1, 1, 1, 1, 1", t),
+            "expected 0 <= min <= max",
+        ),
+    ],
+)
 def test_a_bad_range_in_a_header_is_a_one_line_error(fixture_readout, edit, message) -> None:
     with pytest.raises(PneumaError, match=message) as e:
         parse_header(edit(generate_header(fixture_readout)), "bad.h")
@@ -253,10 +288,14 @@ def test_host_monitor_says_why_theta_hat_is_not_to_be_trusted(fixture_readout, t
     known = KnownReadout(1, "h", rng, ())
     inside, high = [15] * 5, [15, 25, 15, 15, 5]
     assert _theta_hat_note({"status": 0, "adc_counts": inside}, True, known) == ""
-    assert _theta_hat_note({"status": OUT_BIT, "adc_counts": high}, True, known) == \
-        "OUT OF TRAINING RANGE (P2 above, P5 below)"
-    assert _theta_hat_note({"status": OUT_BIT, "adc_counts": inside}, True, known) == \
-        "OUT OF TRAINING RANGE (earlier in the readout's window)"
+    assert (
+        _theta_hat_note({"status": OUT_BIT, "adc_counts": high}, True, known)
+        == "OUT OF TRAINING RANGE (P2 above, P5 below)"
+    )
+    assert (
+        _theta_hat_note({"status": OUT_BIT, "adc_counts": inside}, True, known)
+        == "OUT OF TRAINING RANGE (earlier in the readout's window)"
+    )
     assert _theta_hat_note({"status": OUT_BIT, "adc_counts": high}, True, None) == "OUT OF TRAINING RANGE"
     assert _theta_hat_note({"status": 0, "adc_counts": high}, False, None) == "(range unchecked)"
     assert outside_note(None, high) == ""
@@ -275,8 +314,11 @@ def test_host_monitor_says_why_theta_hat_is_not_to_be_trusted(fixture_readout, t
             pass
 
     out = Pipe()
-    TerminalView(out)(Snapshot(1.0, (1.0,) * 5, (0.0,) * 3, 56.6, 3.7, 100.0, 100, 0,
-                               theta_hat_note="OUT OF TRAINING RANGE (P2 above)"))
+    TerminalView(out)(
+        Snapshot(
+            1.0, (1.0,) * 5, (0.0,) * 3, 56.6, 3.7, 100.0, 100, 0, theta_hat_note="OUT OF TRAINING RANGE (P2 above)"
+        )
+    )
     assert "θ̂   56.60° OUT OF TRAINING RANGE (P2 above)  θ    3.70°" in out.text
 
 
@@ -286,5 +328,6 @@ def test_host_train_out_writes_the_range_into_the_model_folder(tmp_path, capsys)
     assert doc["input_range"]["sensors"] == ["P1", "P2", "P3", "P4", "P5"]
     assert doc["trials"][0]["p0_psi"] == 2.0 and doc["trials"][0]["topology"] == "sealed"
     header = (tmp_path / "m" / "readout_weights.h").read_text()
-    assert parse_header(header).input_range == InputRange((0, 1, 2, 3, 4), tuple(doc["input_range"]["min_counts"]),
-                                                          tuple(doc["input_range"]["max_counts"]))
+    assert parse_header(header).input_range == InputRange(
+        (0, 1, 2, 3, 4), tuple(doc["input_range"]["min_counts"]), tuple(doc["input_range"]["max_counts"])
+    )

@@ -21,11 +21,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from record_helpers import running_rig
-from sim_helpers import circular_trial, run_trial
 
 from pneumarc import wire
 from pneumarc.train import generate_header, parse_header, train
+from record_helpers import running_rig
+from sim_helpers import circular_trial, run_trial
 
 REPO = Path(__file__).resolve().parents[2]
 FIXTURE = REPO / "shared" / "fixtures" / "vrig_sealed_p2_circular"
@@ -41,9 +41,21 @@ def ranged_board(native: list[str], tmp_path_factory: pytest.TempPathFactory):
     text = generate_header(train([FIXTURE]))
     (include / "readout_weights.h").write_text(text)
     out = folder / "build"
-    done = subprocess.run(["make", "-s", "-j2", "-C", str(REPO / "sim"), f"OUT={out}",
-                           f"SIM_CXX=g++ -iquote {include}", f"{out}/libboard_native.so"],
-                          capture_output=True, text=True, timeout=600)
+    done = subprocess.run(
+        [
+            "make",
+            "-s",
+            "-j2",
+            "-C",
+            str(REPO / "sim"),
+            f"OUT={out}",
+            f"SIM_CXX=g++ -iquote {include}",
+            f"{out}/libboard_native.so",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert done.returncode == 0, done.stderr[-3000:]
     parsed = parse_header(text)
     assert parsed.input_range is not None
@@ -51,11 +63,13 @@ def ranged_board(native: list[str], tmp_path_factory: pytest.TempPathFactory):
 
 
 @pytest.mark.parametrize(("p0_psi", "flagged"), [(2.0, "almost never"), (1.0, "always")])
-def test_the_firmware_flags_exactly_the_ticks_the_host_emulation_flags(ranged_board, p0_psi: float,
-                                                                       flagged: str) -> None:
+def test_the_firmware_flags_exactly_the_ticks_the_host_emulation_flags(
+    ranged_board, p0_psi: float, flagged: str
+) -> None:
     board, _, parsed = ranged_board
-    trial = run_trial(board, "native", circular_trial(0.5, 20.5), topology="sealed", p0_psi=p0_psi, seed=6,
-                      limit_s=240.0)
+    trial = run_trial(
+        board, "native", circular_trial(0.5, 20.5), topology="sealed", p0_psi=p0_psi, seed=6, limit_s=240.0
+    )
     info = trial.info.fields
     assert info["weights_hash"] == parsed.hash and info["readout_range_check"] == 1
     tel = trial.telemetry
@@ -78,22 +92,52 @@ def test_host_info_monitor_and_record_show_the_readouts_provenance_and_the_flag(
     env = {**os.environ, "PNEUMARC_HEADERS": str(include / "readout_weights.h")}
     out = tmp_path / "far"
     with running_rig(command=board, mocap=False, p0_psi=1.0) as run:
-        info = subprocess.run([sys.executable, "-m", "pneumarc.cli", "info", "--port", run.port], env=env,
-                              capture_output=True, text=True, timeout=60)
-        mon = subprocess.run([sys.executable, "-m", "pneumarc.cli", "monitor", "--port", run.port, "--duration", "1",
-                              "--no-plot"], env=env, capture_output=True, text=True, timeout=60)
-        rec = subprocess.run([sys.executable, "-m", "pneumarc.cli", "record", "--port", run.port, "--out", str(out),
-                              "--no-progress", "--duration", "2", "--topology", "sealed", "--p0", "1"], env=env,
-                             capture_output=True, text=True, timeout=60)
+        info = subprocess.run(
+            [sys.executable, "-m", "pneumarc.cli", "info", "--port", run.port],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        mon = subprocess.run(
+            [sys.executable, "-m", "pneumarc.cli", "monitor", "--port", run.port, "--duration", "1", "--no-plot"],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        rec = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "pneumarc.cli",
+                "record",
+                "--port",
+                run.port,
+                "--out",
+                str(out),
+                "--no-progress",
+                "--duration",
+                "2",
+                "--topology",
+                "sealed",
+                "--p0",
+                "1",
+            ],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
     assert info.returncode == 0, info.stderr
     assert "readout range check: on" in info.stdout
-    assert f"readout provenance: {include / 'readout_weights.h'} (hash 0x{parsed.hash:08X}), trained on:" \
-        in info.stdout
+    assert f"readout provenance: {include / 'readout_weights.h'} (hash 0x{parsed.hash:08X}), trained on:" in info.stdout
     assert parsed.provenance[0] in info.stdout and "P0 2 psi" in parsed.provenance[0]
     assert mon.returncode == 0, mon.stderr
     shown = [line for line in mon.stdout.splitlines() if "θ̂" in line]
-    assert shown and all("OUT OF TRAINING RANGE (P1 below, P2 below, P3 below, P4 below, P5 below)" in line
-                         for line in shown), mon.stdout[-500:]
+    assert shown and all(
+        "OUT OF TRAINING RANGE (P1 below, P2 below, P3 below, P4 below, P5 below)" in line for line in shown
+    ), mon.stdout[-500:]
     assert rec.returncode == 0, rec.stderr
     meta = json.loads(out.with_suffix(".json").read_text())
     r = meta["readout"]
@@ -111,8 +155,7 @@ def test_the_default_board_flags_a_rig_far_from_its_trained_p0(native: list[str]
 
     header = parse_header((REPO / "firmware" / "include" / "readout_weights.h").read_text())
     assert header.input_range is not None, "the default header carries its training range"
-    trial = run_trial(native, "native", circular_trial(0.5, 5.5), topology="sealed", p0_psi=3.0, seed=7,
-                      limit_s=120.0)
+    trial = run_trial(native, "native", circular_trial(0.5, 5.5), topology="sealed", p0_psi=3.0, seed=7, limit_s=120.0)
     info = trial.info.fields
     assert info["weights_hash"] == header.hash and info["readout_range_check"] == 1
     tel = trial.telemetry

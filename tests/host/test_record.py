@@ -14,9 +14,9 @@ import time
 import numpy as np
 import pandas as pd
 import pytest
-from record_helpers import host_record, running_rig
 
 from pneumarc.trial import read_trial
+from record_helpers import host_record, running_rig
 
 pytestmark = pytest.mark.usefixtures("native")
 
@@ -31,8 +31,20 @@ def dac_truth(run) -> dict[int, tuple[int, int, int]]:
 def test_record_writes_every_frame_with_its_metadata(tmp_path) -> None:
     out = tmp_path / "t1"
     with running_rig(mocap=False) as run:
-        proc = host_record(out, run.port, "--duration", "3", "--topology", "sealed", "--p0", "1",
-                           "--waveform", "circular", "--pmax", "8")
+        proc = host_record(
+            out,
+            run.port,
+            "--duration",
+            "3",
+            "--topology",
+            "sealed",
+            "--p0",
+            "1",
+            "--waveform",
+            "circular",
+            "--pmax",
+            "8",
+        )
         stdout, stderr = proc.communicate(timeout=60)
         truth = dac_truth(run)
     assert proc.returncode == 0, stderr
@@ -42,8 +54,14 @@ def test_record_writes_every_frame_with_its_metadata(tmp_path) -> None:
     assert METADATA_KEYS <= meta.keys()
     assert meta["complete"] is True and meta["stop_reason"] == "done"
     assert meta["trial"] | {"start_time_utc": None} == {
-        "topology": "sealed", "p0_psi": 1.0, "waveform": "circular", "pmax_psi": 8.0, "period_s": 10.0,
-        "duration_s": 3.0, "start_time_utc": None}
+        "topology": "sealed",
+        "p0_psi": 1.0,
+        "waveform": "circular",
+        "pmax_psi": 8.0,
+        "period_s": 10.0,
+        "duration_s": 3.0,
+        "start_time_utc": None,
+    }
     assert meta["firmware"]["firmware_version"] == "0.1.0" and meta["firmware"]["weights_hash"].startswith("0x")
     assert meta["host"]["version"]
     c = meta["counts"]

@@ -14,9 +14,9 @@ import socket
 import time
 
 import pytest
-from record_helpers import host_record, running_rig
 
 from pneumarc.cli import main
+from record_helpers import host_record, running_rig
 
 U32_MAX = 2**32 - 1
 TICK_MS = 10  # 100 Hz
@@ -43,20 +43,25 @@ class Listener:
         self.sock.close()
 
 
-@pytest.mark.parametrize(("duration", "message"), [
-    ("0.004", "--duration 0.004 s is shorter than one tick of the firmware (10 ms at 100 Hz)"),
-    ("0.0099", "--duration 0.0099 s is shorter than one tick of the firmware (10 ms at 100 Hz)"),
-    (f"{(LARGEST_MS + 10) / 1000}", f"is more than the firmware takes: at most {LARGEST_MS / 1000:.10g} s"),
-    ("1e12", f"u32 of milliseconds, {LARGEST_MS} at 100 Hz"),
-])
-def test_a_duration_the_firmware_refuses_is_refused_before_the_port_opens(capsys, tmp_path, duration: str,
-                                                                          message: str) -> None:
+@pytest.mark.parametrize(
+    ("duration", "message"),
+    [
+        ("0.004", "--duration 0.004 s is shorter than one tick of the firmware (10 ms at 100 Hz)"),
+        ("0.0099", "--duration 0.0099 s is shorter than one tick of the firmware (10 ms at 100 Hz)"),
+        (f"{(LARGEST_MS + 10) / 1000}", f"is more than the firmware takes: at most {LARGEST_MS / 1000:.10g} s"),
+        ("1e12", f"u32 of milliseconds, {LARGEST_MS} at 100 Hz"),
+    ],
+)
+def test_a_duration_the_firmware_refuses_is_refused_before_the_port_opens(
+    capsys, tmp_path, duration: str, message: str
+) -> None:
     keep = tmp_path / "keep.txt"
     keep.write_text("untouched\n")
     port = Listener()
     try:
-        code = main(["record", "--port", port.url, "--duration", duration, "--out", str(tmp_path / "t"),
-                     "--no-progress"])
+        code = main(
+            ["record", "--port", port.url, "--duration", duration, "--out", str(tmp_path / "t"), "--no-progress"]
+        )
         err = capsys.readouterr().err
         assert code == 2, err
         assert err.startswith("host record: error: ") and err.count("\n") == 1 and message in err, err
@@ -66,11 +71,18 @@ def test_a_duration_the_firmware_refuses_is_refused_before_the_port_opens(capsys
     assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.txt"] and keep.read_text() == "untouched\n"
 
 
-@pytest.mark.parametrize(("seconds", "tick_hz", "ms"), [
-    (200.0, 100, 200_000), (3.344, 100, 3340), (3.346, 100, 3350), (0.01, 100, 10),
-    (LARGEST_MS / 1000, 100, LARGEST_MS),
-    (1.0, 128, 1000), (0.01, 128, 125),  # 128 Hz: whole ms in whole ticks come in 125 ms = 16 ticks
-])
+@pytest.mark.parametrize(
+    ("seconds", "tick_hz", "ms"),
+    [
+        (200.0, 100, 200_000),
+        (3.344, 100, 3340),
+        (3.346, 100, 3350),
+        (0.01, 100, 10),
+        (LARGEST_MS / 1000, 100, LARGEST_MS),
+        (1.0, 128, 1000),
+        (0.01, 128, 125),  # 128 Hz: whole ms in whole ticks come in 125 ms = 16 ticks
+    ],
+)
 def test_durations_become_whole_ticks_of_u32_milliseconds(seconds: float, tick_hz: int, ms: int) -> None:
     from pneumarc.record.session import firmware_duration_ms
 
@@ -128,8 +140,9 @@ def test_a_second_client_on_a_virtual_rig_gets_port_busy(capsys, tmp_path, comma
             while not run.rig.serial.connected:
                 assert time.monotonic() < deadline
                 time.sleep(0.01)
-            argv = [command, "--port", run.port] + (["--out", str(tmp_path / "t"), "--no-progress"]
-                                                    if command == "record" else [])
+            argv = [command, "--port", run.port] + (
+                ["--out", str(tmp_path / "t"), "--no-progress"] if command == "record" else []
+            )
             code = main(argv)
         finally:
             holder.close()
@@ -154,13 +167,20 @@ class BadDatagramsSource:
 
 @pytestmark_rig
 def test_bad_mocap_datagrams_are_in_the_metadata_and_the_progress_line(tmp_path) -> None:
-    from pneumarc.record.session import TrialSpec, record_trial
     from pneumarc.record.cli import ProgressLine
+    from pneumarc.record.session import TrialSpec, record_trial
 
     shown = io.StringIO()
     with running_rig(mocap=False, speed=None) as run:
-        result = record_trial(run.port, tmp_path / "t", TrialSpec(duration_s=1.0), mocap=BadDatagramsSource(),
-                              mocap_url="natnet://test", hold_s=0.0, progress=ProgressLine(shown))
+        result = record_trial(
+            run.port,
+            tmp_path / "t",
+            TrialSpec(duration_s=1.0),
+            mocap=BadDatagramsSource(),
+            mocap_url="natnet://test",
+            hold_s=0.0,
+            progress=ProgressLine(shown),
+        )
     meta = json.loads(result.path.with_suffix(".json").read_text())
     assert meta["mocap"]["bad_datagrams"] == 3
     assert meta["mocap"]["last_bad_datagram"] == BadDatagramsSource.last_bad_datagram
@@ -185,7 +205,22 @@ def test_progress_and_summary_go_to_stdout_and_a_complete_trial_leaves_stderr_em
     import sys
 
     with running_rig(mocap=False, speed=None) as run:
-        proc = subprocess.run([sys.executable, "-m", "pneumarc.cli", "record", "--port", run.port, "--out",
-                               str(tmp_path / "t"), "--duration", "1"], capture_output=True, text=True, timeout=120)
+        proc = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "pneumarc.cli",
+                "record",
+                "--port",
+                run.port,
+                "--out",
+                str(tmp_path / "t"),
+                "--duration",
+                "1",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
     assert proc.returncode == 0 and proc.stderr == "", proc.stderr
     assert "frames/s" in proc.stdout and proc.stdout.rstrip().endswith("; complete")

@@ -73,12 +73,26 @@ def test_protocol_version_mismatch(capsys, ref_wire) -> None:
     from pneumarc.paths import WIRE_FORMAT
 
     ours = json.loads(WIRE_FORMAT.read_text())["protocol_version"]  # shared/wire_format.json
-    info = {"firmware_version": (9, 0, 0), "protocol_version": ours + 1, "board": 2, "tick_hz": 100,
-            "tick_budget_ok": 1,
-            "acquisition_us": 7000, "readout_lags": 20, "readout_sensor_mask": 31, "weights_format": 2,
-            "weights_hash": 1, "pouch_map": (0, 1, 2, 3, 16), "adc_address": (0x48, 0x49), "adc_pga": 0,
-            "adc_data_rate": 7, "dac_address": (0x60, 0x61, 0x62), "host_timeout_ms": 1000,
-            "max_pressure_mpsi": (12000, 12000, 12000), "readout_range_check": 0}
+    info = {
+        "firmware_version": (9, 0, 0),
+        "protocol_version": ours + 1,
+        "board": 2,
+        "tick_hz": 100,
+        "tick_budget_ok": 1,
+        "acquisition_us": 7000,
+        "readout_lags": 20,
+        "readout_sensor_mask": 31,
+        "weights_format": 2,
+        "weights_hash": 1,
+        "pouch_map": (0, 1, 2, 3, 16),
+        "adc_address": (0x48, 0x49),
+        "adc_pga": 0,
+        "adc_data_rate": 7,
+        "dac_address": (0x60, 0x61, 0x62),
+        "host_timeout_ms": 1000,
+        "max_pressure_mpsi": (12000, 12000, 12000),
+        "readout_range_check": 0,
+    }
     server = ByteServer(b"\x00" + ref_wire("info", 0, 5, info))
     try:
         err = one_line_error(capsys, ["info", "--port", server.url], "info")
@@ -109,17 +123,21 @@ def test_busy_port(capsys) -> None:
 
 def test_existing_output_is_refused_before_connecting(capsys, tmp_path) -> None:
     (tmp_path / "t.csv").write_text("keep me\n")
-    err = one_line_error(capsys, ["record", "--port", "loop://", "--out", str(tmp_path / "t"), "--no-progress"],
-                         "record")
+    err = one_line_error(
+        capsys, ["record", "--port", "loop://", "--out", str(tmp_path / "t"), "--no-progress"], "record"
+    )
     assert "exists" in err and "--overwrite" in err
     assert (tmp_path / "t.csv").read_text() == "keep me\n"
 
 
-@pytest.mark.parametrize(("argv", "choices"), [
-    (["record", "--waveform", "sine", "--out", "x"], "choose from axial, circular, triangular"),
-    (["record", "--topology", "open", "--out", "x"], "choose from sealed, coupled"),
-    (["record", "--duration", "-3", "--out", "x"], "expected a number above 0"),
-])
+@pytest.mark.parametrize(
+    ("argv", "choices"),
+    [
+        (["record", "--waveform", "sine", "--out", "x"], "choose from axial, circular, triangular"),
+        (["record", "--topology", "open", "--out", "x"], "choose from sealed, coupled"),
+        (["record", "--duration", "-3", "--out", "x"], "expected a number above 0"),
+    ],
+)
 def test_bad_arguments_name_the_valid_choices(capsys, argv: list[str], choices: str) -> None:
     with pytest.raises(SystemExit) as e:
         main(argv)

@@ -14,6 +14,7 @@ import signal
 import time
 
 import pytest
+
 from record_helpers import host_record, running_rig
 
 pytestmark = pytest.mark.usefixtures("native")

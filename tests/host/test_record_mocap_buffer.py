@@ -26,8 +26,9 @@ def buffer_with(samples: list[tuple[float, float, bool]], max_gap_s: float = 0.1
     """Bodies 1 (fixed, identity) and 3 (tilted by ``deg`` about x, at x = ``deg`` mm)."""
     buf = _MocapBuffer((1, 3), ref=1, tip=3, max_gap_s=max_gap_s)
     for t, deg, tracked in samples:
-        buf.add(t, {1: Body((0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)),
-                    3: Body((deg / 1000, 0.0, 0.0), about_x(deg), tracked)})
+        buf.add(
+            t, {1: Body((0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)), 3: Body((deg / 1000, 0.0, 0.0), about_x(deg), tracked)}
+        )
     return buf
 
 

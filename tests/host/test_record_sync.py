@@ -18,6 +18,7 @@ import math
 import numpy as np
 import pandas as pd
 import pytest
+
 from record_helpers import host_record, running_rig
 
 TICK_US = 10_000
@@ -48,8 +49,10 @@ def test_alignment_error_is_within_one_tick(native, tmp_path, latency_ms: float)
     sample_us = valid["device_time_us"] // TICK_US * TICK_US
     truth_s = (sample_us + boot_us) / 1e6 + MOCAP_OFFSET_S
     err = (valid["mocap_time_s"] - truth_s).abs()
-    print(f"latency {latency_ms} ms: alignment error median {err.median() * 1e3:.2f} ms, max {err.max() * 1e3:.2f} ms"
-          f" over {len(valid)} ticks; sync {meta['sync']}")
+    print(
+        f"latency {latency_ms} ms: alignment error median {err.median() * 1e3:.2f} ms, max {err.max() * 1e3:.2f} ms"
+        f" over {len(valid)} ticks; sync {meta['sync']}"
+    )
     if resyncs:
         # The machine could not keep the rig's pace: its relation to the wall clock stepped, and the
         # two fits restart at different moments (shared/sync.md: receive times need a steady pace).
@@ -67,8 +70,7 @@ def test_alignment_error_is_within_one_tick(native, tmp_path, latency_ms: float)
 def test_avr_trial_has_every_frame_theta_and_metadata(avr, tmp_path) -> None:
     out = tmp_path / "avr"
     with running_rig("avr", speed=1.0) as run:
-        proc = host_record(out, run.port, "--mocap", run.mocap, "--duration", "5", "--topology", "sealed",
-                           "--p0", "1")
+        proc = host_record(out, run.port, "--mocap", run.mocap, "--duration", "5", "--topology", "sealed", "--p0", "1")
         stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 0, stderr
     ticks = pd.read_csv(out.with_suffix(".csv"))

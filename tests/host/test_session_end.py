@@ -16,11 +16,11 @@ import time
 from pathlib import Path
 
 import pytest
+
+from flash_helpers import HEADER, REPO, TEST_WEIGHTS, fake_platformio, host, stated_hash
+from pneumarc.device import connect
 from pty_board import PtyBoard
 from record_helpers import running_rig
-from flash_helpers import HEADER, REPO, TEST_WEIGHTS, fake_platformio, host, stated_hash
-
-from pneumarc.device import connect
 
 ALL5 = TEST_WEIGHTS / "all5" / "readout_weights.h"
 # A few ticks (10 ms each) for the stop to cross the link and the next tick to write the DACs,
@@ -43,13 +43,17 @@ def _project(tmp_path: Path) -> Path:
     return folder
 
 
-@pytest.mark.parametrize("argv", [
-    ["info"],
-    ["info", "--json"],
-    ["monitor", "--duration", "0.3", "--no-plot"],
-    ["monitor", "--waveform", "circular", "--duration", "0.3", "--no-plot"],
-    ["flash", "--model", str(ALL5)],
-], ids=["info", "info-json", "monitor", "monitor-waveform", "flash-hash-check"])
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["info"],
+        ["info", "--json"],
+        ["monitor", "--duration", "0.3", "--no-plot"],
+        ["monitor", "--waveform", "circular", "--duration", "0.3", "--no-plot"],
+        ["flash", "--model", str(ALL5)],
+    ],
+    ids=["info", "info-json", "monitor", "monitor-waveform", "flash-hash-check"],
+)
 def test_every_command_sends_stop_last(argv: list[str], board: PtyBoard, tmp_path: Path) -> None:
     env = None
     if argv[0] == "flash":
@@ -115,9 +119,24 @@ def test_on_the_virtual_rig_an_exception_leaves_the_dacs_at_zero(native) -> None
 
 def test_on_the_virtual_rig_ctrl_c_of_host_monitor_leaves_the_dacs_at_zero(native) -> None:
     with running_rig(mocap=False) as run:
-        proc = subprocess.Popen([sys.executable, "-m", "pneumarc.cli", "monitor", "--port", run.port, "--waveform",
-                                 "circular", "--pmax", "8", "--no-plot"], stdout=subprocess.DEVNULL,
-                                stderr=subprocess.PIPE, text=True)
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "pneumarc.cli",
+                "monitor",
+                "--port",
+                run.port,
+                "--waveform",
+                "circular",
+                "--pmax",
+                "8",
+                "--no-plot",
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         try:
             deadline = time.monotonic() + 30
             while time.monotonic() < deadline and not any(_driven(r) for _, r in run.steps()[-5:]):

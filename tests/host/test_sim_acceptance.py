@@ -33,11 +33,11 @@ from types import ModuleType
 
 import numpy as np
 import pytest
-from sim_helpers import Trial, circular_trial, expected_counts, run_trial
 
 from pneumarc import wire
 from pneumarc.errors import PneumaError
 from pneumarc.sim.board import board_command
+from sim_helpers import Trial, circular_trial, expected_counts, run_trial
 
 REPO = Path(__file__).resolve().parents[2]
 STATUS = wire.FLAGS["status"]
@@ -51,11 +51,13 @@ PERIOD_S = 10.0
 CODES_PER_PSI = 136.5  # 4095 codes / 30 psi at the default calibration (shared/calibration.md)
 PHASES = (0.0, 2 * math.pi / 3, 4 * math.pi / 3)  # Table 1, circular: segments 2, 3, 4
 START_S, END_S = 0.5, 10.6  # the waveform from 0.5 s; 10.6 s of telemetry, a whole period of the waveform
-TRIAL = circular_trial(START_S, END_S, ping_every_s=0.25, pmax_mpsi=round(PMAX_PSI * 1000),
-                       period_ms=round(PERIOD_S * 1000))
+TRIAL = circular_trial(
+    START_S, END_S, ping_every_s=0.25, pmax_mpsi=round(PMAX_PSI * 1000), period_ms=round(PERIOD_S * 1000)
+)
 # The p1p2p5 model's trials only feed the readout comparisons: half the length, half the wall time.
-SHORT_TRIAL = circular_trial(START_S, 5.0, ping_every_s=0.25, pmax_mpsi=round(PMAX_PSI * 1000),
-                             period_ms=round(PERIOD_S * 1000))
+SHORT_TRIAL = circular_trial(
+    START_S, 5.0, ping_every_s=0.25, pmax_mpsi=round(PMAX_PSI * 1000), period_ms=round(PERIOD_S * 1000)
+)
 
 
 def _load(name: str, path: Path) -> ModuleType:
@@ -72,6 +74,7 @@ TESTWEIGHTS = _load("sim_testweights", REPO / "tools" / "sim_testweights.py")
 
 
 # --- the readout, as shared/readout_format.md documents it ------------------------------------
+
 
 @dataclass(frozen=True)
 class HeaderModel:
@@ -102,8 +105,15 @@ def read_header(path: Path) -> HeaderModel:
     assert re.search(r"^#define PNEUMARC_WEIGHTS_FORMAT 2$", text, re.M), f"{path}: not weights format v2"
     sensors, lags = array("kReadoutSensors"), scalar("kReadoutLags")
     weights = np.array(array("kReadoutWeights"), dtype=np.int64).reshape(len(sensors), lags)
-    return HeaderModel(sensors, lags, array("kReadoutCentreCounts"), weights, scalar("kReadoutBias"),
-                       scalar("kReadoutShift"), scalar("kReadoutWeightsHash"))
+    return HeaderModel(
+        sensors,
+        lags,
+        array("kReadoutCentreCounts"),
+        weights,
+        scalar("kReadoutBias"),
+        scalar("kReadoutShift"),
+        scalar("kReadoutWeightsHash"),
+    )
 
 
 def readout(raw, sensors, centres, W, bias, shift):
@@ -131,8 +141,11 @@ def test_the_emulation_is_the_documented_readout() -> None:
     raw = rng.integers(-300, 32768, size=(40, 5))
     raw[3] = (-5, 0, 32767, 1, 2)
     W = rng.integers(-32768, 32768, size=(3, 6))
-    cases = [((0, 2, 4), [100, 0, 32767], W, 12345, 3), ((0, 2, 4), [0, 0, 0], W, 2**45, 0),
-             ((1, 3, 4), [5, 6, 7], W, -(2**45), 30)]
+    cases = [
+        ((0, 2, 4), [100, 0, 32767], W, 12345, 3),
+        ((0, 2, 4), [0, 0, 0], W, 2**45, 0),
+        ((1, 3, 4), [5, 6, 7], W, -(2**45), 30),
+    ]
     for sensors, centres, weights, bias, shift in cases:
         got = readout(raw, sensors, centres, weights, bias, shift)
         ref = READOUT_REF.run(sensors, 6, centres, weights.tolist(), bias, shift, raw.tolist())
@@ -144,6 +157,7 @@ def test_the_emulation_is_the_documented_readout() -> None:
 
 
 # --- boards -----------------------------------------------------------------------------------
+
 
 @pytest.fixture(scope="module")
 def avr_default() -> list[str]:
@@ -164,8 +178,10 @@ def _boards_with_test_weights(model: str):
 def board_with_test_weights(model: str, backend: str) -> list[str]:
     boards = _boards_with_test_weights(model)
     if isinstance(boards, Exception):
-        pytest.skip(f"the boards with test weights {model!r} cannot be built here "
-                    f"(python3 tools/sim_testweights.py --build): {boards}")
+        pytest.skip(
+            f"the boards with test weights {model!r} cannot be built here "
+            f"(python3 tools/sim_testweights.py --build): {boards}"
+        )
     return boards.native if backend == "native" else boards.avr
 
 
@@ -180,6 +196,7 @@ def trial(model: str, backend: str) -> Trial:
 
 
 # --- 1. the Mega image on the twin for a whole period ------------------------------------------
+
 
 def eq4_codes(t_s: float) -> tuple[float, ...]:
     """Eq. 4, circular (Table 1), as DAC codes: 136.5 codes/psi x p_max/2 (1 + sin(2 pi f t + phi))."""
@@ -271,7 +288,8 @@ def header_model(model: str) -> HeaderModel:
 def test_the_test_headers_are_what_their_generator_writes() -> None:
     for spec in TESTWEIGHTS.SPECS:
         assert TESTWEIGHTS.header_path(spec).read_text() == TESTWEIGHTS.render(spec), (
-            f"regenerate with `python3 tools/sim_testweights.py`: {spec.name}")
+            f"regenerate with `python3 tools/sim_testweights.py`: {spec.name}"
+        )
     all5 = header_model("all5")
     assert all5.sensors == [0, 1, 2, 3, 4] and all5.weights.shape == (5, 20) and all5.shift == 12
     assert all5.bias != 0 and np.count_nonzero(all5.weights) == all5.weights.size
@@ -300,8 +318,10 @@ def test_dac_codes_are_the_same_tick_for_tick() -> None:
     n = min(len(codes_native), len(codes_avr))
     assert n >= PERIOD_S * 100, "a whole period compared"
     diff = [k for k in range(n) if codes_native[k] != codes_avr[k]]
-    assert not diff, f"{len(diff)} ticks differ, the first at waveform tick {diff[0]}: " \
-                     f"native {codes_native[diff[0]]}, avr {codes_avr[diff[0]]}"
+    assert not diff, (
+        f"{len(diff)} ticks differ, the first at waveform tick {diff[0]}: "
+        f"native {codes_native[diff[0]]}, avr {codes_avr[diff[0]]}"
+    )
 
 
 def streamed(t: Trial) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -310,8 +330,12 @@ def streamed(t: Trial) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     assert t.link.seq_gaps == 0 and t.link.error_count == 0, "every tick's frame is there"
     assert np.all(np.diff([f.time_us for f in tel]) == TICK_US), "one frame per tick from the first on"
     status = np.array([f.fields["status"] for f in tel])
-    return (np.array([f.fields["adc_counts"] for f in tel]), np.array([f.fields["theta_mdeg"] for f in tel]),
-            (status & READOUT_WARMING) != 0, (status & READOUT_SATURATED) != 0)
+    return (
+        np.array([f.fields["adc_counts"] for f in tel]),
+        np.array([f.fields["theta_mdeg"] for f in tel]),
+        (status & READOUT_WARMING) != 0,
+        (status & READOUT_SATURATED) != 0,
+    )
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -321,8 +345,10 @@ def test_theta_is_the_documented_readout_of_the_streamed_counts(model: str, back
     counts, theta, warming, saturated = streamed(trial(model, backend))
     want, want_warming, want_saturated = readout(counts, h.sensors, h.centres, h.weights, h.bias, h.shift)
     bad = np.flatnonzero(theta != want)
-    assert bad.size == 0, f"{bad.size} of {theta.size} frames differ, the first at tick {bad[0] + 1}: " \
-                          f"{theta[bad[0]]} mdeg, emulated {want[bad[0]]}"
+    assert bad.size == 0, (
+        f"{bad.size} of {theta.size} frames differ, the first at tick {bad[0] + 1}: "
+        f"{theta[bad[0]]} mdeg, emulated {want[bad[0]]}"
+    )
     assert np.array_equal(warming, want_warming) and warming[: h.lags - 1].all() and not warming[h.lags - 1 :].any()
     assert np.array_equal(saturated, want_saturated) and not saturated.any()
     assert len(np.unique(theta)) > 30, "θ̂ moved with the counts: the comparison is not of a constant"
@@ -354,5 +380,6 @@ def test_a_trial_does_not_depend_on_the_host_timing() -> None:
     a, b = (trial(model, "native").telemetry for model in MODELS)
     n = min(len(a), len(b))
     assert n >= 490
-    assert [(f.time_us, f.fields["dac_code"], f.fields["adc_counts"]) for f in a[:n]] == \
-           [(f.time_us, f.fields["dac_code"], f.fields["adc_counts"]) for f in b[:n]]
+    assert [(f.time_us, f.fields["dac_code"], f.fields["adc_counts"]) for f in a[:n]] == [
+        (f.time_us, f.fields["dac_code"], f.fields["adc_counts"]) for f in b[:n]
+    ]

@@ -28,8 +28,9 @@ def process(native: list[str]) -> list[str]:
 
 def _drive(board: BoardProcess, steps: int = 900) -> list:
     """A session of host traffic and faults; every step's result."""
-    start = wire.encode_frame("start_waveform", 0, 0,
-                              {"waveform": "circular", "pmax_mpsi": 10_000, "duration_ms": 0, "period_ms": 2_000})
+    start = wire.encode_frame(
+        "start_waveform", 0, 0, {"waveform": "circular", "pmax_mpsi": 10_000, "duration_ms": 0, "period_ms": 2_000}
+    )
     ping = wire.encode_frame("ping", 1, 0, {})
     results = []
     for i in range(steps):
@@ -78,11 +79,14 @@ def test_after_an_error_the_library_board_is_closed(native: list[str]) -> None:
         board.step(10_000, [0] * 8)
 
 
-@pytest.mark.parametrize(("data", "message"), [
-    (b"P\x24", "truncated message"),
-    (b"P\x24\x00\x01", "truncated message payload"),
-    (b"R\x01\x10", "length over 1024"),
-])
+@pytest.mark.parametrize(
+    ("data", "message"),
+    [
+        (b"P\x24", "truncated message"),
+        (b"P\x24\x00\x01", "truncated message payload"),
+        (b"R\x01\x10", "length over 1024"),
+    ],
+)
 def test_the_library_refuses_a_malformed_message(native: list[str], data: bytes, message: str) -> None:
     """(The process reads its stdin in whole messages: it says "malformed message on stdin".)"""
     board = LibraryBoard(native)
@@ -91,16 +95,20 @@ def test_the_library_refuses_a_malformed_message(native: list[str], data: bytes,
         board.finish_step()
 
 
-@pytest.mark.parametrize(("data", "message"), [
-    (b"Z\x00\x00", "unknown message tag 0x5A"),
-    (b"F\x05\x00" + bytes(5), "F: payload must be 6 bytes"),
-    (b"F\x06\x00\x09\x00" + bytes(4), "unknown fault kind 9"),
-    (b"F\x06\x00\x01\x80" + bytes(4), "F nack: 0x80 is not a 7-bit I2C address"),
-    (b"F\x06\x00\x02\x60" + bytes(4), "F adc stuck: no ADS1115 at 0x60"),
-    (b"P\x04\x00" + bytes(4), "P: payload must be 36 bytes"),
-])
-def test_the_library_refuses_what_the_process_refuses(native: list[str], process: list[str], data: bytes,
-                                                      message: str) -> None:
+@pytest.mark.parametrize(
+    ("data", "message"),
+    [
+        (b"Z\x00\x00", "unknown message tag 0x5A"),
+        (b"F\x05\x00" + bytes(5), "F: payload must be 6 bytes"),
+        (b"F\x06\x00\x09\x00" + bytes(4), "unknown fault kind 9"),
+        (b"F\x06\x00\x01\x80" + bytes(4), "F nack: 0x80 is not a 7-bit I2C address"),
+        (b"F\x06\x00\x02\x60" + bytes(4), "F adc stuck: no ADS1115 at 0x60"),
+        (b"P\x04\x00" + bytes(4), "P: payload must be 36 bytes"),
+    ],
+)
+def test_the_library_refuses_what_the_process_refuses(
+    native: list[str], process: list[str], data: bytes, message: str
+) -> None:
     for board in (LibraryBoard(native), BoardProcess(process)):
         board._write(data)
         with pytest.raises(BoardError, match=message):

@@ -7,10 +7,10 @@ import signal
 import time
 
 import pytest
-from sim_helpers import decode_natnet_frame, free_udp_socket
 
 from pneumarc.cli import main
 from pneumarc.sim.spawn import host_sim
+from sim_helpers import decode_natnet_frame, free_udp_socket
 
 
 def test_help_lists_the_choices(capsys) -> None:
@@ -18,8 +18,18 @@ def test_help_lists_the_choices(capsys) -> None:
         main(["sim", "--help"])
     assert e.value.code == 0
     out = capsys.readouterr().out
-    for word in ("--backend", "{native,avr}", "{sealed,coupled}", "--p0", "--natnet-version", "--motive-csv",
-                 "--nack", "--bench", "--speed X", "the same as --speed 1"):
+    for word in (
+        "--backend",
+        "{native,avr}",
+        "{sealed,coupled}",
+        "--p0",
+        "--natnet-version",
+        "--motive-csv",
+        "--nack",
+        "--bench",
+        "--speed X",
+        "the same as --speed 1",
+    ):
         assert word in out
 
 
@@ -62,11 +72,22 @@ def test_host_sim_prints_its_endpoints_and_stops_cleanly_on_sigterm(native: list
     udp = free_udp_socket()
     csv_path = tmp_path / "take.csv"
     try:
-        with host_sim("--natnet-version", "3", "--motive-csv", str(csv_path), topology="coupled", p0_psi=1.5,
-                      mocap_port=udp.getsockname()[1]) as sim:
+        with host_sim(
+            "--natnet-version",
+            "3",
+            "--motive-csv",
+            str(csv_path),
+            topology="coupled",
+            p0_psi=1.5,
+            mocap_port=udp.getsockname()[1],
+        ) as sim:
             assert sim.serial_url.startswith("socket://127.0.0.1:")
-            assert sim.mocap_url == f"natnet://127.0.0.1:{udp.getsockname()[1]}?command_port=" + \
-                sim.mocap_url.split("=")[1].split("&")[0] + "&bitstream=3.1"
+            assert (
+                sim.mocap_url
+                == f"natnet://127.0.0.1:{udp.getsockname()[1]}?command_port="
+                + sim.mocap_url.split("=")[1].split("&")[0]
+                + "&bitstream=3.1"
+            )
             time.sleep(0.5)
             udp.settimeout(2.0)
             packet = udp.recv(65536)

@@ -16,14 +16,20 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 
 import pytest
-from sim_helpers import (decode_natnet_frame, expected_counts, free_udp_socket, read_until, start_circular,
-                         telemetry_until)
 
 from pneumarc import wire
 from pneumarc.errors import PneumaError
 from pneumarc.link import Link
 from pneumarc.sim.board import BoardError
 from pneumarc.sim.rig import MocapOptions, StepRecord, VirtualRig
+from sim_helpers import (
+    decode_natnet_frame,
+    expected_counts,
+    free_udp_socket,
+    read_until,
+    start_circular,
+    telemetry_until,
+)
 
 STATUS_HOST_TIMEOUT = 1 << 3
 FAULT_POUCH5_STALE = 1 << 4
@@ -35,16 +41,27 @@ POUCHES_ON_ADC0 = 0x0F
 def test_the_flag_bits_used_here_are_the_wire_formats() -> None:
     faults = wire.FLAGS["faults"]
     assert wire.FLAGS["status"].host_timeout == STATUS_HOST_TIMEOUT
-    assert (faults.pouch5_stale, faults.adc1_error, faults.rx_error) == (FAULT_POUCH5_STALE, FAULT_ADC1_ERROR,
-                                                                         FAULT_RX_ERROR)
+    assert (faults.pouch5_stale, faults.adc1_error, faults.rx_error) == (
+        FAULT_POUCH5_STALE,
+        FAULT_ADC1_ERROR,
+        FAULT_RX_ERROR,
+    )
 
 
 @contextmanager
 def rig_running(command: list[str], backend: str = "native", **kwargs) -> Iterator[tuple[VirtualRig, list[StepRecord]]]:
     records: list[StepRecord] = []
     kwargs.setdefault("mocap", MocapOptions(data_port=9, command_port=0))  # discard port: nobody listens
-    rig = VirtualRig(backend, kwargs.pop("topology", "sealed"), kwargs.pop("p0_psi", 2.0), seed=kwargs.pop("seed", 5),
-                     command=command, on_step=records.append, log=lambda _line: None, **kwargs)
+    rig = VirtualRig(
+        backend,
+        kwargs.pop("topology", "sealed"),
+        kwargs.pop("p0_psi", 2.0),
+        seed=kwargs.pop("seed", 5),
+        command=command,
+        on_step=records.append,
+        log=lambda _line: None,
+        **kwargs,
+    )
     rig.start()
     try:
         yield rig, records
@@ -108,8 +125,14 @@ def test_host_silence_zeroes_the_dacs_within_one_simulated_second(native: list[s
         read_until(link, lambda f: f.type == "info", limit_s=10)
         boot_us = rig.boot_us
         sent = start_circular(link)
-        frames = read_until(link, lambda f: f.type == "telemetry" and bool(f.fields["status"] & STATUS_HOST_TIMEOUT)
-                            and f.fields["dac_code"] == (0, 0, 0))
+        frames = read_until(
+            link,
+            lambda f: (
+                f.type == "telemetry"
+                and bool(f.fields["status"] & STATUS_HOST_TIMEOUT)
+                and f.fields["dac_code"] == (0, 0, 0)
+            ),
+        )
     ack = next(f for f in frames if f.type == "ack" and f.fields["cmd_seq"] == sent.seq)
     assert any(f.type == "telemetry" and f.fields["dac_code"] != (0, 0, 0) for f in frames), "the waveform ran"
     # What the MCP4725s hold at the end of each step (the board's S message), after the command.
@@ -212,8 +235,9 @@ def test_natnet_frames_carry_the_twin_pose_in_motive_frame(native: list[str]) ->
 
 def test_mocap_rate_latency_and_clock(native: list[str]) -> None:
     udp = free_udp_socket()
-    mocap = MocapOptions(data_port=udp.getsockname()[1], command_port=0, rate_hz=50, latency_ms=30,
-                         clock_offset_s=250.0)
+    mocap = MocapOptions(
+        data_port=udp.getsockname()[1], command_port=0, rate_hz=50, latency_ms=30, clock_offset_s=250.0
+    )
     with rig_running(native, mocap=mocap, pacing="none") as (rig, _):
         while rig.sim_us < 1_000_000:
             time.sleep(0.02)
@@ -273,8 +297,14 @@ def test_a_client_that_reads_nothing_for_a_second_is_hung_and_the_watchdog_trips
         client = small_buffer_client(rig)
         try:
             time.sleep(0.5)  # past the reset hold after the connection
-            client.sendall(wire.encode_frame("start_waveform", 1, 0, {"waveform": "circular", "pmax_mpsi": 10_000,
-                                                                     "duration_ms": 0, "period_ms": 10_000}))
+            client.sendall(
+                wire.encode_frame(
+                    "start_waveform",
+                    1,
+                    0,
+                    {"waveform": "circular", "pmax_mpsi": 10_000, "duration_ms": 0, "period_ms": 10_000},
+                )
+            )
             sent_at = time.monotonic()
             deadline = sent_at + 20.0
             while not (rig.stats.hung_client_steps > 150 and rig.serial.unread_dropped > 0):
@@ -307,8 +337,16 @@ def test_an_unpaced_rig_delivers_every_byte_sent_before_a_pulled_cable(native: l
         if made and made[0].serial.connected and record.device_us == 3_030_000:
             made[0].unplug()
 
-    rig = VirtualRig("native", "sealed", 2.0, seed=5, command=native, on_step=pull_at_3_03_s, log=lambda _line: None,
-                     mocap=MocapOptions(data_port=9, command_port=0))
+    rig = VirtualRig(
+        "native",
+        "sealed",
+        2.0,
+        seed=5,
+        command=native,
+        on_step=pull_at_3_03_s,
+        log=lambda _line: None,
+        mocap=MocapOptions(data_port=9, command_port=0),
+    )
     made.append(rig)
     rig.start()
     try:

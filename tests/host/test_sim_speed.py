@@ -20,11 +20,11 @@ import sys
 import time
 
 import pytest
-from sim_helpers import decode_natnet_frame, free_udp_socket
 
 from pneumarc.errors import PneumaError
 from pneumarc.sim.rig import MocapOptions, StepRecord, VirtualRig, check_speed
 from pneumarc.sim.spawn import host_sim
+from sim_helpers import decode_natnet_frame, free_udp_socket
 
 SPEED = 4.0
 STEP_S = 0.01
@@ -50,8 +50,9 @@ print(json.dumps(reads))
 """
 
 
-def paced_rig(native: list[str], speed: float, log: list[str] | None = None,
-              **kwargs) -> tuple[VirtualRig, list[tuple[float, StepRecord, int]]]:
+def paced_rig(
+    native: list[str], speed: float, log: list[str] | None = None, **kwargs
+) -> tuple[VirtualRig, list[tuple[float, StepRecord, int]]]:
     """A rig at ``speed`` whose steps land in the returned list as (wall time, record, resyncs
     so far)."""
     steps: list[tuple[float, StepRecord, int]] = []
@@ -60,9 +61,18 @@ def paced_rig(native: list[str], speed: float, log: list[str] | None = None,
     def on_step(record: StepRecord) -> None:  # the first steps run in the constructor: no stats yet
         steps.append((time.monotonic(), record, made[0].stats.pace_resyncs if made else 0))
 
-    rig = VirtualRig("native", "sealed", 2.0, seed=3, command=native, speed=speed,
-                     mocap=MocapOptions(data_port=9, command_port=0),  # discard port: nobody listens
-                     on_step=on_step, log=(log.append if log is not None else lambda _line: None), **kwargs)
+    rig = VirtualRig(
+        "native",
+        "sealed",
+        2.0,
+        seed=3,
+        command=native,
+        speed=speed,
+        mocap=MocapOptions(data_port=9, command_port=0),  # discard port: nobody listens
+        on_step=on_step,
+        log=(log.append if log is not None else lambda _line: None),
+        **kwargs,
+    )
     made.append(rig)
     return rig, steps
 
@@ -80,8 +90,13 @@ def test_speed_4_runs_a_step_every_2_5_ms_for_a_client(native: list[str]) -> Non
     rig, steps = paced_rig(native, SPEED, log)
     try:
         rig.start()
-        client = subprocess.run([sys.executable, "-c", CLIENT, str(rig.serial.port), "3.0"], capture_output=True,
-                                text=True, timeout=30, check=True)
+        client = subprocess.run(
+            [sys.executable, "-c", CLIENT, str(rig.serial.port), "3.0"],
+            capture_output=True,
+            text=True,
+            timeout=30,
+            check=True,
+        )
     finally:
         rig.close()
     reads = json.loads(client.stdout)
@@ -201,16 +216,25 @@ def test_host_sim_speed_paces_the_mocap_stream(native: list[str]) -> None:
 
 
 @pytest.mark.parametrize("speed", [SPEED, 1000.0], ids=["kept", "not kept"])
-def test_a_paced_rig_serves_a_new_client_after_a_pulled_cable_and_keeps_mocap_in_order(native: list[str],
-                                                                                      speed: float) -> None:
+def test_a_paced_rig_serves_a_new_client_after_a_pulled_cable_and_keeps_mocap_in_order(
+    native: list[str], speed: float
+) -> None:
     """Only an unpaced rig batches its output: a paced one whose client left (which restarts its
     pace) still sends each mocap frame in order and still looks at its sockets every step, so a
     client plugging in again is served, also at a pace the machine cannot keep."""
     from pneumarc.link import Link
 
     udp = free_udp_socket()
-    rig = VirtualRig("native", "sealed", 2.0, seed=3, command=native, speed=speed, log=lambda _line: None,
-                     mocap=MocapOptions(data_port=udp.getsockname()[1], command_port=0))
+    rig = VirtualRig(
+        "native",
+        "sealed",
+        2.0,
+        seed=3,
+        command=native,
+        speed=speed,
+        log=lambda _line: None,
+        mocap=MocapOptions(data_port=udp.getsockname()[1], command_port=0),
+    )
     rig.start()
     try:
         for _ in range(2):

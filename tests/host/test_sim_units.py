@@ -15,7 +15,6 @@ import struct
 
 import numpy as np
 import pytest
-from sim_helpers import decode_natnet_frame
 
 from pneumarc.errors import PneumaError
 from pneumarc.mocap.motive_csv import MotiveCsvWriter
@@ -23,14 +22,22 @@ from pneumarc.sim import natnet_server, signal_chain
 from pneumarc.sim.faults import LinkFaultRates, LinkFaults
 from pneumarc.sim.plant import RIGID_BODY_NAMES, RigidBodyPose, bending_angle_deg, check_p0, to_motive
 from pneumarc.sim.rig import MocapOptions
+from sim_helpers import decode_natnet_frame
 
 # --- the analog chain (shared/calibration.md) ---------------------------------------------
 
 
 @pytest.mark.parametrize(
     ("code", "psi"),
-    [(0, 0.0), (137, 137 / 136.5), (683, 683 / 136.5), (1365, 10.0), (1638, 1638 / 136.5), (4095, 30.0),
-     (0xFFFF, 0.0)],  # 0xFFFF: never written since reset, the regulator sees 0 V
+    [
+        (0, 0.0),
+        (137, 137 / 136.5),
+        (683, 683 / 136.5),
+        (1365, 10.0),
+        (1638, 1638 / 136.5),
+        (4095, 30.0),
+        (0xFFFF, 0.0),
+    ],  # 0xFFFF: never written since reset, the regulator sees 0 V
 )
 def test_dac_code_to_psi_inverts_the_firmware_formula(code: int, psi: float) -> None:
     assert signal_chain.dac_code_to_psi(code) == pytest.approx(psi, abs=1e-12)
@@ -39,8 +46,14 @@ def test_dac_code_to_psi_inverts_the_firmware_formula(code: int, psi: float) -> 
 @pytest.mark.parametrize(
     ("psi", "volts", "counts"),
     # 0.5-4.5 V over 0-30 psi; 187.5 uV per count at PGA +/-6.144 V (calibration.md section 2).
-    [(0.0, 0.5, 2667), (30.0, 4.5, 24000), (15.0, 2.5, 13333), (2.0, 0.5 + 8 / 30, 4089), (-10.0, 0.0, 0),
-     (40.0, 5.0, 26667)],
+    [
+        (0.0, 0.5, 2667),
+        (30.0, 4.5, 24000),
+        (15.0, 2.5, 13333),
+        (2.0, 0.5 + 8 / 30, 4089),
+        (-10.0, 0.0, 0),
+        (40.0, 5.0, 26667),
+    ],
 )
 def test_transducer_and_adc_chain(psi: float, volts: float, counts: int) -> None:
     assert signal_chain.pressure_to_volts(psi) == pytest.approx(volts)
@@ -76,7 +89,10 @@ def test_the_pipelined_plant_follows_the_same_trajectory() -> None:
         at_end.step(codes[k + 1])
         at_start.step(codes[k])
         assert (at_start.reservoir_psi, at_start.tip_pos, at_start.tip_quat) == (
-            at_end.reservoir_psi, at_end.tip_pos, at_end.tip_quat), k
+            at_end.reservoir_psi,
+            at_end.tip_pos,
+            at_end.tip_quat,
+        ), k
     assert at_end.reservoir_psi != Plant("coupled", 2.5, seed=3).reservoir_psi  # it moved
 
 
@@ -96,11 +112,13 @@ def test_mujoco_z_up_becomes_motive_y_up() -> None:
 
 def _rotate(q_xyzw: tuple[float, ...], v: tuple[float, float, float]) -> np.ndarray:
     x, y, z, w = q_xyzw
-    r = np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
+    r = np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
     return r @ np.asarray(v)
 
 
@@ -124,8 +142,12 @@ def test_bending_angle_is_eq3(angle_deg: float) -> None:
     assert bending_angle_deg(q1, q3) == pytest.approx(angle_deg, abs=1e-6)
     # Eq. 3 is relative: the same turn on top of any q1 gives the same angle.
     qa = (0.0, math.sin(0.3), 0.0, math.cos(0.3))
-    qb = (math.cos(0.3) * math.sin(half), math.sin(0.3) * math.cos(half), math.sin(0.3) * math.sin(half),
-          math.cos(0.3) * math.cos(half))  # qa (x) q3 in x, y, z, w
+    qb = (
+        math.cos(0.3) * math.sin(half),
+        math.sin(0.3) * math.cos(half),
+        math.sin(0.3) * math.sin(half),
+        math.cos(0.3) * math.cos(half),
+    )  # qa (x) q3 in x, y, z, w
     assert bending_angle_deg(qa, qb) == pytest.approx(angle_deg, abs=1e-6)
 
 
@@ -141,8 +163,9 @@ BODIES = (
 
 @pytest.mark.parametrize("version", [(3, 0), (3, 1), (4, 1)])
 def test_frame_of_data_decodes_by_the_published_layout(version: tuple[int, int]) -> None:
-    packet = natnet_server.encode_frame_of_data(7, BODIES, 1000.25, 1_000_250_000, 1_000_252_000, 1_000_260_000,
-                                                version)
+    packet = natnet_server.encode_frame_of_data(
+        7, BODIES, 1000.25, 1_000_250_000, 1_000_252_000, 1_000_260_000, version
+    )
     got = decode_natnet_frame(packet, *version)
     assert got["frame"] == 7
     assert got["timestamp"] == 1000.25
@@ -196,7 +219,7 @@ def test_server_info_answers_a_connect_on_the_command_port() -> None:
                     server_deadline -= 1
             message_id, size = struct.unpack_from("<HH", reply)
             assert message_id == 1 and size == len(reply) - 4
-            assert reply[4:4 + 256].split(b"\0")[0] == b"PneumaRC virtual rig"
+            assert reply[4 : 4 + 256].split(b"\0")[0] == b"PneumaRC virtual rig"
             assert tuple(reply[264:268]) == (3, 1, 0, 0)
             client.sendto(struct.pack("<HH", 2, 10) + b"Bitstream\0", ("127.0.0.1", server.command_port))
             server.service()
@@ -219,8 +242,12 @@ def test_unsupported_natnet_version_names_the_valid_ones() -> None:
 def test_mocap_url_round_trips() -> None:
     url = "natnet://127.0.0.1:1511?command_port=1510&bitstream=3.1"
     endpoint = natnet_server.parse_natnet_url(url)
-    assert (endpoint.host, endpoint.data_port, endpoint.command_port, endpoint.version) == ("127.0.0.1", 1511, 1510,
-                                                                                            (3, 1))
+    assert (endpoint.host, endpoint.data_port, endpoint.command_port, endpoint.version) == (
+        "127.0.0.1",
+        1511,
+        1510,
+        (3, 1),
+    )
     assert endpoint.url == url
 
 
@@ -252,9 +279,8 @@ def test_motive_csv_has_the_1_2x_layout(tmp_path) -> None:
     assert rows[6].split(",")[:9] == ["Frame", "Time (Seconds)", "X", "Y", "Z", "W", "X", "Y", "Z"]
     last = rows[-1].split(",")
     assert last[0] == "2" and float(last[1]) == pytest.approx(0.02)
-    rb3 = last[2 + 16:2 + 24]  # third body: qx qy qz qw x y z error
-    assert [float(v) for v in rb3[:7]] == pytest.approx([0.0697565, 0.0, 0.0, 0.9975641, 0.01, 0.25, -0.02],
-                                                        abs=1e-6)
+    rb3 = last[2 + 16 : 2 + 24]  # third body: qx qy qz qw x y z error
+    assert [float(v) for v in rb3[:7]] == pytest.approx([0.0697565, 0.0, 0.0, 0.9975641, 0.01, 0.25, -0.02], abs=1e-6)
 
 
 # --- link faults -----------------------------------------------------------------------------

@@ -16,7 +16,6 @@ import pytest
 from sklearn.linear_model import Ridge
 from sklearn.metrics import r2_score
 from sklearn.preprocessing import StandardScaler
-from train_helpers import reference_pipeline
 
 from pneumarc.study.ablation import all_subsets, best_subsets, feature_columns, reference_scores, subset_scores
 from pneumarc.study.bench import bench
@@ -25,14 +24,17 @@ from pneumarc.study.regression import GramStats, SubsetScore
 from pneumarc.train import train
 from pneumarc.train.synthetic import synthetic_trial, write_trial
 from pneumarc.trial import read_trial
+from train_helpers import reference_pipeline
 
 DELAYS = 40
 
 
 def circular_commands(t_s: np.ndarray, pmax: float) -> dict[str, np.ndarray]:
     """The paper's Eq. 4, three phases 120 degrees apart, f = 0.1 Hz."""
-    return {f"p_cmd_{seg}_psi": pmax / 2 * (1 + np.sin(2 * np.pi * 0.1 * t_s + ph))
-            for seg, ph in ((2, 0.0), (3, 2 * np.pi / 3), (4, 4 * np.pi / 3))}
+    return {
+        f"p_cmd_{seg}_psi": pmax / 2 * (1 + np.sin(2 * np.pi * 0.1 * t_s + ph))
+        for seg, ph in ((2, 0.0), (3, 2 * np.pi / 3), (4, 4 * np.pi / 3))
+    }
 
 
 @pytest.fixture(scope="module")
@@ -77,8 +79,13 @@ def test_every_subset_agrees_with_the_straightforward_loop(trial_files: list[Pat
     for n, path in enumerate(trial_files):
         trial = read_trial(path)
         p = trial_problems(trial)
-        fast = subset_scores(GramStats.of(p.theta.x, p.theta.y, p.theta.n_train),
-                             GramStats.of(p.memory.x, p.memory.y, p.memory.n_train), 20, DELAYS, 0.01)
+        fast = subset_scores(
+            GramStats.of(p.theta.x, p.theta.y, p.theta.n_train),
+            GramStats.of(p.memory.x, p.memory.y, p.memory.n_train),
+            20,
+            DELAYS,
+            0.01,
+        )
         assert [s.sensors for s in fast] == all_subsets() and len(fast) == 31
         worst_nmse = worst_mc = 0.0
         for score in fast:
@@ -87,8 +94,10 @@ def test_every_subset_agrees_with_the_straightforward_loop(trial_files: list[Pat
             worst_nmse = max(worst_nmse, abs(score.nmse - ref.nmse_test))
             if n == 0 and score.sensors in MC_SAMPLE:
                 worst_mc = max(worst_mc, abs(score.mc - reference_mc(path, pouches)))
-        print(f"\n{path.name}: largest |fast - loop| over 31 subsets: NMSE {worst_nmse:.1e}"
-              + (f", MC over {len(MC_SAMPLE)} of them {worst_mc:.1e}" if n == 0 else ""))
+        print(
+            f"\n{path.name}: largest |fast - loop| over 31 subsets: NMSE {worst_nmse:.1e}"
+            + (f", MC over {len(MC_SAMPLE)} of them {worst_mc:.1e}" if n == 0 else "")
+        )
         assert worst_nmse <= 1e-9 and worst_mc <= 1e-9
 
 
@@ -107,8 +116,14 @@ def test_the_full_set_is_host_train_s_number(trial_files: list[Path]) -> None:
 def test_the_product_s_own_reference_loop_agrees_too(trial_files: list[Path]) -> None:
     p = trial_problems(read_trial(trial_files[0]))
     sets = [(0,), (1, 4), (0, 1, 2, 3, 4)]
-    fast = subset_scores(GramStats.of(p.theta.x, p.theta.y, p.theta.n_train),
-                         GramStats.of(p.memory.x, p.memory.y, p.memory.n_train), 20, DELAYS, 0.01, sets)
+    fast = subset_scores(
+        GramStats.of(p.theta.x, p.theta.y, p.theta.n_train),
+        GramStats.of(p.memory.x, p.memory.y, p.memory.n_train),
+        20,
+        DELAYS,
+        0.01,
+        sets,
+    )
     slow = reference_scores(p.theta, p.memory, 20, DELAYS, 0.01, sets)
     for a, b in zip(fast, slow, strict=True):
         assert a.nmse == pytest.approx(b.nmse, abs=1e-9) and a.mc == pytest.approx(b.mc, abs=1e-9)
@@ -123,9 +138,11 @@ def test_best_subsets_take_the_lowest_median() -> None:
         return [SubsetScore(s, scores.get(s, 1.0), None) for s in all_subsets()]
 
     # (4,) is best alone in two of three trials; (1, 4) has the lowest median among pairs
-    trials = [trial({(4,): 0.5, (0,): 0.9, (1, 4): 0.2, (1, 2, 4): 0.15}),
-              trial({(4,): 0.6, (0,): 0.4, (1, 4): 0.3, (0, 1): 0.1}),
-              trial({(4,): 0.55, (0,): 0.95, (1, 4): 0.25, (1, 2, 4): 0.2})]
+    trials = [
+        trial({(4,): 0.5, (0,): 0.9, (1, 4): 0.2, (1, 2, 4): 0.15}),
+        trial({(4,): 0.6, (0,): 0.4, (1, 4): 0.3, (0, 1): 0.1}),
+        trial({(4,): 0.55, (0,): 0.95, (1, 4): 0.25, (1, 2, 4): 0.2}),
+    ]
     best = best_subsets(trials)
     assert best[1] == (4,) and best[2] == (1, 4) and best[3] == (1, 2, 4) and best[5] == (0, 1, 2, 3, 4)
 

@@ -69,8 +69,14 @@ def mixtures(seed: int, n: int, m: int, sources: int, noise: float) -> np.ndarra
     return latent @ mixing + offsets + noise * rng.standard_normal((n, m))
 
 
-MIXTURES = [(1, 500, 5, 1, 0.01), (2, 2000, 5, 2, 0.1), (3, 300, 5, 5, 1.0), (4, 1000, 3, 2, 0.5),
-            (5, 50, 5, 3, 0.0), (6, 18000, 5, 1, 0.05)]
+MIXTURES = [
+    (1, 500, 5, 1, 0.01),
+    (2, 2000, 5, 2, 0.1),
+    (3, 300, 5, 5, 1.0),
+    (4, 1000, 3, 2, 0.5),
+    (5, 50, 5, 3, 0.0),
+    (6, 18000, 5, 1, 0.05),
+]
 
 
 @pytest.mark.parametrize(("seed", "n", "m", "sources", "noise"), MIXTURES)
@@ -88,8 +94,12 @@ def test_metrics_match_independent_implementations(seed: int, n: int, m: int, so
 N = 1000
 _t = np.arange(N) / N
 # Zero-mean, equal-variance and mutually orthogonal over whole periods: uncorrelated exactly.
-A, B, C, D = (np.sin(2 * np.pi * 3 * _t), np.cos(2 * np.pi * 5 * _t), np.sin(2 * np.pi * 7 * _t),
-              np.cos(2 * np.pi * 11 * _t))
+A, B, C, D = (
+    np.sin(2 * np.pi * 3 * _t),
+    np.cos(2 * np.pi * 5 * _t),
+    np.sin(2 * np.pi * 7 * _t),
+    np.cos(2 * np.pi * 11 * _t),
+)
 
 # (name, columns, r_bar, PC1 share of the covariance, PC1 share of the correlation matrix),
 # the answers worked out by hand from the definitions.
@@ -148,12 +158,15 @@ def test_the_share_is_never_below_one_over_the_pouch_count() -> None:
         assert mean_pairwise_correlation(x) == pytest.approx(r.mean(), abs=1e-12)
 
 
-@pytest.mark.parametrize(("signals", "message"), [
-    (A, r"2-D array"),
-    (np.column_stack([A]), r"at least 2 pouches"),
-    (np.column_stack([A, B])[:2], r"at least 3 samples"),
-    (np.column_stack([A, B, np.where(_t < 0.5, C, np.nan)]), r"NaN or inf in pouch\(es\) \[3\]"),
-])
+@pytest.mark.parametrize(
+    ("signals", "message"),
+    [
+        (A, r"2-D array"),
+        (np.column_stack([A]), r"at least 2 pouches"),
+        (np.column_stack([A, B])[:2], r"at least 3 samples"),
+        (np.column_stack([A, B, np.where(_t < 0.5, C, np.nan)]), r"NaN or inf in pouch\(es\) \[3\]"),
+    ],
+)
 def test_bad_signals_are_refused_naming_the_problem(signals: np.ndarray, message: str) -> None:
     for metric in (mean_pairwise_correlation, pc1_variance_share):
         with pytest.raises(PneumaError, match=message):
@@ -183,8 +196,7 @@ def test_counts_to_psi_follows_calibration_md() -> None:
     assert step == pytest.approx([1.40625e-3] * 5)
 
 
-def made_up_trial(seconds: float, before: int = 2, after: int = 50, t0_us: int = 1_234_567,
-                  rng: int = 0) -> Trial:
+def made_up_trial(seconds: float, before: int = 2, after: int = 50, t0_us: int = 1_234_567, rng: int = 0) -> Trial:
     """A recorded trial as the recorder writes one: ``before`` idle rows, ``seconds`` with the
     waveform active, ``after`` idle rows (its 0.5 s after the end), one row per 10 ms. The
     pressures are one sine, scaled and offset per pouch, plus noise."""
@@ -193,11 +205,20 @@ def made_up_trial(seconds: float, before: int = 2, after: int = 50, t0_us: int =
     active = (k >= before) & (k < n - after)
     wave = np.sin(2 * np.pi * 0.1 * k / 100)
     noise = np.random.default_rng(rng).standard_normal((n, 5))
-    ticks = {"t_s": k / 100, "device_time_us": (t0_us + 10_000 * k).astype(float),
-             "status": np.where(active, 1.0, 0.0), "faults": np.zeros(n),
-             **{f"p{i}_psi": 2.0 + i + (i + 1) * wave + 0.1 * noise[:, i - 1] for i in range(1, 6)}}
-    meta = {"format": "pneumarc-trial", "complete": True, "firmware": {"tick_hz": 100},
-            "trial": {"topology": "sealed"}, "calibration": Calibration.nominal(0).to_dict()}
+    ticks = {
+        "t_s": k / 100,
+        "device_time_us": (t0_us + 10_000 * k).astype(float),
+        "status": np.where(active, 1.0, 0.0),
+        "faults": np.zeros(n),
+        **{f"p{i}_psi": 2.0 + i + (i + 1) * wave + 0.1 * noise[:, i - 1] for i in range(1, 6)},
+    }
+    meta = {
+        "format": "pneumarc-trial",
+        "complete": True,
+        "firmware": {"tick_hz": 100},
+        "trial": {"topology": "sealed"},
+        "calibration": Calibration.nominal(0).to_dict(),
+    }
     return Trial(TrialPaths.of("made_up"), meta, ticks, {})
 
 
@@ -208,7 +229,7 @@ def changed(trial: Trial, row: int, change: str) -> Trial:
         ticks = {name: np.delete(col, row) for name, col in ticks.items()}
     elif change == "repeat":
         ticks = {name: np.insert(col, row, col[row]) for name, col in ticks.items()}
-        ticks["t_s"][row + 1:] += 0.01  # the recorder's own clock runs on; the device's repeats
+        ticks["t_s"][row + 1 :] += 0.01  # the recorder's own clock runs on; the device's repeats
     elif change == "fault":
         ticks["faults"][row] = 1 << 4  # pouch 5 stale
     elif change == "timeout":
@@ -227,13 +248,16 @@ def test_the_window_drops_the_first_and_last_seconds(tool: ModuleType) -> None:
     assert tool.window(made_up_trial(30.0), DISCARD).tolist() == list(range(1001, 2051))
 
 
-@pytest.mark.parametrize(("change", "message"), [
-    ("drop", r"telemetry not one frame per 10000 us: 20000 us between the rows at 14\.99 s and 15\.01 s"),
-    ("repeat", r"telemetry not one frame per 10000 us: 0 us between the rows at 15\.00 s and 15\.01 s"),
-    ("fault", r"faults 0x0010 at 15\.00 s"),
-    ("timeout", r"host timeout at 15\.00 s"),
-    ("inactive", r"waveform inactive at 15\.00 s"),
-])
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ("drop", r"telemetry not one frame per 10000 us: 20000 us between the rows at 14\.99 s and 15\.01 s"),
+        ("repeat", r"telemetry not one frame per 10000 us: 0 us between the rows at 15\.00 s and 15\.01 s"),
+        ("fault", r"faults 0x0010 at 15\.00 s"),
+        ("timeout", r"host timeout at 15\.00 s"),
+        ("inactive", r"waveform inactive at 15\.00 s"),
+    ],
+)
 def test_a_bad_tick_in_the_window_fails_the_trial(tool: ModuleType, change: str, message: str) -> None:
     trial = changed(made_up_trial(30.0), 1500, change)  # 15 s into the file
     with pytest.raises(tool.TrialError, match=message):
@@ -272,8 +296,7 @@ def test_an_incomplete_trial_fails(tool: ModuleType) -> None:
 
 
 def test_a_trial_too_short_for_its_discards_is_a_usage_error() -> None:
-    run = subprocess.run([sys.executable, str(SCRIPT), "--seconds", "20"], capture_output=True, text=True,
-                         timeout=60)
+    run = subprocess.run([sys.executable, str(SCRIPT), "--seconds", "20"], capture_output=True, text=True, timeout=60)
     assert run.returncode == 2
     assert "leaves 0 s after discarding 10 s at each end" in run.stderr
 
@@ -283,8 +306,12 @@ ROW = re.compile(r"^(coupled|sealed)\s+(\S+)\s+0\.\d{3} ± 0\.\d{3}\s+(\S+)\s+\S
 
 
 def test_a_20_s_trial_prints_both_topologies(native: list[str]) -> None:
-    run = subprocess.run([sys.executable, str(SCRIPT), "--seconds", "20", "--discard", "5", "--seed", "3"],
-                         capture_output=True, text=True, timeout=300)
+    run = subprocess.run(
+        [sys.executable, str(SCRIPT), "--seconds", "20", "--discard", "5", "--seed", "3"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert run.returncode == 0, run.stderr
     rows = {m[1]: m for m in ROW.finditer(run.stdout)}
     assert sorted(rows) == ["coupled", "sealed"], run.stdout

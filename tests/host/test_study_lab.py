@@ -27,8 +27,10 @@ LOGS = [  # file, preset, extra import options, the README's NMSE range (loosene
     ("oct25_cleaned_experiment_1.csv", "oct25-cleaned", ["--waveform", "axial"], (0.8, 1.3)),
 ]
 
-pytestmark = pytest.mark.skipif(not LAB.is_dir(), reason=f"the lab's logs are not here ({LAB} is absent): "
-                                "nothing to study (they are not part of the project)")
+pytestmark = pytest.mark.skipif(
+    not LAB.is_dir(),
+    reason=f"the lab's logs are not here ({LAB} is absent): nothing to study (they are not part of the project)",
+)
 
 
 def run(argv: list[str]) -> str:

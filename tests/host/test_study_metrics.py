@@ -43,7 +43,7 @@ def tdl_state(u: np.ndarray, lags: list[int]) -> np.ndarray:
     """Columns u[t - lag] (zeros before the start)."""
     out = np.zeros((len(u), len(lags)))
     for j, lag in enumerate(lags):
-        out[lag:, j] = u[:len(u) - lag]
+        out[lag:, j] = u[: len(u) - lag]
     return out
 
 
@@ -61,8 +61,14 @@ def test_memory_capacity_of_a_tapped_delay_line() -> None:
 def test_memory_capacity_averages_over_the_inputs() -> None:
     rng = np.random.default_rng(3)
     u = rng.standard_normal((20_000, 3))
-    state = np.column_stack([tdl_state(u[:, 0], [1])[:, 0], tdl_state(u[:, 1], [2])[:, 0],
-                             tdl_state(u[:, 2], [3])[:, 0], rng.standard_normal((20_000, 2))])
+    state = np.column_stack(
+        [
+            tdl_state(u[:, 0], [1])[:, 0],
+            tdl_state(u[:, 1], [2])[:, 0],
+            tdl_state(u[:, 2], [3])[:, 0],
+            rng.standard_normal((20_000, 2)),
+        ]
+    )
     r2 = M.delay_r2(state, u, delays=40)
     for k, j in ((1, 0), (2, 1), (3, 2)):
         assert r2[k - 1, j] > 1 - 1e-4

@@ -37,9 +37,20 @@ from pneumarc.trial import read_trial
 WIRING = ["ADS1115 #0 AIN0", "ADS1115 #0 AIN1", "ADS1115 #0 AIN2", "ADS1115 #0 AIN3", "ADS1115 #1 AIN0"]
 
 
-def write(folder: Path, name: str, seconds: float = 45.0, seed: int = 0, *, topology: str = "sealed",
-          p0: float = 1.0, waveform: str = "circular", pmax: float = 10.0, tick_hz: int = 100,
-          wiring: list[str] | None = None, truth: bool = True) -> Path:
+def write(
+    folder: Path,
+    name: str,
+    seconds: float = 45.0,
+    seed: int = 0,
+    *,
+    topology: str = "sealed",
+    p0: float = 1.0,
+    waveform: str = "circular",
+    pmax: float = 10.0,
+    tick_hz: int = 100,
+    wiring: list[str] | None = None,
+    truth: bool = True,
+) -> Path:
     t = synthetic_trial(folder / name, seconds, seed, p0_psi=p0, pmax_psi=pmax, arm=seed)
     ts = t.ticks["t_s"]
     for seg, ph in ((2, 0.0), (3, 2 * np.pi / 3), (4, 4 * np.pi / 3)):
@@ -47,8 +58,14 @@ def write(folder: Path, name: str, seconds: float = 45.0, seed: int = 0, *, topo
     if not truth:
         t.ticks["theta_deg"] = np.full(len(ts), np.nan)
         t.ticks["mocap_valid"] = np.zeros(len(ts))
-    t.meta["trial"] = {"topology": topology, "p0_psi": p0, "waveform": waveform, "pmax_psi": pmax, "period_s": 10.0,
-                       "duration_s": seconds}
+    t.meta["trial"] = {
+        "topology": topology,
+        "p0_psi": p0,
+        "waveform": waveform,
+        "pmax_psi": pmax,
+        "period_s": 10.0,
+        "duration_s": seconds,
+    }
     t.meta["source"] = {"kind": "record"}
     t.meta["firmware"] = {"tick_hz": tick_hz, "pouch_wiring": wiring or WIRING}
     write_trial(folder / name, t)
@@ -69,8 +86,9 @@ def campaign(tmp_path_factory: pytest.TempPathFactory) -> Path:
     for topology in ("coupled", "sealed"):
         for waveform in ("axial", "circular"):
             for pmax in (5.0, 10.0):
-                write(folder, f"{topology}_{waveform}_{pmax:g}", seed=i, topology=topology, waveform=waveform,
-                      pmax=pmax)
+                write(
+                    folder, f"{topology}_{waveform}_{pmax:g}", seed=i, topology=topology, waveform=waveform, pmax=pmax
+                )
                 i += 1
     return folder
 
@@ -80,14 +98,31 @@ def test_host_study_writes_the_report(campaign: Path, tmp_path: Path) -> None:
     code, stdout, stderr = run(["study", str(campaign), "--out", str(out)])
     assert code == 0, stderr
     print("\n" + stdout)
-    for printed in ("0.842", "0.148", "5.1 ± 5.1", "22.9 ± 6.5", "0.992 ± 0.005", "0.931 ± 0.055", "0.902 ± 0.060",
-                    "0.112 ± 0.060", "0.0072 ± 0.0012", "0.0044 ± 0.0015"):  # the paper's Table 2
+    for printed in (
+        "0.842",
+        "0.148",
+        "5.1 ± 5.1",
+        "22.9 ± 6.5",
+        "0.992 ± 0.005",
+        "0.931 ± 0.055",
+        "0.902 ± 0.060",
+        "0.112 ± 0.060",
+        "0.0072 ± 0.0012",
+        "0.0044 ± 0.0015",
+    ):  # the paper's Table 2
         assert printed in stdout
     assert "coupled (n=4)" in stdout and "sealed (n=4)" in stdout
     assert "{P5}, {P2, P5}, {P2, P3, P5}, {P1, P2, P3, P5}, {P1, P2, P3, P4, P5}" in stdout  # the paper's subsets
     names = sorted(p.name for p in out.iterdir())
-    assert names == ["fig2_performance.png", "fig3_diversity.png", "fig4_regime.png", "fig5_ablation.png",
-                     "report.md", "study.json", "trials.csv"]
+    assert names == [
+        "fig2_performance.png",
+        "fig3_diversity.png",
+        "fig4_regime.png",
+        "fig5_ablation.png",
+        "report.md",
+        "study.json",
+        "trials.csv",
+    ]
     doc = json.loads((out / "study.json").read_text())
     import pandas as pd
 
@@ -126,12 +161,39 @@ def test_per_trial_numbers_against_independent_ones(campaign: Path) -> None:
     assert axial.inputs == (3,), "the axial waveform drives segment 3 alone: MC's input (the paper)"
 
 
-def fake(name: str, topology: str, waveform: str, p0: float, pmax: float, nmse: float, r_bar: float, pr: float,
-         bending: float) -> TrialResult:
+def fake(
+    name: str,
+    topology: str,
+    waveform: str,
+    p0: float,
+    pmax: float,
+    nmse: float,
+    r_bar: float,
+    pr: float,
+    bending: float,
+) -> TrialResult:
     settings = {"topology": topology, "waveform": waveform, "p0_psi": p0, "pmax_psi": pmax}
     subsets = [SubsetScore(s, nmse + 0.01 * len(s), 1.0) for s in all_subsets()]
-    return TrialResult(name, settings, "record", "counts", 1000, nmse, 10 * r_bar, r_bar, r_bar / 2, 0.9, pr, 0.01,
-                       0.005, bending, (2, 3, 4), 700, 300, subsets)
+    return TrialResult(
+        name,
+        settings,
+        "record",
+        "counts",
+        1000,
+        nmse,
+        10 * r_bar,
+        r_bar,
+        r_bar / 2,
+        0.9,
+        pr,
+        0.01,
+        0.005,
+        bending,
+        (2, 3, 4),
+        700,
+        300,
+        subsets,
+    )
 
 
 def test_aggregates_against_scipy_and_numpy() -> None:
@@ -141,8 +203,18 @@ def test_aggregates_against_scipy_and_numpy() -> None:
         for waveform in ("triangular", "axial", "circular"):
             for p0 in (1.0, 2.0, 3.0):
                 for pmax in (10.0, 5.0):
-                    rows.append((topology, waveform, p0, pmax, float(rng.uniform(0, 1)), float(rng.uniform(0.9, 1)),
-                                 float(rng.uniform(1, 2)), float(rng.uniform(1, 3))))
+                    rows.append(
+                        (
+                            topology,
+                            waveform,
+                            p0,
+                            pmax,
+                            float(rng.uniform(0, 1)),
+                            float(rng.uniform(0.9, 1)),
+                            float(rng.uniform(1, 2)),
+                            float(rng.uniform(1, 3)),
+                        )
+                    )
     results = [fake(f"t{i}", *r) for i, r in enumerate(rows)]
     study = aggregate(results[::-1])
     by = {(r[0], r[1], r[2], r[3]): r for r in rows}
@@ -167,13 +239,15 @@ def test_aggregates_against_scipy_and_numpy() -> None:
         assert g["r_bar"]["sd"] == pytest.approx(np.std([r[5] for r in rows if r[0] == topology], ddof=1))
         for p0 in (1.0, 2.0, 3.0):
             v = study.aggregates["regime"]["p0"][topology][f"{p0:g}"]
-            assert v["nmse"]["median"] == pytest.approx(np.median([r[4] for r in rows if r[0] == topology
-                                                                   and r[2] == p0]))
+            assert v["nmse"]["median"] == pytest.approx(
+                np.median([r[4] for r in rows if r[0] == topology and r[2] == p0])
+            )
     sp = st.spearmanr([r[5] for r in rows], [r[4] for r in rows])
     assert t["spearman_rbar_nmse"]["statistic"] == pytest.approx(sp.statistic, abs=1e-12)
     assert t["spearman_rbar_nmse"]["p"] == pytest.approx(sp.pvalue, rel=1e-9)
-    assert t["spearman_pr_nmse"]["p"] == pytest.approx(st.spearmanr([r[6] for r in rows], [r[4] for r in rows]).pvalue,
-                                                      rel=1e-9)
+    assert t["spearman_pr_nmse"]["p"] == pytest.approx(
+        st.spearmanr([r[6] for r in rows], [r[4] for r in rows]).pvalue, rel=1e-9
+    )
     assert t["median_nmse_reduction"] == pytest.approx(1 - np.median(sealed) / np.median(coupled))
     assert study.aggregates["ablation"]["best"]["2"] == ["P1", "P2"]  # the first pair, all pairs tie
     table = table2(study)
@@ -195,12 +269,15 @@ def test_a_trial_without_ground_truth_is_listed_and_kept_for_diversity(tmp_path:
     assert sealed["r_bar"]["n"] == 2 and sealed["nmse"]["n"] == 1
 
 
-@pytest.mark.parametrize(("case", "message"), [
-    ("incomplete", "is incomplete: it stopped early: interrupted (Ctrl-C); its last row is at t = "),
-    ("rate", "mixed sampling rates"),
-    ("map", "mixed sensor maps"),
-    ("short", "lasts 20.2 s: too short for the study"),
-])
+@pytest.mark.parametrize(
+    ("case", "message"),
+    [
+        ("incomplete", "is incomplete: it stopped early: interrupted (Ctrl-C); its last row is at t = "),
+        ("rate", "mixed sampling rates"),
+        ("map", "mixed sensor maps"),
+        ("short", "lasts 20.2 s: too short for the study"),
+    ],
+)
 def test_bad_input_is_one_line_and_writes_nothing(tmp_path: Path, case: str, message: str) -> None:
     trials = tmp_path / "trials"
     trials.mkdir()

@@ -15,8 +15,7 @@ import scipy.stats as st
 from pneumarc.errors import PneumaError
 from pneumarc.study import stats as S
 
-CASES = [(1, 5, 0.3), (2, 9, 0.5), (3, 13, 0.0), (4, 18, 1.0), (5, 30, 0.2), (6, 50, 0.4), (7, 51, 0.1),
-         (8, 120, 0.05)]
+CASES = [(1, 5, 0.3), (2, 9, 0.5), (3, 13, 0.0), (4, 18, 1.0), (5, 30, 0.2), (6, 50, 0.4), (7, 51, 0.1), (8, 120, 0.05)]
 
 
 @pytest.mark.parametrize(("seed", "n", "shift"), CASES)

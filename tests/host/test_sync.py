@@ -64,8 +64,10 @@ def test_aligner_maps_device_ticks_onto_the_mocap_clock(rate: float, mocap_laten
     transmit = exposure + mocap_latency_s
     moc_rx = arrivals(rng, transmit - offset, 50.0, rate, 0.0002)
     al = Aligner()
-    events = sorted([(r, "d", s) for r, s in zip(dev_rx, dev, strict=True)]
-                    + [(r, "m", s) for r, s in zip(moc_rx, transmit, strict=True)])
+    events = sorted(
+        [(r, "d", s) for r, s in zip(dev_rx, dev, strict=True)]
+        + [(r, "m", s) for r, s in zip(moc_rx, transmit, strict=True)]
+    )
     for r, kind, s in events:
         if kind == "d":
             al.add_telemetry(s, r)

@@ -8,12 +8,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from train_helpers import write_synthetic
 
 from pneumarc.cli import main
 from pneumarc.train import load, parse_header, train
 from pneumarc.train.search import CYCLE_MODEL, MEASURED_CYCLES, readout_cycles
 from pneumarc.train.synthetic import synthetic_trial, write_trial
+from train_helpers import write_synthetic
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -33,8 +33,18 @@ def test_help_names_the_options(capsys) -> None:
         main(["train", "--help"])
     assert e.value.code == 0
     out = capsys.readouterr().out
-    for word in ("--sensors", "--lags", "--alpha", "--out", "--json", "--search", "--bench", "--check",
-                 "--calibration", "pouch numbers"):
+    for word in (
+        "--sensors",
+        "--lags",
+        "--alpha",
+        "--out",
+        "--json",
+        "--search",
+        "--bench",
+        "--check",
+        "--calibration",
+        "pouch numbers",
+    ):
         assert word in out, word
 
 
@@ -44,8 +54,10 @@ def test_train_prints_and_writes(trial: Path, tmp_path: Path, capsys) -> None:
     text = capsys.readouterr().out
     r = train([trial], (1, 2, 4), 20)
     m = r.metrics
-    assert f"train {m['nmse_train']:.6g}, test {m['nmse_test_float']:.6g} (float), test " \
-           f"{m['nmse_test_fixed']:.6g} (fixed point)" in text
+    assert (
+        f"train {m['nmse_train']:.6g}, test {m['nmse_test_float']:.6g} (float), test "
+        f"{m['nmse_test_fixed']:.6g} (fixed point)" in text
+    )
     assert "targets met" in text and "under 2^39" in text and f"0x{r.fixed.hash:08X}" in text
     assert sorted(p.name for p in out.iterdir()) == ["model.json", "readout_weights.h"]
     parsed = parse_header((out / "readout_weights.h").read_text())
@@ -60,8 +72,15 @@ def test_json_summary(trial: Path, capsys) -> None:
     assert main(["train", str(trial), "--json"]) == 0
     s = json.loads(capsys.readouterr().out)
     r = train([trial])
-    for key in ("nmse_train", "nmse_test_float", "nmse_test_fixed", "max_abs_delta_deg", "nmse_rel_increase",
-                "samples_train", "samples_test"):
+    for key in (
+        "nmse_train",
+        "nmse_test_float",
+        "nmse_test_fixed",
+        "max_abs_delta_deg",
+        "nmse_rel_increase",
+        "samples_train",
+        "samples_test",
+    ):
         assert s[key] == r.metrics[key], key
     assert s["sensors"] == [0, 1, 2, 3, 4] and s["pouches"] == ["P1", "P2", "P3", "P4", "P5"] and s["lags"] == 20
     assert s["fixed"]["model"]["hash"] == f"0x{r.fixed.hash:08X}" and s["fixed"]["proof"]["holds"]
@@ -80,8 +99,9 @@ def test_existing_outputs_are_kept_unless_overwrite(trial: Path, tmp_path: Path,
     assert not list(out.glob("*.tmp"))
 
 
-def _variant(folder: Path, name: str, seconds: float = 50.0, edit=None, cell: tuple[str, int, str] | None = None
-             ) -> Path:
+def _variant(
+    folder: Path, name: str, seconds: float = 50.0, edit=None, cell: tuple[str, int, str] | None = None
+) -> Path:
     """A synthetic trial, its columns edited before writing, or one CSV cell (column, row, text)
     replaced after (TrialWriter never writes "inf": another tool might)."""
     t = synthetic_trial(folder / name, seconds, 7)
@@ -102,6 +122,7 @@ def _variant(folder: Path, name: str, seconds: float = 50.0, edit=None, cell: tu
 def _set(column: str, rows: slice, value: float):
     def edit(ticks: dict) -> None:
         ticks[column][rows] = value
+
     return edit
 
 
@@ -116,17 +137,33 @@ def _steep(ticks: dict) -> None:
 BAD = [
     ("short", dict(seconds=15.0), [], "lasts 14.99 s: no longer than the 10 s discarded at each end"),
     ("few_rows", dict(seconds=20.6), ["--lags", "102"], "fewer than the 102 lags of one sample"),
-    ("nan_count", dict(edit=_set("count_3", slice(2000, 2005), np.nan)), [],
-     "count_3 has 5 missing or infinite values in the rows kept after the margins"),
-    ("inf_count", dict(cell=("count_4", 2500, "inf")), [], "count_4 has 1 missing or infinite values in the rows "
-     "kept after the margins (the first, infinite, at row 2500"),
+    (
+        "nan_count",
+        dict(edit=_set("count_3", slice(2000, 2005), np.nan)),
+        [],
+        "count_3 has 5 missing or infinite values in the rows kept after the margins",
+    ),
+    (
+        "inf_count",
+        dict(cell=("count_4", 2500, "inf")),
+        [],
+        "count_4 has 1 missing or infinite values in the rows kept after the margins (the first, infinite, at row 2500",
+    ),
     ("inf_psi", dict(cell=("p2_psi", 3000, "-inf")), ["--input", "psi"], "p2_psi has 1 missing or infinite values"),
-    ("nan_psi", dict(edit=_set("p5_psi", slice(1500, 1600), np.nan)), ["--input", "psi"],
-     "p5_psi has 100 missing or infinite values"),
+    (
+        "nan_psi",
+        dict(edit=_set("p5_psi", slice(1500, 1600), np.nan)),
+        ["--input", "psi"],
+        "p5_psi has 100 missing or infinite values",
+    ),
     ("inf_theta", dict(cell=("theta_deg", 2100, "inf")), [], "theta_deg has infinite values"),
     ("no_mocap", dict(edit=_set("theta_deg", slice(0, None), np.nan)), [], "only 0 samples with a valid target"),
-    ("good_for_sensors", {}, ["--sensors", "0,2"], "--sensors 0,2: pouch 0 does not exist (the sensing column has "
-     "P1..P5)"),
+    (
+        "good_for_sensors",
+        {},
+        ["--sensors", "0,2"],
+        "--sensors 0,2: pouch 0 does not exist (the sensing column has P1..P5)",
+    ),
     ("good_for_sensors", {}, ["--sensors", "2,6"], "pouch 6 does not exist"),
     ("good_for_sensors", {}, ["--sensors", "2,3,2"], "--sensors 2,3,2: pouch 2 is given more than once"),
     ("good_for_sensors", {}, ["--sensors", "2;3"], "expected pouch numbers 1..5 separated by commas"),
@@ -137,8 +174,9 @@ BAD = [
 
 
 @pytest.mark.parametrize(("name", "kwargs", "argv", "message"), BAD, ids=[f"{b[0]}{' '.join(b[2])}" for b in BAD])
-def test_bad_input_is_one_line_and_writes_nothing(folder: Path, tmp_path: Path, capsys, name: str, kwargs: dict,
-                                                  argv: list[str], message: str) -> None:
+def test_bad_input_is_one_line_and_writes_nothing(
+    folder: Path, tmp_path: Path, capsys, name: str, kwargs: dict, argv: list[str], message: str
+) -> None:
     path = _variant(folder, name, **kwargs)
     out = tmp_path / "out"
     out.mkdir()
@@ -177,10 +215,12 @@ def test_a_header_of_an_incompatible_firmware(trial: Path, tmp_path: Path, capsy
 
 
 def test_missing_things_are_one_line(tmp_path: Path, capsys) -> None:
-    for argv, message in ((["train"], "give the trials to train on"),
-                          (["train", str(tmp_path / "nope")], "not found"),
-                          (["export", str(tmp_path)], "model.json not found"),
-                          (["train", "--bench", "0"], "--bench 0")):
+    for argv, message in (
+        (["train"], "give the trials to train on"),
+        (["train", str(tmp_path / "nope")], "not found"),
+        (["export", str(tmp_path)], "model.json not found"),
+        (["train", "--bench", "0"], "--bench 0"),
+    ):
         assert main(argv) == 2
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and message in err, err
@@ -203,8 +243,7 @@ def test_a_psi_model_saves_but_writes_no_header(tmp_path: Path, capsys) -> None:
 
 
 def test_search_prints_nmse_beside_the_cost(trial: Path, capsys) -> None:
-    assert main(["train", str(trial), "--search", "--search-lags", "5,20", "--search-max-sensors", "2",
-                 "--json"]) == 0
+    assert main(["train", str(trial), "--search", "--search-lags", "5,20", "--search-max-sensors", "2", "--json"]) == 0
     s = json.loads(capsys.readouterr().out)
     cands = s["candidates"]
     assert len(cands) == (5 + 10) * 2

@@ -19,11 +19,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from train_helpers import reference_pipeline
 
 from pneumarc.calibration import Calibration
 from pneumarc.cli import main
 from pneumarc.trial import read_trial
+from train_helpers import reference_pipeline
 
 LAB = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "lab"
 LOGS = [  # file, preset, the lab README's test NMSE range (loosened where noted in the test)
@@ -32,8 +32,10 @@ LOGS = [  # file, preset, the lab README's test NMSE range (loosened where noted
     ("oct25_cleaned_experiment_1.csv", "oct25-cleaned", (0.8, 1.3)),
 ]
 
-pytestmark = pytest.mark.skipif(not LAB.is_dir(), reason=f"the lab's logs are not here ({LAB} is absent): "
-                                "nothing to train on (they are not part of the project)")
+pytestmark = pytest.mark.skipif(
+    not LAB.is_dir(),
+    reason=f"the lab's logs are not here ({LAB} is absent): nothing to train on (they are not part of the project)",
+)
 
 
 def run(argv: list[str]) -> str:
@@ -55,13 +57,16 @@ def imported(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
 
 @pytest.mark.parametrize(("name", "preset_name", "expected"), LOGS, ids=[n for n, _, _ in LOGS])
-def test_lab_log_trains_as_the_paper_pipeline(imported: dict[str, Path], name: str, preset_name: str,
-                                              expected: tuple[float, float]) -> None:
+def test_lab_log_trains_as_the_paper_pipeline(
+    imported: dict[str, Path], name: str, preset_name: str, expected: tuple[float, float]
+) -> None:
     trial = imported[name]
     s = json.loads(run(["train", str(trial), "--json"]))
     want = reference_pipeline([trial], [1, 2, 3, 4, 5], column="p{}_psi", ticks_us=None)  # the logger's clock
-    print(f"\n{name}: test NMSE {s['nmse_test_float']:.4f} (train {s['nmse_train']:.4f}; independent pandas "
-          f"version {want.nmse_test:.4f}), {s['samples_train']} train / {s['samples_test']} test samples")
+    print(
+        f"\n{name}: test NMSE {s['nmse_test_float']:.4f} (train {s['nmse_train']:.4f}; independent pandas "
+        f"version {want.nmse_test:.4f}), {s['samples_train']} train / {s['samples_test']} test samples"
+    )
     assert s["input"] == "psi" and not s["quantisable"] and s["nmse_test_fixed"] is None
     assert math.isclose(s["nmse_test_float"], want.nmse_test, rel_tol=1e-9)
     assert math.isclose(s["nmse_train"], want.nmse_train, rel_tol=1e-9)
@@ -73,8 +78,9 @@ def test_lab_log_trains_as_the_paper_pipeline(imported: dict[str, Path], name: s
 
 
 @pytest.mark.parametrize(("name", "preset_name", "expected"), LOGS, ids=[n for n, _, _ in LOGS])
-def test_lab_log_quantised_through_the_nominal_calibration(imported: dict[str, Path], name: str, preset_name: str,
-                                                           expected: tuple[float, float], tmp_path: Path) -> None:
+def test_lab_log_quantised_through_the_nominal_calibration(
+    imported: dict[str, Path], name: str, preset_name: str, expected: tuple[float, float], tmp_path: Path
+) -> None:
     trial = imported[name]
     # every logged pressure is within half a count of a whole count at the nominal conversion: the counts
     # the firmware would have streamed are recovered exactly
@@ -84,9 +90,11 @@ def test_lab_log_quantised_through_the_nominal_calibration(imported: dict[str, P
     counts = np.floor(offset + psi / gain + 0.5)
     assert np.nanmax(np.abs((counts - offset) * gain - psi)) < 0.5 * gain[0]
     s = json.loads(run(["train", str(trial), "--calibration", "nominal", "--json", "--out", str(tmp_path / "m")]))
-    print(f"\n{name}: fixed point: test NMSE {s['nmse_test_fixed']:.6f} beside {s['nmse_test_float']:.6f} float "
-          f"({100 * s['nmse_rel_increase']:+.3f} %), max |dtheta| {s['max_abs_delta_deg']:.4f} deg, shift "
-          f"{s['fixed']['model']['shift']}, hash {s['fixed']['model']['hash']}")
+    print(
+        f"\n{name}: fixed point: test NMSE {s['nmse_test_fixed']:.6f} beside {s['nmse_test_float']:.6f} float "
+        f"({100 * s['nmse_rel_increase']:+.3f} %), max |dtheta| {s['max_abs_delta_deg']:.4f} deg, shift "
+        f"{s['fixed']['model']['shift']}, hash {s['fixed']['model']['hash']}"
+    )
     assert s["quantisable"] and s["fixed"]["proof"]["holds"] and not s["fixed"]["proof"]["can_saturate"]
     assert s["nmse_rel_increase"] <= 1e-3 and s["max_abs_delta_deg"] <= 0.05 and s["targets"]["met"]
     assert (tmp_path / "m" / "readout_weights.h").is_file()

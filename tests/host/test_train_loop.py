@@ -40,9 +40,25 @@ def nmse(theta: np.ndarray, theta_hat: np.ndarray) -> float:
 @pytest.mark.usefixtures("native")
 def test_record_train_flash_record_again(tmp_path: Path) -> None:
     started = time.monotonic()
-    done = subprocess.run([sys.executable, str(REPO / "tools" / "full_loop.py"), "--train-seconds", "60",
-                           "--test-seconds", "40", "--seed", "9", "--work", str(tmp_path), "--json"],
-                          capture_output=True, text=True, timeout=240, cwd=REPO)
+    done = subprocess.run(
+        [
+            sys.executable,
+            str(REPO / "tools" / "full_loop.py"),
+            "--train-seconds",
+            "60",
+            "--test-seconds",
+            "40",
+            "--seed",
+            "9",
+            "--work",
+            str(tmp_path),
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=240,
+        cwd=REPO,
+    )
     assert done.returncode in (0, 1), done.stderr
     reported = json.loads(done.stdout)
 
@@ -52,8 +68,9 @@ def test_record_train_flash_record_again(tmp_path: Path) -> None:
     coef, intercept = np.array(model["ridge"]["coef"]), model["ridge"]["intercept"]
     header = (tmp_path / "model" / "readout_weights.h").read_text()
     model_hash = re.search(r"kReadoutWeightsHash = (0x[0-9A-F]{8})u;", header)[1]
-    default_hash = re.search(r"kReadoutWeightsHash = (0x[0-9A-F]{8})u;",
-                             (REPO / "firmware" / "include" / "readout_weights.h").read_text())[1]
+    default_hash = re.search(
+        r"kReadoutWeightsHash = (0x[0-9A-F]{8})u;", (REPO / "firmware" / "include" / "readout_weights.h").read_text()
+    )[1]
     first = json.loads((tmp_path / "train.json").read_text())
     second = json.loads((tmp_path / "test.json").read_text())
     assert first["firmware"]["weights_hash"] == default_hash, "the rig started with the checked-in weights"
@@ -66,7 +83,7 @@ def test_record_train_flash_record_again(tmp_path: Path) -> None:
     counts = kept[[f"count_{s + 1}" for s in sensors]].to_numpy(float).clip(0, 32767)
     t_us = kept["device_time_us"].to_numpy()
     rows = np.arange(lags - 1, len(kept))
-    whole = np.array([np.all(np.diff(t_us[j - lags + 1: j + 1]) == TICK_US) for j in rows])
+    whole = np.array([np.all(np.diff(t_us[j - lags + 1 : j + 1]) == TICK_US) for j in rows])
     valid = (kept["mocap_valid"].to_numpy()[rows] == 1) & kept["theta_deg"].notna().to_numpy()[rows]
     rows = rows[whole & valid]
     x = np.stack([counts[rows - k] for k in range(lags)], axis=1).reshape(len(rows), -1)  # lag-major
@@ -74,10 +91,12 @@ def test_record_train_flash_record_again(tmp_path: Path) -> None:
     chip_hat = kept["theta_hat_deg"].to_numpy()[rows]
     theta = kept["theta_deg"].to_numpy()[rows]
     nmse_float, nmse_chip = nmse(theta, float_hat), nmse(theta, chip_hat)
-    print(f"\nfull loop in {time.monotonic() - started:.0f} s: second trial, {len(rows)} samples: NMSE against mocap "
-          f"{nmse_float:.5f} float model (host), {nmse_chip:.5f} on-chip ({100 * (nmse_chip / nmse_float - 1):+.4f} "
-          f"%); max |on-chip - float| {np.max(np.abs(chip_hat - float_hat)):.4f} deg; fixed point (script) "
-          f"{reported['nmse_fixed']:.5f}")
+    print(
+        f"\nfull loop in {time.monotonic() - started:.0f} s: second trial, {len(rows)} samples: NMSE against mocap "
+        f"{nmse_float:.5f} float model (host), {nmse_chip:.5f} on-chip ({100 * (nmse_chip / nmse_float - 1):+.4f} "
+        f"%); max |on-chip - float| {np.max(np.abs(chip_hat - float_hat)):.4f} deg; fixed point (script) "
+        f"{reported['nmse_fixed']:.5f}"
+    )
 
     assert len(rows) > 0.9 * (len(kept) - lags + 1), "nearly every tick after the margins is a sample"
     assert len(np.unique(chip_hat)) > 500, "the chip's estimate moves: it is not the placeholder's 0"

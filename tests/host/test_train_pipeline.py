@@ -12,11 +12,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from train_helpers import REPO, reference_pipeline, write_synthetic
 
 from pneumarc.errors import PneumaError
 from pneumarc.train import train
 from pneumarc.train.synthetic import synthetic_trial, write_trial
+from train_helpers import REPO, reference_pipeline, write_synthetic
 
 _spec = importlib.util.spec_from_file_location("readout_ref_train", REPO / "tools" / "simavr" / "readout_ref.py")
 assert _spec is not None and _spec.loader is not None
@@ -90,8 +90,12 @@ def test_the_fixed_point_scores_are_the_folded_integer_readout(trials: list[Path
     r = train(trials, (1, 2, 4), 20, scheme="nearest")  # §4's rounding of each value on its own
     want = reference_pipeline(trials, [2, 3, 5], 20)
     centres, weights, bias, shift = _fold(r, want)
-    assert (list(r.fixed.centres), [list(w) for w in r.fixed.weights], r.fixed.bias, r.fixed.shift) == \
-        (centres, weights, bias, shift)
+    assert (list(r.fixed.centres), [list(w) for w in r.fixed.weights], r.fixed.bias, r.fixed.shift) == (
+        centres,
+        weights,
+        bias,
+        shift,
+    )
     # the integer readout of §1 on every test window, in Python integers (readout_ref)
     theta = []
     for window in want.windows_test.astype(int):
@@ -113,10 +117,20 @@ def test_error_feedback_is_the_default_and_scored_by_the_integer_readout(trials:
     q = r.fixed
     assert r.quantised.scheme == "error-feedback"
     assert list(q.centres) == _fold(r, want)[0]  # the centres are §4's; the weights and bias are chosen jointly
-    theta = np.array([ref.finish(ref.dot([list(w) for w in q.weights],
-                                         [[ref.centre(int(v), q.centres[i]) for v in row]
-                                          for i, row in enumerate(window)]), q.bias, q.shift)[0] / 1000
-                      for window in want.windows_test.astype(int)])
+    theta = np.array(
+        [
+            ref.finish(
+                ref.dot(
+                    [list(w) for w in q.weights],
+                    [[ref.centre(int(v), q.centres[i]) for v in row] for i, row in enumerate(window)],
+                ),
+                q.bias,
+                q.shift,
+            )[0]
+            / 1000
+            for window in want.windows_test.astype(int)
+        ]
+    )
     m = r.metrics
     assert math.isclose(m["max_abs_delta_deg"], float(np.max(np.abs(theta - want.theta_hat_test))), abs_tol=1e-9)
     assert m["nmse_rel_increase"] <= 1e-3 and m["max_abs_delta_deg"] <= 0.05 and m["targets"]["met"]

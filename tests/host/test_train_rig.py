@@ -23,13 +23,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from sim_helpers import circular_trial, run_trial
 
 from pneumarc import wire
 from pneumarc.calibration import Calibration
 from pneumarc.sim.plant import bending_angle_deg, to_motive
 from pneumarc.train import emulate, generate_header, nmse, train
 from pneumarc.trial import TrialWriter, read_trial
+from sim_helpers import circular_trial, run_trial
 
 REPO = Path(__file__).resolve().parents[2]
 TICK_US = 10_000
@@ -48,21 +48,34 @@ def twin_theta(trial) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         rec = plant[f.time_us - phase]  # the step this tick's conversions ran in
         _, tip = to_motive(rec.tip_pos, rec.tip_quat)
         theta.append(bending_angle_deg((0.0, 0.0, 0.0, 1.0), tip))  # rigid body 1, the fixed top, is level
-    return (np.array([f.fields["adc_counts"] for f in tel]), np.array(theta),
-            np.array([f.seq for f in tel]))
+    return (np.array([f.fields["adc_counts"] for f in tel]), np.array(theta), np.array([f.seq for f in tel]))
 
 
 def write_rig_trial(path: Path, trial) -> Path:
     counts, theta, seq = twin_theta(trial)
     t_us = np.array([f.time_us for f in trial.telemetry])
     psi = Calibration.nominal(0).counts_to_psi(counts)
-    w = TrialWriter(path, {"source": {"kind": "virtual rig (tests/host/test_train_rig.py)"},
-                           "firmware": {"tick_hz": trial.info.fields["tick_hz"]},
-                           "calibration": Calibration.nominal(0).to_dict()}, flush_every_s=1e9)
+    w = TrialWriter(
+        path,
+        {
+            "source": {"kind": "virtual rig (tests/host/test_train_rig.py)"},
+            "firmware": {"tick_hz": trial.info.fields["tick_hz"]},
+            "calibration": Calibration.nominal(0).to_dict(),
+        },
+        flush_every_s=1e9,
+    )
     for j in range(len(t_us)):
-        w.write_tick({"t_s": (t_us[j] - t_us[0]) / 1e6, "device_time_us": t_us[j], "seq": seq[j],
-                      **{f"count_{i + 1}": counts[j, i] for i in range(5)},
-                      **{f"p{i + 1}_psi": psi[j, i] for i in range(5)}, "theta_deg": theta[j], "mocap_valid": 1})
+        w.write_tick(
+            {
+                "t_s": (t_us[j] - t_us[0]) / 1e6,
+                "device_time_us": t_us[j],
+                "seq": seq[j],
+                **{f"count_{i + 1}": counts[j, i] for i in range(5)},
+                **{f"p{i + 1}_psi": psi[j, i] for i in range(5)},
+                "theta_deg": theta[j],
+                "mocap_valid": 1,
+            }
+        )
     w.close(True, "done")
     return path
 
@@ -70,8 +83,7 @@ def write_rig_trial(path: Path, trial) -> Path:
 @pytest.fixture(scope="module")
 def trained(native: list[str], tmp_path_factory: pytest.TempPathFactory):
     folder = tmp_path_factory.mktemp("rig_train")
-    first = run_trial(native, "native", circular_trial(0.5, 60.5), topology="sealed", p0_psi=2.0, seed=5,
-                      limit_s=240.0)
+    first = run_trial(native, "native", circular_trial(0.5, 60.5), topology="sealed", p0_psi=2.0, seed=5, limit_s=240.0)
     path = write_rig_trial(folder / "rig_circular", first)
     readout = train([path])
     return folder, path, readout
@@ -84,9 +96,21 @@ def board(trained) -> list[str]:
     include.mkdir()
     (include / "readout_weights.h").write_text(generate_header(readout))
     out = folder / "build"
-    done = subprocess.run(["make", "-s", "-j2", "-C", str(REPO / "sim"), f"OUT={out}",
-                           f"SIM_CXX=g++ -iquote {include}", f"{out}/libboard_native.so"],
-                          capture_output=True, text=True, timeout=600)
+    done = subprocess.run(
+        [
+            "make",
+            "-s",
+            "-j2",
+            "-C",
+            str(REPO / "sim"),
+            f"OUT={out}",
+            f"SIM_CXX=g++ -iquote {include}",
+            f"{out}/libboard_native.so",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert done.returncode == 0, done.stderr[-3000:]
     return [str(out / "libboard_native.so")]
 
@@ -95,9 +119,11 @@ def test_training_on_the_virtual_rig(trained) -> None:
     _, path, r = trained
     m = r.metrics
     rows = len(read_trial(path))
-    print(f"\nvirtual rig, circular, sealed, P0 = 2 psi, {rows} ticks: test NMSE {m['nmse_test_float']:.5f} float, "
-          f"{m['nmse_test_fixed']:.5f} fixed point ({100 * m['nmse_rel_increase']:+.4f} %), max |dtheta| "
-          f"{m['max_abs_delta_deg']:.5f} deg, shift {r.fixed.shift}, hash 0x{r.fixed.hash:08X}")
+    print(
+        f"\nvirtual rig, circular, sealed, P0 = 2 psi, {rows} ticks: test NMSE {m['nmse_test_float']:.5f} float, "
+        f"{m['nmse_test_fixed']:.5f} fixed point ({100 * m['nmse_rel_increase']:+.4f} %), max |dtheta| "
+        f"{m['max_abs_delta_deg']:.5f} deg, shift {r.fixed.shift}, hash 0x{r.fixed.hash:08X}"
+    )
     assert rows >= 6000 and r.float_model.input == "counts"
     info = m["per_trial"][0]
     # seq skips the numbers of the stats and ack frames between telemetry frames: no tick is missing
@@ -110,8 +136,7 @@ def test_training_on_the_virtual_rig(trained) -> None:
 
 def test_the_firmware_streams_the_emulated_theta_frame_by_frame(trained, board: list[str]) -> None:
     _, _, r = trained
-    second = run_trial(board, "native", circular_trial(0.5, 40.5), topology="sealed", p0_psi=2.0, seed=6,
-                       limit_s=240.0)
+    second = run_trial(board, "native", circular_trial(0.5, 40.5), topology="sealed", p0_psi=2.0, seed=6, limit_s=240.0)
     info = second.info.fields
     assert info["weights_hash"] == r.fixed.hash, "the board runs the generated header"
     assert second.frames[0].fields["code"] == wire.EventCode.boot and second.frames[0].fields["arg"] == 0
@@ -123,8 +148,10 @@ def test_the_firmware_streams_the_emulated_theta_frame_by_frame(trained, board: 
     status = np.array([f.fields["status"] for f in tel])
     want = emulate(r.fixed, counts)
     bad = np.flatnonzero(streamed != want.theta_mdeg)
-    assert bad.size == 0, f"{bad.size} of {len(tel)} frames differ, the first at tick {bad[0] + 1}: " \
-                          f"{streamed[bad[0]]} mdeg, emulated {want.theta_mdeg[bad[0]]}"
+    assert bad.size == 0, (
+        f"{bad.size} of {len(tel)} frames differ, the first at tick {bad[0] + 1}: "
+        f"{streamed[bad[0]]} mdeg, emulated {want.theta_mdeg[bad[0]]}"
+    )
     assert np.array_equal((status & READOUT_WARMING) != 0, want.warming)
     assert np.array_equal((status & READOUT_SATURATED) != 0, want.saturated) and not want.saturated.any()
     assert len(np.unique(streamed)) > 500, "θ̂ moved: the comparison is not of a constant"
@@ -132,11 +159,13 @@ def test_the_firmware_streams_the_emulated_theta_frame_by_frame(trained, board: 
     # the on-chip estimate against the twin and against the float model, from 10 s on
     lags = r.fixed.lags
     clamped = np.clip(counts, 0, 32767).astype(float)[:, list(r.float_model.sensors)]
-    features = np.hstack([clamped[lags - 1 - k: len(clamped) - k] for k in range(lags)])  # lag-major, Eq. 6
+    features = np.hstack([clamped[lags - 1 - k : len(clamped) - k] for k in range(lags)])  # lag-major, Eq. 6
     float_hat = r.float_model.predict(features)  # for ticks lags-1 ... on
     start = 1000  # tick 1000 = 10 s after the reset
-    chip, truth, float_hat = streamed[start:] / 1000.0, theta[start:], float_hat[start - (lags - 1):]
+    chip, truth, float_hat = streamed[start:] / 1000.0, theta[start:], float_hat[start - (lags - 1) :]
     delta = float(np.max(np.abs(chip - float_hat)))
-    print(f"\nsecond trial (twin seed 6), {len(chip)} ticks from 10 s on: NMSE vs the twin "
-          f"{nmse(truth, float_hat):.5f} float, {nmse(truth, chip):.5f} on-chip; max |on-chip - float| {delta:.5f} deg")
+    print(
+        f"\nsecond trial (twin seed 6), {len(chip)} ticks from 10 s on: NMSE vs the twin "
+        f"{nmse(truth, float_hat):.5f} float, {nmse(truth, chip):.5f} on-chip; max |on-chip - float| {delta:.5f} deg"
+    )
     assert delta <= 0.05

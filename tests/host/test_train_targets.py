@@ -41,22 +41,35 @@ CASES = [  # trial, options, exit status, files written, text in the header's ba
     ("missed", ["--header", "{d}/h.h"], 3, [], None),
     ("missed", ["--out", "{d}/m", "--json"], 3, [], None),
     ("missed", ["--header", "{d}/old.h", "--overwrite"], 3, [], None),  # the existing file is left as it was
-    ("missed", ["--out", "{d}/m", "--accept-missed-targets"], 0, ["m/model.json", "m/readout_weights.h"],
-     "WARNING: TARGETS MISSED, accepted with --accept-missed-targets"),
+    (
+        "missed",
+        ["--out", "{d}/m", "--accept-missed-targets"],
+        0,
+        ["m/model.json", "m/readout_weights.h"],
+        "WARNING: TARGETS MISSED, accepted with --accept-missed-targets",
+    ),
     ("met", ["--out", "{d}/m"], 0, ["m/model.json", "m/readout_weights.h"], None),
 ]
 
 
-@pytest.mark.parametrize(("trial", "options", "status", "written", "banner"), CASES,
-                         ids=[f"{c[0]} {' '.join(c[1])}" for c in CASES])
-def test_missed_targets_exit_3_and_write_nothing_unless_accepted(trials: dict[str, Path], tmp_path: Path,
-                                                                trial: str, options: list[str], status: int,
-                                                                written: list[str], banner: str | None) -> None:
+@pytest.mark.parametrize(
+    ("trial", "options", "status", "written", "banner"), CASES, ids=[f"{c[0]} {' '.join(c[1])}" for c in CASES]
+)
+def test_missed_targets_exit_3_and_write_nothing_unless_accepted(
+    trials: dict[str, Path],
+    tmp_path: Path,
+    trial: str,
+    options: list[str],
+    status: int,
+    written: list[str],
+    banner: str | None,
+) -> None:
     (tmp_path / "old.h").write_text("keep me\n", encoding="utf-8")
     code, out, err = run(["train", str(trials[trial]), *[o.format(d=tmp_path) for o in options]])
     assert code == status, err
-    assert sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*") if p.is_file()) == \
-        sorted(["old.h", *written])
+    assert sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*") if p.is_file()) == sorted(
+        ["old.h", *written]
+    )
     assert (tmp_path / "old.h").read_text(encoding="utf-8") == "keep me\n"
     if status == 3:
         assert err.count("\n") == 1 and err.startswith("host train: nothing written: the fixed-point model misses")
@@ -84,8 +97,9 @@ def test_export_of_an_accepted_model_needs_the_flag_too(trials: dict[str, Path],
 
 
 @pytest.mark.parametrize("edit", ["weights", "hash", "scheme", "centres"])
-def test_an_edited_error_feedback_model_is_refused_on_export(trials: dict[str, Path], tmp_path: Path,
-                                                             edit: str) -> None:
+def test_an_edited_error_feedback_model_is_refused_on_export(
+    trials: dict[str, Path], tmp_path: Path, edit: str
+) -> None:
     code, _, err = run(["train", str(trials["met"]), "--out", str(tmp_path / "m")])
     assert code == 0, err
     path = tmp_path / "m" / "model.json"

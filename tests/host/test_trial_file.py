@@ -14,9 +14,19 @@ from pneumarc.trial import FORMAT_VERSION, TrialWriter, read_trial, tick_columns
 
 
 def rows(n: int) -> list[dict]:
-    return [{"t_s": i / 100, "device_time_us": 667 + 10_000 * i, "seq": i % 65536, "count_1": 2667 + i,
-             "p1_psi": (2667 + i) * 1.40625e-3 - 3.75, "theta_deg": None if i % 5 == 0 else 0.1 * i,
-             "mocap_valid": int(i % 5 != 0), "rb3_qw": 1.0} for i in range(n)]
+    return [
+        {
+            "t_s": i / 100,
+            "device_time_us": 667 + 10_000 * i,
+            "seq": i % 65536,
+            "count_1": 2667 + i,
+            "p1_psi": (2667 + i) * 1.40625e-3 - 3.75,
+            "theta_deg": None if i % 5 == 0 else 0.1 * i,
+            "mocap_valid": int(i % 5 != 0),
+            "rb3_qw": 1.0,
+        }
+        for i in range(n)
+    ]
 
 
 def test_round_trip_matches_pandas(tmp_path) -> None:
@@ -76,6 +86,8 @@ def test_every_column_is_documented() -> None:
     ranges = re.findall(r"`(\w*?)(\d)(\w*)` … `\1(\d)\3`", doc)
     for c in tick_columns((1,)):
         stem = c.name.replace("rb1_", "rbN_")
-        in_range = any(re.fullmatch(rf"{a}(\d){b}", c.name) and lo <= re.fullmatch(rf"{a}(\d){b}", c.name)[1] <= hi
-                       for a, lo, b, hi in ranges)
+        in_range = any(
+            re.fullmatch(rf"{a}(\d){b}", c.name) and lo <= re.fullmatch(rf"{a}(\d){b}", c.name)[1] <= hi
+            for a, lo, b, hi in ranges
+        )
         assert f"`{stem}`" in doc or f"`{c.name}`" in doc or in_range, c.name

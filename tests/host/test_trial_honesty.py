@@ -66,15 +66,27 @@ def _run(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str,
 
 PROBLEMS = [
     # (case, how the good trial is damaged, what the one-line refusal must say)
-    ("stopped early", lambda t: _edit_meta(t, complete=False, stop_reason="link lost at t = 12.3 s"),
-     "is incomplete: it stopped early: link lost at t = 12.3 s; its last row is at t = "),
-    ("killed, no reason", lambda t: _edit_meta(t, complete=False, stop_reason=None),
-     "its writer never finished (killed mid-write: no stop reason was recorded)"),
-    ("no complete key", lambda t: _edit_meta(t, complete=_DROP),
-     "its sidecar has no 'complete' key, so nothing says the trial ended normally"),
+    (
+        "stopped early",
+        lambda t: _edit_meta(t, complete=False, stop_reason="link lost at t = 12.3 s"),
+        "is incomplete: it stopped early: link lost at t = 12.3 s; its last row is at t = ",
+    ),
+    (
+        "killed, no reason",
+        lambda t: _edit_meta(t, complete=False, stop_reason=None),
+        "its writer never finished (killed mid-write: no stop reason was recorded)",
+    ),
+    (
+        "no complete key",
+        lambda t: _edit_meta(t, complete=_DROP),
+        "its sidecar has no 'complete' key, so nothing says the trial ended normally",
+    ),
     ("complete is a string", lambda t: _edit_meta(t, complete="yes"), "is incomplete"),
-    ("rows cut", lambda t: _cut_rows(t, 3000), "good.csv holds 3000 rows, its sidecar counts 4000: the files were "
-     "changed or cut after the trial ended"),
+    (
+        "rows cut",
+        lambda t: _cut_rows(t, 3000),
+        "good.csv holds 3000 rows, its sidecar counts 4000: the files were changed or cut after the trial ended",
+    ),
     ("rows added", lambda t: _add_rows(t, 7), "good.csv holds 4007 rows, its sidecar counts 4000"),
 ]
 
@@ -164,8 +176,7 @@ SIDECARS = [
 
 @pytest.mark.parametrize(("case", "content", "says"), SIDECARS, ids=[s[0] for s in SIDECARS])
 @pytest.mark.parametrize("command", ["train", "study"])
-def test_a_sidecar_that_is_not_a_json_object_is_one_line(case, content, says, command, tmp_path: Path,
-                                                          capsys) -> None:
+def test_a_sidecar_that_is_not_a_json_object_is_one_line(case, content, says, command, tmp_path: Path, capsys) -> None:
     trial = _good(tmp_path)
     trial.with_suffix(".json").write_bytes(content)
     before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}

@@ -14,8 +14,12 @@ from pneumarc import paths, wire
 from pneumarc.errors import PneumaError
 
 SPEC = json.loads(paths.WIRE_FORMAT.read_text())
-KIND_CLASS = {"framing": wire.FramingError, "crc": wire.CrcError, "length": wire.LengthError,
-              "type": wire.FrameTypeError}
+KIND_CLASS = {
+    "framing": wire.FramingError,
+    "crc": wire.CrcError,
+    "length": wire.LengthError,
+    "type": wire.FrameTypeError,
+}
 
 
 def as_tuples(fields: dict) -> dict[str, tuple[int, ...]]:
@@ -30,13 +34,18 @@ def payload_of(vector) -> dict[str, object]:
 
 # ---- the JSON, as the generated reference documents it -------------------------------------
 
+
 def test_frame_types_match_the_generated_reference(wire_md):
     assert wire.MAX_FRAME_BYTES == wire_md.max_frame_bytes
     assert set(wire.FRAME_TYPES) == set(wire_md.frames)
     for name, md in wire_md.frames.items():
         spec = wire.FRAME_TYPES[name]
         assert (spec.id, spec.direction, spec.payload_size, spec.frame_size) == (
-            md.id, md.direction, md.payload_size, md.frame_size), name
+            md.id,
+            md.direction,
+            md.payload_size,
+            md.frame_size,
+        ), name
         assert wire.FrameId[name] == md.id
         assert wire.frame_spec(md.id) is spec and wire.frame_spec(name) is spec
     assert wire.DEVICE_TYPES == {md.id for md in wire_md.frames.values() if md.direction == "device"}
@@ -64,6 +73,7 @@ def test_header_and_crc_sizes_match_the_spec():
 
 # ---- golden vectors --------------------------------------------------------------------------
 
+
 def test_golden_file_covers_every_frame_type_and_error_kind(golden):
     assert {v.fields["type"][0] for v in golden if v.expect == "ok"} == set(wire.FRAME_TYPES_BY_ID)
     assert {v.expect for v in golden if v.expect != "ok"} == set(wire.ERROR_KINDS)
@@ -77,8 +87,12 @@ def test_golden_decodes_to_its_fields(golden_ok):
     assert frame.type == wire.FRAME_TYPES_BY_ID[frame.type_id].name
     assert frame.seq == golden_ok.fields["seq"][0]
     assert frame.time_us == golden_ok.fields["time_us"][0]
-    assert {"type": (frame.type_id,), "seq": (frame.seq,), "time_us": (frame.time_us,),
-            **as_tuples(frame.fields)} == golden_ok.fields
+    assert {
+        "type": (frame.type_id,),
+        "seq": (frame.seq,),
+        "time_us": (frame.time_us,),
+        **as_tuples(frame.fields),
+    } == golden_ok.fields
     for f in wire.FRAME_TYPES[frame.type].fields:  # arrays are tuples, scalars plain ints
         assert isinstance(frame.fields[f.name], tuple if f.count else int), f.name
     # Each side's decoder takes its own frames only.
@@ -118,12 +132,15 @@ def test_golden_telemetry_bulk_decodes_with_the_dtype(golden, wire_md):
 
 # ---- error messages name both sides ----------------------------------------------------------
 
+
 def test_messages_name_what_was_expected_and_what_came(golden, wire_md):
     by_name = {v.name: v for v in golden}
     expected_payload = wire_md.frames["start_waveform"].payload_size
     # make_golden.py cut the last two payload bytes off this one.
-    with pytest.raises(wire.LengthError, match=f"start_waveform payload: expected {expected_payload} bytes, "
-                                               f"got {expected_payload - 2}$"):
+    with pytest.raises(
+        wire.LengthError,
+        match=f"start_waveform payload: expected {expected_payload} bytes, got {expected_payload - 2}$",
+    ):
         wire.decode_frame(by_name["payload_too_short"].wire[:-1])
     with pytest.raises(wire.LengthError, match="ping payload: expected 0 bytes, got 1$"):
         wire.decode_frame(by_name["ping_with_payload"].wire[:-1])
@@ -157,12 +174,20 @@ def test_crc16_is_ccitt_false():
 
 # ---- encoding --------------------------------------------------------------------------------
 
+
 def random_fields(spec: wire.FrameSpec, rng: random.Random) -> dict:
-    ranges = {"u8": (0, 0xFF), "u16": (0, 0xFFFF), "u32": (0, 0xFFFFFFFF), "i16": (-0x8000, 0x7FFF),
-              "i32": (-0x80000000, 0x7FFFFFFF)}  # the JSON's types, from their names
+    ranges = {
+        "u8": (0, 0xFF),
+        "u16": (0, 0xFFFF),
+        "u32": (0, 0xFFFFFFFF),
+        "i16": (-0x8000, 0x7FFF),
+        "i32": (-0x80000000, 0x7FFFFFFF),
+    }  # the JSON's types, from their names
+
     def one(t: str) -> int:
         lo, hi = ranges[t]
         return rng.choice([lo, hi, 0, rng.randint(lo, hi)])
+
     return {f.name: [one(f.type) for _ in range(f.count)] if f.count else one(f.type) for f in spec.fields}
 
 
@@ -182,30 +207,53 @@ def test_encoding_matches_the_reference_encoder_and_round_trips(seed, ref_wire):
 
 def test_enum_fields_take_member_names(golden):
     v = next(v for v in golden if v.name == "start_circular_10psi")
-    data = wire.encode_frame("start_waveform", 3, 20000, {"waveform": "circular", "pmax_mpsi": 10000,
-                                                          "duration_ms": 200000, "period_ms": 10000})
+    data = wire.encode_frame(
+        "start_waveform",
+        3,
+        20000,
+        {"waveform": "circular", "pmax_mpsi": 10000, "duration_ms": 200000, "period_ms": 10000},
+    )
     assert data == v.wire
     numpy_values = {"waveform": np.uint8(2), "pmax_mpsi": np.int64(10000), "duration_ms": 200000, "period_ms": 10000}
     assert wire.encode_frame("start_waveform", 3, 20000, numpy_values) == v.wire
 
 
-@pytest.mark.parametrize(("frame_type", "seq", "fields", "message"), [
-    ("nope", 0, {}, r"frame type: expected one of telemetry \(1\),.*got 'nope'"),
-    (200, 0, {}, r"frame type: expected one of .*; got 200"),
-    ("ping", 65536, {}, r"ping header.seq: expected 0..65535 \(u16\), got 65536"),
-    ("ping", 0, {"extra": 1}, r"ping: expected fields \[\], got unknown \['extra'\]"),
-    ("set_pressures", 0, {"pressure_mpsi": [1, 2, 3]}, r"set_pressures.duration_ms: missing"),
-    ("set_pressures", 0, {"pressure_mpsi": [1, 2], "duration_ms": 0},
-     r"set_pressures.pressure_mpsi: expected 3 values \(u16\[3\]\), got 2"),
-    ("set_pressures", 0, {"pressure_mpsi": [1, 2, -1], "duration_ms": 0},
-     r"set_pressures.pressure_mpsi\[2\]: expected 0..65535 \(u16\), got -1"),
-    ("set_pressures", 0, {"pressure_mpsi": 5, "duration_ms": 0}, r"expected 3 values \(u16\[3\]\), got 5"),
-    ("start_waveform", 0, {"waveform": "square", "pmax_mpsi": 1, "duration_ms": 0, "period_ms": 1},
-     r"start_waveform.waveform: expected one of idle, axial, circular, triangular "
-     r"\(enum waveform\), got 'square'"),
-    ("start_waveform", 0, {"waveform": 1.5, "pmax_mpsi": 1, "duration_ms": 0, "period_ms": 1},
-     r"start_waveform.waveform: expected an integer \(u8\), got 1.5"),
-])
+@pytest.mark.parametrize(
+    ("frame_type", "seq", "fields", "message"),
+    [
+        ("nope", 0, {}, r"frame type: expected one of telemetry \(1\),.*got 'nope'"),
+        (200, 0, {}, r"frame type: expected one of .*; got 200"),
+        ("ping", 65536, {}, r"ping header.seq: expected 0..65535 \(u16\), got 65536"),
+        ("ping", 0, {"extra": 1}, r"ping: expected fields \[\], got unknown \['extra'\]"),
+        ("set_pressures", 0, {"pressure_mpsi": [1, 2, 3]}, r"set_pressures.duration_ms: missing"),
+        (
+            "set_pressures",
+            0,
+            {"pressure_mpsi": [1, 2], "duration_ms": 0},
+            r"set_pressures.pressure_mpsi: expected 3 values \(u16\[3\]\), got 2",
+        ),
+        (
+            "set_pressures",
+            0,
+            {"pressure_mpsi": [1, 2, -1], "duration_ms": 0},
+            r"set_pressures.pressure_mpsi\[2\]: expected 0..65535 \(u16\), got -1",
+        ),
+        ("set_pressures", 0, {"pressure_mpsi": 5, "duration_ms": 0}, r"expected 3 values \(u16\[3\]\), got 5"),
+        (
+            "start_waveform",
+            0,
+            {"waveform": "square", "pmax_mpsi": 1, "duration_ms": 0, "period_ms": 1},
+            r"start_waveform.waveform: expected one of idle, axial, circular, triangular "
+            r"\(enum waveform\), got 'square'",
+        ),
+        (
+            "start_waveform",
+            0,
+            {"waveform": 1.5, "pmax_mpsi": 1, "duration_ms": 0, "period_ms": 1},
+            r"start_waveform.waveform: expected an integer \(u8\), got 1.5",
+        ),
+    ],
+)
 def test_bad_values_are_refused_naming_the_field(frame_type, seq, fields, message):
     with pytest.raises(wire.EncodeError, match=message) as info:
         wire.encode_frame(frame_type, seq, 0, fields)

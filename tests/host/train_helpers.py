@@ -45,9 +45,15 @@ class Reference:
     samples_train: int
 
 
-def reference_pipeline(trials: Sequence[Path], pouches: Sequence[int], lags: int = 20, alpha: float = 0.01,
-                       column: str = "count_{}", margin_s: float = 10.0, ticks_us: float | None = 10_000
-                       ) -> Reference:
+def reference_pipeline(
+    trials: Sequence[Path],
+    pouches: Sequence[int],
+    lags: int = 20,
+    alpha: float = 0.01,
+    column: str = "count_{}",
+    margin_s: float = 10.0,
+    ticks_us: float | None = 10_000,
+) -> Reference:
     """The paper's Sec. 3 with pandas: per trial, drop the first and last ``margin_s`` (t - t0 in
     [margin, t_end - margin]), lag the pouch columns with DataFrame.shift (lag-major columns), drop
     rows with a missing lag, a missing or invalid θ, or (``ticks_us``: rows are firmware ticks) a
@@ -86,14 +92,33 @@ def reference_pipeline(trials: Sequence[Path], pouches: Sequence[int], lags: int
 
     m = len(pouches)
     windows = x_test.reshape(len(x_test), lags, m).transpose(0, 2, 1)
-    return Reference(eq8(y_train, hat_train), eq8(y_test, hat_test), ridge.coef_, float(ridge.intercept_), y_test,
-                     hat_test, windows, len(y_train))
+    return Reference(
+        eq8(y_train, hat_train),
+        eq8(y_test, hat_test),
+        ridge.coef_,
+        float(ridge.intercept_),
+        y_test,
+        hat_test,
+        windows,
+        len(y_train),
+    )
 
 
 def compile_readout(include: Path, extra: Sequence[str] = ()) -> subprocess.CompletedProcess:
     """g++ -fsyntax-only of readout.cpp with ``include`` searched first for readout_weights.h."""
     gxx = shutil.which("g++")
     assert gxx, "g++ is needed (tools/setup.sh installs it)"
-    cmd = [gxx, "-std=gnu++14", "-fsyntax-only", "-Wall", "-Wextra", "-Werror", f"-I{include}", f"-I{CORE}",
-           f"-I{REPO / 'firmware' / 'include'}", *extra, str(CORE / "readout.cpp")]
+    cmd = [
+        gxx,
+        "-std=gnu++14",
+        "-fsyntax-only",
+        "-Wall",
+        "-Wextra",
+        "-Werror",
+        f"-I{include}",
+        f"-I{CORE}",
+        f"-I{REPO / 'firmware' / 'include'}",
+        *extra,
+        str(CORE / "readout.cpp"),
+    ]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=120)

@@ -27,8 +27,14 @@ def _check_port(url: str) -> None:
     _open(url).close()
 
 
-def flash_board(header: Header, url: str, env: str = DEFAULT_ENV, project: Path = paths.REPO,
-                log: Log = print, reboot_timeout_s: float = REBOOT_TIMEOUT_S) -> FlashResult:
+def flash_board(
+    header: Header,
+    url: str,
+    env: str = DEFAULT_ENV,
+    project: Path = paths.REPO,
+    log: Log = print,
+    reboot_timeout_s: float = REBOOT_TIMEOUT_S,
+) -> FlashResult:
     """Installs ``header`` in ``project``, builds and uploads ``env`` with PlatformIO to the board
     at ``url`` and checks its info frame.
 
@@ -43,8 +49,9 @@ def flash_board(header: Header, url: str, env: str = DEFAULT_ENV, project: Path 
         raise PneumaError(f"{url}: PlatformIO uploads to a serial device (e.g. /dev/ttyACM0), not to a URL")
     installed = project / HEADER_IN_PROJECT
     if not (project / "platformio.ini").is_file() or not installed.parent.is_dir():
-        raise PneumaError(f"{project}: not a PneumaRC PlatformIO project (no platformio.ini or "
-                          f"{HEADER_IN_PROJECT.parent})")
+        raise PneumaError(
+            f"{project}: not a PneumaRC PlatformIO project (no platformio.ini or {HEADER_IN_PROJECT.parent})"
+        )
     pio = find_platformio(env, project)
     _check_port(url)
     try:
@@ -60,8 +67,10 @@ def flash_board(header: Header, url: str, env: str = DEFAULT_ENV, project: Path 
         if previous is not None:
             write_atomic(work / "previous_readout_weights.h", previous)
         write_atomic(installed, new)
-        log(f"installed it as {HEADER_IN_PROJECT} (the previous one is build/flash/previous_readout_weights.h; "
-            "in a git checkout, `git checkout firmware/include/readout_weights.h` restores the default)")
+        log(
+            f"installed it as {HEADER_IN_PROJECT} (the previous one is build/flash/previous_readout_weights.h; "
+            "in a git checkout, `git checkout firmware/include/readout_weights.h` restores the default)"
+        )
     argv = [*pio, "run", "-d", str(project), "-e", env, "-t", "upload", "--upload-port", url]
     log(f"building and uploading: {shlex.join(argv)}")
     try:

@@ -23,8 +23,10 @@ if sys.platform != "win32":  # Windows has no flock: two flashes of two virtual 
 
 PIO_ENV_VAR = "PNEUMARC_PIO"  # the PlatformIO command to run, e.g. "python3 -m platformio"
 BUILD_TIMEOUT_S = 900.0
-INSTALL_HINT = ("install it with `pip install platformio` (https://docs.platformio.org/en/latest/core/installation/), "
-                f"or set ${PIO_ENV_VAR} to its command")
+INSTALL_HINT = (
+    "install it with `pip install platformio` (https://docs.platformio.org/en/latest/core/installation/), "
+    f"or set ${PIO_ENV_VAR} to its command"
+)
 
 Log = Callable[[str], None]
 
@@ -37,8 +39,15 @@ def last_error_line(output: str) -> str:
     PlatformIO ``error`` line (not SCons' ``*** [target] Error 1`` or make's echo), and for
     ``collect2: error: ld returned 1`` the linker's own last message; else the last line."""
     lines = [ln.strip() for ln in output.splitlines() if ln.strip()]
-    errors = [j for j, ln in enumerate(lines) if re.search(r"\berror\b", ln, re.I) and not ln.startswith("*** [")
-              and not ln.startswith("=") and "[FAILED]" not in ln and not re.match(r"make(\[\d+\])?: \*\*\*", ln)]
+    errors = [
+        j
+        for j, ln in enumerate(lines)
+        if re.search(r"\berror\b", ln, re.I)
+        and not ln.startswith("*** [")
+        and not ln.startswith("=")
+        and "[FAILED]" not in ln
+        and not re.match(r"make(\[\d+\])?: \*\*\*", ln)
+    ]
     if not errors:
         return lines[-1] if lines else "no output"
     j = errors[-1]
@@ -53,9 +62,13 @@ def _has_module(name: str) -> bool:
     return importlib.util.find_spec(name) is not None
 
 
-def find_platformio(env: str, project: Path = paths.REPO, environ: Mapping[str, str] | None = None,
-                    which: Callable[[str], str | None] | None = None,
-                    has_module: Callable[[str], bool] | None = None) -> list[str]:
+def find_platformio(
+    env: str,
+    project: Path = paths.REPO,
+    environ: Mapping[str, str] | None = None,
+    which: Callable[[str], str | None] | None = None,
+    has_module: Callable[[str], bool] | None = None,
+) -> list[str]:
     """The PlatformIO command line for ``env``: ``$PNEUMARC_PIO`` if set; for an ``offline_*``
     env, this checkout's ``tools/pio_offline.py``; else ``pio`` or ``platformio`` on PATH, else
     ``python -m platformio``. PneumaError (saying how to install it) when there is none. The
@@ -70,11 +83,14 @@ def find_platformio(env: str, project: Path = paths.REPO, environ: Mapping[str, 
             raise PneumaError(f"${PIO_ENV_VAR} is {override!r}, but {argv[0]} is not a command here")
         return argv
     if env.startswith("offline_"):  # the project's helper (its core dir), else this checkout's
-        script = next((p for p in (project / "tools" / "pio_offline.py", paths.REPO / "tools" / "pio_offline.py")
-                       if p.is_file()), None)
+        script = next(
+            (p for p in (project / "tools" / "pio_offline.py", paths.REPO / "tools" / "pio_offline.py") if p.is_file()),
+            None,
+        )
         if script is None:
-            raise PneumaError(f"--env {env} is one of this repository's offline twins, but tools/pio_offline.py "
-                              "is missing")
+            raise PneumaError(
+                f"--env {env} is one of this repository's offline twins, but tools/pio_offline.py is missing"
+            )
         if not has_module("platformio"):
             raise PneumaError(f"PlatformIO is not installed for {sys.executable}: {INSTALL_HINT}")
         return [sys.executable, str(script)]
@@ -87,14 +103,16 @@ def find_platformio(env: str, project: Path = paths.REPO, environ: Mapping[str, 
     raise PneumaError(f"PlatformIO is not installed (no pio or platformio on PATH): {INSTALL_HINT}")
 
 
-def run_build(argv: list[str], log_path: Path, what: str, cwd: Path | None = None,
-         env: dict[str, str] | None = None) -> None:
+def run_build(
+    argv: list[str], log_path: Path, what: str, cwd: Path | None = None, env: dict[str, str] | None = None
+) -> None:
     """Runs a build; PneumaError with its last error line when it fails. Output goes to ``log_path``."""
     log_path.parent.mkdir(parents=True, exist_ok=True)
     try:
         with open(log_path, "w", encoding="utf-8") as log:
-            done = subprocess.run(argv, cwd=cwd, env=env, stdout=log, stderr=subprocess.STDOUT, text=True,
-                                  timeout=BUILD_TIMEOUT_S)
+            done = subprocess.run(
+                argv, cwd=cwd, env=env, stdout=log, stderr=subprocess.STDOUT, text=True, timeout=BUILD_TIMEOUT_S
+            )
     except FileNotFoundError:
         raise PneumaError(f"{what}: {argv[0]} is not installed") from None
     except subprocess.TimeoutExpired:

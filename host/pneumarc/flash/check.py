@@ -47,5 +47,7 @@ def check_reported(reported: int, header: Header, where: str) -> None:
     computes that hash of the model it actually runs (``verifyDefaultReadoutModel``), so a match
     shows the new weights are live."""
     if reported != header.hash:
-        raise PneumaError(f"{where} reports weights hash 0x{reported:08X} after flashing, the header "
-                          f"0x{header.hash:08X}: the new weights are not running")
+        raise PneumaError(
+            f"{where} reports weights hash 0x{reported:08X} after flashing, the header "
+            f"0x{header.hash:08X}: the new weights are not running"
+        )

@@ -37,27 +37,47 @@ Either way the board's info frame must then report the header's weights hash.
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
-        "flash", help="install a readout header, build and upload the firmware, check the board runs it",
+        "flash",
+        help="install a readout header, build and upload the firmware, check the board runs it",
         description="Flash a readout weights header: onto a real board with PlatformIO, or into a virtual rig's "
         "simulated board; then check that the board's info frame reports the header's weights hash.",
-        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--model", type=Path, metavar="PATH",
-                   help="a `host train --out` folder, its model.json, or a readout_weights.h (default: the project's "
-                   "firmware/include/readout_weights.h)")
-    p.add_argument("--port", help=f"serial port, or a virtual rig's socket:// URL (default: ${PORT_ENV}, else the one "
-                   "Arduino plugged in)")
-    p.add_argument("--env", metavar="ENV", help=f"PlatformIO env of a real board (default: {DEFAULT_ENV}; "
-                   "a virtual rig's board is built for its backend)")
-    p.add_argument("--project", type=Path, default=paths.REPO, metavar="DIR",
-                   help="the PlatformIO project to build (default: this checkout)")
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--model",
+        type=Path,
+        metavar="PATH",
+        help="a `host train --out` folder, its model.json, or a readout_weights.h (default: the project's "
+        "firmware/include/readout_weights.h)",
+    )
+    p.add_argument(
+        "--port",
+        help=f"serial port, or a virtual rig's socket:// URL (default: ${PORT_ENV}, else the one Arduino plugged in)",
+    )
+    p.add_argument(
+        "--env",
+        metavar="ENV",
+        help=f"PlatformIO env of a real board (default: {DEFAULT_ENV}; a virtual rig's board is built for its backend)",
+    )
+    p.add_argument(
+        "--project",
+        type=Path,
+        default=paths.REPO,
+        metavar="DIR",
+        help="the PlatformIO project to build (default: this checkout)",
+    )
     p.set_defaults(func=cmd_flash)
 
 
 def cmd_flash(args: argparse.Namespace) -> int:
-    result = _flash.flash(args.model, port=args.port, env=args.env, project=args.project,
-                          log=lambda line: print(line, flush=True))
+    result = _flash.flash(
+        args.model, port=args.port, env=args.env, project=args.project, log=lambda line: print(line, flush=True)
+    )
     was = f" (was 0x{result.previous_hash:08X})" if result.previous_hash is not None else ""
-    print(f"flashed {result.target}: the board reports weights hash 0x{result.reported_hash:08X}{was}, the "
-          f"header's, in {result.seconds:.1f} s")
+    print(
+        f"flashed {result.target}: the board reports weights hash 0x{result.reported_hash:08X}{was}, the "
+        f"header's, in {result.seconds:.1f} s"
+    )
     sys.stdout.flush()
     return 0

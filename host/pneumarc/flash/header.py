@@ -35,7 +35,6 @@ class Header:
         return f"{self.source} ({kind}, {pouches} x {m.lags} lags, weights hash 0x{self.hash:08X})"
 
 
-
 def read_header(model: str | os.PathLike[str] | None, project: Path = paths.REPO) -> Header:
     """The header to flash: ``model`` is a ``host train --out`` folder (its ``readout_weights.h``,
     else its ``model.json``), a ``model.json``, a header file, or None for the project's own
@@ -58,8 +57,9 @@ def read_header(model: str | os.PathLike[str] | None, project: Path = paths.REPO
         try:
             text = path.read_text(encoding="utf-8")
         except FileNotFoundError:
-            raise PneumaError(f"{path} not found (give a `host train --out` folder, its model.json or a "
-                              "readout_weights.h)") from None
+            raise PneumaError(
+                f"{path} not found (give a `host train --out` folder, its model.json or a readout_weights.h)"
+            ) from None
         except (OSError, UnicodeDecodeError) as e:
             raise PneumaError(f"{path}: cannot read it ({getattr(e, 'strerror', None) or e})") from None
     return Header(text, str(path), parse_header(text, str(path)))

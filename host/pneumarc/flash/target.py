@@ -18,8 +18,14 @@ from pneumarc.ports import resolve_port
 from pneumarc.sim import rigs
 
 
-def flash(model: str | os.PathLike[str] | None = None, *, port: str | None = None, env: str | None = None,
-          project: Path = paths.REPO, log: Log = print) -> FlashResult:
+def flash(
+    model: str | os.PathLike[str] | None = None,
+    *,
+    port: str | None = None,
+    env: str | None = None,
+    project: Path = paths.REPO,
+    log: Log = print,
+) -> FlashResult:
     """Flashes the header ``model`` names (:func:`read_header`) onto the board at ``port`` (a
     device, or a virtual rig's ``socket://`` URL; default ``$PNEUMARC_PORT`` or the one Arduino
     plugged in) and checks that it runs it. PneumaError, one line, for anything that fails; a

@@ -40,8 +40,19 @@ def build_sim_image(header: Header, backend: str, build_root: Path | None = None
             cxx = os.environ.get("SIM_CXX", "g++")
             library = root / NATIVE_LIBRARY
             what = "building the native board (make -C sim)"
-            run_build(["make", "-s", "-C", str(paths.REPO / "sim"), f"OUT={root}", f"SIM_CXX={cxx} -iquote {include}",
-                  str(library)], root / "build.log", what)
+            run_build(
+                [
+                    "make",
+                    "-s",
+                    "-C",
+                    str(paths.REPO / "sim"),
+                    f"OUT={root}",
+                    f"SIM_CXX={cxx} -iquote {include}",
+                    str(library),
+                ],
+                root / "build.log",
+                what,
+            )
             _check_compiled(what, installed, library, root / "obj")
             return library
         pio_dir = root / "pio"
@@ -50,8 +61,13 @@ def build_sim_image(header: Header, backend: str, build_root: Path | None = None
             write_atomic(installed, header.text.encode())
         env = dict(os.environ, PLATFORMIO_BUILD_DIR=str(pio_dir), PLATFORMIO_BUILD_FLAGS=f"-iquote {include}")
         pio = find_platformio(SIM_AVR_ENV, paths.REPO)
-        run_build([*pio, "run", "-d", str(paths.REPO), "-e", SIM_AVR_ENV], root / "build.log",
-             f"building the Mega image (pio run -e {SIM_AVR_ENV})", cwd=paths.REPO, env=env)
+        run_build(
+            [*pio, "run", "-d", str(paths.REPO), "-e", SIM_AVR_ENV],
+            root / "build.log",
+            f"building the Mega image (pio run -e {SIM_AVR_ENV})",
+            cwd=paths.REPO,
+            env=env,
+        )
         elf = pio_dir / SIM_AVR_ENV / "firmware.elf"
         if not elf.is_file():
             raise PneumaError(f"building the Mega image: PlatformIO succeeded but wrote no {elf}")
@@ -73,16 +89,26 @@ def _check_compiled(what: str, header: Path, image: Path, objects: Path) -> None
             if Path(name) != header:
                 others.add(name)
     if others:
-        raise PneumaError(f"{what} did not compile the new header {header}: its dependency files name "
-                          f"{', '.join(sorted(others))} (a build folder of another checkout?); delete "
-                          f"{objects} and flash again")
+        raise PneumaError(
+            f"{what} did not compile the new header {header}: its dependency files name "
+            f"{', '.join(sorted(others))} (a build folder of another checkout?); delete "
+            f"{objects} and flash again"
+        )
     if image.stat().st_mtime_ns < header.stat().st_mtime_ns:
-        raise PneumaError(f"{what} did not compile the new header {header}: {image.name} is older than it; "
-                          f"delete {image.parent} and flash again")
+        raise PneumaError(
+            f"{what} did not compile the new header {header}: {image.name} is older than it; "
+            f"delete {image.parent} and flash again"
+        )
 
 
-def flash_virtual_rig(header: Header, url: str, env: str | None = None, log: Log = print,
-                      rigs_dir: Path = rigs.RIGS_DIR, build_root: Path | None = None) -> FlashResult:
+def flash_virtual_rig(
+    header: Header,
+    url: str,
+    env: str | None = None,
+    log: Log = print,
+    rigs_dir: Path = rigs.RIGS_DIR,
+    build_root: Path | None = None,
+) -> FlashResult:
     """Flashes the virtual rig serving ``url`` (``socket://127.0.0.1:PORT``, the first line
     ``host sim`` prints).
 
@@ -96,14 +122,18 @@ def flash_virtual_rig(header: Header, url: str, env: str | None = None, log: Log
     started = time.monotonic()
     rig = rigs.find(url, rigs_dir)
     if env is not None and not (rig.backend == "avr" and env in (DEFAULT_ENV, SIM_AVR_ENV)):
-        raise PneumaError(f"--env {env}: a virtual rig's board is built for its backend ({rig.backend}: "
-                          f"{'the Mega image' if rig.backend == 'avr' else 'the firmware core on the PC'}); "
-                          "drop --env")
+        raise PneumaError(
+            f"--env {env}: a virtual rig's board is built for its backend ({rig.backend}: "
+            f"{'the Mega image' if rig.backend == 'avr' else 'the firmware core on the PC'}); "
+            "drop --env"
+        )
     try:
         previous, _ = read_info_hash(url, 3.0)
     except PneumaError as e:
-        raise PneumaError(f"cannot reach the virtual rig's board before flashing it: {e} (one client at a time: "
-                          "is host record or host monitor connected?)") from None
+        raise PneumaError(
+            f"cannot reach the virtual rig's board before flashing it: {e} (one client at a time: "
+            "is host record or host monitor connected?)"
+        ) from None
     target = f"virtual rig ({rig.backend} board, host sim pid {rig.pid})"
     log(f"flashing {target} at {url} with {header.describe()}")
     built = build_sim_image(header, rig.backend, build_root, log)
@@ -111,13 +141,17 @@ def flash_virtual_rig(header: Header, url: str, env: str | None = None, log: Log
     if not image.parent.is_dir():
         raise PneumaError(f"{url}: the rig's image folder {image.parent} is gone (was build/sim cleaned?)")
     if image.suffix != built.suffix:
-        raise PneumaError(f"{url}: the rig runs {image.name}, an image of an older checkout, and this one builds "
-                          f"{built.name}: restart host sim")
+        raise PneumaError(
+            f"{url}: the rig runs {image.name}, an image of an older checkout, and this one builds "
+            f"{built.name}: restart host sim"
+        )
     mode = 0o755 if rig.backend == "native" else 0o644
     previous_image = image.read_bytes()
     write_atomic(image, built.read_bytes(), mode=mode)
-    log(f"built {built.relative_to(paths.REPO) if built.is_relative_to(paths.REPO) else built}; "
-        "installed it as the rig's image; resetting the board")
+    log(
+        f"built {built.relative_to(paths.REPO) if built.is_relative_to(paths.REPO) else built}; "
+        "installed it as the rig's image; resetting the board"
+    )
     try:
         reported = wait_for_board(url, 10.0)
         check_reported(reported, header, f"the virtual rig at {url}")
@@ -134,6 +168,5 @@ def _restore_image(image: Path, data: bytes, mode: int, url: str, previous_hash:
     except PneumaError as e:
         return f"the previous image is back in place, but the board did not answer from it: {e}"
     if now != previous_hash:
-        return (f"the previous image is back in place, but the board reports 0x{now:08X}, not its "
-                f"0x{previous_hash:08X}")
+        return f"the previous image is back in place, but the board reports 0x{now:08X}, not its 0x{previous_hash:08X}"
     return f"the previous image is back and running (weights hash 0x{now:08X})"

@@ -10,6 +10,18 @@ from pneumarc.importer.infer import infer_mapping
 from pneumarc.importer.log_import import DEFAULT_MAX_GAP_S, ImportedLog, import_log, parse_log
 from pneumarc.importer.mapping import LogMapping, TrialDefaults, load_mapping, preset, preset_names, preset_text
 
-__all__ = ["DEFAULT_MAX_GAP_S", "ImportedLog", "LogMapping", "TrialDefaults", "import_log", "infer_mapping",
-           "list_experiments", "load_mapping", "parse_log", "preset", "preset_names", "preset_text",
-           "read_experiment"]
+__all__ = [
+    "DEFAULT_MAX_GAP_S",
+    "ImportedLog",
+    "LogMapping",
+    "TrialDefaults",
+    "import_log",
+    "infer_mapping",
+    "list_experiments",
+    "load_mapping",
+    "parse_log",
+    "preset",
+    "preset_names",
+    "preset_text",
+    "read_experiment",
+]

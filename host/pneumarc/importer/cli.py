@@ -56,26 +56,46 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     which.add_argument("--preset", metavar="NAME", help=f"a shipped layout: {', '.join(preset_names())}")
     which.add_argument("--mapping", type=Path, metavar="FILE.toml", help="a mapping file of your own")
     which.add_argument("--print-preset", metavar="NAME", help="print a preset's TOML (to start a mapping) and exit")
-    p.add_argument("--out", metavar="PATH", help="the trial to write: PATH.csv, PATH.json, PATH.mocap.csv "
-                   "(for an archive: the folder of the trials, one per experiment)")
-    p.add_argument("--save-mapping", type=Path, metavar="FILE.toml",
-                   help="write the mapping used (inferred or given) as a mapping file for --mapping")
-    p.add_argument("--no-mocap-ok", action="store_true",
-                   help="import a log that has no valid mocap at all (the trial then has no theta)")
+    p.add_argument(
+        "--out",
+        metavar="PATH",
+        help="the trial to write: PATH.csv, PATH.json, PATH.mocap.csv "
+        "(for an archive: the folder of the trials, one per experiment)",
+    )
+    p.add_argument(
+        "--save-mapping",
+        type=Path,
+        metavar="FILE.toml",
+        help="write the mapping used (inferred or given) as a mapping file for --mapping",
+    )
+    p.add_argument(
+        "--no-mocap-ok",
+        action="store_true",
+        help="import a log that has no valid mocap at all (the trial then has no theta)",
+    )
     h5 = p.add_argument_group("HDF5 archives (experiments/YYYY_Month.h5)")
     h5.add_argument("--list", action="store_true", help="list the archive's experiments and exit")
     one = h5.add_mutually_exclusive_group()
     one.add_argument("--exp", metavar="NAME", help="import this experiment")
     one.add_argument("--all", action="store_true", help="import every experiment")
-    p.add_argument("--overwrite", action="store_true",
-                   help="replace an existing trial at --out (and a --save-mapping file)")
-    p.add_argument("--max-gap", type=float, default=DEFAULT_MAX_GAP_S, metavar="S",
-                   help="never interpolate mocap across more than this (default: %(default)s s)")
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace an existing trial at --out (and a --save-mapping file)"
+    )
+    p.add_argument(
+        "--max-gap",
+        type=float,
+        default=DEFAULT_MAX_GAP_S,
+        metavar="S",
+        help="never interpolate mocap across more than this (default: %(default)s s)",
+    )
     meta = p.add_argument_group("trial metadata the log does not record (default: the preset's, else unknown)")
     meta.add_argument("--topology", choices=TOPOLOGIES, help="sensing-column plumbing")
     meta.add_argument("--p0", type=float, metavar="PSI", help="sensing-column charge P0")
-    meta.add_argument("--waveform", metavar="NAME", help="axial, circular, triangular, ... (default: from the "
-                      "file name when the preset says how)")
+    meta.add_argument(
+        "--waveform",
+        metavar="NAME",
+        help="axial, circular, triangular, ... (default: from the file name when the preset says how)",
+    )
     meta.add_argument("--pmax", type=float, metavar="PSI", help="the waveform's maximum commanded pressure")
     meta.add_argument("--period", type=float, metavar="S", help="the waveform's period")
     bodies = p.add_argument_group("bending angle")
@@ -109,12 +129,26 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _import_one(args: argparse.Namespace, src: Path, out: str | Path, mapping: Any, table: Any = None,
-                archive: Any = None) -> Path:
-    path = import_log(src, out, mapping, overwrite=args.overwrite, max_gap_s=args.max_gap, topology=args.topology,
-                      p0_psi=args.p0, waveform=args.waveform, pmax_psi=args.pmax, period_s=args.period,
-                      reference_body=args.reference_body, tip_body=args.tip_body, no_mocap_ok=args.no_mocap_ok,
-                      table=table, archive=archive)
+def _import_one(
+    args: argparse.Namespace, src: Path, out: str | Path, mapping: Any, table: Any = None, archive: Any = None
+) -> Path:
+    path = import_log(
+        src,
+        out,
+        mapping,
+        overwrite=args.overwrite,
+        max_gap_s=args.max_gap,
+        topology=args.topology,
+        p0_psi=args.p0,
+        waveform=args.waveform,
+        pmax_psi=args.pmax,
+        period_s=args.period,
+        reference_body=args.reference_body,
+        tip_body=args.tip_body,
+        no_mocap_ok=args.no_mocap_ok,
+        table=table,
+        archive=archive,
+    )
     print(summary(path))
     return path
 
@@ -122,8 +156,13 @@ def _import_one(args: argparse.Namespace, src: Path, out: str | Path, mapping: A
 def _mapping_of(trial: Path) -> Any:
     """The mapping a trial was imported with, from its metadata."""
     src = read_trial(trial).meta["source"]
-    origin = "inferred" if src.get("inferred") else f"preset {src['preset']}" if src.get("preset") else \
-        (src.get("mapping_file") or "")
+    origin = (
+        "inferred"
+        if src.get("inferred")
+        else f"preset {src['preset']}"
+        if src.get("preset")
+        else (src.get("mapping_file") or "")
+    )
     return mapping_from_dict(src["mapping"], origin=origin)
 
 
@@ -141,19 +180,21 @@ def _save_mapping(path: Path, mapping: Any, src: str, overwrite: bool) -> None:
 
 def _run_archive(args: argparse.Namespace) -> int:
     if not is_hdf5(args.src):
-        raise PneumaError(f"{args.src}: --list, --exp and --all are for HDF5 archives (.h5); a CSV log is imported "
-                          "with --out alone")
+        raise PneumaError(
+            f"{args.src}: --list, --exp and --all are for HDF5 archives (.h5); a CSV log is imported with --out alone"
+        )
     if args.list:
         exps = list_experiments(args.src)
         print(f"{args.src}: {len(exps)} experiments")
         for e in exps:
-            print(f"  {e['name']}  rows {e['rows'] if e['rows'] is not None else '-'}  columns "
-                  f"{e['columns'] if e['columns'] is not None else '-'}  waveform {e['waveform'] or '-'}  "
-                  f"timestamp {e['timestamp'] or '-'}")
+            print(
+                f"  {e['name']}  rows {e['rows'] if e['rows'] is not None else '-'}  columns "
+                f"{e['columns'] if e['columns'] is not None else '-'}  waveform {e['waveform'] or '-'}  "
+                f"timestamp {e['timestamp'] or '-'}"
+            )
         return 0
     if not (args.exp or args.all):
-        raise PneumaError(f"{args.src} is an HDF5 archive: say what to import, --exp NAME or --all (--list lists "
-                          "them)")
+        raise PneumaError(f"{args.src} is an HDF5 archive: say what to import, --exp NAME or --all (--list lists them)")
     if not args.out:
         raise PneumaError("give the folder of the trials: --out DIR")
     if args.save_mapping and args.all:
@@ -167,8 +208,14 @@ def _run_archive(args: argparse.Namespace) -> int:
         existing = TrialPaths.of(out_dir / name).existing()
         if existing and not args.overwrite:
             raise PneumaError(f"{existing[0]} exists: choose another --out, or pass --overwrite to replace it")
-        refusal = None if args.no_mocap_ok else mocap_refusal(
-            check(parse_log(args.src, args.preset or args.mapping, max_gap_s=args.max_gap, table=table)), table.label)
+        refusal = (
+            None
+            if args.no_mocap_ok
+            else mocap_refusal(
+                check(parse_log(args.src, args.preset or args.mapping, max_gap_s=args.max_gap, table=table)),
+                table.label,
+            )
+        )
         if refusal:
             raise PneumaError(refusal)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -183,22 +230,30 @@ def summary(path: str | Path) -> str:
     """A few lines on an imported trial: rows, dropped start-up rows, mocap rate and validity, theta range."""
     trial = read_trial(path)
     c, m, t = trial.meta["counts"], trial.meta["mocap"], trial.meta["trial"]
-    lines = [f"{trial.paths.csv}: {c['rows']} rows over {t['duration_s']:.1f} s from {c['source_rows']} in "
-             f"{trial.meta['source']['file']} ({c['start_rows_dropped']} start-up rows dropped)"]
+    lines = [
+        f"{trial.paths.csv}: {c['rows']} rows over {t['duration_s']:.1f} s from {c['source_rows']} in "
+        f"{trial.meta['source']['file']} ({c['start_rows_dropped']} start-up rows dropped)"
+    ]
     rate = trial.meta["source"].get("pouch_update_rate_hz")
     if rate is not None:
         lines.append(f"  pouches: new values on {c['pouch_updates']} rows ({rate:.1f} Hz); the other rows repeat them")
     theta = trial.theta_deg()
     if m["bodies"]:
-        rng = (f"theta {np.nanmin(theta):.2f} to {np.nanmax(theta):.2f} deg" if np.isfinite(theta).any()
-               else "no valid theta")
+        rng = (
+            f"theta {np.nanmin(theta):.2f} to {np.nanmax(theta):.2f} deg"
+            if np.isfinite(theta).any()
+            else "no valid theta"
+        )
         rate = m.get("distinct_rate_hz")
-        lines.append(f"  mocap: {c['mocap_rows']} frames ({rate:.1f} Hz distinct), valid on "
-                     f"{100 * m['valid_fraction']:.1f} % of rows; {rng}")
+        lines.append(
+            f"  mocap: {c['mocap_rows']} frames ({rate:.1f} Hz distinct), valid on "
+            f"{100 * m['valid_fraction']:.1f} % of rows; {rng}"
+        )
     lines.append("  trial: " + ", ".join(f"{k} {t[k]}" for k in ("topology", "p0_psi", "waveform", "pmax_psi")))
     if trial.meta["source"].get("inference"):
         lines[1:1] = ["  mapping inferred from the log:", *evidence_lines(trial.meta["source"]["inference"])]
     for f in trial.meta.get("sanity") or []:
-        lines += textwrap.wrap(f"WARNING {f['code']}: {f['message']}", 100, initial_indent="  ",
-                               subsequent_indent="    ")
+        lines += textwrap.wrap(
+            f"WARNING {f['code']}: {f['message']}", 100, initial_indent="  ", subsequent_indent="    "
+        )
     return "\n".join(lines)

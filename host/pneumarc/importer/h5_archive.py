@@ -18,8 +18,18 @@ from pneumarc.errors import PneumaError
 from pneumarc.importer.log_import import SourceTable, file_sha256
 
 HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
-ATTRS = ("timestamp", "wave_function", "experiment_type", "arduino_ids", "target_pressures", "target_pressures_psi",
-         "mocap_enabled", "description", "sample_count", "duration_seconds")
+ATTRS = (
+    "timestamp",
+    "wave_function",
+    "experiment_type",
+    "arduino_ids",
+    "target_pressures",
+    "target_pressures_psi",
+    "mocap_enabled",
+    "description",
+    "sample_count",
+    "duration_seconds",
+)
 
 
 def is_hdf5(path: str | os.PathLike[str]) -> bool:
@@ -121,9 +131,15 @@ def list_experiments(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
             ds = g.get("data")
             rows = int(ds.shape[0]) if isinstance(ds, h5py.Dataset) and ds.ndim == 2 else None
             cols = _plain(g.attrs["columns"]) if "columns" in g.attrs else None
-            out.append({"name": name, "rows": rows, "columns": len(cols) if isinstance(cols, list) else None,
-                        "waveform": _plain(g.attrs.get("wave_function", g.attrs.get("experiment_type"))),
-                        "timestamp": _plain(g.attrs.get("timestamp"))})
+            out.append(
+                {
+                    "name": name,
+                    "rows": rows,
+                    "columns": len(cols) if isinstance(cols, list) else None,
+                    "waveform": _plain(g.attrs.get("wave_function", g.attrs.get("experiment_type"))),
+                    "timestamp": _plain(g.attrs.get("timestamp")),
+                }
+            )
         return out
 
 

@@ -48,8 +48,15 @@ class Evidence:
     mocap: str = ""
 
     def to_dict(self) -> dict[str, Any]:
-        return {"rule": self.rule, "chosen": self.chosen, "clear": self.clear, "note": self.note,
-                "commands": self.commands, "mocap": self.mocap, "channels": self.channels}
+        return {
+            "rule": self.rule,
+            "chosen": self.chosen,
+            "clear": self.clear,
+            "note": self.note,
+            "commands": self.commands,
+            "mocap": self.mocap,
+            "channels": self.channels,
+        }
 
 
 def _is_pressure(name: str) -> bool:
@@ -58,8 +65,17 @@ def _is_pressure(name: str) -> bool:
 
 def wanted_columns(header: list[str]) -> list[str]:
     """The columns inference reads: time, commands, measured pressures, mocap (others are never read)."""
-    return [h for h in header if h == "time" or _PD.match(h) or _CLEAN_DESIRED.match(h) or _is_pressure(h)
-            or _MOCAP_NAMED.match(h) or _MOCAP_NUM.match(h) or _MOCAP_ONE.match(h)]
+    return [
+        h
+        for h in header
+        if h == "time"
+        or _PD.match(h)
+        or _CLEAN_DESIRED.match(h)
+        or _is_pressure(h)
+        or _MOCAP_NAMED.match(h)
+        or _MOCAP_NUM.match(h)
+        or _MOCAP_ONE.match(h)
+    ]
 
 
 def _bodies(header: list[str]) -> tuple[dict[int, tuple[str, ...]], int | str | None, int | None, str]:
@@ -73,15 +89,19 @@ def _bodies(header: list[str]) -> tuple[dict[int, tuple[str, ...]], int | str | 
     if not bodies:
         nums = sorted((int(m.group(1)), h) for h in header if (m := _MOCAP_NUM.match(h)))
         if nums and len(nums) % 7 == 0 and [n for n, _ in nums] == list(range(1, len(nums) + 1)):
-            bodies = {k + 1: tuple(h for _, h in nums[7 * k: 7 * k + 7]) for k in range(len(nums) // 7)}
+            bodies = {k + 1: tuple(h for _, h in nums[7 * k : 7 * k + 7]) for k in range(len(nums) // 7)}
             how = f"mocap_1..mocap_{len(nums)}: body k is mocap_(7k-6)..mocap_(7k), x y z qx qy qz qw"
     if not bodies:
         one = {m.group(1).lower(): h for h in header if (m := _MOCAP_ONE.match(h))}
         if len(one) == 7:
             # clean_data.py renames mocap_3_* (the end effector) to mocap_rigid_body_* and drops bodies 1, 2
-            return ({3: tuple(one[s] for s in POSE_SUFFIXES)}, WORLD, 3,
-                    "mocap_rigid_body_*: body 3 (the end effector, as the lab's clean_data.py renames it); "
-                    "theta from Motive's world frame")
+            return (
+                {3: tuple(one[s] for s in POSE_SUFFIXES)},
+                WORLD,
+                3,
+                "mocap_rigid_body_*: body 3 (the end effector, as the lab's clean_data.py renames it); "
+                "theta from Motive's world frame",
+            )
     if not bodies:
         return {}, None, None, "no mocap columns"
     ids = sorted(bodies)
@@ -102,17 +122,26 @@ def _commands(header: list[str]) -> tuple[tuple[str | None, str | None, str | No
     if desired:
         segs: list[str | None] = [desired.get("2") or desired.get("1_2"), desired.get("3"), desired.get("4")]
         sensing = desired.get("1") if "1" in desired else None
-        return ((segs[0], segs[1], segs[2]), sensing,
-                "Desired_pressure_segment_N names (the lab's clean_data.py); segment 1 is the sensing column's")
+        return (
+            (segs[0], segs[1], segs[2]),
+            sensing,
+            "Desired_pressure_segment_N names (the lab's clean_data.py); segment 1 is the sensing column's",
+        )
     pds = [h for h in header if _PD.match(h)]
     if len(pds) >= 4:
-        return ((pds[1], pds[2], pds[3]), pds[0],
-                f"pd_A in ARDUINO_IDS order (main.py: index 0 is segment 1, the sensing column; 1-3 are "
-                f"segments 2-4): sensing {pds[0]}, segments 2-4 {', '.join(pds[1:4])}")
+        return (
+            (pds[1], pds[2], pds[3]),
+            pds[0],
+            f"pd_A in ARDUINO_IDS order (main.py: index 0 is segment 1, the sensing column; 1-3 are "
+            f"segments 2-4): sensing {pds[0]}, segments 2-4 {', '.join(pds[1:4])}",
+        )
     if len(pds) == 3:
-        return ((pds[0], pds[1], pds[2]), None,
-                f"three pd_A: {pds[0]} drives segments 1 and 2 (clean_data.py of that layout: "
-                f"Desired_pressure_segment_1_2), {pds[1]} segment 3, {pds[2]} segment 4")
+        return (
+            (pds[0], pds[1], pds[2]),
+            None,
+            f"three pd_A: {pds[0]} drives segments 1 and 2 (clean_data.py of that layout: "
+            f"Desired_pressure_segment_1_2), {pds[1]} segment 3, {pds[2]} segment 4",
+        )
     padded = [*pds, None, None, None][:3]
     return ((padded[0], padded[1], padded[2]), None, f"{len(pds)} pd_A columns: taken as segments 2.. in order")
 
@@ -143,15 +172,19 @@ def choose_pouches(names: list[str], cols: dict[str, np.ndarray], start: int) ->
 
 
 def _choose_pouches(names: list[str], cols: dict[str, np.ndarray], start: int) -> Evidence:
-    rule = (f"channels with std < {DEAD_STD_PSI} psi are dead; the column is five consecutive live channels "
-            f"(logger order) whose every pair correlates >= {R_TOGETHER}; the first such group in logger order "
-            "is the sensing column (the lab numbers Segment 1's pouches first), the best-correlated five within "
-            "it, ordered by channel as P1 (distal)..P5")
+    rule = (
+        f"channels with std < {DEAD_STD_PSI} psi are dead; the column is five consecutive live channels "
+        f"(logger order) whose every pair correlates >= {R_TOGETHER}; the first such group in logger order "
+        "is the sensing column (the lab numbers Segment 1's pouches first), the best-correlated five within "
+        "it, ordered by channel as P1 (distal)..P5"
+    )
     ev = Evidence(rule=rule)
     x = np.column_stack([cols[c][start:] for c in names]) if names else np.zeros((0, 0))
     std = np.nanstd(x, axis=0) if x.size else np.zeros(len(names))
-    info = {c: {"column": c, "std_psi": round(float(s), 4) if np.isfinite(s) else None}
-            for c, s in zip(names, std, strict=True)}
+    info = {
+        c: {"column": c, "std_psi": round(float(s), 4) if np.isfinite(s) else None}
+        for c, s in zip(names, std, strict=True)
+    }
     live = [i for i, s in enumerate(std) if np.isfinite(s) and s >= DEAD_STD_PSI]
     for i, c in enumerate(names):
         if i not in live:
@@ -169,20 +202,22 @@ def _choose_pouches(names: list[str], cols: dict[str, np.ndarray], start: int) -
             info[names[i]]["verdict"] = f"rejected: moves with no other channel (best r {best:.2f})"
     windows = []
     for w in range(len(together) - 4):
-        ks = together[w:w + 5]
+        ks = together[w : w + 5]
         sub = r[np.ix_(ks, ks)][np.triu_indices(5, 1)]
         windows.append((w, float(sub.min()), float(sub.mean())))
     good = [win for win in windows if win[1] >= R_TOGETHER]
 
     def cols_of(w: int) -> list[str]:
-        return [names[live[k]] for k in together[w:w + 5]]
+        return [names[live[k]] for k in together[w : w + 5]]
 
     if not good:
         best = sorted(windows, key=lambda v: -v[1])[:3]
         listed = "; ".join(f"{'+'.join(cols_of(w))} (min r {mn:.2f})" for w, mn, _ in best) or "none"
-        raise PneumaError(f"cannot tell which five channels are the sensing column: no five live channels move "
-                          f"together (every pair r >= {R_TOGETHER}) among {len(live)} live of {len(names)}; "
-                          f"candidates: {listed}; choose with --mapping FILE.toml (--print-preset NAME to start)")
+        raise PneumaError(
+            f"cannot tell which five channels are the sensing column: no five live channels move "
+            f"together (every pair r >= {R_TOGETHER}) among {len(live)} live of {len(names)}; "
+            f"candidates: {listed}; choose with --mapping FILE.toml (--print-preset NAME to start)"
+        )
     cluster = [good[0]]
     for win in good[1:]:
         if win[0] == cluster[-1][0] + 1:
@@ -193,17 +228,21 @@ def _choose_pouches(names: list[str], cols: dict[str, np.ndarray], start: int) -
     if len(ranked) > 1 and ranked[0][2] - ranked[1][2] < TIE:
         tied = sorted(v for v in ranked if ranked[0][2] - v[2] < TIE)
         listed = "; ".join(f"{'+'.join(cols_of(w))} (mean r {me:.4f})" for w, _, me in tied)
-        raise PneumaError(f"cannot tell which five channels are the sensing column: {len(cluster) + 4} channels "
-                          f"move together equally; candidates: {listed}; choose with --mapping FILE.toml")
+        raise PneumaError(
+            f"cannot tell which five channels are the sensing column: {len(cluster) + 4} channels "
+            f"move together equally; candidates: {listed}; choose with --mapping FILE.toml"
+        )
     w0 = ranked[0][0]
     ev.chosen = cols_of(w0)
-    span = [names[live[k]] for k in together[cluster[0][0]: cluster[-1][0] + 5]]
+    span = [names[live[k]] for k in together[cluster[0][0] : cluster[-1][0] + 5]]
     if len(cluster) > 1:
         ev.clear = False
         alt = ranked[1]
-        ev.note = (f"{len(span)} channels move together ({span[0]}..{span[-1]}): took the five that correlate "
-                   f"best (mean r {ranked[0][2]:.4f}, next {'+'.join(cols_of(alt[0]))} {alt[2]:.4f}); "
-                   "if the column is wired otherwise, pass --mapping")
+        ev.note = (
+            f"{len(span)} channels move together ({span[0]}..{span[-1]}): took the five that correlate "
+            f"best (mean r {ranked[0][2]:.4f}, next {'+'.join(cols_of(alt[0]))} {alt[2]:.4f}); "
+            "if the column is wired otherwise, pass --mapping"
+        )
     chosen_k = [live.index(names.index(c)) for c in ev.chosen]
     for i, c in enumerate(names):
         if i not in live:
@@ -214,10 +253,13 @@ def _choose_pouches(names: list[str], cols: dict[str, np.ndarray], start: int) -
         if c in ev.chosen:
             info[c]["verdict"] = f"chosen: P{ev.chosen.index(c) + 1}"
         elif "verdict" not in info[c]:
-            info[c]["verdict"] = ("rejected: in the group but outside the best five" if c in span
-                                  else "rejected: a later group (the lab numbers Segment 1 first)"
-                                  if any(c in cols_of(w) for w, _, _ in good) else
-                                  "rejected: not in a group of five that moves together")
+            info[c]["verdict"] = (
+                "rejected: in the group but outside the best five"
+                if c in span
+                else "rejected: a later group (the lab numbers Segment 1 first)"
+                if any(c in cols_of(w) for w, _, _ in good)
+                else "rejected: not in a group of five that moves together"
+            )
     ev.channels = [info[c] for c in names]
     return ev
 
@@ -225,19 +267,24 @@ def _choose_pouches(names: list[str], cols: dict[str, np.ndarray], start: int) -
 def infer_mapping(header: list[str], cols: dict[str, np.ndarray], where: str) -> tuple[LogMapping, Evidence]:
     """The mapping of a log whose columns are ``header`` (values ``cols``), and why. Raises PneumaError."""
     if "time" not in header:
-        raise PneumaError(f"{where}: no 'time' column, so this is not a log of the lab's logger; "
-                          "give a mapping with --mapping FILE.toml")
+        raise PneumaError(
+            f"{where}: no 'time' column, so this is not a log of the lab's logger; "
+            "give a mapping with --mapping FILE.toml"
+        )
     cleaned = {int(m.group(1)): h for h in header if (m := _CLEAN_POUCH.match(h))}
     if len(cleaned) == 5:
         names = [cleaned[i] for i in range(1, 6)]
         start = _running_rows(cols, names)
         ev = choose_named(names, cols, start)
     else:
-        names = [h for h in header if _PM_RAW.match(h) or _PM_NUM.match(h)] or \
-            [h for h in header if h.lower().startswith("measured_pressure_")]
+        names = [h for h in header if _PM_RAW.match(h) or _PM_NUM.match(h)] or [
+            h for h in header if h.lower().startswith("measured_pressure_")
+        ]
         if not names:
-            raise PneumaError(f"{where}: no measured-pressure columns (pm_A_C, pm_N or "
-                              "Measured_pressure_Segment_1_pouch_1..5); give a mapping with --mapping FILE.toml")
+            raise PneumaError(
+                f"{where}: no measured-pressure columns (pm_A_C, pm_N or "
+                "Measured_pressure_Segment_1_pouch_1..5); give a mapping with --mapping FILE.toml"
+            )
         start = _running_rows(cols, names)
         try:
             ev = choose_pouches(names, cols, start)
@@ -245,10 +292,19 @@ def infer_mapping(header: list[str], cols: dict[str, np.ndarray], where: str) ->
             raise PneumaError(f"{where}: {e}") from None
     commands, sensing, ev.commands = _commands(header)
     bodies, ref, tip, ev.mocap = _bodies(header)
-    mapping = LogMapping(name="inferred", time="time", pouches=tuple(ev.chosen),
-                         commands=commands, sensing_command=sensing, bodies=bodies, reference_body=ref, tip_body=tip,
-                         description=f"inferred by host import from the header and data of {where}",
-                         defaults=TrialDefaults(waveform_from_name=WAVEFORMS), origin="inferred")
+    mapping = LogMapping(
+        name="inferred",
+        time="time",
+        pouches=tuple(ev.chosen),
+        commands=commands,
+        sensing_command=sensing,
+        bodies=bodies,
+        reference_body=ref,
+        tip_body=tip,
+        description=f"inferred by host import from the header and data of {where}",
+        defaults=TrialDefaults(waveform_from_name=WAVEFORMS),
+        origin="inferred",
+    )
     return mapping, ev
 
 
@@ -260,17 +316,24 @@ def choose_named(names: list[str], cols: dict[str, np.ndarray], start: int) -> E
 
 
 def _choose_named(names: list[str], cols: dict[str, np.ndarray], start: int) -> Evidence:
-    ev = Evidence(rule="the cleaned file names the sensing column's pouches (Measured_pressure_Segment_1_pouch_1..5, "
-                  "the lab's clean_data.py): taken as P1..P5")
+    ev = Evidence(
+        rule="the cleaned file names the sensing column's pouches (Measured_pressure_Segment_1_pouch_1..5, "
+        "the lab's clean_data.py): taken as P1..P5"
+    )
     x = np.column_stack([cols[c][start:] for c in names])
     std = np.nanstd(x, axis=0)
     r = _corr(x)
     for k, c in enumerate(names):
         others = [r[k, m] for m in range(5) if m != k]
-        ev.channels.append({"column": c, "std_psi": round(float(std[k]), 4) if np.isfinite(std[k]) else None,
-                            "best_r": round(float(max(others)), 4),
-                            "r_with_chosen_min": round(float(min(others)), 4),
-                            "verdict": f"chosen: P{k + 1} (by name)"})
+        ev.channels.append(
+            {
+                "column": c,
+                "std_psi": round(float(std[k]), 4) if np.isfinite(std[k]) else None,
+                "best_r": round(float(max(others)), 4),
+                "r_with_chosen_min": round(float(min(others)), 4),
+                "verdict": f"chosen: P{k + 1} (by name)",
+            }
+        )
     ev.chosen = list(names)
     return ev
 
@@ -281,11 +344,15 @@ def evidence_lines(ev: dict[str, Any]) -> list[str]:
     w = max([len(c["column"]) for c in ev["channels"]] + [6])
     lines.append(f"    {'column':<{w}}  {'std psi':>8}  {'best r':>7}  {'min r with chosen':>17}  verdict")
     for c in ev["channels"]:
+
         def num(v: Any, fmt: str) -> str:
             width = int(fmt.split(".")[0])
             return format(v, fmt) if isinstance(v, int | float) else "-".rjust(width)
-        lines.append(f"    {c['column']:<{w}}  {num(c.get('std_psi'), '8.4f')}  {num(c.get('best_r'), '7.3f')}  "
-                     f"{num(c.get('r_with_chosen_min'), '17.3f')}  {c.get('verdict', '')}")
+
+        lines.append(
+            f"    {c['column']:<{w}}  {num(c.get('std_psi'), '8.4f')}  {num(c.get('best_r'), '7.3f')}  "
+            f"{num(c.get('r_with_chosen_min'), '17.3f')}  {c.get('verdict', '')}"
+        )
     uncertain = "" if ev["clear"] else "  (uncertain: see pouch_choice_uncertain below)"
     lines.append(f"  chosen P1..P5: {', '.join(ev['chosen'])}{uncertain}")
     for key in ("commands", "mocap"):

@@ -39,14 +39,22 @@ from pneumarc.trial import TrialPaths, TrialWriter
 DEFAULT_MAX_GAP_S = 0.1
 POSE = POSE_SUFFIXES
 SEQ_MODULUS = 1 << 16
-START_RULE = ("rows before the first row by which every mapped pouch column (P1..P5) has held a non-zero "
-              "value are start-up rows (the logger writes 0.0 until an Arduino answers); they are dropped")
-CLOCK_NOTE = ("t_s, device_time_us and mocap_time_s are the log's time column: the lab logger's PC clock "
-              "(seconds since the logger started), not a device clock; seq is the source data-row index mod 2^16")
-REPEAT_RULE = ("a mocap frame is a row whose mapped mocap values differ from the previous row's; repeats "
-               "collapse to the run's first row, which dates the frame; a body whose 7 values are all 0 is untracked")
-LOGGER_PSI = ("as logged (psi): the lab's logger converted ADS1115 counts at PGA +/-6.144 V with "
-              "psi = 30 * (counts * 6.144 / 32768 - 0.5) / 4 (its main.py, send_pressure); no counts are in the log")
+START_RULE = (
+    "rows before the first row by which every mapped pouch column (P1..P5) has held a non-zero "
+    "value are start-up rows (the logger writes 0.0 until an Arduino answers); they are dropped"
+)
+CLOCK_NOTE = (
+    "t_s, device_time_us and mocap_time_s are the log's time column: the lab logger's PC clock "
+    "(seconds since the logger started), not a device clock; seq is the source data-row index mod 2^16"
+)
+REPEAT_RULE = (
+    "a mocap frame is a row whose mapped mocap values differ from the previous row's; repeats "
+    "collapse to the run's first row, which dates the frame; a body whose 7 values are all 0 is untracked"
+)
+LOGGER_PSI = (
+    "as logged (psi): the lab's logger converted ADS1115 counts at PGA +/-6.144 V with "
+    "psi = 30 * (counts * 6.144 / 32768 - 0.5) / 4 (its main.py, send_pressure); no counts are in the log"
+)
 
 
 @dataclass
@@ -70,6 +78,7 @@ class ImportedLog:
 
 
 # --- reading ---------------------------------------------------------------------------------
+
 
 def file_sha256(path: Path) -> str:
     """The hex SHA-256 of a file's bytes (a source log or archive, for the trial's metadata)."""
@@ -115,8 +124,9 @@ def _mapped_names(src: Path, mapping: LogMapping, header: list[str]) -> list[str
     roles = mapping.roles()
     for col, role in roles.items():
         if col not in header:
-            raise PneumaError(f"{src}: no column {col!r} ({role} in mapping {mapping.name})"
-                              + _suggest(header, mapping.name))
+            raise PneumaError(
+                f"{src}: no column {col!r} ({role} in mapping {mapping.name})" + _suggest(header, mapping.name)
+            )
         if header.count(col) > 1:
             raise PneumaError(f"{src}: column {col!r} ({role}) appears {header.count(col)} times in the header")
     return list(roles)
@@ -163,8 +173,10 @@ def read_csv_table(src: Path, pick: Callable[[list[str]], list[str]]) -> SourceT
                     try:
                         v = float(cell)
                     except ValueError:
-                        raise PneumaError(f"{src}: line {line}, column {names[k]!r}: {cell!r} is not a number; "
-                                          "correct or delete that row") from None
+                        raise PneumaError(
+                            f"{src}: line {line}, column {names[k]!r}: {cell!r} is not a number; "
+                            "correct or delete that row"
+                        ) from None
                     values[k].append(v if math.isfinite(v) else math.nan)
                 rows += 1
         except (csv.Error, UnicodeDecodeError) as e:
@@ -180,16 +192,20 @@ def _start_row(src: Path, mapping: LogMapping, cols: dict[str, np.ndarray]) -> i
     for i, c in enumerate(mapping.pouches, 1):
         live = np.flatnonzero(np.nan_to_num(cols[c]) != 0)
         if live.size == 0:
-            raise PneumaError(f"{src}: column {c!r} (P{i}) is 0 or empty in every row, so the rig never "
-                              "runs: is the mapping right for this log?")
+            raise PneumaError(
+                f"{src}: column {c!r} (P{i}) is 0 or empty in every row, so the rig never "
+                "runs: is the mapping right for this log?"
+            )
         start = max(start, int(live[0]))
     return start
 
 
 # --- mocap -------------------------------------------------------------------------------------
 
-def _mocap(mapping: LogMapping, cols: dict[str, np.ndarray], time: np.ndarray, start: int,
-           max_gap_s: float) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], dict[str, Any]]:
+
+def _mocap(
+    mapping: LogMapping, cols: dict[str, np.ndarray], time: np.ndarray, start: int, max_gap_s: float
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], dict[str, Any]]:
     """(tick columns, mocap.csv columns, stats) of the mapped bodies."""
     bodies = list(mapping.bodies)
     m = np.column_stack([cols[c] for b in bodies for c in mapping.bodies[b]])
@@ -205,7 +221,7 @@ def _mocap(mapping: LogMapping, cols: dict[str, np.ndarray], time: np.ndarray, s
     tracked: dict[int, np.ndarray] = {}
     untracked: dict[str, int] = {}
     for j, b in enumerate(bodies):
-        v = frame_values[:, 7 * j: 7 * j + 7]
+        v = frame_values[:, 7 * j : 7 * j + 7]
         ok = np.isfinite(v).all(axis=1) & ~(v == 0).all(axis=1) & (np.linalg.norm(v[:, 3:], axis=1) > 1e-6)
         tracked[b] = ok
         untracked[str(b)] = int((~ok).sum())
@@ -220,14 +236,16 @@ def _mocap(mapping: LogMapping, cols: dict[str, np.ndarray], time: np.ndarray, s
     tip, ref = mapping.tip_body, mapping.reference_body
     if tip not in tracked or not (ref == WORLD or (isinstance(ref, int) and ref in tracked)):
         # load_mapping and inference never give such a mapping; a LogMapping made in Python may
-        raise PneumaError(f"{mapping.origin or mapping.name}: the tip ({tip!r}) and the reference ({ref!r}) must be "
-                          f"mapped bodies {bodies} (the reference may be {WORLD!r})")
+        raise PneumaError(
+            f"{mapping.origin or mapping.name}: the tip ({tip!r}) and the reference ({ref!r}) must be "
+            f"mapped bodies {bodies} (the reference may be {WORLD!r})"
+        )
     jt = bodies.index(tip)
-    q_tip = frame_values[:, 7 * jt + 3: 7 * jt + 7]
+    q_tip = frame_values[:, 7 * jt + 3 : 7 * jt + 7]
     both = tracked[tip].copy()
     if isinstance(ref, int):
         jr = bodies.index(ref)
-        q_ref = frame_values[:, 7 * jr + 3: 7 * jr + 7]
+        q_ref = frame_values[:, 7 * jr + 3 : 7 * jr + 7]
         both &= tracked[ref]
     else:
         q_ref = np.array([0.0, 0.0, 0.0, 1.0])
@@ -256,24 +274,32 @@ def _mocap(mapping: LogMapping, cols: dict[str, np.ndarray], time: np.ndarray, s
 
 # --- the import ---------------------------------------------------------------------------------
 
+
 def read_source(src: str | os.PathLike[str], mapping: LogMapping | None = None) -> SourceTable:
     """The CSV log ``src``: the mapped columns, or (``mapping`` None) every column inference reads."""
     src = Path(src)
     if src.is_dir():
         raise PneumaError(f"{src} is a folder: give the log's CSV file")
     if mapping is None:
+
         def pick(header: list[str]) -> list[str]:
             names = wanted_columns(header)
             dup = next((c for c in names if header.count(c) > 1), None)
             if dup:
                 raise PneumaError(f"{src}: column {dup!r} appears {header.count(dup)} times in the header")
             return names
+
         return read_csv_table(src, pick)
     return read_csv_table(src, lambda header: _mapped_names(src, mapping, header))
 
 
-def parse_log(src: str | os.PathLike[str], mapping: LogMapping | str | os.PathLike[str] | None = None, *,
-              max_gap_s: float = DEFAULT_MAX_GAP_S, table: SourceTable | None = None) -> ImportedLog:
+def parse_log(
+    src: str | os.PathLike[str],
+    mapping: LogMapping | str | os.PathLike[str] | None = None,
+    *,
+    max_gap_s: float = DEFAULT_MAX_GAP_S,
+    table: SourceTable | None = None,
+) -> ImportedLog:
     """Reads the lab log ``src`` with ``mapping`` (a :class:`LogMapping`, a preset name or a TOML
     path; None: inferred from the log, :mod:`pneumarc.importer.infer`) and converts it in memory:
     start-up rows dropped, mocap collapsed and interpolated onto the rows, theta computed (below).
@@ -339,8 +365,10 @@ def parse_log(src: str | os.PathLike[str], mapping: LogMapping | str | os.PathLi
     back = np.flatnonzero(np.diff(time) <= 0)
     if back.size:
         r = int(back[0]) + 1
-        raise PneumaError(f"{src}: data row {r}: {mapping.time} {time[r]:g} s is not after the previous row's "
-                          f"{time[r - 1]:g} s; the importer needs increasing times")
+        raise PneumaError(
+            f"{src}: data row {r}: {mapping.time} {time[r]:g} s is not after the previous row's "
+            f"{time[r - 1]:g} s; the importer needs increasing times"
+        )
     start = _start_row(src, mapping, cols)
     t = time[start:]
     n = len(t)
@@ -355,8 +383,11 @@ def parse_log(src: str | os.PathLike[str], mapping: LogMapping | str | os.PathLi
         if command:
             ticks[f"p_cmd_{s}_psi"] = cols[command][start:]
     counts: dict[str, Any] = {
-        "source_rows": source_rows, "start_rows_dropped": start, "torn_rows_dropped": torn,
-        "frames": n, "seq_gaps": 0,
+        "source_rows": source_rows,
+        "start_rows_dropped": start,
+        "torn_rows_dropped": torn,
+        "frames": n,
+        "seq_gaps": 0,
         "pouch_zero_cells": int(sum(int((cols[c][start:] == 0).sum()) for c in mapping.pouches)),
         "pouch_missing_cells": int(sum(int(np.isnan(cols[c][start:]).sum()) for c in mapping.pouches)),
         # rows whose pouch values differ from the previous row's: the pressure samples the log really
@@ -368,33 +399,58 @@ def parse_log(src: str | os.PathLike[str], mapping: LogMapping | str | os.PathLi
     if mapping.has_mocap:
         tick_mocap, mocap_cols, stats = _mocap(mapping, cols, time, start, max_gap_s)
         ticks.update(tick_mocap)
-        counts.update(mocap_frames=stats["frames"], mocap_repeated_rows=stats["repeated_rows"],
-                      mocap_untracked_frames=stats["untracked_frames"],
-                      ticks_without_mocap=int(n - ticks["mocap_valid"].sum()))
+        counts.update(
+            mocap_frames=stats["frames"],
+            mocap_repeated_rows=stats["repeated_rows"],
+            mocap_untracked_frames=stats["untracked_frames"],
+            ticks_without_mocap=int(n - ticks["mocap_valid"].sum()),
+        )
     else:
         ticks["mocap_valid"] = np.zeros(n)
         counts.update(mocap_frames=0, ticks_without_mocap=n)
     sensing = None
     if mapping.sensing_command:
         v = cols[mapping.sensing_command][start:]
-        sensing = {"column": mapping.sensing_command,
-                   "min_psi": float(np.nanmin(v)) if np.isfinite(v).any() else None,
-                   "max_psi": float(np.nanmax(v)) if np.isfinite(v).any() else None,
-                   "mean_psi": float(np.nanmean(v)) if np.isfinite(v).any() else None}
-    return ImportedLog(table.path, table.sha256, mapping, float(max_gap_s), ticks, mocap_cols, counts, stats, sensing,
-                       label=table.label, evidence=evidence)
+        sensing = {
+            "column": mapping.sensing_command,
+            "min_psi": float(np.nanmin(v)) if np.isfinite(v).any() else None,
+            "max_psi": float(np.nanmax(v)) if np.isfinite(v).any() else None,
+            "mean_psi": float(np.nanmean(v)) if np.isfinite(v).any() else None,
+        }
+    return ImportedLog(
+        table.path,
+        table.sha256,
+        mapping,
+        float(max_gap_s),
+        ticks,
+        mocap_cols,
+        counts,
+        stats,
+        sensing,
+        label=table.label,
+        evidence=evidence,
+    )
 
 
-def _trial_meta(log: ImportedLog, topology: str | None, p0_psi: float | None, waveform: str | None,
-                pmax_psi: float | None, period_s: float | None) -> tuple[dict[str, Any], dict[str, str]]:
+def _trial_meta(
+    log: ImportedLog,
+    topology: str | None,
+    p0_psi: float | None,
+    waveform: str | None,
+    pmax_psi: float | None,
+    period_s: float | None,
+) -> tuple[dict[str, Any], dict[str, str]]:
     d = log.mapping.defaults
     fields: dict[str, Any] = {}
     said: dict[str, str] = {}
     name_waveform = d.waveform_in_name(log.label or log.source.name)
     for key, option, default, from_name in (
-            ("topology", topology, d.topology, None), ("p0_psi", p0_psi, d.p0_psi, None),
-            ("waveform", waveform, d.waveform, name_waveform), ("pmax_psi", pmax_psi, d.pmax_psi, None),
-            ("period_s", period_s, d.period_s, None)):
+        ("topology", topology, d.topology, None),
+        ("p0_psi", p0_psi, d.p0_psi, None),
+        ("waveform", waveform, d.waveform, name_waveform),
+        ("pmax_psi", pmax_psi, d.pmax_psi, None),
+        ("period_s", period_s, d.period_s, None),
+    ):
         if option is not None:
             fields[key], said[key] = option, "declared"
         elif default is not None:
@@ -409,12 +465,24 @@ def _trial_meta(log: ImportedLog, topology: str | None, p0_psi: float | None, wa
     return fields, said
 
 
-def import_log(src: str | os.PathLike[str], out: str | os.PathLike[str],
-               mapping_or_preset: LogMapping | str | os.PathLike[str] | None = None, *, overwrite: bool = False,
-               max_gap_s: float = DEFAULT_MAX_GAP_S, topology: str | None = None, p0_psi: float | None = None,
-               waveform: str | None = None, pmax_psi: float | None = None, period_s: float | None = None,
-               reference_body: int | str | None = None, tip_body: int | None = None, no_mocap_ok: bool = False,
-               table: SourceTable | None = None, archive: dict[str, Any] | None = None) -> Path:
+def import_log(
+    src: str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    mapping_or_preset: LogMapping | str | os.PathLike[str] | None = None,
+    *,
+    overwrite: bool = False,
+    max_gap_s: float = DEFAULT_MAX_GAP_S,
+    topology: str | None = None,
+    p0_psi: float | None = None,
+    waveform: str | None = None,
+    pmax_psi: float | None = None,
+    period_s: float | None = None,
+    reference_body: int | str | None = None,
+    tip_body: int | None = None,
+    no_mocap_ok: bool = False,
+    table: SourceTable | None = None,
+    archive: dict[str, Any] | None = None,
+) -> Path:
     """Converts the lab log ``src`` into the trial ``out`` (``x``, ``x.csv`` or ``x.json`` all
     name the trial ``x``) and returns the path of its ``x.csv``.
 
@@ -473,28 +541,48 @@ def import_log(src: str | os.PathLike[str], out: str | os.PathLike[str],
     bodies = tuple(mapping.bodies)
     meta: dict[str, Any] = {
         "trial": trial,
-        "source": {"kind": "import", "file": log.source.name, "path": str(log.source.resolve()), "sha256": log.sha256,
-                   "preset": mapping.origin[len("preset "):] if mapping.origin.startswith("preset ") else None,
-                   "mapping_file": None if mapping.origin.startswith("preset ") or mapping.origin == "inferred"
-                   else (mapping.origin or None),
-                   "inferred": mapping.origin == "inferred",
-                   "mapping": mapping.to_dict(), "trial_fields_from": said, "clock": CLOCK_NOTE,
-                   "start_rule": START_RULE, "sensing_command": log.sensing_command,
-                   "pouch_update_rate_hz": (log.counts["pouch_updates"] / float(log.ticks["t_s"][-1])
-                                            if log.ticks["t_s"][-1] > 0 else None),
-                   "importer": f"pneumarc {__version__}", "inference": log.evidence, "archive": archive},
+        "source": {
+            "kind": "import",
+            "file": log.source.name,
+            "path": str(log.source.resolve()),
+            "sha256": log.sha256,
+            "preset": mapping.origin[len("preset ") :] if mapping.origin.startswith("preset ") else None,
+            "mapping_file": None
+            if mapping.origin.startswith("preset ") or mapping.origin == "inferred"
+            else (mapping.origin or None),
+            "inferred": mapping.origin == "inferred",
+            "mapping": mapping.to_dict(),
+            "trial_fields_from": said,
+            "clock": CLOCK_NOTE,
+            "start_rule": START_RULE,
+            "sensing_command": log.sensing_command,
+            "pouch_update_rate_hz": (
+                log.counts["pouch_updates"] / float(log.ticks["t_s"][-1]) if log.ticks["t_s"][-1] > 0 else None
+            ),
+            "importer": f"pneumarc {__version__}",
+            "inference": log.evidence,
+            "archive": archive,
+        },
         "sanity": findings,
         "firmware": None,
         "host": {"version": __version__, "python": sys.version.split()[0], "platform": platform.platform()},
         "calibration": {"source": LOGGER_PSI},
-        "mocap": {"endpoint": None, "bodies": list(bodies),
-                  "names": {str(b): BODY_NAMES.get(b) for b in bodies},
-                  "reference_body": mapping.reference_body, "tip_body": mapping.tip_body, "max_gap_s": log.max_gap_s,
-                  "theta": ("paper Eq. 3: (180/pi) * 2 * acos(|w of q_ref^-1 * q_tip|)"
-                            + ("; reference = Motive's world frame (identity)" if mapping.reference_body == WORLD
-                               else "")) if mapping.has_mocap else None,
-                  "repeat_rule": REPEAT_RULE if mapping.has_mocap else None,
-                  **{k: v for k, v in log.mocap_stats.items() if k not in ("untracked_frames",)}},
+        "mocap": {
+            "endpoint": None,
+            "bodies": list(bodies),
+            "names": {str(b): BODY_NAMES.get(b) for b in bodies},
+            "reference_body": mapping.reference_body,
+            "tip_body": mapping.tip_body,
+            "max_gap_s": log.max_gap_s,
+            "theta": (
+                "paper Eq. 3: (180/pi) * 2 * acos(|w of q_ref^-1 * q_tip|)"
+                + ("; reference = Motive's world frame (identity)" if mapping.reference_body == WORLD else "")
+            )
+            if mapping.has_mocap
+            else None,
+            "repeat_rule": REPEAT_RULE if mapping.has_mocap else None,
+            **{k: v for k, v in log.mocap_stats.items() if k not in ("untracked_frames",)},
+        },
         "sync": {"method": "none: the rows and the mocap frames share the lab logger's clock"},
         "counts": log.counts,
     }

@@ -90,16 +90,29 @@ class LogMapping:
 
     def to_dict(self) -> dict[str, Any]:
         """The mapping as plain data, in the TOML file's structure (for the trial's metadata)."""
-        d: dict[str, Any] = {"name": self.name, "description": self.description, "time": self.time,
-                             "pouches": list(self.pouches), "commands": [c or "" for c in self.commands]}
+        d: dict[str, Any] = {
+            "name": self.name,
+            "description": self.description,
+            "time": self.time,
+            "pouches": list(self.pouches),
+            "commands": [c or "" for c in self.commands],
+        }
         if self.sensing_command:
             d["sensing_command"] = self.sensing_command
         if self.bodies:
-            d["mocap"] = {"bodies": {str(b): list(cols) for b, cols in self.bodies.items()},
-                          "reference": self.reference_body, "tip": self.tip_body}
+            d["mocap"] = {
+                "bodies": {str(b): list(cols) for b, cols in self.bodies.items()},
+                "reference": self.reference_body,
+                "tip": self.tip_body,
+            }
         t = self.defaults
-        known = (("topology", t.topology), ("p0_psi", t.p0_psi), ("waveform", t.waveform),
-                 ("pmax_psi", t.pmax_psi), ("period_s", t.period_s))
+        known = (
+            ("topology", t.topology),
+            ("p0_psi", t.p0_psi),
+            ("waveform", t.waveform),
+            ("pmax_psi", t.pmax_psi),
+            ("period_s", t.period_s),
+        )
         trial: dict[str, Any] = {k: v for k, v in known if v is not None}
         if t.waveform_from_name:
             trial["waveform_from_name"] = list(t.waveform_from_name)
@@ -115,10 +128,10 @@ def _reference(value: Any, where: str) -> int | str:
         try:
             return int(value)
         except ValueError:
-            raise PneumaError(f"{where}: expected a rigid body id or \"world\", got {value!r}") from None
+            raise PneumaError(f'{where}: expected a rigid body id or "world", got {value!r}') from None
     if isinstance(value, int) and not isinstance(value, bool):
         return value
-    raise PneumaError(f"{where}: expected a rigid body id or \"world\", got {value!r}")
+    raise PneumaError(f'{where}: expected a rigid body id or "world", got {value!r}')
 
 
 def _check_bodies(m: LogMapping, where: str) -> None:
@@ -128,8 +141,9 @@ def _check_bodies(m: LogMapping, where: str) -> None:
     if m.tip_body not in m.bodies:
         raise PneumaError(f"{where}: tip body {m.tip_body} is not one of the mapped bodies {ids}")
     if m.reference_body != WORLD and m.reference_body not in m.bodies:
-        raise PneumaError(f"{where}: reference body {m.reference_body} is not one of the mapped bodies {ids} "
-                          "(or \"world\")")
+        raise PneumaError(
+            f'{where}: reference body {m.reference_body} is not one of the mapped bodies {ids} (or "world")'
+        )
     if m.reference_body == m.tip_body:
         raise PneumaError(f"{where}: the reference and the tip are the same body ({m.tip_body})")
 
@@ -204,7 +218,7 @@ def _trial(d: Any, where: str) -> TrialDefaults:
 
 def _bodies(d: Any, where: str) -> dict[int, tuple[str, ...]]:
     if not isinstance(d, Mapping) or not d:
-        raise PneumaError(f"{where}: expected a table of body id = column prefix, e.g. {{ 3 = \"mocap_3_\" }}")
+        raise PneumaError(f'{where}: expected a table of body id = column prefix, e.g. {{ 3 = "mocap_3_" }}')
     out: dict[int, tuple[str, ...]] = {}
     for key, cols in d.items():
         try:
@@ -235,8 +249,9 @@ def mapping_from_dict(d: Mapping[str, Any], origin: str = "") -> LogMapping:
     if not isinstance(description, str):
         raise PneumaError(f"{where}: description: expected text")
     pouches = _names(d["pouches"], 5, "P1..P5", f"{where}: pouches")
-    commands = _optional_names(d.get("commands", ["", "", ""]), 3, "segments 2, 3, 4; \"\" if not logged",
-                               f"{where}: commands")
+    commands = _optional_names(
+        d.get("commands", ["", "", ""]), 3, 'segments 2, 3, 4; "" if not logged', f"{where}: commands"
+    )
     sensing = _optional_name(d.get("sensing_command"), f"{where}: sensing_command")
     bodies: dict[int, tuple[str, ...]] = {}
     ref: int | str | None = None
@@ -252,16 +267,28 @@ def mapping_from_dict(d: Mapping[str, Any], origin: str = "") -> LogMapping:
         ref = _reference(mocap.get("reference", 1), f"{where}: mocap.reference")  # the paper's bodies 1 and 3
         tip_value = _reference(mocap.get("tip", 3), f"{where}: mocap.tip")
         if tip_value == WORLD:
-            raise PneumaError(f"{where}: mocap.tip: expected a rigid body id, got \"world\"")
+            raise PneumaError(f'{where}: mocap.tip: expected a rigid body id, got "world"')
         tip = int(tip_value)
-    m = LogMapping(name=name, time=_name(d["time"], f"{where}: time"), pouches=pouches,
-                   commands=commands, description=description.strip(), sensing_command=sensing,
-                   bodies=bodies, reference_body=ref, tip_body=tip,
-                   defaults=_trial(d.get("trial", {}), f"{where}: trial"), origin=origin)
+    m = LogMapping(
+        name=name,
+        time=_name(d["time"], f"{where}: time"),
+        pouches=pouches,
+        commands=commands,
+        description=description.strip(),
+        sensing_command=sensing,
+        bodies=bodies,
+        reference_body=ref,
+        tip_body=tip,
+        defaults=_trial(d.get("trial", {}), f"{where}: trial"),
+        origin=origin,
+    )
     _check_bodies(m, f"{where}: mocap")
     seen: dict[str, str] = {}
-    columns = [(m.time, "time"), *((c, f"P{i}") for i, c in enumerate(m.pouches, 1)),
-               *((c, f"segment {s} command") for s, c in zip((2, 3, 4), m.commands, strict=True) if c)]
+    columns = [
+        (m.time, "time"),
+        *((c, f"P{i}") for i, c in enumerate(m.pouches, 1)),
+        *((c, f"segment {s} command") for s, c in zip((2, 3, 4), m.commands, strict=True) if c),
+    ]
     if m.sensing_command:
         columns.append((m.sensing_command, "sensing-column command"))
     columns += [(c, f"rigid body {b}") for b, cols in m.bodies.items() for c in cols]
@@ -314,8 +341,9 @@ def load_mapping(path: str | os.PathLike[str]) -> LogMapping:
     except IsADirectoryError:
         raise PneumaError(f"mapping file {p} is a folder: give a TOML file") from None
     except UnicodeDecodeError as e:
-        raise PneumaError(f"{p}: not a mapping file (not UTF-8 TOML: byte {e.start} is "
-                          f"0x{e.object[e.start]:02x})") from None
+        raise PneumaError(
+            f"{p}: not a mapping file (not UTF-8 TOML: byte {e.start} is 0x{e.object[e.start]:02x})"
+        ) from None
     except OSError as e:
         raise PneumaError(f"cannot read the mapping file {p}: {e.strerror}") from None
     return mapping_from_dict(_toml(text, str(p)), origin=str(p))
@@ -335,8 +363,9 @@ def preset_text(name: str) -> str:
     """The TOML text of preset ``name`` (a starting point for a mapping file of one's own)."""
     files = _preset_files()
     if name not in files:
-        raise PneumaError(f"unknown preset {name!r}: choose one of {', '.join(sorted(files))}, "
-                          "or give a mapping file with --mapping")
+        raise PneumaError(
+            f"unknown preset {name!r}: choose one of {', '.join(sorted(files))}, or give a mapping file with --mapping"
+        )
     return files[name].read_text(encoding="utf-8")
 
 
@@ -375,11 +404,19 @@ def mapping_toml(m: LogMapping, comment: str = "") -> str:
     """``m`` as a mapping file that :func:`load_mapping` reads back to the same mapping."""
     d = m.to_dict()
     lines = [f"# {line}" for line in comment.splitlines()]
-    lines += [f"{k} = {_toml_value(d[k])}" for k in ("name", "description", "time", "pouches", "commands",
-                                                         "sensing_command") if k in d]
+    lines += [
+        f"{k} = {_toml_value(d[k])}"
+        for k in ("name", "description", "time", "pouches", "commands", "sensing_command")
+        if k in d
+    ]
     if "mocap" in d:
-        lines += ["", "[mocap]", "reference = " + _toml_value(d["mocap"]["reference"]),
-                  "tip = " + _toml_value(d["mocap"]["tip"]), "[mocap.bodies]"]
+        lines += [
+            "",
+            "[mocap]",
+            "reference = " + _toml_value(d["mocap"]["reference"]),
+            "tip = " + _toml_value(d["mocap"]["tip"]),
+            "[mocap.bodies]",
+        ]
         lines += [f'"{b}" = {_toml_value(cols)}' for b, cols in d["mocap"]["bodies"].items()]
     if "trial" in d:
         lines += ["", "[trial]"] + [f"{k} = {_toml_value(v)}" for k, v in d["trial"].items()]

@@ -51,24 +51,39 @@ def _check(log: ImportedLog) -> list[dict[str, str]]:
         v = p[:, i]
         s = float(np.nanstd(v)) if np.isfinite(v).any() else float("nan")
         if not s >= DEAD_STD_PSI:
-            out.append(_finding("dead_channel", f"P{i + 1} ({col}) is constant: std {s:.4f} psi over {duration:.1f} s "
-                                f"(< {DEAD_STD_PSI} psi: a dead or unconnected channel)"))
+            out.append(
+                _finding(
+                    "dead_channel",
+                    f"P{i + 1} ({col}) is constant: std {s:.4f} psi over {duration:.1f} s "
+                    f"(< {DEAD_STD_PSI} psi: a dead or unconnected channel)",
+                )
+            )
     rate = None
     if n > 2:
         dt = float(np.median(np.diff(t)))
         rate = 1.0 / dt if dt > 0 else None
         if rate is not None and abs(rate - NOMINAL_HZ) > RATE_TOLERANCE * NOMINAL_HZ:
-            out.append(_finding("rate_off_nominal", f"rows come at {rate:.1f} Hz (median interval {1e3 * dt:.2f} ms), "
-                                f"not the nominal {NOMINAL_HZ:.0f} Hz: {LAGS} lags span {LAGS * dt:.3f} s, not "
-                                f"{LAGS / NOMINAL_HZ:.1f} s"))
+            out.append(
+                _finding(
+                    "rate_off_nominal",
+                    f"rows come at {rate:.1f} Hz (median interval {1e3 * dt:.2f} ms), "
+                    f"not the nominal {NOMINAL_HZ:.0f} Hz: {LAGS} lags span {LAGS * dt:.3f} s, not "
+                    f"{LAGS / NOMINAL_HZ:.1f} s",
+                )
+            )
     if n > 2 and rate:
         changes = [int((np.diff(p[:, i])[np.isfinite(np.diff(p[:, i]))] != 0).sum()) for i in range(5)]
         held = float(np.median([n / (c + 1) for c in changes]))  # mean length of a run of equal readings
         if held >= HELD_ROWS:
             eff = rate / held
-            out.append(_finding("sample_and_hold", f"pouch readings repeat for {held:.1f} rows on average (new values "
-                                f"at {eff:.1f} Hz under {rate:.1f} Hz rows): {LAGS} lags ({LAGS / rate:.2f} s) hold "
-                                f"only {LAGS / held:.2g} distinct readings per pouch"))
+            out.append(
+                _finding(
+                    "sample_and_hold",
+                    f"pouch readings repeat for {held:.1f} rows on average (new values "
+                    f"at {eff:.1f} Hz under {rate:.1f} Hz rows): {LAGS} lags ({LAGS / rate:.2f} s) hold "
+                    f"only {LAGS / held:.2g} distinct readings per pouch",
+                )
+            )
     if not m.has_mocap:
         out.append(_finding("mocap_never_valid", "the log has no mocap columns: no ground-truth theta"))
     else:
@@ -76,13 +91,23 @@ def _check(log: ImportedLog) -> list[dict[str, str]]:
         if valid == 0:
             cols = [c for b in m.bodies for c in m.bodies[b]]
             zero = all(log.mocap.get(f"rb{b}_tracked", np.zeros(0)).sum() == 0 for b in m.bodies)
-            why = "no rigid body is ever tracked (every mocap cell is 0 or empty)" if zero else \
-                "the reference and the tip are never tracked together within --max-gap"
-            out.append(_finding("mocap_never_valid", f"mocap valid on 0.0 % of rows: {why} in {len(cols)} mocap "
-                                "columns; no ground-truth theta"))
+            why = (
+                "no rigid body is ever tracked (every mocap cell is 0 or empty)"
+                if zero
+                else "the reference and the tip are never tracked together within --max-gap"
+            )
+            out.append(
+                _finding(
+                    "mocap_never_valid",
+                    f"mocap valid on 0.0 % of rows: {why} in {len(cols)} mocap columns; no ground-truth theta",
+                )
+            )
         elif valid < PARTLY_VALID:
-            out.append(_finding("mocap_partly_valid", f"mocap valid on {100 * valid:.1f} % of rows; theta is empty "
-                                "on the others"))
+            out.append(
+                _finding(
+                    "mocap_partly_valid", f"mocap valid on {100 * valid:.1f} % of rows; theta is empty on the others"
+                )
+            )
     ev = log.evidence
     if ev is not None and not ev.get("clear", True):
         out.append(_finding("pouch_choice_uncertain", ev.get("note", "")))
@@ -93,6 +118,8 @@ def mocap_refusal(findings: list[dict[str, Any]], label: str) -> str | None:
     """The one-line refusal when there is no ground truth at all (``--no-mocap-ok`` imports anyway)."""
     for f in findings:
         if f["code"] == "mocap_never_valid":
-            return (f"{label}: {f['message']}; a trial without theta cannot be trained or scored: pass "
-                    "--no-mocap-ok to import the pressures anyway")
+            return (
+                f"{label}: {f['message']}; a trial without theta cannot be trained or scored: pass "
+                "--no-mocap-ok to import the pressures anyway"
+            )
     return None

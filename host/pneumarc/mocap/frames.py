@@ -89,15 +89,19 @@ def select_bodies(available: Mapping[int, str], wanted: Iterable[BodyKey] | None
         if isinstance(key, str):
             matches = [i for i, n in available.items() if n == key]
             if len(matches) != 1:
-                what = f"no rigid body named {key!r}" if not matches else (
-                    f"{len(matches)} rigid bodies named {key!r}; select them by id")
+                what = (
+                    f"no rigid body named {key!r}"
+                    if not matches
+                    else (f"{len(matches)} rigid bodies named {key!r}; select them by id")
+                )
                 raise PneumaError(f"{source} has rigid bodies {describe_bodies(available)}; {what}")
             rb_id = matches[0]
         elif isinstance(key, int | np.integer) and not isinstance(key, bool):
             rb_id = int(key)
             if rb_id not in available:
-                raise PneumaError(f"{source} has rigid bodies {describe_bodies(available)}; "
-                                  f"no rigid body with id {rb_id}")
+                raise PneumaError(
+                    f"{source} has rigid bodies {describe_bodies(available)}; no rigid body with id {rb_id}"
+                )
         else:
             raise PneumaError(f"select a rigid body by id (int) or by name (str), got {key!r}")
         if rb_id in ids:
@@ -132,8 +136,7 @@ class MocapSeries:
         n, b = len(self.time_s), len(self.ids)
         if len(self.frame_number) == 0 and n:
             object.__setattr__(self, "frame_number", np.arange(n, dtype=np.int64))
-        shapes = {"position_m": (n, b, 3), "orientation_xyzw": (n, b, 4), "tracked": (n, b),
-                  "frame_number": (n,)}
+        shapes = {"position_m": (n, b, 3), "orientation_xyzw": (n, b, 4), "tracked": (n, b), "frame_number": (n,)}
         if self.host_rx_s is not None:
             shapes["host_rx_s"] = (n,)
         for name, shape in shapes.items():
@@ -154,12 +157,20 @@ class MocapSeries:
     def take(self, rows: np.ndarray | Sequence[int] | slice) -> MocapSeries:
         """The frames ``rows`` (a boolean mask, indices or a slice) as a new series."""
         return MocapSeries(
-            self.time_s[rows], self.ids, self.names, self.position_m[rows], self.orientation_xyzw[rows],
-            self.tracked[rows], self.frame_number[rows], None if self.host_rx_s is None else self.host_rx_s[rows])
+            self.time_s[rows],
+            self.ids,
+            self.names,
+            self.position_m[rows],
+            self.orientation_xyzw[rows],
+            self.tracked[rows],
+            self.frame_number[rows],
+            None if self.host_rx_s is None else self.host_rx_s[rows],
+        )
 
     @classmethod
-    def from_frames(cls, frames: Sequence[MocapFrame], ids: Sequence[int] | None = None,
-                    time: str = "exposure_s") -> MocapSeries:
+    def from_frames(
+        cls, frames: Sequence[MocapFrame], ids: Sequence[int] | None = None, time: str = "exposure_s"
+    ) -> MocapSeries:
         """Stacks ``frames``; ``ids`` (default: the first frame's) must be in every frame.
 
         ``time`` picks the frame time that becomes ``time_s``: ``"exposure_s"`` (default),
@@ -186,8 +197,10 @@ class MocapSeries:
             for j, rb_id in enumerate(ids):
                 body = f.bodies.get(rb_id)
                 if body is None:
-                    raise PneumaError(f"frame {f.frame_number} has no rigid body {rb_id}: it has "
-                                      f"{describe_bodies({i: r.name for i, r in f.bodies.items()})}")
+                    raise PneumaError(
+                        f"frame {f.frame_number} has no rigid body {rb_id}: it has "
+                        f"{describe_bodies({i: r.name for i, r in f.bodies.items()})}"
+                    )
                 names[j] = names[j] or body.name
                 pos[k, j] = body.position
                 quat[k, j] = body.orientation
@@ -200,8 +213,13 @@ class MocapSeries:
         out = []
         for k in range(len(self)):
             bodies = {
-                rb_id: RigidBody(rb_id, self.names[j], _floats3(self.position_m[k, j]),
-                                 _floats4(self.orientation_xyzw[k, j]), bool(self.tracked[k, j]))
+                rb_id: RigidBody(
+                    rb_id,
+                    self.names[j],
+                    _floats3(self.position_m[k, j]),
+                    _floats4(self.orientation_xyzw[k, j]),
+                    bool(self.tracked[k, j]),
+                )
                 for j, rb_id in enumerate(self.ids)
             }
             rx = None if self.host_rx_s is None or math.isnan(self.host_rx_s[k]) else float(self.host_rx_s[k])

@@ -89,16 +89,19 @@ def _parse_id(text: str, source: str, col: int) -> int:
     try:
         return int(text, 16)
     except ValueError:
-        raise PneumaError(f"{_where(source, 5, col)}: rigid body ID {text!r} is neither an integer nor a "
-                          "hexadecimal asset id") from None
+        raise PneumaError(
+            f"{_where(source, 5, col)}: rigid body ID {text!r} is neither an integer nor a hexadecimal asset id"
+        ) from None
 
 
 def _read_info(row: list[str], source: str) -> dict[str, str]:
     if row:
         row = [row[0].lstrip("\ufeff"), *row[1:]]
     if not row or row[0].strip() != "Format Version":
-        raise PneumaError(f"{_where(source, 1)}: expected Motive's CSV header starting 'Format Version', got "
-                          f"{','.join(row[:2])!r} (export with the header on)")
+        raise PneumaError(
+            f"{_where(source, 1)}: expected Motive's CSV header starting 'Format Version', got "
+            f"{','.join(row[:2])!r} (export with the header on)"
+        )
     return {row[i].strip(): row[i + 1].strip() if i + 1 < len(row) else "" for i in range(0, len(row), 2)}
 
 
@@ -132,8 +135,10 @@ def _body_columns(rows: list[list[str]], source: str) -> dict[int, tuple[str, li
     for rb_id, (name, cols) in found.items():
         missing = [f"{c} {a}" for c, a in POSE_COLUMNS if (c, a) not in cols]
         if missing:
-            raise PneumaError(f"{source}: rigid body {rb_id} ({name}) has no {', '.join(missing)} column "
-                              "(export with Rotation Type Quaternion)")
+            raise PneumaError(
+                f"{source}: rigid body {rb_id} ({name}) has no {', '.join(missing)} column "
+                "(export with Rotation Type Quaternion)"
+            )
         out[rb_id] = (name, [cols[k] for k in POSE_COLUMNS])
     return out
 
@@ -173,8 +178,10 @@ def read_motive_csv(source: str | Path | TextIO, bodies: Sequence[BodyKey] | Non
     try:
         return _read(source, name, bodies)
     except UnicodeDecodeError as e:
-        raise PneumaError(f"cannot read the Motive CSV {name}: it is not UTF-8 text ({e.reason} at byte "
-                          f"{e.start} of a block); export the take from Motive as CSV") from None
+        raise PneumaError(
+            f"cannot read the Motive CSV {name}: it is not UTF-8 text ({e.reason} at byte "
+            f"{e.start} of a block); export the take from Motive as CSV"
+        ) from None
 
 
 _UTF16_BOMS = (b"\xff\xfe", b"\xfe\xff")
@@ -188,13 +195,15 @@ def _not_utf8(path: Path) -> str:
         return f"cannot read the Motive CSV {path}: {e.strerror}"
     head = f"cannot read the Motive CSV {path}: it is not UTF-8 text"
     if raw.startswith(_UTF16_BOMS):
-        return f"{head} but UTF-16 (a spreadsheet's \"Unicode text\"); export the take from Motive as CSV"
+        return f'{head} but UTF-16 (a spreadsheet\'s "Unicode text"); export the take from Motive as CSV'
     try:
         raw.decode("utf-8")
     except UnicodeDecodeError as e:
         line = raw.count(b"\n", 0, e.start) + 1
-        return (f"{head}: byte 0x{raw[e.start]:02x} at offset {e.start} (line {line}) is not UTF-8; "
-                "export the take from Motive as CSV")
+        return (
+            f"{head}: byte 0x{raw[e.start]:02x} at offset {e.start} (line {line}) is not UTF-8; "
+            "export the take from Motive as CSV"
+        )
     return f"{head}; export the take from Motive as CSV"  # changed between the two reads
 
 
@@ -203,8 +212,9 @@ def _read(f: Iterable[str], name: str, bodies: Sequence[BodyKey] | None) -> Moti
     try:
         return _read_rows(reader, name, bodies)
     except csv.Error as e:  # a NUL byte, an unterminated quote: binary data, not an export
-        raise PneumaError(f"{name}: line {reader.line_num}: not a CSV file ({e}); export the take from Motive "
-                          "as CSV") from None
+        raise PneumaError(
+            f"{name}: line {reader.line_num}: not a CSV file ({e}); export the take from Motive as CSV"
+        ) from None
 
 
 def _read_rows(reader: Iterator[list[str]], name: str, bodies: Sequence[BodyKey] | None) -> MotiveTake:
@@ -274,8 +284,9 @@ class MotiveCsvWriter:
     (Seconds)`` counts from the first frame written. The frame totals in the metadata row are
     ten-digit placeholders until :meth:`close` fills them in."""
 
-    def __init__(self, path: str | Path, frame_rate_hz: float, bodies: Mapping[int, str],
-                 take_name: str = "virtual_rig") -> None:
+    def __init__(
+        self, path: str | Path, frame_rate_hz: float, bodies: Mapping[int, str], take_name: str = "virtual_rig"
+    ) -> None:
         self.path = Path(path)
         self.ids = tuple(bodies)
         self.frames = 0
@@ -288,11 +299,30 @@ class MotiveCsvWriter:
         start = now.strftime("%Y-%m-%d %I.%M.%S.") + f"{now.microsecond // 1000:03d}" + now.strftime(" %p")
         placeholder = "0" * _TOTAL_WIDTH
         meta = [
-            "Format Version", FORMAT_VERSION, "Take Name", take_name, "Take Notes", "",
-            "Capture Frame Rate", f"{frame_rate_hz:.6f}", "Export Frame Rate", f"{frame_rate_hz:.6f}",
-            "Capture Start Time", start, "Capture Start Frame", "0",
-            "Total Frames in Take", placeholder, "Total Exported Frames", placeholder,
-            "Rotation Type", "Quaternion", "Length Units", "Meters", "Coordinate Space", "Global",
+            "Format Version",
+            FORMAT_VERSION,
+            "Take Name",
+            take_name,
+            "Take Notes",
+            "",
+            "Capture Frame Rate",
+            f"{frame_rate_hz:.6f}",
+            "Export Frame Rate",
+            f"{frame_rate_hz:.6f}",
+            "Capture Start Time",
+            start,
+            "Capture Start Frame",
+            "0",
+            "Total Frames in Take",
+            placeholder,
+            "Total Exported Frames",
+            placeholder,
+            "Rotation Type",
+            "Quaternion",
+            "Length Units",
+            "Meters",
+            "Coordinate Space",
+            "Global",
         ]
         head = ",".join(meta)
         self._totals_at = [head.index(placeholder), head.rindex(placeholder)]

@@ -204,8 +204,9 @@ def read_frame(payload: bytes, bitstream: tuple[int, int]) -> FrameData:
 
     n, outer = _section(r, "rigid body", _BODY.size, sized)
     start = r.skip(n * _BODY.size, "rigid bodies")
-    bodies = tuple((b[0], b[1:4], b[4:8], bool(b[9] & 1))
-                   for b in _BODY.iter_unpack(payload[start:start + n * _BODY.size]))
+    bodies = tuple(
+        (b[0], b[1:4], b[4:8], bool(b[9] & 1)) for b in _BODY.iter_unpack(payload[start : start + n * _BODY.size])
+    )
     r.steps += n
     _end_section(r, "rigid body", outer)
 

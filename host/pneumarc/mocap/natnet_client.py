@@ -136,8 +136,15 @@ class NatNetClient:
     skipped so far; ``stats`` holds the other counters.
     """
 
-    def __init__(self, url: str, bodies: Sequence[BodyKey] | None = None, *, timeout_s: float = 2.0,
-                 on_frame: Callable[[MocapFrame], None] | None = None, queue_size: int = 100_000) -> None:
+    def __init__(
+        self,
+        url: str,
+        bodies: Sequence[BodyKey] | None = None,
+        *,
+        timeout_s: float = 2.0,
+        on_frame: Callable[[MocapFrame], None] | None = None,
+        queue_size: int = 100_000,
+    ) -> None:
         self.url: NatNetURL = parse_natnet_url(url)
         self.timeout_s = float(timeout_s)
         self.stats = NatNetStats()
@@ -194,8 +201,9 @@ class NatNetClient:
         except OSError as e:
             data.close()
             if e.errno == errno.EADDRINUSE:
-                raise PneumaError(f"mocap data port {u.host}:{u.data_port} is in use: is another mocap client "
-                                  "listening there?") from e
+                raise PneumaError(
+                    f"mocap data port {u.host}:{u.data_port} is in use: is another mocap client listening there?"
+                ) from e
             if e.errno != errno.EADDRNOTAVAIL:
                 raise PneumaError(f"cannot listen on the mocap data port {u.host}:{u.data_port}: {e.strerror}") from e
             return  # a remote server: frames come to the command socket (Motive's unicast)
@@ -214,21 +222,26 @@ class NatNetClient:
             s.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP, mreq)
         except OSError as e:
             s.close()
-            raise PneumaError(f"cannot join the mocap multicast group {u.host}:{u.data_port} on interface "
-                              f"{u.interface}: {e.strerror or e}") from e
+            raise PneumaError(
+                f"cannot join the mocap multicast group {u.host}:{u.data_port} on interface "
+                f"{u.interface}: {e.strerror or e}"
+            ) from e
         s.setblocking(False)
         _stamp_arrivals(s)
         return s
 
     def _send(self, packet: bytes) -> None:
         if self._cmd is None:
-            raise PneumaError(f"cannot send to the NatNet server {self.url.server}:{self.url.command_port}: the "
-                              "client's sockets are not open")
+            raise PneumaError(
+                f"cannot send to the NatNet server {self.url.server}:{self.url.command_port}: the "
+                "client's sockets are not open"
+            )
         try:
             self._cmd.sendto(packet, self._server_addr)
         except OSError as e:
-            raise PneumaError(f"cannot send to the NatNet server {self.url.server}:{self.url.command_port}: "
-                              f"{e.strerror or e}") from e
+            raise PneumaError(
+                f"cannot send to the NatNet server {self.url.server}:{self.url.command_port}: {e.strerror or e}"
+            ) from e
 
     def _bad(self, reason: str) -> None:
         """Counts a malformed datagram; the reason is set first, so a reader that sees the count sees it."""
@@ -244,8 +257,10 @@ class NatNetClient:
             now = time.monotonic()
             if now >= deadline:
                 bad = f"; the last bad datagram: {self.last_bad_datagram}" if self.last_bad_datagram else ""
-                raise PneumaError(f"no {what} from the NatNet server at {self.url.server}:{self.url.command_port} "
-                                  f"within {self.timeout_s:g} s (is Motive streaming, or `host sim` running?){bad}")
+                raise PneumaError(
+                    f"no {what} from the NatNet server at {self.url.server}:{self.url.command_port} "
+                    f"within {self.timeout_s:g} s (is Motive streaming, or `host sim` running?){bad}"
+                )
             if now >= next_send:
                 self._send(packet)
                 next_send = now + _RETRY_S
@@ -285,14 +300,20 @@ class NatNetClient:
             self._bad(f"{e} (from {sender})")
             return None
         if message_id not in nd.KNOWN_MESSAGES:
-            self._bad(f"NatNet datagram of {len(packet)} bytes with message id {message_id}, "
-                      f"which NatNet does not define (from {sender})")
+            self._bad(
+                f"NatNet datagram of {len(packet)} bytes with message id {message_id}, "
+                f"which NatNet does not define (from {sender})"
+            )
             return None
         return message_id, payload
 
     def _connect(self) -> nd.ServerInfo:
-        return self._request(nd.encode_connect(self.url.bitstream or (4, 1)), (nd.NAT_SERVERINFO,),
-                             "server info", lambda _m, payload: nd.decode_server_info(payload))
+        return self._request(
+            nd.encode_connect(self.url.bitstream or (4, 1)),
+            (nd.NAT_SERVERINFO,),
+            "server info",
+            lambda _m, payload: nd.decode_server_info(payload),
+        )
 
     def _agree_bitstream(self) -> tuple[int, int]:
         have = self.server.bitstream
@@ -300,22 +321,33 @@ class NatNetClient:
         if want is None or want == have:
             if have not in BITSTREAMS:
                 valid = ", ".join(f"{a}.{b}" for a, b in BITSTREAMS)
-                raise PneumaError(f"the NatNet server {self.server.name!r} streams bitstream {have[0]}.{have[1]}; "
-                                  f"this client decodes {valid}")
+                raise PneumaError(
+                    f"the NatNet server {self.server.name!r} streams bitstream {have[0]}.{have[1]}; "
+                    f"this client decodes {valid}"
+                )
             return have
         command = f"Bitstream,{want[0]}.{want[1]}"
-        message_id, payload = self._request(nd.encode_request(nd.NAT_REQUEST, command),
-                                            (nd.NAT_RESPONSE, nd.NAT_UNRECOGNIZED_REQUEST), "answer to " + command,
-                                            lambda m, payload: (m, payload))
+        message_id, payload = self._request(
+            nd.encode_request(nd.NAT_REQUEST, command),
+            (nd.NAT_RESPONSE, nd.NAT_UNRECOGNIZED_REQUEST),
+            "answer to " + command,
+            lambda m, payload: (m, payload),
+        )
         ok = message_id == nd.NAT_RESPONSE and len(payload) >= 4 and int.from_bytes(payload[:4], "little") == 0
         if not ok:
-            raise PneumaError(f"the NatNet server streams bitstream {have[0]}.{have[1]} and refused {command!r}; "
-                              f"set the bitstream in its streaming settings, or drop bitstream= from the URL")
+            raise PneumaError(
+                f"the NatNet server streams bitstream {have[0]}.{have[1]} and refused {command!r}; "
+                f"set the bitstream in its streaming settings, or drop bitstream= from the URL"
+            )
         return want
 
     def _model_definitions(self) -> dict[int, str]:
-        return self._request(nd.encode_request(nd.NAT_REQUEST_MODELDEF), (nd.NAT_MODELDEF,), "model definitions",
-                             lambda _m, payload: nd.decode_model_definitions(payload, self.bitstream))
+        return self._request(
+            nd.encode_request(nd.NAT_REQUEST_MODELDEF),
+            (nd.NAT_MODELDEF,),
+            "model definitions",
+            lambda _m, payload: nd.decode_model_definitions(payload, self.bitstream),
+        )
 
     # ---- receiving -------------------------------------------------------------------------
 
@@ -407,8 +439,9 @@ class NatNetClient:
         bodies = {}
         for rb_id in self.selected:
             body = frame.bodies.get(rb_id)
-            bodies[rb_id] = body if body is not None else RigidBody(rb_id, self._names.get(rb_id, f"RB {rb_id}"),
-                                                                    NAN3, NAN4, False)
+            bodies[rb_id] = (
+                body if body is not None else RigidBody(rb_id, self._names.get(rb_id, f"RB {rb_id}"), NAN3, NAN4, False)
+            )
         frame = dataclasses.replace(frame, bodies=bodies)
         self.stats.frames += 1
         if self._on_frame is not None:
@@ -439,8 +472,10 @@ class NatNetClient:
             raise self._error
         if self._failing >= _FAILING_AFTER and time.monotonic() - self._good_rx > _FAILING_S:
             b = self.bitstream
-            raise PneumaError(f"the last {self._failing} NatNet frames did not decode as bitstream {b[0]}.{b[1]}: "
-                              f"{self._last_decode_error}")
+            raise PneumaError(
+                f"the last {self._failing} NatNet frames did not decode as bitstream {b[0]}.{b[1]}: "
+                f"{self._last_decode_error}"
+            )
 
     def get(self, timeout: float | None = None) -> MocapFrame | None:
         """The next frame from the queue; None after ``timeout`` seconds (None: wait for one)."""

@@ -14,8 +14,17 @@ from pneumarc.mocap import natnet_bitstream as nb
 from pneumarc.mocap.frames import MocapFrame, RigidBody
 from pneumarc.mocap.natnet_bitstream import NatNetDecodeError
 
-__all__ = ["NatNetDecodeError", "ServerInfo", "decode_frame", "decode_model_definitions", "decode_server_info",
-           "encode_connect", "encode_request", "frame_from_data", "split_packet"]
+__all__ = [
+    "NatNetDecodeError",
+    "ServerInfo",
+    "decode_frame",
+    "decode_model_definitions",
+    "decode_server_info",
+    "encode_connect",
+    "encode_request",
+    "frame_from_data",
+    "split_packet",
+]
 
 NAT_CONNECT = 0
 NAT_SERVERINFO = 1
@@ -33,9 +42,22 @@ _HEADER = struct.Struct("<HH")
 _SERVER_INFO_FIXED = 256 + 4 + 4  # name, server version, NatNet version
 _SERVER_INFO_3X = struct.Struct("<QHB4s")  # clock frequency, data port, is multicast, group
 _MODELS_CHANGED = 0x02  # frame parameters (NatNet SDK: tracked models changed)
-KNOWN_MESSAGES = frozenset({NAT_CONNECT, NAT_SERVERINFO, NAT_REQUEST, NAT_RESPONSE, NAT_REQUEST_MODELDEF,
-                            NAT_MODELDEF, 6, NAT_FRAMEOFDATA, NAT_MESSAGESTRING, NAT_DISCONNECT, NAT_KEEPALIVE,
-                            NAT_UNRECOGNIZED_REQUEST})
+KNOWN_MESSAGES = frozenset(
+    {
+        NAT_CONNECT,
+        NAT_SERVERINFO,
+        NAT_REQUEST,
+        NAT_RESPONSE,
+        NAT_REQUEST_MODELDEF,
+        NAT_MODELDEF,
+        6,
+        NAT_FRAMEOFDATA,
+        NAT_MESSAGESTRING,
+        NAT_DISCONNECT,
+        NAT_KEEPALIVE,
+        NAT_UNRECOGNIZED_REQUEST,
+    }
+)
 """Message ids of the NatNet SDK (6: a request for one frame); any other id is a malformed datagram."""
 
 
@@ -62,9 +84,10 @@ def split_packet(packet: bytes) -> tuple[int, bytes]:
         raise NatNetDecodeError(f"NatNet packet of {len(packet)} bytes: expected at least the 4-byte header")
     message_id, size = _HEADER.unpack_from(packet)
     if size > len(packet) - _HEADER.size:
-        raise NatNetDecodeError(f"NatNet message {message_id} says {size} bytes of payload, "
-                                f"the datagram has {len(packet) - _HEADER.size}")
-    return message_id, packet[_HEADER.size:_HEADER.size + size]
+        raise NatNetDecodeError(
+            f"NatNet message {message_id} says {size} bytes of payload, the datagram has {len(packet) - _HEADER.size}"
+        )
+    return message_id, packet[_HEADER.size : _HEADER.size + size]
 
 
 def encode_request(message_id: int, text: str = "") -> bytes:
@@ -93,9 +116,11 @@ def decode_server_info(payload: bytes) -> ServerInfo:
     clock_hz = data_port = group = None
     if natnet_version[0] >= 3:
         if len(payload) < _SERVER_INFO_FIXED + _SERVER_INFO_3X.size:
-            raise NatNetDecodeError(f"server info of NatNet {natnet_version[0]}.{natnet_version[1]} of "
-                                    f"{len(payload)} bytes: expected at least "
-                                    f"{_SERVER_INFO_FIXED + _SERVER_INFO_3X.size} (sSender_Server)")
+            raise NatNetDecodeError(
+                f"server info of NatNet {natnet_version[0]}.{natnet_version[1]} of "
+                f"{len(payload)} bytes: expected at least "
+                f"{_SERVER_INFO_FIXED + _SERVER_INFO_3X.size} (sSender_Server)"
+            )
         clock, port, is_multicast, group_bytes = _SERVER_INFO_3X.unpack_from(payload, _SERVER_INFO_FIXED)
         clock_hz = clock or None
         data_port = port
@@ -113,8 +138,13 @@ def _seconds(stamp: int, clock_hz: int | None) -> float | None:
     return stamp / clock_hz if clock_hz else None
 
 
-def decode_frame(payload: bytes, bitstream: tuple[int, int], clock_hz: int | None,
-                 names: dict[int, str] | None = None, host_rx_s: float | None = None) -> MocapFrame:
+def decode_frame(
+    payload: bytes,
+    bitstream: tuple[int, int],
+    clock_hz: int | None,
+    names: dict[int, str] | None = None,
+    host_rx_s: float | None = None,
+) -> MocapFrame:
     """The payload of message 7 as a :class:`MocapFrame` with every rigid body it carries.
 
     ``clock_hz`` (from :class:`ServerInfo`) turns the stamps into seconds; ``names`` (from the
@@ -130,12 +160,19 @@ def decode_frame(payload: bytes, bitstream: tuple[int, int], clock_hz: int | Non
     return frame_from_data(nb.read_frame(payload, bitstream), bitstream, clock_hz, names, host_rx_s)
 
 
-def frame_from_data(data: nb.FrameData, bitstream: tuple[int, int], clock_hz: int | None,
-                    names: dict[int, str] | None = None, host_rx_s: float | None = None) -> MocapFrame:
+def frame_from_data(
+    data: nb.FrameData,
+    bitstream: tuple[int, int],
+    clock_hz: int | None,
+    names: dict[int, str] | None = None,
+    host_rx_s: float | None = None,
+) -> MocapFrame:
     """:func:`decode_frame` after :func:`natnet_bitstream.read_frame`."""
     names = names or {}
-    bodies = {rb_id: RigidBody(rb_id, names.get(rb_id, f"RB {rb_id}"), pos, rot, tracked)
-              for rb_id, pos, rot, tracked in data.rigid_bodies}
+    bodies = {
+        rb_id: RigidBody(rb_id, names.get(rb_id, f"RB {rb_id}"), pos, rot, tracked)
+        for rb_id, pos, rot, tracked in data.rigid_bodies
+    }
     mid, received, transmit = (_seconds(stamp, clock_hz) for stamp in data.stamps)
     precision = None
     if data.precision is not None:

@@ -15,8 +15,10 @@ DEFAULT_COMMAND_PORT = 1510
 DEFAULT_DATA_PORT = 1511
 BITSTREAMS: tuple[tuple[int, int], ...] = ((3, 0), (3, 1), (4, 0), (4, 1))
 _ALIASES = {"3": (3, 1), "4": (4, 1)}
-_FORMS = ("natnet://HOST[:DATA_PORT][?command_port=N&bitstream=M.m] (unicast) or "
-          "natnet://GROUP[:DATA_PORT]?server=HOST[&command_port=N&interface=IP&bitstream=M.m] (multicast)")
+_FORMS = (
+    "natnet://HOST[:DATA_PORT][?command_port=N&bitstream=M.m] (unicast) or "
+    "natnet://GROUP[:DATA_PORT]?server=HOST[&command_port=N&interface=IP&bitstream=M.m] (multicast)"
+)
 _KEYS = ("command_port", "bitstream", "server", "interface")
 
 

@@ -25,12 +25,15 @@ def _check_times(t: np.ndarray, what: str) -> None:
     step = np.diff(t)
     if np.any(step <= 0):
         k = int(np.argmax(step <= 0))
-        raise PneumaError(f"{what}: times must increase, but sample {k + 1} ({t[k + 1]:.6f} s) follows "
-                          f"{t[k]:.6f} s")
+        raise PneumaError(f"{what}: times must increase, but sample {k + 1} ({t[k + 1]:.6f} s) follows {t[k]:.6f} s")
 
 
-def bracket(t: ArrayLike, valid: ArrayLike, target: ArrayLike, max_gap_s: float = DEFAULT_MAX_GAP_S,
-            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def bracket(
+    t: ArrayLike,
+    valid: ArrayLike,
+    target: ArrayLike,
+    max_gap_s: float = DEFAULT_MAX_GAP_S,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """For samples at increasing times ``t`` (N) of which ``valid`` (N, bool) count, and target
     times ``target`` (M): ``(i, j, w, ok)``, the bracketing samples' indices into ``t``, the
     weight of ``j`` (0..1) and whether the target is valid (see :func:`resample`)."""
@@ -63,8 +66,9 @@ def bracket(t: ArrayLike, valid: ArrayLike, target: ArrayLike, max_gap_s: float 
     return where[lo_c], where[hi_c], w, ok
 
 
-def interpolate(t: ArrayLike, values: ArrayLike, valid: ArrayLike, target: ArrayLike,
-                max_gap_s: float = DEFAULT_MAX_GAP_S) -> tuple[np.ndarray, np.ndarray]:
+def interpolate(
+    t: ArrayLike, values: ArrayLike, valid: ArrayLike, target: ArrayLike, max_gap_s: float = DEFAULT_MAX_GAP_S
+) -> tuple[np.ndarray, np.ndarray]:
     """``values`` (N, ...) at times ``t`` linearly interpolated at ``target`` (M) from valid
     samples only: ``(out (M, ...), ok (M,))``, NaN where not ok."""
     values = np.asarray(values, dtype=float)
@@ -77,8 +81,9 @@ def interpolate(t: ArrayLike, values: ArrayLike, valid: ArrayLike, target: Array
     return np.where(keep, out, np.nan), ok
 
 
-def nlerp(t: ArrayLike, quats: ArrayLike, valid: ArrayLike, target: ArrayLike,
-          max_gap_s: float = DEFAULT_MAX_GAP_S) -> tuple[np.ndarray, np.ndarray]:
+def nlerp(
+    t: ArrayLike, quats: ArrayLike, valid: ArrayLike, target: ArrayLike, max_gap_s: float = DEFAULT_MAX_GAP_S
+) -> tuple[np.ndarray, np.ndarray]:
     """Quaternions (N, 4) at ``t`` interpolated at ``target`` by nlerp: ``(out (M, 4), ok)``."""
     q = np.asarray(quats, dtype=float)
     i, j, w, ok = bracket(t, valid, target, max_gap_s)
@@ -112,8 +117,14 @@ class ResampledMocap:
     """(M, B) bool: the body's own samples bracket the target within ``max_gap_s``."""
 
 
-def resample(series: MocapSeries, target_s: ArrayLike, *, max_gap_s: float = DEFAULT_MAX_GAP_S,
-             reference: BodyKey = 1, tip: BodyKey = 3) -> ResampledMocap:
+def resample(
+    series: MocapSeries,
+    target_s: ArrayLike,
+    *,
+    max_gap_s: float = DEFAULT_MAX_GAP_S,
+    reference: BodyKey = 1,
+    tip: BodyKey = 3,
+) -> ResampledMocap:
     """``series`` at the times ``target_s`` (on the mocap clock), with the bending angle between
     ``reference`` and ``tip`` (ids or names).
 

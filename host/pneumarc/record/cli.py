@@ -53,8 +53,11 @@ def cmd_info(args: argparse.Namespace) -> int:
     with connect(url, no_reset=args.no_reset) as device:
         known = _provenance.find_readout(device.info.fields["weights_hash"])
         if args.json:
-            print(json.dumps({**device.info.to_metadata(), "readout": _provenance.metadata(device.info.fields, known)},
-                             indent=2))
+            print(
+                json.dumps(
+                    {**device.info.to_metadata(), "readout": _provenance.metadata(device.info.fields, known)}, indent=2
+                )
+            )
         else:
             print(f"{url}:")
             print(device.info.summary())
@@ -74,8 +77,10 @@ class ProgressLine:
         hat = f"{p.theta_hat_deg:7.2f}" if p.theta_hat_deg is not None else "      -"
         theta = f"{p.theta_deg:7.2f}" if p.theta_deg is not None else "      -"
         bad = f"  bad mocap datagrams {p.bad_datagrams}" if p.bad_datagrams else ""
-        self.stream.write(f"\r{p.elapsed_s:7.1f}/{p.duration_s:g} s [{bar:{self.width}s}] {p.frame_rate_hz:6.1f} "
-                          f"frames/s  drops {p.drops}{bad}  θ̂ {hat}°  θ {theta}°")
+        self.stream.write(
+            f"\r{p.elapsed_s:7.1f}/{p.duration_s:g} s [{bar:{self.width}s}] {p.frame_rate_hz:6.1f} "
+            f"frames/s  drops {p.drops}{bad}  θ̂ {hat}°  θ {theta}°"
+        )
         self.stream.flush()
 
     def end(self) -> None:
@@ -83,8 +88,9 @@ class ProgressLine:
 
 
 def cmd_record(args: argparse.Namespace) -> int:
-    spec = _session.TrialSpec(waveform=args.waveform, pmax_psi=args.pmax, duration_s=args.duration,
-                             topology=args.topology, p0_psi=args.p0)
+    spec = _session.TrialSpec(
+        waveform=args.waveform, pmax_psi=args.pmax, duration_s=args.duration, topology=args.topology, p0_psi=args.p0
+    )
     spec.check()
     url = _ports.resolve_port(args.port)
     bodies = _bodies(args.bodies)
@@ -92,10 +98,20 @@ def cmd_record(args: argparse.Namespace) -> int:
     progress = None if args.no_progress else ProgressLine(sys.stdout)  # stderr: only why it failed
     try:
         result = _session.record_trial(
-            url, args.out, spec, mocap=mocap, mocap_url=args.mocap if mocap else None, overwrite=args.overwrite,
+            url,
+            args.out,
+            spec,
+            mocap=mocap,
+            mocap_url=args.mocap if mocap else None,
+            overwrite=args.overwrite,
             bodies=_record_bodies(mocap, bodies),
-            reference_body=_record_body(mocap, args.reference), tip_body=_record_body(mocap, args.tip),
-            max_gap_s=args.max_gap, progress=progress, notice=print, no_reset=args.no_reset)
+            reference_body=_record_body(mocap, args.reference),
+            tip_body=_record_body(mocap, args.tip),
+            max_gap_s=args.max_gap,
+            progress=progress,
+            notice=print,
+            no_reset=args.no_reset,
+        )
     finally:
         if progress is not None:
             progress.end()
@@ -155,9 +171,16 @@ def cmd_monitor(args: argparse.Namespace) -> int:
             view(snapshot)
 
     try:
-        frames = _monitor.monitor(url, show, mocap=mocap, duration_s=args.duration, waveform=spec,
-                                  no_reset=args.no_reset, reference_body=_record_body(mocap, args.reference),
-                                  tip_body=_record_body(mocap, args.tip))
+        frames = _monitor.monitor(
+            url,
+            show,
+            mocap=mocap,
+            duration_s=args.duration,
+            waveform=spec,
+            no_reset=args.no_reset,
+            reference_body=_record_body(mocap, args.reference),
+            tip_body=_record_body(mocap, args.tip),
+        )
     finally:
         if mocap is not None:
             mocap.close()
@@ -187,24 +210,38 @@ def register(sub: argparse._SubParsersAction) -> None:
     plot.add_argument("--no-plot", action="store_true", help="terminal view only")
     p.set_defaults(func=cmd_monitor)
 
-    p = sub.add_parser("record", help="run one trial and record telemetry with mocap ground truth",
-                       epilog=RECORD_EPILOG + "\n" + _session.EXIT_CODES,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser(
+        "record",
+        help="run one trial and record telemetry with mocap ground truth",
+        epilog=RECORD_EPILOG + "\n" + _session.EXIT_CODES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     add_port_arguments(p, PORT_HELP)
     p.add_argument("--waveform", choices=_session.WAVEFORMS, default="circular", help="the paper's excitation")
     p.add_argument("--pmax", type=positive_number, default=10.0, metavar="PSI", help="peak pressure (default 10)")
-    p.add_argument("--duration", type=positive_number, default=_session.DEFAULT_DURATION_S, metavar="S",
-                   help="trial length in seconds (default 200, the paper's)")
+    p.add_argument(
+        "--duration",
+        type=positive_number,
+        default=_session.DEFAULT_DURATION_S,
+        metavar="S",
+        help="trial length in seconds (default 200, the paper's)",
+    )
     p.add_argument("--topology", choices=_session.TOPOLOGIES, help="the sensing column as built (a hardware setting)")
     p.add_argument("--p0", type=float, metavar="PSI", help="the sealed column's charge (a hardware setting)")
     p.add_argument("--mocap", metavar="URL", help="NatNet stream, e.g. natnet://127.0.0.1:1511, or none")
     p.add_argument("--bodies", default="1,2,3", help="rigid bodies to record, ids or names (default 1,2,3)")
     p.add_argument("--reference", default="1", help="rigid body of the fixed reference (default 1)")
     p.add_argument("--tip", default="3", help="rigid body of the end effector (default 3)")
-    p.add_argument("--max-gap", type=positive_number, default=_session.DEFAULT_MAX_GAP_S, metavar="S",
-                   help="never interpolate mocap across a gap longer than this (default 0.1 s)")
-    p.add_argument("--out", required=True, metavar="PATH", help="trial name: writes PATH.csv, PATH.json, "
-                   "PATH.mocap.csv")
+    p.add_argument(
+        "--max-gap",
+        type=positive_number,
+        default=_session.DEFAULT_MAX_GAP_S,
+        metavar="S",
+        help="never interpolate mocap across a gap longer than this (default 0.1 s)",
+    )
+    p.add_argument(
+        "--out", required=True, metavar="PATH", help="trial name: writes PATH.csv, PATH.json, PATH.mocap.csv"
+    )
     p.add_argument("--overwrite", action="store_true", help="replace an existing trial")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_record)

@@ -48,9 +48,18 @@ def _flag_names(flags: type[enum.IntFlag], value: int) -> list[str]:
     return [f.name for f in flags if f.value & value and f.name]
 
 
-def monitor(port: str, on_snapshot: Callable[[Snapshot], None], *, mocap: Any = None, duration_s: float | None = None,
-            waveform: TrialSpec | None = None, every_s: float = 0.1, reference_body: int = 1,
-            tip_body: int = 3, no_reset: bool = False) -> int:
+def monitor(
+    port: str,
+    on_snapshot: Callable[[Snapshot], None],
+    *,
+    mocap: Any = None,
+    duration_s: float | None = None,
+    waveform: TrialSpec | None = None,
+    every_s: float = 0.1,
+    reference_body: int = 1,
+    tip_body: int = 3,
+    no_reset: bool = False,
+) -> int:
     """Watches the rig on ``port`` until ``duration_s`` of host time (None: until Ctrl-C), calling
     ``on_snapshot`` every ``every_s``; with ``waveform`` it starts that waveform first (to see the
     sensors respond). It keeps the firmware's watchdog fed, and the outputs are stopped on the way
@@ -74,9 +83,13 @@ def monitor(port: str, on_snapshot: Callable[[Snapshot], None], *, mocap: Any = 
         checked = bool(device.info.fields.get("readout_range_check"))
         if waveform is not None:
             waveform.check(device.info.fields["max_pressure_mpsi"])
-            device.command("start_waveform", waveform=waveform.waveform, pmax_mpsi=round(waveform.pmax_psi * 1000),
-                           duration_ms=whole_ticks_ms(waveform.duration_s, device.info.tick_hz),
-                           period_ms=round(waveform.period_s * 1000))
+            device.command(
+                "start_waveform",
+                waveform=waveform.waveform,
+                pmax_mpsi=round(waveform.pmax_psi * 1000),
+                duration_ms=whole_ticks_ms(waveform.duration_s, device.info.tick_hz),
+                period_ms=round(waveform.period_s * 1000),
+            )
         while duration_s is None or time.monotonic() - start < duration_s:
             for rx, frame in device.poll(0.02):
                 if frame.type == "telemetry":
@@ -100,16 +113,21 @@ def monitor(port: str, on_snapshot: Callable[[Snapshot], None], *, mocap: Any = 
                     arrivals.popleft()
                 f = last.fields
                 stats = device.stats
-                on_snapshot(Snapshot(
-                    t_s=((last.time_us - (first_us or 0)) % wire.TIME_MODULUS) / 1e6,
-                    pressures_psi=tuple(float(v) for v in cal.counts_to_psi(np.array(f["adc_counts"]))),
-                    commanded_psi=tuple(float(v) for v in cal.dac_to_psi(np.array(f["dac_code"]))),
-                    theta_hat_deg=field_int(f, "theta_mdeg") / 1000.0, theta_deg=theta,
-                    frame_rate_hz=float(len(arrivals)), frames=frames,
-                    drops=stats.seq_gaps + stats.error_count,
-                    status=_flag_names(wire.Status, field_int(f, "status")),
-                    faults=_flag_names(wire.Faults, field_int(f, "faults")),
-                    theta_hat_note=_theta_hat_note(f, checked, known)))
+                on_snapshot(
+                    Snapshot(
+                        t_s=((last.time_us - (first_us or 0)) % wire.TIME_MODULUS) / 1e6,
+                        pressures_psi=tuple(float(v) for v in cal.counts_to_psi(np.array(f["adc_counts"]))),
+                        commanded_psi=tuple(float(v) for v in cal.dac_to_psi(np.array(f["dac_code"]))),
+                        theta_hat_deg=field_int(f, "theta_mdeg") / 1000.0,
+                        theta_deg=theta,
+                        frame_rate_hz=float(len(arrivals)),
+                        frames=frames,
+                        drops=stats.seq_gaps + stats.error_count,
+                        status=_flag_names(wire.Status, field_int(f, "status")),
+                        faults=_flag_names(wire.Faults, field_int(f, "faults")),
+                        theta_hat_note=_theta_hat_note(f, checked, known),
+                    )
+                )
     finally:
         device.close()
     return frames
@@ -138,8 +156,10 @@ class TerminalView:
 
     def __call__(self, s: Snapshot) -> None:
         theta = f"{s.theta_deg:7.2f}°" if s.theta_deg is not None else "      -"
-        head = (f"t {s.t_s:8.2f} s  {s.frame_rate_hz:5.0f} frames/s  drops {s.drops}  "
-                f"θ̂ {s.theta_hat_deg:7.2f}°{' ' + s.theta_hat_note if s.theta_hat_note else ''}  θ {theta}")
+        head = (
+            f"t {s.t_s:8.2f} s  {s.frame_rate_hz:5.0f} frames/s  drops {s.drops}  "
+            f"θ̂ {s.theta_hat_deg:7.2f}°{' ' + s.theta_hat_note if s.theta_hat_note else ''}  θ {theta}"
+        )
         if not self.tty:
             psi = " ".join(f"P{i + 1} {p:6.3f}" for i, p in enumerate(s.pressures_psi))
             self.stream.write(f"{head}  {psi} psi\n")

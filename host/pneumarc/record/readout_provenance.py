@@ -17,8 +17,12 @@ from pneumarc import paths
 from pneumarc.errors import PneumaError
 from pneumarc.train.input_range import InputRange
 
-HEADERS = ("build/flash/sim-native/include/readout_weights.h", "build/flash/sim-avr/include/readout_weights.h",
-           "firmware/include/readout_weights.h", "build/flash/previous_readout_weights.h")
+HEADERS = (
+    "build/flash/sim-native/include/readout_weights.h",
+    "build/flash/sim-avr/include/readout_weights.h",
+    "firmware/include/readout_weights.h",
+    "build/flash/previous_readout_weights.h",
+)
 """Where a board's header is looked for, relative to the project, first match wins: the virtual
 rigs' builds, the project's header (the default, and what a real board was last flashed with),
 and the header a real-board flash replaced; ``host flash`` leaves what it flashed in one of them."""
@@ -45,8 +49,9 @@ def _env_headers(environ: Mapping[str, str]) -> list[Path]:
     return out
 
 
-def find_readout(weights_hash: int, project: Path = paths.REPO, extra: Sequence[Path] = (),
-                 environ: Mapping[str, str] | None = None) -> KnownReadout | None:
+def find_readout(
+    weights_hash: int, project: Path = paths.REPO, extra: Sequence[Path] = (), environ: Mapping[str, str] | None = None
+) -> KnownReadout | None:
     """The first header of ``extra``, then ``$PNEUMARC_HEADERS``, then :data:`HEADERS` (under
     ``project``) whose numbers hash to ``weights_hash``; one with a training range is preferred.
     None when none does. Unreadable or foreign headers are skipped: they are not the board's."""
@@ -71,15 +76,20 @@ def describe(info: Mapping[str, Any], known: KnownReadout | None) -> list[str]:
     """Lines for ``host info``: whether the board checks its training range, and what its readout was trained on."""
     h = f"0x{info['weights_hash']:08X}"
     if info.get("readout_range_check"):
-        lines = ["readout range check: on: θ̂ is flagged readout_out_of_range while an input is outside the "
-                 "training range"]
+        lines = [
+            "readout range check: on: θ̂ is flagged readout_out_of_range while an input is outside the training range"
+        ]
     else:
-        lines = ["readout range check: OFF: this header carries no training range, so θ̂ is never flagged "
-                 "(retrain with `host train` and `host flash` it)"]
+        lines = [
+            "readout range check: OFF: this header carries no training range, so θ̂ is never flagged "
+            "(retrain with `host train` and `host flash` it)"
+        ]
     if known is None:
-        lines.append(f"readout provenance: unknown: weights hash {h} is in none of this checkout's headers "
-                     f"({', '.join(HEADERS)}, ${HEADERS_ENV}); flash the board from here, or add its model "
-                     f"folder to ${HEADERS_ENV}")
+        lines.append(
+            f"readout provenance: unknown: weights hash {h} is in none of this checkout's headers "
+            f"({', '.join(HEADERS)}, ${HEADERS_ENV}); flash the board from here, or add its model "
+            f"folder to ${HEADERS_ENV}"
+        )
         return lines
     lines.append(f"readout provenance: {known.source} (hash {h}), trained on:")
     lines += [f"  {p}" for p in known.provenance] or ["  (the header names no trials)"]
@@ -90,10 +100,13 @@ def describe(info: Mapping[str, Any], known: KnownReadout | None) -> list[str]:
 
 def metadata(info: Mapping[str, Any], known: KnownReadout | None) -> dict[str, Any]:
     """The ``readout`` entry of a trial's metadata: the hash, the range check, and the header's provenance."""
-    return {"weights_hash": f"0x{info['weights_hash']:08X}", "range_check": bool(info.get("readout_range_check")),
-            "header": known.source if known else None,
-            "trained_on": list(known.provenance) if known else None,
-            "input_range": known.input_range.to_dict() if known and known.input_range else None}
+    return {
+        "weights_hash": f"0x{info['weights_hash']:08X}",
+        "range_check": bool(info.get("readout_range_check")),
+        "header": known.source if known else None,
+        "trained_on": list(known.provenance) if known else None,
+        "input_range": known.input_range.to_dict() if known and known.input_range else None,
+    }
 
 
 def outside_note(known: KnownReadout | None, counts: Sequence[int]) -> str:

@@ -120,8 +120,10 @@ class TrialSpec:
             raise PneumaError(f"P0 must be a non-negative pressure in psi, got {self.p0_psi}")
         limit = min(info_max_mpsi) / 1000 if info_max_mpsi else None
         if not (self.pmax_psi > 0 and np.isfinite(self.pmax_psi)) or (limit is not None and self.pmax_psi > limit):
-            raise PneumaError(f"p_max {self.pmax_psi} psi: expected more than 0"
-                              + (f" and at most the firmware's {limit:g} psi" if limit is not None else ""))
+            raise PneumaError(
+                f"p_max {self.pmax_psi} psi: expected more than 0"
+                + (f" and at most the firmware's {limit:g} psi" if limit is not None else "")
+            )
 
 
 @dataclass
@@ -186,7 +188,7 @@ class _MocapBuffer:
         for j, b in enumerate(self.bodies):
             rb = bodies.get(b)
             if rb is not None and rb.tracked:
-                row[1 + 7 * j: 8 + 7 * j] = (*rb.position, *rb.orientation)
+                row[1 + 7 * j : 8 + 7 * j] = (*rb.position, *rb.orientation)
         r, t = bodies.get(self.ref), bodies.get(self.tip)
         if r is not None and t is not None and r.tracked and t.tracked:
             row[0] = float(bending_angle_deg(np.asarray(r.orientation), np.asarray(t.orientation)))
@@ -216,11 +218,11 @@ class _MocapBuffer:
         w = (e - t0) / (t1 - t0)
         out = v0 + w * (v1 - v0)
         for j in range(len(self.bodies)):  # quaternions: normalised lerp, in the same hemisphere
-            q0, q1 = v0[4 + 7 * j: 8 + 7 * j], v1[4 + 7 * j: 8 + 7 * j]
+            q0, q1 = v0[4 + 7 * j : 8 + 7 * j], v1[4 + 7 * j : 8 + 7 * j]
             if np.dot(q0, q1) < 0:
                 q1 = -q1
             q = q0 + w * (q1 - q0)
-            out[4 + 7 * j: 8 + 7 * j] = q / np.linalg.norm(q)
+            out[4 + 7 * j : 8 + 7 * j] = q / np.linalg.norm(q)
         return out
 
 
@@ -238,30 +240,52 @@ def firmware_duration_ms(seconds: float, tick_hz: int = DEFAULT_TICK_HZ) -> int:
     unit = 1000 // math.gcd(1000, tick_hz)  # the shortest whole number of ticks in whole ms
     tick_ms = 1000 / tick_hz
     if not seconds * 1000 >= tick_ms - 1e-9:
-        raise PneumaError(f"--duration {seconds:.10g} s is shorter than one tick of the firmware ({tick_ms:g} ms at "
-                          f"{tick_hz} Hz)")
+        raise PneumaError(
+            f"--duration {seconds:.10g} s is shorter than one tick of the firmware ({tick_ms:g} ms at {tick_hz} Hz)"
+        )
     largest = min(MAX_DURATION_MS, (MAX_DURATION_MS // tick_hz) * 1000 + 999) // unit * unit
     ms = max(unit, round(seconds * 1000 / unit) * unit)
     if ms > largest:
-        raise PneumaError(f"--duration {seconds:.10g} s is more than the firmware takes: at most "
-                          f"{largest / 1000:.10g} s (start_waveform's duration_ms is a u32 of milliseconds, "
-                          f"{largest} at {tick_hz} Hz)")
+        raise PneumaError(
+            f"--duration {seconds:.10g} s is more than the firmware takes: at most "
+            f"{largest / 1000:.10g} s (start_waveform's duration_ms is a u32 of milliseconds, "
+            f"{largest} at {tick_hz} Hz)"
+        )
     return ms
 
 
-def _metadata(spec: TrialSpec, device: Device, calibration: Calibration, mocap_url: str | None,
-              bodies: Sequence[int], ref: int, tip: int, max_gap_s: float) -> dict[str, Any]:
+def _metadata(
+    spec: TrialSpec,
+    device: Device,
+    calibration: Calibration,
+    mocap_url: str | None,
+    bodies: Sequence[int],
+    ref: int,
+    tip: int,
+    max_gap_s: float,
+) -> dict[str, Any]:
     return {
-        "trial": {"topology": spec.topology, "p0_psi": spec.p0_psi, "waveform": spec.waveform,
-                  "pmax_psi": spec.pmax_psi, "period_s": spec.period_s, "duration_s": spec.duration_s,
-                  "start_time_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")},
+        "trial": {
+            "topology": spec.topology,
+            "p0_psi": spec.p0_psi,
+            "waveform": spec.waveform,
+            "pmax_psi": spec.pmax_psi,
+            "period_s": spec.period_s,
+            "duration_s": spec.duration_s,
+            "start_time_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        },
         "source": {"kind": "record", "port": device.url, "mocap": mocap_url},
         "firmware": device.info.to_metadata(),
         "readout": readout_metadata(device.info.fields, find_readout(device.info.fields["weights_hash"])),
         "host": {"version": __version__, "python": sys.version.split()[0], "platform": platform.platform()},
         "calibration": calibration.to_dict(),
-        "mocap": {"endpoint": mocap_url, "bodies": list(bodies), "reference_body": ref, "tip_body": tip,
-                  "max_gap_s": max_gap_s},
+        "mocap": {
+            "endpoint": mocap_url,
+            "bodies": list(bodies),
+            "reference_body": ref,
+            "tip_body": tip,
+            "max_gap_s": max_gap_s,
+        },
     }
 
 
@@ -317,16 +341,28 @@ class _KeepAlive(threading.Thread):
 
 
 class _Recorder:
-    def __init__(self, device: Device, writer: TrialWriter, mocap: MocapSource | None, spec: TrialSpec,
-                 calibration: Calibration, bodies: Sequence[int], ref: int, tip: int, max_gap_s: float,
-                 hold_s: float, progress: Callable[[Progress], None] | None) -> None:
+    def __init__(
+        self,
+        device: Device,
+        writer: TrialWriter,
+        mocap: MocapSource | None,
+        spec: TrialSpec,
+        calibration: Calibration,
+        bodies: Sequence[int],
+        ref: int,
+        tip: int,
+        max_gap_s: float,
+        hold_s: float,
+        progress: Callable[[Progress], None] | None,
+    ) -> None:
         self.device, self.writer, self.mocap, self.spec = device, writer, mocap, spec
         self.cal = calibration
         self.bodies = tuple(bodies)
         self.buffer = _MocapBuffer(bodies, ref, tip, max_gap_s)
         # frame_size counts header, payload and CRC; COBS adds one byte here, the delimiter another.
-        self.emit_delay_s = telemetry_emit_delay_s(device.info.fields["acquisition_us"],
-                                                   wire.FRAME_TYPES["telemetry"].frame_size + 2)
+        self.emit_delay_s = telemetry_emit_delay_s(
+            device.info.fields["acquisition_us"], wire.FRAME_TYPES["telemetry"].frame_size + 2
+        )
         self.aligner = Aligner(emit_delay_s=self.emit_delay_s)
         self.hold_s = hold_s
         self.progress = progress
@@ -334,9 +370,19 @@ class _Recorder:
         self.unwrap = _Unwrap()
         self.first_device_us: int | None = None
         self.pending: deque[dict[str, Any]] = deque()
-        self.counts: dict[str, Any] = {"frames": 0, "mocap_frames": 0, "ticks_without_mocap": 0, "overruns": 0,
-                                       "ticks_late": 0, "ticks_missed": 0, "tx_dropped": 0, "host_timeouts": 0,
-                                       "replies_dropped": 0, "link_lost": 0, "readout_out_of_range_ticks": 0}
+        self.counts: dict[str, Any] = {
+            "frames": 0,
+            "mocap_frames": 0,
+            "ticks_without_mocap": 0,
+            "overruns": 0,
+            "ticks_late": 0,
+            "ticks_missed": 0,
+            "tx_dropped": 0,
+            "host_timeouts": 0,
+            "replies_dropped": 0,
+            "link_lost": 0,
+            "readout_out_of_range_ticks": 0,
+        }
         self.first_stats: dict[str, int] | None = None
         self.done_at_us: int | None = None
         self.last_progress = 0.0
@@ -355,17 +401,24 @@ class _Recorder:
             f = frame.fields
             if self.first_stats is None:
                 self.first_stats = {k: v for k, v in f.items() if isinstance(v, int)}
-            for ours, theirs in (("overruns", "ticks_overrun"), ("ticks_late", "ticks_late"),
-                                 ("ticks_missed", "ticks_missed"), ("tx_dropped", "tx_dropped"),
-                                 ("host_timeouts", "host_timeouts"), ("replies_dropped", "replies_dropped")):
+            for ours, theirs in (
+                ("overruns", "ticks_overrun"),
+                ("ticks_late", "ticks_late"),
+                ("ticks_missed", "ticks_missed"),
+                ("tx_dropped", "tx_dropped"),
+                ("host_timeouts", "host_timeouts"),
+                ("replies_dropped", "replies_dropped"),
+            ):
                 self.counts[ours] = (field_int(f, theirs) - self.first_stats[theirs]) % wire.TIME_MODULUS
         elif frame.type == "event":
             code = frame.fields["code"]
             if code == wire.EventCode.trial_done and self.done_at_us is None:
                 self.done_at_us = self.unwrap.peek(frame.time_us)
             elif code == wire.EventCode.host_timeout:
-                raise PneumaError(f"{WATCHDOG_STOPPED}: the host fell silent for longer than "
-                                  f"{self.device.info.fields['host_timeout_ms']} ms")
+                raise PneumaError(
+                    f"{WATCHDOG_STOPPED}: the host fell silent for longer than "
+                    f"{self.device.info.fields['host_timeout_ms']} ms"
+                )
 
     def on_telemetry(self, rx: float, frame: wire.Frame) -> None:
         f = frame.fields
@@ -382,10 +435,16 @@ class _Recorder:
         counts = np.array(f["adc_counts"], dtype=float)
         psi = self.cal.counts_to_psi(counts)
         dac_codes, adc_counts = field_ints(f, "dac_code"), field_ints(f, "adc_counts")
-        row: dict[str, Any] = {"t_s": (dev_us - self.first_device_us) / 1e6, "device_time_us": dev_us,
-                               "seq": frame.seq, "host_rx_s": rx - self.t0_host,
-                               "theta_hat_deg": field_int(f, "theta_mdeg") / 1000.0, "status": f["status"],
-                               "faults": f["faults"], "_rx": rx}
+        row: dict[str, Any] = {
+            "t_s": (dev_us - self.first_device_us) / 1e6,
+            "device_time_us": dev_us,
+            "seq": frame.seq,
+            "host_rx_s": rx - self.t0_host,
+            "theta_hat_deg": field_int(f, "theta_mdeg") / 1000.0,
+            "status": f["status"],
+            "faults": f["faults"],
+            "_rx": rx,
+        }
         for j, s in enumerate((2, 3, 4)):
             row[f"dac_code_{s}"] = None if dac_codes[j] == DAC_UNKNOWN else dac_codes[j]
             row[f"p_cmd_{s}_psi"] = cmd[j]
@@ -407,8 +466,13 @@ class _Recorder:
         if self.first_device_us is not None and rx >= self.t0_host:
             self.aligner.add_mocap(m.transmit_s if m.transmit_s is not None else m.exposure_s, rx)
         self.buffer.add(m.exposure_s, m.bodies)
-        row: dict[str, Any] = {"host_rx_s": rx - self.t0_host, "frame": m.frame_number,
-                               "timestamp_s": m.timestamp_s, "exposure_s": m.exposure_s, "transmit_s": m.transmit_s}
+        row: dict[str, Any] = {
+            "host_rx_s": rx - self.t0_host,
+            "frame": m.frame_number,
+            "timestamp_s": m.timestamp_s,
+            "exposure_s": m.exposure_s,
+            "transmit_s": m.transmit_s,
+        }
         for b in self.bodies:
             rb = m.bodies.get(b)
             tracked = rb is not None and rb.tracked
@@ -450,13 +514,19 @@ class _Recorder:
     def report(self, force: bool = False) -> None:
         now = time.monotonic()
         stats = self.device.stats
-        self.writer.set_counts(**self.counts, seq_gaps=stats.seq_gaps, link_errors=dict(stats.errors),
-                               dropped_bytes=stats.dropped_bytes, duplicates=stats.duplicates)
+        self.writer.set_counts(
+            **self.counts,
+            seq_gaps=stats.seq_gaps,
+            link_errors=dict(stats.errors),
+            dropped_bytes=stats.dropped_bytes,
+            duplicates=stats.duplicates,
+        )
         self.writer.update_metadata(sync=self.aligner.describe())
         bad = int(getattr(self.mocap, "bad_datagrams", 0) or 0) if self.mocap is not None else 0
         if self.mocap is not None:
-            self.writer.meta["mocap"].update(bad_datagrams=bad,
-                                             last_bad_datagram=getattr(self.mocap, "last_bad_datagram", None))
+            self.writer.meta["mocap"].update(
+                bad_datagrams=bad, last_bad_datagram=getattr(self.mocap, "last_bad_datagram", None)
+            )
         self.maybe_flush(now)
         if self.progress is None or (not force and now - self.last_progress < 0.25):
             return
@@ -468,8 +538,17 @@ class _Recorder:
         elapsed = 0.0
         if self.first_device_us is not None:
             elapsed = (self.unwrap.value - self.first_device_us) / 1e6
-        self.progress(Progress(elapsed, self.spec.duration_s, rate, stats.seq_gaps + stats.error_count,
-                               self.last_theta_hat, self.last_theta, bad))
+        self.progress(
+            Progress(
+                elapsed,
+                self.spec.duration_s,
+                rate,
+                stats.seq_gaps + stats.error_count,
+                self.last_theta_hat,
+                self.last_theta,
+                bad,
+            )
+        )
 
     def maybe_flush(self, now: float) -> None:
         """Flushes every ``flush_every_s``, or less often when a flush (three fsyncs) takes long:
@@ -506,13 +585,27 @@ class _Recorder:
         return resumed_us
 
 
-def record_trial(port: str, out: str | Path, spec: TrialSpec, *, mocap: MocapSource | None = None,
-                 mocap_url: str | None = None, overwrite: bool = False, bodies: Sequence[int] = DEFAULT_BODIES,
-                 reference_body: int = 1, tip_body: int = 3, max_gap_s: float = DEFAULT_MAX_GAP_S,
-                 hold_s: float = 0.4, flush_s: float = 0.25, calibration: Calibration | None = None,
-                 progress: Callable[[Progress], None] | None = None,
-                 on_device: Callable[[Device], None] | None = None, reconnect_s: float = 5.0,
-                 notice: Callable[[str], None] | None = None, no_reset: bool = False) -> RecordResult:
+def record_trial(
+    port: str,
+    out: str | Path,
+    spec: TrialSpec,
+    *,
+    mocap: MocapSource | None = None,
+    mocap_url: str | None = None,
+    overwrite: bool = False,
+    bodies: Sequence[int] = DEFAULT_BODIES,
+    reference_body: int = 1,
+    tip_body: int = 3,
+    max_gap_s: float = DEFAULT_MAX_GAP_S,
+    hold_s: float = 0.4,
+    flush_s: float = 0.25,
+    calibration: Calibration | None = None,
+    progress: Callable[[Progress], None] | None = None,
+    on_device: Callable[[Device], None] | None = None,
+    reconnect_s: float = 5.0,
+    notice: Callable[[str], None] | None = None,
+    no_reset: bool = False,
+) -> RecordResult:
     """Records one trial from ``port`` into ``out``: connects (waiting for the info frame after the
     DTR reset), starts the waveform on the firmware, and then, until the firmware reports the
     trial done (or ``duration_s`` of device time has passed):
@@ -554,8 +647,10 @@ def record_trial(port: str, out: str | Path, spec: TrialSpec, *, mocap: MocapSou
         if duration_ms != round(spec.duration_s * 1000, 6):
             spec = replace(spec, duration_s=duration_ms / 1000)
             if notice is not None:
-                notice(f"--duration {asked.duration_s:.10g} s is not a whole number of the firmware's "
-                       f"{1000 / device.info.tick_hz:g} ms ticks: recording {spec.duration_s:.10g} s")
+                notice(
+                    f"--duration {asked.duration_s:.10g} s is not a whole number of the firmware's "
+                    f"{1000 / device.info.tick_hz:g} ms ticks: recording {spec.duration_s:.10g} s"
+                )
         cal = calibration or Calibration.nominal(device.info.fields["adc_pga"])
         meta = _metadata(spec, device, cal, mocap_url, bodies, reference_body, tip_body, max_gap_s)
         if spec is not asked:
@@ -566,8 +661,11 @@ def record_trial(port: str, out: str | Path, spec: TrialSpec, *, mocap: MocapSou
         raise
     rec = _Recorder(device, writer, mocap, spec, cal, bodies, reference_body, tip_body, max_gap_s, hold_s, progress)
     reason, complete = "done", True
-    start = {"waveform": spec.waveform, "pmax_mpsi": round(spec.pmax_psi * 1000),
-             "period_ms": round(spec.period_s * 1000)}
+    start = {
+        "waveform": spec.waveform,
+        "pmax_mpsi": round(spec.pmax_psi * 1000),
+        "period_ms": round(spec.period_s * 1000),
+    }
     keep = _KeepAlive(device, lambda: rec.unwrap.last)
     not_started: PneumaError | None = None
     loop_longest_s = 0.0
@@ -606,11 +704,16 @@ def record_trial(port: str, out: str | Path, spec: TrialSpec, *, mocap: MocapSou
         keep.close()
         stopped = not device.closed and device.stop_outputs()
         rec.emit(final=True)
-        writer.update_metadata(stopped_by_host=stopped, gaps=rec.gaps,
-                               keep_alive={"thread_longest_gap_s": round(keep.longest_gap_s, 4),
-                                           "main_loop_longest_s": round(loop_longest_s, 4),
-                                           "failed_pings": keep.failed_pings,
-                                           "flush_longest_s": round(rec.flush_longest_s, 4)})
+        writer.update_metadata(
+            stopped_by_host=stopped,
+            gaps=rec.gaps,
+            keep_alive={
+                "thread_longest_gap_s": round(keep.longest_gap_s, 4),
+                "main_loop_longest_s": round(loop_longest_s, 4),
+                "failed_pings": keep.failed_pings,
+                "flush_longest_s": round(rec.flush_longest_s, 4),
+            },
+        )
         rec.report(force=True)
         writer.close(complete, reason)
         device.close()
@@ -629,9 +732,11 @@ def exit_code(result: RecordResult) -> int:
 def summary(result: RecordResult) -> str:
     """The one line ``host record`` prints on stdout when a trial ends."""
     c = result.counts
-    return (f"{result.path}: {c.get('rows', 0)} ticks, {c.get('mocap_frames', 0)} mocap frames, "
-            f"{c.get('seq_gaps', 0)} lost frames, {sum(c.get('link_errors', {}).values())} bad frames, "
-            f"{c.get('overruns', 0)} overruns; {'complete' if result.complete else 'INCOMPLETE'}")
+    return (
+        f"{result.path}: {c.get('rows', 0)} ticks, {c.get('mocap_frames', 0)} mocap frames, "
+        f"{c.get('seq_gaps', 0)} lost frames, {sum(c.get('link_errors', {}).values())} bad frames, "
+        f"{c.get('overruns', 0)} overruns; {'complete' if result.complete else 'INCOMPLETE'}"
+    )
 
 
 def _start(device: Device, duration_ms: int, start: dict[str, Any], attempts: int = 3) -> None:

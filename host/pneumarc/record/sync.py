@@ -147,8 +147,9 @@ def _trailing(flags: np.ndarray) -> int:
     return len(flags) if false.size == 0 else len(flags) - 1 - int(false[-1])
 
 
-def _lower_fit(x: np.ndarray, off: np.ndarray, slope_given: float | None, outlier_s: float,
-               keep: np.ndarray | None = None) -> tuple[float, float, np.ndarray, np.ndarray, float]:
+def _lower_fit(
+    x: np.ndarray, off: np.ndarray, slope_given: float | None, outlier_s: float, keep: np.ndarray | None = None
+) -> tuple[float, float, np.ndarray, np.ndarray, float]:
     """A line through the lower envelope of (x, off): fit, drop what lies more than ``outlier_s``
     above, refit (up to three times). With ``slope_given`` only the offset is fitted."""
     keep = np.ones(len(x), dtype=bool) if keep is None else keep.copy()
@@ -174,8 +175,12 @@ class Aligner:
     (:meth:`add_mocap`); ask :meth:`mocap_time_of` for a tick's sample instant on the mocap clock.
     """
 
-    def __init__(self, emit_delay_s: float = TELEMETRY_EMIT_DELAY_S,
-                 sample_delay_s: float = TELEMETRY_SAMPLE_DELAY_S, **fit_kwargs: float) -> None:
+    def __init__(
+        self,
+        emit_delay_s: float = TELEMETRY_EMIT_DELAY_S,
+        sample_delay_s: float = TELEMETRY_SAMPLE_DELAY_S,
+        **fit_kwargs: float,
+    ) -> None:
         self.emit_delay_s = emit_delay_s
         self.sample_delay_s = sample_delay_s
         self.device = EnvelopeFit(**fit_kwargs)
@@ -205,10 +210,23 @@ class Aligner:
 
     def describe(self) -> dict[str, object]:
         """The fits, for the trial's metadata."""
-        out: dict[str, object] = {"emit_delay_s": self.emit_delay_s, "sample_delay_s": self.sample_delay_s,
-                                  "bucket_s": self.device.bucket_s, "window_s": self.device.window_s}
+        out: dict[str, object] = {
+            "emit_delay_s": self.emit_delay_s,
+            "sample_delay_s": self.sample_delay_s,
+            "bucket_s": self.device.bucket_s,
+            "window_s": self.device.window_s,
+        }
         for name, fit in (("device", self.device), ("mocap", self.mocap)):
             line = fit.line()
-            out[name] = None if line is None else {"host_minus_src_s": line.a, "rate": line.b, "samples": fit.samples,
-                                                   "buckets": fit.buckets, "restarts": fit.restarts}
+            out[name] = (
+                None
+                if line is None
+                else {
+                    "host_minus_src_s": line.a,
+                    "rate": line.b,
+                    "samples": fit.samples,
+                    "buckets": fit.buckets,
+                    "restarts": fit.restarts,
+                }
+            )
         return out

@@ -63,8 +63,9 @@ def _client_frames() -> tuple[bytes, bytes]:
         from pneumarc import wire
     except ImportError:  # the host codec is not there: an idle firmware still streams telemetry
         return b"", b""
-    start = wire.encode_frame("start_waveform", 0, 0,
-                              {"waveform": "circular", "pmax_mpsi": 10_000, "duration_ms": 0, "period_ms": 10_000})
+    start = wire.encode_frame(
+        "start_waveform", 0, 0, {"waveform": "circular", "pmax_mpsi": 10_000, "duration_ms": 0, "period_ms": 10_000}
+    )
     return start, wire.encode_frame("ping", 1, 0, {})
 
 
@@ -105,8 +106,19 @@ with socket.create_connection(("127.0.0.1", port)) as s:
 
 def _start_client(port: int, poll_s: float, mocap_port: int) -> subprocess.Popen:
     start, ping = _client_frames()
-    return subprocess.Popen([sys.executable, "-c", _CLIENT, str(port), start.hex(), ping.hex(), str(_PING_EVERY_BYTES),
-                             str(poll_s), str(mocap_port)])
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            _CLIENT,
+            str(port),
+            start.hex(),
+            ping.hex(),
+            str(_PING_EVERY_BYTES),
+            str(poll_s),
+            str(mocap_port),
+        ]
+    )
 
 
 def _replay(plant: Plant, codes: list[tuple[int, int, int]]) -> float:
@@ -117,8 +129,14 @@ def _replay(plant: Plant, codes: list[tuple[int, int, int]]) -> float:
     return time.perf_counter() - t0
 
 
-def bench(backend: Backend, sim_s: float = 20.0, topology: Topology = "sealed", p0_psi: float = 2.0,
-          seed: int | None = 0, client_poll_s: float = CLIENT_POLL_S) -> BenchResult:
+def bench(
+    backend: Backend,
+    sim_s: float = 20.0,
+    topology: Topology = "sealed",
+    p0_psi: float = 2.0,
+    seed: int | None = 0,
+    client_poll_s: float = CLIENT_POLL_S,
+) -> BenchResult:
     """Runs one backend for ``sim_s`` simulated seconds.
 
     The rig runs as fast as it can (``pacing="none"``) with a client process that starts the
@@ -147,8 +165,16 @@ def bench(backend: Backend, sim_s: float = 20.0, topology: Topology = "sealed", 
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:  # a free port for the client's mocap
         probe.bind(("127.0.0.1", 0))
         data_port = probe.getsockname()[1]
-    rig = VirtualRig(backend, topology, p0_psi, seed=seed, pacing="none", on_step=keep, log=lambda _line: None,
-                     mocap=MocapOptions(data_port=data_port, command_port=0))
+    rig = VirtualRig(
+        backend,
+        topology,
+        p0_psi,
+        seed=seed,
+        pacing="none",
+        on_step=keep,
+        log=lambda _line: None,
+        mocap=MocapOptions(data_port=data_port, command_port=0),
+    )
     client = _start_client(rig.serial.port, client_poll_s, data_port)
     replay = Plant(topology, p0_psi, seed=seed)
     alone = 0.0
@@ -185,8 +211,10 @@ def bench(backend: Backend, sim_s: float = 20.0, topology: Topology = "sealed", 
 
 def bench_report(sim_s: float = 20.0, topology: Topology = "sealed", p0_psi: float = 2.0, seed: int | None = 0) -> str:
     """Both backends, one line each (a backend that cannot be built says why)."""
-    lines = [f"virtual rig benchmark: {sim_s:g} s simulated per backend, {topology}, P0 = {p0_psi:g} psi, "
-             "circular waveform at 10 psi, mocap at 100 Hz"]
+    lines = [
+        f"virtual rig benchmark: {sim_s:g} s simulated per backend, {topology}, P0 = {p0_psi:g} psi, "
+        "circular waveform at 10 psi, mocap at 100 Hz"
+    ]
     verdicts = []
     for backend in BACKENDS:
         try:
@@ -208,5 +236,7 @@ def target_verdict(result: BenchResult) -> str:
         met = result.added_to_twin <= limit
         return f"{result.backend} adds at most {limit:.0%} ({result.added_to_twin:+.0%}): {'met' if met else 'NOT met'}"
     met = result.realtime_multiple >= limit
-    return (f"{result.backend} at least {limit:g}x real time ({result.realtime_multiple:.1f}x): "
-            f"{'met' if met else 'NOT met'}")
+    return (
+        f"{result.backend} at least {limit:g}x real time ({result.realtime_multiple:.1f}x): "
+        f"{'met' if met else 'NOT met'}"
+    )

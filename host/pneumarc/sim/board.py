@@ -105,8 +105,12 @@ class StepResult:
 
 def _make(target: str) -> None:
     try:
-        done = subprocess.run(["make", "-C", str(paths.REPO / "sim"), f"OUT={BUILD_DIR}", target], capture_output=True,
-                              text=True, timeout=900)
+        done = subprocess.run(
+            ["make", "-C", str(paths.REPO / "sim"), f"OUT={BUILD_DIR}", target],
+            capture_output=True,
+            text=True,
+            timeout=900,
+        )
     except FileNotFoundError as e:
         raise BoardError(f"cannot build the {target} board: `make` is not installed") from e
     except subprocess.TimeoutExpired as e:
@@ -157,8 +161,9 @@ class BoardProcess:
     is started again from them instead (:meth:`BoardProcess.queue_fault`).
     """
 
-    def __init__(self, command: Sequence[str], log: Callable[[str], None] | None = None,
-                 cpu: int | None = None) -> None:
+    def __init__(
+        self, command: Sequence[str], log: Callable[[str], None] | None = None, cpu: int | None = None
+    ) -> None:
         self.command = list(command)
         self.name = Path(self.command[0]).name
         self.log = log
@@ -177,8 +182,9 @@ class BoardProcess:
         self._buf = bytearray()
         cpu = self._cpu
         try:
-            self._proc = subprocess.Popen(self.command, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                          stderr=subprocess.PIPE, bufsize=0)
+            self._proc = subprocess.Popen(
+                self.command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, bufsize=0
+            )
         except OSError as e:
             raise BoardError(f"cannot start {self.name}: {e.strerror}") from e
         if cpu is not None:

@@ -62,8 +62,9 @@ class LibraryBoard(BoardProcess):
     lock keeps it from freeing the board during a call.
     """
 
-    def __init__(self, command: Sequence[str], log: Callable[[str], None] | None = None,
-                 cpu: int | None = None) -> None:
+    def __init__(
+        self, command: Sequence[str], log: Callable[[str], None] | None = None, cpu: int | None = None
+    ) -> None:
         self._lib: ctypes.PyDLL | None = None
         self._board: int | None = None
         self._lock = threading.Lock()  # a call into the board, or freeing it
@@ -86,8 +87,9 @@ class LibraryBoard(BoardProcess):
             raise BoardError(f"{path} is not a native board library: {e}") from None
         abi.restype = ctypes.c_int
         if abi() != ABI:
-            raise BoardError(f"{path} speaks board library ABI {abi()}, this host ABI {ABI}: rebuild it with "
-                             "`make -C sim native`")
+            raise BoardError(
+                f"{path} speaks board library ABI {abi()}, this host ABI {ABI}: rebuild it with `make -C sim native`"
+            )
         new.restype = ctypes.c_void_p
         free.argtypes = [ctypes.c_void_p]
         run.argtypes = [ctypes.c_void_p, ctypes.c_char_p, ctypes.c_size_t, ctypes.POINTER(ctypes.c_void_p)]
@@ -137,8 +139,9 @@ class LibraryBoard(BoardProcess):
                 self._free(board)
 
 
-def open_board(command: Sequence[str], log: Callable[[str], None] | None = None,
-               cpu: int | None = None) -> BoardProcess:
+def open_board(
+    command: Sequence[str], log: Callable[[str], None] | None = None, cpu: int | None = None
+) -> BoardProcess:
     """The board ``command`` names: a :class:`LibraryBoard` for a ``.so``, else a process."""
     if is_library(command):
         return LibraryBoard(command, log=log)

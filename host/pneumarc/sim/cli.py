@@ -41,8 +41,13 @@ seconds of simulated time since the rig started; I2C addresses are hex (0x48, 0x
 
 # The value formats of the fault options, for their error messages.
 FORMATS = {
-    "--drop": "DIR:RATE", "--corrupt": "DIR:RATE", "--drop-at": "DIR:T[:COUNT]", "--corrupt-at": "DIR:T[:COUNT]",
-    "--nack": "ADDR:T[:T_END]", "--adc-stuck": "ADDR:T[:T_END]", "--stall": "T:SECONDS",
+    "--drop": "DIR:RATE",
+    "--corrupt": "DIR:RATE",
+    "--drop-at": "DIR:T[:COUNT]",
+    "--corrupt-at": "DIR:T[:COUNT]",
+    "--nack": "ADDR:T[:T_END]",
+    "--adc-stuck": "ADDR:T[:T_END]",
+    "--stall": "T:SECONDS",
 }
 
 
@@ -81,8 +86,10 @@ def link_rates(drops: list[str], corrupts: list[str]) -> LinkFaultRates:
 def fault_plan(args: argparse.Namespace) -> list[tuple[str, tuple, dict]]:
     """The timed fault options as (VirtualRig method, args, kwargs), checked before the rig starts."""
     plan: list[tuple[str, tuple, dict]] = []
-    for option, values, method in (("--drop-at", args.drop_at, "drop_bytes"),
-                                   ("--corrupt-at", args.corrupt_at, "corrupt_bytes")):
+    for option, values, method in (
+        ("--drop-at", args.drop_at, "drop_bytes"),
+        ("--corrupt-at", args.corrupt_at, "corrupt_bytes"),
+    ):
         for text in values:
             fields = _split(text, option, 3, optional=1)
             count = _number(fields[2], option, int) if len(fields) == 3 else 1
@@ -111,61 +118,152 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     rig = p.add_argument_group("rig")
-    rig.add_argument("--backend", choices=BACKENDS, default="native",
-                     help="native: the firmware core built for the PC; avr: the Mega image under simavr "
-                     "(default: native)")
-    rig.add_argument("--topology", choices=TOPOLOGIES, default="sealed",
-                     help="sensing-column plumbing (default: sealed)")
-    rig.add_argument("--p0", type=float, default=2.0, metavar="PSI",
-                     help=f"sensing-column charge, {P0_MIN_PSI:g}-{P0_MAX_PSI:g} psi as calibrated (default: 2)")
+    rig.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default="native",
+        help="native: the firmware core built for the PC; avr: the Mega image under simavr (default: native)",
+    )
+    rig.add_argument(
+        "--topology", choices=TOPOLOGIES, default="sealed", help="sensing-column plumbing (default: sealed)"
+    )
+    rig.add_argument(
+        "--p0",
+        type=float,
+        default=2.0,
+        metavar="PSI",
+        help=f"sensing-column charge, {P0_MIN_PSI:g}-{P0_MAX_PSI:g} psi as calibrated (default: 2)",
+    )
     rig.add_argument("--seed", type=int, default=None, help="seed of the twin's noise and the link faults")
-    rig.add_argument("--speed", type=float, default=None, metavar="X",
-                     help="run at a steady X times real time (X > 0, e.g. 4), client or not; still stops for "
-                     "a client that does not read, and warns when the machine cannot keep up (default: as "
-                     "fast as the client reads; real time without a client)")
+    rig.add_argument(
+        "--speed",
+        type=float,
+        default=None,
+        metavar="X",
+        help="run at a steady X times real time (X > 0, e.g. 4), client or not; still stops for "
+        "a client that does not read, and warns when the machine cannot keep up (default: as "
+        "fast as the client reads; real time without a client)",
+    )
     rig.add_argument("--realtime", action="store_true", help="the same as --speed 1")
-    rig.add_argument("--firmware", type=Path, default=None, metavar="ELF",
-                     help="avr backend: the image to run (default: the Mega image that make -C sim avr builds)")
-    rig.add_argument("--serial-port", type=int, default=0, metavar="PORT",
-                     help="TCP port of the serial port on 127.0.0.1 (default: 0, any free port)")
+    rig.add_argument(
+        "--firmware",
+        type=Path,
+        default=None,
+        metavar="ELF",
+        help="avr backend: the image to run (default: the Mega image that make -C sim avr builds)",
+    )
+    rig.add_argument(
+        "--serial-port",
+        type=int,
+        default=0,
+        metavar="PORT",
+        help="TCP port of the serial port on 127.0.0.1 (default: 0, any free port)",
+    )
     mocap = p.add_argument_group("mocap")
-    mocap.add_argument("--mocap-port", type=int, default=natnet_server.DEFAULT_DATA_PORT, metavar="PORT",
-                       help="UDP port on 127.0.0.1 that NatNet frames go to (default: %(default)s; 0: a free one, "
-                       "printed in the second line)")
-    mocap.add_argument("--natnet-command-port", type=int, default=natnet_server.DEFAULT_COMMAND_PORT,
-                       metavar="PORT", help="NatNet command port (default: %(default)s; 0: any free port)")
-    mocap.add_argument("--natnet-version", default="4", metavar="VERSION",
-                       help="NatNet bitstream: 4 (= 4.1, default), 3 (= 3.1), 3.0")
-    mocap.add_argument("--natnet-unicast", action="store_true",
-                       help="also send frames to each client that connects on the command port")
-    mocap.add_argument("--mocap-hz", type=int, default=100, metavar="HZ",
-                       help="mocap frame rate, a divisor of 100 (default: 100)")
-    mocap.add_argument("--mocap-latency-ms", type=float, default=0.0, metavar="MS",
-                       help="send each frame this much simulated time after its exposure (default: 0)")
-    mocap.add_argument("--mocap-clock-offset", type=float, default=1000.0, metavar="S",
-                       help="mocap clock = simulated time + this (default: 1000 s)")
-    mocap.add_argument("--motive-csv", type=Path, default=None, metavar="PATH",
-                       help="also write the rigid bodies as a Motive CSV export (format 1.23)")
+    mocap.add_argument(
+        "--mocap-port",
+        type=int,
+        default=natnet_server.DEFAULT_DATA_PORT,
+        metavar="PORT",
+        help="UDP port on 127.0.0.1 that NatNet frames go to (default: %(default)s; 0: a free one, "
+        "printed in the second line)",
+    )
+    mocap.add_argument(
+        "--natnet-command-port",
+        type=int,
+        default=natnet_server.DEFAULT_COMMAND_PORT,
+        metavar="PORT",
+        help="NatNet command port (default: %(default)s; 0: any free port)",
+    )
+    mocap.add_argument(
+        "--natnet-version", default="4", metavar="VERSION", help="NatNet bitstream: 4 (= 4.1, default), 3 (= 3.1), 3.0"
+    )
+    mocap.add_argument(
+        "--natnet-unicast",
+        action="store_true",
+        help="also send frames to each client that connects on the command port",
+    )
+    mocap.add_argument(
+        "--mocap-hz", type=int, default=100, metavar="HZ", help="mocap frame rate, a divisor of 100 (default: 100)"
+    )
+    mocap.add_argument(
+        "--mocap-latency-ms",
+        type=float,
+        default=0.0,
+        metavar="MS",
+        help="send each frame this much simulated time after its exposure (default: 0)",
+    )
+    mocap.add_argument(
+        "--mocap-clock-offset",
+        type=float,
+        default=1000.0,
+        metavar="S",
+        help="mocap clock = simulated time + this (default: 1000 s)",
+    )
+    mocap.add_argument(
+        "--motive-csv",
+        type=Path,
+        default=None,
+        metavar="PATH",
+        help="also write the rigid bodies as a Motive CSV export (format 1.23)",
+    )
     faults = p.add_argument_group("faults (DIR is h2d or d2h; T in simulated seconds)")
-    faults.add_argument("--drop", action="append", default=[], metavar="DIR:RATE",
-                        help="drop link bytes with this probability per byte")
-    faults.add_argument("--corrupt", action="append", default=[], metavar="DIR:RATE",
-                        help="corrupt link bytes with this probability per byte")
-    faults.add_argument("--drop-at", action="append", default=[], metavar="DIR:T[:COUNT]",
-                        help="drop COUNT bytes (default 1) from time T")
-    faults.add_argument("--corrupt-at", action="append", default=[], metavar="DIR:T[:COUNT]",
-                        help="corrupt COUNT bytes (default 1) from time T")
-    faults.add_argument("--nack", action="append", default=[], metavar="ADDR:T[:T_END]",
-                        help="the I2C device at ADDR stops answering at T (until T_END)")
-    faults.add_argument("--adc-stuck", action="append", default=[], metavar="ADDR:T[:T_END]",
-                        help="the ADS1115 at ADDR never finishes a conversion from T (until T_END)")
-    faults.add_argument("--reset-at", action="append", default=[], type=float, metavar="T",
-                        help="power-cycle the board at T")
-    faults.add_argument("--stall", action="append", default=[], metavar="T:SECONDS",
-                        help="freeze the board at T for SECONDS of wall time")
-    p.add_argument("--bench", type=float, default=None, metavar="SECONDS",
-                   help="instead of serving: run SECONDS of simulated time on both backends as fast as "
-                   "possible and report the speed and where the time goes")
+    faults.add_argument(
+        "--drop", action="append", default=[], metavar="DIR:RATE", help="drop link bytes with this probability per byte"
+    )
+    faults.add_argument(
+        "--corrupt",
+        action="append",
+        default=[],
+        metavar="DIR:RATE",
+        help="corrupt link bytes with this probability per byte",
+    )
+    faults.add_argument(
+        "--drop-at",
+        action="append",
+        default=[],
+        metavar="DIR:T[:COUNT]",
+        help="drop COUNT bytes (default 1) from time T",
+    )
+    faults.add_argument(
+        "--corrupt-at",
+        action="append",
+        default=[],
+        metavar="DIR:T[:COUNT]",
+        help="corrupt COUNT bytes (default 1) from time T",
+    )
+    faults.add_argument(
+        "--nack",
+        action="append",
+        default=[],
+        metavar="ADDR:T[:T_END]",
+        help="the I2C device at ADDR stops answering at T (until T_END)",
+    )
+    faults.add_argument(
+        "--adc-stuck",
+        action="append",
+        default=[],
+        metavar="ADDR:T[:T_END]",
+        help="the ADS1115 at ADDR never finishes a conversion from T (until T_END)",
+    )
+    faults.add_argument(
+        "--reset-at", action="append", default=[], type=float, metavar="T", help="power-cycle the board at T"
+    )
+    faults.add_argument(
+        "--stall",
+        action="append",
+        default=[],
+        metavar="T:SECONDS",
+        help="freeze the board at T for SECONDS of wall time",
+    )
+    p.add_argument(
+        "--bench",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="instead of serving: run SECONDS of simulated time on both backends as fast as "
+        "possible and report the speed and where the time goes",
+    )
     p.set_defaults(func=run)
 
 
@@ -176,9 +274,13 @@ def run(args: argparse.Namespace) -> int:
         print(bench_report(args.bench, topology=args.topology, p0_psi=args.p0, seed=args.seed))
         return 0
     mocap = MocapOptions(
-        data_port=args.mocap_port, command_port=args.natnet_command_port,
-        version=natnet_server.parse_version(args.natnet_version), rate_hz=args.mocap_hz,
-        latency_ms=args.mocap_latency_ms, clock_offset_s=args.mocap_clock_offset, motive_csv=args.motive_csv,
+        data_port=args.mocap_port,
+        command_port=args.natnet_command_port,
+        version=natnet_server.parse_version(args.natnet_version),
+        rate_hz=args.mocap_hz,
+        latency_ms=args.mocap_latency_ms,
+        clock_offset_s=args.mocap_clock_offset,
+        motive_csv=args.motive_csv,
         unicast=args.natnet_unicast,
     )
     plan = fault_plan(args)
@@ -193,8 +295,15 @@ def run(args: argparse.Namespace) -> int:
     command = rigs.prepare(args.backend, board_command(args.backend, args.firmware))
     try:
         rig = VirtualRig(
-            args.backend, args.topology, args.p0, seed=args.seed, speed=speed,
-            serial_port=args.serial_port, mocap=mocap, link_faults=rates, command=command,
+            args.backend,
+            args.topology,
+            args.p0,
+            seed=args.seed,
+            speed=speed,
+            serial_port=args.serial_port,
+            mocap=mocap,
+            link_faults=rates,
+            command=command,
         )
     except BaseException:
         rigs.release(None)
@@ -218,4 +327,3 @@ def run(args: argparse.Namespace) -> int:
         finally:
             rigs.release(rig.serial_url)
     return 0
-

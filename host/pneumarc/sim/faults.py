@@ -76,8 +76,9 @@ class LinkFaults:
             drop_rate, corrupt_rate = rates.drop_d2h, rates.corrupt_d2h
         else:
             drop_rate, corrupt_rate = rates.drop_h2d, rates.corrupt_h2d
-        if not data or (not drop_rate and not corrupt_rate and not self.drop_next[direction]
-                        and not self.corrupt_next[direction]):
+        if not data or (
+            not drop_rate and not corrupt_rate and not self.drop_next[direction] and not self.corrupt_next[direction]
+        ):
             return data
         out = bytearray(data)
         keep = np.ones(len(out), dtype=bool)

@@ -78,9 +78,16 @@ def _frame_layout(
     empty = (0, 0) if sized else (0,)  # count [, byte_count]: an empty list
     bodies = (n_bodies, n_bodies * _RIGID_BODY.size) if sized else (n_bodies,)
     n_empty_after = 5 if sized else 4  # skeletons, [assets,] labeled markers, force plates, devices
-    fmt = ("<HHi" + "i" * (2 * len(empty) + len(bodies)) + _RIGID_BODY.format[1:] * n_bodies
-           + "i" * (len(empty) * n_empty_after) + "IId" + ("QQQ" if major >= 3 else "") + ("II" if major >= 4 else "")
-           + "h")
+    fmt = (
+        "<HHi"
+        + "i" * (2 * len(empty) + len(bodies))
+        + _RIGID_BODY.format[1:] * n_bodies
+        + "i" * (len(empty) * n_empty_after)
+        + "IId"
+        + ("QQQ" if major >= 3 else "")
+        + ("II" if major >= 4 else "")
+        + "h"
+    )
     frame = struct.Struct(fmt)
     return frame, (NAT_FRAMEOFDATA, frame.size - _HEADER.size), (*empty, *empty, *bodies), empty * n_empty_after
 
@@ -134,8 +141,11 @@ def encode_model_definitions(ids: Sequence[int], version: tuple[int, int]) -> by
         desc = RIGID_BODY_NAMES.get(rb_id, f"RB {rb_id}").encode() + b"\0" + struct.pack("<ii3f", rb_id, -1, 0, 0, 0)
         if major >= 3:
             desc += struct.pack("<i", 0)  # markers: none on the virtual rig
-        head = struct.pack("<ii", DATASET_RIGID_BODY, len(desc)) if (major, minor) >= (4, 1) else struct.pack(
-            "<i", DATASET_RIGID_BODY)
+        head = (
+            struct.pack("<ii", DATASET_RIGID_BODY, len(desc))
+            if (major, minor) >= (4, 1)
+            else struct.pack("<i", DATASET_RIGID_BODY)
+        )
         parts.append(head + desc)
     payload = b"".join(parts)
     return _HEADER.pack(NAT_MODELDEF, len(payload)) + payload
@@ -156,8 +166,10 @@ class NatNetEndpoint:
 
     @property
     def url(self) -> str:
-        return (f"natnet://{self.host}:{self.data_port}?command_port={self.command_port}"
-                f"&bitstream={self.version[0]}.{self.version[1]}")
+        return (
+            f"natnet://{self.host}:{self.data_port}?command_port={self.command_port}"
+            f"&bitstream={self.version[0]}.{self.version[1]}"
+        )
 
 
 def parse_natnet_url(url: str) -> NatNetEndpoint:

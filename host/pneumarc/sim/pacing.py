@@ -35,8 +35,9 @@ def check_speed(speed: float, what: str = "speed") -> float:
         value = math.nan
     if not 0.0 < value < math.inf:
         shown = f"{value:g}" if not math.isnan(value) or isinstance(speed, float) else repr(speed)
-        raise PneumaError(f"{what} {shown} is out of range: expected a multiple of real time above 0 and finite "
-                          "(e.g. 0.5, 1, 4)")
+        raise PneumaError(
+            f"{what} {shown} is out of range: expected a multiple of real time above 0 and finite (e.g. 0.5, 1, 4)"
+        )
     return value
 
 
@@ -48,8 +49,9 @@ class Pace:
     each time the pace starts over because the loop fell :data:`RESYNC_BEHIND_S` behind it.
     """
 
-    def __init__(self, speed: float | None, pacing: Pacing, log: Callable[[str], None],
-                 on_resync: Callable[[], None]) -> None:
+    def __init__(
+        self, speed: float | None, pacing: Pacing, log: Callable[[str], None], on_resync: Callable[[], None]
+    ) -> None:
         self.speed = speed
         self.pacing = pacing
         self.log = log

@@ -143,12 +143,16 @@ class Plant:
                 raise PneumaError("the twin has no regulator delay to absorb a step of the pipelined loop")
             overrides["actuator_delay_s"] = (delay_steps - 1) / STEP_HZ
         self.twin = soft_robotic_arm.make_calibrated_sim(
-            reservoir_pressure_psi=self.p0_psi, topology=TWIN_TOPOLOGY[topology], control_hz=STEP_HZ, seed=seed,
+            reservoir_pressure_psi=self.p0_psi,
+            topology=TWIN_TOPOLOGY[topology],
+            control_hz=STEP_HZ,
+            seed=seed,
             **overrides,
         )
         if codes_one_step_early and self.twin.actuator_delay_steps != delay_steps - 1:
-            raise PneumaError(f"the twin took a regulator delay of {self.twin.actuator_delay_steps} steps, "
-                              f"expected {delay_steps - 1}")
+            raise PneumaError(
+                f"the twin took a regulator delay of {self.twin.actuator_delay_steps} steps, expected {delay_steps - 1}"
+            )
         mount = mujoco.mj_name2id(self.twin.model, mujoco.mjtObj.mjOBJ_BODY, "mount")
         base_zup = [float(v) for v in self.twin.data.xpos[mount]]
         top_zup = (base_zup[0], base_zup[1], base_zup[2] + TOP_REFERENCE_ABOVE_BASE_M)

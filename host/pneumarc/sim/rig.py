@@ -82,8 +82,10 @@ class MocapOptions:
     def check(self) -> None:
         valid = [d for d in range(STEP_HZ, 0, -1) if STEP_HZ % d == 0]
         if self.rate_hz not in valid:
-            raise PneumaError(f"mocap rate {self.rate_hz} Hz must divide the {STEP_HZ} Hz step rate: one of "
-                              + ", ".join(map(str, valid)))
+            raise PneumaError(
+                f"mocap rate {self.rate_hz} Hz must divide the {STEP_HZ} Hz step rate: one of "
+                + ", ".join(map(str, valid))
+            )
         if not (self.latency_ms >= 0.0 and math.isfinite(self.latency_ms)):
             raise PneumaError(f"mocap latency must be a non-negative number of ms, got {self.latency_ms}")
         if not math.isfinite(self.clock_offset_s) or self.clock_offset_s < 0:
@@ -218,8 +220,11 @@ class VirtualRig:
         self.log = log if log is not None else (lambda line: print(f"host sim: {line}", file=sys.stderr))
         twin_seq, fault_seq = np.random.SeedSequence(seed).spawn(2)
         twin_seed = int(twin_seq.generate_state(1)[0]) if seed is not None else None
-        fault_rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(
-            rng if rng is not None else fault_seq)
+        fault_rng = (
+            rng
+            if isinstance(rng, np.random.Generator)
+            else np.random.default_rng(rng if rng is not None else fault_seq)
+        )
         self.faults = LinkFaults(link_faults, fault_rng)
         self.stats = RigStats(link={"dropped": self.faults.dropped, "corrupted": self.faults.corrupted})
 
@@ -240,12 +245,18 @@ class VirtualRig:
         self.csv: MotiveCsvWriter | None = None
         try:
             line_bytes_per_s = BAUD_RATE / 10
-            self.serial = SerialServer(serial_host, serial_port, buffer_limit=int(buffer_seconds * line_bytes_per_s),
-                                       on_connect=self._client_connected, on_disconnect=self._client_gone,
-                                       log=self.log)
+            self.serial = SerialServer(
+                serial_host,
+                serial_port,
+                buffer_limit=int(buffer_seconds * line_bytes_per_s),
+                on_connect=self._client_connected,
+                on_disconnect=self._client_gone,
+                log=self.log,
+            )
             if mocap is not None:
-                self.natnet = natnet_server.NatNetServer(mocap.host, mocap.data_port, mocap.command_port,
-                                                         mocap.version, unicast=mocap.unicast)
+                self.natnet = natnet_server.NatNetServer(
+                    mocap.host, mocap.data_port, mocap.command_port, mocap.version, unicast=mocap.unicast
+                )
                 if mocap.motive_csv is not None:
                     self.csv = MotiveCsvWriter(mocap.motive_csv, mocap.rate_hz, RIGID_BODY_NAMES)
                 self._mocap_every_us = STEP_US * (STEP_HZ // mocap.rate_hz)
@@ -351,8 +362,10 @@ class VirtualRig:
     def _check_boot(self) -> None:
         while not self.board.last.uart_sent:
             if self.sim_us - self.boot_us >= BOOT_DEADLINE_US:
-                raise BoardError(f"{self.board.name}: the firmware does not start: no UART byte in "
-                                 f"{BOOT_DEADLINE_US / 1e6:g} s of simulated time")
+                raise BoardError(
+                    f"{self.board.name}: the firmware does not start: no UART byte in "
+                    f"{BOOT_DEADLINE_US / 1e6:g} s of simulated time"
+                )
             self._step()
         self._outbox.release()
 
@@ -418,8 +431,10 @@ class VirtualRig:
             twin_s += t2 - t1
             end_us = t + (part + 1) * part_us
             if result.sim_us != end_us:
-                raise BoardError(f"{board.name} reported sim_us {result.sim_us} after a step from "
-                                 f"{end_us - part_us}; expected {end_us}")
+                raise BoardError(
+                    f"{board.name} reported sim_us {result.sim_us} after a step from "
+                    f"{end_us - part_us}; expected {end_us}"
+                )
             self.sim_us = end_us
             if part < parts - 1:
                 pace.sleep_until_due(end_us)
@@ -429,8 +444,10 @@ class VirtualRig:
                 else:
                     self.serial.send(self.faults.apply(result.uart, "d2h"))
         if not result.uart_sent and self.sim_us - self.boot_us >= BOOT_DEADLINE_US:
-            raise BoardError(f"{board.name}: the firmware does not start: no UART byte in "
-                             f"{BOOT_DEADLINE_US / 1e6:g} s of simulated time after its reset")
+            raise BoardError(
+                f"{board.name}: the firmware does not start: no UART byte in "
+                f"{BOOT_DEADLINE_US / 1e6:g} s of simulated time after its reset"
+            )
         if not self.pipeline:
             t4 = time.perf_counter()
             plant.step(result.dac_codes)
@@ -447,8 +464,18 @@ class VirtualRig:
             self._mocap(self.natnet, batched=batch)
         if self.on_step is not None:
             p = self.plant
-            self.on_step(StepRecord(self.sim_us, self.sim_us - self.boot_us, result.dac_codes, p.commanded_psi,
-                                    p.reservoir_psi, tuple(p.inputs_uv), p.tip_pos, p.tip_quat))
+            self.on_step(
+                StepRecord(
+                    self.sim_us,
+                    self.sim_us - self.boot_us,
+                    result.dac_codes,
+                    p.commanded_psi,
+                    p.reservoir_psi,
+                    tuple(p.inputs_uv),
+                    p.tip_pos,
+                    p.tip_quat,
+                )
+            )
         if not batch:
             return
         outbox.steps += 1
@@ -467,8 +494,14 @@ class VirtualRig:
             exposure_us, bodies = pending.popleft()
             stamp = self._offset_us + exposure_us
             packet = natnet_server.encode_frame_of_data(
-                self._frame_number, bodies, stamp / 1e6, stamp, stamp + self._latency_us, self._offset_us + now,
-                natnet.version)
+                self._frame_number,
+                bodies,
+                stamp / 1e6,
+                stamp,
+                stamp + self._latency_us,
+                self._offset_us + now,
+                natnet.version,
+            )
             if batched:
                 self._outbox.add_frame(packet)
             else:

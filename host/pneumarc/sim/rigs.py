@@ -43,13 +43,19 @@ class RigEntry:
     images: tuple[Path, ...]
 
     def to_dict(self) -> dict:
-        return {"url": self.url, "pid": self.pid, "backend": self.backend, "command": list(self.command),
-                "images": [str(p) for p in self.images]}
+        return {
+            "url": self.url,
+            "pid": self.pid,
+            "backend": self.backend,
+            "command": list(self.command),
+            "images": [str(p) for p in self.images],
+        }
 
     @classmethod
     def from_dict(cls, d: dict) -> RigEntry:
-        return cls(str(d["url"]), int(d["pid"]), str(d["backend"]), tuple(d["command"]),
-                   tuple(Path(p) for p in d["images"]))
+        return cls(
+            str(d["url"]), int(d["pid"]), str(d["backend"]), tuple(d["command"]), tuple(Path(p) for p in d["images"])
+        )
 
 
 def socket_port(url: str) -> int | None:
@@ -152,14 +158,17 @@ def find(url: str, rigs_dir: Path = RIGS_DIR) -> RigEntry:
     """The running rig that serves ``url``. PneumaError, saying why, when there is none."""
     port = socket_port(url)
     if port is None:
-        raise PneumaError(f"{url}: not a virtual rig's port (socket://127.0.0.1:PORT, the first line `host sim` "
-                          "prints)")
+        raise PneumaError(
+            f"{url}: not a virtual rig's port (socket://127.0.0.1:PORT, the first line `host sim` prints)"
+        )
     path = rigs_dir / f"{port}.json"
     try:
         entry = RigEntry.from_dict(json.loads(path.read_text(encoding="utf-8")))
     except FileNotFoundError:
-        raise PneumaError(f"{url}: no virtual rig of this checkout serves that port ({path} is missing): "
-                          "start one with `host sim`, which prints its port") from None
+        raise PneumaError(
+            f"{url}: no virtual rig of this checkout serves that port ({path} is missing): "
+            "start one with `host sim`, which prints its port"
+        ) from None
     except (OSError, ValueError, KeyError, TypeError) as e:
         raise PneumaError(f"{path}: unreadable rig entry ({e})") from None
     if not _alive(entry.pid):

@@ -121,8 +121,13 @@ class SerialServer:
 
     def read_fds(self) -> list[socket.socket]:
         """Sockets to watch for reading (the listener or the client)."""
-        return [self._listen] if self._client is None and self._listen is not None else \
-            [self._client] if self._client is not None else []
+        return (
+            [self._listen]
+            if self._client is None and self._listen is not None
+            else [self._client]
+            if self._client is not None
+            else []
+        )
 
     def write_fds(self) -> list[socket.socket]:
         """The client, when bytes are waiting for it."""
@@ -204,8 +209,10 @@ class SerialServer:
                 data = data[:room]
                 if not self._hung_logged and self.log:
                     self._hung_logged = True
-                    self.log(f"serial: the client has read nothing for {self.hung_after_s:g} s: running on at "
-                             "real time, dropping what it does not read")
+                    self.log(
+                        f"serial: the client has read nothing for {self.hung_after_s:g} s: running on at "
+                        "real time, dropping what it does not read"
+                    )
             self._out += data
             self.flush()
             return

@@ -20,8 +20,9 @@ _POLL_IN_OUT = _POLL_IN | getattr(select, "POLLOUT", 4)
 class SocketPoller:
     """Services the serial server and the NatNet server; the client's bytes go to ``on_host_bytes``."""
 
-    def __init__(self, serial: SerialServer, natnet: NatNetServer | None,
-                 on_host_bytes: Callable[[bytes], None]) -> None:
+    def __init__(
+        self, serial: SerialServer, natnet: NatNetServer | None, on_host_bytes: Callable[[bytes], None]
+    ) -> None:
         self.serial = serial
         self.natnet = natnet
         self._on_host_bytes = on_host_bytes

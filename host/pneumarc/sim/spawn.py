@@ -59,13 +59,26 @@ def package_env(env: Mapping[str, str] | None = None) -> dict[str, str]:
     return base
 
 
-def sim_command(*args: str, backend: str | None = None, topology: str | None = None, p0_psi: float | None = None,
-                seed: int | None = None, speed: float | None = None, mocap_port: int = 0, command_port: int = 0,
-                python: str = sys.executable) -> list[str]:
+def sim_command(
+    *args: str,
+    backend: str | None = None,
+    topology: str | None = None,
+    p0_psi: float | None = None,
+    seed: int | None = None,
+    speed: float | None = None,
+    mocap_port: int = 0,
+    command_port: int = 0,
+    python: str = sys.executable,
+) -> list[str]:
     """The command line of ``host sim`` with these options (None: the command's default), then ``args``."""
     cmd = [python, "-m", "pneumarc.cli", "sim"]
-    for option, value in (("--backend", backend), ("--topology", topology), ("--p0", p0_psi), ("--seed", seed),
-                          ("--speed", speed)):
+    for option, value in (
+        ("--backend", backend),
+        ("--topology", topology),
+        ("--p0", p0_psi),
+        ("--seed", seed),
+        ("--speed", speed),
+    ):
         if value is not None:
             cmd += [option, f"{value:g}" if isinstance(value, float) else str(value)]
     return [*cmd, "--mocap-port", str(mocap_port), "--natnet-command-port", str(command_port), *args]
@@ -109,18 +122,38 @@ def _read_lines(proc: subprocess.Popen[str], timeout_s: float) -> tuple[str, str
 
 
 @contextmanager
-def host_sim(*args: str, backend: str | None = None, topology: str | None = None, p0_psi: float | None = None,
-             seed: int | None = None, speed: float | None = None, mocap_port: int = 0, command_port: int = 0,
-             log: str | os.PathLike[str] | None = None, env: Mapping[str, str] | None = None,
-             cwd: str | os.PathLike[str] | None = None, python: str = sys.executable,
-             start_timeout_s: float = START_TIMEOUT_S, stop_timeout_s: float = STOP_TIMEOUT_S) -> Iterator[HostSim]:
+def host_sim(
+    *args: str,
+    backend: str | None = None,
+    topology: str | None = None,
+    p0_psi: float | None = None,
+    seed: int | None = None,
+    speed: float | None = None,
+    mocap_port: int = 0,
+    command_port: int = 0,
+    log: str | os.PathLike[str] | None = None,
+    env: Mapping[str, str] | None = None,
+    cwd: str | os.PathLike[str] | None = None,
+    python: str = sys.executable,
+    start_timeout_s: float = START_TIMEOUT_S,
+    stop_timeout_s: float = STOP_TIMEOUT_S,
+) -> Iterator[HostSim]:
     """``host sim`` (options as :func:`sim_command`; ports 0: free ones, which the URLs name) in
     the background, from this package; yields it once it printed its two lines and stops it on
     exit (:meth:`HostSim.stop`). Its stderr goes to ``log`` (default: a temporary file, removed
     after). PneumaError, with the end of its stderr, if it exits or is silent for
     ``start_timeout_s`` before its lines."""
-    cmd = sim_command(*args, backend=backend, topology=topology, p0_psi=p0_psi, seed=seed, speed=speed,
-                      mocap_port=mocap_port, command_port=command_port, python=python)
+    cmd = sim_command(
+        *args,
+        backend=backend,
+        topology=topology,
+        p0_psi=p0_psi,
+        seed=seed,
+        speed=speed,
+        mocap_port=mocap_port,
+        command_port=command_port,
+        python=python,
+    )
     if log is None:
         fd, name = tempfile.mkstemp(prefix="host_sim_", suffix=".log")
         os.close(fd)
@@ -135,8 +168,9 @@ def host_sim(*args: str, backend: str | None = None, topology: str | None = None
             lines = _read_lines(proc, start_timeout_s)
             if lines is None:
                 _stop(proc, stop_timeout_s)
-                raise PneumaError(f"host sim printed no serial and mocap URL within {start_timeout_s:g} s: "
-                                  f"{_tail(log_path)}")
+                raise PneumaError(
+                    f"host sim printed no serial and mocap URL within {start_timeout_s:g} s: {_tail(log_path)}"
+                )
             serial_url, mocap_url = lines
             if not serial_url.startswith("socket://") or not mocap_url.startswith("natnet://"):
                 code = _stop(proc, stop_timeout_s)

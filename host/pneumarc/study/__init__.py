@@ -10,5 +10,18 @@ from pneumarc.study.campaign import PRESETS, PlannedTrial, Rig, plan, run_campai
 from pneumarc.study.per_trial import TrialResult, analyse_trial
 from pneumarc.study.report import markdown, table2, to_json, write_report
 
-__all__ = ["PRESETS", "PlannedTrial", "Rig", "StudyResult", "TrialResult", "analyse_trial", "markdown", "plan",
-           "run_campaign", "run_study", "table2", "to_json", "write_report"]
+__all__ = [
+    "PRESETS",
+    "PlannedTrial",
+    "Rig",
+    "StudyResult",
+    "TrialResult",
+    "analyse_trial",
+    "markdown",
+    "plan",
+    "run_campaign",
+    "run_study",
+    "table2",
+    "to_json",
+    "write_report",
+]

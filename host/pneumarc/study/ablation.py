@@ -30,8 +30,14 @@ def _mc(r2: np.ndarray, delays: int) -> float:
     return memory_from_r2(r2.reshape(delays, -1))
 
 
-def subset_scores(theta: GramStats | None, memory: GramStats | None, lags: int, delays: int, alpha: float,
-                  sets: Sequence[tuple[int, ...]] | None = None) -> list[SubsetScore]:
+def subset_scores(
+    theta: GramStats | None,
+    memory: GramStats | None,
+    lags: int,
+    delays: int,
+    alpha: float,
+    sets: Sequence[tuple[int, ...]] | None = None,
+) -> list[SubsetScore]:
     """Every subset's scores from one trial's two Gram matrices: ``theta`` over the lag-major
     features of all five pouches (None: no ground truth), ``memory`` over their current values
     with the delayed inputs as targets (None: no commands)."""
@@ -43,8 +49,14 @@ def subset_scores(theta: GramStats | None, memory: GramStats | None, lags: int, 
     return out
 
 
-def reference_scores(theta: Problem | None, memory: Problem | None, lags: int, delays: int, alpha: float,
-                     sets: Sequence[tuple[int, ...]] | None = None) -> list[SubsetScore]:
+def reference_scores(
+    theta: Problem | None,
+    memory: Problem | None,
+    lags: int,
+    delays: int,
+    alpha: float,
+    sets: Sequence[tuple[int, ...]] | None = None,
+) -> list[SubsetScore]:
     """The same scores the straightforward way: for each subset, StandardScaler + Ridge(alpha)
     fitted on its columns of the training rows, predicting the test rows, scored by NMSE; MC
     by one multi-target fit of every delayed input (a Ridge fit is column by column)."""

@@ -63,8 +63,9 @@ def _test(fn: Callable[..., S.TestResult], *args: Any) -> dict:
         return {"unavailable": str(e)}
 
 
-def _pairs(results: Sequence[TrialResult], vary: str, a: Any, b: Any, key: Sequence[str], attr: str,
-           **within: Any) -> tuple[list[float], list[float], list[str]]:
+def _pairs(
+    results: Sequence[TrialResult], vary: str, a: Any, b: Any, key: Sequence[str], attr: str, **within: Any
+) -> tuple[list[float], list[float], list[str]]:
     """Values of ``attr`` on matched trials that differ only in ``vary`` (a vs b)."""
     left: dict[tuple, TrialResult] = {}
     right: dict[tuple, TrialResult] = {}
@@ -120,36 +121,47 @@ def aggregate(results: Sequence[TrialResult]) -> StudyResult:
     for g in groups:
         rs = _by(results, topology=g)
         agg["groups"][g] = {
-            "trials": len(rs), "with_truth": sum(r.has_truth for r in rs),
-            "nmse": _summ(_values(rs, "nmse")), "mc": _summ(_values(rs, "mc")),
-            "r_bar": _summ(_values(rs, "r_bar")), "ccc": _summ(_values(rs, "ccc")),
-            "sensitivity": _summ(_values(rs, "sensitivity")), "pc1": _summ(_values(rs, "pc1")),
+            "trials": len(rs),
+            "with_truth": sum(r.has_truth for r in rs),
+            "nmse": _summ(_values(rs, "nmse")),
+            "mc": _summ(_values(rs, "mc")),
+            "r_bar": _summ(_values(rs, "r_bar")),
+            "ccc": _summ(_values(rs, "ccc")),
+            "sensitivity": _summ(_values(rs, "sensitivity")),
+            "pc1": _summ(_values(rs, "pc1")),
             "pr": _summ(_values(rs, "pr")),
         }
     # Sec. 4.1: topology, waveforms, diversity vs NMSE
     xs, ys, names = _pairs(results, "topology", "coupled", "sealed", ("waveform", "p0_psi", "pmax_psi"), "nmse")
-    topo: dict[str, Any] = {"wilcoxon_nmse": _paired_test(xs, ys, "coupled and sealed trials of the same waveform, "
-                                                                  "P0 and p_max"), "pairs": names}
+    topo: dict[str, Any] = {
+        "wilcoxon_nmse": _paired_test(xs, ys, "coupled and sealed trials of the same waveform, P0 and p_max"),
+        "pairs": names,
+    }
     gc, gs = agg["groups"].get("coupled"), agg["groups"].get("sealed")
     if gc and gs and gc["nmse"] and gs["nmse"] and gc["nmse"]["median"] > 0:
         topo["median_nmse_reduction"] = 1 - gs["nmse"]["median"] / gc["nmse"]["median"]
     if gc and gs and gc["mc"] and gs["mc"] and gc["mc"]["mean"] > 0:
         topo["mean_mc_ratio"] = gs["mc"]["mean"] / gc["mc"]["mean"]
     waveforms = _levels(results, "waveform")
-    topo["by_waveform"] = {g: {w: _summ(_values(_by(results, topology=g, waveform=w), "nmse")) for w in waveforms}
-                           for g in groups}
+    topo["by_waveform"] = {
+        g: {w: _summ(_values(_by(results, topology=g, waveform=w), "nmse")) for w in waveforms} for g in groups
+    }
     topo["kruskal_waveform"] = {}
     for g in groups:
         samples = [_values(_by(results, topology=g, waveform=w), "nmse") for w in waveforms]
         samples = [s for s in samples if s]
-        topo["kruskal_waveform"][g] = (_test(S.kruskal, *samples) if len(samples) >= 2 else
-                                       {"unavailable": f"{len(samples)} waveform(s) with an NMSE"})
+        topo["kruskal_waveform"][g] = (
+            _test(S.kruskal, *samples)
+            if len(samples) >= 2
+            else {"unavailable": f"{len(samples)} waveform(s) with an NMSE"}
+        )
     truth = [r for r in results if r.has_truth]
     topo["spearman_rbar_nmse"] = _test(S.spearman, [r.r_bar for r in truth], [r.nmse for r in truth])
     topo["spearman_pr_nmse"] = _test(S.spearman, [r.pr for r in truth], [r.nmse for r in truth])
     rep = {g: representative(results, g) for g in groups}
-    topo["representative"] = {g: ({"name": r.name, "pc1_percent": 100 * r.pc1, "r_bar": r.r_bar}
-                                  if r else None) for g, r in rep.items()}
+    topo["representative"] = {
+        g: ({"name": r.name, "pc1_percent": 100 * r.pc1, "r_bar": r.r_bar} if r else None) for g, r in rep.items()
+    }
     agg["topology"] = topo
 
     # Sec. 4.2: stiffness (P0) and actuation range (p_max)
@@ -160,9 +172,13 @@ def aggregate(results: Sequence[TrialResult]) -> StudyResult:
         for p in p0s:
             rs = _by(results, topology=g, p0_psi=p)
             if rs:
-                regime["p0"][g][f"{p:g}"] = {"trials": len(rs), "r_bar": _summ(_values(rs, "r_bar")),
-                                             "mc": _summ(_values(rs, "mc")), "nmse": _summ(_values(rs, "nmse")),
-                                             "pouch_std_psi": _summ(_values(rs, "pouch_std_psi"))}
+                regime["p0"][g][f"{p:g}"] = {
+                    "trials": len(rs),
+                    "r_bar": _summ(_values(rs, "r_bar")),
+                    "mc": _summ(_values(rs, "mc")),
+                    "nmse": _summ(_values(rs, "nmse")),
+                    "pouch_std_psi": _summ(_values(rs, "pouch_std_psi")),
+                }
     pmaxes = _levels(results, "pmax_psi")
     regime["pmax"] = {}
     if len(pmaxes) >= 2:
@@ -174,8 +190,9 @@ def aggregate(results: Sequence[TrialResult]) -> StudyResult:
                 out[attr] = _paired_test(a, b, f"trials of the same waveform and P0 at p_max {lo:g} and {hi:g} psi")
             regime["pmax"][g] = out
     else:
-        regime["pmax"]["unavailable"] = (f"p_max takes {len(pmaxes)} value(s) here; the test pairs trials at 5 and "
-                                         "10 psi")
+        regime["pmax"]["unavailable"] = (
+            f"p_max takes {len(pmaxes)} value(s) here; the test pairs trials at 5 and 10 psi"
+        )
     agg["regime"] = regime
 
     # Sec. 4.3: the ablation
@@ -185,9 +202,16 @@ def aggregate(results: Sequence[TrialResult]) -> StudyResult:
     if pool:
         best = best_subsets([r.subsets for r in pool])
         ablation["best"] = {str(m): [f"P{i + 1}" for i in s] for m, s in best.items()}
-        ablation["by_m"] = {str(m): {g: {"nmse": _summ(_subset_values(results, g, s, "nmse")),
-                                         "mc": _summ(_subset_values(results, g, s, "mc"))} for g in groups}
-                            for m, s in best.items()}
+        ablation["by_m"] = {
+            str(m): {
+                g: {
+                    "nmse": _summ(_subset_values(results, g, s, "nmse")),
+                    "mc": _summ(_subset_values(results, g, s, "mc")),
+                }
+                for g in groups
+            }
+            for m, s in best.items()
+        }
         ref = select_group or groups[0]
         m1, m2, m5 = (ablation["by_m"].get(str(m), {}).get(ref, {}).get("nmse") for m in (1, 2, 5))
         if m1 and m2 and m5 and m1["median"] != m5["median"]:
@@ -203,8 +227,13 @@ def aggregate(results: Sequence[TrialResult]) -> StudyResult:
     return StudyResult(list(results), groups, agg, notes)
 
 
-def run_study(paths: Sequence[str | os.PathLike[str]], alpha: float = M.ALPHA, margin_s: float = MARGIN_S,
-              log: Callable[[str], None] | None = None, allow_incomplete: bool = False) -> StudyResult:
+def run_study(
+    paths: Sequence[str | os.PathLike[str]],
+    alpha: float = M.ALPHA,
+    margin_s: float = MARGIN_S,
+    log: Callable[[str], None] | None = None,
+    allow_incomplete: bool = False,
+) -> StudyResult:
     """Reads the trials (files or folders), checks they can be compared, analyses and aggregates them.
     An incomplete trial is refused unless ``allow_incomplete`` (then the report says so)."""
     names = find_trials(paths)

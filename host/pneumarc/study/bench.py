@@ -35,8 +35,13 @@ class BenchResult:
         return self.reference_s / self.fast_s if self.fast_s > 0 else float("inf")
 
 
-def bench(trials: int = 36, seconds: float = 200.0, rng: int | np.random.Generator | None = 0, repeat: int = 2,
-          log: Callable[[str], None] = print) -> BenchResult:
+def bench(
+    trials: int = 36,
+    seconds: float = 200.0,
+    rng: int | np.random.Generator | None = 0,
+    repeat: int = 2,
+    log: Callable[[str], None] = print,
+) -> BenchResult:
     """Times the ablation of all 31 subsets (NMSE and MC) on ``trials`` synthetic trials of
     ``seconds``: the Gram way (building the Gram matrices included) and :func:`reference_scores`,
     on the same feature arrays (building them is timed apart), and checks they agree. Each way
@@ -56,9 +61,12 @@ def bench(trials: int = 36, seconds: float = 200.0, rng: int | np.random.Generat
     sets = all_subsets()
 
     def run_fast() -> list[list[SubsetScore]]:
-        return [subset_scores(GramStats.of(th.x, th.y, th.n_train), GramStats.of(mem.x, mem.y, mem.n_train), LAGS,
-                              DELAYS, ALPHA, sets)
-                for th, mem in problems]
+        return [
+            subset_scores(
+                GramStats.of(th.x, th.y, th.n_train), GramStats.of(mem.x, mem.y, mem.n_train), LAGS, DELAYS, ALPHA, sets
+            )
+            for th, mem in problems
+        ]
 
     def run_reference() -> list[list[SubsetScore]]:
         return [reference_scores(th, mem, LAGS, DELAYS, ALPHA, sets) for th, mem in problems]
@@ -97,8 +105,10 @@ def bench(trials: int = 36, seconds: float = 200.0, rng: int | np.random.Generat
 def _both(p: TrialProblems) -> tuple[Problem, Problem]:
     """A synthetic trial's NMSE and MC problems: it always has ground truth and commands."""
     if p.theta is None or p.memory is None:
-        raise AssertionError(f"{p.name}: a synthetic trial without {'θ' if p.theta is None else 'commands'}: "
-                             f"{p.theta_reason or p.memory_reason}")
+        raise AssertionError(
+            f"{p.name}: a synthetic trial without {'θ' if p.theta is None else 'commands'}: "
+            f"{p.theta_reason or p.memory_reason}"
+        )
     return p.theta, p.memory
 
 
@@ -117,5 +127,7 @@ def _largest_difference(fast: list[list[SubsetScore]], ref: list[list[SubsetScor
 def _synthetic_commands(t_s: np.ndarray, pmax_psi: float, period_s: float = 10.0) -> dict[str, np.ndarray]:
     """The circular waveform's three commands (Eq. 4) on the synthetic trial's ticks."""
     phases = (0.0, 2 * np.pi / 3, 4 * np.pi / 3)
-    return {f"p_cmd_{s}_psi": pmax_psi / 2 * (1 + np.sin(2 * np.pi * t_s / period_s + ph))
-            for s, ph in zip((2, 3, 4), phases, strict=True)}
+    return {
+        f"p_cmd_{s}_psi": pmax_psi / 2 * (1 + np.sin(2 * np.pi * t_s / period_s + ph))
+        for s, ph in zip((2, 3, 4), phases, strict=True)
+    }

@@ -65,12 +65,24 @@ class Preset:
 
 
 PRESETS: dict[str, Preset] = {
-    "paper": Preset(("coupled", "sealed"), WAVEFORMS, (1.0, 2.0, 3.0), (5.0, 10.0), 200.0,
-                    "the paper's 36 matched trials: 2 topologies x 3 waveforms x P0 1, 2, 3 psi x p_max 5, 10 psi, "
-                    "200 s each (Sec. 2.2)"),
-    "demo": Preset(("coupled", "sealed"), WAVEFORMS, (1.0, 3.0), (10.0,), 60.0,
-                   "12 trials: 2 topologies x 3 waveforms x P0 1, 3 psi, p_max 10 psi, 60 s each (a few minutes on "
-                   "the virtual rig; the p_max comparison needs the paper preset)"),
+    "paper": Preset(
+        ("coupled", "sealed"),
+        WAVEFORMS,
+        (1.0, 2.0, 3.0),
+        (5.0, 10.0),
+        200.0,
+        "the paper's 36 matched trials: 2 topologies x 3 waveforms x P0 1, 2, 3 psi x p_max 5, 10 psi, "
+        "200 s each (Sec. 2.2)",
+    ),
+    "demo": Preset(
+        ("coupled", "sealed"),
+        WAVEFORMS,
+        (1.0, 3.0),
+        (10.0,),
+        60.0,
+        "12 trials: 2 topologies x 3 waveforms x P0 1, 3 psi, p_max 10 psi, 60 s each (a few minutes on "
+        "the virtual rig; the p_max comparison needs the paper preset)",
+    ),
 }
 
 
@@ -88,19 +100,34 @@ class PlannedTrial:
     seed: int = 0
 
     def spec(self) -> TrialSpec:
-        return TrialSpec(waveform=self.waveform, pmax_psi=self.pmax_psi, duration_s=self.duration_s,
-                         topology=self.topology, p0_psi=self.p0_psi, period_s=self.period_s)
+        return TrialSpec(
+            waveform=self.waveform,
+            pmax_psi=self.pmax_psi,
+            duration_s=self.duration_s,
+            topology=self.topology,
+            p0_psi=self.p0_psi,
+            period_s=self.period_s,
+        )
 
     def settings(self) -> dict[str, Any]:
-        return {"topology": self.topology, "p0_psi": self.p0_psi, "waveform": self.waveform,
-                "pmax_psi": self.pmax_psi, "duration_s": self.duration_s, "period_s": self.period_s}
+        return {
+            "topology": self.topology,
+            "p0_psi": self.p0_psi,
+            "waveform": self.waveform,
+            "pmax_psi": self.pmax_psi,
+            "duration_s": self.duration_s,
+            "period_s": self.period_s,
+        }
 
     def mismatch(self, declared: dict[str, Any]) -> str | None:
         """None when a sidecar's ``trial`` block declares this trial's settings, else the first difference."""
         for key, want in self.settings().items():
             got = declared.get(key)
-            same = got == want if isinstance(want, str) else (isinstance(got, (int, float)) and
-                                                               abs(float(got) - want) <= 1e-9 * max(1.0, abs(want)))
+            same = (
+                got == want
+                if isinstance(want, str)
+                else (isinstance(got, (int, float)) and abs(float(got) - want) <= 1e-9 * max(1.0, abs(want)))
+            )
             if not same:
                 return f"{key} {got!r}, planned {want!r}"
         return None
@@ -110,9 +137,16 @@ def trial_name(topology: str, p0_psi: float, waveform: str, pmax_psi: float) -> 
     return f"{topology}_p{p0_psi:g}_{waveform}_pmax{pmax_psi:g}"
 
 
-def plan(preset: str = "paper", *, duration_s: float | None = None, seed: int = 0,
-         topologies: Sequence[str] | None = None, waveforms: Sequence[str] | None = None,
-         p0s_psi: Sequence[float] | None = None, pmaxes_psi: Sequence[float] | None = None) -> list[PlannedTrial]:
+def plan(
+    preset: str = "paper",
+    *,
+    duration_s: float | None = None,
+    seed: int = 0,
+    topologies: Sequence[str] | None = None,
+    waveforms: Sequence[str] | None = None,
+    p0s_psi: Sequence[float] | None = None,
+    pmaxes_psi: Sequence[float] | None = None,
+) -> list[PlannedTrial]:
     """The trials of ``preset``, any axis narrowed or the duration changed; ordered topology, P0,
     waveform, p_max (a real rig is rebuilt once per topology and recharged once per P0). Trial i
     of the list gets the virtual rig's seed ``seed + i``."""
@@ -123,19 +157,32 @@ def plan(preset: str = "paper", *, duration_s: float | None = None, seed: int = 
     waveforms = tuple(waveforms or p.waveforms)
     bad = [t for t in topologies if t not in TOPOLOGIES] + [w for w in waveforms if w not in WAVEFORMS]
     if bad:
-        raise PneumaError(f"unknown topology or waveform {bad[0]!r} (topologies: {', '.join(TOPOLOGIES)}; "
-                          f"waveforms: {', '.join(WAVEFORMS)})")
+        raise PneumaError(
+            f"unknown topology or waveform {bad[0]!r} (topologies: {', '.join(TOPOLOGIES)}; "
+            f"waveforms: {', '.join(WAVEFORMS)})"
+        )
     duration = float(duration_s if duration_s is not None else p.duration_s)
     if duration < MIN_DURATION_S:
-        raise PneumaError(f"--duration {duration:g}: host study drops 10 s at each end of a trial and then needs "
-                          f"0.4 s of history: record at least {MIN_DURATION_S:g} s (the paper: 200 s)")
+        raise PneumaError(
+            f"--duration {duration:g}: host study drops 10 s at each end of a trial and then needs "
+            f"0.4 s of history: record at least {MIN_DURATION_S:g} s (the paper: 200 s)"
+        )
     out: list[PlannedTrial] = []
     for topology in topologies:
         for p0 in p0s_psi or p.p0s_psi:
             for waveform in waveforms:
                 for pmax in pmaxes_psi or p.pmaxes_psi:
-                    out.append(PlannedTrial(trial_name(topology, float(p0), waveform, float(pmax)), topology,
-                                            float(p0), waveform, float(pmax), duration, seed=seed + len(out)))
+                    out.append(
+                        PlannedTrial(
+                            trial_name(topology, float(p0), waveform, float(pmax)),
+                            topology,
+                            float(p0),
+                            waveform,
+                            float(pmax),
+                            duration,
+                            seed=seed + len(out),
+                        )
+                    )
     for t in out:
         t.spec().check()
     return out
@@ -184,14 +231,27 @@ def move_aside(folder: Path, name: str) -> list[str]:
 # --- recording -----------------------------------------------------------------------------
 def _summary(result: RecordResult, wall_s: float) -> dict[str, Any]:
     c = result.counts
-    return {"complete": result.complete, "stop_reason": result.stop_reason, "wall_s": round(wall_s, 2),
-            "rows": c.get("rows"), "seq_gaps": c.get("seq_gaps"), "ticks_without_mocap": c.get("ticks_without_mocap"),
-            "mocap_frames": c.get("mocap_frames"), "link_errors": sum((c.get("link_errors") or {}).values()),
-            "overruns": c.get("overruns")}
+    return {
+        "complete": result.complete,
+        "stop_reason": result.stop_reason,
+        "wall_s": round(wall_s, 2),
+        "rows": c.get("rows"),
+        "seq_gaps": c.get("seq_gaps"),
+        "ticks_without_mocap": c.get("ticks_without_mocap"),
+        "mocap_frames": c.get("mocap_frames"),
+        "link_errors": sum((c.get("link_errors") or {}).values()),
+        "overruns": c.get("overruns"),
+    }
 
 
-def record_virtual(t: PlannedTrial, folder: str, backend: str = "native", speed: float = 2.0,
-                   python: str = sys.executable, attempts: int = VIRTUAL_ATTEMPTS) -> dict[str, Any]:
+def record_virtual(
+    t: PlannedTrial,
+    folder: str,
+    backend: str = "native",
+    speed: float = 2.0,
+    python: str = sys.executable,
+    attempts: int = VIRTUAL_ATTEMPTS,
+) -> dict[str, Any]:
     """One trial on a fresh virtual rig (``host sim`` as a subprocess); the manifest's entry for it.
     Runs in a worker process of :func:`run_campaign`. A trial that the firmware's watchdog ended
     (on the virtual rig, only a recorder the machine did not run for a second stops feeding it)
@@ -206,10 +266,16 @@ def record_virtual(t: PlannedTrial, folder: str, backend: str = "native", speed:
             break
         stall = _keep_alive_of(out / t.name)
         gap = stall.get("thread_longest_gap_s", float("nan"))
-        retries.append({"attempt": attempt, "stop_reason": reason, "keep_alive": stall,
-                        "why": "the firmware's watchdog ended it: the machine stalled the recorder (its keep-alive "
-                               f"thread did not run for at least {gap:g} s); recorded again",
-                        "moved_aside": move_aside(out, t.name)})
+        retries.append(
+            {
+                "attempt": attempt,
+                "stop_reason": reason,
+                "keep_alive": stall,
+                "why": "the firmware's watchdog ended it: the machine stalled the recorder (its keep-alive "
+                f"thread did not run for at least {gap:g} s); recorded again",
+                "moved_aside": move_aside(out, t.name),
+            }
+        )
     if retries:
         entry["retries"] = retries
     return entry
@@ -224,21 +290,24 @@ def _keep_alive_of(name: Path) -> dict[str, Any]:
     return dict(meta.get("keep_alive") or {}) if isinstance(meta, dict) else {}
 
 
-def _record_virtual_once(t: PlannedTrial, out: Path, backend: str, speed: float, python: str,
-                         attempt: int) -> dict[str, Any]:
+def _record_virtual_once(
+    t: PlannedTrial, out: Path, backend: str, speed: float, python: str, attempt: int
+) -> dict[str, Any]:
     from pneumarc.mocap.natnet_client import NatNetClient
     from pneumarc.record.session import record_trial
 
     log_path = out / LOG_DIR / (f"{t.name}.sim.log" if attempt == 1 else f"{t.name}.attempt{attempt}.sim.log")
     log_path.parent.mkdir(exist_ok=True)
     started = time.monotonic()
-    with host_sim(backend=backend, topology=t.topology, p0_psi=t.p0_psi, seed=t.seed, speed=speed, log=log_path,
-                  python=python) as sim:
+    with host_sim(
+        backend=backend, topology=t.topology, p0_psi=t.p0_psi, seed=t.seed, speed=speed, log=log_path, python=python
+    ) as sim:
         cmd = sim.command
         mocap = NatNetClient(sim.mocap_url, [1, 2, 3])
         try:
-            result = record_trial(sim.serial_url, out / t.name, t.spec(), mocap=mocap, mocap_url=sim.mocap_url,
-                                  overwrite=attempt > 1)
+            result = record_trial(
+                sim.serial_url, out / t.name, t.spec(), mocap=mocap, mocap_url=sim.mocap_url, overwrite=attempt > 1
+            )
         finally:
             mocap.close()
     entry = _summary(result, time.monotonic() - started)
@@ -328,10 +397,16 @@ def _now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
 
 
-def run_campaign(folder: str | os.PathLike[str], trials: Sequence[PlannedTrial], rig: Rig | None = None, *,
-                 preset: str | None = None, prompt: Callable[[str], Any] = input,
-                 log: Callable[[str], None] = print,
-                 recorder: Callable[[PlannedTrial, str], dict[str, Any]] | None = None) -> CampaignResult:
+def run_campaign(
+    folder: str | os.PathLike[str],
+    trials: Sequence[PlannedTrial],
+    rig: Rig | None = None,
+    *,
+    preset: str | None = None,
+    prompt: Callable[[str], Any] = input,
+    log: Callable[[str], None] = print,
+    recorder: Callable[[PlannedTrial, str], dict[str, Any]] | None = None,
+) -> CampaignResult:
     """Records the planned trials that ``folder`` lacks (module docstring); returns what happened.
 
     ``recorder`` replaces the recording (tests): called as ``recorder(trial, folder)`` in this
@@ -350,15 +425,23 @@ def run_campaign(folder: str | os.PathLike[str], trials: Sequence[PlannedTrial],
     conflicts = [(n, why) for n, (s, why) in statuses.items() if s == "conflict"]
     if conflicts:
         n, why = conflicts[0]
-        raise PneumaError(f"{out / n} exists with other settings ({why}): record this campaign into another folder "
-                          "(nothing was recorded or moved)")
+        raise PneumaError(
+            f"{out / n} exists with other settings ({why}): record this campaign into another folder "
+            "(nothing was recorded or moved)"
+        )
     out.mkdir(parents=True, exist_ok=True)
     manifest_path = out / MANIFEST
     manifest = _load_manifest(manifest_path)
-    manifest.update({"format": MANIFEST_FORMAT, "format_version": 1, "preset": preset, "rig": rig.describe(),
-                     "host": {"version": __version__, "python": sys.version.split()[0],
-                              "platform": platform.platform()},
-                     "plan": [{"name": t.name, **t.settings(), "seed": t.seed} for t in trials]})
+    manifest.update(
+        {
+            "format": MANIFEST_FORMAT,
+            "format_version": 1,
+            "preset": preset,
+            "rig": rig.describe(),
+            "host": {"version": __version__, "python": sys.version.split()[0], "platform": platform.platform()},
+            "plan": [{"name": t.name, **t.settings(), "seed": t.seed} for t in trials],
+        }
+    )
     manifest.setdefault("started_utc", _now())
     entries: dict[str, Any] = manifest.setdefault("trials", {})
     result = CampaignResult(out, manifest)
@@ -389,8 +472,11 @@ def run_campaign(folder: str | os.PathLike[str], trials: Sequence[PlannedTrial],
     if not todo:
         log("nothing to record")
         return result
-    where = (f"the virtual rig ({rig.backend}, --speed {rig.pace:g}, {rig.workers} at once)" if rig.virtual
-             else f"the rig at {rig.port}")
+    where = (
+        f"the virtual rig ({rig.backend}, --speed {rig.pace:g}, {rig.workers} at once)"
+        if rig.virtual
+        else f"the rig at {rig.port}"
+    )
     log(f"recording {len(todo)} trial(s) of {todo[0].duration_s:g} s on {where} into {out}")
 
     def finish(t: PlannedTrial, entry: dict[str, Any] | None, error: str | None, done: int) -> None:
@@ -404,15 +490,23 @@ def run_campaign(folder: str | os.PathLike[str], trials: Sequence[PlannedTrial],
         e["finished_utc"] = _now()
         (result.recorded if ok else result.failed).append(t.name)
         save()
-        line = (f"[{done}/{len(todo)}] {t.name}: {e.get('rows')} ticks, {e.get('seq_gaps')} lost frames, "
-                f"{e.get('ticks_without_mocap')} without mocap, {e.get('wall_s')} s")
+        line = (
+            f"[{done}/{len(todo)}] {t.name}: {e.get('rows')} ticks, {e.get('seq_gaps')} lost frames, "
+            f"{e.get('ticks_without_mocap')} without mocap, {e.get('wall_s')} s"
+        )
         if e.get("pace_warnings"):
             line += f"; the rig fell behind its pace {e['pace_warnings']} time(s) (lower --speed or --jobs)"
         if e.get("retries"):
-            line += (f"; recorded {len(e['retries']) + 1} times: the machine stalled the recorder and the "
-                     "firmware's watchdog stopped the rig (see the manifest)")
-        log(line if ok else f"[{done}/{len(todo)}] {t.name}: INCOMPLETE ({e.get('stop_reason')}); run the campaign "
-            "again to record it again")
+            line += (
+                f"; recorded {len(e['retries']) + 1} times: the machine stalled the recorder and the "
+                "firmware's watchdog stopped the rig (see the manifest)"
+            )
+        log(
+            line
+            if ok
+            else f"[{done}/{len(todo)}] {t.name}: INCOMPLETE ({e.get('stop_reason')}); run the campaign "
+            "again to record it again"
+        )
 
     def interrupted() -> None:
         for t in todo:
@@ -425,9 +519,11 @@ def run_campaign(folder: str | os.PathLike[str], trials: Sequence[PlannedTrial],
         try:
             for i, t in enumerate(todo, 1):
                 if not rig.virtual and (t.topology, t.p0_psi) != last_setting:
-                    count = sum(1 for u in todo[i - 1:] if (u.topology, u.p0_psi) == (t.topology, t.p0_psi))
-                    prompt(f"Set the sensing column to {t.topology}, charged to P0 = {t.p0_psi:g} psi, then press "
-                           f"Enter to record {count} trial(s) (Ctrl-C to stop): ")
+                    count = sum(1 for u in todo[i - 1 :] if (u.topology, u.p0_psi) == (t.topology, t.p0_psi))
+                    prompt(
+                        f"Set the sensing column to {t.topology}, charged to P0 = {t.p0_psi:g} psi, then press "
+                        f"Enter to record {count} trial(s) (Ctrl-C to stop): "
+                    )
                 last_setting = (t.topology, t.p0_psi)
                 try:
                     if recorder is not None:
@@ -469,5 +565,8 @@ def run_campaign(folder: str | os.PathLike[str], trials: Sequence[PlannedTrial],
 
 def describe_plan(trials: Sequence[PlannedTrial]) -> str:
     """One line per planned trial (``host campaign --list``)."""
-    return "\n".join(f"{t.name}: {t.topology}, P0 {t.p0_psi:g} psi, {t.waveform}, p_max {t.pmax_psi:g} psi, "
-                     f"{t.duration_s:g} s, seed {t.seed}" for t in trials)
+    return "\n".join(
+        f"{t.name}: {t.topology}, P0 {t.p0_psi:g} psi, {t.waveform}, p_max {t.pmax_psi:g} psi, "
+        f"{t.duration_s:g} s, seed {t.seed}"
+        for t in trials
+    )

@@ -70,13 +70,18 @@ def _names(text: str, option: str, allowed: tuple[str, ...]) -> list[str]:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     c = subparsers.add_parser(
-        "campaign", help="record the paper's matched trials (or a demo set) into a folder, resumably",
+        "campaign",
+        help="record the paper's matched trials (or a demo set) into a folder, resumably",
         description="Record a campaign of matched trials (topology x P0 x waveform x p_max) into DIR, on the "
         "virtual rig or a real one. Resumable: run it again to record what is missing.",
-        epilog=CAMPAIGN_EPILOG.format(presets="\n".join(textwrap.fill(f"{k}: {v.description}", 96, initial_indent="  ",
-                                                                      subsequent_indent="    ")
-                                                        for k, v in _campaign.PRESETS.items())),
-        formatter_class=argparse.RawDescriptionHelpFormatter)
+        epilog=CAMPAIGN_EPILOG.format(
+            presets="\n".join(
+                textwrap.fill(f"{k}: {v.description}", 96, initial_indent="  ", subsequent_indent="    ")
+                for k, v in _campaign.PRESETS.items()
+            )
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     c.add_argument("folder", type=Path, metavar="DIR", help="where the trials and campaign.json go")
     c.add_argument("--preset", choices=tuple(_campaign.PRESETS), default="paper", help="the plan (default paper)")
     c.add_argument("--duration", type=positive_number, metavar="S", help="seconds per trial (default: the preset's)")
@@ -88,8 +93,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     c.add_argument("--list", action="store_true", help="print the plan and what the folder holds, record nothing")
     v = c.add_argument_group("virtual rig (the default)")
     v.add_argument("--backend", choices=("native", "avr"), default="native", help="the board (default native)")
-    v.add_argument("--speed", type=positive_number, metavar="X",
-                   help="each rig's steady pace, x real time (default 2 native, 1 avr: what two at once keep here)")
+    v.add_argument(
+        "--speed",
+        type=positive_number,
+        metavar="X",
+        help="each rig's steady pace, x real time (default 2 native, 1 avr: what two at once keep here)",
+    )
     v.add_argument("--jobs", type=int, metavar="N", help="trials at once (default: 2, or 1 on one CPU)")
     r = c.add_argument_group("real rig")
     r.add_argument("--port", help="the Arduino's serial port: record on the real rig, asking for each hardware change")
@@ -97,41 +106,62 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     c.set_defaults(func=cmd_campaign)
 
     s = subparsers.add_parser(
-        "study", help="the paper's metrics, statistics and ablation over trials, beside the paper's numbers",
+        "study",
+        help="the paper's metrics, statistics and ablation over trials, beside the paper's numbers",
         description="Compute the paper's per-trial metrics (NMSE, MC, r̄, CCC, PC1, PR, sensitivity), its "
         "statistics and its sensor ablation over trial files or campaign folders, and show them beside the "
-        "paper's published values.", epilog=STUDY_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+        "paper's published values.",
+        epilog=STUDY_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     s.add_argument("trials", nargs="*", metavar="TRIAL|DIR", help="trial files, or folders of them")
     s.add_argument("--out", type=Path, metavar="DIR", help="write DIR/report.md, DIR/study.json and the figures")
     s.add_argument("--overwrite", action="store_true", help="replace an existing report in --out")
     fig = s.add_mutually_exclusive_group()
-    fig.add_argument("--figures", action="store_true", default=None,
-                     help="write the figures (needs matplotlib; default: when it is installed)")
+    fig.add_argument(
+        "--figures",
+        action="store_true",
+        default=None,
+        help="write the figures (needs matplotlib; default: when it is installed)",
+    )
     fig.add_argument("--no-figures", dest="figures", action="store_false", help="no figures")
     s.add_argument("--title", help="the report's title (default: from the folder)")
-    s.add_argument("--allow-incomplete", action="store_true",
-                   help="study trials that did not end normally or whose files do not match their sidecars (the "
-                        "report lists them); refused by default")
+    s.add_argument(
+        "--allow-incomplete",
+        action="store_true",
+        help="study trials that did not end normally or whose files do not match their sidecars (the "
+        "report lists them); refused by default",
+    )
     s.add_argument("--json", action="store_true", help="print study.json instead of the table")
-    s.add_argument("--bench", nargs="?", type=int, const=36, metavar="TRIALS",
-                   help="instead: time the ablation on TRIALS synthetic trials of 200 s (default 36), the Gram "
-                   "way and the scikit-learn way, and print both times and the ratio")
+    s.add_argument(
+        "--bench",
+        nargs="?",
+        type=int,
+        const=36,
+        metavar="TRIALS",
+        help="instead: time the ablation on TRIALS synthetic trials of 200 s (default 36), the Gram "
+        "way and the scikit-learn way, and print both times and the ratio",
+    )
     s.add_argument("--bench-seconds", type=positive_number, default=200.0, metavar="S", help=argparse.SUPPRESS)
     s.set_defaults(func=cmd_study)
 
 
 def cmd_campaign(args: argparse.Namespace) -> int:
     trials = _campaign.plan(
-        args.preset, duration_s=args.duration, seed=args.seed,
+        args.preset,
+        duration_s=args.duration,
+        seed=args.seed,
         topologies=_names(args.topologies, "--topologies", TOPOLOGIES) if args.topologies else None,
         waveforms=_names(args.waveforms, "--waveforms", WAVEFORMS) if args.waveforms else None,
         p0s_psi=_floats(args.p0, "--p0") if args.p0 else None,
-        pmaxes_psi=_floats(args.pmax, "--pmax") if args.pmax else None)
+        pmaxes_psi=_floats(args.pmax, "--pmax") if args.pmax else None,
+    )
     if args.mocap and not args.port:
         raise PneumaError("--mocap goes with --port (the virtual rig brings its own mocap stream)")
     if args.port and (args.speed or args.jobs or args.backend != "native"):
-        raise PneumaError("--speed, --jobs and --backend are virtual-rig options; a real rig records one trial at a "
-                          "time in real time")
+        raise PneumaError(
+            "--speed, --jobs and --backend are virtual-rig options; a real rig records one trial at a time in real time"
+        )
     if args.jobs is not None and args.jobs < 1:
         raise PneumaError(f"--jobs {args.jobs}: expected 1 or more")
     if args.list:
@@ -143,11 +173,14 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     started = time.monotonic()
     result = _campaign.run_campaign(args.folder, trials, rig, preset=args.preset)
     took = time.monotonic() - started
-    print(f"{args.folder}: {len(result.recorded)} recorded, {len(result.skipped)} already there, "
-          f"{len(result.failed)} incomplete, in {took:.0f} s; manifest {args.folder / _campaign.MANIFEST}")
+    print(
+        f"{args.folder}: {len(result.recorded)} recorded, {len(result.skipped)} already there, "
+        f"{len(result.failed)} incomplete, in {took:.0f} s; manifest {args.folder / _campaign.MANIFEST}"
+    )
     if result.failed:
-        print(f"incomplete: {', '.join(result.failed)}: run the same command again to record them again",
-              file=sys.stderr)
+        print(
+            f"incomplete: {', '.join(result.failed)}: run the same command again to record them again", file=sys.stderr
+        )
         return 1
     return 0
 
@@ -178,7 +211,8 @@ def cmd_study(args: argparse.Namespace) -> int:
             if not figures.available():
                 print("host study: no figures: matplotlib is not installed (pip install matplotlib)", file=sys.stderr)
         title = args.title or f"Study of {', '.join(str(t) for t in args.trials)}"
-        written = report.write_report(study, args.out, overwrite=args.overwrite, figures=args.figures, title=title,
-                                      command=command)
+        written = report.write_report(
+            study, args.out, overwrite=args.overwrite, figures=args.figures, title=title, command=command
+        )
         print(f"wrote {', '.join(str(p) for p in written)}", file=sys.stderr)
     return 0

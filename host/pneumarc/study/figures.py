@@ -28,8 +28,10 @@ def available() -> bool:
 
 def require() -> None:
     if not available():
-        raise PneumaError("the figures need matplotlib: pip install matplotlib (or pip install 'pneumarc[plot]'), "
-                          "or pass --no-figures")
+        raise PneumaError(
+            "the figures need matplotlib: pip install matplotlib (or pip install 'pneumarc[plot]'), "
+            "or pass --no-figures"
+        )
 
 
 def _plt() -> ModuleType:
@@ -75,15 +77,24 @@ def fig2(study: StudyResult, path: Path) -> None:
     data, labels, colors = [], [], []
     for w in waveforms:
         for g in study.groups:
-            data.append([r.nmse for r in study.trials if r.topology == g and (r.settings.get("waveform") or "-") == w
-                         and r.nmse is not None])
+            data.append(
+                [
+                    r.nmse
+                    for r in study.trials
+                    if r.topology == g and (r.settings.get("waveform") or "-") == w and r.nmse is not None
+                ]
+            )
             labels.append(f"{w}\n{g}")
             colors.append(COLORS.get(g, "grey"))
     _box(axes[1][0], data, labels, colors)
     axes[1][0].set_ylabel("test NMSE")
     axes[1][0].set_title("(c) NMSE by waveform and topology", fontsize=8)
-    _box(axes[1][1], [[r.mc for r in study.trials if r.topology == g and r.mc is not None] for g in study.groups],
-         study.groups, [COLORS.get(g, "grey") for g in study.groups])
+    _box(
+        axes[1][1],
+        [[r.mc for r in study.trials if r.topology == g and r.mc is not None] for g in study.groups],
+        study.groups,
+        [COLORS.get(g, "grey") for g in study.groups],
+    )
     axes[1][1].set_ylabel("MC (K = 40)")
     axes[1][1].set_title("(d) delay-decoding memory proxy", fontsize=8)
     fig.tight_layout()
@@ -106,8 +117,13 @@ def fig3(study: StudyResult, path: Path) -> None:
         ax.set_title(f"{g}: r̄ {r.r_bar:.3f} ({r.name.split('/')[-1]})", fontsize=8)
         fig.colorbar(im, ax=ax, fraction=0.046)
     for g, r in reps:
-        axes[1][0].plot(range(1, 6), 100 * r.extra["pca_cumulative"], "o-", color=COLORS.get(g, "grey"),
-                        label=f"{g} (PC1 {100 * r.pc1:.1f} %)")
+        axes[1][0].plot(
+            range(1, 6),
+            100 * r.extra["pca_cumulative"],
+            "o-",
+            color=COLORS.get(g, "grey"),
+            label=f"{g} (PC1 {100 * r.pc1:.1f} %)",
+        )
     axes[1][0].set_xlabel("principal components")
     axes[1][0].set_ylabel("cumulative variance (%)")
     axes[1][0].set_title("(c) cumulative PCA variance", fontsize=8)
@@ -117,8 +133,9 @@ def fig3(study: StudyResult, path: Path) -> None:
         if "xcorr" in r.extra:
             lags = np.arange(-100, 101) / 100.0
             for i, row in enumerate(r.extra["xcorr"]):
-                axes[1][1].plot(lags, row, color=COLORS.get(g, "grey"), alpha=0.4 + 0.12 * i, lw=1,
-                                label=g if i == 0 else None)
+                axes[1][1].plot(
+                    lags, row, color=COLORS.get(g, "grey"), alpha=0.4 + 0.12 * i, lw=1, label=g if i == 0 else None
+                )
     axes[1][1].set_xlabel("lag of the pouch after θ (s)")
     axes[1][1].set_ylabel("correlation with θ")
     axes[1][1].set_title("(d) cross-correlation of each pouch with θ", fontsize=8)
@@ -140,8 +157,9 @@ def fig4(study: StudyResult, path: Path) -> None:
         c = COLORS.get(g, "grey")
         std = [np.mean([r.pouch_std_psi for r in rs if r.settings["p0_psi"] == p]) for p in p0s]
         axes[0].plot(p0s, std, "o-", color=c, label=g)
-        med = [np.median([r.nmse for r in rs if r.settings["p0_psi"] == p and r.nmse is not None] or [np.nan])
-               for p in p0s]
+        med = [
+            np.median([r.nmse for r in rs if r.settings["p0_psi"] == p and r.nmse is not None] or [np.nan]) for p in p0s
+        ]
         axes[1].plot(p0s, med, "o-", color=c, label=g)
         for r in rs:
             if r.nmse is not None:
@@ -171,8 +189,11 @@ def fig5(study: StudyResult, path: Path) -> None:
         for m in sorted(best, key=int):
             sensors = tuple(int(p[1:]) - 1 for p in best[m])
             for g in study.groups:
-                vals = [getattr(sc, attr) for r in study.trials if r.topology == g and (sc := r.score(sensors))
-                        and getattr(sc, attr) is not None]
+                vals = [
+                    getattr(sc, attr)
+                    for r in study.trials
+                    if r.topology == g and (sc := r.score(sensors)) and getattr(sc, attr) is not None
+                ]
                 data.append(vals)
                 labels.append(",".join(best[m]).replace("P", "") + f"\n{g[0]}")
                 colors.append(COLORS.get(g, "grey"))
@@ -189,8 +210,12 @@ def write_all(study: StudyResult, folder: Path) -> list[Path]:
     """The four figures into ``folder``; returns their paths."""
     require()
     out = []
-    for name, draw in (("fig2_performance.png", fig2), ("fig3_diversity.png", fig3), ("fig4_regime.png", fig4),
-                       ("fig5_ablation.png", fig5)):
+    for name, draw in (
+        ("fig2_performance.png", fig2),
+        ("fig3_diversity.png", fig3),
+        ("fig4_regime.png", fig4),
+        ("fig5_ablation.png", fig5),
+    ):
         draw(study, folder / name)
         out.append(folder / name)
     return out

@@ -82,28 +82,36 @@ def check_comparable(trials: Sequence[Trial], margin_s: float = MARGIN_S, allow_
     for t in trials:
         problem = integrity_problem(t)
         if problem and not allow_incomplete:
-            raise PneumaError(f"{problem}: re-record it (host campaign re-records it when run again), leave it out, "
-                              "or study it anyway with --allow-incomplete")
+            raise PneumaError(
+                f"{problem}: re-record it (host campaign re-records it when run again), leave it out, "
+                "or study it anyway with --allow-incomplete"
+            )
     for t in trials:
         ts = t.ticks.get("t_s")
         length = float(ts[-1] - ts[0]) if ts is not None and len(ts) else 0.0
         need_s = 2 * margin_s + (max(LAGS, M.DELAYS + 1) + 3) / (sampling_rate_hz(t) if length > 0 else 100.0)
         if length < need_s:
-            raise PneumaError(f"{trial_name(t)} lasts {length:.1f} s: too short for the study, which drops "
-                              f"{margin_s:g} s at each end and then needs {LAGS} lags and {M.DELAYS} delays "
-                              f"(at least {need_s:.1f} s)")
+            raise PneumaError(
+                f"{trial_name(t)} lasts {length:.1f} s: too short for the study, which drops "
+                f"{margin_s:g} s at each end and then needs {LAGS} lags and {M.DELAYS} delays "
+                f"(at least {need_s:.1f} s)"
+            )
     rates = [(sampling_rate_hz(t), t) for t in trials]
     r0, t0 = rates[0]
     for r, t in rates[1:]:
         if abs(r - r0) > RATE_TOLERANCE * r0:
-            raise PneumaError(f"mixed sampling rates: {trial_name(t0)} at {r0:.1f} Hz, {trial_name(t)} at {r:.1f} Hz: "
-                              f"the {LAGS} lags would span different times; study them apart")
+            raise PneumaError(
+                f"mixed sampling rates: {trial_name(t0)} at {r0:.1f} Hz, {trial_name(t)} at {r:.1f} Hz: "
+                f"the {LAGS} lags would span different times; study them apart"
+            )
     maps = [(sensor_map(t), t) for t in trials]
     m0, t0 = maps[0]
     for m, t in maps[1:]:
         if m != m0:
-            raise PneumaError(f"mixed sensor maps: {trial_name(t0)} has {m0}; {trial_name(t)} has {m}: "
-                              "the pouches would not be the same sensors; study them apart")
+            raise PneumaError(
+                f"mixed sensor maps: {trial_name(t0)} has {m0}; {trial_name(t)} has {m}: "
+                "the pouches would not be the same sensors; study them apart"
+            )
 
 
 def missing_from_campaigns(paths: Sequence[str | os.PathLike[str]], found: Sequence[Path]) -> list[str]:
@@ -120,8 +128,10 @@ def missing_from_campaigns(paths: Sequence[str | os.PathLike[str]], found: Seque
             continue
         missing = [n for n in planned if os.path.normpath(p / n) not in have]
         if missing:
-            notes.append(f"{p}: {len(missing)} of the campaign's {len(planned)} planned trials are not there: "
-                         f"{', '.join(missing)}")
+            notes.append(
+                f"{p}: {len(missing)} of the campaign's {len(planned)} planned trials are not there: "
+                f"{', '.join(missing)}"
+            )
     return notes
 
 
@@ -130,15 +140,19 @@ def data_notes(trials: Sequence[Trial]) -> list[str]:
     notes = []
     virtual = [t for t in trials if str((t.meta.get("source") or {}).get("port", "")).startswith("socket://")]
     if virtual:
-        notes.append(f"{len(virtual)} trial(s) come from the virtual rig: the real firmware on a simulated board, the "
-                     "lab's calibrated twin (soft-robotic-arm) as the arm; their numbers are the twin's, not the "
-                     "lab arm's")
+        notes.append(
+            f"{len(virtual)} trial(s) come from the virtual rig: the real firmware on a simulated board, the "
+            "lab's calibrated twin (soft-robotic-arm) as the arm; their numbers are the twin's, not the "
+            "lab arm's"
+        )
     short = sorted({float((t.meta.get("trial") or {}).get("duration_s") or 0) for t in trials} - {0.0})
     if short and short[0] < 200:
         kept = short[0] - 2 * MARGIN_S
-        notes.append(f"trials of {', '.join(f'{d:g}' for d in short)} s, the paper's are 200 s: after the margins "
-                     f"the shortest trains on {0.7 * kept:.0f} s and tests on {0.3 * kept:.0f} s (the paper: 126 and "
-                     "54 s), a few of the 10 s periods")
+        notes.append(
+            f"trials of {', '.join(f'{d:g}' for d in short)} s, the paper's are 200 s: after the margins "
+            f"the shortest trains on {0.7 * kept:.0f} s and tests on {0.3 * kept:.0f} s (the paper: 126 and "
+            "54 s), a few of the 10 s periods"
+        )
     for t in trials:
         src = t.meta.get("source") or {}
         name = trial_name(t)
@@ -149,13 +163,17 @@ def data_notes(trials: Sequence[Trial]) -> list[str]:
         if src.get("kind") == "import":
             rate = src.get("pouch_update_rate_hz")
             if rate is not None and "sanity" not in t.meta:  # a newer import says it among its findings
-                notes.append(f"{name}: a lab log; its pouch pressures take a new value on {rate:.1f} Hz of rows "
-                             "(the logger repeats the last reading), so 20 lags hold a few distinct readings")
+                notes.append(
+                    f"{name}: a lab log; its pouch pressures take a new value on {rate:.1f} Hz of rows "
+                    "(the logger repeats the last reading), so 20 lags hold a few distinct readings"
+                )
             sc = src.get("sensing_command") or {}
             if sc and sc.get("max_psi") is not None and sc.get("min_psi") is not None and sc["max_psi"] > sc["min_psi"]:
-                notes.append(f"{name}: the sensing column's own regulator ({sc.get('column')}) moves "
-                             f"{sc['min_psi']:.1f}-{sc['max_psi']:.1f} psi: the column is driven, neither the "
-                             "paper's sealed nor its coupled column charged to P0 and closed")
+                notes.append(
+                    f"{name}: the sensing column's own regulator ({sc.get('column')}) moves "
+                    f"{sc['min_psi']:.1f}-{sc['max_psi']:.1f} psi: the column is driven, neither the "
+                    "paper's sealed nor its coupled column charged to P0 and closed"
+                )
         settings = t.meta.get("trial") or {}
         if not settings.get("topology"):
             notes.append(f"{name}: topology not declared: it is in the '{UNDECLARED}' column, not the paper's")

@@ -21,17 +21,33 @@ ALPHA = 0.01  # the paper's fixed ridge penalty
 
 MIN_SAMPLES = 3  # two points always correlate perfectly; three are the least that can say anything
 
-__all__ = ["ALPHA", "DELAYS", "bending_variability", "ccc", "correlation_matrix", "delay_r2", "lagged_targets",
-           "mean_ccc", "mean_pairwise_correlation", "mean_pouch_std", "mean_sensitivity", "memory_capacity",
-           "memory_from_r2", "nmse", "participation_ratio", "pc1_variance_share"]
+__all__ = [
+    "ALPHA",
+    "DELAYS",
+    "bending_variability",
+    "ccc",
+    "correlation_matrix",
+    "delay_r2",
+    "lagged_targets",
+    "mean_ccc",
+    "mean_pairwise_correlation",
+    "mean_pouch_std",
+    "mean_sensitivity",
+    "memory_capacity",
+    "memory_from_r2",
+    "nmse",
+    "participation_ratio",
+    "pc1_variance_share",
+]
 
 
 def _check_signals(signals: ArrayLike) -> np.ndarray:
     """``signals`` as a float array (n_samples, n_pouches), checked; raises PneumaError."""
     x = np.asarray(signals, dtype=float)
     if x.ndim != 2:
-        raise PneumaError(f"pouch signals: expected a 2-D array (samples x pouches), got {x.ndim} dimension(s) "
-                          f"of shape {x.shape}")
+        raise PneumaError(
+            f"pouch signals: expected a 2-D array (samples x pouches), got {x.ndim} dimension(s) of shape {x.shape}"
+        )
     n, m = x.shape
     if m < 2:
         raise PneumaError(f"pouch signals: expected at least 2 pouches (columns), got {m}")
@@ -53,8 +69,10 @@ def _centred_unit_columns(x: np.ndarray) -> np.ndarray:
     flat = norms <= np.sqrt(x.shape[0]) * scale * 1e-12
     if np.any(flat):
         pouches = [int(j) + 1 for j in np.nonzero(flat)[0]]
-        raise PneumaError(f"pouch signals: pouch(es) {pouches} (1-based column) did not change over the "
-                          f"{x.shape[0]} samples; a constant signal has no correlation")
+        raise PneumaError(
+            f"pouch signals: pouch(es) {pouches} (1-based column) did not change over the "
+            f"{x.shape[0]} samples; a constant signal has no correlation"
+        )
     return centred / norms
 
 
@@ -176,8 +194,13 @@ def memory_from_r2(r2: ArrayLike) -> float:
     return float(np.sum(np.maximum(0.0, a.mean(axis=1))))
 
 
-def delay_r2(state: ArrayLike, inputs: ArrayLike, delays: int = DELAYS, alpha: float = ALPHA,
-             train_fraction: tuple[int, int] = (7, 10)) -> np.ndarray:
+def delay_r2(
+    state: ArrayLike,
+    inputs: ArrayLike,
+    delays: int = DELAYS,
+    alpha: float = ALPHA,
+    train_fraction: tuple[int, int] = (7, 10),
+) -> np.ndarray:
     """R² (delays, inputs) of reconstructing ``inputs[t - k]`` from ``state[t]``, k = 1..delays.
 
     ``state`` (T, m) and ``inputs`` (T, J) are rows of one contiguous series; the samples are

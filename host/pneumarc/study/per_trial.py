@@ -82,8 +82,9 @@ def rows_between_margins(trial: Trial, margin_s: float = MARGIN_S) -> np.ndarray
     return trial_samples(_with_row_targets(trial), ALL_POUCHES, 1, "psi", margin_s).theta.astype(np.intp)
 
 
-def trial_problems(trial: Trial, source: str = "auto", margin_s: float = MARGIN_S, lags: int = LAGS,
-                   delays: int = M.DELAYS) -> TrialProblems:
+def trial_problems(
+    trial: Trial, source: str = "auto", margin_s: float = MARGIN_S, lags: int = LAGS, delays: int = M.DELAYS
+) -> TrialProblems:
     """The NMSE problem (lag-major features of all five pouches -> θ) and the MC problem (current
     pouch values -> every input k = 1..K ticks earlier) of one trial, split as the pipeline splits."""
     name = trial_name(trial)
@@ -144,16 +145,32 @@ class TrialResult:
         return next((s for s in self.subsets if s.sensors == sensors), None)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"name": self.name, **{k: self.settings.get(k) for k in ("topology", "p0_psi", "waveform", "pmax_psi",
-                                                                        "period_s", "duration_s")},
-                "source": self.source, "input": self.input, "rows": self.rows,
-                "nmse": self.nmse, "mc": self.mc, "r_bar": self.r_bar, "ccc": self.ccc, "pc1_percent": 100 * self.pc1,
-                "participation_ratio": self.pr, "pouch_std_psi": self.pouch_std_psi,
-                "sensitivity_psi_per_deg": self.sensitivity, "bending_sd_deg": self.bending_sd_deg,
-                "mc_inputs": [f"segment {s}" for s in self.inputs], "samples_train": self.samples_train,
-                "samples_test": self.samples_test, "notes": self.notes,
-                "subsets": [{"pouches": [f"P{i + 1}" for i in s.sensors], "nmse": s.nmse, "mc": s.mc}
-                            for s in self.subsets]}
+        return {
+            "name": self.name,
+            **{
+                k: self.settings.get(k)
+                for k in ("topology", "p0_psi", "waveform", "pmax_psi", "period_s", "duration_s")
+            },
+            "source": self.source,
+            "input": self.input,
+            "rows": self.rows,
+            "nmse": self.nmse,
+            "mc": self.mc,
+            "r_bar": self.r_bar,
+            "ccc": self.ccc,
+            "pc1_percent": 100 * self.pc1,
+            "participation_ratio": self.pr,
+            "pouch_std_psi": self.pouch_std_psi,
+            "sensitivity_psi_per_deg": self.sensitivity,
+            "bending_sd_deg": self.bending_sd_deg,
+            "mc_inputs": [f"segment {s}" for s in self.inputs],
+            "samples_train": self.samples_train,
+            "samples_test": self.samples_test,
+            "notes": self.notes,
+            "subsets": [
+                {"pouches": [f"P{i + 1}" for i in s.sensors], "nmse": s.nmse, "mc": s.mc} for s in self.subsets
+            ],
+        }
 
 
 def _cross_correlation(x: np.ndarray, theta: np.ndarray, max_lag: int) -> np.ndarray:
@@ -163,8 +180,8 @@ def _cross_correlation(x: np.ndarray, theta: np.ndarray, max_lag: int) -> np.nda
     n = len(theta)
     out = np.empty((x.shape[1], 2 * max_lag + 1))
     for j, lag in enumerate(range(-max_lag, max_lag + 1)):
-        a = xc[max(0, lag): n + min(0, lag)]
-        b = tc[max(0, -lag): n - max(0, lag)]
+        a = xc[max(0, lag) : n + min(0, lag)]
+        b = tc[max(0, -lag) : n - max(0, lag)]
         out[:, j] = a.T @ b / len(b)
     return out
 
@@ -207,10 +224,10 @@ def analyse_trial(trial: Trial, alpha: float = M.ALPHA, margin_s: float = MARGIN
     input_kind = choose_input([trial], ALL_POUCHES, "auto")
     if problems.theta is not None:
         p = problems.theta
-        model = fit(p.x[:p.n_train].copy(), p.y[:p.n_train, 0], ALL_POUCHES, LAGS, alpha, input_kind, overwrite=True)
-        hat = model.predict(p.x[p.n_train:])
-        e = nmse(p.y[p.n_train:, 0], hat)
-        extra["test_theta"] = p.y[p.n_train:, 0]
+        model = fit(p.x[: p.n_train].copy(), p.y[: p.n_train, 0], ALL_POUCHES, LAGS, alpha, input_kind, overwrite=True)
+        hat = model.predict(p.x[p.n_train :])
+        e = nmse(p.y[p.n_train :, 0], hat)
+        extra["test_theta"] = p.y[p.n_train :, 0]
         extra["test_theta_hat"] = hat
         theta_stats = GramStats.of(p.x, p.y, p.n_train)
     mc = None
@@ -221,8 +238,24 @@ def analyse_trial(trial: Trial, alpha: float = M.ALPHA, margin_s: float = MARGIN
     scores = subset_scores(theta_stats, memory_stats, LAGS, M.DELAYS, alpha)
     ts = problems.theta
     return TrialResult(
-        name, settings, source_kind, input_kind, len(trial), e, mc,
-        M.mean_pairwise_correlation(psi), M.mean_ccc(psi), M.pc1_variance_share(psi), M.participation_ratio(psi),
-        M.mean_pouch_std(psi), sensitivity, bending, problems.inputs,
-        ts.n_train if ts is not None else None, (len(ts.x) - ts.n_train) if ts is not None else None,
-        scores, notes, extra)
+        name,
+        settings,
+        source_kind,
+        input_kind,
+        len(trial),
+        e,
+        mc,
+        M.mean_pairwise_correlation(psi),
+        M.mean_ccc(psi),
+        M.pc1_variance_share(psi),
+        M.participation_ratio(psi),
+        M.mean_pouch_std(psi),
+        sensitivity,
+        bending,
+        problems.inputs,
+        ts.n_train if ts is not None else None,
+        (len(ts.x) - ts.n_train) if ts is not None else None,
+        scores,
+        notes,
+        extra,
+    )

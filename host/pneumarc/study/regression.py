@@ -75,8 +75,15 @@ class GramStats:
         xte = x[n_train:] - mx
         yte = y2[n_train:] - my
         spread = y2[n_train:] - y2[n_train:].mean(axis=0)
-        return cls(n_train, xtr.T @ xtr, xtr.T @ (y2[:n_train] - my), xte.T @ xte, xte.T @ yte,
-                   np.einsum("ij,ij->j", yte, yte), np.einsum("ij,ij->j", spread, spread))
+        return cls(
+            n_train,
+            xtr.T @ xtr,
+            xtr.T @ (y2[:n_train] - my),
+            xte.T @ xte,
+            xte.T @ yte,
+            np.einsum("ij,ij->j", yte, yte),
+            np.einsum("ij,ij->j", spread, spread),
+        )
 
     def coef(self, cols: Sequence[int] | np.ndarray, alpha: float) -> np.ndarray:
         """β (|J|, q): the readout over columns ``cols`` on features centred by the training means."""

@@ -76,8 +76,11 @@ def table2(study: StudyResult) -> str:
     header = ["Metric"]
     for g in study.groups:
         info = study.aggregates["groups"][g]
-        n = f"n={info['trials']}" if info["with_truth"] == info["trials"] else \
-            f"n={info['trials']}, {info['with_truth']} with θ"
+        n = (
+            f"n={info['trials']}"
+            if info["with_truth"] == info["trials"]
+            else f"n={info['trials']}, {info['with_truth']} with θ"
+        )
         header.append(f"{g} ({n})")
         if g in PAPER_GROUPS:
             header.append(f"{g}, paper (n=18)")
@@ -109,8 +112,7 @@ def _pouches(sensors: Sequence[int] | Sequence[str]) -> str:
     return "{" + ", ".join(s if isinstance(s, str) else f"P{s + 1}" for s in sensors) + "}"
 
 
-def markdown(study: StudyResult, title: str = "Study", command: str | None = None,
-             figures: Sequence[str] = ()) -> str:
+def markdown(study: StudyResult, title: str = "Study", command: str | None = None, figures: Sequence[str] = ()) -> str:
     """The whole report: the trials and what to know about them, Table 2, the statistics of
     Sec. 4.1-4.3 (each with the paper's value where it gives one), the ablation's subsets, and
     every trial's metrics."""
@@ -121,44 +123,90 @@ def markdown(study: StudyResult, title: str = "Study", command: str | None = Non
     n = len(study.trials)
     kinds = sorted({t.source for t in study.trials})
     inputs = sorted({t.input for t in study.trials})
-    out += [f"{n} trial(s) ({', '.join(kinds)}; the readout reads {', '.join(inputs)}). The paper: {PUB.PAPER}, "
-            f"{int(PUB.TRIALS.value)} trials. Every number of the paper below is from "
-            "`pneumarc/study/published.py`, which says where the paper prints it.", ""]
-    out += ["Pipeline, fixed as the paper's: the first and last 10 s of each trial dropped; per trial a chronological "
-            "70/30 split, 5 pouches x 20 lags, StandardScaler + Ridge α = 0.01; NMSE (Eq. 8) on the test part. MC "
-            "(Eq. 9, K = 40) reconstructs the commanded pressures from the current pouch values (R² on the test part). "
-            "r̄, CCC (population moments), PC1, PR and sensitivity on every row between the margins, in psi.", ""]
+    out += [
+        f"{n} trial(s) ({', '.join(kinds)}; the readout reads {', '.join(inputs)}). The paper: {PUB.PAPER}, "
+        f"{int(PUB.TRIALS.value)} trials. Every number of the paper below is from "
+        "`pneumarc/study/published.py`, which says where the paper prints it.",
+        "",
+    ]
+    out += [
+        "Pipeline, fixed as the paper's: the first and last 10 s of each trial dropped; per trial a chronological "
+        "70/30 split, 5 pouches x 20 lags, StandardScaler + Ridge α = 0.01; NMSE (Eq. 8) on the test part. MC "
+        "(Eq. 9, K = 40) reconstructs the commanded pressures from the current pouch values (R² on the test part). "
+        "r̄, CCC (population moments), PC1, PR and sensitivity on every row between the margins, in psi.",
+        "",
+    ]
     if study.notes:
         out += ["## What to know about these trials", ""] + [f"- {x}" for x in study.notes] + [""]
 
-    out += ["## Table 2: aggregate comparison", "", table2(study), "",
-            "Ours: median, or mean ± sample SD, over the trials of the column. The paper: 18 trials per topology.", ""]
+    out += [
+        "## Table 2: aggregate comparison",
+        "",
+        table2(study),
+        "",
+        "Ours: median, or mean ± sample SD, over the trials of the column. The paper: 18 trials per topology.",
+        "",
+    ]
 
     t = a["topology"]
     rows = []
     red = t.get("median_nmse_reduction")
-    rows.append(["Median NMSE reduction, sealed vs coupled", f"{100 * red:.0f} %" if red is not None else "-",
-                 f"{100 * PUB.TOPOLOGY['median_nmse_reduction'].value:.0f} %"])
-    rows.append(["Paired Wilcoxon, NMSE coupled vs sealed", _test_cell(t["wilcoxon_nmse"]),
-                 f"p = {_p(PUB.TOPOLOGY['wilcoxon_nmse_p'].value)} (18 pairs)"])
+    rows.append(
+        [
+            "Median NMSE reduction, sealed vs coupled",
+            f"{100 * red:.0f} %" if red is not None else "-",
+            f"{100 * PUB.TOPOLOGY['median_nmse_reduction'].value:.0f} %",
+        ]
+    )
+    rows.append(
+        [
+            "Paired Wilcoxon, NMSE coupled vs sealed",
+            _test_cell(t["wilcoxon_nmse"]),
+            f"p = {_p(PUB.TOPOLOGY['wilcoxon_nmse_p'].value)} (18 pairs)",
+        ]
+    )
     ratio = t.get("mean_mc_ratio")
-    rows.append(["Mean MC, sealed / coupled", _num(ratio, 1) if ratio is not None else "-",
-                 _num(PUB.TOPOLOGY["mean_mc_ratio"].value, 1)])
+    rows.append(
+        [
+            "Mean MC, sealed / coupled",
+            _num(ratio, 1) if ratio is not None else "-",
+            _num(PUB.TOPOLOGY["mean_mc_ratio"].value, 1),
+        ]
+    )
     for g in study.groups:
         paper = PUB.TOPOLOGY["kruskal_waveform_p"].get(g)
-        rows.append([f"Kruskal-Wallis over waveforms, NMSE, {g}", _test_cell(t["kruskal_waveform"][g]),
-                     f"p = {_p(paper.value)}" if paper else "-"])
+        rows.append(
+            [
+                f"Kruskal-Wallis over waveforms, NMSE, {g}",
+                _test_cell(t["kruskal_waveform"][g]),
+                f"p = {_p(paper.value)}" if paper else "-",
+            ]
+        )
     for key, label, paper_rho, paper_p in (
-            ("spearman_rbar_nmse", "Spearman r̄ vs NMSE", PUB.TOPOLOGY["spearman_rbar_nmse"],
-             PUB.TOPOLOGY["spearman_rbar_nmse_p"]),
-            ("spearman_pr_nmse", "Spearman PR vs NMSE", PUB.TOPOLOGY["spearman_pr_nmse"],
-             PUB.TOPOLOGY["spearman_pr_nmse_p"])):
+        (
+            "spearman_rbar_nmse",
+            "Spearman r̄ vs NMSE",
+            PUB.TOPOLOGY["spearman_rbar_nmse"],
+            PUB.TOPOLOGY["spearman_rbar_nmse_p"],
+        ),
+        (
+            "spearman_pr_nmse",
+            "Spearman PR vs NMSE",
+            PUB.TOPOLOGY["spearman_pr_nmse"],
+            PUB.TOPOLOGY["spearman_pr_nmse_p"],
+        ),
+    ):
         rows.append([label, _test_cell(t[key], "rho"), f"ρ = {paper_rho.value}, p = {_p(paper_p.value)} (n = 36)"])
     for g, rep in t["representative"].items():
         if rep:
             pc1 = PUB.TOPOLOGY["pc1_percent_representative_coupled"].value if g == "coupled" else None
-            rows.append([f"PC1, representative {g} trial ({rep['name']})", f"{rep['pc1_percent']:.1f} %",
-                         f"{pc1:.1f} %" if pc1 else "-"])
+            rows.append(
+                [
+                    f"PC1, representative {g} trial ({rep['name']})",
+                    f"{rep['pc1_percent']:.1f} %",
+                    f"{pc1:.1f} %" if pc1 else "-",
+                ]
+            )
     out += ["## Sec. 4.1: topology", "", _md_table(["Statistic", "Ours", "Paper"], rows), ""]
     waveforms = sorted({w for g in t["by_waveform"].values() for w in g})
     if waveforms:
@@ -182,8 +230,11 @@ def markdown(study: StudyResult, title: str = "Study", command: str | None = Non
         for p0, v in by_p0.items():
             printed: list[str] = []
             if g == "coupled":
-                for key, label in (("coupled_r_bar_p0", "r̄"), ("coupled_mean_mc_p0", "MC"),
-                                   ("coupled_median_nmse_p0", "NMSE")):
+                for key, label in (
+                    ("coupled_r_bar_p0", "r̄"),
+                    ("coupled_mean_mc_p0", "MC"),
+                    ("coupled_median_nmse_p0", "NMSE"),
+                ):
                     pv = PUB.REGIME[key].get(p0)
                     if pv:
                         printed.append(f"{label} {pv.value:g}")
@@ -191,12 +242,36 @@ def markdown(study: StudyResult, title: str = "Study", command: str | None = Non
                 pv = PUB.REGIME["sealed_median_nmse_p0"].get(p0)
                 if pv:
                     printed.append(f"NMSE {pv.value:g}")
-            rows.append([g, p0, str(v["trials"]), _mean_sd(v["r_bar"], 3), _mean_sd(v["mc"], 1),
-                         _median(v["nmse"], 3), _mean_sd(v["pouch_std_psi"], 3), ", ".join(printed) or "-"])
+            rows.append(
+                [
+                    g,
+                    p0,
+                    str(v["trials"]),
+                    _mean_sd(v["r_bar"], 3),
+                    _mean_sd(v["mc"], 1),
+                    _median(v["nmse"], 3),
+                    _mean_sd(v["pouch_std_psi"], 3),
+                    ", ".join(printed) or "-",
+                ]
+            )
     out += ["## Sec. 4.2: stiffness (P0) and actuation range (p_max)", ""]
     if rows:
-        out += [_md_table(["Topology", "P0 (psi)", "Trials", "Mean r̄", "Mean MC", "Median NMSE",
-                           "Mean pouch SD (psi, Fig. 4a)", "Paper"], rows), ""]
+        out += [
+            _md_table(
+                [
+                    "Topology",
+                    "P0 (psi)",
+                    "Trials",
+                    "Mean r̄",
+                    "Mean MC",
+                    "Median NMSE",
+                    "Mean pouch SD (psi, Fig. 4a)",
+                    "Paper",
+                ],
+                rows,
+            ),
+            "",
+        ]
     else:
         out += ["No trial declares its P0.", ""]
     if "unavailable" in r["pmax"]:
@@ -206,11 +281,22 @@ def markdown(study: StudyResult, title: str = "Study", command: str | None = Non
         for g, v in r["pmax"].items():
             pb = PUB.REGIME["pmax_bending_p"].get(g)
             pn = PUB.REGIME["pmax_nmse_p"].get(g)
-            rows.append([g, f"{v['low']:g} vs {v['high']:g}", _test_cell(v["bending_sd_deg"]),
-                         f"p = {_p(pb.value)}" if pb else "-", _test_cell(v["nmse"]),
-                         f"p = {_p(pn.value)}" if pn else "-"])
-        out += ["Paired Wilcoxon over p_max (bending variability: SD of θ):", "",
-                _md_table(["Topology", "p_max (psi)", "Bending variability", "paper", "NMSE", "paper"], rows), ""]
+            rows.append(
+                [
+                    g,
+                    f"{v['low']:g} vs {v['high']:g}",
+                    _test_cell(v["bending_sd_deg"]),
+                    f"p = {_p(pb.value)}" if pb else "-",
+                    _test_cell(v["nmse"]),
+                    f"p = {_p(pn.value)}" if pn else "-",
+                ]
+            )
+        out += [
+            "Paired Wilcoxon over p_max (bending variability: SD of θ):",
+            "",
+            _md_table(["Topology", "p_max (psi)", "Bending variability", "paper", "NMSE", "paper"], rows),
+            "",
+        ]
 
     ab = a["ablation"]
     out += ["## Sec. 4.3: instrumented-sensor count", ""]
@@ -230,28 +316,64 @@ def markdown(study: StudyResult, title: str = "Study", command: str | None = Non
                 row += [_median(v["nmse"], 3, iqr=True), _median(v["mc"], 1)]
             pn = PUB.ABLATION["sealed_median_nmse"].get(int(m))
             pm = PUB.ABLATION["sealed_median_mc"].get(int(m))
-            row.append(f"{_num(pn.value) if pn else '-'}, "
-                       f"{_num(pm.value, 1) if pm else ('near 0' if m == '1' else '-')}")
+            row.append(
+                f"{_num(pn.value) if pn else '-'}, {_num(pm.value, 1) if pm else ('near 0' if m == '1' else '-')}"
+            )
             rows.append(row)
         pool = "sealed trials" if ab["selected_on"] == "sealed" else "trials with ground truth (none is sealed)"
-        out += [f"Best subset per m: lowest median NMSE over the {pool}, as the paper chooses over its sealed "
-                "trials; every column is evaluated on those same subsets.", "", _md_table(header, rows), ""]
+        out += [
+            f"Best subset per m: lowest median NMSE over the {pool}, as the paper chooses over its sealed "
+            "trials; every column is evaluated on those same subsets.",
+            "",
+            _md_table(header, rows),
+            "",
+        ]
         share = ab.get("m2_share_of_improvement")
         shown = f"{100 * share:.1f} %" if share is not None else "-"
-        out += [f"Share of the m = 1 -> 5 improvement of the median NMSE reached at m = 2: {shown} "
-                f"(paper {100 * PUB.ABLATION['m2_share_of_improvement'].value:.1f} %); the paper's coupled median NMSE "
-                "is "
-                f"{PUB.ABLATION['coupled_median_nmse_range'].text} and its median MC "
-                f"{PUB.ABLATION['coupled_median_mc_range'].text} at every m.", ""]
+        out += [
+            f"Share of the m = 1 -> 5 improvement of the median NMSE reached at m = 2: {shown} "
+            f"(paper {100 * PUB.ABLATION['m2_share_of_improvement'].value:.1f} %); the paper's coupled median NMSE "
+            "is "
+            f"{PUB.ABLATION['coupled_median_nmse_range'].text} and its median MC "
+            f"{PUB.ABLATION['coupled_median_mc_range'].text} at every m.",
+            "",
+        ]
 
-    header = ["Trial", "Topology", "P0", "Waveform", "p_max", "NMSE", "MC", "r̄", "CCC", "PC1 %", "PR",
-              "Sens. (psi/deg)", "θ SD (deg)"]
+    header = [
+        "Trial",
+        "Topology",
+        "P0",
+        "Waveform",
+        "p_max",
+        "NMSE",
+        "MC",
+        "r̄",
+        "CCC",
+        "PC1 %",
+        "PR",
+        "Sens. (psi/deg)",
+        "θ SD (deg)",
+    ]
     rows = []
     for tr in study.trials:
         s = tr.settings
-        rows.append([tr.name, tr.topology, _g(s.get("p0_psi")), s.get("waveform") or "-", _g(s.get("pmax_psi")),
-                     _num(tr.nmse), _num(tr.mc, 1), _num(tr.r_bar), _num(tr.ccc), f"{100 * tr.pc1:.1f}",
-                     _num(tr.pr, 2), _num(tr.sensitivity, 4), _num(tr.bending_sd_deg, 2)])
+        rows.append(
+            [
+                tr.name,
+                tr.topology,
+                _g(s.get("p0_psi")),
+                s.get("waveform") or "-",
+                _g(s.get("pmax_psi")),
+                _num(tr.nmse),
+                _num(tr.mc, 1),
+                _num(tr.r_bar),
+                _num(tr.ccc),
+                f"{100 * tr.pc1:.1f}",
+                _num(tr.pr, 2),
+                _num(tr.sensitivity, 4),
+                _num(tr.bending_sd_deg, 2),
+            ]
+        )
     out += ["## Every trial", "", _md_table(header, rows), ""]
     for tr in study.trials:
         for note in tr.notes:
@@ -269,6 +391,7 @@ def _g(v: Any) -> str:
 
 def to_json(study: StudyResult, command: str | None = None) -> dict[str, Any]:
     """The report's numbers, machine-readable (``study.json``), the paper's beside ours."""
+
     def published(obj: Any) -> Any:
         if isinstance(obj, PUB.Published):
             return {"value": obj.value, "sd": obj.sd, "where": obj.where, **({"text": obj.text} if obj.text else {})}
@@ -278,11 +401,21 @@ def to_json(study: StudyResult, command: str | None = None) -> dict[str, Any]:
             return [f"P{i + 1}" for i in obj]
         return obj
 
-    return {"format": "pneumarc-study", "format_version": 1, "command": command, "notes": study.notes,
-            "groups": study.groups, "aggregates": _clean(study.aggregates),
-            "trials": [_clean(t.to_dict()) for t in study.trials],
-            "paper": {"table2": published(PUB.TABLE2), "topology": published(PUB.TOPOLOGY),
-                      "regime": published(PUB.REGIME), "ablation": published(PUB.ABLATION)}}
+    return {
+        "format": "pneumarc-study",
+        "format_version": 1,
+        "command": command,
+        "notes": study.notes,
+        "groups": study.groups,
+        "aggregates": _clean(study.aggregates),
+        "trials": [_clean(t.to_dict()) for t in study.trials],
+        "paper": {
+            "table2": published(PUB.TABLE2),
+            "topology": published(PUB.TOPOLOGY),
+            "regime": published(PUB.REGIME),
+            "ablation": published(PUB.ABLATION),
+        },
+    }
 
 
 def _clean(obj: Any) -> Any:
@@ -299,8 +432,15 @@ def _clean(obj: Any) -> Any:
     return obj
 
 
-def write_report(study: StudyResult, out: str | os.PathLike[str], *, overwrite: bool = False,
-                 figures: bool | None = None, title: str = "Study", command: str | None = None) -> list[Path]:
+def write_report(
+    study: StudyResult,
+    out: str | os.PathLike[str],
+    *,
+    overwrite: bool = False,
+    figures: bool | None = None,
+    title: str = "Study",
+    command: str | None = None,
+) -> list[Path]:
     """Writes ``report.md``, ``study.json``, ``trials.csv`` (a row per trial) and (``figures`` True,
     or None and matplotlib present) the four figures (``fig2_performance.png`` ...
     ``fig5_ablation.png``, after the paper's Figs. 2-5) into the folder ``out`` (made if missing);
@@ -331,8 +471,23 @@ def write_report(study: StudyResult, out: str | os.PathLike[str], *, overwrite: 
     return [folder / "report.md", folder / "study.json", folder / "trials.csv", *written]
 
 
-TRIAL_CSV_COLUMNS = ("trial", "topology", "p0_psi", "waveform", "pmax_psi", "duration_s", "nmse", "mc", "r_bar",
-                     "ccc", "pc1", "pr", "pouch_std_psi", "sensitivity_psi_per_deg", "bending_sd_deg")
+TRIAL_CSV_COLUMNS = (
+    "trial",
+    "topology",
+    "p0_psi",
+    "waveform",
+    "pmax_psi",
+    "duration_s",
+    "nmse",
+    "mc",
+    "r_bar",
+    "ccc",
+    "pc1",
+    "pr",
+    "pouch_std_psi",
+    "sensitivity_psi_per_deg",
+    "bending_sd_deg",
+)
 
 
 def write_trials_csv(study: StudyResult, path: Path) -> None:
@@ -342,9 +497,23 @@ def write_trials_csv(study: StudyResult, path: Path) -> None:
         w.writerow(TRIAL_CSV_COLUMNS)
         for t in study.trials:
             st = t.settings
-            values = (t.name, t.topology, st.get("p0_psi"), st.get("waveform"), st.get("pmax_psi"),
-                      st.get("duration_s"), t.nmse, t.mc, t.r_bar, t.ccc, t.pc1, t.pr, t.pouch_std_psi,
-                      t.sensitivity, t.bending_sd_deg)
+            values = (
+                t.name,
+                t.topology,
+                st.get("p0_psi"),
+                st.get("waveform"),
+                st.get("pmax_psi"),
+                st.get("duration_s"),
+                t.nmse,
+                t.mc,
+                t.r_bar,
+                t.ccc,
+                t.pc1,
+                t.pr,
+                t.pouch_std_psi,
+                t.sensitivity,
+                t.bending_sd_deg,
+            )
             w.writerow(["" if v is None else f"{v:.10g}" if isinstance(v, float) else v for v in values])
 
 
@@ -356,8 +525,11 @@ def to_text(study: StudyResult) -> str:
         ours = ", ".join(_pouches(v) for _, v in sorted(ab["best"].items(), key=lambda kv: int(kv[0])))
         paper = ", ".join(_pouches(PUB.ABLATION["best"][m]) for m in sorted(PUB.ABLATION["best"]))
         pool = "the sealed trials" if ab["selected_on"] == "sealed" else "all trials (none is sealed)"
-        out += [f"Best subsets by m (lowest median NMSE over {pool}): {ours}", f"  the paper's (over its sealed "
-                f"trials): {paper}", ""]
+        out += [
+            f"Best subsets by m (lowest median NMSE over {pool}): {ours}",
+            f"  the paper's (over its sealed trials): {paper}",
+            "",
+        ]
     for note in study.notes:
         out.append(f"note: {note}")
     return "\n".join(out)

@@ -44,7 +44,7 @@ def rankdata(x: ArrayLike) -> np.ndarray:
         j = i
         while j + 1 < len(a) and sorted_a[j + 1] == sorted_a[i]:
             j += 1
-        ranks[order[i:j + 1]] = (i + j) / 2 + 1
+        ranks[order[i : j + 1]] = (i + j) / 2 + 1
         i = j + 1
     return ranks
 
@@ -162,7 +162,7 @@ def _signed_rank_counts(ranks2: np.ndarray) -> np.ndarray:
     counts = np.zeros(total + 1, dtype=float)  # floats: 2^50 patterns fit exactly
     counts[0] = 1
     for r in ranks2.astype(int):
-        counts[r:] = counts[r:] + counts[:total + 1 - r].copy()
+        counts[r:] = counts[r:] + counts[: total + 1 - r].copy()
     return counts
 
 
@@ -196,7 +196,7 @@ def wilcoxon(x: ArrayLike, y: ArrayLike | None = None) -> TestResult:
         counts = _signed_rank_counts(2 * ranks)
         probs = counts / counts.sum()
         obs = int(round(2 * r_plus))
-        lower = float(probs[:obs + 1].sum())
+        lower = float(probs[: obs + 1].sum())
         upper = float(probs[obs:].sum())
         return TestResult(statistic, min(1.0, 2 * min(lower, upper)), n, "exact")
     mean = n * (n + 1) / 4
@@ -219,7 +219,7 @@ def kruskal(*groups: ArrayLike) -> TestResult:
     ranks = rankdata(allv)
     h, start = 0.0, 0
     for a in arrays:
-        r = ranks[start:start + len(a)]
+        r = ranks[start : start + len(a)]
         h += r.sum() ** 2 / len(a)
         start += len(a)
     h = 12 / (n * (n + 1)) * h - 3 * (n + 1)

@@ -11,6 +11,24 @@ from pneumarc.train.pipeline import TrainedReadout, load, parse_sensors, save, t
 from pneumarc.train.quantise import OverflowProof, Quantised, quantise
 from pneumarc.train.ridge import FloatModel, nmse
 
-__all__ = ["Emulation", "FixedModel", "FloatModel", "OverflowProof", "ParsedHeader", "Quantised", "TrainedReadout",
-           "check_header", "emulate", "emulate_windows", "generate_header", "load", "model_hash", "nmse",
-           "parse_header", "parse_sensors", "quantise", "save", "train"]
+__all__ = [
+    "Emulation",
+    "FixedModel",
+    "FloatModel",
+    "OverflowProof",
+    "ParsedHeader",
+    "Quantised",
+    "TrainedReadout",
+    "check_header",
+    "emulate",
+    "emulate_windows",
+    "generate_header",
+    "load",
+    "model_hash",
+    "nmse",
+    "parse_header",
+    "parse_sensors",
+    "quantise",
+    "save",
+    "train",
+]

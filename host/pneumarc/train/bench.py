@@ -32,8 +32,14 @@ class BenchResult:
         return self.train_s + self.header_s
 
 
-def bench(trials: int = 36, seconds: float = 200.0, rng: int | np.random.Generator | None = 0,
-          read_file: bool = True, repeat: int = 2, log: Callable[[str], None] = print) -> BenchResult:
+def bench(
+    trials: int = 36,
+    seconds: float = 200.0,
+    rng: int | np.random.Generator | None = 0,
+    read_file: bool = True,
+    repeat: int = 2,
+    log: Callable[[str], None] = print,
+) -> BenchResult:
     """Times training on ``trials`` synthetic trials of ``seconds`` each; prints as it goes.
 
     The training runs ``repeat`` times: the first pays for memory the process has not touched yet
@@ -50,8 +56,10 @@ def bench(trials: int = 36, seconds: float = 200.0, rng: int | np.random.Generat
     g = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
     log(f"making {trials} synthetic trials of {seconds:g} s (not timed) ...")
     ps = [(1.0, 5.0), (2.0, 5.0), (3.0, 5.0), (1.0, 10.0), (2.0, 10.0), (3.0, 10.0)]  # the study's P0 x p_max
-    data = [synthetic_trial(f"synthetic_{i:02d}", seconds, g, p0_psi=ps[i % 6][0], pmax_psi=ps[i % 6][1])
-            for i in range(trials)]
+    data = [
+        synthetic_trial(f"synthetic_{i:02d}", seconds, g, p0_psi=ps[i % 6][0], pmax_psi=ps[i % 6][1])
+        for i in range(trials)
+    ]
     ticks = sum(len(t) for t in data)
     stages: dict[str, float] = {}
     t0 = time.perf_counter()
@@ -61,9 +69,11 @@ def bench(trials: int = 36, seconds: float = 200.0, rng: int | np.random.Generat
     t2 = time.perf_counter()
     result = BenchResult(trials, seconds, ticks, t1 - t0, t2 - t1, stages)
     m = readout.metrics
-    log(f"trained 5 pouches x 20 lags on {trials} trials ({ticks:,} ticks, {m['samples_train']:,} train and "
+    log(
+        f"trained 5 pouches x 20 lags on {trials} trials ({ticks:,} ticks, {m['samples_train']:,} train and "
         f"{m['samples_test']:,} test samples): {result.train_s:.2f} s; header {result.header_s:.3f} s; "
-        f"total {result.total_s:.2f} s")
+        f"total {result.total_s:.2f} s"
+    )
     log("  " + ", ".join(f"{k} {v:.2f} s" for k, v in stages.items()))
     warm = []
     for _ in range(max(0, repeat - 1)):
@@ -73,8 +83,10 @@ def bench(trials: int = 36, seconds: float = 200.0, rng: int | np.random.Generat
     if warm:
         result.warm_s = min(warm)
         log(f"  again in the same process: {', '.join(f'{w:.2f} s' for w in warm)} (memory already touched)")
-    log(f"  test NMSE {m['nmse_test_float']:.6g} float, {m['nmse_test_fixed']:.6g} fixed; "
-        f"max |dtheta| {m['max_abs_delta_deg']:.5f} deg (synthetic data: timing only)")
+    log(
+        f"  test NMSE {m['nmse_test_float']:.6g} float, {m['nmse_test_fixed']:.6g} fixed; "
+        f"max |dtheta| {m['max_abs_delta_deg']:.5f} deg (synthetic data: timing only)"
+    )
     if read_file:
         with tempfile.TemporaryDirectory() as tmp:
             path = Path(tmp) / "one"
@@ -82,6 +94,8 @@ def bench(trials: int = 36, seconds: float = 200.0, rng: int | np.random.Generat
             t4 = time.perf_counter()
             read_trial(path)
             result.read_one_s = time.perf_counter() - t4
-        log(f"  reading trial files (pneumarc.trial.read_trial): {result.read_one_s:.2f} s for one trial of "
-            f"{seconds:g} s, so about {trials * result.read_one_s:.1f} s for {trials}")
+        log(
+            f"  reading trial files (pneumarc.trial.read_trial): {result.read_one_s:.2f} s for one trial of "
+            f"{seconds:g} s, so about {trials * result.read_one_s:.1f} s for {trials}"
+        )
     return result

@@ -18,8 +18,17 @@ from pneumarc.train import bench as _bench
 from pneumarc.train import search as _search
 from pneumarc.train.dataset import INPUTS, resolve_trials
 from pneumarc.train.header import check_header, generate_header, targets_missed
-from pneumarc.train.pipeline import (CALIBRATIONS, DEFAULT_ALPHA, DEFAULT_LAGS, TrainedReadout, load, parse_sensors,
-                                     save, train, with_calibration)
+from pneumarc.train.pipeline import (
+    CALIBRATIONS,
+    DEFAULT_ALPHA,
+    DEFAULT_LAGS,
+    TrainedReadout,
+    load,
+    parse_sensors,
+    save,
+    train,
+    with_calibration,
+)
 from pneumarc.trial import Trial
 
 EXIT_TARGETS_MISSED = 3  # trained, but the fixed-point model misses its targets: nothing written
@@ -63,56 +72,98 @@ def _float(text: str) -> float:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
-        "train", help="fit the paper's readout on trials, quantise it for the firmware, write the header",
+        "train",
+        help="fit the paper's readout on trials, quantise it for the firmware, write the header",
         description="Fit the paper's linear readout (tapped delay, standardisation, ridge) on trial files, "
         "fold it into the firmware's integer readout with a proof that nothing overflows, and write "
         "readout_weights.h (shared/readout_format.md).",
-        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("trials", nargs="*", metavar="TRIAL", help="trial files (NAME, NAME.csv or NAME.json)")
     p.add_argument("--sensors", default="1,2,3,4,5", metavar="P,P,..", help="pouch numbers 1..5 (default: all)")
     p.add_argument("--lags", type=int, default=DEFAULT_LAGS, metavar="N", help="n_tau (default %(default)s)")
     p.add_argument("--alpha", type=_float, default=DEFAULT_ALPHA, help="ridge penalty (default %(default)s)")
-    p.add_argument("--input", choices=INPUTS, default="auto",
-                   help="features: ADC counts or psi (default auto: counts when every trial has them)")
-    p.add_argument("--calibration", choices=CALIBRATIONS,
-                   help="for a psi model: how counts became psi, so it can be quantised (nominal: "
-                   "shared/calibration.md at +/-6.144 V; trial: the trials' metadata)")
+    p.add_argument(
+        "--input",
+        choices=INPUTS,
+        default="auto",
+        help="features: ADC counts or psi (default auto: counts when every trial has them)",
+    )
+    p.add_argument(
+        "--calibration",
+        choices=CALIBRATIONS,
+        help="for a psi model: how counts became psi, so it can be quantised (nominal: "
+        "shared/calibration.md at +/-6.144 V; trial: the trials' metadata)",
+    )
     p.add_argument("--out", type=Path, metavar="DIR", help="write DIR/model.json and DIR/readout_weights.h")
     p.add_argument("--header", type=Path, metavar="PATH", help="write the header to PATH")
-    p.add_argument("--check", type=Path, metavar="HEADER",
-                   help="exit 1 unless HEADER is byte for byte what this training generates")
+    p.add_argument(
+        "--check",
+        type=Path,
+        metavar="HEADER",
+        help="exit 1 unless HEADER is byte for byte what this training generates",
+    )
     p.add_argument("--overwrite", action="store_true", help="replace existing output files")
-    p.add_argument("--accept-missed-targets", action="store_true",
-                   help="write the header even when the fixed-point model misses its accuracy targets (its banner "
-                   "says so); without it such a model writes nothing and exits 3")
-    p.add_argument("--allow-incomplete", action="store_true",
-                   help="train on a trial that did not end normally (killed mid-write, stopped early) or whose "
-                        "files do not match its sidecar's counts; refused by default")
+    p.add_argument(
+        "--accept-missed-targets",
+        action="store_true",
+        help="write the header even when the fixed-point model misses its accuracy targets (its banner "
+        "says so); without it such a model writes nothing and exits 3",
+    )
+    p.add_argument(
+        "--allow-incomplete",
+        action="store_true",
+        help="train on a trial that did not end normally (killed mid-write, stopped early) or whose "
+        "files do not match its sidecar's counts; refused by default",
+    )
     p.add_argument("--json", action="store_true", help="print a machine-readable summary instead")
     s = p.add_argument_group("search: which sensors and lags are worth their cost")
-    s.add_argument("--search", action="store_true", help="train every subset of the five pouches (of at most "
-                   "--search-max-sensors; --sensors and --lags are not used) x --search-lags, print test NMSE beside "
-                   "readout cycles and bytes")
-    s.add_argument("--search-lags", default=",".join(map(str, _search.DEFAULT_LAGS)), metavar="N,N,..",
-                   help="lag counts to try (default %(default)s)")
+    s.add_argument(
+        "--search",
+        action="store_true",
+        help="train every subset of the five pouches (of at most "
+        "--search-max-sensors; --sensors and --lags are not used) x --search-lags, print test NMSE beside "
+        "readout cycles and bytes",
+    )
+    s.add_argument(
+        "--search-lags",
+        default=",".join(map(str, _search.DEFAULT_LAGS)),
+        metavar="N,N,..",
+        help="lag counts to try (default %(default)s)",
+    )
     s.add_argument("--search-max-sensors", type=int, default=5, metavar="M", help="subsets of at most M pouches")
     b = p.add_argument_group("benchmark")
-    b.add_argument("--bench", nargs="?", type=int, const=36, metavar="TRIALS",
-                   help="time the training on TRIALS synthetic trials of 200 s (default 36, the paper's study)")
+    b.add_argument(
+        "--bench",
+        nargs="?",
+        type=int,
+        const=36,
+        metavar="TRIALS",
+        help="time the training on TRIALS synthetic trials of 200 s (default 36, the paper's study)",
+    )
     p.set_defaults(func=cmd_train)
 
     e = subparsers.add_parser(
-        "export", help="write readout_weights.h from a model saved by `host train --out`",
+        "export",
+        help="write readout_weights.h from a model saved by `host train --out`",
         description="Regenerate readout_weights.h from a saved model (DIR or DIR/model.json): the same bytes "
-        "`host train` wrote for it.")
+        "`host train` wrote for it.",
+    )
     e.add_argument("model", type=Path, metavar="MODEL", help="DIR or DIR/model.json")
     e.add_argument("--header", type=Path, metavar="PATH", help="write the header to PATH (default: print it)")
     e.add_argument("--check", type=Path, metavar="HEADER", help="exit 1 unless HEADER is what the model generates")
-    e.add_argument("--calibration", choices=("nominal",), help="quantise a psi model through the nominal "
-                   "calibration (its fixed-point scores are then not known)")
+    e.add_argument(
+        "--calibration",
+        choices=("nominal",),
+        help="quantise a psi model through the nominal calibration (its fixed-point scores are then not known)",
+    )
     e.add_argument("--overwrite", action="store_true", help="replace an existing header")
-    e.add_argument("--accept-missed-targets", action="store_true",
-                   help="write a model that misses its accuracy targets (host train --accept-missed-targets saved)")
+    e.add_argument(
+        "--accept-missed-targets",
+        action="store_true",
+        help="write a model that misses its accuracy targets (host train --accept-missed-targets saved)",
+    )
     e.set_defaults(func=cmd_export)
 
 
@@ -153,37 +204,51 @@ def _report(r: TrainedReadout) -> list[str]:
     m, fm, q = r.metrics, r.float_model, r.quantised
     pouches = ",".join(f"P{s + 1}" for s in fm.sensors)
     rows = sum(t["kept_rows"] for t in m["per_trial"])
-    lines = [f"trained {pouches} x {fm.lags} lags, alpha {fm.alpha!r}, on {fm.input} of {len(r.trials)} "
-             f"trial(s) ({rows:,} rows after the margins; {m['samples_train']:,} train and {m['samples_test']:,} "
-             "test samples)"]
+    lines = [
+        f"trained {pouches} x {fm.lags} lags, alpha {fm.alpha!r}, on {fm.input} of {len(r.trials)} "
+        f"trial(s) ({rows:,} rows after the margins; {m['samples_train']:,} train and {m['samples_test']:,} "
+        "test samples)"
+    ]
     dropped = sum(t["no_target"] for t in m["per_trial"])
     broken = sum(t["window_broken"] for t in m["per_trial"])
     if dropped or broken:
-        lines.append(f"  dropped: {dropped:,} rows without valid mocap, {broken:,} samples whose lags cross a lost "
-                     "frame")
-    lines.append(f"  NMSE (Eq. 8): train {m['nmse_train']:.6g}, test {m['nmse_test_float']:.6g} (float)"
-                 + (f", test {m['nmse_test_fixed']:.6g} (fixed point)" if m["nmse_test_fixed"] is not None else ""))
+        lines.append(
+            f"  dropped: {dropped:,} rows without valid mocap, {broken:,} samples whose lags cross a lost frame"
+        )
+    lines.append(
+        f"  NMSE (Eq. 8): train {m['nmse_train']:.6g}, test {m['nmse_test_float']:.6g} (float)"
+        + (f", test {m['nmse_test_fixed']:.6g} (fixed point)" if m["nmse_test_fixed"] is not None else "")
+    )
     if len(m["per_trial"]) > 1:
         for t in m["per_trial"]:
             fixed = f", fixed {t['nmse_test_fixed']:.6g}" if t.get("nmse_test_fixed") is not None else ""
-            lines.append(f"    {t['name']}: test {t['nmse_test_float']:.6g}{fixed}"
-                         if t["nmse_test_float"] is not None else f"    {t['name']}: test θ constant, no NMSE")
+            lines.append(
+                f"    {t['name']}: test {t['nmse_test_float']:.6g}{fixed}"
+                if t["nmse_test_float"] is not None
+                else f"    {t['name']}: test θ constant, no NMSE"
+            )
     if q is None:
         lines.append(f"  no fixed-point model: {r.fixed_unavailable}")
         return lines
     tg = m["targets"]
     if m["max_abs_delta_deg"] is not None:
         verdict = "targets met" if tg["met"] else "TARGETS MISSED"
-        lines.append(f"  fixed vs float on the test set: max |dtheta| {m['max_abs_delta_deg']:.4f} deg (target "
-                     f"{tg['max_abs_delta_deg']}), NMSE {100 * m['nmse_rel_increase']:+.4f} % (target "
-                     f"+{100 * tg['rel_nmse_increase']:g} %): {verdict}; {m['saturated_test_samples']} saturated")
+        lines.append(
+            f"  fixed vs float on the test set: max |dtheta| {m['max_abs_delta_deg']:.4f} deg (target "
+            f"{tg['max_abs_delta_deg']}), NMSE {100 * m['nmse_rel_increase']:+.4f} % (target "
+            f"+{100 * tg['rel_nmse_increase']:g} %): {verdict}; {m['saturated_test_samples']} saturated"
+        )
         if m.get("input_rounding_max_deg") is not None:
-            lines.append(f"    (on the counts the firmware reads; the trials' psi are not exactly those counts' psi, "
-                         f"which moves the float model by up to {m['input_rounding_max_deg']:.4f} deg)")
-    lines.append(f"  quantised: {q.scheme} rounding, shift {q.model.shift} (the weights fit up to "
-                 f"{q.shift_limit_weights}), largest |W| {q.max_abs_weight}, {q.weights_saturated} weights clamped, "
-                 f"{q.centres_clamped} centres clamped, "
-                 f"weights hash 0x{q.model.hash:08X}")
+            lines.append(
+                f"    (on the counts the firmware reads; the trials' psi are not exactly those counts' psi, "
+                f"which moves the float model by up to {m['input_rounding_max_deg']:.4f} deg)"
+            )
+    lines.append(
+        f"  quantised: {q.scheme} rounding, shift {q.model.shift} (the weights fit up to "
+        f"{q.shift_limit_weights}), largest |W| {q.max_abs_weight}, {q.weights_saturated} weights clamped, "
+        f"{q.centres_clamped} centres clamped, "
+        f"weights hash 0x{q.model.hash:08X}"
+    )
     lines += ["  " + line for line in q.proof.lines()]
     if r.input_range is not None:  # shared/readout_format.md §8
         lines.append(f"  training range, flagged on the chip beyond it (counts): {r.input_range.describe()}")
@@ -274,8 +339,9 @@ def _refuse_missed(readout: TrainedReadout, missed: str, as_json: bool) -> int:
 
 def _read_trials(args: argparse.Namespace) -> list[Trial]:
     """The trials, refused when incomplete (unless --allow-incomplete); warnings go to stderr."""
-    return resolve_trials(args.trials, allow_incomplete=args.allow_incomplete,
-                          warn=lambda line: print(line, file=sys.stderr))
+    return resolve_trials(
+        args.trials, allow_incomplete=args.allow_incomplete, warn=lambda line: print(line, file=sys.stderr)
+    )
 
 
 def _cmd_search(args: argparse.Namespace) -> int:
@@ -284,24 +350,37 @@ def _cmd_search(args: argparse.Namespace) -> int:
         raise PneumaError(f"--search-max-sensors {args.search_max_sensors}: expected 1..5")
     if args.out or args.header or args.check:
         raise PneumaError("--search trains many models and saves none: drop --out, --header and --check")
-    found = _search.search(args.trials, lags, _search.subsets(args.search_max_sensors), args.alpha, args.input,
-                           args.calibration)
+    found = _search.search(
+        args.trials, lags, _search.subsets(args.search_max_sensors), args.alpha, args.input, args.calibration
+    )
     if args.json:
-        print(json.dumps({"cycle_model": dict(zip(("a", "b_per_term", "c_per_sensor"), _search.CYCLE_MODEL,
-                                                  strict=True)),
-                          "candidates": [c.to_dict() for c in found]}, indent=1))
+        print(
+            json.dumps(
+                {
+                    "cycle_model": dict(zip(("a", "b_per_term", "c_per_sensor"), _search.CYCLE_MODEL, strict=True)),
+                    "candidates": [c.to_dict() for c in found],
+                },
+                indent=1,
+            )
+        )
         return 0
     a, b, c = _search.CYCLE_MODEL
-    print(f"{'pouches':<10} {'lags':>4} {'NMSE test':>10} {'fixed':>10} {'cycles':>7} {'% tick':>7} {'flash B':>8} "
-          f"{'RAM B':>6}  (* = no cheaper configuration is as good)")
+    print(
+        f"{'pouches':<10} {'lags':>4} {'NMSE test':>10} {'fixed':>10} {'cycles':>7} {'% tick':>7} {'flash B':>8} "
+        f"{'RAM B':>6}  (* = no cheaper configuration is as good)"
+    )
     for cand in found:
         fixed = f"{cand.nmse_test_fixed:10.5f}" if cand.nmse_test_fixed is not None else f"{'-':>10}"
-        print(f"{cand.pouches:<10} {cand.lags:>4} {cand.nmse_test_float:10.5f} {fixed} {cand.cycles:7d} "
-              f"{100 * cand.cycles / _search.TICK_CYCLES:6.2f}% {cand.flash_bytes:8d} {cand.ram_bytes:6d}"
-              + ("  *" if cand.pareto else ""))
-    print(f"cycles: atmega2560 push + estimate per tick, {a:.1f} + {b:.2f}·m·L + {c:.1f}·m, fitted to the simavr "
-          "benchmark (tools/simavr/bench.sh: 5x20, 3x20, 1x20, 5x10); flash: 2·m·L weights + 3·m + "
-          f"{_search.MODEL_BYTES}; RAM: 20·L history + 3·m")
+        print(
+            f"{cand.pouches:<10} {cand.lags:>4} {cand.nmse_test_float:10.5f} {fixed} {cand.cycles:7d} "
+            f"{100 * cand.cycles / _search.TICK_CYCLES:6.2f}% {cand.flash_bytes:8d} {cand.ram_bytes:6d}"
+            + ("  *" if cand.pareto else "")
+        )
+    print(
+        f"cycles: atmega2560 push + estimate per tick, {a:.1f} + {b:.2f}·m·L + {c:.1f}·m, fitted to the simavr "
+        "benchmark (tools/simavr/bench.sh: 5x20, 3x20, 1x20, 5x10); flash: 2·m·L weights + 3·m + "
+        f"{_search.MODEL_BYTES}; RAM: 20·L history + 3·m"
+    )
     return 0
 
 

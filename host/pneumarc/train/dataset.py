@@ -59,9 +59,9 @@ class TrialSamples:
 
     def _part(self, part: str) -> np.ndarray:
         if part == "train":
-            return self.idx[:self.n_train]
+            return self.idx[: self.n_train]
         if part == "test":
-            return self.idx[self.n_train:]
+            return self.idx[self.n_train :]
         if part == "all":
             return self.idx
         raise ValueError(f"part {part!r}: expected train, test or all")
@@ -82,7 +82,7 @@ class TrialSamples:
 
     def targets(self, part: str = "all") -> np.ndarray:
         """θ (deg) of the samples of ``part``."""
-        return {"train": self.theta[:self.n_train], "test": self.theta[self.n_train:], "all": self.theta}[part]
+        return {"train": self.theta[: self.n_train], "test": self.theta[self.n_train :], "all": self.theta}[part]
 
 
 def trial_name(trial: Trial) -> str:
@@ -90,8 +90,12 @@ def trial_name(trial: Trial) -> str:
     return Path(os.path.normpath(trial.paths.csv.with_suffix(""))).as_posix()
 
 
-def resolve_trials(trials: Sequence[Trial | str | os.PathLike[str]], *, allow_incomplete: bool = False,
-                   warn: Callable[[str], None] | None = None) -> list[Trial]:
+def resolve_trials(
+    trials: Sequence[Trial | str | os.PathLike[str]],
+    *,
+    allow_incomplete: bool = False,
+    warn: Callable[[str], None] | None = None,
+) -> list[Trial]:
     """Trials as given, each path read with :func:`pneumarc.trial.read_trial` (in the order given).
 
     A trial read here that cannot be trusted whole (:func:`pneumarc.trial.integrity_problem`) is
@@ -145,8 +149,9 @@ def choose_input(trials: Sequence[Trial], sensors: Sequence[int], requested: str
     with_counts = [has_counts(t, sensors) for t in trials]
     if requested == "counts" and not all(with_counts):
         bad = trial_name(trials[with_counts.index(False)])
-        raise PneumaError(f"{bad}: no ADC counts for pouches {_pouches(sensors)} (an imported log?): "
-                          "train on --input psi")
+        raise PneumaError(
+            f"{bad}: no ADC counts for pouches {_pouches(sensors)} (an imported log?): train on --input psi"
+        )
     if requested == "auto":
         requested = "counts" if all(with_counts) else "psi"
     if requested == "psi":
@@ -175,8 +180,9 @@ def _kept_rows(name: str, t_s: np.ndarray | None, margin_s: float) -> np.ndarray
     return np.flatnonzero((t_rel >= margin_s) & (t_rel <= t_rel[-1] - margin_s))
 
 
-def _signals(trial: Trial, name: str, sensors: Sequence[int], source: str, kept: np.ndarray,
-             info: dict[str, Any]) -> np.ndarray:
+def _signals(
+    trial: Trial, name: str, sensors: Sequence[int], source: str, kept: np.ndarray, info: dict[str, Any]
+) -> np.ndarray:
     columns = [f"count_{s + 1}" if source == "counts" else f"p{s + 1}_psi" for s in sensors]
     out = np.empty((len(kept), len(sensors)), dtype=float)
     clipped = 0
@@ -189,9 +195,11 @@ def _signals(trial: Trial, name: str, sensors: Sequence[int], source: str, kept:
         if bad.any():
             row = int(kept[np.flatnonzero(bad)[0]])
             kind = "NaN" if np.isnan(v[bad][0]) else "infinite"
-            raise PneumaError(f"{name}: {col} has {int(bad.sum())} missing or infinite values in the rows kept "
-                              f"after the margins (the first, {kind}, at row {row}, t_s = "
-                              f"{trial.ticks['t_s'][row]:.3f} s)")
+            raise PneumaError(
+                f"{name}: {col} has {int(bad.sum())} missing or infinite values in the rows kept "
+                f"after the margins (the first, {kind}, at row {row}, t_s = "
+                f"{trial.ticks['t_s'][row]:.3f} s)"
+            )
         if source == "counts":
             if np.any(v != np.round(v)) or v.min() < INT16_MIN or v.max() > INT16_MAX:
                 raise PneumaError(f"{name}: {col} holds values that are not ADS1115 counts (int16)")
@@ -241,8 +249,9 @@ def _breaks(trial: Trial, kept: np.ndarray) -> np.ndarray:
     return brk
 
 
-def trial_samples(trial: Trial, sensors: Sequence[int], lags: int, source: str,
-                  margin_s: float = MARGIN_S) -> TrialSamples:
+def trial_samples(
+    trial: Trial, sensors: Sequence[int], lags: int, source: str, margin_s: float = MARGIN_S
+) -> TrialSamples:
     """The samples of one trial (steps 1-5 below); PneumaError when there are none.
 
     In this order:
@@ -271,8 +280,9 @@ def trial_samples(trial: Trial, sensors: Sequence[int], lags: int, source: str,
     kept = _kept_rows(name, _column(trial, "t_s"), margin_s)
     info["kept_rows"] = len(kept)
     if len(kept) < lags:
-        raise PneumaError(f"{name}: {len(kept)} rows left after the {margin_s:g} s margins, fewer than the "
-                          f"{lags} lags of one sample")
+        raise PneumaError(
+            f"{name}: {len(kept)} rows left after the {margin_s:g} s margins, fewer than the {lags} lags of one sample"
+        )
     signals = _signals(trial, name, sensors, source, kept, info)
     theta = _target(trial, name, kept)
     brk = _breaks(trial, kept)
@@ -287,6 +297,8 @@ def trial_samples(trial: Trial, sensors: Sequence[int], lags: int, source: str,
     t = t[whole & has_target]
     n = len(t)
     if n < 4:
-        raise PneumaError(f"{name}: only {n} samples with a valid target and {lags} whole lags "
-                          f"({info['no_target']} rows without valid mocap): too few to train and test")
+        raise PneumaError(
+            f"{name}: only {n} samples with a valid target and {lags} whole lags "
+            f"({info['no_target']} rows without valid mocap): too few to train and test"
+        )
     return TrialSamples(name, np.ascontiguousarray(signals), t, theta[t], n * TRAIN_NUM // TRAIN_DEN, lags, info)

@@ -47,14 +47,21 @@ class FixedModel:
         validate(self)
 
     @classmethod
-    def of(cls, sensors: Sequence[int], lags: int, centres: Sequence[int], weights: ArrayLike, bias: int,
-           shift: int) -> FixedModel:
+    def of(
+        cls, sensors: Sequence[int], lags: int, centres: Sequence[int], weights: ArrayLike, bias: int, shift: int
+    ) -> FixedModel:
         """Builds a model from any integer sequences or arrays (weights shaped (m, L))."""
         w = np.asarray(weights)
         if w.ndim != 2:
             raise PneumaError(f"weights: expected an (m, L) table, got shape {w.shape}")
-        return cls(tuple(int(s) for s in sensors), int(lags), tuple(int(c) for c in centres),
-                   tuple(tuple(int(v) for v in row) for row in w.tolist()), int(bias), int(shift))
+        return cls(
+            tuple(int(s) for s in sensors),
+            int(lags),
+            tuple(int(c) for c in centres),
+            tuple(tuple(int(v) for v in row) for row in w.tolist()),
+            int(bias),
+            int(shift),
+        )
 
     @property
     def m(self) -> int:
@@ -81,13 +88,15 @@ def validate(model: FixedModel) -> None:
     if m * lags > MAX_TERMS:
         raise PneumaError(f"{m} sensors x {lags} lags = {m * lags} terms: the accumulator proof allows {MAX_TERMS}")
     if any(not 0 <= s < MAX_SENSORS for s in model.sensors) or any(
-            b <= a for a, b in zip(model.sensors, model.sensors[1:], strict=False)):
+        b <= a for a, b in zip(model.sensors, model.sensors[1:], strict=False)
+    ):
         raise PneumaError(f"sensors {list(model.sensors)}: expected pouch indices 0..4, strictly ascending")
     if len(model.centres) != m or any(not 0 <= c <= COUNT_MAX for c in model.centres):
         raise PneumaError(f"centres {list(model.centres)}: expected {m} values in 0..{COUNT_MAX}")
     if len(model.weights) != m or any(len(row) != lags for row in model.weights):
-        raise PneumaError(f"weights: expected {m} sensors x {lags} lags, got "
-                          f"{[len(row) for row in model.weights]} values per sensor")
+        raise PneumaError(
+            f"weights: expected {m} sensors x {lags} lags, got {[len(row) for row in model.weights]} values per sensor"
+        )
     if any(not INT16_MIN <= w <= INT16_MAX for row in model.weights for w in row):
         raise PneumaError(f"weights: expected int16 values ({INT16_MIN}..{INT16_MAX})")
     if not -BIAS_LIMIT < model.bias < BIAS_LIMIT:
@@ -165,7 +174,7 @@ def emulate(model: FixedModel, raw: ArrayLike) -> Emulation:
     w = model.weight_array()
     acc = np.zeros(n, dtype=np.int64)
     for k in range(lags):
-        acc += padded[lags - 1 - k: lags - 1 - k + n] @ w[:, k]
+        acc += padded[lags - 1 - k : lags - 1 - k + n] @ w[:, k]
     theta, saturated = _finish(acc + np.int64(model.bias), model.shift)
     return Emulation(theta, np.arange(1, n + 1) < lags, saturated)
 
@@ -182,8 +191,9 @@ def emulate_windows(model: FixedModel, windows: ArrayLike) -> Emulation:
     return Emulation(theta, np.zeros(len(theta), dtype=bool), saturated)
 
 
-def emulate_range_flag(sensors: Sequence[int], min_counts: Sequence[int], max_counts: Sequence[int], raw: ArrayLike,
-                       lags: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def emulate_range_flag(
+    sensors: Sequence[int], min_counts: Sequence[int], max_counts: Sequence[int], raw: ArrayLike, lags: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The firmware's ``readout_out_of_range`` (range_check.h, ``shared/readout_format.md`` §8) on ``raw``
     (T, 5) counts by pouch, from a reset on: (flag (T,), below (T, 5), above (T, 5)). A tick is out
     when a sensor's clamped count is below its minimum or above its maximum; the flag holds for

@@ -22,8 +22,9 @@ WIDTH = 120  # .clang-format's column limit
 
 def _comment(text: str, indent: str = "") -> list[str]:
     """``text`` as ``//`` lines within WIDTH columns (continuation lines indented by ``indent``)."""
-    lines = textwrap.wrap(text, width=WIDTH - 3, subsequent_indent=indent, break_on_hyphens=False,
-                          break_long_words=False)
+    lines = textwrap.wrap(
+        text, width=WIDTH - 3, subsequent_indent=indent, break_on_hyphens=False, break_long_words=False
+    )
     return ["// " + line for line in lines]
 
 
@@ -73,24 +74,34 @@ def _metadata(readout: TrainedReadout) -> list[str]:
     unit = "raw ADC counts, clamped to 0..32767" if fm.input == "counts" else f"pressures (psi), {q.counts_per}"
     lines += [f"//   sensors:  {pouches} (indices {indices}), n_tau = {fm.lags} lags at 100 Hz"]
     lines += _comment(f"  input:    {unit}", " " * 12)
-    lines += [f"//   fit:      ridge, alpha = {fm.alpha!r}, on standardised features, bias fitted (scikit-learn)",
-              f"//   split:    {readout.config.get('margin_s', 10.0):g} s discarded at each end of every trial, "
-              "then chronological 70/30 per trial",
-              f"//   samples:  {met['samples_train']} train, {met['samples_test']} test",
-              f"//   NMSE:     train {_g(met['nmse_train'])}, test {_g(met['nmse_test_float'])} (float), "
-              f"test {_g(met['nmse_test_fixed'])} (this fixed-point model)"]
+    lines += [
+        f"//   fit:      ridge, alpha = {fm.alpha!r}, on standardised features, bias fitted (scikit-learn)",
+        f"//   split:    {readout.config.get('margin_s', 10.0):g} s discarded at each end of every trial, "
+        "then chronological 70/30 per trial",
+        f"//   samples:  {met['samples_train']} train, {met['samples_test']} test",
+        f"//   NMSE:     train {_g(met['nmse_train'])}, test {_g(met['nmse_test_float'])} (float), "
+        f"test {_g(met['nmse_test_fixed'])} (this fixed-point model)",
+    ]
     if met.get("max_abs_delta_deg") is not None:
-        lines.append(f"//   fixed vs float on the test set: max |dtheta| = {met['max_abs_delta_deg']:.4f} deg, "
-                     f"NMSE {100 * met['nmse_rel_increase']:+.4f} %, {met['saturated_test_samples']} saturated")
+        lines.append(
+            f"//   fixed vs float on the test set: max |dtheta| = {met['max_abs_delta_deg']:.4f} deg, "
+            f"NMSE {100 * met['nmse_rel_increase']:+.4f} %, {met['saturated_test_samples']} saturated"
+        )
         if met.get("input_rounding_max_deg") is not None:
-            lines += _comment(f"  (both on the counts the firmware reads; the trials' psi differ from those counts' "
-                              f"psi by their own rounding, which moves the float model by up to "
-                              f"{met['input_rounding_max_deg']:.4f} deg)", " " * 4)
+            lines += _comment(
+                f"  (both on the counts the firmware reads; the trials' psi differ from those counts' "
+                f"psi by their own rounding, which moves the float model by up to "
+                f"{met['input_rounding_max_deg']:.4f} deg)",
+                " " * 4,
+            )
     else:
         lines.append("//   fixed vs float: not evaluated (quantised without the trials at hand)")
-    lines += _comment(f"  quantised: {q.scheme} rounding (shared/readout_format.md §4), shift {q.model.shift} "
-                      f"(weights would fit up to {q.shift_limit_weights}), largest |W| = {q.max_abs_weight}, "
-                      f"{q.weights_saturated} weights clamped, {q.centres_clamped} centres clamped", " " * 4)
+    lines += _comment(
+        f"  quantised: {q.scheme} rounding (shared/readout_format.md §4), shift {q.model.shift} "
+        f"(weights would fit up to {q.shift_limit_weights}), largest |W| = {q.max_abs_weight}, "
+        f"{q.weights_saturated} weights clamped, {q.centres_clamped} centres clamped",
+        " " * 4,
+    )
     lines += ["//   no overflow for any input the ADCs can produce (shared/readout_format.md §2):"]
     for line in q.proof.lines():
         lines += _comment("    " + line, " " * 6)
@@ -104,9 +115,11 @@ def targets_missed(readout: TrainedReadout) -> str | None:
     if (met.get("targets") or {}).get("met") is not False:
         return None
     tg = met["targets"]
-    return (f"the fixed-point model misses its targets: max |dtheta| {met['max_abs_delta_deg']:.4f} deg (target "
-            f"{tg['max_abs_delta_deg']}), NMSE {100 * met['nmse_rel_increase']:+.4f} % (target "
-            f"+{100 * tg['rel_nmse_increase']:g} %)")
+    return (
+        f"the fixed-point model misses its targets: max |dtheta| {met['max_abs_delta_deg']:.4f} deg (target "
+        f"{tg['max_abs_delta_deg']}), NMSE {100 * met['nmse_rel_increase']:+.4f} % (target "
+        f"+{100 * tg['rel_nmse_increase']:g} %)"
+    )
 
 
 def generate_header(readout: TrainedReadout, accept_missed_targets: bool = False) -> str:
@@ -127,25 +140,34 @@ def generate_header(readout: TrainedReadout, accept_missed_targets: bool = False
     missed = targets_missed(readout)
     if missed and not accept_missed_targets:
         raise PneumaError(f"no header: {missed} (--accept-missed-targets writes it anyway)")
-    warning = ["//", *_comment(f"WARNING: TARGETS MISSED, accepted with --accept-missed-targets: {missed}.")] \
-        if missed else []
+    warning = (
+        ["//", *_comment(f"WARNING: TARGETS MISSED, accepted with --accept-missed-targets: {missed}.")]
+        if missed
+        else []
+    )
     accept = " --accept-missed-targets" if missed else ""
-    banner = "\n".join([
-        f"// Readout weights, format v{FORMAT_VERSION} (shared/readout_format.md).",
-        "//",
-        *_comment(f"GENERATED by `{readout.command}{accept}`. Do not edit: regenerate with that command (from the "
-                  "directory it names the trials from), or with `host export DIR/model.json` from the model it "
-                  "saved; `--check` compares a header with what the command generates."),
-        *warning,
-        "//",
-        *_comment("A trained readout: the paper's fixed estimator pipeline (tapped delay, standardisation, ridge) "
-                  "folded into the firmware's integers (shared/readout_format.md §4):"),
-        "//   theta-hat [mdeg] = (bias + sum_i sum_k W[i][k] * d_i(t - k) + 2^(shift - 1)) >> shift,",
-        "//   d_i = clamp(count of pouch kReadoutSensors[i], 0, 32767) - kReadoutCentreCounts[i]",
-        "//",
-        *_metadata(readout),
-        *header_lines(readout.input_range, readout.trials, _comment),
-    ])
+    banner = "\n".join(
+        [
+            f"// Readout weights, format v{FORMAT_VERSION} (shared/readout_format.md).",
+            "//",
+            *_comment(
+                f"GENERATED by `{readout.command}{accept}`. Do not edit: regenerate with that command (from the "
+                "directory it names the trials from), or with `host export DIR/model.json` from the model it "
+                "saved; `--check` compares a header with what the command generates."
+            ),
+            *warning,
+            "//",
+            *_comment(
+                "A trained readout: the paper's fixed estimator pipeline (tapped delay, standardisation, ridge) "
+                "folded into the firmware's integers (shared/readout_format.md §4):"
+            ),
+            "//   theta-hat [mdeg] = (bias + sum_i sum_k W[i][k] * d_i(t - k) + 2^(shift - 1)) >> shift,",
+            "//   d_i = clamp(count of pouch kReadoutSensors[i], 0, 32767) - kReadoutCentreCounts[i]",
+            "//",
+            *_metadata(readout),
+            *header_lines(readout.input_range, readout.trials, _comment),
+        ]
+    )
     return render_header(q.model, banner, trained=True, input_range=readout.input_range)
 
 
@@ -155,8 +177,9 @@ def render_header(m: FixedModel, banner: str, trained: bool, input_range: InputR
     ``tools/sim_testweights.py`` gives test weights (``trained=False``) and says so."""
     n = m.m
     ascending = [f"kReadoutSensors[{i}] < kReadoutSensors[{i + 1}]" for i in range(n - 1)]
-    sensors_ok = _assert_chain([*ascending, f"kReadoutSensors[{n - 1}] <= 4"], "pouch indices 0..4, ascending, "
-                               "no repeats")
+    sensors_ok = _assert_chain(
+        [*ascending, f"kReadoutSensors[{n - 1}] <= 4"], "pouch indices 0..4, ascending, no repeats"
+    )
     centres_ok = _assert_chain([f"kReadoutCentreCounts[{i}] >= 0" for i in range(n)], "centres 0..32767 counts")
     return f"""\
 {banner}
@@ -225,8 +248,10 @@ def parse_header(text: str, source: str = "header") -> ParsedHeader:
     except ValueError:
         raise PneumaError(f"{source}: weights format {fmt[1]!r} is not a number") from None
     if version != FORMAT_VERSION:
-        raise PneumaError(f"{source}: weights format {version}, made for an incompatible firmware: this host and "
-                          f"firmware use format {FORMAT_VERSION} (shared/readout_format.md)")
+        raise PneumaError(
+            f"{source}: weights format {version}, made for an incompatible firmware: this host and "
+            f"firmware use format {FORMAT_VERSION} (shared/readout_format.md)"
+        )
     code = re.sub(r"//[^\n]*", "", text)
 
     def scalar(name: str) -> str:
@@ -253,15 +278,24 @@ def parse_header(text: str, source: str = "header") -> ParsedHeader:
         raise PneumaError(f"{source}: kReadoutSensorCount is not the number of kReadoutSensors")
     weights = array("kReadoutWeights")
     if len(weights) != len(sensors) * lags:
-        raise PneumaError(f"{source}: expected {len(sensors) * lags} weights ({len(sensors)} sensors x {lags} "
-                          f"lags), found {len(weights)}")
-    model = FixedModel.of(sensors, lags, array("kReadoutCentreCounts"),
-                          [weights[i * lags:(i + 1) * lags] for i in range(len(sensors))],
-                          integer("kReadoutBias"), integer("kReadoutShift"))
+        raise PneumaError(
+            f"{source}: expected {len(sensors) * lags} weights ({len(sensors)} sensors x {lags} "
+            f"lags), found {len(weights)}"
+        )
+    model = FixedModel.of(
+        sensors,
+        lags,
+        array("kReadoutCentreCounts"),
+        [weights[i * lags : (i + 1) * lags] for i in range(len(sensors))],
+        integer("kReadoutBias"),
+        integer("kReadoutShift"),
+    )
     stated = integer("kReadoutWeightsHash")
     if stated != model.hash:
-        raise PneumaError(f"{source}: kReadoutWeightsHash is 0x{stated:08X} but its numbers hash to "
-                          f"0x{model.hash:08X}: the firmware would refuse it")
+        raise PneumaError(
+            f"{source}: kReadoutWeightsHash is 0x{stated:08X} but its numbers hash to "
+            f"0x{model.hash:08X}: the firmware would refuse it"
+        )
     input_range, provenance = parse_header_range(text, code, model.sensors, source)
     return ParsedHeader(version, scalar("kReadoutTrained") == "true", model, stated, input_range, tuple(provenance))
 
@@ -280,8 +314,11 @@ def check_header(path: str | os.PathLike[str], expected: str) -> str | None:
     ours = parse_header(expected, "generated")
     old, new = text.splitlines(), expected.splitlines()
     line = next((i for i, (a, b) in enumerate(zip(old, new, strict=False)) if a != b), min(len(old), len(new)))
-    what = "the same numbers, other comments" if parsed.model == ours.model else \
-        f"other numbers (hash 0x{parsed.hash:08X}, generated 0x{ours.hash:08X})"
+    what = (
+        "the same numbers, other comments"
+        if parsed.model == ours.model
+        else f"other numbers (hash 0x{parsed.hash:08X}, generated 0x{ours.hash:08X})"
+    )
     if parsed.model == ours.model and parsed.input_range != ours.input_range:
         what = "the same weights, another training range (shared/readout_format.md §8)"
     return f"{p} is not what the command generates: {what}; first difference on line {line + 1}"

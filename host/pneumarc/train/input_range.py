@@ -42,9 +42,13 @@ class InputRange:
     def from_trained(cls, sensors: Sequence[int], lo: Sequence[int], hi: Sequence[int]) -> InputRange:
         """The checked range of trained minima ``lo`` and maxima ``hi``: each widened by its margin, within 0..32767."""
         margins = [margin_counts(a, b) for a, b in zip(lo, hi, strict=True)]
-        return cls(tuple(int(s) for s in sensors), tuple(max(0, int(a) - m) for a, m in zip(lo, margins, strict=True)),
-                   tuple(min(COUNT_MAX, int(b) + m) for b, m in zip(hi, margins, strict=True)),
-                   tuple(int(v) for v in lo), tuple(int(v) for v in hi))
+        return cls(
+            tuple(int(s) for s in sensors),
+            tuple(max(0, int(a) - m) for a, m in zip(lo, margins, strict=True)),
+            tuple(min(COUNT_MAX, int(b) + m) for b, m in zip(hi, margins, strict=True)),
+            tuple(int(v) for v in lo),
+            tuple(int(v) for v in hi),
+        )
 
     def flags(self, raw: Any, lags: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(flag (T,), below (T, 5), above (T, 5)) of ``raw`` (T, 5) counts from a reset on, as the firmware sets
@@ -64,23 +68,29 @@ class InputRange:
 
     def describe(self) -> str:
         """``P1 4485..4559, P2 ...`` (the checked range, counts)."""
-        return ", ".join(f"P{s + 1} {lo}..{hi}" for s, lo, hi in zip(self.sensors, self.min_counts, self.max_counts,
-                                                                     strict=True))
+        return ", ".join(
+            f"P{s + 1} {lo}..{hi}" for s, lo, hi in zip(self.sensors, self.min_counts, self.max_counts, strict=True)
+        )
 
     def to_dict(self) -> dict[str, Any]:
-        return {"sensors": [f"P{s + 1}" for s in self.sensors], "unit": "ADC counts, clamped to 0..32767",
-                "trained_min": list(self.trained_min) if self.trained_min is not None else None,
-                "trained_max": list(self.trained_max) if self.trained_max is not None else None,
-                "margin_rule": f"max({MARGIN_MIN_COUNTS}, ceil(span * {MARGIN_FRACTION:g})) counts each side",
-                "min_counts": list(self.min_counts), "max_counts": list(self.max_counts)}
+        return {
+            "sensors": [f"P{s + 1}" for s in self.sensors],
+            "unit": "ADC counts, clamped to 0..32767",
+            "trained_min": list(self.trained_min) if self.trained_min is not None else None,
+            "trained_max": list(self.trained_max) if self.trained_max is not None else None,
+            "margin_rule": f"max({MARGIN_MIN_COUNTS}, ceil(span * {MARGIN_FRACTION:g})) counts each side",
+            "min_counts": list(self.min_counts),
+            "max_counts": list(self.max_counts),
+        }
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> InputRange:
         try:
             sensors = tuple(int(str(s).lstrip("P")) - 1 for s in d["sensors"])
             lo, hi = (tuple(int(v) for v in d[k]) for k in ("min_counts", "max_counts"))
-            trained = [tuple(int(v) for v in d[k]) if d.get(k) is not None else None
-                       for k in ("trained_min", "trained_max")]
+            trained = [
+                tuple(int(v) for v in d[k]) if d.get(k) is not None else None for k in ("trained_min", "trained_max")
+            ]
             return cls(sensors, lo, hi, *trained)
         except (KeyError, TypeError, ValueError) as e:
             raise PneumaError(f"input range: not a range record ({e})") from None
@@ -94,8 +104,9 @@ def covered_rows(idx: np.ndarray, lags: int, n_rows: int) -> np.ndarray:
     return np.cumsum(edges[:n_rows]) > 0
 
 
-def training_range(samples: Sequence[Any], sensors: Sequence[int], source: str,
-                   calibration: Calibration | None) -> InputRange | None:
+def training_range(
+    samples: Sequence[Any], sensors: Sequence[int], source: str, calibration: Calibration | None
+) -> InputRange | None:
     """The checked range over the training part of ``samples`` (:class:`pneumarc.train.dataset.TrialSamples`),
     in counts; None for a psi model without a calibration (it has no counts, and no header).
 
@@ -112,7 +123,7 @@ def training_range(samples: Sequence[Any], sensors: Sequence[int], source: str,
     lo = np.full(len(sensors), np.inf)
     hi = np.full(len(sensors), -np.inf)
     for s in samples:
-        rows = s.signals[covered_rows(s.idx[:s.n_train], s.lags, len(s.signals))]
+        rows = s.signals[covered_rows(s.idx[: s.n_train], s.lags, len(s.signals))]
         if not len(rows):
             continue
         if source == "psi":
@@ -131,8 +142,10 @@ def provenance(trials: Sequence[dict[str, Any]]) -> list[str]:
     """One line per training trial: ``NAME (sealed, P0 2 psi, circular, recorded 2026-12-14, sha256 89c7...)``."""
     out = []
     for t in trials:
-        bits = [f"topology {t.get('topology') or 'unknown'}",
-                f"P0 {t['p0_psi']:g} psi" if isinstance(t.get("p0_psi"), (int, float)) else "P0 unknown"]
+        bits = [
+            f"topology {t.get('topology') or 'unknown'}",
+            f"P0 {t['p0_psi']:g} psi" if isinstance(t.get("p0_psi"), (int, float)) else "P0 unknown",
+        ]
         if t.get("waveform"):
             bits.append(f"waveform {t['waveform']}")
         if t.get("recorded_utc"):
@@ -149,8 +162,12 @@ def trial_provenance(meta: dict[str, Any]) -> dict[str, Any]:
     trial = trial if isinstance(trial, dict) else {}
     source = source if isinstance(source, dict) else {}
     recorded = trial.get("start_time_utc")
-    return {"topology": trial.get("topology"), "p0_psi": trial.get("p0_psi"), "waveform": trial.get("waveform"),
-            "recorded_utc": recorded if isinstance(recorded, str) else source.get("recorded_utc")}
+    return {
+        "topology": trial.get("topology"),
+        "p0_psi": trial.get("p0_psi"),
+        "waveform": trial.get("waveform"),
+        "recorded_utc": recorded if isinstance(recorded, str) else source.get("recorded_utc"),
+    }
 
 
 # --- in the header ----------------------------------------------------------------------------
@@ -170,7 +187,8 @@ def header_constants(r: InputRange | None) -> str:
         f"constexpr int16_t kReadoutRangeMaxCounts[kReadoutSensorCount] = {{{', '.join(map(str, r.max_counts))}}};\n"
         "static_assert(sizeof(kReadoutRangeMinCounts) == 2 * kReadoutSensorCount &&\n"
         "                  sizeof(kReadoutRangeMaxCounts) == 2 * kReadoutSensorCount,\n"
-        '              "one range per sensor");\n')
+        '              "one range per sensor");\n'
+    )
 
 
 def header_lines(r: InputRange | None, trials: Sequence[dict[str, Any]], wrap: Any) -> list[str]:
@@ -181,11 +199,13 @@ def header_lines(r: InputRange | None, trials: Sequence[dict[str, Any]], wrap: A
     for line in provenance(trials):
         lines += wrap(f"  from:     {line}", " " * 12)
     if r.trained_min is not None and r.trained_max is not None:
-        trained = ", ".join(f"P{s + 1} {a}..{b}" for s, a, b in zip(r.sensors, r.trained_min, r.trained_max,
-                                                                   strict=True))
+        trained = ", ".join(
+            f"P{s + 1} {a}..{b}" for s, a, b in zip(r.sensors, r.trained_min, r.trained_max, strict=True)
+        )
         lines += wrap(f"  trained:  {trained} (clamped counts, every lag of every training sample)", " " * 12)
-    lines += wrap(f"  margin:   max({MARGIN_MIN_COUNTS}, ceil(span / 4)) counts on each side of the trained range",
-                  " " * 12)
+    lines += wrap(
+        f"  margin:   max({MARGIN_MIN_COUNTS}, ceil(span / 4)) counts on each side of the trained range", " " * 12
+    )
     lines += wrap(f"  checked:  {r.describe()}", " " * 12)
     return lines
 
@@ -212,8 +232,9 @@ def _comment_entries(text: str, key: str) -> list[str]:
     return out
 
 
-def parse_header_range(text: str, code: str, sensors: Sequence[int], source: str) -> tuple[InputRange | None,
-                                                                                           list[str]]:
+def parse_header_range(
+    text: str, code: str, sensors: Sequence[int], source: str
+) -> tuple[InputRange | None, list[str]]:
     """The range constants of a header (``code``: its text without comments) and its ``from:`` lines;
     (None, lines) for a header without a range. PneumaError for a range that does not fit the sensors."""
     trials = _comment_entries(text, "from") or _comment_entries(text, "trial")  # `trial:`: a header from before §8
@@ -227,8 +248,9 @@ def parse_header_range(text: str, code: str, sensors: Sequence[int], source: str
         tables.append([int(v) for v in re.findall(r"-?\d+", found[1])])
     lo, hi = tables
     if len(lo) != len(sensors) or len(hi) != len(sensors):
-        raise PneumaError(f"{source}: expected {len(sensors)} range bounds (one per sensor), found {len(lo)} and "
-                          f"{len(hi)}")
+        raise PneumaError(
+            f"{source}: expected {len(sensors)} range bounds (one per sensor), found {len(lo)} and {len(hi)}"
+        )
     if any(not 0 <= a <= b <= COUNT_MAX for a, b in zip(lo, hi, strict=True)):
         raise PneumaError(f"{source}: range {lo}..{hi}: expected 0 <= min <= max <= {COUNT_MAX} per sensor")
     return InputRange(tuple(sensors), tuple(lo), tuple(hi)), trials

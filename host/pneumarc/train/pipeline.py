@@ -79,13 +79,17 @@ def resolve_calibration(which: str | Calibration | None, trials: Sequence[Trial]
     for t in trials:
         c = t.meta.get("calibration") or {}
         if not {"sensor_offset_counts", "sensor_gain_psi_per_count"} <= set(c):
-            raise PneumaError(f"{trial_name(t)}: its metadata has no counts -> psi calibration "
-                              f"({c.get('source', 'none')}); give --calibration nominal if its psi came from the "
-                              "nominal conversion")
+            raise PneumaError(
+                f"{trial_name(t)}: its metadata has no counts -> psi calibration "
+                f"({c.get('source', 'none')}); give --calibration nominal if its psi came from the "
+                "nominal conversion"
+            )
         found.append(Calibration.from_dict(c))
-    if any((f.sensor_offset_counts, f.sensor_gain_psi_per_count) != (found[0].sensor_offset_counts,
-                                                                       found[0].sensor_gain_psi_per_count)
-           for f in found):
+    if any(
+        (f.sensor_offset_counts, f.sensor_gain_psi_per_count)
+        != (found[0].sensor_offset_counts, found[0].sensor_gain_psi_per_count)
+        for f in found
+    ):
         raise PneumaError("the trials' calibrations differ: one readout cannot fold them all")
     return found[0]
 
@@ -97,11 +101,20 @@ def _sha256(path: Path) -> str | None:
         return None
 
 
-def canonical_command(names: Sequence[str], sensors: Sequence[int], lags: int, alpha: float, source: str | None,
-                      calibration: str | None) -> str:
+def canonical_command(
+    names: Sequence[str], sensors: Sequence[int], lags: int, alpha: float, source: str | None, calibration: str | None
+) -> str:
     """The ``host train`` command line that trains this model (no output options)."""
-    parts = ["host train", *names, "--sensors", ",".join(str(s + 1) for s in sensors), "--lags", str(lags),
-             "--alpha", repr(float(alpha))]
+    parts = [
+        "host train",
+        *names,
+        "--sensors",
+        ",".join(str(s + 1) for s in sensors),
+        "--lags",
+        str(lags),
+        "--alpha",
+        repr(float(alpha)),
+    ]
     if source:
         parts += ["--input", source]
     if calibration:
@@ -131,10 +144,13 @@ class TrainedReadout:
         """The machine-readable summary (``host train --json``)."""
         q = self.quantised
         return {
-            "command": self.command, "trials": self.trials, **self.config,
+            "command": self.command,
+            "trials": self.trials,
+            **self.config,
             "pouches": [f"P{s + 1}" for s in self.float_model.sensors],
             **self.metrics,
-            "quantisable": q is not None, "fixed_unavailable": self.fixed_unavailable,
+            "quantisable": q is not None,
+            "fixed_unavailable": self.fixed_unavailable,
             "fixed": q.summary() if q else None,
             "calibration": self.calibration.to_dict() if self.calibration else None,
             "input_range": self.input_range.to_dict() if self.input_range else None,
@@ -159,8 +175,9 @@ class _Stages:
         self.t = now
 
 
-def _count_windows(windows: np.ndarray, sensors: Sequence[int], source: str,
-                   calibration: Calibration | None) -> np.ndarray:
+def _count_windows(
+    windows: np.ndarray, sensors: Sequence[int], source: str, calibration: Calibration | None
+) -> np.ndarray:
     """Windows (n, m, L) of a trial as the raw counts the firmware reads (psi through ``calibration``)."""
     if source == "psi":
         assert calibration is not None
@@ -168,8 +185,9 @@ def _count_windows(windows: np.ndarray, sensors: Sequence[int], source: str,
     return windows.astype(np.int64)
 
 
-def _fixed_predictions(model: Quantised, float_model: FloatModel, samples: TrialSamples, source: str,
-                       calibration: Calibration | None) -> tuple[np.ndarray, np.ndarray, int]:
+def _fixed_predictions(
+    model: Quantised, float_model: FloatModel, samples: TrialSamples, source: str, calibration: Calibration | None
+) -> tuple[np.ndarray, np.ndarray, int]:
     """On a trial's test samples: θ̂ (deg) of the integer model, θ̂ of the float model on the same
     inputs (the counts the firmware reads; for a psi model, those counts back in psi through the
     calibration), and how many integer results saturated."""
@@ -194,11 +212,18 @@ def _nmse_or_none(theta: np.ndarray, theta_hat: np.ndarray) -> float | None:
         return None
 
 
-def train(trials: Sequence[Trial | str | os.PathLike[str]], sensors: Sequence[int] = DEFAULT_SENSORS,
-          lags: int = DEFAULT_LAGS, alpha: float = DEFAULT_ALPHA, source: str = "auto",
-          calibration: str | Calibration | None = None, margin_s: float = MARGIN_S,
-          quantise_model: bool = True, timings: dict[str, float] | None = None,
-          scheme: str = "error-feedback") -> TrainedReadout:
+def train(
+    trials: Sequence[Trial | str | os.PathLike[str]],
+    sensors: Sequence[int] = DEFAULT_SENSORS,
+    lags: int = DEFAULT_LAGS,
+    alpha: float = DEFAULT_ALPHA,
+    source: str = "auto",
+    calibration: str | Calibration | None = None,
+    margin_s: float = MARGIN_S,
+    quantise_model: bool = True,
+    timings: dict[str, float] | None = None,
+    scheme: str = "error-feedback",
+) -> TrainedReadout:
     """The paper's pipeline on ``trials`` (paths or :class:`pneumarc.trial.Trial`), sensors as
     0-based pouch indices; then, when possible, the fixed-point model and its scores.
 
@@ -235,7 +260,7 @@ def train(trials: Sequence[Trial | str | os.PathLike[str]], sensors: Sequence[in
     x_train = np.empty((n_train, lags * len(sensors)))  # one allocation, filled trial by trial
     start = 0
     for s in samples:
-        s.features("train", out=x_train[start:start + s.n_train])
+        s.features("train", out=x_train[start : start + s.n_train])
         start += s.n_train
     y_train = np.concatenate([s.targets("train") for s in samples])
     model = fit(x_train, y_train, sensors, lags, float(alpha), source, overwrite=True)
@@ -252,17 +277,29 @@ def train(trials: Sequence[Trial | str | os.PathLike[str]], sensors: Sequence[in
     if not quantise_model:
         unavailable = "not quantised (quantise_model=False)"
     elif source == "psi" and cal is None:
-        unavailable = ("the model reads pressures (psi): the firmware reads ADC counts, so it is not quantised "
-                       "(give --calibration nominal, or trial, to fold a counts -> psi calibration into it)")
+        unavailable = (
+            "the model reads pressures (psi): the firmware reads ADC counts, so it is not quantised "
+            "(give --calibration nominal, or trial, to fold a counts -> psi calibration into it)"
+        )
     else:
-        quantised = quantise(model, cal if source == "psi" else None, scheme=scheme,
-                             windows=None if scheme == "nearest" else
-                             (_count_windows(s.windows("train"), sensors, source, cal) for s in samples))
+        quantised = quantise(
+            model,
+            cal if source == "psi" else None,
+            scheme=scheme,
+            windows=None
+            if scheme == "nearest"
+            else (_count_windows(s.windows("train"), sensors, source, cal) for s in samples),
+        )
 
     per_trial, fixed_hat, chip_hat, saturated = [], [], [], 0
     for s, hat in zip(samples, test_hat, strict=True):
-        entry = {"name": s.name, **s.info, "samples_train": s.n_train, "samples_test": s.n_test,
-                 "nmse_test_float": _nmse_or_none(s.targets("test"), hat)}
+        entry = {
+            "name": s.name,
+            **s.info,
+            "samples_train": s.n_train,
+            "samples_test": s.n_test,
+            "nmse_test_float": _nmse_or_none(s.targets("test"), hat),
+        }
         if quantised is not None:
             fh, ch, sat = _fixed_predictions(quantised, model, s, source, cal)
             fixed_hat.append(fh)
@@ -272,19 +309,26 @@ def train(trials: Sequence[Trial | str | os.PathLike[str]], sensors: Sequence[in
             entry["max_abs_delta_deg"] = float(np.max(np.abs(fh - ch)))
         per_trial.append(entry)
 
-    metrics: dict[str, Any] = {"samples_train": int(len(y_train)), "samples_test": int(len(y_test)),
-                               "nmse_train": nmse_train, "nmse_test_float": nmse_test, "nmse_test_fixed": None,
-                               "nmse_rel_increase": None, "max_abs_delta_deg": None, "saturated_test_samples": None,
-                               "input_rounding_max_deg": None,
-                               "targets": {"rel_nmse_increase": TARGET_REL_NMSE,
-                                           "max_abs_delta_deg": TARGET_MAX_DELTA_DEG, "met": None}}
+    metrics: dict[str, Any] = {
+        "samples_train": int(len(y_train)),
+        "samples_test": int(len(y_test)),
+        "nmse_train": nmse_train,
+        "nmse_test_float": nmse_test,
+        "nmse_test_fixed": None,
+        "nmse_rel_increase": None,
+        "max_abs_delta_deg": None,
+        "saturated_test_samples": None,
+        "input_rounding_max_deg": None,
+        "targets": {"rel_nmse_increase": TARGET_REL_NMSE, "max_abs_delta_deg": TARGET_MAX_DELTA_DEG, "met": None},
+    }
     if quantised is not None:
         fixed_all, chip_all = np.concatenate(fixed_hat), np.concatenate(chip_hat)
         nmse_fixed, nmse_chip = nmse(y_test, fixed_all), nmse(y_test, chip_all)
         delta = float(np.max(np.abs(fixed_all - chip_all)))
         rel = (nmse_fixed - nmse_chip) / nmse_chip if nmse_chip > 0 else 0.0
-        metrics.update(nmse_test_fixed=nmse_fixed, nmse_rel_increase=rel, max_abs_delta_deg=delta,
-                       saturated_test_samples=saturated)
+        metrics.update(
+            nmse_test_fixed=nmse_fixed, nmse_rel_increase=rel, max_abs_delta_deg=delta, saturated_test_samples=saturated
+        )
         if source == "psi":  # the log's psi vs the whole counts the firmware would read: the log's rounding
             metrics["input_rounding_max_deg"] = float(np.max(np.abs(chip_all - float_hat)))
         metrics["targets"]["met"] = bool(rel <= TARGET_REL_NMSE and delta <= TARGET_MAX_DELTA_DEG)
@@ -293,13 +337,22 @@ def train(trials: Sequence[Trial | str | os.PathLike[str]], sensors: Sequence[in
 
     names = [s.name for s in samples]
     cal_name = calibration if isinstance(calibration, str) else (cal.source if cal else None)
-    command = canonical_command(names, sensors, lags, float(alpha),
-                                None if requested_source == "auto" else source, cal_name)
-    trials_meta = [{"name": s.name, "rows": s.info["rows"], "sha256": _sha256(t.paths.csv), **trial_provenance(t.meta)}
-                   for s, t in zip(samples, trial_list, strict=True)]
+    command = canonical_command(
+        names, sensors, lags, float(alpha), None if requested_source == "auto" else source, cal_name
+    )
+    trials_meta = [
+        {"name": s.name, "rows": s.info["rows"], "sha256": _sha256(t.paths.csv), **trial_provenance(t.meta)}
+        for s, t in zip(samples, trial_list, strict=True)
+    ]
     in_range = training_range(samples, sensors, source, cal) if quantised is not None else None
-    config = {"sensors": list(sensors), "lags": lags, "alpha": float(alpha), "input": source, "margin_s": margin_s,
-              "split": "chronological per trial: the first floor(0.7 n) samples train, the rest test"}
+    config = {
+        "sensors": list(sensors),
+        "lags": lags,
+        "alpha": float(alpha),
+        "input": source,
+        "margin_s": margin_s,
+        "split": "chronological per trial: the first floor(0.7 n) samples train, the rest test",
+    }
     return TrainedReadout(model, quantised, unavailable, command, trials_meta, metrics, cal, config, in_range)
 
 
@@ -330,15 +383,36 @@ def load(path: str | os.PathLike[str]) -> TrainedReadout:
         quantised = quantise(model, cal if model.input == "psi" else None, scheme="nearest")
         stored = (t.get("fixed") or {}).get("model", {})
         if stored.get("hash") != f"0x{quantised.model.hash:08X}":
-            raise PneumaError(f"{p}: its fixed-point model (hash {stored.get('hash')}) is not the one its float "
-                              f"model folds into (0x{quantised.model.hash:08X}): the file was edited")
-    metric_keys = ("samples_train", "samples_test", "nmse_train", "nmse_test_float", "nmse_test_fixed",
-                   "nmse_rel_increase", "max_abs_delta_deg", "saturated_test_samples", "input_rounding_max_deg",
-                   "targets", "per_trial")
+            raise PneumaError(
+                f"{p}: its fixed-point model (hash {stored.get('hash')}) is not the one its float "
+                f"model folds into (0x{quantised.model.hash:08X}): the file was edited"
+            )
+    metric_keys = (
+        "samples_train",
+        "samples_test",
+        "nmse_train",
+        "nmse_test_float",
+        "nmse_test_fixed",
+        "nmse_rel_increase",
+        "max_abs_delta_deg",
+        "saturated_test_samples",
+        "input_rounding_max_deg",
+        "targets",
+        "per_trial",
+    )
     config_keys = ("sensors", "lags", "alpha", "input", "margin_s", "split")
     in_range = InputRange.from_dict(t["input_range"]) if t.get("input_range") else None
-    return TrainedReadout(model, quantised, t.get("fixed_unavailable"), t["command"], list(t.get("trials", [])),
-                          {k: t.get(k) for k in metric_keys}, cal, {k: t.get(k) for k in config_keys}, in_range)
+    return TrainedReadout(
+        model,
+        quantised,
+        t.get("fixed_unavailable"),
+        t["command"],
+        list(t.get("trials", [])),
+        {k: t.get(k) for k in metric_keys},
+        cal,
+        {k: t.get(k) for k in config_keys},
+        in_range,
+    )
 
 
 def with_calibration(readout: TrainedReadout, which: str = "nominal") -> TrainedReadout:
@@ -347,15 +421,39 @@ def with_calibration(readout: TrainedReadout, which: str = "nominal") -> Trained
     if readout.float_model.input != "psi":
         raise PneumaError("--calibration applies to a model over psi; this one reads ADC counts already")
     if which != "nominal":
-        raise PneumaError(f"--calibration {which!r}: a saved model can only be folded through the nominal one "
-                          "(train again with --calibration trial to use the trials' own)")
+        raise PneumaError(
+            f"--calibration {which!r}: a saved model can only be folded through the nominal one "
+            "(train again with --calibration trial to use the trials' own)"
+        )
     cal = Calibration.nominal(0)
     q = quantise(readout.float_model, cal)
     metrics = {**readout.metrics, "nmse_test_fixed": None, "nmse_rel_increase": None, "max_abs_delta_deg": None}
-    return TrainedReadout(readout.float_model, q, None, f"{readout.command} --calibration {which}",
-                          readout.trials, metrics, cal, readout.config)  # no range: the trials are not at hand
+    return TrainedReadout(
+        readout.float_model,
+        q,
+        None,
+        f"{readout.command} --calibration {which}",
+        readout.trials,
+        metrics,
+        cal,
+        readout.config,
+    )  # no range: the trials are not at hand
 
 
-__all__ = ["CALIBRATIONS", "DEFAULT_ALPHA", "DEFAULT_LAGS", "DEFAULT_SENSORS", "TrainedReadout", "canonical_command",
-           "check_lags", "check_sensors", "load", "parse_sensors", "resolve_calibration", "save", "train",
-           "with_calibration", "load_model"]
+__all__ = [
+    "CALIBRATIONS",
+    "DEFAULT_ALPHA",
+    "DEFAULT_LAGS",
+    "DEFAULT_SENSORS",
+    "TrainedReadout",
+    "canonical_command",
+    "check_lags",
+    "check_sensors",
+    "load",
+    "parse_sensors",
+    "resolve_calibration",
+    "save",
+    "train",
+    "with_calibration",
+    "load_model",
+]

@@ -13,8 +13,16 @@ from scipy.linalg import solve_triangular
 
 from pneumarc.calibration import Calibration
 from pneumarc.errors import PneumaError
-from pneumarc.train.fixed import (ACC_LIMIT, BIAS_LIMIT, COUNT_MAX, INT16_MAX, INT32_MAX, INT32_MIN, MAX_SHIFT,
-                                  FixedModel)
+from pneumarc.train.fixed import (
+    ACC_LIMIT,
+    BIAS_LIMIT,
+    COUNT_MAX,
+    INT16_MAX,
+    INT32_MAX,
+    INT32_MIN,
+    MAX_SHIFT,
+    FixedModel,
+)
 from pneumarc.train.ridge import FloatModel
 
 MDEG_PER_DEG = 1000
@@ -55,8 +63,11 @@ class OverflowProof:
     def lines(self) -> list[str]:
         """The proof in a few lines of text (for the CLI and the header's comments)."""
         acc = max(-self.acc_min, self.acc_max)
-        sat = ("can saturate: some ADC input drives it past int32; the firmware clips and flags it"
-               if self.can_saturate else f"cannot saturate: {self.theta_headroom_bits:.1f} bits below int32")
+        sat = (
+            "can saturate: some ADC input drives it past int32; the firmware clips and flags it"
+            if self.can_saturate
+            else f"cannot saturate: {self.theta_headroom_bits:.1f} bits below int32"
+        )
         return [
             f"accumulator: |acc| <= {acc:,} for every ADC input, under 2^39 = {ACC_LIMIT:,} "
             f"(AVR 40-bit register) by {self.acc_headroom_bits:.1f} bits "
@@ -82,9 +93,15 @@ class Quantised:
 
     def summary(self) -> dict:
         d = asdict(self)
-        d["model"] = {"sensors": list(self.model.sensors), "lags": self.model.lags,
-                      "centres": list(self.model.centres), "weights": [list(r) for r in self.model.weights],
-                      "bias": self.model.bias, "shift": self.model.shift, "hash": f"0x{self.model.hash:08X}"}
+        d["model"] = {
+            "sensors": list(self.model.sensors),
+            "lags": self.model.lags,
+            "centres": list(self.model.centres),
+            "weights": [list(r) for r in self.model.weights],
+            "bias": self.model.bias,
+            "shift": self.model.shift,
+            "hash": f"0x{self.model.hash:08X}",
+        }
         d["proof"] = {**asdict(self.proof), "holds": self.proof.holds}
         for k, v in d["proof"].items():
             if isinstance(v, float) and math.isinf(v):
@@ -99,9 +116,11 @@ def counts_domain(model: FloatModel, calibration: Calibration | None) -> tuple[n
     if model.input != "psi":
         raise PneumaError(f"model input {model.input!r}: expected counts or psi")
     if calibration is None:
-        raise PneumaError("this model reads pressures (psi), not the ADC counts the firmware reads: it can be "
-                          "quantised only with a counts -> psi calibration (--calibration nominal, or trial when "
-                          "the trial's metadata has per-pouch offsets and gains)")
+        raise PneumaError(
+            "this model reads pressures (psi), not the ADC counts the firmware reads: it can be "
+            "quantised only with a counts -> psi calibration (--calibration nominal, or trial when "
+            "the trial's metadata has per-pouch offsets and gains)"
+        )
     offset = np.asarray(calibration.sensor_offset_counts, dtype=float)[list(model.sensors)]
     gain = np.asarray(calibration.sensor_gain_psi_per_count, dtype=float)[list(model.sensors)]
     if np.any(~np.isfinite(gain)) or np.any(gain <= 0) or np.any(~np.isfinite(offset)):
@@ -124,9 +143,20 @@ def _prove(model: FixedModel) -> OverflowProof:
     acc = max(-acc_min, acc_max)
     y = max(-y_min, y_max)
     theta = max(-t_min, t_max)
-    return OverflowProof(acc_min, acc_max, ACC_LIMIT, _bits(ACC_LIMIT, acc), model.m * model.lags * 32768 * 32767,
-                         y_min, y_max, _bits(ROUND_LIMIT, y), t_min, t_max, _bits(INT32_MAX, theta),
-                         t_min < INT32_MIN or t_max > INT32_MAX)
+    return OverflowProof(
+        acc_min,
+        acc_max,
+        ACC_LIMIT,
+        _bits(ACC_LIMIT, acc),
+        model.m * model.lags * 32768 * 32767,
+        y_min,
+        y_max,
+        _bits(ROUND_LIMIT, y),
+        t_min,
+        t_max,
+        _bits(INT32_MAX, theta),
+        t_min < INT32_MIN or t_max > INT32_MAX,
+    )
 
 
 def _feature_name(sensors: Sequence[int], i: int, k: int) -> str:
@@ -182,12 +212,17 @@ def _error_feedback(target: np.ndarray, moments: np.ndarray) -> tuple[np.ndarray
             v, clamped = int(math.copysign(INT16_MAX, v)), clamped + 1
         q[j] = v
         err = (w[j] - v) / u[j, j]
-        w[j + 1:] -= err * u[j, j + 1:]
+        w[j + 1 :] -= err * u[j, j + 1 :]
     return q, clamped
 
 
-def quantise(model: FloatModel, calibration: Calibration | None = None, shift: int | None = None,
-             windows: Iterable[np.ndarray] | None = None, scheme: str | None = None) -> Quantised:
+def quantise(
+    model: FloatModel,
+    calibration: Calibration | None = None,
+    shift: int | None = None,
+    windows: Iterable[np.ndarray] | None = None,
+    scheme: str | None = None,
+) -> Quantised:
     """The fixed-point model of ``model`` (below); ``shift`` forces a shift (tests).
 
     ``windows``, the training samples as raw counts (n, m, L) (an iterable of arrays, one per
@@ -254,26 +289,34 @@ def quantise(model: FloatModel, calibration: Calibration | None = None, shift: i
         names = ", ".join(_feature_name(model.sensors, i, k) for i, k in too_big[:3])
         more = f" and {len(too_big) - 3} more" if len(too_big) > 3 else ""
         worst = float(np.max(np.abs(w_mdeg)))
-        raise PneumaError(f"cannot quantise: {names}{more} exceed int16 even at shift 0 (largest |W| = "
-                          f"{worst:,.0f} mdeg per count, limit {INT16_MAX}); the largest safe scaling is shift "
-                          f"{limit if limit is not None else '< -63'}, below the format's minimum of 0")
-    candidates = [s for s in range(min(limit, MAX_SHIFT), -1, -1)
-                  if abs(int(math.floor(b_mdeg * 2.0**s + 0.5))) < BIAS_LIMIT]
+        raise PneumaError(
+            f"cannot quantise: {names}{more} exceed int16 even at shift 0 (largest |W| = "
+            f"{worst:,.0f} mdeg per count, limit {INT16_MAX}); the largest safe scaling is shift "
+            f"{limit if limit is not None else '< -63'}, below the format's minimum of 0"
+        )
+    candidates = [
+        s for s in range(min(limit, MAX_SHIFT), -1, -1) if abs(int(math.floor(b_mdeg * 2.0**s + 0.5))) < BIAS_LIMIT
+    ]
     if shift is not None:
         if not 0 <= shift <= MAX_SHIFT:
             raise PneumaError(f"shift {shift}: expected 0..{MAX_SHIFT}")
         if not fits(shift) or abs(int(math.floor(b_mdeg * 2.0**shift + 0.5))) >= BIAS_LIMIT:
-            raise PneumaError(f"shift {shift} does not fit the format: the largest that does is "
-                              f"{candidates[0] if candidates else 'none'}")
+            raise PneumaError(
+                f"shift {shift} does not fit the format: the largest that does is "
+                f"{candidates[0] if candidates else 'none'}"
+            )
         tried = [shift]
     elif not candidates:
-        raise PneumaError(f"cannot quantise: the bias {b_mdeg:,.0f} mdeg exceeds 2^46 at every shift that "
-                          f"fits the weights (0..{min(limit, MAX_SHIFT)})")
+        raise PneumaError(
+            f"cannot quantise: the bias {b_mdeg:,.0f} mdeg exceeds 2^46 at every shift that "
+            f"fits the weights (0..{min(limit, MAX_SHIFT)})"
+        )
     else:
         tried = candidates[:2] if scheme == "error-feedback" else candidates[:1]
     real = np.append(w_mdeg.ravel(), b_mdeg)
-    moments, n_samples = (second_moments(centres.tolist(), windows)
-                          if scheme == "error-feedback" and windows is not None else (None, 0))
+    moments, n_samples = (
+        second_moments(centres.tolist(), windows) if scheme == "error-feedback" and windows is not None else (None, 0)
+    )
     best = None
     for s in tried:
         if moments is None:
@@ -292,8 +335,17 @@ def quantise(model: FloatModel, calibration: Calibration | None = None, shift: i
     chosen, q, rms, clamped = best
     weights = q[:-1].reshape(m, lags)
     fixed = FixedModel.of(model.sensors, lags, centres.tolist(), weights, int(q[-1]), chosen)
-    return Quantised(fixed, limit, int(np.max(np.abs(weights), initial=0)), clamped, centres_clamped,
-                     _prove(fixed), counts_per, scheme, rms)
+    return Quantised(
+        fixed,
+        limit,
+        int(np.max(np.abs(weights), initial=0)),
+        clamped,
+        centres_clamped,
+        _prove(fixed),
+        counts_per,
+        scheme,
+        rms,
+    )
 
 
 def restore(model: FloatModel, calibration: Calibration | None, stored: dict) -> Quantised:
@@ -308,13 +360,28 @@ def restore(model: FloatModel, calibration: Calibration | None, stored: dict) ->
         scheme, rms = str(stored["scheme"]), stored.get("train_rms_mdeg")
     except (KeyError, TypeError, ValueError) as e:
         raise PneumaError(f"the stored fixed-point model is malformed ({type(e).__name__}: {e})") from None
-    if scheme not in SCHEMES or stated != fixed.hash or fixed.centres != ref.model.centres or \
-            fixed.sensors != ref.model.sensors or fixed.lags != ref.model.lags:
-        raise PneumaError(f"the stored fixed-point model (hash {d['hash']}) is not one its float model folds into: "
-                          "the file was edited")
-    return Quantised(fixed, ref.shift_limit_weights, int(np.max(np.abs(fixed.weight_array()), initial=0)),
-                     int(stored.get("weights_saturated", 0)), ref.centres_clamped, _prove(fixed), ref.counts_per,
-                     scheme, None if rms is None else float(rms))
+    if (
+        scheme not in SCHEMES
+        or stated != fixed.hash
+        or fixed.centres != ref.model.centres
+        or fixed.sensors != ref.model.sensors
+        or fixed.lags != ref.model.lags
+    ):
+        raise PneumaError(
+            f"the stored fixed-point model (hash {d['hash']}) is not one its float model folds into: "
+            "the file was edited"
+        )
+    return Quantised(
+        fixed,
+        ref.shift_limit_weights,
+        int(np.max(np.abs(fixed.weight_array()), initial=0)),
+        int(stored.get("weights_saturated", 0)),
+        ref.centres_clamped,
+        _prove(fixed),
+        ref.counts_per,
+        scheme,
+        None if rms is None else float(rms),
+    )
 
 
 def psi_to_counts(windows: np.ndarray, sensors: Sequence[int], calibration: Calibration) -> np.ndarray:

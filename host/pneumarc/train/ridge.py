@@ -59,8 +59,10 @@ class FloatModel:
         """θ̂ in degrees for features (n, L*m), as StandardScaler.transform then Ridge.predict."""
         x = np.array(features, dtype=float)  # a copy: standardised in place below, as sklearn does
         if x.ndim != 2 or x.shape[1] != self.m * self.lags:
-            raise PneumaError(f"expected {self.m * self.lags} features ({self.m} sensors x {self.lags} lags), "
-                              f"got {x.shape[1] if x.ndim == 2 else x.shape}")
+            raise PneumaError(
+                f"expected {self.m * self.lags} features ({self.m} sensors x {self.lags} lags), "
+                f"got {x.shape[1] if x.ndim == 2 else x.shape}"
+            )
         x -= self.mean
         x /= self.scale
         return x @ self.coef + self.intercept
@@ -73,9 +75,13 @@ class FloatModel:
 
     def to_dict(self) -> dict[str, Any]:
         return {
-            "format": MODEL_FORMAT, "format_version": MODEL_FORMAT_VERSION,
-            "sensors": list(self.sensors), "pouches": [f"P{s + 1}" for s in self.sensors],
-            "lags": self.lags, "alpha": self.alpha, "input": self.input,
+            "format": MODEL_FORMAT,
+            "format_version": MODEL_FORMAT_VERSION,
+            "sensors": list(self.sensors),
+            "pouches": [f"P{s + 1}" for s in self.sensors],
+            "lags": self.lags,
+            "alpha": self.alpha,
+            "input": self.input,
             "features": "lag-major: x = [S(t), S(t-1), ..., S(t-L+1)], feature k*m+i = sensors[i] k ticks ago",
             "scaler": {"mean": self.mean.tolist(), "scale": self.scale.tolist()},
             "ridge": {"coef": self.coef.tolist(), "intercept": self.intercept},
@@ -86,26 +92,43 @@ class FloatModel:
         if d.get("format") != MODEL_FORMAT:
             raise PneumaError(f"{source}: not a PneumaRC readout model (format {d.get('format')!r})")
         if d.get("format_version") != MODEL_FORMAT_VERSION:
-            raise PneumaError(f"{source}: model format version {d.get('format_version')}, this host reads "
-                              f"version {MODEL_FORMAT_VERSION}")
+            raise PneumaError(
+                f"{source}: model format version {d.get('format_version')}, this host reads "
+                f"version {MODEL_FORMAT_VERSION}"
+            )
         try:
-            model = cls(tuple(int(s) for s in d["sensors"]), int(d["lags"]), float(d["alpha"]), str(d["input"]),
-                        np.array(d["scaler"]["mean"], dtype=float), np.array(d["scaler"]["scale"], dtype=float),
-                        np.array(d["ridge"]["coef"], dtype=float), float(d["ridge"]["intercept"]))
+            model = cls(
+                tuple(int(s) for s in d["sensors"]),
+                int(d["lags"]),
+                float(d["alpha"]),
+                str(d["input"]),
+                np.array(d["scaler"]["mean"], dtype=float),
+                np.array(d["scaler"]["scale"], dtype=float),
+                np.array(d["ridge"]["coef"], dtype=float),
+                float(d["ridge"]["intercept"]),
+            )
         except (KeyError, TypeError, ValueError) as e:
             raise PneumaError(f"{source}: malformed model ({type(e).__name__}: {e})") from None
         n = model.m * model.lags
         if any(len(a) != n for a in (model.mean, model.scale, model.coef)):
-            raise PneumaError(f"{source}: expected {n} means, scales and coefficients ({model.m} sensors x "
-                              f"{model.lags} lags)")
+            raise PneumaError(
+                f"{source}: expected {n} means, scales and coefficients ({model.m} sensors x {model.lags} lags)"
+            )
         values = np.concatenate([model.mean, model.scale, model.coef, [model.intercept]])
         if not np.all(np.isfinite(values)) or np.any(model.scale <= 0):
             raise PneumaError(f"{source}: non-finite numbers or non-positive scales in the model")
         return model
 
 
-def fit(features: np.ndarray, theta: np.ndarray, sensors: Sequence[int], lags: int, alpha: float,
-        source: str, overwrite: bool = False) -> FloatModel:
+def fit(
+    features: np.ndarray,
+    theta: np.ndarray,
+    sensors: Sequence[int],
+    lags: int,
+    alpha: float,
+    source: str,
+    overwrite: bool = False,
+) -> FloatModel:
     """StandardScaler + Ridge(alpha) on the training samples; returns the fitted model.
 
     ``overwrite=True`` lets both work in place on ``features`` (``copy=False``, ``copy_X=False``),
@@ -127,9 +150,16 @@ def fit(features: np.ndarray, theta: np.ndarray, sensors: Sequence[int], lags: i
     z = scaler.fit_transform(features)
     ridge = Ridge(alpha=alpha, fit_intercept=True, copy_X=not overwrite)
     ridge.fit(z, theta)
-    return FloatModel(tuple(int(s) for s in sensors), int(lags), float(alpha), source,
-                      np.asarray(scaler.mean_, dtype=float).copy(), np.asarray(scaler.scale_, dtype=float).copy(),
-                      np.asarray(ridge.coef_, dtype=float).copy(), float(ridge.intercept_))
+    return FloatModel(
+        tuple(int(s) for s in sensors),
+        int(lags),
+        float(alpha),
+        source,
+        np.asarray(scaler.mean_, dtype=float).copy(),
+        np.asarray(scaler.scale_, dtype=float).copy(),
+        np.asarray(ridge.coef_, dtype=float).copy(),
+        float(ridge.intercept_),
+    )
 
 
 def save_json(path: Path, obj: dict[str, Any]) -> None:

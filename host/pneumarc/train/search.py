@@ -74,8 +74,12 @@ class Candidate:
         return ",".join(str(s + 1) for s in self.sensors)
 
     def to_dict(self) -> dict:
-        return {**asdict(self), "sensors": list(self.sensors), "pouches": self.pouches,
-                "tick_percent": 100.0 * self.cycles / TICK_CYCLES}
+        return {
+            **asdict(self),
+            "sensors": list(self.sensors),
+            "pouches": self.pouches,
+            "tick_percent": 100.0 * self.cycles / TICK_CYCLES,
+        }
 
 
 def subsets(max_sensors: int = 5) -> list[tuple[int, ...]]:
@@ -83,9 +87,14 @@ def subsets(max_sensors: int = 5) -> list[tuple[int, ...]]:
     return [c for m in range(1, max_sensors + 1) for c in itertools.combinations(range(5), m)]
 
 
-def search(trials: Sequence[Trial | str | os.PathLike[str]], lags: Sequence[int] = DEFAULT_LAGS,
-           sensor_sets: Sequence[Sequence[int]] | None = None, alpha: float = 0.01, source: str = "auto",
-           calibration: str | None = None) -> list[Candidate]:
+def search(
+    trials: Sequence[Trial | str | os.PathLike[str]],
+    lags: Sequence[int] = DEFAULT_LAGS,
+    sensor_sets: Sequence[Sequence[int]] | None = None,
+    alpha: float = 0.01,
+    source: str = "auto",
+    calibration: str | None = None,
+) -> list[Candidate]:
     """Trains every sensor subset x lag count; candidates sorted by cycles, the Pareto front marked.
 
     Every configuration is trained and scored by the very pipeline ``host train --sensors S --lags L``
@@ -118,9 +127,17 @@ def search(trials: Sequence[Trial | str | os.PathLike[str]], lags: Sequence[int]
         for n_lags in lags:
             r = train(trials, s, int(n_lags), alpha, source, calibration)
             m = len(s)
-            found.append(Candidate(tuple(s), int(n_lags), r.metrics["nmse_test_float"], r.metrics["nmse_test_fixed"],
-                                   readout_cycles(m, int(n_lags)), flash_bytes(m, int(n_lags)),
-                                   ram_bytes(m, int(n_lags))))
+            found.append(
+                Candidate(
+                    tuple(s),
+                    int(n_lags),
+                    r.metrics["nmse_test_float"],
+                    r.metrics["nmse_test_fixed"],
+                    readout_cycles(m, int(n_lags)),
+                    flash_bytes(m, int(n_lags)),
+                    ram_bytes(m, int(n_lags)),
+                )
+            )
     found.sort(key=lambda c: (c.cycles, c.nmse_test_float))
     marked, best = [], float("inf")
     for c in found:

@@ -20,8 +20,15 @@ def _rng(rng: int | np.random.Generator | None) -> np.random.Generator:
     return rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
 
 
-def synthetic_ticks(seconds: float = 200.0, rng: int | np.random.Generator | None = None, *, arm: int = 0,
-                    p0_psi: float = 2.0, pmax_psi: float = 10.0, period_s: float = 10.0) -> dict[str, np.ndarray]:
+def synthetic_ticks(
+    seconds: float = 200.0,
+    rng: int | np.random.Generator | None = None,
+    *,
+    arm: int = 0,
+    p0_psi: float = 2.0,
+    pmax_psi: float = 10.0,
+    period_s: float = 10.0,
+) -> dict[str, np.ndarray]:
     """The tick columns of one synthetic trial. ``arm`` seeds the reservoir's
     gains, time constants and θ map (the same arm for every trial that passes the same one);
     ``rng`` the noise.
@@ -58,19 +65,36 @@ def synthetic_ticks(seconds: float = 200.0, rng: int | np.random.Generator | Non
     delayed = np.vstack([psi[:8], psi[:-8]])  # θ lags the pressures by 80 ms
     theta = 5 + 1.5 * (delayed - p0_psi) @ shape + 0.05 * ((psi - p0_psi) @ shape) ** 2
     theta += g.normal(0, 0.3, size=n)
-    ticks = {"t_s": t, "device_time_us": np.round(t * 1e6), "seq": (np.arange(n) + np.arange(n) // 100) % 65536.0,
-             **{f"count_{i + 1}": counts[:, i] for i in range(5)}, **{f"p{i + 1}_psi": psi[:, i] for i in range(5)},
-             "theta_deg": theta, "mocap_valid": np.ones(n)}
+    ticks = {
+        "t_s": t,
+        "device_time_us": np.round(t * 1e6),
+        "seq": (np.arange(n) + np.arange(n) // 100) % 65536.0,
+        **{f"count_{i + 1}": counts[:, i] for i in range(5)},
+        **{f"p{i + 1}_psi": psi[:, i] for i in range(5)},
+        "theta_deg": theta,
+        "mocap_valid": np.ones(n),
+    }
     return ticks
 
 
-def synthetic_trial(name: str | os.PathLike[str] = "synthetic", seconds: float = 200.0,
-                    rng: int | np.random.Generator | None = None, *, arm: int = 0, **kwargs: float) -> Trial:
+def synthetic_trial(
+    name: str | os.PathLike[str] = "synthetic",
+    seconds: float = 200.0,
+    rng: int | np.random.Generator | None = None,
+    *,
+    arm: int = 0,
+    **kwargs: float,
+) -> Trial:
     """A synthetic trial in memory, named ``name`` (nothing is written); ``arm`` and the keywords
     (``p0_psi``, ``pmax_psi``, ``period_s``) are :func:`synthetic_ticks`'s."""
     ticks = synthetic_ticks(seconds, rng, arm=arm, **kwargs)
-    meta = {"format": "pneumarc-trial", "format_version": 1, "complete": True,
-            "source": {"kind": "synthetic"}, "calibration": Calibration.nominal(0).to_dict()}
+    meta = {
+        "format": "pneumarc-trial",
+        "format_version": 1,
+        "complete": True,
+        "source": {"kind": "synthetic"},
+        "calibration": Calibration.nominal(0).to_dict(),
+    }
     return Trial(TrialPaths.of(name), meta, ticks, {})
 
 
