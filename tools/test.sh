@@ -9,12 +9,13 @@
 #
 #   bash tools/test.sh --quick   the everyday loop (under 3 minutes): setup (a few seconds when
 #                                all is there), then QUICK_SUITES: generated files, googletest
-#                                without sanitizers, clang-format, ruff, and the pytest tests not
-#                                marked slow, avr or rig (markers in pyproject.toml). CI runs all.
+#                                without sanitizers, clang-format, ruff, ruff format, mypy, and
+#                                the pytest tests not marked slow, avr or rig (markers in
+#                                pyproject.toml). CI runs all.
 #
 #   PNEUMARC_PIO_ONLINE=1     use the stock PlatformIO envs (native, uno, megaatmega2560) and
 #                             the registry, instead of the offline_* twins
-#   PNEUMARC_LINT_STRICT=0    report clang-format and ruff findings without counting them as
+#   PNEUMARC_LINT_STRICT=0    report clang-format, ruff and mypy findings without counting them as
 #                             failures (the default, 1, counts them: style is part of the tests)
 set -uo pipefail
 cd "$(dirname "$0")/.." || exit 1
@@ -133,32 +134,50 @@ suite_avr() {  # firmware builds; the flash/RAM lines are PlatformIO's checkprog
   done
 }
 
-suite_clang_format() {  # Google style, 120 columns (.clang-format)
-  local f bad=()
-  while IFS= read -r f; do
-    # Generated files are checked against their generator (suite_generated), not restyled.
-    head -n 3 "$f" | grep -q 'GENERATED' && continue
-    clang-format --dry-run -Werror "$f" >/dev/null 2>&1 || bad+=("$f")
-  done < <(find firmware tests/firmware sim tests/sim tests/simavr tools/simavr tools/fuzz_firmware -type f \( -name '*.[ch]' -o -name '*.[ch]pp' -o -name '*.cc' -o -name '*.inc' \) | sort)
-  if ((${#bad[@]})); then
-    printf '  needs clang-format -i: %s\n' "${bad[@]}"
-    lint_result clang-format 0 "${#bad[@]} file(s) not formatted"
-  else
+suite_clang_format() {  # Google style, 120 columns (.clang-format); generated files skipped
+  local out
+  if out=$(bash tools/clang_format_check.sh); then
     lint_result clang-format 1 "all files formatted"
+  else
+    echo "$out"
+    lint_result clang-format 0 "$(grep -c 'needs clang-format' <<<"$out") file(s) not formatted"
   fi
 }
 
-suite_ruff() {  # lint with bugbear (ruff.toml) over tools/, host/, tests/, platforms/
-  local dirs=() d
-  for d in tools host tests platforms; do [ -d "$d" ] && dirs+=("$d"); done
-  if [ -z "$(find "${dirs[@]}" -name '*.py' -print -quit 2>/dev/null)" ]; then
-    note ruff "no Python files"
-    return
-  fi
+# The Python trees that ruff checks and formats (ruff.toml).
+python_dirs() {
+  local d
+  for d in tools host tests platforms; do [ -d "$d" ] && echo "$d"; done
+}
+
+suite_ruff() {  # lint: pycodestyle, pyflakes, bugbear, import order, pyupgrade (ruff.toml)
+  local dirs
+  mapfile -t dirs < <(python_dirs)
   if python3 -m ruff check "${dirs[@]}"; then
     lint_result ruff 1 "${dirs[*]} clean"
   else
     lint_result ruff 0 "findings in ${dirs[*]}"
+  fi
+}
+
+suite_ruff_format() {  # the Python trees are as ruff format writes them
+  local dirs
+  mapfile -t dirs < <(python_dirs)
+  if python3 -m ruff format --check "${dirs[@]}"; then
+    lint_result "ruff format" 1 "${dirs[*]} formatted"
+  else
+    lint_result "ruff format" 0 "run: python3 -m ruff format ${dirs[*]}"
+  fi
+}
+
+suite_mypy() {  # the pneumarc package type-checks ([tool.mypy] in pyproject.toml)
+  local log=$LOG_DIR/mypy.log t
+  t=$(now)
+  python3 -m mypy 2>&1 | tee "$log"
+  if [ "${PIPESTATUS[0]}" -eq 0 ]; then
+    lint_result mypy 1 "$(tail -n 1 "$log"), $(secs "$t")"
+  else
+    lint_result mypy 0 "$(tail -n 1 "$log"), $(secs "$t")"
   fi
 }
 
@@ -278,9 +297,9 @@ suite_sim_bench() {  # prints the virtual rig's speed on both backends (a benchm
   bench "sim bench" sim_bench.log python3 -m pneumarc.cli sim --bench 10
 }
 
-SUITES=(generated default_header native native_asan fuzz_firmware avr weights_guard simavr simavr_bench simavr_waveform simavr_stack simavr_reset sim_devices clang_format ruff pytest twin_diversity sim_bench)
+SUITES=(generated default_header native native_asan fuzz_firmware avr weights_guard simavr simavr_bench simavr_waveform simavr_stack simavr_reset sim_devices clang_format ruff ruff_format mypy pytest twin_diversity sim_bench)
 # The everyday loop (--quick): no sanitizers, no firmware or simavr builds, no virtual rig.
-QUICK_SUITES=(generated native clang_format ruff pytest)
+QUICK_SUITES=(generated native clang_format ruff ruff_format mypy pytest)
 if [ "$QUICK" = 1 ]; then SUITES=("${QUICK_SUITES[@]}"); fi
 
 # ---- run ----------------------------------------------------------------------------------
