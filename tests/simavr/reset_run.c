@@ -32,6 +32,7 @@
 #include "harness_load.h"
 #include "i2c_model.h"
 #include "mcp4725_model.h"
+#include "twi_bridge.h"
 
 enum { kCpuHz = 16000000, kDacs = 3, kDrivenCode = 0x9C0 };
 
@@ -39,39 +40,14 @@ static i2c_bus_model g_bus;
 static ads1115_model g_adc[2];
 static mcp4725_model g_dac[kDacs];
 static avr_t* g_avr;
-static avr_irq_t* g_twi_in;
+static twi_bridge g_twi;
 static long long g_first_uart = -1;
-
-static uint64_t now_us(void) { return g_avr->cycle / (kCpuHz / 1000000); }
 
 static void on_uart_out(struct avr_irq_t* irq, uint32_t value, void* param) {
   (void)irq;
   (void)value;
   (void)param;
   if (g_first_uart < 0) g_first_uart = (long long)g_avr->cycle;
-}
-
-/* simavr 1.6's TWI master: START (SLA+R/W in `addr`), WRITE per data byte, READ per byte and
- * STOP on TWI_IRQ_OUTPUT; the answer goes back synchronously on TWI_IRQ_INPUT (as stack_run.c). */
-static void on_twi_out(struct avr_irq_t* irq, uint32_t value, void* param) {
-  (void)irq;
-  (void)param;
-  avr_twi_msg_irq_t v;
-  v.u.v = value;
-  const uint8_t msg = v.u.twi.msg, addr = v.u.twi.addr;
-  if (msg & TWI_COND_STOP) i2c_bus_stop(&g_bus, now_us());
-  if (msg & TWI_COND_START) {
-    if (g_bus.active != NULL) i2c_bus_stop(&g_bus, now_us()); /* repeated START */
-    if (i2c_bus_start(&g_bus, addr >> 1, addr & 1, now_us()))
-      avr_raise_irq(g_twi_in, avr_twi_irq_msg(TWI_COND_ACK, addr, 1));
-    return;
-  }
-  if (g_bus.active == NULL) return;
-  if (msg & TWI_COND_WRITE) {
-    if (i2c_bus_write(&g_bus, v.u.twi.data, now_us())) avr_raise_irq(g_twi_in, avr_twi_irq_msg(TWI_COND_ACK, addr, 1));
-  } else if (msg & TWI_COND_READ) {
-    avr_raise_irq(g_twi_in, avr_twi_irq_msg(TWI_COND_READ, addr, i2c_bus_read(&g_bus, now_us())));
-  }
 }
 
 static double ms(long long cycles) { return cycles < 0 ? -1.0 : (double)cycles * 1000.0 / kCpuHz; }
@@ -87,9 +63,8 @@ int main(int argc, char** argv) {
   g_avr = avr;
 
   avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT), on_uart_out, NULL);
-  avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_TWI_GETIRQ(0), TWI_IRQ_OUTPUT), on_twi_out, NULL);
-  g_twi_in = avr_io_getirq(avr, AVR_IOCTL_TWI_GETIRQ(0), TWI_IRQ_INPUT);
   i2c_bus_init(&g_bus);
+  twi_bridge_attach(&g_twi, avr, &g_bus, kCpuHz);
   for (int i = 0; i < 2; ++i) {
     ads1115_init(&g_adc[i], (uint8_t)(0x48 + i));
     for (int ch = 0; ch < ADS1115_CHANNELS; ++ch) ads1115_set_input_uv(&g_adc[i], ch, 500000);

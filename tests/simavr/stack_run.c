@@ -48,6 +48,7 @@
 #include "harness_load.h"
 #include "i2c_model.h"
 #include "mcp4725_model.h"
+#include "twi_bridge.h"
 
 enum { kPaint = 0xA5 };
 enum { kCpuHz = 16000000 };
@@ -116,47 +117,14 @@ static void on_uart_out(struct avr_irq_t* irq, uint32_t value, void* param) {
 static i2c_bus_model g_bus;
 static ads1115_model g_adc[2];
 static mcp4725_model g_dac[3];
-static avr_t* g_avr;
-static avr_irq_t* g_twi_in;
-static unsigned long g_twi_starts, g_twi_nacked;
-
-static uint64_t now_us(void) { return g_avr->cycle / (kCpuHz / 1000000); }
+static twi_bridge g_twi;
 
 /* Pouch transducer outputs, 0.5..4.5 V: a slow ramp per input, different on each. */
 static void set_inputs(void) {
-  const uint64_t ms = now_us() / 1000;
+  const uint64_t ms = twi_bridge_now_us(&g_twi) / 1000;
   for (int a = 0; a < 2; ++a)
     for (int ch = 0; ch < ADS1115_CHANNELS; ++ch)
       ads1115_set_input_uv(&g_adc[a], ch, (int32_t)(500000 + (ms * 700 + (unsigned)(a * 4 + ch) * 511000) % 4000000));
-}
-
-/* simavr 1.6's TWI master raises TWI_IRQ_OUTPUT with START (the SLA+R/W byte in `addr`), WRITE
- * per data byte, READ per byte it wants and STOP, and takes the answer synchronously on
- * TWI_IRQ_INPUT: an ACK message (data bit 0) or a READ message carrying the byte. No answer is
- * a NACK. A repeated START is only a new START. */
-static void on_twi_out(struct avr_irq_t* irq, uint32_t value, void* param) {
-  (void)irq;
-  (void)param;
-  avr_twi_msg_irq_t v;
-  v.u.v = value;
-  const uint8_t msg = v.u.twi.msg, addr = v.u.twi.addr;
-  if (msg & TWI_COND_STOP) i2c_bus_stop(&g_bus, now_us());
-  if (msg & TWI_COND_START) {
-    ++g_twi_starts;
-    if (g_bus.active != NULL) i2c_bus_stop(&g_bus, now_us()); /* repeated START */
-    if (i2c_bus_start(&g_bus, addr >> 1, addr & 1, now_us())) {
-      avr_raise_irq(g_twi_in, avr_twi_irq_msg(TWI_COND_ACK, addr, 1));
-    } else {
-      ++g_twi_nacked;
-    }
-    return;
-  }
-  if (g_bus.active == NULL) return;
-  if (msg & TWI_COND_WRITE) {
-    if (i2c_bus_write(&g_bus, v.u.twi.data, now_us())) avr_raise_irq(g_twi_in, avr_twi_irq_msg(TWI_COND_ACK, addr, 1));
-  } else if (msg & TWI_COND_READ) {
-    avr_raise_irq(g_twi_in, avr_twi_irq_msg(TWI_COND_READ, addr, i2c_bus_read(&g_bus, now_us())));
-  }
 }
 
 /* ---- the run ----------------------------------------------------------------------------- */
@@ -211,7 +179,6 @@ int main(int argc, char** argv) {
   }
   avr_t* avr = harness_load("stack_run", argv[1], argv[2], kCpuHz);
   if (avr == NULL) return 2;
-  g_avr = avr;
   if (heap_start < 0x100 || heap_start > avr->ramend) {
     fprintf(stderr, "stack_run: HEAP_START 0x%x is outside the RAM (RAMEND 0x%x)\n", heap_start, avr->ramend);
     return 2;
@@ -219,9 +186,8 @@ int main(int argc, char** argv) {
 
   avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT), on_uart_out, NULL);
   avr_irq_t* uart_in = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_INPUT);
-  avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_TWI_GETIRQ(0), TWI_IRQ_OUTPUT), on_twi_out, NULL);
-  g_twi_in = avr_io_getirq(avr, AVR_IOCTL_TWI_GETIRQ(0), TWI_IRQ_INPUT);
   i2c_bus_init(&g_bus);
+  twi_bridge_attach(&g_twi, avr, &g_bus, kCpuHz);
   for (int i = 0; devices && i < 2; ++i) {
     ads1115_init(&g_adc[i], (uint8_t)(0x48 + i));
     i2c_bus_attach(&g_bus, &g_adc[i].dev);
@@ -313,8 +279,8 @@ int main(int argc, char** argv) {
   for (int i = 0; i < deepest_depth; ++i) printf("%s%u", i ? "," : "", (unsigned)deepest_chain[i]);
   printf("\n");
   printf("tx_bytes=%lu\n", g_tx_bytes);
-  printf("twi_starts=%lu\n", g_twi_starts);
-  printf("twi_nacked=%lu\n", g_twi_nacked);
+  printf("twi_starts=%lu\n", g_twi.starts);
+  printf("twi_nacked=%lu\n", g_twi.nacked);
   unsigned long conversions = 0, protocol_errors = 0;
   for (int i = 0; devices && i < 2; ++i) {
     conversions += ads1115_conversions_started(&g_adc[i]);
