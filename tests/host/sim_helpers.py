@@ -8,14 +8,18 @@ from __future__ import annotations
 import select
 import socket
 import struct
+import subprocess
 import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from pneumarc import wire
 from pneumarc.link import Link, LinkStats
 from pneumarc.sim.rig import StepRecord, VirtualRig
+
+REPO = Path(__file__).resolve().parents[2]
 
 CONNECT_AT_S = 0.1  # simulated time of the connection (and so of the board's reset)
 
@@ -244,3 +248,17 @@ def run_trial(
     if pending:
         raise AssertionError(f"{len(pending)} commands were never sent")
     return Trial(backend, boot_us, frames, records, stats, sent, time.monotonic() - started)
+
+
+def build_native_board(include: Path, out: Path, image: str = "libboard_native.so") -> Path:
+    """The native board (``image``: the library the rig loads, or the process ``board_native``)
+    built by ``make -C sim`` into ``out`` against the readout_weights.h in ``include``."""
+    make = ["make", "-s", "-j2", "-C", str(REPO / "sim")]
+    done = subprocess.run(
+        [*make, f"OUT={out}", f"SIM_CXX=g++ -iquote {include}", f"{out}/{image}"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    return out / image

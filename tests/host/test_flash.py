@@ -31,6 +31,7 @@ from pneumarc.flash import build as flash_build
 from pneumarc.flash.header import read_header
 from pneumarc.sim.board import ReflashableCommand
 from pneumarc.sim.rig import VirtualRig
+from sim_helpers import build_native_board
 from train_helpers import write_synthetic
 
 ALL5 = TEST_WEIGHTS / "all5" / "readout_weights.h"
@@ -318,17 +319,6 @@ def test_a_model_too_big_for_the_uno_does_not_link(pio_project: Path, tmp_path: 
 
 
 # --- the virtual rig -------------------------------------------------------------------------
-def _build_native_board(include: Path, out: Path, image: str = "board_native") -> Path:
-    done = subprocess.run(
-        ["make", "-s", "-C", str(REPO / "sim"), f"OUT={out}", f"SIM_CXX=g++ -iquote {include}", f"{out}/{image}"],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert done.returncode == 0, done.stderr[-2000:]
-    return out / image
-
-
 @pytest.mark.parametrize("image_name", ["libboard_native.so", "board_native"], ids=["library", "process"])
 def test_a_reset_starts_the_board_again_from_a_replaced_image(
     image_name: str, native: list[str], tmp_path: Path
@@ -359,7 +349,7 @@ def test_a_reset_starts_the_board_again_from_a_replaced_image(
             assert device.info.fields["weights_hash"] == stated_hash(HEADER.read_text())
         assert rig.board.reloads == 0
         rig.nack(0x49)  # ADS1115 #1 (P5) stops answering, and stays so across the restart
-        built = _build_native_board(ALL5.parent, tmp_path / "build", image_name)
+        built = build_native_board(ALL5.parent, tmp_path / "build", image_name)
         staged = image.with_name("staged")
         shutil.copy2(built, staged)
         os.replace(staged, image)

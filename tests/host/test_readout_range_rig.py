@@ -25,7 +25,7 @@ import pytest
 from pneumarc import wire
 from pneumarc.train import generate_header, parse_header, train
 from record_helpers import running_rig
-from sim_helpers import circular_trial, run_trial
+from sim_helpers import build_native_board, circular_trial, run_trial
 
 REPO = Path(__file__).resolve().parents[2]
 FIXTURE = REPO / "shared" / "fixtures" / "vrig_sealed_p2_circular"
@@ -41,22 +41,7 @@ def ranged_board(native: list[str], tmp_path_factory: pytest.TempPathFactory):
     text = generate_header(train([FIXTURE]))
     (include / "readout_weights.h").write_text(text)
     out = folder / "build"
-    done = subprocess.run(
-        [
-            "make",
-            "-s",
-            "-j2",
-            "-C",
-            str(REPO / "sim"),
-            f"OUT={out}",
-            f"SIM_CXX=g++ -iquote {include}",
-            f"{out}/libboard_native.so",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert done.returncode == 0, done.stderr[-3000:]
+    build_native_board(include, out)
     parsed = parse_header(text)
     assert parsed.input_range is not None
     return [str(out / "libboard_native.so")], include, parsed

@@ -15,6 +15,7 @@ import time
 
 import pytest
 
+from flash_helpers import INFO, WIRE_PROTOCOL
 from pneumarc.cli import main
 
 
@@ -68,37 +69,13 @@ def test_noise_is_not_firmware(capsys) -> None:
 
 
 def test_protocol_version_mismatch(capsys, ref_wire) -> None:
-    import json
-
-    from pneumarc.paths import WIRE_FORMAT
-
-    ours = json.loads(WIRE_FORMAT.read_text())["protocol_version"]  # shared/wire_format.json
-    info = {
-        "firmware_version": (9, 0, 0),
-        "protocol_version": ours + 1,
-        "board": 2,
-        "tick_hz": 100,
-        "tick_budget_ok": 1,
-        "acquisition_us": 7000,
-        "readout_lags": 20,
-        "readout_sensor_mask": 31,
-        "weights_format": 2,
-        "weights_hash": 1,
-        "pouch_map": (0, 1, 2, 3, 16),
-        "adc_address": (0x48, 0x49),
-        "adc_pga": 0,
-        "adc_data_rate": 7,
-        "dac_address": (0x60, 0x61, 0x62),
-        "host_timeout_ms": 1000,
-        "max_pressure_mpsi": (12000, 12000, 12000),
-        "readout_range_check": 0,
-    }
+    info = {**INFO, "firmware_version": (9, 0, 0), "protocol_version": WIRE_PROTOCOL + 1, "weights_hash": 1}
     server = ByteServer(b"\x00" + ref_wire("info", 0, 5, info))
     try:
         err = one_line_error(capsys, ["info", "--port", server.url], "info")
     finally:
         server.close()
-    assert f"protocol version {ours + 1}, this host speaks {ours}" in err
+    assert f"protocol version {WIRE_PROTOCOL + 1}, this host speaks {WIRE_PROTOCOL}" in err
 
 
 def test_unknown_port(capsys) -> None:

@@ -18,7 +18,6 @@ Skips, saying why, when the native board cannot be built here.
 
 from __future__ import annotations
 
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +28,7 @@ from pneumarc.calibration import Calibration
 from pneumarc.sim.plant import bending_angle_deg, to_motive
 from pneumarc.train import emulate, generate_header, nmse, train
 from pneumarc.trial import TrialWriter, read_trial
-from sim_helpers import circular_trial, run_trial
+from sim_helpers import build_native_board, circular_trial, run_trial
 
 REPO = Path(__file__).resolve().parents[2]
 TICK_US = 10_000
@@ -96,22 +95,7 @@ def board(trained) -> list[str]:
     include.mkdir()
     (include / "readout_weights.h").write_text(generate_header(readout))
     out = folder / "build"
-    done = subprocess.run(
-        [
-            "make",
-            "-s",
-            "-j2",
-            "-C",
-            str(REPO / "sim"),
-            f"OUT={out}",
-            f"SIM_CXX=g++ -iquote {include}",
-            f"{out}/libboard_native.so",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert done.returncode == 0, done.stderr[-3000:]
+    build_native_board(include, out)
     return [str(out / "libboard_native.so")]
 
 
