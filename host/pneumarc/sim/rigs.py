@@ -1,17 +1,8 @@
 """The virtual rigs ``host sim`` is serving on this machine, so that ``host flash`` can flash them.
 
-A real board's flash is the chip's; a virtual board's is a file. Each ``host sim`` copies the
-image its board runs into a folder of its own, ``build/sim/rigs/pid-PID/`` (the native board's
-library ``libboard_native.so``, or for the avr backend the Mega image ``firmware.elf`` that
-``build/sim/board_avr`` loads), and runs the copy through a
-:class:`pneumarc.sim.board.ReflashableCommand`. Once its serial port is bound it writes
-``build/sim/rigs/PORT.json`` (this module's :class:`RigEntry`), which it removes, with the
-folder, when it stops.
-
-``host flash --port socket://127.0.0.1:PORT`` finds the entry (:func:`find`), builds an image
-with the new header and replaces the copy with it; the connection it then opens resets the
-board, as DTR does, and the board starts again from the new image. Nothing outside the
-rig's folder changes: ``build/sim/libboard_native.so`` and the checked-in header stay as they are.
+A virtual board's flash is a file: each ``host sim`` runs a private copy of its image
+(:func:`prepare`) and registers its port (:func:`register`); ``host flash`` finds the entry
+(:func:`find`) and replaces the copy, which the board runs from its next reset.
 """
 
 from __future__ import annotations
@@ -90,7 +81,12 @@ def slot_dir(pid: int | None = None, rigs_dir: Path = RIGS_DIR) -> Path:
 
 def prepare(backend: str, command: Sequence[str], rigs_dir: Path = RIGS_DIR) -> ReflashableCommand:
     """Copies the image of the board ``command`` (from :func:`pneumarc.sim.board.board_command`)
-    into this process's folder and returns the command that runs the copy."""
+    into this process's folder and returns the command that runs the copy.
+
+    The folder is ``build/sim/rigs/pid-PID/`` (the native board's library ``libboard_native.so``,
+    or for the avr backend the Mega image ``firmware.elf`` that ``build/sim/board_avr`` loads); the
+    copy runs through a :class:`pneumarc.sim.board.ReflashableCommand`, so ``host flash`` changes
+    nothing outside it: ``build/sim/libboard_native.so`` and the checked-in header stay as they are."""
     prune(rigs_dir)
     folder = slot_dir(rigs_dir=rigs_dir)
     shutil.rmtree(folder, ignore_errors=True)  # a folder left by an earlier process of this pid
@@ -108,7 +104,8 @@ def prepare(backend: str, command: Sequence[str], rigs_dir: Path = RIGS_DIR) -> 
 
 
 def register(url: str, backend: str, command: ReflashableCommand, rigs_dir: Path = RIGS_DIR) -> Path:
-    """Writes the entry of the rig serving ``url`` (atomically); returns its path."""
+    """Writes the entry of the rig serving ``url`` (atomically), ``build/sim/rigs/PORT.json``, once
+    its serial port is bound; returns its path. :func:`release` removes it, with the folder."""
     port = socket_port(url)
     if port is None:
         raise PneumaError(f"{url}: not a socket:// URL on this machine")
@@ -155,7 +152,11 @@ def prune(rigs_dir: Path = RIGS_DIR) -> None:
 
 
 def find(url: str, rigs_dir: Path = RIGS_DIR) -> RigEntry:
-    """The running rig that serves ``url``. PneumaError, saying why, when there is none."""
+    """The running rig that serves ``url``. PneumaError, saying why, when there is none.
+
+    ``host flash --port socket://127.0.0.1:PORT`` builds an image with the new header and replaces
+    the entry's copy with it; the connection it then opens resets the board, as DTR does, and the
+    board starts again from the new image."""
     port = socket_port(url)
     if port is None:
         raise PneumaError(

@@ -1,27 +1,7 @@
 """``host campaign``: the paper's matched trials, recorded into one folder, resumably.
 
-A **plan** (:func:`plan`) is the list of trials of a preset: ``paper`` is the paper's 2 topologies
-x 3 waveforms x P0 in {1, 2, 3} psi x p_max in {5, 10} psi = 36 trials of 200 s (Sec. 2.2);
-``demo`` is 12 trials of 60 s (P0 1 and 3, p_max 10), a few minutes on the virtual rig. Each
-trial is named after its settings (``sealed_p1_circular_pmax10``) and recorded by
-:func:`pneumarc.record.session.record_trial` into ``DIR/NAME.csv``, ``.json``, ``.mocap.csv``.
-
-**Resuming.** Run again on the same folder, a campaign skips every trial whose sidecar says
-``complete`` and whose declared settings are the planned ones, and records the rest. A
-half-written trial (``complete: false``: interrupted, crashed, link lost) is never used: its
-files are moved to ``DIR/incomplete/`` (kept, not overwritten) and it is recorded again. A
-complete trial with other settings under a planned name stops the campaign before anything is
-recorded (choose another folder). ``DIR/campaign.json``, the manifest, is rewritten after each
-trial: the plan, the rig, and per trial its status, counts and wall time.
-
-**Rigs.** On the virtual rig (the default) each trial runs ``host sim`` as a subprocess with the
-trial's topology, P0 and seed at a steady ``--speed`` (receive-time alignment of mocap needs a
-steady pace; about 2 for the native board with two trials at once on two cores, 1 for avr),
-and records against the two URLs it prints; ``jobs`` trials run at once, each in its own
-process. On a real rig (``port`` and ``mocap_url`` given) trials run one after another, ordered
-so that the sensing column is rebuilt as rarely as possible, and the campaign asks the operator
-(``prompt``) to set the topology and P0 before the first trial of each setting: the host cannot
-see them, it records what is declared.
+:func:`plan` lists a preset's trials (``paper``: Sec. 2.2's 36 trials of 200 s; ``demo``: 12 of
+60 s); :func:`run_campaign` records the ones the folder lacks, on the virtual rig or a real one.
 """
 
 from __future__ import annotations
@@ -407,7 +387,30 @@ def run_campaign(
     log: Callable[[str], None] = print,
     recorder: Callable[[PlannedTrial, str], dict[str, Any]] | None = None,
 ) -> CampaignResult:
-    """Records the planned trials that ``folder`` lacks (module docstring); returns what happened.
+    """Records the planned trials that ``folder`` lacks; returns what happened.
+
+    A **plan** (:func:`plan`) is the list of trials of a preset: ``paper`` is the paper's 2 topologies
+    x 3 waveforms x P0 in {1, 2, 3} psi x p_max in {5, 10} psi = 36 trials of 200 s (Sec. 2.2);
+    ``demo`` is 12 trials of 60 s (P0 1 and 3, p_max 10), a few minutes on the virtual rig. Each
+    trial is named after its settings (``sealed_p1_circular_pmax10``) and recorded by
+    :func:`pneumarc.record.session.record_trial` into ``DIR/NAME.csv``, ``.json``, ``.mocap.csv``.
+
+    **Resuming.** Run again on the same folder, a campaign skips every trial whose sidecar says
+    ``complete`` and whose declared settings are the planned ones, and records the rest. A
+    half-written trial (``complete: false``: interrupted, crashed, link lost) is never used: its
+    files are moved to ``DIR/incomplete/`` (kept, not overwritten) and it is recorded again. A
+    complete trial with other settings under a planned name stops the campaign before anything is
+    recorded (choose another folder). ``DIR/campaign.json``, the manifest, is rewritten after each
+    trial: the plan, the rig, and per trial its status, counts and wall time.
+
+    **Rigs.** On the virtual rig (the default) each trial runs ``host sim`` as a subprocess with the
+    trial's topology, P0 and seed at a steady ``--speed`` (receive-time alignment of mocap needs a
+    steady pace; about 2 for the native board with two trials at once on two cores, 1 for avr),
+    and records against the two URLs it prints; ``jobs`` trials run at once, each in its own
+    process. On a real rig (``port`` and ``mocap_url`` given) trials run one after another, ordered
+    so that the sensing column is rebuilt as rarely as possible, and the campaign asks the operator
+    (``prompt``) to set the topology and P0 before the first trial of each setting: the host cannot
+    see them, it records what is declared.
 
     ``recorder`` replaces the recording (tests): called as ``recorder(trial, folder)`` in this
     process, one trial after another, it must write the trial and return its manifest entry
