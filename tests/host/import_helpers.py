@@ -18,6 +18,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import pytest
+
+from pneumarc.cli import main
 
 POSE = ("x", "y", "z", "qx", "qy", "qz", "qw")
 OMEGA = 2 * math.pi * 0.1  # the paper's 0.1 Hz excitation
@@ -260,3 +263,17 @@ def logger_attrs(wave: str, ids: list[int], mocap: bool = True, *, old: bool = F
         "target_pressures": [3.0] * len(ids),
         "mocap_enabled": mocap,
     }
+
+
+def run_cli(capsys: pytest.CaptureFixture[str], *argv: object) -> tuple[int, str, str]:
+    """``host import ARGV...`` in this process: its exit code, stdout and stderr."""
+    rc = main(["import", *map(str, argv)])
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def one_line_error(rc: int, err: str) -> str:
+    """``err`` after checking it is the one-line usage error (exit 2) of ``host import``."""
+    assert rc == 2, err
+    assert err.startswith("host import: error: ") and err.count("\n") == 1, err
+    return err

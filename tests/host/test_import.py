@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from import_helpers import one_line_error, run_cli
 from pneumarc.cli import main
 from pneumarc.errors import PneumaError
 from pneumarc.importer import import_log, load_mapping, parse_log, preset, preset_names
@@ -290,18 +291,6 @@ def test_a_mapping_made_in_python_without_its_tip_or_reference_is_one_error(
 
 
 # --- bad input, through the command line ---------------------------------------------------------
-
-
-def run_cli(capsys: pytest.CaptureFixture[str], *argv: str | Path) -> tuple[int, str, str]:
-    rc = main(["import", *map(str, argv)])
-    out, err = capsys.readouterr()
-    return rc, out, err
-
-
-def one_line_error(rc: int, err: str) -> str:
-    assert rc == 2, err
-    assert err.startswith("host import: error: ") and err.count("\n") == 1, err
-    return err
 
 
 def test_missing_column_names_the_column_and_the_file(tmp_path: Path, mapping_file: Path, capsys) -> None:

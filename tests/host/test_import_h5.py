@@ -7,19 +7,12 @@ import h5py
 import numpy as np
 import pytest
 
-from import_helpers import WIRING_3678, Rig, logger_attrs, raw_columns, write_h5
-from pneumarc.cli import main
+from import_helpers import WIRING_3678, Rig, logger_attrs, raw_columns, run_cli, write_h5
 from pneumarc.importer.h5_archive import list_experiments, read_experiment
 from pneumarc.trial import read_trial
 
 EXP_A = "exp_041_axial_Nov12_15h17m"
 EXP_B = "exp_042_circular_Nov12_15h40m"
-
-
-def run_cli(capsys: pytest.CaptureFixture[str], *argv: object) -> tuple[int, str, str]:
-    rc = main(["import", *map(str, argv)])
-    out, err = capsys.readouterr()
-    return rc, out, err
 
 
 def logger_columns(rig: Rig, *, later: bool) -> dict[str, np.ndarray]:

@@ -11,22 +11,18 @@ import math
 import numpy as np
 import pytest
 
-from import_helpers import WIRING_478, WIRING_3678, Rig, cleaned_columns, raw_columns, write_csv
-from pneumarc.cli import main
+from import_helpers import (
+    WIRING_478,
+    WIRING_3678,
+    Rig,
+    cleaned_columns,
+    one_line_error,
+    raw_columns,
+    run_cli,
+    write_csv,
+)
 from pneumarc.importer import load_mapping
 from pneumarc.trial import read_trial
-
-
-def run_cli(capsys: pytest.CaptureFixture[str], *argv: object) -> tuple[int, str, str]:
-    rc = main(["import", *map(str, argv)])
-    out, err = capsys.readouterr()
-    return rc, out, err
-
-
-def one_line_error(rc: int, err: str) -> str:
-    assert rc == 2, err
-    assert err.startswith("host import: error: ") and err.count("\n") == 1, err
-    return err
 
 
 def check_theta(trial, rig: Rig) -> None:
