@@ -11,6 +11,7 @@ shared/golden/frames.tsv.
 from __future__ import annotations
 
 import binascii
+import contextlib
 import importlib.util
 import json
 import os
@@ -237,8 +238,12 @@ class Board:
 
     def close(self) -> int:
         if self.proc.poll() is None:
-            self.send(b"Q")
-            self.proc.stdin.close()
+            try:
+                self.send(b"Q")
+                self.proc.stdin.close()
+            except BrokenPipeError:  # it exited after poll(): its status says how
+                with contextlib.suppress(BrokenPipeError):
+                    self.proc.stdin.close()  # closes the pipe even when the flush fails
         rc = self.proc.wait(timeout=self.timeout_s)
         self.proc.stdout.close()
         if self.proc.stderr is not None:
