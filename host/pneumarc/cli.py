@@ -22,6 +22,7 @@ COMMAND_MODULES = (
     "pneumarc.train.cli",
     "pneumarc.flash.cli",
     "pneumarc.study.cli",
+    "pneumarc.bench.cli",
 )
 
 

@@ -1,0 +1,30 @@
+"""``host bench``: the rig's checks before a day's trials, each a subcommand from CHECK_MODULES."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+
+from pneumarc.bench.session import EXIT_CODES
+
+# Each has register(subparsers), adding its check's parser with set_defaults(func=...).
+CHECK_MODULES: tuple[str, ...] = ()
+
+DESCRIPTION = """\
+Bring a rig up before the first trial of a day: which I2C devices answer, the transducers'
+zero and gain, the calibration stored on the board. Each check prints a table, writes a report
+into the day's folder and exits non-zero on a FAIL; the outputs go to zero on any exit."""
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "bench",
+        help="bench day: bus scan, sensor zero and gain, the board's calibration",
+        description=DESCRIPTION,
+        epilog=EXIT_CODES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    checks = p.add_subparsers(dest="check", metavar="CHECK")
+    checks.required = True
+    for name in CHECK_MODULES:
+        importlib.import_module(name).register(checks)

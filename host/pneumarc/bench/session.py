@@ -1,0 +1,129 @@
+"""The board connection every bench check runs in: outputs to zero on any exit (FAIL, error,
+Ctrl-C) (:func:`bench_device`), the options they share (:func:`add_bench_arguments`), the run that
+writes the report and turns FAIL into exit 1 (:func:`run_check`), and telemetry gathered over a
+span of device time (:func:`collect`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from pneumarc import ports as _ports
+from pneumarc import wire
+from pneumarc.bench.report import BenchReport, Figure
+from pneumarc.cli_types import add_port_arguments
+from pneumarc.device import Device, connect
+from pneumarc.errors import PneumaError
+
+PORT_HELP = f"serial port or pyserial URL (default: ${_ports.PORT_ENV}, else the one Arduino plugged in)"
+DEFAULT_OUT = Path("bench")
+EXIT_CODES = """\
+exit status: 0 every check passed; 1 a check failed (named in the last line); 2 an error
+(no board, a refused command); 130 Ctrl-C. The outputs go to zero on every exit."""
+
+Measure = Callable[[Device, argparse.Namespace], tuple[BenchReport, Figure | None]]
+
+
+def add_bench_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--port``, ``--no-reset`` and ``--out``, the same on every bench check."""
+    add_port_arguments(parser, PORT_HELP)
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=DEFAULT_OUT,
+        metavar="DIR",
+        help="reports go to DIR/YYYY-MM-DD/HHMMSS_CHECK.json (and .png) (default: bench)",
+    )
+
+
+@contextmanager
+def bench_device(args: argparse.Namespace) -> Iterator[Device]:
+    """The board on ``args.port``; its outputs are stopped however the block ends."""
+    url = _ports.resolve_port(args.port)
+    with connect(url, no_reset=getattr(args, "no_reset", False)) as device:
+        try:
+            yield device
+        finally:
+            device.stop_outputs(attempts=2)
+
+
+def run_check(args: argparse.Namespace, measure: Measure) -> int:
+    """Connects, runs ``measure``, writes its report under ``args.out``, prints the table;
+    0 on PASS, 1 on FAIL."""
+    with bench_device(args) as device:
+        report, figure = measure(device, args)
+        if not report.board:
+            report.board = device.info.to_metadata()
+    paths = report.write(args.out, figure)
+    print(report.table())
+    for p in paths:
+        print(f"report: {p}", file=sys.stderr)
+    return 0 if report.passed else 1
+
+
+@dataclass(frozen=True)
+class Telemetry:
+    """Telemetry frames over a span: device time (s, from the first frame), counts (n, 5),
+    DAC codes (n, 3), status and fault words (n,)."""
+
+    t_s: np.ndarray
+    counts: np.ndarray
+    dac_code: np.ndarray
+    status: np.ndarray
+    faults: np.ndarray
+
+    def stale(self, pouch_index: int) -> np.ndarray:
+        """Rows where pouch P(pouch_index + 1) repeated a stale value (its fault bit)."""
+        return (self.faults >> pouch_index) & 1 == 1
+
+
+def collect(device: Device, seconds: float, *, settle_s: float = 0.0, max_wall_s: float | None = None) -> Telemetry:
+    """The telemetry of ``seconds`` of device time after ``settle_s`` more, keeping the link alive.
+    Device time, not the host's: a virtual rig may run faster than real time. Raises when no
+    telemetry comes for the board's watchdog period, or after ``max_wall_s`` of wall time."""
+    import time
+
+    want_us = int(round((settle_s + seconds) * 1e6))
+    skip_us = int(round(settle_s * 1e6))
+    wall_limit = max_wall_s if max_wall_s is not None else max(30.0, 10.0 * (settle_s + seconds))
+    start_wall = time.monotonic()
+    last_frame_wall = start_wall
+    first_us: int | None = None
+    elapsed_us = 0
+    rows: list[tuple[int, tuple[int, ...], tuple[int, ...], int, int]] = []
+    silent_s = max(1.0, device.info.host_timeout_s)
+    while elapsed_us < want_us:
+        now = time.monotonic()
+        if now - start_wall > wall_limit:
+            raise PneumaError(f"telemetry for {seconds:g} s of device time did not come within {wall_limit:g} s")
+        if now - last_frame_wall > silent_s:
+            raise PneumaError(f"no telemetry from {device.url} for {silent_s:g} s")
+        latest: int | None = None
+        for _, frame in device.poll(0.05):
+            if frame.type != "telemetry":
+                continue
+            last_frame_wall = time.monotonic()
+            if first_us is None:
+                first_us = frame.time_us
+            elapsed_us = (frame.time_us - first_us) % wire.TIME_MODULUS
+            latest = frame.time_us
+            if skip_us <= elapsed_us < want_us:
+                f = frame.fields
+                rows.append((elapsed_us - skip_us, f["adc_counts"], f["dac_code"], f["status"], f["faults"]))  # type: ignore[arg-type]
+        device.keep_alive(device_time_us=latest)
+    if not rows:
+        raise PneumaError("no telemetry frames in the span")
+    return Telemetry(
+        t_s=np.array([r[0] for r in rows], dtype=float) / 1e6,
+        counts=np.array([r[1] for r in rows], dtype=float),
+        dac_code=np.array([r[2] for r in rows], dtype=float),
+        status=np.array([r[3] for r in rows], dtype=np.int64),
+        faults=np.array([r[4] for r in rows], dtype=np.int64),
+    )
