@@ -57,6 +57,12 @@ size_t fillPayload(const GoldenVector& v, uint8_t type, uint8_t* payload) {
       f.hostTimeoutMs = static_cast<uint16_t>(one(v, "host_timeout_ms"));
       many(v, "max_pressure_mpsi", f.maxPressureMpsi);
       f.readoutRangeCheck = static_cast<uint8_t>(one(v, "readout_range_check"));
+      f.chargeDacAddress = static_cast<uint8_t>(one(v, "charge_dac_address"));
+      many(v, "bus_found", f.busFound);
+      f.calibrationStatus = static_cast<uint8_t>(one(v, "calibration_status"));
+      f.calibrationSerial = static_cast<uint32_t>(one(v, "calibration_serial"));
+      f.calibrationUnixS = static_cast<uint32_t>(one(v, "calibration_unix_s"));
+      f.calibrationCrc = static_cast<uint16_t>(one(v, "calibration_crc"));
       wire::encode(f, payload);
       return wire::kInfoPayloadSize;
     }
@@ -104,6 +110,38 @@ size_t fillPayload(const GoldenVector& v, uint8_t type, uint8_t* payload) {
       wire::encode(f, payload);
       return wire::kEventPayloadSize;
     }
+    case wire::FrameType::kCalibration: {
+      wire::Calibration f{};
+      f.channel = static_cast<uint8_t>(one(v, "channel"));
+      f.status = static_cast<uint8_t>(one(v, "status"));
+      f.offsetMcounts = static_cast<int32_t>(one(v, "offset_mcounts"));
+      f.gainNpsiPerCount = static_cast<uint32_t>(one(v, "gain_npsi_per_count"));
+      f.serial = static_cast<uint32_t>(one(v, "serial"));
+      f.unixS = static_cast<uint32_t>(one(v, "unix_s"));
+      wire::encode(f, payload);
+      return wire::kCalibrationPayloadSize;
+    }
+    case wire::FrameType::kGetCalibration: {
+      wire::GetCalibration f{};
+      f.channel = static_cast<uint8_t>(one(v, "channel"));
+      wire::encode(f, payload);
+      return wire::kGetCalibrationPayloadSize;
+    }
+    case wire::FrameType::kSetCalibration: {
+      wire::SetCalibration f{};
+      f.channel = static_cast<uint8_t>(one(v, "channel"));
+      f.offsetMcounts = static_cast<int32_t>(one(v, "offset_mcounts"));
+      f.gainNpsiPerCount = static_cast<uint32_t>(one(v, "gain_npsi_per_count"));
+      wire::encode(f, payload);
+      return wire::kSetCalibrationPayloadSize;
+    }
+    case wire::FrameType::kCommitCalibration: {
+      wire::CommitCalibration f{};
+      f.serial = static_cast<uint32_t>(one(v, "serial"));
+      f.unixS = static_cast<uint32_t>(one(v, "unix_s"));
+      wire::encode(f, payload);
+      return wire::kCommitCalibrationPayloadSize;
+    }
     case wire::FrameType::kStartWaveform: {
       wire::StartWaveform f{};
       f.waveform = static_cast<uint8_t>(one(v, "waveform"));
@@ -124,6 +162,8 @@ size_t fillPayload(const GoldenVector& v, uint8_t type, uint8_t* payload) {
     case wire::FrameType::kGetInfo:
     case wire::FrameType::kStop:
     case wire::FrameType::kGetStats:
+    case wire::FrameType::kScanBus:
+    case wire::FrameType::kEraseCalibration:
       return 0;
   }
   ADD_FAILURE() << v.name << ": type " << int(type) << " has no case in this test";
@@ -146,8 +186,8 @@ FrameReader<>::Result feedAll(FrameReader<>& r, const std::vector<uint8_t>& byte
 
 TEST(WireGolden, FileHasVectorsForEveryFrameType) {
   const auto vectors = loadGoldenVectors();
-  ASSERT_GE(vectors.size(), 12u) << "could not read " << goldenPath();
-  for (uint8_t type : {1, 2, 3, 4, 5, 6, 129, 130, 131, 132, 133, 134}) {
+  ASSERT_GE(vectors.size(), 18u) << "could not read " << goldenPath();
+  for (uint8_t type : {1, 2, 3, 4, 5, 6, 7, 129, 130, 131, 132, 133, 134, 135, 136, 137, 138, 139}) {
     bool found = false;
     for (const auto& v : vectors) found |= v.expect == "ok" && one(v, "type") == type;
     EXPECT_TRUE(found) << "no golden vector for frame type " << int(type);
@@ -214,7 +254,7 @@ TEST(WireGolden, CommandsDecodeToTheGoldenFields) {
   for (const auto& v : loadGoldenVectors()) {
     if (v.expect != "ok") continue;
     const int64_t type = one(v, "type");
-    if (type != 131 && type != 133) continue;
+    if (type != 131 && type != 133 && type != 136 && type != 137 && type != 138) continue;
     FrameReader<> reader(true);
     size_t results = 0;
     ASSERT_EQ(feedAll(reader, v.wire, &results), FrameReader<>::Result::kFrame) << v.name;
@@ -225,6 +265,21 @@ TEST(WireGolden, CommandsDecodeToTheGoldenFields) {
       EXPECT_EQ(f.pmaxMpsi, one(v, "pmax_mpsi")) << v.name;
       EXPECT_EQ(f.durationMs, one(v, "duration_ms")) << v.name;
       EXPECT_EQ(f.periodMs, one(v, "period_ms")) << v.name;
+    } else if (type == 136) {
+      wire::GetCalibration f;
+      wire::decode(reader.frame().payload, &f);
+      EXPECT_EQ(f.channel, one(v, "channel")) << v.name;
+    } else if (type == 137) {
+      wire::SetCalibration f;
+      wire::decode(reader.frame().payload, &f);
+      EXPECT_EQ(f.channel, one(v, "channel")) << v.name;
+      EXPECT_EQ(f.offsetMcounts, one(v, "offset_mcounts")) << v.name;
+      EXPECT_EQ(f.gainNpsiPerCount, one(v, "gain_npsi_per_count")) << v.name;
+    } else if (type == 138) {
+      wire::CommitCalibration f;
+      wire::decode(reader.frame().payload, &f);
+      EXPECT_EQ(f.serial, one(v, "serial")) << v.name;
+      EXPECT_EQ(f.unixS, one(v, "unix_s")) << v.name;
     } else {
       wire::SetPressures f;
       wire::decode(reader.frame().payload, &f);
@@ -235,7 +290,29 @@ TEST(WireGolden, CommandsDecodeToTheGoldenFields) {
     }
     ++checked;
   }
-  EXPECT_GE(checked, 3u);
+  EXPECT_GE(checked, 6u);
+}
+
+// The scan bitmap's bit order, from the wire format's own words (bit a & 7 of byte a >> 3):
+// the lab's rig's five devices, and nothing at 0x63.
+TEST(WireGolden, InfoBusFoundBitsNameTheAddresses) {
+  for (const auto& v : loadGoldenVectors()) {
+    if (v.name != "info_mega_default") continue;
+    FrameReader<> reader(false);
+    size_t results = 0;
+    ASSERT_EQ(feedAll(reader, v.wire, &results), FrameReader<>::Result::kFrame);
+    wire::Info info;
+    wire::decode(reader.frame().payload, &info);
+    std::vector<int> found;
+    for (int a = 0; a < 128; ++a) {
+      if ((info.busFound[a >> 3] >> (a & 7)) & 1) found.push_back(a);
+    }
+    EXPECT_EQ(found, (std::vector<int>{0x48, 0x49, 0x60, 0x61, 0x62}));
+    EXPECT_EQ(info.chargeDacAddress, 0x63);
+    EXPECT_EQ(info.protocolVersion, 3);
+    return;
+  }
+  FAIL() << "info_mega_default missing";
 }
 
 TEST(WireGolden, CorruptFramesAreRejectedWithTheirReason) {

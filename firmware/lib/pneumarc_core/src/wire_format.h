@@ -8,13 +8,13 @@
 namespace pneumarc {
 namespace wire {
 
-constexpr uint8_t kProtocolVersion = 2;
+constexpr uint8_t kProtocolVersion = 3;
 constexpr uint32_t kBaudRate = 115200;  // 8N1
 constexpr size_t kHeaderSize = 7;
 constexpr size_t kCrcSize = 2;
 constexpr size_t kMaxFrameBytes = 80;  // header + payload + CRC, before COBS
 constexpr size_t kMaxHostFrameBytes = 20;  // longest host frame, before COBS
-constexpr size_t kMaxDeviceFrameBytes = 69;  // longest device frame, before COBS
+constexpr size_t kMaxDeviceFrameBytes = 75;  // longest device frame, before COBS
 
 namespace detail {
 // avr-libc ships no <type_traits>: the unsigned twin of each field type, spelled out.
@@ -66,12 +66,18 @@ enum class FrameType : uint8_t {
   kError = 4,  // device: a valid host command was refused; nothing moved
   kStats = 5,  // device: counters since boot (they wrap at 2^32), once per second and in reply to get_stats
   kEvent = 6,  // device: something happened that the host should log
+  kCalibration = 7,  // device: one channel of the EEPROM calibration record, in reply to get_calibration
   kPing = 129,  // host: keep-alive; answered with ack
   kGetInfo = 130,  // host: answered with info
   kStartWaveform = 131,  // host: run a waveform on the device clock from the next tick; answered with ack or error
   kStop = 132,  // host: all DACs to zero now; answered with ack
   kSetPressures = 133,  // host: hold constant pressures; answered with ack or error
   kGetStats = 134,  // host: answered with stats
+  kScanBus = 135,  // host: probe the I2C bus again (about 4 ms; only while the outputs are at zero); answered with info, or error outputs_busy
+  kGetCalibration = 136,  // host: answered with calibration, or error channel_out_of_range
+  kSetCalibration = 137,  // host: write one channel of the EEPROM record (the record reads corrupt until commit_calibration); answered with ack, or error channel_out_of_range or storage_busy
+  kCommitCalibration = 138,  // host: seal the EEPROM record: its header, serial, date and CRC; answered with ack, or error storage_busy while earlier writes are still running
+  kEraseCalibration = 139,  // host: blank the EEPROM record (status missing: the host falls back to nominal); answered with ack, or error storage_busy
 };
 
 // True for the frame types the host may send.
@@ -100,8 +106,10 @@ enum class ErrorCode : uint8_t {
   kDurationOutOfRange = 5,
   kOutputFault = 6,
   kOutputsBusy = 7,
+  kChannelOutOfRange = 8,
+  kStorageBusy = 9,
 };
-constexpr uint8_t kErrorCodeMax = 7;
+constexpr uint8_t kErrorCodeMax = 9;
 
 enum class EventCode : uint8_t {
   kBoot = 1,
@@ -110,8 +118,17 @@ enum class EventCode : uint8_t {
   kDacFault = 4,
   kTickBudgetExceeded = 5,
   kDacEepromZeroed = 6,
+  kCalibrationNominal = 7,
 };
-constexpr uint8_t kEventCodeMax = 6;
+constexpr uint8_t kEventCodeMax = 7;
+
+enum class CalibrationStatus : uint8_t {
+  kValid = 0,
+  kMissing = 1,
+  kCorrupt = 2,
+  kUnsupportedVersion = 3,
+};
+constexpr uint8_t kCalibrationStatusMax = 3;
 
 namespace status_bit {
 constexpr uint16_t kWaveformActive = 1u << 0;
@@ -216,8 +233,14 @@ struct Info {
   uint16_t hostTimeoutMs;
   uint16_t maxPressureMpsi[3];
   uint8_t readoutRangeCheck;  // 1 when the weights header carries the training inputs' per-pouch count range, so status bit readout_out_of_range is live; 0 when it carries none
+  uint8_t chargeDacAddress;  // MCP4725 of the sensing column's charge regulator (optional: a rig without one still runs); 0 when none is configured
+  uint8_t busFound[16];  // the last I2C bus scan (at boot, and on scan_bus): bit (a & 7) of byte (a >> 3) is set when 7-bit address a acknowledged an address-only write; 0x08..0x77 are probed
+  uint8_t calibrationStatus;  // the sensor calibration record in the board's EEPROM (shared/eeprom_layout.md); anything but valid means the host uses the nominal calibration
+  uint32_t calibrationSerial;  // the record's fit serial (set by commit_calibration); 0 unless valid
+  uint32_t calibrationUnixS;  // the record's fit date, seconds since 1970 UTC; 0 unless valid
+  uint16_t calibrationCrc;  // the record's stored CRC, which names its contents; 0 unless valid
 };
-constexpr size_t kInfoPayloadSize = 38;
+constexpr size_t kInfoPayloadSize = 66;
 inline void encode(const Info& f, uint8_t* out) {
   detail::put(out + 0, static_cast<uint8_t>(f.firmwareVersion[0]));
   detail::put(out + 1, static_cast<uint8_t>(f.firmwareVersion[1]));
@@ -248,6 +271,27 @@ inline void encode(const Info& f, uint8_t* out) {
   detail::put(out + 33, static_cast<uint16_t>(f.maxPressureMpsi[1]));
   detail::put(out + 35, static_cast<uint16_t>(f.maxPressureMpsi[2]));
   detail::put(out + 37, static_cast<uint8_t>(f.readoutRangeCheck));
+  detail::put(out + 38, static_cast<uint8_t>(f.chargeDacAddress));
+  detail::put(out + 39, static_cast<uint8_t>(f.busFound[0]));
+  detail::put(out + 40, static_cast<uint8_t>(f.busFound[1]));
+  detail::put(out + 41, static_cast<uint8_t>(f.busFound[2]));
+  detail::put(out + 42, static_cast<uint8_t>(f.busFound[3]));
+  detail::put(out + 43, static_cast<uint8_t>(f.busFound[4]));
+  detail::put(out + 44, static_cast<uint8_t>(f.busFound[5]));
+  detail::put(out + 45, static_cast<uint8_t>(f.busFound[6]));
+  detail::put(out + 46, static_cast<uint8_t>(f.busFound[7]));
+  detail::put(out + 47, static_cast<uint8_t>(f.busFound[8]));
+  detail::put(out + 48, static_cast<uint8_t>(f.busFound[9]));
+  detail::put(out + 49, static_cast<uint8_t>(f.busFound[10]));
+  detail::put(out + 50, static_cast<uint8_t>(f.busFound[11]));
+  detail::put(out + 51, static_cast<uint8_t>(f.busFound[12]));
+  detail::put(out + 52, static_cast<uint8_t>(f.busFound[13]));
+  detail::put(out + 53, static_cast<uint8_t>(f.busFound[14]));
+  detail::put(out + 54, static_cast<uint8_t>(f.busFound[15]));
+  detail::put(out + 55, static_cast<uint8_t>(f.calibrationStatus));
+  detail::put(out + 56, static_cast<uint32_t>(f.calibrationSerial));
+  detail::put(out + 60, static_cast<uint32_t>(f.calibrationUnixS));
+  detail::put(out + 64, static_cast<uint16_t>(f.calibrationCrc));
 }
 inline void decode(const uint8_t* in, Info* f) {
   f->firmwareVersion[0] = detail::get<uint8_t>(in + 0);
@@ -279,6 +323,27 @@ inline void decode(const uint8_t* in, Info* f) {
   f->maxPressureMpsi[1] = detail::get<uint16_t>(in + 33);
   f->maxPressureMpsi[2] = detail::get<uint16_t>(in + 35);
   f->readoutRangeCheck = detail::get<uint8_t>(in + 37);
+  f->chargeDacAddress = detail::get<uint8_t>(in + 38);
+  f->busFound[0] = detail::get<uint8_t>(in + 39);
+  f->busFound[1] = detail::get<uint8_t>(in + 40);
+  f->busFound[2] = detail::get<uint8_t>(in + 41);
+  f->busFound[3] = detail::get<uint8_t>(in + 42);
+  f->busFound[4] = detail::get<uint8_t>(in + 43);
+  f->busFound[5] = detail::get<uint8_t>(in + 44);
+  f->busFound[6] = detail::get<uint8_t>(in + 45);
+  f->busFound[7] = detail::get<uint8_t>(in + 46);
+  f->busFound[8] = detail::get<uint8_t>(in + 47);
+  f->busFound[9] = detail::get<uint8_t>(in + 48);
+  f->busFound[10] = detail::get<uint8_t>(in + 49);
+  f->busFound[11] = detail::get<uint8_t>(in + 50);
+  f->busFound[12] = detail::get<uint8_t>(in + 51);
+  f->busFound[13] = detail::get<uint8_t>(in + 52);
+  f->busFound[14] = detail::get<uint8_t>(in + 53);
+  f->busFound[15] = detail::get<uint8_t>(in + 54);
+  f->calibrationStatus = detail::get<uint8_t>(in + 55);
+  f->calibrationSerial = detail::get<uint32_t>(in + 56);
+  f->calibrationUnixS = detail::get<uint32_t>(in + 60);
+  f->calibrationCrc = detail::get<uint16_t>(in + 64);
 }
 static_assert(kHeaderSize + kInfoPayloadSize + kCrcSize <= kMaxFrameBytes, "info too long");
 
@@ -394,6 +459,34 @@ inline void decode(const uint8_t* in, Event* f) {
 }
 static_assert(kHeaderSize + kEventPayloadSize + kCrcSize <= kMaxFrameBytes, "event too long");
 
+// calibration (7, device): one channel of the EEPROM calibration record, in reply to get_calibration
+struct Calibration {
+  uint8_t channel;  // 0..4: pouches P1..P5; 5..7: segment pressure sensors of segments 2..4
+  uint8_t status;  // of the whole record, as in info
+  int32_t offsetMcounts;  // psi = gain * (counts - offset): offset in 1/1000 count, as stored (whatever the status)
+  uint32_t gainNpsiPerCount;  // gain in 1e-9 psi per count, as stored; 0: channel not fitted (nominal)
+  uint32_t serial;  // the record's fit serial, as stored
+  uint32_t unixS;  // the record's fit date, as stored
+};
+constexpr size_t kCalibrationPayloadSize = 18;
+inline void encode(const Calibration& f, uint8_t* out) {
+  detail::put(out + 0, static_cast<uint8_t>(f.channel));
+  detail::put(out + 1, static_cast<uint8_t>(f.status));
+  detail::put(out + 2, static_cast<int32_t>(f.offsetMcounts));
+  detail::put(out + 6, static_cast<uint32_t>(f.gainNpsiPerCount));
+  detail::put(out + 10, static_cast<uint32_t>(f.serial));
+  detail::put(out + 14, static_cast<uint32_t>(f.unixS));
+}
+inline void decode(const uint8_t* in, Calibration* f) {
+  f->channel = detail::get<uint8_t>(in + 0);
+  f->status = detail::get<uint8_t>(in + 1);
+  f->offsetMcounts = detail::get<int32_t>(in + 2);
+  f->gainNpsiPerCount = detail::get<uint32_t>(in + 6);
+  f->serial = detail::get<uint32_t>(in + 10);
+  f->unixS = detail::get<uint32_t>(in + 14);
+}
+static_assert(kHeaderSize + kCalibrationPayloadSize + kCrcSize <= kMaxFrameBytes, "calibration too long");
+
 // ping (129, host): keep-alive; answered with ack
 struct Ping {
 };
@@ -476,6 +569,74 @@ inline void decode(const uint8_t* /*in*/, GetStats* /*f*/) {
 }
 static_assert(kHeaderSize + kGetStatsPayloadSize + kCrcSize <= kMaxFrameBytes, "get_stats too long");
 
+// scan_bus (135, host): probe the I2C bus again (about 4 ms; only while the outputs are at zero); answered with info, or error outputs_busy
+struct ScanBus {
+};
+constexpr size_t kScanBusPayloadSize = 0;
+inline void encode(const ScanBus& /*f*/, uint8_t* /*out*/) {
+}
+inline void decode(const uint8_t* /*in*/, ScanBus* /*f*/) {
+}
+static_assert(kHeaderSize + kScanBusPayloadSize + kCrcSize <= kMaxFrameBytes, "scan_bus too long");
+
+// get_calibration (136, host): answered with calibration, or error channel_out_of_range
+struct GetCalibration {
+  uint8_t channel;  // 0..7, as in calibration
+};
+constexpr size_t kGetCalibrationPayloadSize = 1;
+inline void encode(const GetCalibration& f, uint8_t* out) {
+  detail::put(out + 0, static_cast<uint8_t>(f.channel));
+}
+inline void decode(const uint8_t* in, GetCalibration* f) {
+  f->channel = detail::get<uint8_t>(in + 0);
+}
+static_assert(kHeaderSize + kGetCalibrationPayloadSize + kCrcSize <= kMaxFrameBytes, "get_calibration too long");
+
+// set_calibration (137, host): write one channel of the EEPROM record (the record reads corrupt until commit_calibration); answered with ack, or error channel_out_of_range or storage_busy
+struct SetCalibration {
+  uint8_t channel;  // 0..7
+  int32_t offsetMcounts;
+  uint32_t gainNpsiPerCount;  // 0: channel not fitted
+};
+constexpr size_t kSetCalibrationPayloadSize = 9;
+inline void encode(const SetCalibration& f, uint8_t* out) {
+  detail::put(out + 0, static_cast<uint8_t>(f.channel));
+  detail::put(out + 1, static_cast<int32_t>(f.offsetMcounts));
+  detail::put(out + 5, static_cast<uint32_t>(f.gainNpsiPerCount));
+}
+inline void decode(const uint8_t* in, SetCalibration* f) {
+  f->channel = detail::get<uint8_t>(in + 0);
+  f->offsetMcounts = detail::get<int32_t>(in + 1);
+  f->gainNpsiPerCount = detail::get<uint32_t>(in + 5);
+}
+static_assert(kHeaderSize + kSetCalibrationPayloadSize + kCrcSize <= kMaxFrameBytes, "set_calibration too long");
+
+// commit_calibration (138, host): seal the EEPROM record: its header, serial, date and CRC; answered with ack, or error storage_busy while earlier writes are still running
+struct CommitCalibration {
+  uint32_t serial;
+  uint32_t unixS;
+};
+constexpr size_t kCommitCalibrationPayloadSize = 8;
+inline void encode(const CommitCalibration& f, uint8_t* out) {
+  detail::put(out + 0, static_cast<uint32_t>(f.serial));
+  detail::put(out + 4, static_cast<uint32_t>(f.unixS));
+}
+inline void decode(const uint8_t* in, CommitCalibration* f) {
+  f->serial = detail::get<uint32_t>(in + 0);
+  f->unixS = detail::get<uint32_t>(in + 4);
+}
+static_assert(kHeaderSize + kCommitCalibrationPayloadSize + kCrcSize <= kMaxFrameBytes, "commit_calibration too long");
+
+// erase_calibration (139, host): blank the EEPROM record (status missing: the host falls back to nominal); answered with ack, or error storage_busy
+struct EraseCalibration {
+};
+constexpr size_t kEraseCalibrationPayloadSize = 0;
+inline void encode(const EraseCalibration& /*f*/, uint8_t* /*out*/) {
+}
+inline void decode(const uint8_t* /*in*/, EraseCalibration* /*f*/) {
+}
+static_assert(kHeaderSize + kEraseCalibrationPayloadSize + kCrcSize <= kMaxFrameBytes, "erase_calibration too long");
+
 // Payload size of a frame type, or -1 for an unknown type.
 inline int payloadSize(uint8_t type) {
   switch (type) {
@@ -491,6 +652,8 @@ inline int payloadSize(uint8_t type) {
       return static_cast<int>(kStatsPayloadSize);
     case 6:
       return static_cast<int>(kEventPayloadSize);
+    case 7:
+      return static_cast<int>(kCalibrationPayloadSize);
     case 129:
       return static_cast<int>(kPingPayloadSize);
     case 130:
@@ -503,6 +666,16 @@ inline int payloadSize(uint8_t type) {
       return static_cast<int>(kSetPressuresPayloadSize);
     case 134:
       return static_cast<int>(kGetStatsPayloadSize);
+    case 135:
+      return static_cast<int>(kScanBusPayloadSize);
+    case 136:
+      return static_cast<int>(kGetCalibrationPayloadSize);
+    case 137:
+      return static_cast<int>(kSetCalibrationPayloadSize);
+    case 138:
+      return static_cast<int>(kCommitCalibrationPayloadSize);
+    case 139:
+      return static_cast<int>(kEraseCalibrationPayloadSize);
     default:
       return -1;
   }
