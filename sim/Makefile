@@ -8,7 +8,7 @@ REPO := $(abspath ..)
 OUT := $(REPO)/build/sim
 CORE := $(REPO)/firmware/lib/pneumarc_core/src
 DEVICES := $(wildcard $(REPO)/sim/devices/*.c)
-COMMON := $(REPO)/sim/board_protocol.c $(DEVICES)
+COMMON := $(REPO)/sim/board_protocol.c $(REPO)/sim/eeprom_file.c $(DEVICES)
 
 # The dependency files (-MMD) name absolute paths of the checkout that wrote them, so objects
 # built by another checkout (a copied or moved tree, or an OUT two checkouts share) would be

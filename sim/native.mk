@@ -32,7 +32,7 @@ $(NATIVE_OBJ)/%.o: $(REPO)/sim/%.cpp
 	@mkdir -p $(dir $@)
 	$(SIM_CXX) $(SIM_CXXFLAGS) $(SIM_DEPFLAGS) -c $< -o $@
 
-BOARD_OBJS := $(NATIVE_OBJ)/native_board.o $(CORE_OBJS) $(COMMON_OBJS)
+BOARD_OBJS := $(NATIVE_OBJ)/native_board.o $(NATIVE_OBJ)/file_nv_store.o $(CORE_OBJS) $(COMMON_OBJS)
 native: $(OUT)/board_native $(OUT)/libboard_native.so
 $(OUT)/board_native: $(NATIVE_OBJ)/native_board_main.o $(BOARD_OBJS)
 	$(SIM_CXX) $^ -o $@
@@ -42,13 +42,13 @@ $(OUT)/libboard_native.so: $(NATIVE_OBJ)/native_board_library.o $(BOARD_OBJS) $(
 	$(SIM_CXX) -shared -Wl,--version-script=$(REPO)/sim/native_board_library.map \
 		$(NATIVE_OBJ)/native_board_library.o $(BOARD_OBJS) -o $@
 
-# ---- tests of the device models (tests/sim/test_devices.cpp, googletest) ---------------------
+# ---- tests of the device models and the EEPROM file (tests/sim/test_devices.cpp, googletest) ----
 GTEST_LIBS ?= -lgtest -lgtest_main -pthread
 $(NATIVE_OBJ)/test_devices.o: $(REPO)/tests/sim/test_devices.cpp
 	@mkdir -p $(dir $@)
 	$(SIM_CXX) $(SIM_CXXFLAGS) $(SIM_DEPFLAGS) -c $< -o $@
 
-$(OUT)/test_devices: $(NATIVE_OBJ)/test_devices.o $(DEVICE_OBJS)
+$(OUT)/test_devices: $(NATIVE_OBJ)/test_devices.o $(DEVICE_OBJS) $(NATIVE_OBJ)/eeprom_file.o $(NATIVE_OBJ)/file_nv_store.o
 	$(SIM_CXX) $^ $(GTEST_LIBS) -o $@
 
 .PHONY: test test-devices test-board-native

@@ -37,7 +37,8 @@ static_assert(pneumarc::kDefaultFirmwareConfig.dacAddress[0] == kDacAddress[0] &
 
 }  // namespace
 
-Board::Board(BoardOutput* out) : out_(out), clock_(*this), bus_(*this), uart_(*this) {
+Board::Board(BoardOutput* out, const char* eepromPath)
+    : out_(out), clock_(*this), bus_(*this), uart_(*this), eeprom_(eepromPath, &clock_) {
   i2c_bus_init(&bus_model_);
   for (int i = 0; i < 2; ++i) {
     ads1115_init(&adc_[i], kAdcAddress[i]);
@@ -47,6 +48,7 @@ Board::Board(BoardOutput* out) : out_(out), clock_(*this), bus_(*this), uart_(*t
     mcp4725_init(&dac_[i], kDacAddress[i]);
     attach(&dac_[i].dev);
   }
+  if (!failed_ && eeprom_.error() != nullptr) fatal(eeprom_.error());
 }
 
 void Board::fatal(const char* text) {
@@ -95,6 +97,7 @@ void Board::step(uint32_t stepUs, const int32_t inputUv[BP_ADC_INPUTS]) {
     }
     const uint64_t pollAt = now_ps_;
     fw_->poll();
+    if (eeprom_.error() != nullptr) return fatal(eeprom_.error());
     // The next poll 20 us after this one began, or at once if its bus traffic took longer.
     if (now_ps_ < pollAt + kPollPs) now_ps_ = pollAt + kPollPs;
   }

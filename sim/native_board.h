@@ -20,6 +20,7 @@
 #include "devices/ads1115_model.h"
 #include "devices/i2c_model.h"
 #include "devices/mcp4725_model.h"
+#include "file_nv_store.h"
 #include "firmware.h"
 
 namespace pneumarc_sim {
@@ -78,7 +79,9 @@ class SimUart : public pneumarc::ByteSink {
 class Board {
  public:
   // `out` receives the board's messages; nullptr: none (UART bytes are counted, not kept).
-  explicit Board(BoardOutput* out);
+  // `eepromPath`: the file that holds the board's EEPROM (file_nv_store.h); nullptr or "": an
+  // erased EEPROM in memory only. A file that cannot be used is a fatal error at once.
+  explicit Board(BoardOutput* out, const char* eepromPath = nullptr);
   ~Board() { destroyFirmware(); }
   Board(const Board&) = delete;
   Board& operator=(const Board&) = delete;
@@ -95,12 +98,14 @@ class Board {
   // after now (the start of the coming step) or after the byte before it, whichever is later.
   void queueRx(const uint8_t* data, size_t len);
   // A power cycle: the device models and the firmware start over; the firmware's clock from 0.
-  // Bytes still in either UART direction are lost. Injected faults and the ADC inputs stay.
+  // Bytes still in either UART direction are lost. Injected faults, the ADC inputs and the
+  // EEPROM (the chip's own) stay.
   void powerCycle();
 
   uint16_t dacCode(int i) const { return mcp4725_code(&dac_[i]); }
   const pneumarc::Firmware* firmware() const { return fw_; }
   uint64_t uartBytesOut() const { return uart_bytes_out_; }
+  FileNvStore& eeprom() { return eeprom_; }
 
   // --- used by the I/O adapters ---
   uint64_t rigUs() const { return now_ps_ / kPsPerUs; }
@@ -127,6 +132,7 @@ class Board {
   SimClock clock_;
   SimBus bus_;
   SimUart uart_;
+  FileNvStore eeprom_;  // timed by the firmware's clock: a power cycle ends a write in progress
   i2c_bus_model bus_model_;
   ads1115_model adc_[2];
   mcp4725_model dac_[3];

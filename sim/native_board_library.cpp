@@ -2,10 +2,12 @@
 // Board with its messages parsed from and written to memory.
 #include "native_board_library.h"
 
+#include <dlfcn.h>
 #include <stdio.h>
 #include <string.h>
 
 #include <new>
+#include <string>
 #include <vector>
 
 #include "board_protocol.h"
@@ -33,13 +35,23 @@ class MemoryOutput : public pneumarc_sim::BoardOutput {
 }  // namespace
 
 struct pneumarc_board {
+  explicit pneumarc_board(const char* eepromPath) : board(&output, eepromPath) {}
   MemoryOutput output;
-  pneumarc_sim::Board board{&output};
+  pneumarc_sim::Board board;
   bool done = false;  // quit or failed: nothing more runs
   bp_message msg;
 };
 
 namespace {
+
+// board_native.eeprom in the folder of the file this library was loaded from.
+std::string defaultEepromPath() {
+  Dl_info info;
+  const char* self = dladdr(reinterpret_cast<void*>(&pneumarc_board_abi), &info) != 0 ? info.dli_fname : nullptr;
+  const char* slash = self != nullptr ? strrchr(self, '/') : nullptr;
+  if (slash == nullptr) return "board_native.eeprom";
+  return std::string(self, static_cast<size_t>(slash - self) + 1) + "board_native.eeprom";
+}
 
 void runMessages(pneumarc_board* b, const uint8_t* in, size_t len) {
   size_t pos = 0;
@@ -70,16 +82,17 @@ extern "C" {
 
 int pneumarc_board_abi(void) { return PNEUMARC_BOARD_LIB_ABI; }
 
-pneumarc_board* pneumarc_board_new(void) {
-  pneumarc_board* b = new (std::nothrow) pneumarc_board;
-  if (b == nullptr) return nullptr;
+pneumarc_board* pneumarc_board_new(const char* eeprom_path) {
+  pneumarc_board* b = nullptr;
   try {
+    const std::string path = eeprom_path != nullptr ? std::string(eeprom_path) : defaultEepromPath();
+    b = new pneumarc_board(path.c_str());
     b->output.bytes.reserve(4096);
   } catch (const std::bad_alloc&) {
     delete b;
     return nullptr;
   }
-  b->done = b->board.failed();  // a device model that could not be attached: its E is the output
+  b->done = b->board.failed();  // an EEPROM file or a device model that cannot be used: its E is the output
   if (!b->done) b->board.start();
   return b;
 }

@@ -3,14 +3,20 @@
 // process (native_board_library.cpp); this process is for driving the protocol by hand and for
 // its tests.
 //
-//   build/sim/board_native              speak the protocol on stdin/stdout
-//   build/sim/board_native --bench N    run N 10 ms steps with constant inputs and a circular
-//                                       waveform, no protocol; print us of CPU per step
+//   build/sim/board_native [--eeprom PATH]  speak the protocol on stdin/stdout; the EEPROM is the
+//                                           file PATH (default: board_native.eeprom beside this
+//                                           executable, build/sim/board_native.eeprom)
+//   build/sim/board_native --bench N        run N 10 ms steps with constant inputs and a circular
+//                                           waveform, no protocol, the EEPROM in memory; print us
+//                                           of CPU per step
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
+#include <unistd.h>
+
+#include <string>
 
 #include "board_protocol.h"
 #include "link.h"
@@ -79,6 +85,24 @@ int runBench(long steps) {
   return 0;
 }
 
+// board_native.eeprom in the folder of this executable.
+std::string defaultEepromPath() {
+  char exe[4096];
+  const ssize_t n = readlink("/proc/self/exe", exe, sizeof exe - 1);
+  if (n <= 0) return "board_native.eeprom";  // no /proc: the working folder
+  std::string path(exe, static_cast<size_t>(n));
+  const size_t slash = path.rfind('/');
+  return (slash == std::string::npos ? std::string() : path.substr(0, slash + 1)) + "board_native.eeprom";
+}
+
+int usage() {
+  fprintf(stderr,
+          "usage: board_native [--eeprom PATH]  (the board protocol on stdin/stdout, sim/PROTOCOL.md; the EEPROM\n"
+          "                                     in PATH, default board_native.eeprom beside the executable)\n"
+          "       board_native --bench N        (N steps of 10 ms without the protocol; prints us per step)\n");
+  return 2;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -90,15 +114,17 @@ int main(int argc, char** argv) {
     }
     return runBench(steps);
   }
-  if (argc != 1) {
-    fprintf(stderr,
-            "usage: board_native            (the board protocol on stdin/stdout, sim/PROTOCOL.md)\n"
-            "       board_native --bench N  (N steps of 10 ms without the protocol; prints us per step)\n");
-    return 2;
+  std::string eeprom;
+  if (argc == 3 && strcmp(argv[1], "--eeprom") == 0 && argv[2][0] != '\0') {
+    eeprom = argv[2];
+  } else if (argc == 1) {
+    eeprom = defaultEepromPath();
+  } else {
+    return usage();
   }
   static char outBuffer[1 << 16];
   setvbuf(stdout, outBuffer, _IOFBF, sizeof outBuffer);
   static StdioOutput output;
-  static Board board(&output);  // static: the firmware and its buffers stay off the stack
+  static Board board(&output, eeprom.c_str());  // static: the firmware and its buffers stay off the stack
   return runProtocol(board);
 }

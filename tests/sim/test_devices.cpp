@@ -1,12 +1,20 @@
 // Tests of the virtual rig's C device models (sim/devices/) against the datasheets: TI SBAS444D
 // for the ADS1115, Microchip DS22039D for the MCP4725. Expected values are worked out from the
-// datasheets' formulas and written as literals.
+// datasheets' formulas and written as literals. Also the native board's EEPROM file
+// (sim/eeprom_file.h, sim/file_nv_store.h), against the ATmega's 3.4 ms per byte.
 #include <gtest/gtest.h>
 #include <stdint.h>
+#include <stdlib.h>
+#include <sys/stat.h>
 
+#include <fstream>
+#include <iterator>
+#include <string>
 #include <vector>
 
 #include "ads1115_model.h"
+#include "eeprom_file.h"
+#include "file_nv_store.h"
 #include "i2c_model.h"
 #include "mcp4725_model.h"
 
@@ -403,3 +411,140 @@ TEST_F(DacTest, NackedWriteDoesNotReachTheDac) {
 }
 
 }  // namespace
+
+// ---- the native board's EEPROM in a file (sim/eeprom_file.h, sim/file_nv_store.h) -------------
+
+namespace {
+
+// A clock the test sets, in microseconds.
+class FakeClock : public pneumarc::Clock {
+ public:
+  uint32_t nowUs() override { return now; }
+  uint32_t now = 0;
+};
+
+class EepromFileTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    char tmpl[] = "/tmp/pneumarc-eeprom-test-XXXXXX";
+    ASSERT_NE(mkdtemp(tmpl), nullptr);
+    dir = tmpl;
+  }
+  void TearDown() override { std::system(("rm -rf '" + dir + "'").c_str()); }
+
+  std::vector<uint8_t> fileBytes(const std::string& path) {
+    std::ifstream in(path, std::ios::binary);
+    return std::vector<uint8_t>(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+  }
+  bool exists(const std::string& path) {
+    struct stat st;
+    return stat(path.c_str(), &st) == 0;
+  }
+
+  std::string dir;
+};
+
+}  // namespace
+
+TEST_F(EepromFileTest, MissingFileReadsErasedAndIsCreatedWholeAtTheFirstWrite) {
+  const std::string path = dir + "/sub/folder/board.eeprom";
+  FakeClock clock;
+  {
+    pneumarc_sim::FileNvStore store(path.c_str(), &clock);
+    ASSERT_EQ(store.error(), nullptr);
+    EXPECT_EQ(store.size(), 4096u);
+    EXPECT_EQ(store.read(0), 0xFF);
+    EXPECT_EQ(store.read(4095), 0xFF);
+    EXPECT_FALSE(exists(path));  // not before the first write
+    EXPECT_TRUE(store.ready());
+    store.write(7, 0x42);
+    EXPECT_EQ(store.read(7), 0x42);
+    const std::vector<uint8_t> bytes = fileBytes(path);
+    ASSERT_EQ(bytes.size(), 4096u);  // written through at once, whole
+    EXPECT_EQ(bytes[7], 0x42);
+    EXPECT_EQ(bytes[6], 0xFF);
+    EXPECT_EQ(bytes[8], 0xFF);
+  }
+  pneumarc_sim::FileNvStore again(path.c_str(), &clock);  // a restart loads it
+  ASSERT_EQ(again.error(), nullptr);
+  EXPECT_EQ(again.read(7), 0x42);
+  EXPECT_EQ(again.read(8), 0xFF);
+}
+
+TEST_F(EepromFileTest, AByteWriteTakes3400UsAndABusyWriteIsAnError) {
+  const std::string path = dir + "/board.eeprom";
+  FakeClock clock;
+  clock.now = 1000;
+  pneumarc_sim::FileNvStore store(path.c_str(), &clock);
+  store.write(0, 0x50);
+  EXPECT_FALSE(store.ready());
+  clock.now = 1000 + 3399;
+  EXPECT_FALSE(store.ready());
+  clock.now = 1000 + 3400;
+  EXPECT_TRUE(store.ready());
+  store.write(1, 0x43);
+  EXPECT_EQ(store.error(), nullptr);
+  clock.now += 100;
+  store.write(2, 0x01);  // before ready(): the firmware broke the contract
+  ASSERT_NE(store.error(), nullptr);
+  EXPECT_NE(std::string(store.error()).find("before ready()"), std::string::npos) << store.error();
+  EXPECT_EQ(store.read(2), 0xFF);
+  EXPECT_EQ(fileBytes(path)[2], 0xFF);
+  EXPECT_EQ(fileBytes(path)[1], 0x43);
+}
+
+TEST_F(EepromFileTest, AClockThatStartsOverEndsTheWriteInProgress) {
+  FakeClock clock;
+  clock.now = 50000;
+  pneumarc_sim::FileNvStore store("", &clock);  // in memory only
+  store.write(0, 1);
+  clock.now = 20;  // a power cycle: the firmware's clock from 0
+  EXPECT_TRUE(store.ready());
+}
+
+TEST_F(EepromFileTest, AFileOfAnotherSizeIsRefused) {
+  const std::string path = dir + "/short.eeprom";
+  std::ofstream(path, std::ios::binary) << std::string(1024, '\xFF');
+  pneumarc_sim::FileNvStore store(path.c_str(), nullptr);
+  ASSERT_NE(store.error(), nullptr);
+  EXPECT_NE(std::string(store.error()).find("1024 bytes, but the EEPROM has 4096"), std::string::npos) << store.error();
+}
+
+TEST_F(EepromFileTest, AFolderThatCannotBeMadeIsRefusedAtOnce) {
+  const std::string blocker = dir + "/plain-file";
+  std::ofstream(blocker) << "x";
+  const std::string path = blocker + "/board.eeprom";  // its folder would be a file
+  pneumarc_sim::FileNvStore store(path.c_str(), nullptr);
+  ASSERT_NE(store.error(), nullptr);
+  EXPECT_NE(std::string(store.error()).find(path), std::string::npos) << store.error();
+}
+
+TEST_F(EepromFileTest, SyncWritesOnlyWhatChanged) {
+  const std::string path = dir + "/avr.eeprom";
+  eeprom_file e;
+  ASSERT_EQ(eeprom_file_open(&e, path.c_str(), 4096), 0) << e.error;
+  std::vector<uint8_t> chip(4096, 0xFF);
+  EXPECT_EQ(eeprom_file_sync(&e, chip.data()), 0);
+  EXPECT_FALSE(exists(path));  // nothing written, nothing created
+  chip[0] = 0x50;
+  chip[1] = 0x43;
+  chip[100] = 0x00;
+  EXPECT_EQ(eeprom_file_sync(&e, chip.data()), 1);
+  EXPECT_EQ(fileBytes(path), chip);
+  // A change to the file behind the board's back is not the chip's: the next sync leaves it.
+  {
+    std::fstream f(path, std::ios::binary | std::ios::in | std::ios::out);
+    f.seekp(200);
+    f.put('\x11');
+  }
+  chip[101] = 0x22;
+  EXPECT_EQ(eeprom_file_sync(&e, chip.data()), 1);
+  std::vector<uint8_t> want = chip;
+  want[200] = 0x11;
+  EXPECT_EQ(fileBytes(path), want);
+  eeprom_file_close(&e);
+  eeprom_file e2;
+  ASSERT_EQ(eeprom_file_open(&e2, path.c_str(), 4096), 0) << e2.error;
+  EXPECT_EQ(std::vector<uint8_t>(e2.bytes, e2.bytes + 4096), want);
+  eeprom_file_close(&e2);
+}

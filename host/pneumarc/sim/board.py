@@ -146,6 +146,11 @@ def board_command(backend: Backend, firmware_elf: str | Path | None = None, buil
 class BoardProcess:
     """One board process, stepped by :meth:`step`; ``log`` receives its ``L`` lines.
 
+    ``eeprom_path``: the file that holds the board's EEPROM (``--eeprom``, ``sim/PROTOCOL.md``);
+    None: the board's default (``build/sim/board_native.eeprom`` beside the native board,
+    ``FIRMWARE.elf.eeprom`` beside the Mega image). It is the chip's: a reset keeps it, and so
+    does a reload from a replaced image.
+
     It starts a board process, ``build/sim/board_avr FIRMWARE.elf`` or
     ``build/sim/board_native`` (:func:`board_command` builds the boards with ``make -C sim
     native|avr`` when they are missing; for the native backend it names ``libboard_native.so``,
@@ -162,12 +167,17 @@ class BoardProcess:
     """
 
     def __init__(
-        self, command: Sequence[str], log: Callable[[str], None] | None = None, cpu: int | None = None
+        self,
+        command: Sequence[str],
+        log: Callable[[str], None] | None = None,
+        cpu: int | None = None,
+        eeprom_path: str | Path | None = None,
     ) -> None:
         self.command = list(command)
         self.name = Path(self.command[0]).name
         self.log = log
         self._cpu = cpu
+        self.eeprom_path = Path(eeprom_path) if eeprom_path is not None else None
         self._images = command.images if isinstance(command, ReflashableCommand) else ()
         self._held_faults: dict[tuple[int, int], int] = {}  # (kind, addr) -> arg, replayed after a reload
         self.base_us = 0  # simulated time at which the current process started (0 until a reload)
@@ -183,7 +193,7 @@ class BoardProcess:
         cpu = self._cpu
         try:
             self._proc = subprocess.Popen(
-                self.command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, bufsize=0
+                self.argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, bufsize=0
             )
         except OSError as e:
             raise BoardError(f"cannot start {self.name}: {e.strerror}") from e
@@ -202,6 +212,13 @@ class BoardProcess:
             self.close()
             raise BoardError(f"{self.name} started at sim_us = {first.sim_us - self.base_us}; the protocol says 0")
         self.last = first
+
+    @property
+    def argv(self) -> list[str]:
+        """The process's command line: ``command``, then ``--eeprom PATH`` when one was given."""
+        if self.eeprom_path is None:
+            return self.command
+        return [*self.command, "--eeprom", str(self.eeprom_path)]
 
     def _reload(self) -> None:
         """Quits the process and starts it again from its (replaced) image, at the current time:

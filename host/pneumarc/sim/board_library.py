@@ -16,7 +16,7 @@ from pathlib import Path
 
 from pneumarc.sim.board import BoardError, BoardProcess, _image_stamp
 
-ABI = 1  # PNEUMARC_BOARD_LIB_ABI in sim/native_board_library.h
+ABI = 2  # PNEUMARC_BOARD_LIB_ABI in sim/native_board_library.h
 LIBRARY_SUFFIX = ".so"
 
 
@@ -63,12 +63,16 @@ class LibraryBoard(BoardProcess):
     """
 
     def __init__(
-        self, command: Sequence[str], log: Callable[[str], None] | None = None, cpu: int | None = None
+        self,
+        command: Sequence[str],
+        log: Callable[[str], None] | None = None,
+        cpu: int | None = None,
+        eeprom_path: str | Path | None = None,
     ) -> None:
         self._lib: ctypes.PyDLL | None = None
         self._board: int | None = None
         self._lock = threading.Lock()  # a call into the board, or freeing it
-        super().__init__(command, log=log, cpu=None)
+        super().__init__(command, log=log, cpu=None, eeprom_path=eeprom_path)
 
     def _start(self) -> None:
         self._stamp = _image_stamp(self._images)
@@ -90,11 +94,14 @@ class LibraryBoard(BoardProcess):
             raise BoardError(
                 f"{path} speaks board library ABI {abi()}, this host ABI {ABI}: rebuild it with `make -C sim native`"
             )
+        new.argtypes = [ctypes.c_char_p]
         new.restype = ctypes.c_void_p
         free.argtypes = [ctypes.c_void_p]
         run.argtypes = [ctypes.c_void_p, ctypes.c_char_p, ctypes.c_size_t, ctypes.POINTER(ctypes.c_void_p)]
         run.restype = ctypes.c_size_t
-        board = new()
+        # None: the library's default, board_native.eeprom beside the image it was loaded from (for
+        # a private copy, the copy's folder); a caller that reflashes passes its own path.
+        board = new(os.fsencode(self.eeprom_path) if self.eeprom_path is not None else None)
         if not board:
             raise BoardError(f"{self.name}: out of memory for a board")
         self._lib, self._board, self._free, self._run = lib, board, free, run
@@ -140,9 +147,13 @@ class LibraryBoard(BoardProcess):
 
 
 def open_board(
-    command: Sequence[str], log: Callable[[str], None] | None = None, cpu: int | None = None
+    command: Sequence[str],
+    log: Callable[[str], None] | None = None,
+    cpu: int | None = None,
+    eeprom_path: str | Path | None = None,
 ) -> BoardProcess:
-    """The board ``command`` names: a :class:`LibraryBoard` for a ``.so``, else a process."""
+    """The board ``command`` names: a :class:`LibraryBoard` for a ``.so``, else a process; its
+    EEPROM in ``eeprom_path`` (None: the board's default, see :class:`BoardProcess`)."""
     if is_library(command):
-        return LibraryBoard(command, log=log)
-    return BoardProcess(command, log=log, cpu=cpu)
+        return LibraryBoard(command, log=log, eeprom_path=eeprom_path)
+    return BoardProcess(command, log=log, cpu=cpu, eeprom_path=eeprom_path)
