@@ -4,6 +4,7 @@
 
 from __future__ import annotations
 
+import datetime as _dt
 import queue
 import threading
 import time
@@ -27,10 +28,48 @@ STOP_TIMEOUT_S = 0.5
 """How long :meth:`Device.close` waits for the ack of its ``stop`` (twice, if the first is lost)."""
 QUIET_COMMANDS = frozenset({"ping", "get_info", "get_stats", "stop"})
 """Commands that leave the outputs as they are: after an acknowledged ``stop``, none is needed again."""
+BUSY_RETRY_S = 0.01
+"""The pause before a command refused with ``storage_busy`` is sent again (an EEPROM byte: 3.4 ms)."""
+SCAN_FIRST, SCAN_LAST = 0x08, 0x77
+"""The 7-bit addresses the firmware probes (``bus_found``)."""
 
 
 class LinkLost(PneumaError):
     """The port went away (cable pulled, board unplugged, virtual rig closed)."""
+
+
+class Refused(PneumaError):
+    """The firmware answered a command with an error frame: ``code`` names it (``storage_busy``)."""
+
+    def __init__(self, message: str, code: str, detail: int) -> None:
+        super().__init__(message)
+        self.code, self.detail = code, detail
+
+
+def error_name(code: int) -> str:
+    """An error frame's code by its wire name, or ``error code N`` for one this host does not know."""
+    try:
+        return str(wire.ErrorCode(code).name)
+    except ValueError:
+        return f"error code {code}"
+
+
+def calibration_status_name(code: int) -> str:
+    """A ``calibration_status`` by its wire name (``valid``, ``missing``, ...)."""
+    try:
+        return str(wire.ENUMS["calibration_status"](code).name)
+    except ValueError:
+        return f"unknown status {code}"
+
+
+def addresses_found(bitmap: Any) -> list[int]:
+    """The 7-bit addresses set in ``bus_found``: bit ``a & 7`` of byte ``a >> 3``."""
+    return [a for a in range(128) if bitmap[a >> 3] >> (a & 7) & 1]
+
+
+def utc_text(unix_s: int) -> str:
+    """``2026-12-21 19:05:07 UTC`` for seconds since 1970."""
+    return f"{_dt.datetime.fromtimestamp(unix_s, _dt.timezone.utc):%Y-%m-%d %H:%M:%S} UTC"
 
 
 @dataclass(frozen=True)
@@ -70,6 +109,42 @@ class DeviceInfo:
         mask = self.fields["readout_sensor_mask"]
         return [i + 1 for i in range(8) if mask >> i & 1]
 
+    def bus_found(self) -> list[int]:
+        """The addresses that acknowledged the board's last bus scan (at boot, or ``scan_bus``)."""
+        return addresses_found(self.fields["bus_found"])
+
+    @property
+    def calibration_status(self) -> str:
+        """The board's calibration record: ``valid``, ``missing``, ``corrupt``, ``unsupported_version``."""
+        return calibration_status_name(self.fields["calibration_status"])
+
+    @property
+    def calibration_valid(self) -> bool:
+        return self.calibration_status == "valid"
+
+    def calibration_board(self) -> dict[str, Any]:
+        """The record as the info frame names it: status, serial, date, CRC (a trial's ``calibration_board``)."""
+        f = self.fields
+        return {
+            "status": self.calibration_status,
+            "serial": int(f["calibration_serial"]),
+            "unix_s": int(f["calibration_unix_s"]),
+            "crc": f"0x{f['calibration_crc']:04X}",
+        }
+
+    def calibration_line(self) -> str:
+        """One line on the board's calibration record; it starts with WARNING when the host falls back to nominal."""
+        f = self.fields
+        if self.calibration_valid:
+            return (
+                f"calibration: board record serial {f['calibration_serial']}, fitted "
+                f"{utc_text(f['calibration_unix_s'])}, crc 0x{f['calibration_crc']:04X}"
+            )
+        return (
+            f"WARNING: calibration: board record {self.calibration_status}: counts become psi through "
+            "the NOMINAL calibration (shared/calibration.md section 2); fit one with host bench zero/gain"
+        )
+
     def to_metadata(self) -> dict[str, Any]:
         """Everything in the frame, plus readable names, for a trial's metadata."""
         d = {k: list(v) if isinstance(v, tuple) else v for k, v in self.fields.items()}
@@ -79,6 +154,9 @@ class DeviceInfo:
             weights_hash=self.weights_hash,
             pouch_wiring=self.pouch_map(),
             readout_sensors=self.readout_sensors(),
+            bus_found_addresses=[f"0x{a:02X}" for a in self.bus_found()],
+            calibration_status=self.calibration_status,
+            calibration_crc=f"0x{self.fields['calibration_crc']:04X}",
         )
         return d
 
@@ -97,6 +175,9 @@ class DeviceInfo:
             f"host watchdog {f['host_timeout_ms']} ms; max pressure "
             + ", ".join(f"{m / 1000:g}" for m in f["max_pressure_mpsi"])
             + " psi (segments 2, 3, 4)",
+            "charge MCP4725: " + (f"0x{f['charge_dac_address']:02X}" if f["charge_dac_address"] else "none configured"),
+            "I2C bus scan: " + (", ".join(f"0x{a:02X}" for a in self.bus_found()) or "nothing answered"),
+            self.calibration_line(),
         ]
         return "\n".join(lines)
 
@@ -213,20 +294,60 @@ class Device:
                 frame = got[1]
                 if frame.type in ("ack", "error") and frame.fields["cmd_seq"] == sent.seq:
                     if frame.type == "error":
-                        code = frame.fields["code"]
-                        try:
-                            name = wire.ErrorCode(code).name
-                        except ValueError:
-                            name = f"error code {code}"
-                        raise PneumaError(
-                            f"the firmware refused {frame_type}: {name} (detail {frame.fields['detail']})"
-                        )
+                        raise _refused(frame_type, frame)
                     kept.append(got)
                     return frame
                 kept.append(got)
         finally:
             self._pending.extend(kept)
         raise PneumaError(f"no answer to {frame_type} from {self.url} within {timeout:g} s")
+
+    def request(
+        self,
+        frame_type: str,
+        reply_type: str,
+        timeout: float = COMMAND_TIMEOUT_S,
+        *,
+        busy_retry_s: float = 0.0,
+        **fields: Any,
+    ) -> wire.Frame:
+        """Sends a command and returns its answer: the first ``reply_type`` frame after it (an
+        ``ack`` only when it names this command), or raises :class:`Refused` for an error frame
+        that answers it. A refusal with ``storage_busy`` is sent again for up to ``busy_retry_s``
+        (the board is still writing its EEPROM). Other frames are kept for :meth:`poll`. An
+        ``info`` answer (``get_info``, ``scan_bus``) also becomes :attr:`info`."""
+        give_up = time.monotonic() + busy_retry_s
+        while True:
+            try:
+                reply = self._request_once(frame_type, reply_type, timeout, fields)
+            except Refused as e:
+                if e.code != "storage_busy" or time.monotonic() >= give_up:
+                    raise
+                time.sleep(BUSY_RETRY_S)
+                continue
+            if reply.type == "info":
+                self.info = DeviceInfo(dict(reply.fields))
+            return reply
+
+    def _request_once(self, frame_type: str, reply_type: str, timeout: float, fields: Mapping[str, Any]) -> wire.Frame:
+        sent = self.send(frame_type, **fields)
+        deadline = time.monotonic() + timeout
+        kept: list[tuple[float, wire.Frame]] = []
+        try:
+            while (left := deadline - time.monotonic()) > 0:
+                got = self._take(left)
+                if got is None:
+                    break
+                frame = got[1]
+                answers = frame.type in ("ack", "error") and frame.fields["cmd_seq"] == sent.seq
+                if frame.type == "error" and answers:
+                    raise _refused(frame_type, frame)
+                if frame.type == reply_type and (answers or reply_type != "ack"):
+                    return frame
+                kept.append(got)
+        finally:
+            self._pending.extend(kept)
+        raise PneumaError(f"no {reply_type} answering {frame_type} from {self.url} within {timeout:g} s")
 
     def keep_alive(self, device_time_us: int | None = None, every_s: float | None = None) -> None:
         """Pings when nothing was sent for ``every_s`` (default: a quarter of the watchdog), by
@@ -290,6 +411,19 @@ class Device:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _scalar(frame: wire.Frame, name: str) -> int:
+    v = frame.fields[name]
+    if isinstance(v, tuple):
+        raise PneumaError(f"the {frame.type} frame's field {name!r} is an array (shared/wire_format.json)")
+    return v
+
+
+def _refused(frame_type: str, frame: wire.Frame) -> Refused:
+    name = error_name(_scalar(frame, "code"))
+    detail = _scalar(frame, "detail")
+    return Refused(f"the firmware refused {frame_type}: {name} (detail {detail})", name, detail)
 
 
 def _open(url: str, no_reset: bool = False) -> Link:

@@ -1,0 +1,164 @@
+"""The board's calibration record on the host: units (shared/eeprom_layout.md: offset in 1/1000 count,
+gain in 1e-9 psi per count, psi = gain * (counts - offset)), rounding, range checks, the record's
+channels into a Calibration and back, its source text, the next serial. Expected values by hand."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from pneumarc.bench.board_calibration import BoardChannel, BoardRecord
+from pneumarc.calibration import (
+    Calibration,
+    gain_to_npsi,
+    mcounts_to_offset,
+    npsi_to_gain,
+    offset_to_mcounts,
+)
+from pneumarc.device import DeviceInfo, addresses_found
+from pneumarc.errors import PneumaError
+
+# eeprom_layout.md: nominal at PGA +/-6.144 V is 2 666 667 mcounts (0.5 V / 187.5 uV) and 1 406 250 npsi/count
+# (187.5 uV * 30 psi / 4 V).
+NOMINAL_MCOUNTS, NOMINAL_NPSI = 2_666_667, 1_406_250
+DEC_21_2026 = 1_797_811_200  # 2026-12-21 00:00:00 UTC: 20 808 days after 1970-01-01, times 86 400
+
+
+def test_the_nominal_calibration_is_the_layouts_numbers() -> None:
+    cal = Calibration.nominal(0)
+    assert cal.to_record() == [(NOMINAL_MCOUNTS, 0)] * 8  # not fitted: gain 0, the board's "use nominal"
+    off, gain = cal.channel(0)
+    assert offset_to_mcounts(off) == NOMINAL_MCOUNTS and gain_to_npsi(gain) == NOMINAL_NPSI
+    assert cal.fitted == (False,) * 8
+
+
+@pytest.mark.parametrize(
+    ("counts", "mcounts"),
+    [(2.0625, 2063), (-2.0625, -2062), (2.0624, 2062), (32767.0, 32_767_000), (-32768.0, -32_768_000), (0.0, 0)],
+)
+def test_offsets_round_half_up_to_milli_counts(counts: float, mcounts: int) -> None:
+    assert offset_to_mcounts(counts) == mcounts
+
+
+@pytest.mark.parametrize(
+    ("gain", "npsi"),
+    [(1.4e-3 + 0.4e-9, 1_400_000), (1.4e-3 + 0.6e-9, 1_400_001), (4.294967295, 4_294_967_295), (1e-9, 1)],
+)
+def test_gains_round_to_nano_psi_per_count(gain: float, npsi: int) -> None:
+    assert gain_to_npsi(gain) == npsi
+
+
+@pytest.mark.parametrize(
+    ("call", "message"),
+    [
+        (lambda: offset_to_mcounts(32767.0006, "calibration P2"), "calibration P2: offset 32767 counts is outside"),
+        (lambda: offset_to_mcounts(-32768.6), "outside the ADS1115's -32768..32767"),
+        (lambda: offset_to_mcounts(math.nan), "offset nan counts is not a number"),
+        (lambda: gain_to_npsi(0.0, "calibration P1"), "calibration P1: gain 0 psi/count: the board stores a gain > 0"),
+        (lambda: gain_to_npsi(-1.4e-3), "gain -0.0014 psi/count: the board stores a gain > 0"),
+        (lambda: gain_to_npsi(4.3), "gain 4.3 psi/count is outside what the board stores (1e-9 to 4.295 psi/count)"),
+        (lambda: gain_to_npsi(0.4e-9), "is outside what the board stores"),
+    ],
+)
+def test_out_of_range_numbers_are_one_line_errors(call, message: str) -> None:
+    with pytest.raises(PneumaError) as e:
+        call()
+    assert message in str(e.value) and "\n" not in str(e.value)
+
+
+def test_a_record_channel_converts_counts_as_the_layout_says() -> None:
+    # channel P2: offset 2000 counts, gain 1.5 mpsi/count: 10 000 counts -> 1.5e-3 * 8000 = 12 psi
+    channels = [(0, 0)] * 8
+    channels[1] = (2_000_000, 1_500_000)
+    channels[6] = (-500, 2_000_000)  # S3: -0.5 counts, 2 mpsi/count
+    cal = Calibration.from_record(channels, "a test record")
+    psi = cal.counts_to_psi(np.array([2666.6666666666665, 10_000, 2666.6666666666665, 0, 0]))
+    assert psi[1] == pytest.approx(12.0, abs=1e-12)
+    assert psi[0] == pytest.approx(0.0, abs=1e-9)  # P1 not fitted: nominal, 0.5 V is 0 psi
+    assert cal.fitted == (False, True, False, False, False, False, True, False)
+    assert cal.channel(6) == (-0.5, 2e-3)
+    assert cal.source == "a test record"
+    assert cal.to_record()[1] == (2_000_000, 1_500_000) and cal.to_record()[6] == (-500, 2_000_000)
+    assert mcounts_to_offset(2_000_000) == 2000.0 and npsi_to_gain(1_500_000) == 1.5e-3
+
+
+def test_a_calibration_survives_its_dict_and_an_old_dict_still_reads() -> None:
+    cal = Calibration.nominal(0).with_channel(4, 2700.5, 1.41e-3)
+    back = Calibration.from_dict(cal.to_dict())
+    assert back == cal and back.fitted[4] and not back.fitted[3]
+    old = {k: v for k, v in Calibration.nominal(0).to_dict().items() if not k.startswith("segment") and k != "fitted"}
+    assert Calibration.from_dict(old).sensor_gain_psi_per_count == Calibration.nominal(0).sensor_gain_psi_per_count
+
+
+def _record(status: str, serial: int = 0, stored_serial: int = 0, gains: tuple[int, ...] = (NOMINAL_NPSI,) * 8):
+    channels = tuple(BoardChannel(i, 2_700_000 + i, g) for i, g in enumerate(gains))
+    valid = status == "valid"
+    return BoardRecord(
+        status, serial if valid else 0, DEC_21_2026 if valid else 0, 0xBEEF if valid else 0, channels, stored_serial
+    )
+
+
+def test_a_valid_record_names_serial_date_crc_and_its_unfitted_channels() -> None:
+    gains = (NOMINAL_NPSI,) * 3 + (0,) + (NOMINAL_NPSI,) + (0, 0, 0)
+    rec = _record("valid", serial=7, stored_serial=7, gains=gains)
+    assert rec.source() == (
+        "board record serial 7, fitted 2026-12-21 00:00:00 UTC, crc 0xBEEF; nominal for P4, S2, S3, S4 (not fitted)"
+    )
+    cal = rec.calibration()
+    assert cal.sensor_offset_counts[0] == 2700.0 and cal.sensor_offset_counts[2] == 2700.002
+    assert cal.sensor_offset_counts[3] == Calibration.nominal(0).sensor_offset_counts[3]
+    assert rec.board() == {
+        "status": "valid",
+        "serial": 7,
+        "unix_s": DEC_21_2026,
+        "date_utc": "2026-12-21 00:00:00 UTC",
+        "crc": "0xBEEF",
+    }
+
+
+@pytest.mark.parametrize("status", ["missing", "corrupt", "unsupported_version"])
+def test_a_record_that_is_not_valid_gives_nominal_and_says_why(status: str) -> None:
+    rec = _record(status, stored_serial=3)
+    cal = rec.calibration()
+    assert cal.source == f"nominal: board record {status}"
+    assert cal.sensor_offset_counts == Calibration.nominal(0).sensor_offset_counts  # not the stored 2700 counts
+    assert cal.fitted == (False,) * 8
+
+
+@pytest.mark.parametrize(
+    ("status", "serial", "stored", "expected"),
+    [("valid", 5, 5, 6), ("missing", 0, 0xFFFFFFFF, 1), ("missing", 0, 7, 8), ("corrupt", 0, 2, 3)],
+)
+def test_the_next_serial_counts_on_from_the_stored_one(status: str, serial: int, stored: int, expected: int) -> None:
+    assert _record(status, serial=serial, stored_serial=stored).next_serial() == expected
+
+
+def _info(**over) -> DeviceInfo:
+    fields = {
+        "calibration_status": 0,
+        "calibration_serial": 12,
+        "calibration_unix_s": DEC_21_2026,
+        "calibration_crc": 0x1A2B,
+        "bus_found": (0,) * 16,
+    }
+    fields.update(over)
+    return DeviceInfo(fields)
+
+
+def test_the_info_line_is_quiet_when_valid_and_loud_when_nominal() -> None:
+    assert _info().calibration_line() == (
+        "calibration: board record serial 12, fitted 2026-12-21 00:00:00 UTC, crc 0x1A2B"
+    )
+    line = _info(calibration_status=2, calibration_serial=0, calibration_crc=0).calibration_line()
+    assert line.startswith("WARNING: calibration: board record corrupt: ") and "NOMINAL" in line
+    assert _info(calibration_status=1).calibration_board()["status"] == "missing"
+
+
+def test_the_bus_bitmap_decodes_bit_a_and_7_of_byte_a_shift_3() -> None:
+    bitmap = [0] * 16
+    bitmap[9] = 0b0000_0011  # 0x48 = 72: byte 9 bit 0; 0x49: bit 1
+    bitmap[12] = 0b0000_1111  # 0x60..0x63: byte 12 bits 0..3
+    bitmap[1] = 0b0000_0001  # 0x08, the first probed address
+    assert addresses_found(bitmap) == [0x08, 0x48, 0x49, 0x60, 0x61, 0x62, 0x63]
