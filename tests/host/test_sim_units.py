@@ -96,6 +96,117 @@ def test_the_pipelined_plant_follows_the_same_trajectory() -> None:
     assert at_end.reservoir_psi != Plant("coupled", 2.5, seed=3).reservoir_psi  # it moved
 
 
+# --- bench faults and the operator's valves -------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("psi", "offset_psi", "gain", "microvolts"),
+    # By hand on the 0.5-4.5 V / 0-30 psi line: V = 0.5 V + (gain * psi + offset) * 4 V / 30 psi.
+    [
+        (7.5, 0.0, 1.0, 1_500_000),  # 0.5 + 7.5 * 4/30 = 1.5 V
+        (7.5, 0.75, 1.0, 1_600_000),  # + 0.75 * 4/30 = 0.1 V
+        (2.0, 0.5, 1.0, 833_333),  # 0.5 + 2.5 * 4/30 = 0.83333 V
+        (7.5, 0.0, 2.0, 2_500_000),  # 0.5 + 15 * 4/30 = 2.5 V
+        (7.5, 0.75, 2.0, 2_600_000),  # 0.5 + 15.75 * 4/30 = 2.6 V
+        (0.0, 0.0, 1.2, 500_000),  # a gain error leaves the zero
+        (3.0, 0.0, 0.0, 500_000),  # a dead span: the zero at any pressure
+        (0.0, -3.75, 1.0, 0),  # 0.5 - 0.5 V: the lower rail
+        (0.0, -7.5, 1.0, 0),  # below 0 V: held at the rail
+        (30.0, 0.0, 1.2, 5_000_000),  # 0.5 + 4.8 V: held at the 5 V supply
+    ],
+)
+def test_a_sensor_fault_moves_the_transducer_line(psi: float, offset_psi: float, gain: float, microvolts: int) -> None:
+    fault = signal_chain.SensorFault(offset_psi=offset_psi, gain=gain)
+    assert signal_chain.pressure_to_microvolts(psi, fault) == microvolts
+
+
+def test_an_offset_of_half_a_psi_is_356_counts() -> None:
+    fault = signal_chain.SensorFault(offset_psi=0.5)
+    shift = signal_chain.pressure_to_microvolts(2.0, fault) - signal_chain.pressure_to_microvolts(2.0)
+    assert shift / 187.5 == pytest.approx(0.5 / 1.40625e-3, abs=0.01)  # 1 count = 30 psi / 4 V * 187.5 uV
+
+
+def test_sensor_faults_hit_only_their_pouch() -> None:
+    faults = {3: signal_chain.SensorFault(offset_psi=0.75), 5: signal_chain.SensorFault(gain=2.0)}
+    inputs = signal_chain.pouch_inputs_uv([7.5] * 5, faults=faults)
+    assert inputs == [1_500_000, 1_500_000, 1_600_000, 1_500_000, 2_500_000, 0, 0, 0]
+
+
+@pytest.mark.parametrize(("offset_psi", "gain"), [(float("nan"), 1.0), (0.0, -0.1), (0.0, float("inf"))])
+def test_a_sensor_fault_is_finite(offset_psi: float, gain: float) -> None:
+    with pytest.raises(ValueError, match="finite"):
+        signal_chain.SensorFault(offset_psi=offset_psi, gain=gain)
+
+
+@pytest.mark.parametrize("pouch", [0, 6, -1, 2.0, True])
+def test_a_pouch_is_one_of_p1_to_p5(pouch: object) -> None:
+    from pneumarc.sim.plant import check_pouch
+
+    with pytest.raises(PneumaError, match=r"expected 1\.\.5"):
+        check_pouch(pouch)  # type: ignore[arg-type]
+
+
+@pytest.fixture(scope="module")
+def leaky_plant():
+    """The sealed twin at 2 psi with pouch 3 leaking at 20 s, stepped with its regulators moving."""
+    from pneumarc.sim.plant import Plant
+
+    return Plant("sealed", 2.0, seed=4, codes_one_step_early=True, leak_tau_s={3: 20.0})
+
+
+def test_a_leak_replaces_one_pouchs_calibrated_time_constant(leaky_plant) -> None:
+    import soft_robotic_arm
+
+    calibrated = soft_robotic_arm.RobotCalibration.load().simulator_kwargs("parallel", 2.0)["reservoir_leak_tau_s"]
+    expected = [float(t) for t in calibrated]
+    expected[2] = 20.0
+    assert leaky_plant.calibrated_leak_tau_s() == tuple(expected)
+    assert all(math.isfinite(t) and t > 1000.0 for i, t in enumerate(expected) if i != 2)  # the twin's: hours
+
+
+def test_vent_charge_and_seal_move_the_column(leaky_plant) -> None:
+    plant = leaky_plant
+    moving = [(300 + 10 * k, 500, 700 - 5 * k) for k in range(100)]  # the arm bends meanwhile
+    assert plant.column == "sealed"
+    plant.vent()
+    assert plant.column == "vented"
+    vented = []
+    for codes in moving:
+        plant.step(codes)
+        vented.append(plant.reservoir_psi)
+    noise = 0.002  # the twin's calibrated sensor noise (psi, SD)
+    assert np.abs(np.array(vented)).max() < 6 * noise
+    assert np.array(vented).std() > noise / 2, "the twin's noise is still there"
+    plant.charge(1.5)
+    assert plant.column == "charging"
+    held = []
+    for codes in moving:
+        plant.step(codes)
+        held.append(plant.reservoir_psi)
+    assert np.abs(np.array(held) - 1.5).max() < 6 * noise, "the source holds every pouch at 1.5 psi"
+    rest = (0, 0, 0)
+    plant.seal()
+    assert plant.column == "sealed"
+    trace = []
+    for _ in range(600):  # 6 s sealed: the twin's 1.5 s before its leak starts, then 4.5 s of decay
+        plant.step(rest)
+        trace.append(plant.reservoir_psi)
+    p = np.array(trace)
+    t = np.arange(1, len(p) + 1) * 0.01
+    late = t >= 2.0
+    slope = np.polyfit(t[late], np.log(p[late, 2]), 1)[0]
+    assert -1.0 / slope == pytest.approx(20.0, rel=0.05)
+    others = np.delete(p, 2, axis=1)
+    assert np.abs(others - 1.5).max() < 0.05, "the other pouches hold their charge"
+
+
+def test_a_charge_beyond_the_twins_range_is_refused(leaky_plant) -> None:
+    with pytest.raises(PneumaError, match=r"expected 0\.\.11 psi"):
+        leaky_plant.charge(12.0)
+    with pytest.raises(PneumaError, match=r"expected 0\.\.11 psi"):
+        leaky_plant.charge(-0.1)
+
+
 # --- frames --------------------------------------------------------------------------------
 
 

@@ -2,15 +2,20 @@
 
 A thin wrapper over :class:`pneumarc.sim.rig.VirtualRig`: stdout gets exactly two lines, the
 serial URL and the mocap URL, then the rig serves until SIGINT or SIGTERM; everything else goes
-to stderr. ``sim/README.md`` says how ``host flash --port`` reflashes its board (:mod:`pneumarc.sim.rigs`).
+to stderr; stdin takes the operator's actions, one a line. ``sim/README.md`` says how ``host
+flash --port`` reflashes its board (:mod:`pneumarc.sim.rigs`) and what the bench faults do.
 """
 
 from __future__ import annotations
 
 import argparse
+import errno
+import math
+import os
 import signal
 import sys
 import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -19,14 +24,16 @@ from pneumarc.errors import PneumaError
 from pneumarc.sim import natnet_server, rigs
 from pneumarc.sim.board import BACKENDS, board_command
 from pneumarc.sim.faults import LinkFaultRates, check_direction, check_rate
-from pneumarc.sim.plant import P0_MAX_PSI, P0_MIN_PSI, TOPOLOGIES
+from pneumarc.sim.plant import P0_MAX_PSI, P0_MIN_PSI, POUCHES, TOPOLOGIES
 from pneumarc.sim.rig import MocapOptions, VirtualRig, check_speed
+from pneumarc.sim.signal_chain import SensorFault
 
 EPILOG = """\
 examples:
   host sim --backend native --topology sealed --p0 2
   host sim --backend avr --topology coupled --p0 3 --seed 7 --motive-csv take.csv
   host sim --p0 1 --drop d2h:1e-4 --nack 0x49:5:6 --stall 10:2
+  host sim --sensor-offset 3:0.5 --sensor-gain 2:1.1 --leak 4:120 --missing 0x49   # a faulty bench
   host sim --speed 4                 # steady pace, for a host that aligns streams by receive time
   host sim --bench 20
   host flash --port socket://127.0.0.1:PORT --model models/m1   # new readout weights on this rig
@@ -36,6 +43,12 @@ second the mocap stream, natnet://HOST:DATA_PORT?command_port=N&bitstream=M.m: N
 arrive as UDP datagrams on DATA_PORT, commands go to HOST:command_port. Fault times are
 seconds of simulated time since the rig started; I2C addresses are hex (0x48, 0x49 ADCs;
 0x60-0x62 DACs). See sim/README.md for how device, mocap and receive times relate.
+
+operator actions, one a line on stdin (the lab's hands on the sensing column's valves):
+  vent         the column open to the room: every pouch at 0 psi gauge
+  charge PSI   the column on a pressure source at PSI, valves open: every pouch held at PSI
+  seal         the valves closed: the column keeps its charge and leaks as the twin models
+the rig starts charged at --p0 and sealed; end of stdin leaves it serving.
 """
 
 
@@ -48,6 +61,9 @@ FORMATS = {
     "--nack": "ADDR:T[:T_END]",
     "--adc-stuck": "ADDR:T[:T_END]",
     "--stall": "T:SECONDS",
+    "--sensor-offset": "P:PSI",
+    "--sensor-gain": "P:FACTOR",
+    "--leak": "P:TAU_S",
 }
 
 
@@ -70,6 +86,115 @@ def _addr(text: str, what: str) -> int:
         return int(text, 0)
     except ValueError:
         raise PneumaError(f"{what}: {text!r} is not an I2C address (e.g. 0x49)") from None
+
+
+def _pouch(text: str, option: str) -> int:
+    try:
+        pouch = int(text)
+    except ValueError:
+        pouch = 0
+    if not 1 <= pouch <= POUCHES:
+        raise PneumaError(f"{option}: {text!r} is not a pouch: expected {FORMATS[option]} with P in 1..{POUCHES}")
+    return pouch
+
+
+# What the value of each per-pouch option must be, for its error message.
+_POUCH_VALUES: dict[str, tuple[str, Callable[[float], bool]]] = {
+    "--sensor-offset": ("PSI a finite number of psi", math.isfinite),
+    "--sensor-gain": ("FACTOR a finite number of 0 or more", lambda v: v >= 0.0 and math.isfinite(v)),
+    "--leak": ("TAU_S a number of seconds above 0 (inf: no leak)", lambda v: v > 0.0),
+}
+
+
+def _per_pouch(values: list[str], option: str) -> dict[int, float]:
+    """``P:VALUE`` options, one per pouch."""
+    out: dict[int, float] = {}
+    for text in values:
+        pouch_text, value_text = _split(text, option, 2)
+        pouch = _pouch(pouch_text, option)
+        if pouch in out:
+            raise PneumaError(f"{option}: pouch {pouch} given twice")
+        what, valid = _POUCH_VALUES[option]
+        try:
+            value = float(value_text)
+        except ValueError:
+            value = math.nan
+        if not valid(value):
+            raise PneumaError(f"{option}: expected {FORMATS[option]} with {what}, got {text!r}")
+        out[pouch] = value
+    return out
+
+
+def sensor_faults(offsets: list[str], gains: list[str]) -> dict[int, SensorFault]:
+    """``--sensor-offset P:PSI`` and ``--sensor-gain P:FACTOR`` as one fault per pouch."""
+    offset_of = _per_pouch(offsets, "--sensor-offset")
+    gain_of = _per_pouch(gains, "--sensor-gain")
+    return {
+        p: SensorFault(offset_psi=offset_of.get(p, 0.0), gain=gain_of.get(p, 1.0))
+        for p in sorted({*offset_of, *gain_of})
+    }
+
+
+def leaks(values: list[str]) -> dict[int, float]:
+    """``--leak P:TAU_S``: pouch -> the time constant (s) its sealed charge leaks with."""
+    return _per_pouch(values, "--leak")
+
+
+def addresses(values: list[str], option: str) -> list[int]:
+    """``--missing ADDR`` and the like: 7-bit I2C addresses."""
+    out = []
+    for text in values:
+        try:
+            addr = int(text, 0)
+        except ValueError:
+            addr = -1
+        if not 0 <= addr < 0x80:
+            raise PneumaError(f"{option}: {text!r} is not a 7-bit I2C address (0x00..0x7F, e.g. 0x49)")
+        out.append(addr)
+    return out
+
+
+def read_operator_lines(fd: int, act: Callable[[str], None], warn: Callable[[str], None]) -> None:
+    """Hands each line read from ``fd`` to ``act`` (a PneumaError becomes one ``warn`` line) until
+    end of file. A background job's read of its terminal fails (EIO, SIGTTIN being ignored): it
+    waits for the job to come to the foreground instead of stopping the rig."""
+    pending = b""
+    while True:
+        try:
+            chunk = os.read(fd, 4096)
+        except InterruptedError:
+            continue
+        except OSError as e:
+            if e.errno == errno.EIO and os.isatty(fd):
+                time.sleep(0.5)
+                continue
+            return
+        if not chunk:
+            return
+        *lines, pending = (pending + chunk).split(b"\n")
+        for raw in lines:
+            line = raw.decode("utf-8", "replace").strip()
+            if not line:
+                continue
+            try:
+                act(line)
+            except PneumaError as e:
+                warn(str(e))
+
+
+def start_operator_reader(rig: VirtualRig, fd: int = 0) -> threading.Thread | None:
+    """Reads operator actions from ``fd`` (stdin) in a daemon thread; None when there is no ``fd``."""
+    try:
+        os.fstat(fd)
+    except OSError:
+        return None
+    if hasattr(signal, "SIGTTIN") and os.isatty(fd):
+        signal.signal(signal.SIGTTIN, signal.SIG_IGN)  # `host sim &` in a shell: EIO, not a stopped rig
+    thread = threading.Thread(
+        target=read_operator_lines, args=(fd, rig.operator, rig.log), name="host-sim-operator", daemon=True
+    )
+    thread.start()
+    return thread
 
 
 def link_rates(drops: list[str], corrupts: list[str]) -> LinkFaultRates:
@@ -247,6 +372,35 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="the ADS1115 at ADDR never finishes a conversion from T (until T_END)",
     )
     faults.add_argument(
+        "--missing",
+        action="append",
+        default=[],
+        metavar="ADDR",
+        help="the I2C device at ADDR is absent from power-up (it NACKs)",
+    )
+    bench = p.add_argument_group("bench faults (P is a pouch, 1..5)")
+    bench.add_argument(
+        "--sensor-offset",
+        action="append",
+        default=[],
+        metavar="P:PSI",
+        help="pouch P's transducer reads PSI high (its 0.5-4.5 V line shifted by PSI x 4 V / 30 psi)",
+    )
+    bench.add_argument(
+        "--sensor-gain",
+        action="append",
+        default=[],
+        metavar="P:FACTOR",
+        help="pouch P's transducer span scaled by FACTOR (V = 0.5 V + FACTOR x psi x 4 V / 30 psi)",
+    )
+    bench.add_argument(
+        "--leak",
+        action="append",
+        default=[],
+        metavar="P:TAU_S",
+        help="pouch P's sealed charge leaks with time constant TAU_S seconds (the twin's are hours)",
+    )
+    faults.add_argument(
         "--reset-at", action="append", default=[], type=float, metavar="T", help="power-cycle the board at T"
     )
     faults.add_argument(
@@ -285,6 +439,9 @@ def run(args: argparse.Namespace) -> int:
     )
     plan = fault_plan(args)
     rates = link_rates(args.drop, args.corrupt)
+    faults = sensor_faults(args.sensor_offset, args.sensor_gain)
+    leak_tau_s = leaks(args.leak)
+    missing = addresses(args.missing, "--missing")
     speed = None if args.speed is None else check_speed(args.speed, "--speed")
     if args.realtime:
         if speed not in (None, 1.0):
@@ -304,6 +461,9 @@ def run(args: argparse.Namespace) -> int:
             mocap=mocap,
             link_faults=rates,
             command=command,
+            sensor_faults=faults,
+            leak_tau_s=leak_tau_s,
+            missing=missing,
         )
     except BaseException:
         rigs.release(None)
@@ -318,6 +478,7 @@ def run(args: argparse.Namespace) -> int:
         print(rig.serial_url)
         print(rig.mocap_url)
         sys.stdout.flush()
+        start_operator_reader(rig)
         rig.serve(stop)
     finally:
         for sig, handler in previous.items():

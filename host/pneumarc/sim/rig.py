@@ -12,7 +12,7 @@ import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -48,6 +48,7 @@ from pneumarc.sim.plant import (
 )
 from pneumarc.sim.schedule import Schedule
 from pneumarc.sim.serial_server import SerialServer
+from pneumarc.sim.signal_chain import SensorFault
 from pneumarc.sim.sockets import Outbox, SocketPoller
 
 BAUD_RATE = 115200
@@ -63,6 +64,8 @@ SUBSTEPS_WHEN_PACED = 5  # a paced rig releases the link's bytes every 2 ms of s
 # time, 3-4 ms of wall time at 15x real time) and looks at its sockets as often: one send(2) and
 # one poll(2) for five steps instead of five of each.
 UNPACED_BATCH_STEPS = 5
+# The operator's actions on the sensing column, one a line on `host sim`'s stdin (VirtualRig.operator).
+OPERATOR_ACTIONS = "vent | charge PSI | seal"
 
 
 @dataclass(frozen=True)
@@ -168,13 +171,20 @@ class VirtualRig:
             nor for the native board the rig loads into its own process (the default).
         on_step: called in the loop's thread with a :class:`StepRecord` after every step.
         log: receives one line per event (client connects, board log lines); default stderr.
+        sensor_faults: pouch number (1..5) -> its transducer's offset and gain error
+            (:class:`pneumarc.sim.signal_chain.SensorFault`), from power-up.
+        leak_tau_s: pouch number (1..5) -> the time constant (s) its sealed charge leaks with,
+            in place of the twin's calibrated one.
+        missing: I2C addresses of devices absent from power-up (they NACK, as :meth:`nack` at 0).
 
     The constructor starts the board and checks that the firmware starts (it must send a UART
     byte within 3 s of simulated time); :meth:`serve` runs the loop in the calling thread,
     :meth:`start` in a background thread; :meth:`close` quits the board. Fault injection
     (:meth:`nack`, :meth:`adc_stuck`, :meth:`reset_board`, :meth:`drop_bytes`,
-    :meth:`corrupt_bytes`, :meth:`set_link_rates`, :meth:`stall`) may be called from any thread
-    at any time; ``at_s`` is simulated time in seconds (None: the next step).
+    :meth:`corrupt_bytes`, :meth:`set_link_rates`, :meth:`stall`) and the operator's actions on
+    the sensing column (:meth:`vent`, :meth:`charge`, :meth:`seal`, or one :meth:`operator` line)
+    may be called from any thread at any time; ``at_s`` is simulated time in seconds (None: the
+    next step).
     """
 
     def __init__(
@@ -199,6 +209,9 @@ class VirtualRig:
         pin_cpu: bool | None = None,
         on_step: Callable[[StepRecord], None] | None = None,
         log: Callable[[str], None] | None = None,
+        sensor_faults: Mapping[int, SensorFault] | None = None,
+        leak_tau_s: Mapping[int, float] | None = None,
+        missing: Sequence[int] = (),
     ) -> None:
         if backend not in BACKENDS:
             raise PneumaError(f"unknown backend {backend!r}: expected one of {', '.join(BACKENDS)}")
@@ -214,6 +227,7 @@ class VirtualRig:
         check_p0(p0_psi)
         if mocap is not None:
             mocap.check()
+        missing = [_check_addr(addr) for addr in missing]
         self.backend = backend
         self.mocap = mocap
         self.on_step = on_step
@@ -265,13 +279,22 @@ class VirtualRig:
             self._sockets = SocketPoller(self.serial, self.natnet, self._host_bytes)
             self._outbox = Outbox(self.serial, self.natnet)
             self.pipeline = pipeline
-            self.plant = Plant(topology, p0_psi, seed=twin_seed, codes_one_step_early=pipeline)
+            self.plant = Plant(
+                topology,
+                p0_psi,
+                seed=twin_seed,
+                codes_one_step_early=pipeline,
+                sensor_faults=sensor_faults,
+                leak_tau_s=leak_tau_s,
+            )
             if command is None:
                 command = board_command(backend, firmware_elf, build)
             if pin_cpu is None:  # a native board process and the loop take turns: keep them close
                 pin_cpu = backend == "native" and not is_library(command)
             self._cpu = shared_cpu() if pin_cpu else None
             self.board = open_board(command, log=self.log, cpu=self._cpu)
+            for addr in missing:  # before the firmware's first step: absent from power-up
+                self.board.queue_fault(FAULT_NACK, addr, 1)
             self._check_boot()
         except BaseException:
             self.close()
@@ -357,6 +380,57 @@ class VirtualRig:
         if not (wall_s >= 0 and math.isfinite(wall_s)):
             raise PneumaError(f"a stall lasts a non-negative number of seconds, got {wall_s}")
         self._at(at_s, lambda: self._pace.stall(wall_s))
+
+    # --- the operator's hands on the sensing column (any thread) ----------------------------
+    def vent(self, at_s: float | None = None) -> None:
+        """Opens the sensing column to the room at ``at_s``: every pouch at 0 psi gauge."""
+        self._at(
+            at_s, lambda: self._operate("vent: the column open to the room, the pouches at 0 psi", self.plant.vent)
+        )
+
+    def charge(self, psi: float, at_s: float | None = None) -> None:
+        """Connects the column to a pressure source at ``psi`` at ``at_s``, valves open: every
+        pouch goes to ``psi`` and is held there (up to the twin's highest pouch pressure)."""
+        psi = float(psi)
+        top = self.plant.max_charge_psi
+        if not 0.0 <= psi <= top:
+            raise PneumaError(f"charge {psi:g} psi: expected 0..{top:g} psi, the twin's pouch range")
+        self._at(
+            at_s,
+            lambda: self._operate(
+                f"charge {psi:g}: the column on a {psi:g} psi source, valves open", lambda: self.plant.charge(psi)
+            ),
+        )
+
+    def seal(self, at_s: float | None = None) -> None:
+        """Closes the column's valves at ``at_s``: it keeps its charge and leaks as the twin models."""
+        self._at(at_s, lambda: self._operate("seal: the valves closed, the column keeps its charge", self.plant.seal))
+
+    def operator(self, line: str, at_s: float | None = None) -> None:
+        """One operator action as a line of ``host sim``'s stdin: ``vent``, ``charge PSI`` or
+        ``seal``. A PneumaError names the valid forms for any other line."""
+        words = line.split()
+        action = words[0].lower() if words else ""
+        if action in ("vent", "seal") and len(words) == 1:
+            (self.vent if action == "vent" else self.seal)(at_s)
+            return
+        if action == "charge" and len(words) == 2:
+            try:
+                psi = float(words[1])
+            except ValueError:
+                psi = math.nan
+            if not math.isfinite(psi):
+                raise PneumaError(f"operator: charge {words[1]!r}: expected charge PSI, PSI a number of psi")
+            try:
+                self.charge(psi, at_s)
+            except PneumaError as e:
+                raise PneumaError(f"operator: {e}") from None
+            return
+        raise PneumaError(f"operator: unknown action {line.strip()!r}: expected one of {OPERATOR_ACTIONS}")
+
+    def _operate(self, what: str, action: Callable[[], None]) -> None:
+        action()
+        self.log(f"operator at t = {self.sim_us / 1e6:.2f} s: {what}")
 
     # --- the loop --------------------------------------------------------------------------
     def _check_boot(self) -> None:

@@ -1,12 +1,15 @@
 """The rig's analog chain as the virtual rig models it, from ``shared/calibration.md``.
 
 DAC code -> commanded pressure (:func:`dac_code_to_psi`) and pouch pressure -> ADS1115 input
-(:func:`pouch_inputs_uv`), both at the documented defaults.
+(:func:`pouch_inputs_uv`), at the documented defaults or with a transducer's injected offset and
+gain error (:class:`SensorFault`, ``host sim --sensor-offset/--sensor-gain``).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 
 # --- regulators (shared/calibration.md section 1, regulator.h defaults) ---------------------
 DAC_UNWRITTEN = 0xFFFF  # board protocol: the MCP4725 has not been written since its reset
@@ -51,39 +54,69 @@ def dac_code_to_psi(
     return psi if psi > 0.0 else 0.0
 
 
-def pressure_to_volts(psi: float) -> float:
+@dataclass(frozen=True)
+class SensorFault:
+    """A transducer that reads wrong: ``V = 0.5 V + (gain * psi + offset_psi) * 4 V / 30 psi``.
+
+    ``offset_psi`` shifts its output line by that many psi (4 V / 30 psi each); ``gain`` scales its
+    span about the 0.5 V zero. The default is a healthy transducer.
+    """
+
+    offset_psi: float = 0.0
+    gain: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not math.isfinite(self.offset_psi):
+            raise ValueError(f"a sensor offset is a finite number of psi, got {self.offset_psi}")
+        if not (self.gain >= 0.0 and math.isfinite(self.gain)):
+            raise ValueError(f"a sensor gain is a finite factor of 0 or more, got {self.gain}")
+
+
+HEALTHY = SensorFault()
+
+
+def pressure_to_volts(psi: float, fault: SensorFault = HEALTHY) -> float:
     """Transducer output (V) at gauge pressure ``psi``: the 0.5-4.5 V line, held in 0..5 V.
 
     Pouches P1..P5 (pressure -> transducer volts -> ADS1115 input): a 0-30 psi ratiometric
     transducer on a 5 V supply, ``V = 0.5 V + psi * 4 V / 30 psi``, held between
     the supply rails (0 V and 5 V). The board process turns microvolts into counts as the
     ADS1115 does (``round(uV / 187.5)`` at PGA +/-6.144 V), so this module stops at microvolts.
+    A :class:`SensorFault` reads ``fault.gain * psi + fault.offset_psi`` instead of ``psi``.
     """
+    if fault is not HEALTHY:
+        psi = fault.gain * psi + fault.offset_psi
     volts = TRANSDUCER_ZERO_V + psi * (TRANSDUCER_FULL_V - TRANSDUCER_ZERO_V) / TRANSDUCER_SPAN_PSI
     if volts < 0.0:
         return 0.0
     return volts if volts < SUPPLY_V else SUPPLY_V
 
 
-def pressure_to_microvolts(psi: float) -> int:
+def pressure_to_microvolts(psi: float, fault: SensorFault = HEALTHY) -> int:
     """Transducer output in whole microvolts, as the ``P`` message carries it."""
-    return int(round(pressure_to_volts(psi) * 1e6))
+    return int(round(pressure_to_volts(psi, fault) * 1e6))
 
 
-def pouch_inputs_uv(pouch_psi: Sequence[float], pouch_map: Sequence[int] = DEFAULT_POUCH_MAP) -> list[int]:
+def pouch_inputs_uv(
+    pouch_psi: Sequence[float],
+    pouch_map: Sequence[int] = DEFAULT_POUCH_MAP,
+    faults: Mapping[int, SensorFault] | None = None,
+) -> list[int]:
     """The eight ADS1115 inputs (uV) for pouch pressures P1..P5 wired as ``pouch_map`` says.
 
     The pouch map says which ADS1115 input each pouch drives: P1..P4 on ADS1115 #0 AIN0..AIN3,
     P5 on ADS1115 #1 AIN0 (``firmware_config.h``: ``kDefaultPouchMap``; the info frame's
     ``pouch_map`` encodes each entry as ``adc_index << 4 | channel``). The board protocol's ``P``
     message carries eight inputs, ADS1115 #0 AIN0..3 then #1 AIN0..3; unused inputs sit at 0 V.
+    ``faults`` maps a pouch number (1..5) to its transducer's :class:`SensorFault`.
     """
     if len(pouch_psi) != len(pouch_map):
         raise ValueError(f"expected {len(pouch_map)} pouch pressures (P1..P{len(pouch_map)}), got {len(pouch_psi)}")
     inputs = [0] * ADC_INPUTS
-    for psi, entry in zip(pouch_psi, pouch_map, strict=True):
+    for pouch, (psi, entry) in enumerate(zip(pouch_psi, pouch_map, strict=True), start=1):
         adc, channel = entry >> 4, entry & 0x0F
         if adc > 1 or channel > 3:
             raise ValueError(f"pouch map entry 0x{entry:02X}: expected ADS1115 0..1, AIN 0..3")
-        inputs[adc * 4 + channel] = pressure_to_microvolts(psi)
+        fault = faults.get(pouch, HEALTHY) if faults else HEALTHY
+        inputs[adc * 4 + channel] = pressure_to_microvolts(psi, fault)
     return inputs

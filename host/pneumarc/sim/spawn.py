@@ -30,7 +30,7 @@ TAIL_LINES = 10
 @dataclass
 class HostSim:
     """A running ``host sim``: its two lines and its process (stdout is a pipe past those lines,
-    stderr goes to ``log``)."""
+    stderr goes to ``log``, stdin is a pipe for :meth:`operator`)."""
 
     serial_url: str
     mocap_url: str
@@ -45,6 +45,22 @@ class HostSim:
             return self.log.read_text(encoding="utf-8", errors="replace")
         except OSError:
             return ""
+
+    def operator(self, line: str) -> None:
+        """Sends one operator action (``vent``, ``charge PSI``, ``seal``) to the rig's stdin; the
+        rig applies it at its next step and says so on stderr (an unknown line: a warning there)."""
+        if "\n" in line:
+            raise ValueError(f"one operator action a line, got {line!r}")
+        stdin = self.proc.stdin
+        if stdin is None or stdin.closed:
+            raise PneumaError("host sim has stopped: no operator actions")
+        try:
+            stdin.write(line + "\n")
+            stdin.flush()
+        except (BrokenPipeError, OSError) as e:
+            raise PneumaError(
+                f"host sim is gone (exit {self.proc.poll()}): the operator action {line!r} was lost"
+            ) from e
 
     def stop(self, timeout_s: float = STOP_TIMEOUT_S) -> int:
         """SIGINT (``host sim`` then closes the rig), SIGKILL if it is not gone within
@@ -92,8 +108,12 @@ def _stop(proc: subprocess.Popen[str], timeout_s: float) -> int:
         except subprocess.TimeoutExpired:
             proc.kill()
     code = proc.wait()
-    if proc.stdout is not None:
-        proc.stdout.close()
+    for stream in (proc.stdin, proc.stdout):
+        if stream is not None:
+            try:
+                stream.close()
+            except OSError:  # a stdin whose reader is gone cannot flush
+                pass
     return code
 
 
@@ -162,7 +182,15 @@ def host_sim(
         log_path, temporary = Path(log), False
     try:
         with open(log_path, "w", encoding="utf-8") as err:
-            proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, text=True, env=package_env(env), cwd=cwd)
+            proc = subprocess.Popen(
+                cmd,
+                stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE,
+                stderr=err,
+                text=True,
+                env=package_env(env),
+                cwd=cwd,
+            )
         sim: HostSim | None = None
         try:
             lines = _read_lines(proc, start_timeout_s)
