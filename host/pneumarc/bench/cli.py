@@ -8,7 +8,7 @@ import importlib
 from pneumarc.bench.session import EXIT_CODES
 
 # Each has register(subparsers), adding its check's parser with set_defaults(func=...).
-CHECK_MODULES: tuple[str, ...] = ()
+CHECK_MODULES: tuple[str, ...] = ("pneumarc.bench.scan",)
 
 DESCRIPTION = """\
 Bring a rig up before the first trial of a day: which I2C devices answer, the transducers'
