@@ -1,5 +1,6 @@
-"""``host sim`` as a user runs it: --help, one-line errors for bad input, and a run that prints
-its two endpoints, streams, writes a Motive CSV and stops cleanly on SIGTERM."""
+"""``host sim`` as a user runs it: --help, one-line errors for bad input, a run that prints
+its two endpoints, streams, writes a Motive CSV and stops cleanly on SIGTERM, and operator
+actions on its stdin."""
 
 from __future__ import annotations
 
@@ -8,9 +9,11 @@ import time
 
 import pytest
 
+from pneumarc import wire
 from pneumarc.cli import main
+from pneumarc.link import Link
 from pneumarc.sim.spawn import host_sim
-from sim_helpers import decode_natnet_frame, free_udp_socket
+from sim_helpers import decode_natnet_frame, free_udp_socket, read_until
 
 
 def test_help_lists_the_choices(capsys) -> None:
@@ -29,6 +32,11 @@ def test_help_lists_the_choices(capsys) -> None:
         "--bench",
         "--speed X",
         "the same as --speed 1",
+        "--sensor-offset P:PSI",
+        "--sensor-gain P:FACTOR",
+        "--leak P:TAU_S",
+        "--missing ADDR",
+        "charge PSI",
     ):
         assert word in out
 
@@ -59,6 +67,18 @@ def test_unknown_choices_are_refused_by_argparse(capsys, argv: list[str], messag
         (["sim", "--speed", "nan"], "--speed nan is out of range"),
         (["sim", "--speed", "-4"], "--speed -4 is out of range"),
         (["sim", "--speed", "2", "--realtime"], "--realtime is --speed 1: give one of them"),
+        (["sim", "--sensor-offset", "6:0.5"], "--sensor-offset: '6' is not a pouch: expected P:PSI with P in 1..5"),
+        (["sim", "--sensor-offset", "3"], "--sensor-offset: expected P:PSI, got '3'"),
+        (["sim", "--sensor-offset", "3:high"], "--sensor-offset: expected P:PSI with PSI a finite number of psi"),
+        (["sim", "--sensor-offset", "3:nan"], "--sensor-offset: expected P:PSI with PSI a finite number of psi"),
+        (["sim", "--sensor-gain", "0:1.1"], "--sensor-gain: '0' is not a pouch: expected P:FACTOR with P in 1..5"),
+        (["sim", "--sensor-gain", "2:-1"], "--sensor-gain: expected P:FACTOR with FACTOR a finite number of 0 or more"),
+        (["sim", "--sensor-gain", "2:1.1:3"], "--sensor-gain: expected P:FACTOR, got '2:1.1:3'"),
+        (["sim", "--leak", "3:0"], "--leak: expected P:TAU_S with TAU_S a number of seconds above 0"),
+        (["sim", "--leak", "x:20"], "--leak: 'x' is not a pouch: expected P:TAU_S with P in 1..5"),
+        (["sim", "--leak", "3:20", "--leak", "3:30"], "--leak: pouch 3 given twice"),
+        (["sim", "--missing", "0x80"], "--missing: '0x80' is not a 7-bit I2C address (0x00..0x7F, e.g. 0x49)"),
+        (["sim", "--missing", "adc1"], "--missing: 'adc1' is not a 7-bit I2C address"),
     ],
 )
 def test_bad_input_is_one_line(capsys, argv: list[str], message: str) -> None:
@@ -113,3 +133,37 @@ def test_mocap_port_0_streams_to_a_free_port_that_the_url_names(native: list[str
             udp.settimeout(5.0)
             assert decode_natnet_frame(udp.recv(65536), 4, 1)["bodies"].keys() == {1, 2, 3}
     assert sim.returncode == 0, sim.returncode
+
+
+def test_operator_actions_on_stdin_act_on_the_rig_and_its_end_leaves_it_serving(native: list[str]) -> None:
+    zero, half_psi = 0.5 / 187.5e-6, 0.5 / 1.40625e-3  # calibration.md: 2666.7 counts at 0 psi, 356 in 0.5 psi
+    flags = wire.FLAGS["faults"]
+    with host_sim("--sensor-offset", "2:0.5", "--missing", "0x49") as sim:
+        with Link.open(sim.serial_url, timeout=0.5) as link:
+            read_until(link, lambda f: f.type == "info", limit_s=10)
+            sim.operator("vent")
+            vented = read_until(
+                link, lambda f: f.type == "telemetry" and abs(f.fields["adc_counts"][0] - zero) < 10, limit_s=20
+            )[-1]
+            counts = vented.fields["adc_counts"]
+            assert all(abs(c - zero) < 10 for c in (counts[0], counts[2], counts[3]))
+            assert abs(counts[1] - zero - half_psi) < 10, "pouch 2 reads half a psi high"
+            assert vented.fields["faults"] & flags.pouch5_stale, "0x49 is missing: P5 is stale"
+            sim.operator("open the valves")
+            sim.operator("charge 2.25")
+            assert sim.proc.stdin is not None
+            sim.proc.stdin.close()  # end of stdin: the rig serves on
+            charged = read_until(
+                link,
+                lambda f: f.type == "telemetry" and abs(f.fields["adc_counts"][0] - zero - 2.25 / 1.40625e-3) < 10,
+                limit_s=20,
+            )
+            link.commands.send("ping")
+            later = read_until(link, lambda f: f.type == "ack", limit_s=10)
+        assert charged and later and sim.proc.poll() is None
+        log = sim.stderr()
+    said = [line for line in log.splitlines() if "operator" in line]
+    assert said[0].startswith("host sim: operator at t = ") and ": vent: " in said[0], said
+    assert said[1] == "host sim: operator: unknown action 'open the valves': expected one of vent | charge PSI | seal"
+    assert ": charge 2.25: " in said[2], said
+    assert sim.returncode == 0
