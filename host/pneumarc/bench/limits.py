@@ -1,0 +1,138 @@
+"""The limits ``host bench zero`` and ``host bench gain`` hold the transducers to, each with where
+it comes from and why it has its value: :data:`LIMITS`, rendered for the README and the closing
+note by :func:`markdown_table`. Conversions in ``shared/calibration.md`` section 2.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from pneumarc.bench.report import Limit
+from pneumarc.calibration import TRANSDUCER_SPAN_PSI, nominal_sensor
+
+NOMINAL_OFFSET_COUNTS, NOMINAL_GAIN_PSI_PER_COUNT = nominal_sensor(0)
+"""0.5 V = 2666.67 counts and 1.40625 mpsi per count at PGA +/-6.144 V (the firmware's)."""
+
+ADS1115_NOISE_LSB_RMS = 1.0
+"""TI SBAS444D section 8.1, Table 1: 187.5 uV RMS (430 uV pp) at FSR +/-6.144 V and 860 SPS, one LSB."""
+TRANSDUCER_ACCURACY_FS = 0.02
+"""A typical accuracy class of 0.5-4.5 V, 0-30 psi transducers (not the lab's part's datasheet: its part number is
+unknown)."""
+PAPER_SENSITIVITY_PSI_PER_DEG = (0.0044, 0.0072)
+"""Mean sensitivity, sealed and coupled (the paper's Table of the 36 trials)."""
+LAB_CALIBRATION_POINT_PSI = 1.0
+"""The lab's scripts calibrate the sensors at 1 psi."""
+PAPER_TRIAL_S = 200.0
+
+_ONE_DEG_PSI = PAPER_SENSITIVITY_PSI_PER_DEG[0]
+_CLASS_PSI = TRANSDUCER_ACCURACY_FS * TRANSDUCER_SPAN_PSI
+_ADC_NOISE_PSI = ADS1115_NOISE_LSB_RMS * NOMINAL_GAIN_PSI_PER_COUNT
+
+STALE = Limit(
+    "stale frames",
+    0,
+    "frames",
+    "firmware: a pouch whose ADS1115 read failed repeats its last value with its fault bit set (wire_format.md)",
+)
+ZERO_OFFSET_NOMINAL = Limit(
+    "zero offset vs nominal",
+    round(_CLASS_PSI, 6),
+    "psi",
+    "transducer: the 0.5-4.5 V / 0-30 psi line and a typical +/-2 % FS accuracy class (typical, not this part's "
+    "datasheet)",
+)
+ZERO_OFFSET_FITTED = Limit(
+    "zero offset vs fitted calibration",
+    0.05,
+    "psi",
+    "lab: sensors calibrated at 1 psi; 5 % of that point, the same as the gain fit's residual limit",
+)
+NOISE_SD = Limit(
+    "noise SD",
+    _ONE_DEG_PSI,
+    "psi",
+    "paper: 1 deg of bending = 0.0044 psi at the sealed column's sensitivity (0.0072 coupled); ADS1115 SBAS444D "
+    "Table 1: 1 LSB RMS = 1.41 mpsi",
+)
+DRIFT = Limit(
+    "zero drift",
+    _ONE_DEG_PSI,
+    "psi/min",
+    "paper: 1 deg of bending (0.0044 psi, sealed sensitivity) per minute of a vented column",
+)
+GAIN_ERROR = Limit(
+    "gain error vs nominal",
+    TRANSDUCER_ACCURACY_FS * 100.0,
+    "%",
+    "transducer: a typical +/-2 % FS accuracy class of 0-30 psi, 0.5-4.5 V transducers (typical, not this part's "
+    "datasheet)",
+)
+FIT_RESIDUAL = Limit(
+    "fit residual",
+    0.05,
+    "psi",
+    "lab: sensors calibrated at 1 psi; 5 % of that point (and of the paper's lowest P0, 1 psi)",
+)
+
+
+@dataclass(frozen=True)
+class LimitRow:
+    """One limit as the README and the closing note list it: the check that applies it and why its value."""
+
+    check: str
+    limit: Limit
+    why: str
+
+
+LIMITS: tuple[LimitRow, ...] = (
+    LimitRow(
+        "zero, gain",
+        STALE,
+        "a stale pouch shows its last good reading, so none of its numbers can be trusted",
+    ),
+    LimitRow(
+        "zero (nominal in use), gain (fitted zero)",
+        ZERO_OFFSET_NOMINAL,
+        f"2 % of 30 psi = {_CLASS_PSI:g} psi: a vented sensor further off the nominal line is out of its class, "
+        "miswired, or on a supply far from 5 V",
+    ),
+    LimitRow(
+        "zero (board's fitted record in use)",
+        ZERO_OFFSET_FITTED,
+        "against a fit the vented column must read the fit's zero; off by more than the fit's own residual "
+        "limit, the fit no longer holds",
+    ),
+    LimitRow(
+        "zero",
+        NOISE_SD,
+        f"one sample resolves 1 deg at the weaker sensitivity; about {_ONE_DEG_PSI / _ADC_NOISE_PSI:.1f} times "
+        "the ADS1115's own noise, room for the transducer's and the supply's",
+    ),
+    LimitRow(
+        "zero",
+        DRIFT,
+        f"a settled vented zero moves far less; a column still emptying or a sensor warming up moves more "
+        f"(over a {PAPER_TRIAL_S:g} s trial: {_ONE_DEG_PSI * PAPER_TRIAL_S / 60:.4f} psi)",
+    ),
+    LimitRow(
+        "gain",
+        GAIN_ERROR,
+        f"a gain 2 % off moves full scale by {_CLASS_PSI:g} psi, the whole class; more is a wrong part, wiring, or "
+        "a supply 2 % off 5 V (calibration.md section 2)",
+    ),
+    LimitRow(
+        "gain",
+        FIT_RESIDUAL,
+        "a set point further off the line is a misread gauge, a column not settled, or a non-linear sensor",
+    ),
+)
+
+
+def markdown_table(rows: tuple[LimitRow, ...] = LIMITS) -> str:
+    """The limits as a markdown table: check, quantity, limit, source, why."""
+    lines = ["| check | quantity | limit | source | why |", "|---|---|---|---|---|"]
+    for r in rows:
+        lim = r.limit
+        value = f"{lim.value:g} {lim.unit}"
+        lines.append(f"| {r.check} | {lim.name} | {value} | {lim.source} | {r.why} |")
+    return "\n".join(lines)

@@ -1,0 +1,110 @@
+"""``host bench zero``: the analysis on arrays whose mean, SD about a line and slope are worked
+out by hand here; on the virtual rig, a healthy column and sensor offsets at half and twice the limit."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from pneumarc.bench import limits as L
+from pneumarc.bench.analysis import analyse_zero, line_fit, zero_checks
+from pneumarc.calibration import Calibration
+
+LSB_PSI = 187.5e-6 * 30 / 4  # 1.40625 mpsi per count (shared/calibration.md section 2)
+ZERO_COUNTS = 0.5 / 187.5e-6  # 2666.67 counts at 0 psi
+N = 400  # frames, a multiple of 4
+DT = 0.01  # 100 Hz
+PATTERN = np.tile([1.0, -1.0, -1.0, 1.0], N // 4)
+# +1 -1 -1 +1 sums to 0 and, at t = 0..3 (and every shift by 4), to 0 against t: orthogonal to the
+# constant and the line, so a least-squares line through line + a * PATTERN is the line itself, and
+# the residuals are a * PATTERN: their SD with n - 2 degrees of freedom is a * sqrt(N / (N - 2)).
+
+
+def test_a_line_and_an_orthogonal_pattern_give_back_the_line_and_the_patterns_sd() -> None:
+    x = np.arange(N, dtype=float)
+    line = line_fit(x, 3.0 + 0.5 * x + 2.0 * PATTERN)
+    assert line.slope == pytest.approx(0.5, abs=1e-12)
+    assert line.intercept == pytest.approx(3.0, abs=1e-9)
+    assert line.sd == pytest.approx(2.0 * math.sqrt(N / (N - 2)))
+    sxx = N * (N**2 - 1) / 12  # sum of (x - mean)^2 over 0..N-1
+    assert line.slope_se == pytest.approx(line.sd / math.sqrt(sxx))
+
+
+def test_too_few_points_give_no_line() -> None:
+    assert math.isnan(line_fit(np.array([0.0, 1.0]), np.array([1.0, 2.0])).slope)
+    assert math.isnan(line_fit(np.array([1.0, 1.0, 1.0]), np.array([1.0, 2.0, 3.0])).slope)
+
+
+def frames(offsets_counts: list[float], noise_counts: list[float], slope_counts_per_s: list[float]) -> tuple:
+    t = np.arange(N) * DT
+    counts = np.column_stack(
+        [
+            ZERO_COUNTS + o + a * PATTERN + k * (t - t.mean())
+            for o, a, k in zip(offsets_counts, noise_counts, slope_counts_per_s, strict=True)
+        ]
+    )
+    return t, counts, np.zeros_like(counts, dtype=bool)
+
+
+def test_offset_noise_and_drift_per_pouch_against_the_nominal_line() -> None:
+    t, counts, stale = frames([10.0, 0.0, 0.0, -20.0, 0.0], [0.0, 2.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.05, 0.0, 0.0])
+    p1, p2, p3, p4, p5 = analyse_zero(t, counts, stale, Calibration.nominal())
+    assert p1.offset_counts == pytest.approx(10.0) and p1.offset_psi == pytest.approx(10.0 * LSB_PSI)
+    assert p1.mean_counts == pytest.approx(ZERO_COUNTS + 10.0)
+    assert p2.sd_counts == pytest.approx(2.0 * math.sqrt(N / (N - 2)))
+    assert p2.sd_psi == pytest.approx(2.0 * math.sqrt(N / (N - 2)) * LSB_PSI)
+    assert p3.drift_psi_per_min == pytest.approx(0.05 * LSB_PSI * 60)  # 0.0042 psi/min
+    assert p3.sd_counts == pytest.approx(0.0, abs=1e-9)
+    assert p4.offset_psi == pytest.approx(-20.0 * LSB_PSI)
+    assert not any(p.fitted for p in (p1, p2, p3, p4, p5))
+    assert all(p.offset_limit == L.ZERO_OFFSET_NOMINAL for p in (p1, p2, p3, p4, p5))
+
+
+def test_the_verdicts_name_the_pouch_over_a_limit() -> None:
+    half, twice = 0.3 / LSB_PSI, 1.2 / LSB_PSI  # counts of 0.3 and 1.2 psi: half and twice the 0.6 psi limit
+    noisy = 2 * 0.0044 / LSB_PSI / math.sqrt(N / (N - 2))  # an SD about the line of twice the noise limit
+    t, counts, stale = frames([half, 0, twice, 0, 0], [0, noisy, 0, 0, 0], [0, 0, 0, 0.15, 0])
+    checks = zero_checks(analyse_zero(t, counts, stale, Calibration.nominal()), "nominal")
+    failed = {(c.subject, c.quantity) for c in checks if c.verdict == "FAIL"}
+    # P4's drift: 0.15 counts/s = 0.0127 psi/min, about three times the limit
+    assert failed == {("P3", "zero offset"), ("P2", "noise SD"), ("P4", "zero drift")}
+    p1_offset = next(c for c in checks if c.subject == "P1" and c.quantity == "zero offset")
+    assert p1_offset.verdict == "PASS" and p1_offset.value == pytest.approx(0.3)
+    assert p1_offset.limit == L.ZERO_OFFSET_NOMINAL and "vs nominal" in p1_offset.note
+
+
+def test_stale_frames_fail_the_pouch_and_are_left_out_of_its_numbers() -> None:
+    t, counts, stale = frames([0, 0, 0, 5.0, 0], [0, 0, 0, 0, 0], [0, 0, 0, 0, 0])
+    stale[100:150, 3] = True
+    counts[100:150, 3] = 9999.0  # what a stale pouch repeats is not its reading
+    stale[:, 4] = True
+    pouches = analyse_zero(t, counts, stale, Calibration.nominal())
+    assert pouches[3].stale_frames == 50 and pouches[3].offset_counts == pytest.approx(5.0)
+    assert math.isnan(pouches[4].mean_counts)
+    checks = zero_checks(pouches, "nominal")
+    failed = [c for c in checks if c.verdict == "FAIL"]
+    assert {c.subject for c in failed} == {"P4", "P5"}
+    p4 = next(c for c in failed if c.subject == "P4")
+    assert p4.quantity == "stale frames" and p4.value == 50 and "50 of 400" in p4.note
+    assert {c.quantity for c in failed if c.subject == "P5"} == {
+        "stale frames",
+        "zero offset",
+        "noise SD",
+        "zero drift",
+    }
+
+
+def test_a_fitted_record_is_held_to_the_tighter_offset_limit() -> None:
+    fitted_offset, fitted_gain = ZERO_COUNTS + 40.0, LSB_PSI * 1.01
+    cal = Calibration.nominal().with_channel(1, fitted_offset, fitted_gain)
+    t, counts, stale = frames([0, 40.0 + 50.0, 0, 0, 0], [0, 0, 0, 0, 0], [0, 0, 0, 0, 0])
+    pouches = analyse_zero(t, counts, stale, cal)
+    assert pouches[1].fitted and pouches[1].offset_limit == L.ZERO_OFFSET_FITTED
+    assert pouches[1].offset_counts == pytest.approx(50.0)
+    assert pouches[1].offset_psi == pytest.approx(50.0 * LSB_PSI * 1.01)  # 0.071 psi: over 0.05
+    checks = zero_checks(pouches, "board record serial 7")
+    failed = [c for c in checks if c.verdict == "FAIL"]
+    assert [(c.subject, c.quantity) for c in failed] == [("P2", "zero offset")]
+    assert "board's fit (board record serial 7)" in failed[0].note
