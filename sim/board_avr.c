@@ -2,9 +2,12 @@
  * to the Mega runs under libsimavr at 16 MHz; its TWI master talks to the device models of
  * sim/devices/ and its USART0 is bridged to the protocol's U and R messages.
  *
- *   board_avr FIRMWARE.elf [--mcu atmega2560]             the protocol on stdin/stdout
- *   board_avr FIRMWARE.elf [--mcu ...] --bench SECONDS    run that long at 1.0 V on every input,
- *                                                         no protocol; print the speed
+ *   board_avr FIRMWARE.elf [--mcu atmega2560] [--eeprom PATH]
+ *                                       the protocol on stdin/stdout; the AVR's EEPROM is the
+ *                                       file PATH (default FIRMWARE.elf.eeprom; eeprom_file.h)
+ *   board_avr FIRMWARE.elf [--mcu ...] [--eeprom PATH] --bench SECONDS
+ *                                       run that long at 1.0 V on every input, no protocol, the
+ *                                       EEPROM in memory unless --eeprom; print the speed
  *
  * Wiring (the same as the native board): ADS1115 #0 at 0x48 (AIN0..3 = inputs 0..3),
  * ADS1115 #1 at 0x49 (AIN0..3 = inputs 4..7), MCP4725 for segments 2, 3, 4 at 0x60, 0x61,
@@ -34,8 +37,17 @@
  *     mode's 510 timer clocks (compare matches are not corrected). The firmware uses none of
  *     these timers (micros() runs on timer 0, fast PWM, which simavr models).
  *   - sleep: the raw sleep callback would usleep() to wall time; it is replaced by nothing.
+ *   - EEPROM: simavr keeps it in a buffer of its eeprom io (malloc'd, 0xFF), which
+ *     AVR_IOCTL_EEPROM_GET with a NULL `ee` hands out; the file is copied into that buffer
+ *     directly, because AVR_IOCTL_EEPROM_SET prints a line on stdout (the protocol's) and
+ *     refuses a block that reaches the last byte. A firmware write lands in the buffer at once
+ *     (EEPE reads clear again at once; only the EE_READY interrupt waits 3.4 ms), so the board
+ *     compares the buffer with the file after every step and writes back what changed.
+ *     avr_reset leaves the buffer alone (the eeprom io has no reset); the board puts the file's
+ *     bytes back after a reset all the same.
  */
 #include <errno.h>
+#include <simavr/avr_eeprom.h>
 #include <simavr/avr_timer.h>
 #include <simavr/avr_twi.h>
 #include <simavr/avr_uart.h>
@@ -52,9 +64,11 @@
 #include <time.h>
 
 #include "board_protocol.h"
+#include "devices/ack_device.h"
 #include "devices/ads1115_model.h"
 #include "devices/i2c_model.h"
 #include "devices/mcp4725_model.h"
+#include "eeprom_file.h"
 
 enum {
   kCpuHz = 16000000,
@@ -86,7 +100,11 @@ typedef struct board {
   i2c_bus_model bus;
   ads1115_model adc[kAdcCount];
   mcp4725_model dac[kDacCount];
+  ack_device_model extra[ACK_DEVICE_POOL]; /* F kind 4 */
   avr_irq_t* twi_in;
+  /* EEPROM: simavr's buffer, and the file that keeps it. */
+  uint8_t* eeprom;
+  eeprom_file eeprom_file;
   /* UART. */
   avr_uart_t* uart0;
   avr_irq_t* uart_in;
@@ -305,6 +323,27 @@ static void devices_init(board* b) {
     if (i2c_bus_attach(&b->bus, &b->dac[i].dev) != 0)
       board_fatal("cannot attach the MCP4725 at 0x%02x", kDacAddress[i]);
   }
+  for (int i = 0; i < ACK_DEVICE_POOL; ++i) ack_device_init(&b->extra[i]);
+}
+
+/* simavr's EEPROM buffer, loaded from the file at `path` ("": memory only). */
+static void eeprom_setup(board* b, const char* path) {
+  avr_eeprom_t* io = NULL;
+  for (avr_io_t* p = b->avr->io_port; p != NULL; p = p->next) {
+    if (p->kind != NULL && strcmp(p->kind, "eeprom") == 0) io = (avr_eeprom_t*)p;
+  }
+  avr_eeprom_desc_t desc = {.ee = NULL, .offset = 0, .size = 0};
+  if (io == NULL || avr_ioctl(b->avr, AVR_IOCTL_EEPROM_GET, &desc) < -1 || desc.ee == NULL || io->size == 0) {
+    board_fatal("simavr's MCU has no EEPROM to keep in %s", path);
+  }
+  if (eeprom_file_open(&b->eeprom_file, path, io->size) != 0) board_fatal("%s", b->eeprom_file.error);
+  b->eeprom = desc.ee;
+  memcpy(b->eeprom, b->eeprom_file.bytes, io->size);
+}
+
+/* Writes back to the file whatever the firmware wrote since the last call. */
+static void eeprom_save(board* b) {
+  if (eeprom_file_sync(&b->eeprom_file, b->eeprom) < 0) board_fatal("%s", b->eeprom_file.error);
 }
 
 static void set_inputs(board* b, const int32_t uv[BP_ADC_INPUTS]) {
@@ -352,11 +391,13 @@ static void avr_setup(board* b, const char* mcu) {
 }
 
 /* A power cycle: the AVR and the device models start over; bytes still on their way to the
- * firmware are lost (as on board_native). Injected faults and the ADC inputs stay. */
+ * firmware are lost (as on board_native). Injected faults, the ADC inputs and the EEPROM stay. */
 static void board_reset(board* b) {
   const avr_cycle_count_t before = b->avr->cycle;
+  eeprom_save(b);
   avr_reset(b->avr);
-  b->cycle_base += before - b->avr->cycle; /* whether or not avr_reset zeroes the count */
+  memcpy(b->eeprom, b->eeprom_file.bytes, b->eeprom_file.size); /* the chip's EEPROM keeps its bytes */
+  b->cycle_base += before - b->avr->cycle;                      /* whether or not avr_reset zeroes the count */
   i2c_bus_reset(&b->bus);
   b->restart_cycle = board_cycles(b);
   b->uart_seen = 0;
@@ -426,8 +467,15 @@ static void apply_fault(board* b, const bp_message* msg) {
     case BP_FAULT_RESET:
       board_reset(b);
       return;
+    case BP_FAULT_EXTRA_DEVICE: {
+      if (addr >= 0x80) board_fatal("F extra device: 0x%02X is not a 7-bit I2C address", addr);
+      const int r = ack_device_set(&b->bus, b->extra, ACK_DEVICE_POOL, addr, arg != 0);
+      if (r == -1) board_fatal("F extra device: 0x%02X is one of the rig's own devices", addr);
+      if (r != 0) board_fatal("F extra device: %d extra devices are on the bus already", ACK_DEVICE_POOL);
+      return;
+    }
     default:
-      board_fatal("F: unknown fault kind %u (1 nack, 2 adc stuck, 3 reset)", kind);
+      board_fatal("F: unknown fault kind %u (1 nack, 2 adc stuck, 3 reset, 4 extra device)", kind);
   }
 }
 
@@ -455,6 +503,7 @@ static void run_protocol(board* b) {
         rx_pump_arm(b);
         b->sim_us += step_us;
         run_until(b, b->sim_us * kCyclesPerUs);
+        eeprom_save(b);
         tx_flush(b);
         send_step(b);
         break;
@@ -489,16 +538,21 @@ static void run_bench(board* b, double seconds) {
       (unsigned long long)b->tx_frames);
 }
 
-static void usage(void) { board_fatal("usage: board_avr FIRMWARE.elf [--mcu atmega2560] [--bench SECONDS]"); }
+static void usage(void) {
+  board_fatal("usage: board_avr FIRMWARE.elf [--mcu atmega2560] [--eeprom PATH] [--bench SECONDS]");
+}
 
 int main(int argc, char** argv) {
   board* b = &g_board;
   const char* mcu = "atmega2560";
+  const char* eeprom = NULL;
   double bench_s = 0;
   avr_global_logger_set(log_to_stderr);
   for (int i = 1; i < argc; ++i) {
     if (strcmp(argv[i], "--mcu") == 0 && i + 1 < argc) {
       mcu = argv[++i];
+    } else if (strcmp(argv[i], "--eeprom") == 0 && i + 1 < argc && argv[i + 1][0] != '\0') {
+      eeprom = argv[++i];
     } else if (strcmp(argv[i], "--bench") == 0 && i + 1 < argc) {
       char* end = NULL;
       bench_s = strtod(argv[++i], &end);
@@ -513,6 +567,13 @@ int main(int argc, char** argv) {
   if (b->elf_path == NULL) usage();
   devices_init(b);
   avr_setup(b, mcu);
+  char default_eeprom[EEPROM_FILE_PATH_MAX];
+  if (eeprom == NULL && !b->bench) {
+    if (snprintf(default_eeprom, sizeof default_eeprom, "%s.eeprom", b->elf_path) >= (int)sizeof default_eeprom)
+      board_fatal("the firmware ELF's path is too long for its EEPROM file beside it");
+    eeprom = default_eeprom;
+  }
+  eeprom_setup(b, eeprom != NULL ? eeprom : "");
   b->restart_cycle = 0;
   if (b->bench) {
     run_bench(b, bench_s);

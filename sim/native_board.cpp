@@ -48,6 +48,7 @@ Board::Board(BoardOutput* out, const char* eepromPath)
     mcp4725_init(&dac_[i], kDacAddress[i]);
     attach(&dac_[i].dev);
   }
+  for (ack_device_model& d : extra_) ack_device_init(&d);
   if (!failed_ && eeprom_.error() != nullptr) fatal(eeprom_.error());
 }
 
@@ -215,8 +216,20 @@ void Board::onFault(const bp_message& msg) {
     case BP_FAULT_RESET:
       powerCycle();
       return;
+    case BP_FAULT_EXTRA_DEVICE: {
+      const int r = addr >= 0x80 ? -1 : ack_device_set(&bus_model_, extra_, ACK_DEVICE_POOL, addr, arg != 0);
+      if (r == 0) return;
+      if (addr >= 0x80) {
+        snprintf(text, sizeof text, "F extra device: 0x%02X is not a 7-bit I2C address", addr);
+      } else if (r == -1) {
+        snprintf(text, sizeof text, "F extra device: 0x%02X is one of the rig's own devices", addr);
+      } else {
+        snprintf(text, sizeof text, "F extra device: %d extra devices are on the bus already", ACK_DEVICE_POOL);
+      }
+      return fatal(text);
+    }
     default:
-      snprintf(text, sizeof text, "F: unknown fault kind %u (1 nack, 2 adc stuck, 3 reset)", kind);
+      snprintf(text, sizeof text, "F: unknown fault kind %u (1 nack, 2 adc stuck, 3 reset, 4 extra device)", kind);
       return fatal(text);
   }
 }

@@ -17,6 +17,7 @@
 #include <stdint.h>
 
 #include "board_protocol.h"
+#include "devices/ack_device.h"
 #include "devices/ads1115_model.h"
 #include "devices/i2c_model.h"
 #include "devices/mcp4725_model.h"
@@ -136,6 +137,7 @@ class Board {
   i2c_bus_model bus_model_;
   ads1115_model adc_[2];
   mcp4725_model dac_[3];
+  ack_device_model extra_[ACK_DEVICE_POOL];  // F kind 4: devices that only ACK their address
   alignas(pneumarc::Firmware) unsigned char fw_storage_[sizeof(pneumarc::Firmware)];
   pneumarc::Firmware* fw_ = nullptr;
 

@@ -23,6 +23,18 @@ int i2c_bus_attach(i2c_bus_model* bus, i2c_device* dev) {
   return 0;
 }
 
+void i2c_bus_detach(i2c_bus_model* bus, i2c_device* dev) {
+  for (int i = 0; i < bus->count; ++i) {
+    if (bus->devices[i] != dev) continue;
+    if (bus->active == dev) bus->active = NULL; /* gone mid-transfer: nobody answers the rest */
+    for (int j = i + 1; j < bus->count; ++j) bus->devices[j - 1] = bus->devices[j];
+    --bus->count;
+    return;
+  }
+}
+
+i2c_device* i2c_bus_device(const i2c_bus_model* bus, uint8_t addr) { return find(bus, addr); }
+
 void i2c_bus_set_nack(i2c_bus_model* bus, uint8_t addr, int nack) {
   if (addr < I2C_ADDR_LIMIT) bus->nack[addr] = nack ? 1 : 0;
 }

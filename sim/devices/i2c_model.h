@@ -34,7 +34,9 @@ typedef struct i2c_bus_model {
 } i2c_bus_model;
 
 void i2c_bus_init(i2c_bus_model* bus);
-int i2c_bus_attach(i2c_bus_model* bus, i2c_device* dev); /* 0 ok, -1 full or address taken */
+int i2c_bus_attach(i2c_bus_model* bus, i2c_device* dev);            /* 0 ok, -1 full or address taken */
+void i2c_bus_detach(i2c_bus_model* bus, i2c_device* dev);           /* a device not attached: nothing */
+i2c_device* i2c_bus_device(const i2c_bus_model* bus, uint8_t addr); /* the device at addr, or NULL */
 void i2c_bus_set_nack(i2c_bus_model* bus, uint8_t addr, int nack);
 void i2c_bus_reset(i2c_bus_model* bus); /* every device to its power-on state */
 /* Byte-level bus events, as a TWI master produces them. start returns 1 for ACK. */

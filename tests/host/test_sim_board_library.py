@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from pneumarc import wire
-from pneumarc.sim.board import FAULT_ADC_STUCK, FAULT_NACK, FAULT_RESET, BoardError, BoardProcess
+from pneumarc.sim.board import FAULT_ADC_STUCK, FAULT_EXTRA_DEVICE, FAULT_NACK, FAULT_RESET, BoardError, BoardProcess
 from pneumarc.sim.board_library import LibraryBoard, is_library, open_board
 
 
@@ -45,6 +45,11 @@ def _drive(board: BoardProcess, steps: int = 900) -> list:
             board.queue_fault(FAULT_ADC_STUCK, 0x48, 1)
         if i == 450:
             board.queue_fault(FAULT_ADC_STUCK, 0x48, 0)
+        if i == 500:
+            board.queue_extra_device(0x23)
+        if i == 550:
+            board.queue_fault(FAULT_EXTRA_DEVICE, 0x31, 1)
+            board.queue_extra_device(0x23, present=False)
         if i == 600:
             board.queue_fault(FAULT_RESET)
         if i == 620:
@@ -104,6 +109,12 @@ def test_the_library_refuses_a_malformed_message(native: list[str], data: bytes,
         (b"F\x06\x00\x01\x80" + bytes(4), "F nack: 0x80 is not a 7-bit I2C address"),
         (b"F\x06\x00\x02\x60" + bytes(4), "F adc stuck: no ADS1115 at 0x60"),
         (b"P\x04\x00" + bytes(4), "P: payload must be 36 bytes"),
+        (b"F\x06\x00\x04\x80\x01" + bytes(3), "F extra device: 0x80 is not a 7-bit I2C address"),
+        (b"F\x06\x00\x04\x62\x01" + bytes(3), "F extra device: 0x62 is one of the rig's own devices"),
+        (
+            b"".join(b"F\x06\x00\x04" + bytes([a]) + b"\x01" + bytes(3) for a in (0x10, 0x11, 0x12, 0x13)),
+            "F extra device: 3 extra devices are on the bus already",
+        ),
     ],
 )
 def test_the_library_refuses_what_the_process_refuses(
@@ -114,6 +125,17 @@ def test_the_library_refuses_what_the_process_refuses(
         with pytest.raises(BoardError, match=message):
             board.finish_step()
         board.close()
+
+
+def test_an_eeprom_file_that_cannot_be_used_is_one_error(native: list[str], process: list[str], tmp_path: Path) -> None:
+    (tmp_path / "plain").write_text("a file, not a folder")
+    unusable = tmp_path / "plain" / "board.eeprom"
+    wrong_size = tmp_path / "short.eeprom"
+    wrong_size.write_bytes(b"\xff" * 100)
+    for path, message in ((unusable, "cannot"), (wrong_size, "100 bytes, but the EEPROM has 4096")):
+        for command in (native, process):
+            with pytest.raises(BoardError, match=f"EEPROM file {path}: {message}"):
+                open_board(command, eeprom_path=path)
 
 
 def test_a_file_that_is_not_a_board_library_is_one_error(tmp_path: Path) -> None:

@@ -50,7 +50,7 @@ TICK_HZ = 100
 # §9.3.3), so 1.0 V reads round(5333.33) = 5333.
 COUNTS_AT_1V = 5333
 CODES_PER_PSI = 136.5  # 4095 codes / 30 psi, shared/calibration.md
-FAULT_NACK, FAULT_STUCK, FAULT_RESET = 1, 2, 3
+FAULT_NACK, FAULT_STUCK, FAULT_RESET, FAULT_EXTRA_DEVICE = 1, 2, 3, 4
 BACKENDS = [pytest.param("native"), pytest.param("avr", marks=pytest.mark.avr)]
 
 
@@ -225,6 +225,26 @@ def test_unknown_message_is_fatal(backend):
     b.proc.stdin.flush()
     with pytest.raises(BoardError, match="unknown message tag 0x58"):
         b.read_step()
+    assert b.proc.wait(timeout=30) == 1
+    b.close()
+
+
+@pytest.mark.parametrize(
+    ("faults", "message"),
+    [
+        ([(0x80, 1)], "F extra device: 0x80 is not a 7-bit I2C address"),
+        ([(0x49, 1)], "F extra device: 0x49 is one of the rig's own devices"),
+        ([(0x60, 0)], "F extra device: 0x60 is one of the rig's own devices"),
+        ([(0x10, 1), (0x11, 1), (0x11, 1), (0x10, 0), (0x12, 1), (0x13, 1), (0x14, 1)], "3 extra devices are on"),
+    ],
+)
+def test_an_impossible_extra_device_is_fatal(backend, faults, message):
+    b = new_board(backend)
+    b.step()
+    for addr, arg in faults:
+        b.fault(FAULT_EXTRA_DEVICE, addr, arg)
+    with pytest.raises(BoardError, match=re.escape(message)):
+        b.step()  # one write with the faults: the board reads them all before it exits
     assert b.proc.wait(timeout=30) == 1
     b.close()
 
@@ -522,3 +542,109 @@ def test_bench_runs_faster_than_real_time(built_avr):
     assert 200 <= int(m.group(3)) <= 210, out
     # The target is 3x on an idle machine (about 4.5x measured); only real time is asserted.
     assert float(m.group(1)) > 1.0, out
+
+
+# ---- the board's EEPROM in a file (sim/PROTOCOL.md, "EEPROM") --------------------------------
+
+EEPROM_BYTES = 4096  # the ATmega2560's EEPROM (datasheet §8.3), and the native board's
+# A Mega program that, at every boot, sends EEPROM bytes 0 and 4095 on USART0, then writes byte 0
+# plus one to address 0 and 0x5A to address 4095 (avr-libc's eeprom_write_byte), and sends 0xEE.
+EEPROM_COUNTER_C = r"""
+#include <avr/eeprom.h>
+#include <avr/io.h>
+static void tx(uint8_t c) { while (!(UCSR0A & (1 << UDRE0))) {} UDR0 = c; }
+int main(void) {
+  UBRR0H = 0; UBRR0L = 16; UCSR0A = 1 << U2X0; UCSR0B = 1 << TXEN0; UCSR0C = 3 << UCSZ00;
+  uint8_t first = eeprom_read_byte((uint8_t*)0), last = eeprom_read_byte((uint8_t*)4095);
+  tx(first); tx(last);
+  eeprom_write_byte((uint8_t*)0, (uint8_t)(first + 1));
+  eeprom_write_byte((uint8_t*)4095, 0x5A);
+  eeprom_busy_wait();
+  tx(0xEE);
+  for (;;) {}
+}
+"""
+
+
+class RawAvrBoard(board_driver.Board):
+    """board_avr running a program that is not the Mega sketch: its UART bytes are kept raw."""
+
+    def __init__(self, elf: Path, *extra: str):
+        self.raw = bytearray()
+        super().__init__([AVR_BOARD, elf, *extra], capture_stderr=True)
+
+    def uart(self, data: bytes) -> None:
+        self.raw += data
+
+
+@pytest.fixture(scope="module")
+def eeprom_counter_elf(built_avr, tmp_path_factory) -> Path:
+    if shutil.which("avr-gcc") is None:
+        pytest.skip("avr-gcc (gcc-avr) is not installed")
+    folder = tmp_path_factory.mktemp("eeprom_counter")
+    src = folder / "counter.c"
+    src.write_text(EEPROM_COUNTER_C)
+    elf = folder / "counter.elf"
+    subprocess.run(["avr-gcc", "-mmcu=atmega2560", "-DF_CPU=16000000UL", "-Os", str(src), "-o", str(elf)], check=True)
+    return elf
+
+
+def erased_with(**at: int) -> bytes:
+    image = bytearray(b"\xff" * EEPROM_BYTES)
+    for key, value in at.items():
+        image[int(key[1:])] = value
+    return bytes(image)
+
+
+@pytest.mark.avr
+def test_avr_eeprom_file_survives_reset_and_restart(eeprom_counter_elf, tmp_path):
+    path = tmp_path / "deep" / "folder" / "mega.eeprom"  # its folder is created
+    b = RawAvrBoard(eeprom_counter_elf, "--eeprom", path)
+    assert not path.exists()  # nothing written yet: an erased EEPROM, no file
+    b.run(0.05)
+    assert bytes(b.raw) == b"\xff\xff\xee"  # erased: 0xFF
+    # Written back at the end of the step it was written in: whole, with the two bytes.
+    assert path.read_bytes() == erased_with(a0=0x00, a4095=0x5A)
+    b.fault(FAULT_RESET, 0, 0)
+    b.raw.clear()
+    b.run(0.05)
+    assert bytes(b.raw) == b"\x00\x5a\xee"  # the reset kept the EEPROM
+    assert path.read_bytes() == erased_with(a0=0x01, a4095=0x5A)
+    assert b.close() == 0
+    again = RawAvrBoard(eeprom_counter_elf, "--eeprom", path)  # a restart loads the file
+    again.run(0.05)
+    assert bytes(again.raw) == b"\x01\x5a\xee"
+    assert again.close() == 0
+    assert path.read_bytes() == erased_with(a0=0x02, a4095=0x5A)
+
+
+@pytest.mark.avr
+def test_avr_eeprom_defaults_to_a_file_beside_the_elf(eeprom_counter_elf, tmp_path):
+    elf = tmp_path / "image.elf"
+    shutil.copyfile(eeprom_counter_elf, elf)
+    default = tmp_path / "image.elf.eeprom"
+    default.write_bytes(erased_with(a0=0x41, a4095=0x42))
+    b = RawAvrBoard(elf)
+    b.run(0.05)
+    assert bytes(b.raw) == b"\x41\x42\xee"
+    assert b.close() == 0
+    assert default.read_bytes() == erased_with(a0=0x42, a4095=0x5A)
+
+
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        (b"\xff" * 1024, "1024 bytes, but the EEPROM has 4096"),
+        (None, "cannot"),  # a path whose folder is a file
+    ],
+)
+def test_an_eeprom_file_that_cannot_be_used_is_fatal_and_named(backend, tmp_path, content, message):
+    if content is None:
+        (tmp_path / "file").write_text("not a folder")
+        path = tmp_path / "file" / "board.eeprom"
+    else:
+        path = tmp_path / "board.eeprom"
+        path.write_bytes(content)
+    command = [board_driver.NATIVE_BOARD] if backend == "native" else [AVR_BOARD, AVR_ELF]
+    with pytest.raises(BoardError, match=re.escape(str(path)) + ".*" + re.escape(message)):
+        board_driver.Board([*command, "--eeprom", path], capture_stderr=True)

@@ -12,6 +12,7 @@
 #include <string>
 #include <vector>
 
+#include "ack_device.h"
 #include "ads1115_model.h"
 #include "eeprom_file.h"
 #include "file_nv_store.h"
@@ -411,6 +412,63 @@ TEST_F(DacTest, NackedWriteDoesNotReachTheDac) {
 }
 
 }  // namespace
+
+// ---- F kind 4: a device that only acknowledges its address (sim/devices/ack_device.h) ------------
+
+TEST(AckDevice, AppearsAcksOnlyItsAddressAndGoes) {
+  Bus b;
+  ads1115_model adc;
+  ads1115_init(&adc, 0x48);
+  ASSERT_EQ(i2c_bus_attach(&b.bus, &adc.dev), 0);
+  ack_device_model pool[ACK_DEVICE_POOL];
+  for (ack_device_model& d : pool) ack_device_init(&d);
+  EXPECT_EQ(b.write(0x23, {}, 0), 0);  // nothing there yet
+  ASSERT_EQ(ack_device_set(&b.bus, pool, ACK_DEVICE_POOL, 0x23, 1), 0);
+  EXPECT_EQ(b.write(0x23, {}, 0), 1);                                 // an address-only write, as a bus scan makes: ACK
+  EXPECT_EQ(b.write(0x23, {0x00}, 0), 0);                             // a data byte: NACK
+  EXPECT_EQ(b.read(0x23, 2, 0), (std::vector<uint8_t>{0xFF, 0xFF}));  // it drives nothing
+  EXPECT_EQ(ack_device_set(&b.bus, pool, ACK_DEVICE_POOL, 0x23, 1), 0);  // already there: no change
+  EXPECT_EQ(b.bus.count, 2);
+  i2c_bus_reset(&b.bus);  // a power cycle keeps it: it is wired to the bus
+  EXPECT_EQ(b.write(0x23, {}, 0), 1);
+  ASSERT_EQ(ack_device_set(&b.bus, pool, ACK_DEVICE_POOL, 0x23, 0), 0);
+  EXPECT_EQ(b.write(0x23, {}, 0), 0);
+  EXPECT_EQ(b.bus.count, 1);
+  EXPECT_EQ(ack_device_set(&b.bus, pool, ACK_DEVICE_POOL, 0x23, 0), 0);  // gone already: no change
+  EXPECT_EQ(b.read(0x48, 2, 0).size(), 2u);                              // the ADC still answers
+}
+
+TEST(AckDevice, RefusesTheRigsOwnAddressesAndAFullPool) {
+  Bus b;
+  ads1115_model adc;
+  ads1115_init(&adc, 0x48);
+  ASSERT_EQ(i2c_bus_attach(&b.bus, &adc.dev), 0);
+  ack_device_model pool[ACK_DEVICE_POOL];
+  for (ack_device_model& d : pool) ack_device_init(&d);
+  EXPECT_EQ(ack_device_set(&b.bus, pool, ACK_DEVICE_POOL, 0x48, 1), -1);
+  EXPECT_EQ(ack_device_set(&b.bus, pool, ACK_DEVICE_POOL, 0x48, 0), -1);
+  EXPECT_EQ(ack_device_set(&b.bus, pool, ACK_DEVICE_POOL, 0x80, 1), -1);
+  for (int i = 0; i < ACK_DEVICE_POOL; ++i) EXPECT_EQ(ack_device_set(&b.bus, pool, ACK_DEVICE_POOL, 0x10 + i, 1), 0);
+  EXPECT_EQ(ack_device_set(&b.bus, pool, ACK_DEVICE_POOL, 0x20, 1), -2);
+  EXPECT_EQ(ack_device_set(&b.bus, pool, ACK_DEVICE_POOL, 0x11, 0), 0);
+  EXPECT_EQ(ack_device_set(&b.bus, pool, ACK_DEVICE_POOL, 0x20, 1), 0);  // the freed one
+  EXPECT_EQ(b.write(0x20, {}, 0), 1);
+  EXPECT_EQ(b.write(0x11, {}, 0), 0);
+}
+
+TEST(I2cBus, DetachMidTransferLeavesNobodyAnswering) {
+  Bus b;
+  ads1115_model adc;
+  ads1115_init(&adc, 0x48);
+  ASSERT_EQ(i2c_bus_attach(&b.bus, &adc.dev), 0);
+  ASSERT_EQ(i2c_bus_start(&b.bus, 0x48, 1, 0), 1);
+  i2c_bus_detach(&b.bus, &adc.dev);
+  EXPECT_EQ(i2c_bus_read(&b.bus, 0), 0xFF);
+  i2c_bus_stop(&b.bus, 0);
+  EXPECT_EQ(i2c_bus_device(&b.bus, 0x48), nullptr);
+  EXPECT_EQ(i2c_bus_attach(&b.bus, &adc.dev), 0);  // and it can come back
+  EXPECT_EQ(i2c_bus_device(&b.bus, 0x48), &adc.dev);
+}
 
 // ---- the native board's EEPROM in a file (sim/eeprom_file.h, sim/file_nv_store.h) -------------
 

@@ -29,7 +29,8 @@ DEFAULT_FIRMWARE_ELF = paths.REPO / ".pio" / "build" / "offline_megaatmega2560" 
 
 TAG_STEP, TAG_UART, TAG_LOG, TAG_FATAL = ord("S"), ord("U"), ord("L"), ord("E")
 TAG_PLANT, TAG_RX, TAG_FAULT, TAG_QUIT = b"P", b"R", b"F", b"Q"
-FAULT_NACK, FAULT_ADC_STUCK, FAULT_RESET = 1, 2, 3
+FAULT_NACK, FAULT_ADC_STUCK, FAULT_RESET, FAULT_EXTRA_DEVICE = 1, 2, 3, 4
+HELD_FAULTS = (FAULT_NACK, FAULT_ADC_STUCK, FAULT_EXTRA_DEVICE)  # on/off settings a reload replays
 FLAG_UART_SENT = 0x01  # S flags bit 0: a UART byte since the last reset
 MAX_PAYLOAD = 1024
 ADC_INPUTS = 8
@@ -223,7 +224,8 @@ class BoardProcess:
     def _reload(self) -> None:
         """Quits the process and starts it again from its (replaced) image, at the current time:
         a power cycle that also loads new firmware. Bytes still queued for the old firmware are lost,
-        as they are at a reset; the NACK and stuck-ADC faults in force are applied to the new one."""
+        as they are at a reset; the NACK, stuck-ADC and extra-device faults in force are applied to the
+        new one. The EEPROM file stays the board's (``eeprom_path``)."""
         now = self.last.sim_us
         self.close()
         self.base_us = now
@@ -247,16 +249,22 @@ class BoardProcess:
             self._pending += _HEAD.pack(TAG_RX, len(chunk)) + chunk
 
     def queue_fault(self, kind: int, addr: int = 0, arg: int = 0) -> None:
-        """An ``F`` message: 1 NACK (arg 1 on, 0 off), 2 ADS1115 stuck (1/0), 3 reset. A reset of a
-        board from a :class:`ReflashableCommand` whose image changed restarts the process instead."""
+        """An ``F`` message: 1 NACK (arg 1 on, 0 off), 2 ADS1115 stuck (1/0), 3 reset, 4 an extra
+        device that only ACKs its address appears (1) or goes (0). A reset of a board from a
+        :class:`ReflashableCommand` whose image changed restarts the process instead."""
         if kind == FAULT_RESET and self._images:
             stamp = _image_stamp(self._images)
             if stamp != self._stamp and None not in stamp:  # an image being replaced is not run half-written
                 self._reload()
                 return
-        if kind in (FAULT_NACK, FAULT_ADC_STUCK):
+        if kind in HELD_FAULTS:
             self._held_faults[(kind, addr)] = arg
         self._pending += _FAULT.pack(TAG_FAULT, 6, kind, addr, arg)
+
+    def queue_extra_device(self, addr: int, present: bool = True) -> None:
+        """An extra I2C device that only ACKs its address appears at ``addr`` (``present``) or goes,
+        from the next step: what a bus scan reports as unexpected (``F`` kind 4)."""
+        self.queue_fault(FAULT_EXTRA_DEVICE, addr, 1 if present else 0)
 
     def step(self, step_us: int, inputs_uv: Sequence[int]) -> StepResult:
         """Runs the firmware for ``step_us`` of simulated time with the ADC inputs held at ``inputs_uv``."""
