@@ -131,8 +131,10 @@ def test_the_operator_actions_are_logged_at_their_step(bench_run: dict) -> None:
     assert [line.split(": ", 1)[1].split(":")[0] for line in said] == ["vent", "charge 1.5", "seal"]
 
 
-def test_a_missing_adc_makes_p5_stale_and_bad_operator_lines_name_the_valid_forms(native: list[str]) -> None:
-    with rig_running(native, missing=(0x49,)) as (rig, _records, _lines):
+def test_a_missing_adc_makes_p5_stale_and_bad_operator_lines_name_the_valid_forms(native: list[str], tmp_path) -> None:
+    eeprom = tmp_path / "board" / "rig.eeprom"
+    with rig_running(native, missing=(0x49,), eeprom_path=eeprom) as (rig, _records, _lines):
+        assert eeprom.parent.is_dir(), "the board was given the EEPROM file (it makes its folder at start)"
         for line, message in (
             ("open", "expected one of vent | charge PSI | seal"),
             ("charge", "expected one of vent | charge PSI | seal"),

@@ -79,6 +79,12 @@ def test_unknown_choices_are_refused_by_argparse(capsys, argv: list[str], messag
         (["sim", "--leak", "3:20", "--leak", "3:30"], "--leak: pouch 3 given twice"),
         (["sim", "--missing", "0x80"], "--missing: '0x80' is not a 7-bit I2C address (0x00..0x7F, e.g. 0x49)"),
         (["sim", "--missing", "adc1"], "--missing: 'adc1' is not a 7-bit I2C address"),
+        (["sim", "--extra-device", "0x90"], "--extra-device: '0x90' is not a 7-bit I2C address"),
+        (["sim", "--extra-device", "0x60"], "--extra-device: 0x60 is one of the rig's own devices"),
+        (
+            ["sim", *[w for a in ("0x50", "0x51", "0x52", "0x53") for w in ("--extra-device", a)]],
+            "--extra-device: at most 3 extra devices, got 4",
+        ),
     ],
 )
 def test_bad_input_is_one_line(capsys, argv: list[str], message: str) -> None:

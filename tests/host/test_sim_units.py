@@ -200,6 +200,18 @@ def test_vent_charge_and_seal_move_the_column(leaky_plant) -> None:
     assert np.abs(others - 1.5).max() < 0.05, "the other pouches hold their charge"
 
 
+def test_host_sims_eeprom_is_beside_the_board_image_not_its_copy() -> None:
+    from pathlib import Path
+
+    from pneumarc.sim.rigs import default_eeprom
+
+    # sim/PROTOCOL.md, "EEPROM": build/sim/board_native.eeprom; FIRMWARE.elf.eeprom for the Mega image.
+    native = default_eeprom("native", ["/repo/build/sim/libboard_native.so"])
+    assert native == Path("/repo/build/sim/board_native.eeprom")
+    avr = default_eeprom("avr", ["/repo/build/sim/board_avr", "/repo/.pio/build/offline/firmware.elf"])
+    assert avr == Path("/repo/.pio/build/offline/firmware.elf.eeprom")
+
+
 def test_a_charge_beyond_the_twins_range_is_refused(leaky_plant) -> None:
     with pytest.raises(PneumaError, match=r"expected 0\.\.11 psi"):
         leaky_plant.charge(12.0)

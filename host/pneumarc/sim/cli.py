@@ -25,7 +25,7 @@ from pneumarc.sim import natnet_server, rigs
 from pneumarc.sim.board import BACKENDS, board_command
 from pneumarc.sim.faults import LinkFaultRates, check_direction, check_rate
 from pneumarc.sim.plant import P0_MAX_PSI, P0_MIN_PSI, POUCHES, TOPOLOGIES
-from pneumarc.sim.rig import MocapOptions, VirtualRig, check_speed
+from pneumarc.sim.rig import MAX_EXTRA_DEVICES, RIG_DEVICES, MocapOptions, VirtualRig, check_speed
 from pneumarc.sim.signal_chain import SensorFault
 
 EPILOG = """\
@@ -278,6 +278,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="avr backend: the image to run (default: the Mega image that make -C sim avr builds)",
     )
     rig.add_argument(
+        "--eeprom",
+        type=Path,
+        default=None,
+        metavar="PATH",
+        help="the file that holds the board's EEPROM, created at its first write (default: beside the "
+        "board image: build/sim/board_native.eeprom, or FIRMWARE.elf.eeprom for avr)",
+    )
+    rig.add_argument(
         "--serial-port",
         type=int,
         default=0,
@@ -378,6 +386,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="ADDR",
         help="the I2C device at ADDR is absent from power-up (it NACKs)",
     )
+    faults.add_argument(
+        "--extra-device",
+        action="append",
+        default=[],
+        metavar="ADDR",
+        help="an unexpected I2C device at ADDR from power-up: it ACKs its address, nothing else (at most 3)",
+    )
     bench = p.add_argument_group("bench faults (P is a pouch, 1..5)")
     bench.add_argument(
         "--sensor-offset",
@@ -398,7 +413,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         action="append",
         default=[],
         metavar="P:TAU_S",
-        help="pouch P's sealed charge leaks with time constant TAU_S seconds (the twin's are hours)",
+        help="pouch P's sealed charge leaks with time constant TAU_S seconds (the twin's: 42-96 min)",
     )
     faults.add_argument(
         "--reset-at", action="append", default=[], type=float, metavar="T", help="power-cycle the board at T"
@@ -442,6 +457,15 @@ def run(args: argparse.Namespace) -> int:
     faults = sensor_faults(args.sensor_offset, args.sensor_gain)
     leak_tau_s = leaks(args.leak)
     missing = addresses(args.missing, "--missing")
+    extra = addresses(args.extra_device, "--extra-device")
+    own = [a for a in extra if a in RIG_DEVICES]
+    if own:
+        raise PneumaError(
+            f"--extra-device: 0x{own[0]:02X} is one of the rig's own devices "
+            f"({', '.join(f'0x{a:02X}' for a in RIG_DEVICES)}): expected another ADDR"
+        )
+    if len(set(extra)) > MAX_EXTRA_DEVICES:
+        raise PneumaError(f"--extra-device: at most {MAX_EXTRA_DEVICES} extra devices, got {len(set(extra))}")
     speed = None if args.speed is None else check_speed(args.speed, "--speed")
     if args.realtime:
         if speed not in (None, 1.0):
@@ -449,7 +473,9 @@ def run(args: argparse.Namespace) -> int:
         speed = 1.0
     stop = threading.Event()
     # The board runs a copy of its image that `host flash` may replace (pneumarc.sim.rigs).
-    command = rigs.prepare(args.backend, board_command(args.backend, args.firmware))
+    image = board_command(args.backend, args.firmware)
+    eeprom = args.eeprom if args.eeprom is not None else rigs.default_eeprom(args.backend, image)
+    command = rigs.prepare(args.backend, image)
     try:
         rig = VirtualRig(
             args.backend,
@@ -464,6 +490,8 @@ def run(args: argparse.Namespace) -> int:
             sensor_faults=faults,
             leak_tau_s=leak_tau_s,
             missing=missing,
+            extra_devices=extra,
+            eeprom_path=eeprom,
         )
     except BaseException:
         rigs.release(None)

@@ -64,6 +64,8 @@ SUBSTEPS_WHEN_PACED = 5  # a paced rig releases the link's bytes every 2 ms of s
 # time, 3-4 ms of wall time at 15x real time) and looks at its sockets as often: one send(2) and
 # one poll(2) for five steps instead of five of each.
 UNPACED_BATCH_STEPS = 5
+RIG_DEVICES = (0x48, 0x49, 0x60, 0x61, 0x62)  # the ADS1115s and the MCP4725s of segments 2-4
+MAX_EXTRA_DEVICES = 3  # the board's limit (sim/PROTOCOL.md, fault 4)
 # The operator's actions on the sensing column, one a line on `host sim`'s stdin (VirtualRig.operator).
 OPERATOR_ACTIONS = "vent | charge PSI | seal"
 
@@ -176,6 +178,11 @@ class VirtualRig:
         leak_tau_s: pouch number (1..5) -> the time constant (s) its sealed charge leaks with,
             in place of the twin's calibrated one.
         missing: I2C addresses of devices absent from power-up (they NACK, as :meth:`nack` at 0).
+        extra_devices: I2C addresses of unexpected devices on the bus from power-up: they ACK
+            their address and nothing else (:meth:`extra_device`; at most 3, none of the rig's own).
+        eeprom_path: the file that holds the board's EEPROM; None: the board's default beside
+            its image (``sim/PROTOCOL.md``). ``host sim --eeprom`` defaults to the one beside
+            the image it copies (:func:`pneumarc.sim.rigs.default_eeprom`).
 
     The constructor starts the board and checks that the firmware starts (it must send a UART
     byte within 3 s of simulated time); :meth:`serve` runs the loop in the calling thread,
@@ -212,6 +219,8 @@ class VirtualRig:
         sensor_faults: Mapping[int, SensorFault] | None = None,
         leak_tau_s: Mapping[int, float] | None = None,
         missing: Sequence[int] = (),
+        extra_devices: Sequence[int] = (),
+        eeprom_path: str | Path | None = None,
     ) -> None:
         if backend not in BACKENDS:
             raise PneumaError(f"unknown backend {backend!r}: expected one of {', '.join(BACKENDS)}")
@@ -228,6 +237,9 @@ class VirtualRig:
         if mocap is not None:
             mocap.check()
         missing = [_check_addr(addr) for addr in missing]
+        extra = [_check_extra(addr) for addr in extra_devices]
+        if len(set(extra)) > MAX_EXTRA_DEVICES:
+            raise PneumaError(f"at most {MAX_EXTRA_DEVICES} extra I2C devices at once, got {len(set(extra))}")
         self.backend = backend
         self.mocap = mocap
         self.on_step = on_step
@@ -292,9 +304,11 @@ class VirtualRig:
             if pin_cpu is None:  # a native board process and the loop take turns: keep them close
                 pin_cpu = backend == "native" and not is_library(command)
             self._cpu = shared_cpu() if pin_cpu else None
-            self.board = open_board(command, log=self.log, cpu=self._cpu)
+            self.board = open_board(command, log=self.log, cpu=self._cpu, eeprom_path=eeprom_path)
             for addr in missing:  # before the firmware's first step: absent from power-up
                 self.board.queue_fault(FAULT_NACK, addr, 1)
+            for addr in dict.fromkeys(extra):  # and these there from power-up
+                self.board.queue_extra_device(addr)
             self._check_boot()
         except BaseException:
             self.close()
@@ -349,6 +363,15 @@ class VirtualRig:
         self._at(at_s, lambda: self.board.queue_fault(FAULT_ADC_STUCK, addr, 1))
         if until_s is not None:
             self._at(until_s, lambda: self.board.queue_fault(FAULT_ADC_STUCK, addr, 0))
+
+    def extra_device(self, addr: int, at_s: float | None = None, until_s: float | None = None) -> None:
+        """An unexpected device appears at ``addr`` at ``at_s`` (and goes at ``until_s``): it ACKs
+        its address and nothing else, so a bus scan finds it. Not at one of the rig's own devices'
+        addresses; the board refuses a fourth at once (a BoardError)."""
+        addr = _check_extra(addr)
+        self._at(at_s, lambda: self.board.queue_extra_device(addr))
+        if until_s is not None:
+            self._at(until_s, lambda: self.board.queue_extra_device(addr, present=False))
 
     def reset_board(self, at_s: float | None = None) -> None:
         """Power-cycles the board (firmware and devices start over) at ``at_s``."""
@@ -670,4 +693,12 @@ def _check_addr(addr: int) -> int:
     addr = int(addr)
     if not 0 <= addr < 0x80:
         raise PneumaError(f"0x{addr:X} is not a 7-bit I2C address (0x00..0x7F)")
+    return addr
+
+
+def _check_extra(addr: int) -> int:
+    addr = _check_addr(addr)
+    if addr in RIG_DEVICES:
+        own = ", ".join(f"0x{a:02X}" for a in RIG_DEVICES)
+        raise PneumaError(f"an extra I2C device cannot be at 0x{addr:02X}: the rig's own devices are at {own}")
     return addr

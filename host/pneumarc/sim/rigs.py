@@ -103,6 +103,17 @@ def prepare(backend: str, command: Sequence[str], rigs_dir: Path = RIGS_DIR) -> 
     return ReflashableCommand([command[0], str(image), *command[2:]], [image])
 
 
+def default_eeprom(backend: str, command: Sequence[str]) -> Path:
+    """The EEPROM file of ``host sim``'s board: beside the image ``command`` (from
+    :func:`pneumarc.sim.board.board_command`) names, not beside this process's copy of it (removed
+    when it stops), so the record survives a restart: ``build/sim/board_native.eeprom`` for the
+    native board, ``FIRMWARE.elf.eeprom`` for the Mega image (``sim/PROTOCOL.md``)."""
+    if backend == "native":
+        return Path(command[0]).parent / "board_native.eeprom"
+    elf = Path(command[1])
+    return elf.with_name(elf.name + ".eeprom")
+
+
 def register(url: str, backend: str, command: ReflashableCommand, rigs_dir: Path = RIGS_DIR) -> Path:
     """Writes the entry of the rig serving ``url`` (atomically), ``build/sim/rigs/PORT.json``, once
     its serial port is bound; returns its path. :func:`release` removes it, with the folder."""
