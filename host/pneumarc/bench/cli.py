@@ -8,7 +8,12 @@ import importlib
 from pneumarc.bench.session import EXIT_CODES
 
 # Each has register(subparsers), adding its check's parser with set_defaults(func=...).
-CHECK_MODULES: tuple[str, ...] = ("pneumarc.bench.scan",)
+CHECK_MODULES: tuple[str, ...] = (
+    "pneumarc.bench.scan",
+    "pneumarc.bench.zero",
+    "pneumarc.bench.gain",
+    "pneumarc.bench.calibration_cmd",
+)
 
 DESCRIPTION = """\
 Bring a rig up before the first trial of a day: which I2C devices answer, the transducers'
