@@ -141,10 +141,12 @@ def test_mocap_port_0_streams_to_a_free_port_that_the_url_names(native: list[str
     assert sim.returncode == 0, sim.returncode
 
 
-def test_operator_actions_on_stdin_act_on_the_rig_and_its_end_leaves_it_serving(native: list[str]) -> None:
+def test_operator_actions_on_stdin_act_on_the_rig_and_its_end_leaves_it_serving(native: list[str], tmp_path) -> None:
     zero, half_psi = 0.5 / 187.5e-6, 0.5 / 1.40625e-3  # calibration.md: 2666.7 counts at 0 psi, 356 in 0.5 psi
     flags = wire.FLAGS["faults"]
-    with host_sim("--sensor-offset", "2:0.5", "--missing", "0x49") as sim:
+    eeprom = tmp_path / "eeprom" / "rig.eeprom"
+    with host_sim("--sensor-offset", "2:0.5", "--missing", "0x49", "--eeprom", str(eeprom)) as sim:
+        assert eeprom.parent.is_dir(), "the board got --eeprom (it makes the file's folder at start)"
         with Link.open(sim.serial_url, timeout=0.5) as link:
             read_until(link, lambda f: f.type == "info", limit_s=10)
             sim.operator("vent")
