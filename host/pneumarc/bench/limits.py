@@ -5,6 +5,7 @@ note by :func:`markdown_table`. Conversions in ``shared/calibration.md`` section
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from pneumarc.bench.report import Limit
@@ -23,6 +24,10 @@ PAPER_SENSITIVITY_PSI_PER_DEG = (0.0044, 0.0072)
 LAB_CALIBRATION_POINT_PSI = 1.0
 """The lab's scripts calibrate the sensors at 1 psi."""
 PAPER_TRIAL_S = 200.0
+DRIFT_SPAN_S = 10.0
+"""The span the drift limit is chosen for: ``host bench zero``'s default --seconds."""
+TELEMETRY_HZ = 100.0
+"""One telemetry frame per tick of the firmware's 100 Hz loop."""
 
 _ONE_DEG_PSI = PAPER_SENSITIVITY_PSI_PER_DEG[0]
 _CLASS_PSI = TRANSDUCER_ACCURACY_FS * TRANSDUCER_SPAN_PSI
@@ -56,9 +61,10 @@ NOISE_SD = Limit(
 )
 DRIFT = Limit(
     "zero drift",
-    _ONE_DEG_PSI,
+    round(2 * _ONE_DEG_PSI, 6),
     "psi/min",
-    "paper: 1 deg of bending (0.0044 psi, sealed sensitivity) per minute of a vented column",
+    "paper: 2 deg of bending (2 x 0.0044 psi, sealed sensitivity) per minute of a vented column, the least that "
+    f"{DRIFT_SPAN_S:g} s at the noise limit resolves",
 )
 GAIN_ERROR = Limit(
     "gain error vs nominal",
@@ -73,6 +79,13 @@ FIT_RESIDUAL = Limit(
     "psi",
     "lab: sensors calibrated at 1 psi; 5 % of that point (and of the paper's lowest P0, 1 psi)",
 )
+
+
+def drift_se_psi_per_min(noise_sd_psi: float, span_s: float, rate_hz: float = TELEMETRY_HZ) -> float:
+    """The standard error of a least-squares slope through ``span_s`` of frames at ``rate_hz`` with
+    white noise of ``noise_sd_psi``: sd / sqrt(sum (t - mean t)^2), that sum n * T^2 / 12 for n frames."""
+    n = span_s * rate_hz
+    return noise_sd_psi / math.sqrt(n * span_s**2 / 12.0) * 60.0
 
 
 @dataclass(frozen=True)
@@ -111,8 +124,9 @@ LIMITS: tuple[LimitRow, ...] = (
     LimitRow(
         "zero",
         DRIFT,
-        f"a settled vented zero moves far less; a column still emptying or a sensor warming up moves more "
-        f"(over a {PAPER_TRIAL_S:g} s trial: {_ONE_DEG_PSI * PAPER_TRIAL_S / 60:.4f} psi)",
+        f"at the noise limit, {DRIFT_SPAN_S:g} s of {TELEMETRY_HZ:g} Hz frames give the slope a standard error of "
+        f"{drift_se_psi_per_min(NOISE_SD.value, DRIFT_SPAN_S):.4f} psi/min, so the limit is 3 of them; a settled "
+        "vented zero moves far less, a column still emptying or a sensor warming up more",
     ),
     LimitRow(
         "gain",
