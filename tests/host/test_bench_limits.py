@@ -19,7 +19,7 @@ def test_each_limit_is_the_number_its_source_gives() -> None:
     # the paper's table: 0.0044 psi per degree (sealed), the weaker of 0.0044 and 0.0072
     assert L.NOISE_SD.value == 0.0044 and L.NOISE_SD.unit == "psi"
     assert L.DRIFT.value == pytest.approx(2 * 0.0044) and L.DRIFT.unit == "psi/min"  # 2 deg per minute
-    # the slope of 10 s of 100 Hz frames at the noise limit: SE = 0.0044 / sqrt(1000 * 10^2 / 12) per s = 0.00289 psi/min
+    # the slope of 10 s of 100 Hz frames at the noise limit: SE = 0.0044 / sqrt(1000 * 10^2 / 12) /s = 0.00289 psi/min
     assert L.drift_se_psi_per_min(0.0044, 10.0) == pytest.approx(0.0044 / math.sqrt(1000 * 100 / 12) * 60)
     assert L.DRIFT.value / L.drift_se_psi_per_min(0.0044, 10.0) == pytest.approx(3.04, abs=0.01)
     # the lab's 1 psi calibration point: 5 % of it
