@@ -37,14 +37,13 @@
  *     mode's 510 timer clocks (compare matches are not corrected). The firmware uses none of
  *     these timers (micros() runs on timer 0, fast PWM, which simavr models).
  *   - sleep: the raw sleep callback would usleep() to wall time; it is replaced by nothing.
- *   - EEPROM: simavr keeps it in a buffer of its eeprom io (malloc'd, 0xFF), which
+ *   - EEPROM: simavr keeps it in a buffer of its eeprom io (0xFF at start), which
  *     AVR_IOCTL_EEPROM_GET with a NULL `ee` hands out; the file is copied into that buffer
- *     directly, because AVR_IOCTL_EEPROM_SET prints a line on stdout (the protocol's) and
- *     refuses a block that reaches the last byte. A firmware write lands in the buffer at once
- *     (EEPE reads clear again at once; only the EE_READY interrupt waits 3.4 ms), so the board
- *     compares the buffer with the file after every step and writes back what changed.
- *     avr_reset leaves the buffer alone (the eeprom io has no reset); the board puts the file's
- *     bytes back after a reset all the same.
+ *     before the first instruction. A firmware write lands in the buffer at once (EEPE reads
+ *     clear again at once; only the EE_READY interrupt waits 3.4 ms), so the board compares the
+ *     buffer with the file after every step and writes back what changed. avr_reset leaves the
+ *     buffer alone (the eeprom io has no reset); the board puts the file's bytes back after a
+ *     reset all the same.
  */
 #include <errno.h>
 #include <simavr/avr_eeprom.h>

@@ -15,6 +15,23 @@ bool FileNvStore::ready() {
   return true;
 }
 
+uint8_t FileNvStore::read(uint16_t addr) {
+  if (addr >= file_.size) {
+    if (error() == nullptr) {
+      snprintf(file_.error, sizeof file_.error, "the firmware read EEPROM address %u of a %zu-byte EEPROM",
+               static_cast<unsigned>(addr), file_.size);
+    }
+    return 0xFF;
+  }
+  if (!ready() && error() == nullptr) {
+    snprintf(file_.error, sizeof file_.error,
+             "the firmware read EEPROM address %u while a byte was still being written (NvStore::read before "
+             "ready())",
+             static_cast<unsigned>(addr));
+  }
+  return file_.bytes[addr];
+}
+
 void FileNvStore::write(uint16_t addr, uint8_t value) {
   if (error() != nullptr) return;
   if (addr >= file_.size) {

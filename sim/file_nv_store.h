@@ -4,8 +4,11 @@
 // record (shared/eeprom_layout.md) survives a power cycle, a reflash and a restart.
 //
 // A byte write takes kWriteUs of the board's clock, as on the ATmega (3.4 ms, datasheet "EEPROM
-// Write" / Table 8-2): ready() is false until it is done. A write that does not wait for ready(),
-// or that the file refuses, leaves error() set; the board then stops with an E message.
+// Write" / Table 8-2): ready() is false until it is done. A read or a write that does not wait
+// for ready() (nv_store.h: the ATmega cannot read its EEPROM while a write runs), or a write the
+// file refuses, leaves error() set; the board then stops with an E message. A power cycle ends a
+// write in progress, with its byte written (the datasheet: a write under way when a reset comes
+// completes while the supply holds).
 #ifndef PNEUMARC_SIM_FILE_NV_STORE_H
 #define PNEUMARC_SIM_FILE_NV_STORE_H
 
@@ -31,9 +34,11 @@ class FileNvStore final : public pneumarc::NvStore {
   FileNvStore& operator=(const FileNvStore&) = delete;
 
   size_t size() const override { return file_.size; }
-  uint8_t read(uint16_t addr) override { return addr < file_.size ? file_.bytes[addr] : 0xFF; }
+  uint8_t read(uint16_t addr) override;
   bool ready() override;
   void write(uint16_t addr, uint8_t value) override;
+  // The board's power cycle: no write in progress any more.
+  void powerCycle() { busy_ = false; }
 
   // Why the store cannot go on (the file, or a write before ready()); nullptr while all is well.
   const char* error() const { return file_.error[0] != '\0' ? file_.error : nullptr; }

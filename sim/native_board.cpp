@@ -115,6 +115,7 @@ void Board::queueRx(const uint8_t* data, size_t len) {
 
 void Board::powerCycle() {
   destroyFirmware();
+  eeprom_.powerCycle();
   i2c_bus_reset(&bus_model_);
   tx_count_ = 0;
   rx_count_ = 0;

@@ -551,13 +551,31 @@ TEST_F(EepromFileTest, AByteWriteTakes3400UsAndABusyWriteIsAnError) {
   EXPECT_EQ(fileBytes(path)[1], 0x43);
 }
 
-TEST_F(EepromFileTest, AClockThatStartsOverEndsTheWriteInProgress) {
+TEST_F(EepromFileTest, APowerCycleEndsTheWriteInProgress) {
   FakeClock clock;
   clock.now = 50000;
   pneumarc_sim::FileNvStore store("", &clock);  // in memory only
   store.write(0, 1);
-  clock.now = 20;  // a power cycle: the firmware's clock from 0
+  clock.now = 20;  // the firmware's clock starts over: the write's start lies in its future
   EXPECT_TRUE(store.ready());
+  clock.now = 100;
+  store.write(1, 2);
+  EXPECT_FALSE(store.ready());
+  store.powerCycle();
+  clock.now = 10;
+  EXPECT_TRUE(store.ready());
+  EXPECT_EQ(store.read(1), 2);  // with its byte written
+  EXPECT_EQ(store.error(), nullptr);
+}
+
+TEST_F(EepromFileTest, AReadWhileAByteIsWrittenIsAnError) {
+  FakeClock clock;
+  pneumarc_sim::FileNvStore store("", &clock);
+  store.write(10, 0xAB);
+  clock.now = 3000;
+  EXPECT_EQ(store.read(10), 0xAB);
+  ASSERT_NE(store.error(), nullptr);
+  EXPECT_NE(std::string(store.error()).find("NvStore::read before ready()"), std::string::npos) << store.error();
 }
 
 TEST_F(EepromFileTest, AFileOfAnotherSizeIsRefused) {
