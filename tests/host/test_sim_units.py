@@ -200,6 +200,35 @@ def test_vent_charge_and_seal_move_the_column(leaky_plant) -> None:
     assert np.abs(others - 1.5).max() < 0.05, "the other pouches hold their charge"
 
 
+def test_operator_lines_are_read_whole_until_the_end_of_stdin() -> None:
+    import os
+    import threading
+
+    from pneumarc.sim.cli import read_operator_lines
+
+    done: list[str] = []
+    warnings: list[str] = []
+
+    def act(line: str) -> None:
+        if line == "bad":
+            raise PneumaError("operator: unknown action 'bad'")
+        done.append(line)
+
+    read_fd, write_fd = os.pipe()
+    reader = threading.Thread(target=read_operator_lines, args=(read_fd, act, warnings.append))
+    reader.start()
+    try:
+        for chunk in (b"vent\n\n  ch", b"arge 1.5 \nbad\nse", b"al\n"):  # a line split over two reads
+            os.write(write_fd, chunk)
+        os.close(write_fd)
+        reader.join(5.0)
+        assert not reader.is_alive(), "the end of the input ends the reader"
+    finally:
+        os.close(read_fd)
+    assert done == ["vent", "charge 1.5", "seal"]
+    assert warnings == ["operator: unknown action 'bad'"]
+
+
 def test_host_sims_eeprom_is_beside_the_board_image_not_its_copy() -> None:
     from pathlib import Path
 
