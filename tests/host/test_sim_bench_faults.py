@@ -71,6 +71,7 @@ def bench_run(native: list[str]) -> dict:
         rig.vent(at_s=boot_s + VENT_AT)
         rig.charge(1.5, at_s=boot_s + CHARGE_AT)
         rig.operator("seal", at_s=boot_s + SEAL_AT)
+        rig.seal(at_s=boot_s + SEAL_AT + 2.0)  # sealed already: nothing changes (the decay fit spans it)
         tel = telemetry_to(link, END_AT)
         boot_us = rig.boot_us
     t = np.array([f.time_us / 1e6 for f in tel])
@@ -78,7 +79,7 @@ def bench_run(native: list[str]) -> dict:
     plant = {r.sim_us - boot_us: r for r in records if r.sim_us >= boot_us}
     twin = np.array([plant[f.time_us // 10_000 * 10_000].reservoir_psi for f in tel])
     faults = [f.fields["faults"] for f in tel]
-    return {"t": t, "counts": counts, "twin": twin, "faults": faults, "log": lines}
+    return {"t": t, "counts": counts, "twin": twin, "faults": faults, "log": lines, "boot_s": boot_us / 1e6}
 
 
 def window(run: dict, start: float, end: float) -> np.ndarray:
@@ -128,7 +129,10 @@ def test_after_seal_the_leaking_pouch_decays_with_its_time_constant_and_the_othe
 
 def test_the_operator_actions_are_logged_at_their_step(bench_run: dict) -> None:
     said = [line for line in bench_run["log"] if line.startswith("operator at t = ")]
-    assert [line.split(": ", 1)[1].split(":")[0] for line in said] == ["vent", "charge 1.5", "seal"]
+    assert [line.split(": ", 1)[1].split(":")[0] for line in said] == ["vent", "charge 1.5", "seal", "seal"]
+    assert said[-1].endswith("seal: the column was sealed already")
+    at = [float(line.split()[4]) - bench_run["boot_s"] for line in said]  # "operator at t = 1.02 s: ..."
+    assert at == pytest.approx([VENT_AT, CHARGE_AT, SEAL_AT, SEAL_AT + 2.0], abs=0.006)
 
 
 def test_a_missing_adc_makes_p5_stale_and_bad_operator_lines_name_the_valid_forms(native: list[str], tmp_path) -> None:

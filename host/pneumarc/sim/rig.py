@@ -427,7 +427,17 @@ class VirtualRig:
 
     def seal(self, at_s: float | None = None) -> None:
         """Closes the column's valves at ``at_s``: it keeps its charge and leaks as the twin models."""
-        self._at(at_s, lambda: self._operate("seal: the valves closed, the column keeps its charge", self.plant.seal))
+
+        def seal() -> None:
+            already = self.plant.column == "sealed"
+            what = (
+                "seal: the column was sealed already"
+                if already
+                else "seal: the valves closed, the column keeps its charge"
+            )
+            self._operate(what, self.plant.seal)
+
+        self._at(at_s, seal)
 
     def operator(self, line: str, at_s: float | None = None) -> None:
         """One operator action as a line of ``host sim``'s stdin: ``vent``, ``charge PSI`` or
