@@ -84,7 +84,7 @@ def check_arguments(args: argparse.Namespace) -> None:
         raise PneumaError(f"--readings gives {len(args.readings)} readings for {len(args.points)} --points")
 
 
-def gauge_reading(device: Device, ask: Ask, set_psi: float) -> float:
+def gauge_reading(device: Device, ask: Ask | None, set_psi: float) -> float:
     """The operator's reading at ``set_psi``, asked again (saying why) until it is a number."""
     prompt = reading_prompt(set_psi)
     for _ in range(MAX_ASKS):
@@ -97,7 +97,7 @@ def gauge_reading(device: Device, ask: Ask, set_psi: float) -> float:
     raise PneumaError(f"no gauge reading at {set_psi:g} psi after {MAX_ASKS} answers")
 
 
-def measure(device: Device, args: argparse.Namespace, ask: Ask = input) -> tuple[BenchReport, Figure | None]:
+def measure(device: Device, args: argparse.Namespace, ask: Ask | None = None) -> tuple[BenchReport, Figure | None]:
     """The reference-gauge procedure on ``device``: readings from the operator (``ask``) or from
     ``args.readings``; per point ``args.seconds`` of counts after ``args.settle``; a fit per pouch,
     stored on the board with ``args.store`` after a PASS (or with ``args.force``)."""

@@ -14,16 +14,17 @@ Ask = Callable[[str], str]
 """Shows a prompt, returns the operator's line (``input`` by default)."""
 
 
-def ask_while_alive(device: Device, ask: Ask, prompt: str) -> str:
-    """``ask(prompt)`` in a thread while this one drains the board's frames and pings it, so its
+def ask_while_alive(device: Device, ask: Ask | None, prompt: str) -> str:
+    """``ask(prompt)`` (None: ``input``, looked up now) in a thread while this one drains the board's frames and pings it, so its
     watchdog never trips and no telemetry piles up however long the operator takes; PneumaError
     when the input ends (EOF) or ``ask`` raises."""
+    answer_with = input if ask is None else ask
     answer: list[str] = []
     failed: list[BaseException] = []
 
     def run() -> None:
         try:
-            answer.append(ask(prompt))
+            answer.append(answer_with(prompt))
         except BaseException as e:  # re-raised below, in the caller's thread
             failed.append(e)
 

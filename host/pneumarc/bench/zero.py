@@ -37,7 +37,7 @@ def non_negative(text: str) -> float:
     return v
 
 
-def measure(device: Device, args: argparse.Namespace, ask: Ask = input) -> tuple[BenchReport, Figure | None]:
+def measure(device: Device, args: argparse.Namespace, ask: Ask | None = None) -> tuple[BenchReport, Figure | None]:
     """The zero check on ``device``: asks the operator to vent (unless ``args.yes``), zeroes the
     outputs, collects ``args.seconds`` of telemetry after ``args.settle`` and judges each pouch."""
     calibration, record = board_calibration(device)
