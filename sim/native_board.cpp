@@ -144,7 +144,7 @@ void Board::attach(i2c_device* dev) {
 
 void Board::powerOn() {
   boot_ps_ = now_ps_;
-  fw_ = new (fw_storage_) pneumarc::Firmware(bus_, clock_, uart_);
+  fw_ = new (fw_storage_) pneumarc::Firmware(bus_, clock_, uart_, eeprom_);
   // A configuration that cannot run keeps the outputs at zero and says so in its info
   // frame and boot event, which the host sees; the board only notes it for a human.
   if (fw_->begin() != Status::kOk) fprintf(stderr, "board_native: Firmware::begin() reported a bad configuration\n");

@@ -48,4 +48,15 @@ size_t SerialSink::availableForWrite() {
 
 size_t SerialSink::write(const uint8_t* data, size_t len) { return port_.write(data, len); }
 
+uint8_t EepromStore::read(uint16_t addr) {
+  return eeprom_read_byte(reinterpret_cast<const uint8_t*>(static_cast<uintptr_t>(addr)));
+}
+
+void EepromStore::write(uint16_t addr, uint8_t value) {
+  // eeprom_update_byte: a byte that already holds `value` is not written again (no wear,
+  // and ready() stays true). It sets EEMPE and EEPE with interrupts off, as the datasheet's
+  // timed sequence requires ("Preventing EEPROM Corruption" / "EEPROM Write").
+  eeprom_update_byte(reinterpret_cast<uint8_t*>(static_cast<uintptr_t>(addr)), value);
+}
+
 }  // namespace pneumarc

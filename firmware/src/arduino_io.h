@@ -1,13 +1,15 @@
-// The thin Arduino layer: the core's I2C bus, byte sink and clock over Wire, Serial and
-// micros(). Nothing else in the firmware touches Arduino.h.
+// The thin Arduino layer: the core's I2C bus, byte sink, clock and EEPROM over Wire, Serial,
+// micros() and avr/eeprom.h. Nothing else in the firmware touches Arduino.h.
 #pragma once
 
 #include <Arduino.h>
 #include <Wire.h>
+#include <avr/eeprom.h>
 
 #include "byte_sink.h"
 #include "clock.h"
 #include "i2c_bus.h"
+#include "nv_store.h"
 
 namespace pneumarc {
 
@@ -36,6 +38,17 @@ class SerialSink : public ByteSink {
 class MicrosClock : public Clock {
  public:
   uint32_t nowUs() override { return micros(); }
+};
+
+// The AVR's own EEPROM (E2END + 1 bytes: 1 KB on the Uno, 4 KB on the Mega). avr-libc's read
+// and write both wait for a write still running (EEPE), so the core calls them only when
+// ready() says none is: a byte write then starts and returns (the 3.4 ms run on their own).
+class EepromStore : public NvStore {
+ public:
+  size_t size() const override { return static_cast<size_t>(E2END) + 1; }
+  uint8_t read(uint16_t addr) override;
+  bool ready() override { return eeprom_is_ready(); }
+  void write(uint16_t addr, uint8_t value) override;
 };
 
 }  // namespace pneumarc

@@ -1,4 +1,4 @@
-// The Arduino sketch: wires the portable firmware to Wire, Serial and micros().
+// The Arduino sketch: wires the portable firmware to Wire, Serial, micros() and the EEPROM.
 // Everything the firmware does lives in firmware/lib/pneumarc_core (no Arduino.h there).
 #include <Arduino.h>
 
@@ -9,7 +9,8 @@ namespace {
 pneumarc::WireBus bus;
 pneumarc::SerialSink link(Serial);
 pneumarc::MicrosClock clock;
-pneumarc::Firmware firmware(bus, clock, link);
+pneumarc::EepromStore eeprom;
+pneumarc::Firmware firmware(bus, clock, link, eeprom);
 }  // namespace
 
 void setup() {

@@ -180,10 +180,20 @@ class BenchSink : public ByteSink {
   uint32_t bytes = 0;
 };
 
+// An erased EEPROM that is always ready (the bench writes no calibration record).
+class BenchNv : public pneumarc::NvStore {
+ public:
+  size_t size() const override { return 1024; }
+  uint8_t read(uint16_t) override { return 0xFF; }
+  bool ready() override { return true; }
+  void write(uint16_t, uint8_t) override {}
+};
+
 BenchBus gBus;
 BenchClock gClock;
 BenchSink gSink;
-Firmware gFirmware(gBus, gClock, gSink, kConfig);
+BenchNv gNv;
+Firmware gFirmware(gBus, gClock, gSink, gNv, kConfig);
 
 // ---- checking what the firmware sent ----------------------------------------------------------
 

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 #include <string.h>
 
+#include <algorithm>
 #include <vector>
 
 #include "cobs.h"
@@ -124,6 +125,26 @@ TEST(Cobs, RoundTripsEveryLengthUpTo600) {
     ASSERT_EQ(pneumarc::cobsDecode(enc.data(), n, dec.data(), dec.size(), &m), Status::kOk);
     dec.resize(m);
     EXPECT_EQ(dec, in) << "len " << len;
+  }
+}
+
+// The firmware encodes its frames in place (body one byte into the output buffer): the same
+// bytes as the ordinary encoding, for every length below 254 and runs of zeros and non-zeros.
+TEST(Cobs, EncodingInPlaceOneByteInGivesTheSameBytes) {
+  for (size_t len = 0; len < 254; ++len) {
+    for (int pattern = 0; pattern < 3; ++pattern) {
+      std::vector<uint8_t> in(len);
+      for (size_t i = 0; i < len; ++i) {
+        const bool zero = pattern == 0 ? i % 5 == 2 : pattern == 1 ? i < len / 2 : i == len - 1;
+        in[i] = zero ? 0 : static_cast<uint8_t>(i * 29 + 3) | 1;
+      }
+      std::vector<uint8_t> expected(pneumarc::cobsMaxEncodedSize(len));
+      const size_t n = pneumarc::cobsEncode(in.data(), len, expected.data(), expected.size());
+      std::vector<uint8_t> buf(pneumarc::cobsMaxEncodedSize(len));
+      std::copy(in.begin(), in.end(), buf.begin() + 1);
+      ASSERT_EQ(pneumarc::cobsEncode(buf.data() + 1, len, buf.data(), buf.size()), n) << "len " << len;
+      EXPECT_EQ(buf, expected) << "len " << len << " pattern " << pattern;
+    }
   }
 }
 

@@ -1,5 +1,5 @@
 // A bench for the whole Firmware object on the PC: fake ADS1115s and MCP4725s on a fake
-// I2C bus, a fake clock, and a link that decodes every frame the firmware sends.
+// I2C bus, a fake clock, a fake EEPROM, and a link that decodes every frame the firmware sends.
 #pragma once
 
 #include <math.h>
@@ -9,6 +9,7 @@
 #include "../fake_ads1115.h"
 #include "../fake_clock.h"
 #include "../fake_i2c_bus.h"
+#include "../fake_nv_store.h"
 #include "crc16.h"
 #include "firmware.h"
 #include "link.h"
@@ -27,6 +28,10 @@ class FakeMcp4725 : public fake::FakeI2cDevice {
     if (nackWrites > 0) {
       --nackWrites;
       return Status::kNack;
+    }
+    if (len == 0) {  // address only (a bus scan): acknowledged, nothing changes
+      ++probes;
+      return Status::kOk;
     }
     if (len == 2 && (data[0] & 0xC0) == 0) {
       code = static_cast<uint16_t>(((data[0] & 0x0F) << 8) | data[1]);
@@ -56,6 +61,7 @@ class FakeMcp4725 : public fake::FakeI2cDevice {
   int writes = 0;
   int eepromWrites = 0;
   int protocolErrors = 0;
+  int probes = 0;
 };
 
 struct Received {
@@ -109,7 +115,7 @@ class LinkCapture : public ByteSink {
 class Rig {
  public:
   explicit Rig(const FirmwareConfig& config = kDefaultFirmwareConfig)
-      : adc0(clock), adc1(clock), fw(bus, clock, link, config) {
+      : adc0(clock), adc1(clock), fw(bus, clock, link, nv, config) {
     clock.set(1000);
     bus.attach(config.adcAddress[0], &adc0);
     bus.attach(config.adcAddress[1], &adc1);
@@ -162,6 +168,7 @@ class Rig {
   fake::FakeAds1115 adc1;
   FakeMcp4725 dac[3];
   LinkCapture link;
+  fake::FakeNvStore nv;  // erased: a board that has never held a record
   Firmware fw;
   uint16_t hostSeq = 0;
 };

@@ -44,7 +44,7 @@ TEST(Firmware, BootZeroesEveryDacAndAnnouncesItself) {
   ASSERT_EQ(infos.size(), 1u);
   wire::Info info;
   wire::decode(infos[0].payload.data(), &info);
-  EXPECT_EQ(info.protocolVersion, 2);  // shared/wire_format.json: protocol 2
+  EXPECT_EQ(info.protocolVersion, 3);  // shared/wire_format.json: protocol 3
   EXPECT_EQ(info.tickHz, 100);
   EXPECT_EQ(info.tickBudgetOk, 1);
   EXPECT_EQ(info.readoutLags, 20);
@@ -82,7 +82,7 @@ TEST(Firmware, ProgramsFactoryDacEepromsToZeroOnceSoPowerUpIsSafe) {
   rig.run(10000);
   EXPECT_TRUE(rig.fw.outputsActive());
   // The next boot finds the EEPROMs at zero and leaves them alone.
-  Firmware again(rig.bus, rig.clock, rig.link);
+  Firmware again(rig.bus, rig.clock, rig.link, rig.nv);
   ASSERT_EQ(again.begin(), Status::kOk);
   for (const auto& d : rig.dac) EXPECT_EQ(d.eepromWrites, 1);
 }
@@ -221,6 +221,7 @@ TEST(Firmware, OutOfRangeCommandsGetAnErrorAndNoMotion) {
   for (const Case& c : cases) {
     Rig rig;
     ASSERT_EQ(rig.fw.begin(), Status::kOk);
+    rig.run(20000);  // the boot frames take the link's first period
     const wire::StartWaveform cmd{c.waveform, c.pmaxMpsi, 0, c.periodMs};
     rig.sendBytes(rig.frameBytes(wire::FrameType::kStartWaveform, cmd, wire::kStartWaveformPayloadSize));
     rig.run(50000);

@@ -127,6 +127,7 @@ TEST(LinkBudget, ADroppedReplyTakesNoSequenceNumber) {
 
 TEST(LinkBudget, CommandsAtAnOrdinaryRateAreAllAnswered) {
   PacedRig p;
+  p.run(20000, false);  // the boot frames (event, info, calibration_nominal: 109 bytes) go out first
   const std::vector<wire::FrameType> commands = {wire::FrameType::kPing, wire::FrameType::kGetInfo,
                                                  wire::FrameType::kPing, wire::FrameType::kGetStats};
   p.run(2000000, false, 20000, commands);  // 50 commands a second, as a busy host might send

@@ -13,7 +13,9 @@ namespace pneumarc {
 constexpr size_t cobsMaxEncodedSize(size_t n) { return n + n / 254 + 1; }
 
 // Encodes `len` bytes into `out` (capacity `cap`), without the trailing delimiter.
-// Returns the encoded length, or 0 when `cap` is too small.
+// Returns the encoded length, or 0 when `cap` is too small. For `len` < 254, `in` may be
+// `out + 1` (encoding in place): each data byte then stays where it is, and a code byte is
+// written only over input already read.
 size_t cobsEncode(const uint8_t* in, size_t len, uint8_t* out, size_t cap);
 
 // Decodes one frame (delimiter already removed) into `out`. Accepts both encodings of a

@@ -17,6 +17,10 @@ constexpr uint32_t kMisconfiguredZeroRetryUs = 100000;
 // A slot skip longer than this (1 s at 100 Hz) is not caught up in the waveform: the phase
 // slips, and the frame after the gap says so (tick_missed).
 constexpr uint32_t kMaxCatchUpTicks = 100;
+// The bus scan probes the 7-bit addresses outside the reserved ones (I2C-bus specification
+// UM10204 Table 4: 0x00..0x07 and 0x78..0x7F).
+constexpr uint8_t kScanFirstAddress = 0x08;
+constexpr uint8_t kScanLastAddress = 0x77;
 
 static_assert(static_cast<uint8_t>(WaveformKind::kTriangular) == static_cast<uint8_t>(wire::Waveform::kTriangular) &&
                   static_cast<uint8_t>(WaveformKind::kCount) == wire::kWaveformMax + 1,
@@ -27,8 +31,9 @@ uint32_t saturatingAdd(uint32_t a, uint32_t b) { return a > UINT32_MAX - b ? UIN
 
 }  // namespace
 
-Firmware::Firmware(I2cBus& bus, Clock& clock, ByteSink& link, const FirmwareConfig& config)
-    : clock_(clock),
+Firmware::Firmware(I2cBus& bus, Clock& clock, ByteSink& link, NvStore& nv, const FirmwareConfig& config)
+    : bus_(bus),
+      clock_(clock),
       link_(link),
       config_(config),
       adc0_(bus, clock, config.adcAddress[0], config.adcPga, config.adcDataRate),
@@ -36,7 +41,8 @@ Firmware::Firmware(I2cBus& bus, Clock& clock, ByteSink& link, const FirmwareConf
       sampler_(adc0_, adc1_),
       dac_{Mcp4725(bus, config.dacAddress[0]), Mcp4725(bus, config.dacAddress[1]), Mcp4725(bus, config.dacAddress[2])},
       watchdog_(config.hostTimeoutMs),
-      reader_(true) {}
+      reader_(true),
+      calibration_(nv) {}
 
 Status Firmware::begin() {
   // Outputs first: before the checks below (the weights hash alone takes 4 ms on the AVR),
@@ -56,7 +62,14 @@ Status Firmware::begin() {
   budgetOk_ = configOk_ && acquisitionUs_ + kTickReserveUs <= periodUs;
   statsEveryTicks_ = config_.tickHz ? config_.tickHz : 1;
   linkBytesPerTick_ = static_cast<uint16_t>(kLinkBytesPerSecond / statsEveryTicks_);
-  linkCreditBytes_ = linkBytesPerTick_;  // the boot frames below spend the first period's bytes
+  // The boot frames below spend the first period's bytes (about 110 of 115 at 100 Hz on a board
+  // without a record): a command that comes before they are out has its reply dropped, and
+  // counted. A host waits for the info frame anyway.
+  linkCreditBytes_ = linkBytesPerTick_;
+  // With the outputs at zero: what answers on the bus, and the calibration record, for the
+  // info frame.
+  scanBus();
+  calibration_.validate();
 
   // A lone delimiter first: if the reset cut a frame short on the wire, the host's reader
   // ends that fragment here instead of gluing it to the boot event.
@@ -64,6 +77,11 @@ Status Firmware::begin() {
   (void)tx_.push(&delimiter, 1);
   sendEvent(wire::EventCode::kBoot, configOk_ ? 0 : 1);
   sendInfo(TxClass::kOwn);
+  // After the info frame, so a host still finds the boot event and the info first.
+  if (calibration_.status() != wire::CalibrationStatus::kValid) {
+    sendEvent(wire::EventCode::kCalibrationNominal, static_cast<uint8_t>(calibration_.status()));
+  }
+  tx_.drain(link_);  // what the UART takes now leaves room for the DACs' events
   zeroDacEeproms();
   // The schedule starts when begin() is done: the weights check and the DAC set-up above take
   // about 6 ms on the AVR, and a grid started at entry would make the first tick late.
@@ -88,6 +106,16 @@ void Firmware::zeroDacEeproms() {
     eepromBusy_ = true;
     eepromBusyUntilUs_ = clock_.nowUs() + mcp4725::kEepromWriteMaxUs;  // from the write, not from boot
     sendEvent(wire::EventCode::kDacEepromZeroed, config_.dacAddress[i]);
+  }
+}
+
+void Firmware::scanBus() {
+  for (uint8_t i = 0; i < sizeof busFound_; ++i) busFound_[i] = 0;
+  for (uint8_t a = kScanFirstAddress; a <= kScanLastAddress; ++a) {
+    const Status s = bus_.write(a, nullptr, 0);
+    if (s == Status::kOk) busFound_[a >> 3] |= static_cast<uint8_t>(1u << (a & 7));
+    // A stuck bus times out on every address (2 ms each on the Arduino): the rest reads absent.
+    if (s == Status::kTimeout) break;
   }
 }
 
@@ -156,9 +184,58 @@ void Firmware::handleFrame(const ParsedFrame& frame) {
       handleSetPressures(h, cmd);
       break;
     }
+    case wire::FrameType::kScanBus:
+      // Only with the outputs at zero: the probes take the bus for about 4 ms, and a DAC
+      // writing its EEPROM may not answer.
+      if (mode_ != Mode::kIdle) return sendError(h, wire::ErrorCode::kOutputsBusy, 0);
+      if (outputsBusy(clock_.nowUs())) return sendError(h, wire::ErrorCode::kOutputsBusy, mcp4725::kEepromWriteMaxUs);
+      scanBus();
+      sendInfo(TxClass::kReply);
+      break;
+    case wire::FrameType::kGetCalibration:
+    case wire::FrameType::kSetCalibration:
+    case wire::FrameType::kCommitCalibration:
+    case wire::FrameType::kEraseCalibration:
+      handleCalibration(h, frame);
+      break;
     default:  // parseFrame lets only host types through; nothing else to do
       break;
   }
+}
+
+void Firmware::handleCalibration(const wire::Header& h, const ParsedFrame& frame) {
+  Status s = Status::kOk;
+  uint8_t channel = 0;
+  switch (static_cast<wire::FrameType>(h.type)) {
+    case wire::FrameType::kGetCalibration: {
+      wire::GetCalibration cmd;
+      wire::decode(frame.payload, &cmd);
+      channel = cmd.channel;
+      wire::Calibration reply;
+      s = calibration_.readChannel(channel, &reply);
+      if (s == Status::kOk) return send(wire::FrameType::kCalibration, reply, clock_.nowUs(), TxClass::kReply);
+      break;
+    }
+    case wire::FrameType::kSetCalibration: {
+      wire::SetCalibration cmd;
+      wire::decode(frame.payload, &cmd);
+      channel = cmd.channel;
+      s = calibration_.writeChannel(channel, cmd.offsetMcounts, cmd.gainNpsiPerCount);
+      break;
+    }
+    case wire::FrameType::kCommitCalibration: {
+      wire::CommitCalibration cmd;
+      wire::decode(frame.payload, &cmd);
+      s = calibration_.commit(cmd.serial, cmd.unixS);
+      break;
+    }
+    default:  // kEraseCalibration
+      s = calibration_.erase();
+      break;
+  }
+  if (s == Status::kInvalidArgument) return sendError(h, wire::ErrorCode::kChannelOutOfRange, channel);
+  if (s == Status::kBusy) return sendError(h, wire::ErrorCode::kStorageBusy, calibration_.bytesLeft());
+  sendAck(h);
 }
 
 uint32_t Firmware::msToTicks(uint32_t ms) const {
@@ -259,6 +336,7 @@ void Firmware::reportedDacCodes(uint16_t out[kRegulatorChannels]) const {
 void Firmware::poll() {
   const uint32_t now = clock_.nowUs();
   if (eepromBusy_ && reached(now, eepromBusyUntilUs_)) eepromBusy_ = false;
+  calibration_.poll();  // the next byte of a calibration write, when the EEPROM is ready
   if (!configOk_) {
     // No tick runs with a configuration that cannot: keep the outputs at zero instead, so a
     // DAC that was absent or browned out at boot is still put right.
@@ -399,12 +477,14 @@ void Firmware::send(wire::FrameType type, const Frame& frame, uint32_t timeUs, T
     return;
   }
   // Sized for the longest device frame, not the protocol maximum: this is the deepest stack
-  // use of the tick, and the Uno has about 300 bytes of stack.
-  uint8_t body[wire::kMaxDeviceFrameBytes];
+  // use of the tick, and the Uno has about 420 bytes of stack. One buffer for the body and its
+  // encoding: the body goes one byte in, and COBS encodes it in place (cobs.h).
+  uint8_t out[cobsMaxEncodedSize(wire::kMaxDeviceFrameBytes) + 1];
+  uint8_t* const body = out + 1;
+  static_assert(sizeof out - 1 >= wire::kMaxDeviceFrameBytes, "the body fits after the code byte");
   const wire::Header h{static_cast<uint8_t>(type), txSeq_++, timeUs};
   wire::encodeHeader(h, body);
   wire::encode(frame, body + wire::kHeaderSize);
-  uint8_t out[cobsMaxEncodedSize(wire::kMaxDeviceFrameBytes) + 1];
   const size_t n = finishFrame(body, bodyLen, out, sizeof out);
   if (n == 0 || !tx_.push(out, n)) {
     stats_.txDropped = saturatingAdd(stats_.txDropped, 1);
@@ -487,6 +567,12 @@ wire::Info Firmware::info() const {
     info.maxPressureMpsi[i] = config_.regulator[i].maxPressureMpsi;
   }
   info.hostTimeoutMs = watchdog_.timeoutMs();
+  info.chargeDacAddress = config_.chargeDacAddress;
+  for (uint8_t i = 0; i < sizeof busFound_; ++i) info.busFound[i] = busFound_[i];
+  info.calibrationStatus = static_cast<uint8_t>(calibration_.status());
+  info.calibrationSerial = calibration_.serial();
+  info.calibrationUnixS = calibration_.unixS();
+  info.calibrationCrc = calibration_.crc();
   return info;
 }
 

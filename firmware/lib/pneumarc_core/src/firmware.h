@@ -15,12 +15,14 @@
 
 #include "ads1115.h"
 #include "byte_sink.h"
+#include "calibration_store.h"
 #include "clock.h"
 #include "firmware_config.h"
 #include "host_watchdog.h"
 #include "i2c_bus.h"
 #include "link.h"
 #include "mcp4725.h"
+#include "nv_store.h"
 #include "range_check.h"
 #include "readout.h"
 #include "readout_weights.h"
@@ -35,20 +37,24 @@ namespace pneumarc {
 class Firmware {
  public:
   // Room for a tick's telemetry (35 bytes on the wire) plus what one tick can add (stats 71,
-  // an ack 18, info 49). The UART's own 63-byte buffer comes on top. The Uno gets less: it
-  // has 2 KB of RAM, and a dropped frame is counted and flagged, never half-sent.
-#if defined(__AVR_ATmega328P__)
-  static constexpr size_t kTxQueueBytes = 128;
-#else
+  // an ack 18, info 77, calibration 29): telemetry, stats and an info reply take 183. The boot
+  // frames fit as well: a delimiter, events boot, calibration_nominal and three
+  // dac_eeprom_zeroed (16 each), info 77: 158. The UART's own buffer (63 bytes, 15 on the Uno)
+  // comes on top. The Uno has as much: with less, an info reply (get_info, scan_bus) in the
+  // milliseconds before the once-a-second stats frame would be dropped (counted, never
+  // half-sent), and the host does not ask twice. tests/simavr/stack_check.sh checks the Uno's
+  // stack still keeps its margin.
   static constexpr size_t kTxQueueBytes = 192;
-#endif
 
-  // `config` is kept by reference (it is 59 bytes of the Uno's 2 KB): it must outlive the
-  // firmware, as a global or a constant does.
-  Firmware(I2cBus& bus, Clock& clock, ByteSink& link, const FirmwareConfig& config = kDefaultFirmwareConfig);
+  // `config` is kept by reference (it is 60 bytes of the Uno's 2 KB): it must outlive the
+  // firmware, as a global or a constant does. `nv` holds the sensor calibration record
+  // (calibration_store.h).
+  Firmware(I2cBus& bus, Clock& clock, ByteSink& link, NvStore& nv,
+           const FirmwareConfig& config = kDefaultFirmwareConfig);
 
-  // Zeroes every DAC first, then checks the configuration, sends the boot event and the
-  // info frame.
+  // Zeroes every DAC first, then checks the configuration, scans the bus, checks the EEPROM
+  // calibration record, sends the boot event, the info frame, and event calibration_nominal
+  // when the record is not valid.
   // kInvalidArgument for a configuration that cannot run (the firmware then stays in the
   // safe state and says so in its info frame and event).
   Status begin() PNEUMARC_NODISCARD;
@@ -66,12 +72,19 @@ class Firmware {
       cobsMaxEncodedSize(wire::kHeaderSize + wire::kTelemetryPayloadSize + wire::kCrcSize) + 1;
   static constexpr size_t kStatsWireBytes =
       cobsMaxEncodedSize(wire::kHeaderSize + wire::kStatsPayloadSize + wire::kCrcSize) + 1;
+  static constexpr size_t kInfoWireBytes =
+      cobsMaxEncodedSize(wire::kHeaderSize + wire::kInfoPayloadSize + wire::kCrcSize) + 1;
+  static constexpr size_t kEventWireBytes =
+      cobsMaxEncodedSize(wire::kHeaderSize + wire::kEventPayloadSize + wire::kCrcSize) + 1;
   static_assert(kTelemetryWireBytes + kStatsWireBytes < kTxQueueBytes, "the queue holds a tick's own frames");
+  static_assert(1 + 5 * kEventWireBytes + kInfoWireBytes <= kTxQueueBytes,
+                "the queue holds the boot frames: delimiter, info, boot, calibration_nominal, 3 dac_eeprom_zeroed");
 
   // For tests and the virtual rig.
   const wire::Stats& stats() const { return stats_; }
   wire::Info info() const;
   bool outputsActive() const { return mode_ != Mode::kIdle; }
+  const CalibrationStore& calibration() const { return calibration_; }
   uint32_t acquisitionUs() const { return acquisitionUs_; }
 
  private:
@@ -82,6 +95,11 @@ class Firmware {
   void handleFrame(const ParsedFrame& frame);
   void handleStartWaveform(const wire::Header& h, const wire::StartWaveform& cmd);
   void handleSetPressures(const wire::Header& h, const wire::SetPressures& cmd);
+  // Not inlined: its command and reply structs would otherwise sit in loop()'s own frame, under
+  // every other call's stack (the Uno has about 420 bytes of it).
+  __attribute__((noinline)) void handleCalibration(const wire::Header& h, const ParsedFrame& frame);
+  // Probes 0x08..0x77 with address-only writes into busFound_ (about 4 ms at 400 kHz).
+  void scanBus();
   void enterSafeState();
   void zeroDacEeproms();
   // True while a DAC is writing its EEPROM and ignores writes (up to 50 ms after boot).
@@ -109,6 +127,7 @@ class Firmware {
   bool replyFits(size_t wireBytes) const;
   void refillLinkBudget();  // once per tick: the bytes the link carries in one tick period
 
+  I2cBus& bus_;
   Clock& clock_;
   ByteSink& link_;
   const FirmwareConfig& config_;
@@ -125,11 +144,13 @@ class Firmware {
   HostWatchdog watchdog_;
   FrameReader<wire::kMaxHostFrameBytes> reader_;
   TxQueue<kTxQueueBytes> tx_;
+  CalibrationStore calibration_;
 
   Mode mode_ = Mode::kIdle;
   uint16_t constantMpsi_[kRegulatorChannels] = {0, 0, 0};
-  bool bounded_ = false;    // the trial has a duration (else it runs until stop)
-  uint32_t ticksLeft_ = 0;  // ticks of the trial still to output
+  uint8_t busFound_[sizeof(wire::Info::busFound)] = {};  // the last scan, as info.bus_found
+  bool bounded_ = false;                                 // the trial has a duration (else it runs until stop)
+  uint32_t ticksLeft_ = 0;                               // ticks of the trial still to output
   bool roundRunning_ = false;
   bool configOk_ = false;
   bool budgetOk_ = false;         // the worst-case acquisition round fits in a tick

@@ -34,6 +34,9 @@ struct FirmwareConfig {
   Ads1115Pga adcPga;
   Ads1115DataRate adcDataRate;
   uint8_t dacAddress[kRegulatorChannels];  // MCP4725 for segments 2, 3, 4
+  // MCP4725 of the sensing column's charge regulator (the lab's `pd_3`): 0 for none. Only
+  // reported in the info frame for now (the bus scan says whether it answers), not driven.
+  uint8_t chargeDacAddress;
   ChannelCalibration regulator[kRegulatorChannels];
   uint16_t hostTimeoutMs;  // outputs to zero after this long without a valid host frame
   I2cTiming i2cTiming;     // for the start-up check that a tick fits the acquisition
@@ -41,7 +44,8 @@ struct FirmwareConfig {
 
 // The lab's rig: P1..P4 on the ADS1115 at 0x48 (AIN0..AIN3), P5 on the one at 0x49 (AIN0);
 // +/-6.144 V range (the transducers span 0.5-4.5 V) at 860 SPS; DACs for segments 2, 3, 4
-// at 0x60 and 0x61 (MCP4725A0, A0 pin low/high) and 0x62 (MCP4725A1, A0 low).
+// at 0x60 and 0x61 (MCP4725A0, A0 pin low/high) and 0x62 (MCP4725A1, A0 low); the optional
+// charge regulator's at 0x63 (MCP4725A1, A0 high).
 constexpr FirmwareConfig kDefaultFirmwareConfig = {
     PNEUMARC_TICK_HZ,
     {0x48, 0x49},
@@ -49,6 +53,7 @@ constexpr FirmwareConfig kDefaultFirmwareConfig = {
     Ads1115Pga::kFsr6144mV,
     Ads1115DataRate::kSps860,
     {0x60, 0x61, 0x62},
+    0x63,
     {kDefaultChannelCalibration, kDefaultChannelCalibration, kDefaultChannelCalibration},
     HostWatchdog::kDefaultTimeoutMs,
     kDefaultI2cTiming,

@@ -92,6 +92,7 @@ size_t buildFrame(const wire::Header& header, const uint8_t* payload, size_t pay
 // The same for a frame whose header and payload are already in `body`, which has room for
 // `bodyLen` + 2 bytes: appends the CRC there and COBS-encodes into `out` (capacity `outCap`,
 // at least cobsMaxEncodedSize(bodyLen + 2) + 1). Returns the wire size, or 0 if it won't fit.
+// `body` may be `out + 1` (the frame is then encoded in place, cobs.h).
 size_t finishFrame(uint8_t* body, size_t bodyLen, uint8_t* out, size_t outCap);
 
 // Outgoing bytes wait here until the serial port can take them, so the tick never blocks on

@@ -14,7 +14,8 @@ class NvStore {
  public:
   // Bytes of storage: 1024 on the ATmega328P, 4096 on the ATmega2560.
   virtual size_t size() const = 0;
-  // The byte at `addr` (< size()); an erased byte reads 0xFF.
+  // The byte at `addr` (< size()); an erased byte reads 0xFF. Call it only when ready(): the
+  // ATmega cannot read its EEPROM while a write runs, and avr-libc's read waits for it.
   virtual uint8_t read(uint16_t addr) = 0;
   // True when no byte write is running, so write() may start one.
   virtual bool ready() = 0;

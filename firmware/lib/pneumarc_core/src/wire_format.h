@@ -637,8 +637,10 @@ inline void decode(const uint8_t* /*in*/, EraseCalibration* /*f*/) {
 }
 static_assert(kHeaderSize + kEraseCalibrationPayloadSize + kCrcSize <= kMaxFrameBytes, "erase_calibration too long");
 
-// Payload size of a frame type, or -1 for an unknown type.
-inline int payloadSize(uint8_t type) {
+// Payload size of a frame type, or -1 for an unknown type. One switch per direction: avr-gcc
+// turns a switch whose cases fill enough of their range into a lookup table it keeps in RAM,
+// and one over both ranges (1..139) would cost the Uno that many bytes.
+inline int devicePayloadSize(uint8_t type) {
   switch (type) {
     case 1:
       return static_cast<int>(kTelemetryPayloadSize);
@@ -654,6 +656,12 @@ inline int payloadSize(uint8_t type) {
       return static_cast<int>(kEventPayloadSize);
     case 7:
       return static_cast<int>(kCalibrationPayloadSize);
+    default:
+      return -1;
+  }
+}
+inline int hostPayloadSize(uint8_t type) {
+  switch (type) {
     case 129:
       return static_cast<int>(kPingPayloadSize);
     case 130:
@@ -679,6 +687,9 @@ inline int payloadSize(uint8_t type) {
     default:
       return -1;
   }
+}
+inline int payloadSize(uint8_t type) {
+  return isHostFrame(type) ? hostPayloadSize(type) : devicePayloadSize(type);
 }
 
 }  // namespace wire
