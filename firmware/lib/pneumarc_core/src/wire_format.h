@@ -74,7 +74,7 @@ enum class FrameType : uint8_t {
   kSetPressures = 133,  // host: hold constant pressures; answered with ack or error
   kGetStats = 134,  // host: answered with stats
   kScanBus = 135,  // host: probe the I2C bus again (about 4 ms; only while the outputs are at zero); answered with info, or error outputs_busy
-  kGetCalibration = 136,  // host: answered with calibration, or error channel_out_of_range
+  kGetCalibration = 136,  // host: answered with calibration, or error channel_out_of_range, or storage_busy while a write is still running (the EEPROM cannot be read then)
   kSetCalibration = 137,  // host: write one channel of the EEPROM record (the record reads corrupt until commit_calibration); answered with ack, or error channel_out_of_range or storage_busy
   kCommitCalibration = 138,  // host: seal the EEPROM record: its header, serial, date and CRC; answered with ack, or error storage_busy while earlier writes are still running
   kEraseCalibration = 139,  // host: blank the EEPROM record (status missing: the host falls back to nominal); answered with ack, or error storage_busy
@@ -579,7 +579,7 @@ inline void decode(const uint8_t* /*in*/, ScanBus* /*f*/) {
 }
 static_assert(kHeaderSize + kScanBusPayloadSize + kCrcSize <= kMaxFrameBytes, "scan_bus too long");
 
-// get_calibration (136, host): answered with calibration, or error channel_out_of_range
+// get_calibration (136, host): answered with calibration, or error channel_out_of_range, or storage_busy while a write is still running (the EEPROM cannot be read then)
 struct GetCalibration {
   uint8_t channel;  // 0..7, as in calibration
 };
