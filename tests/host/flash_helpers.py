@@ -49,6 +49,12 @@ INFO = {
     "host_timeout_ms": 1000,
     "max_pressure_mpsi": (12000, 12000, 12000),
     "readout_range_check": 0,
+    "charge_dac_address": 0,
+    "bus_found": (0,) * 16,
+    "calibration_status": 1,  # missing: a fake board has no EEPROM record (the host does not ask for its channels)
+    "calibration_serial": 0,
+    "calibration_unix_s": 0,
+    "calibration_crc": 0,
 }
 
 

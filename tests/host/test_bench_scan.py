@@ -3,8 +3,14 @@ and on the virtual rig a healthy bus, a missing ADS1115 and an extra device."""
 
 from __future__ import annotations
 
+import json
+import time
+from pathlib import Path
+
 from pneumarc.bench.scan import Expected, classify, expected_devices
+from pneumarc.cli import main
 from pneumarc.device import DeviceInfo
+from record_helpers import running_rig
 
 # The lab's rig (firmware_config.h): P1..P4 on the ADS1115 at 0x48 (AIN0..3), P5 on the one at 0x49 (AIN0).
 INFO = {
@@ -64,3 +70,41 @@ def test_an_unmapped_device_is_unexpected_without_failing_and_hints_at_a_strappi
 def test_two_devices_mapped_to_one_address_fail() -> None:
     got = rows([0x48, 0x49, 0x60, 0x61], dac_address=(0x60, 0x61, 0x61), charge_dac_address=0)
     assert got[4] == ("0x61", "MCP4725, segment 4 regulator", "MAPPED TWICE", "FAIL")
+
+
+# --- on the virtual rig (its bus: ADS1115 at 0x48, 0x49; MCP4725 at 0x60..0x62; no charge DAC) -------
+def _scan(capsys, port: str, out: Path) -> tuple[int, list[str]]:
+    code = main(["bench", "scan", "--port", port, "--out", str(out)])
+    return code, capsys.readouterr().out.strip().splitlines()
+
+
+def _row(lines: list[str], address: str) -> str:
+    """The table's row of ``address`` (columns: check, subject, quantity, value, ...)."""
+    return next(line for line in lines if line.split()[1:2] == [address])
+
+
+def test_a_healthy_rig_passes_and_a_device_added_later_is_unexpected(native, capsys, tmp_path) -> None:
+    with running_rig(mocap=False, eeprom_path=tmp_path / "board.eeprom") as run:
+        code, lines = _scan(capsys, run.port, tmp_path / "bench")
+        assert code == 0, lines
+        assert lines[-1] == "bench scan: PASS (6 checks)"
+        for address in ("0x48", "0x49", "0x60", "0x61", "0x62"):
+            assert " OK " in _row(lines, address) and "PASS" in _row(lines, address)
+        assert "absent" in _row(lines, "0x63") and "SKIP" in _row(lines, "0x63")  # the rig has no charge DAC
+        report = json.loads(next((tmp_path / "bench").glob("*/*_scan.json")).read_text())
+        assert report["verdict"] == "PASS" and report["data"]["found"] == ["0x48", "0x49", "0x60", "0x61", "0x62"]
+
+        run.rig.extra_device(0x50)  # plugged in now: only a fresh scan (scan_bus) can see it
+        time.sleep(0.2)
+        code, lines = _scan(capsys, run.port, tmp_path / "bench")
+    assert code == 0, lines
+    assert "UNEXPECTED" in _row(lines, "0x50") and "PASS" in _row(lines, "0x50")
+    assert lines[-1] == "bench scan: PASS (7 checks)"
+
+
+def test_a_missing_adc_fails_naming_its_address(native, capsys, tmp_path) -> None:
+    with running_rig(mocap=False, eeprom_path=tmp_path / "board.eeprom", missing=[0x49]) as run:
+        code, lines = _scan(capsys, run.port, tmp_path / "bench")
+    assert code == 1, lines
+    assert "MISSING" in _row(lines, "0x49") and "P5" in _row(lines, "0x49") and "FAIL" in _row(lines, "0x49")
+    assert lines[-1] == "bench scan: FAIL (1 of 6 checks: 0x49)"

@@ -222,5 +222,8 @@ def test_progress_and_summary_go_to_stdout_and_a_complete_trial_leaves_stderr_em
             text=True,
             timeout=120,
         )
-    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+    # Nothing but the nominal-calibration warning, when the rig's EEPROM has no valid record.
+    warnings = [line for line in proc.stderr.splitlines() if line.startswith("WARNING: calibration: board record ")]
+    assert proc.returncode == 0 and len(warnings) <= 1, proc.stderr
+    assert proc.stderr == "".join(w + "\n" for w in warnings), proc.stderr
     assert "frames/s" in proc.stdout and proc.stdout.rstrip().endswith("; complete")

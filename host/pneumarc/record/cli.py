@@ -38,6 +38,11 @@ def _bodies(text: str) -> list[int | str]:
     return out
 
 
+def _warn(line: str) -> None:
+    """A WARNING line (the board's calibration fell back to nominal) on stderr."""
+    print(line, file=sys.stderr)
+
+
 def cmd_ports(args: argparse.Namespace) -> int:
     found = _ports.list_ports()
     if not found:
@@ -58,6 +63,8 @@ def cmd_info(args: argparse.Namespace) -> int:
                     {**device.info.to_metadata(), "readout": _provenance.metadata(device.info.fields, known)}, indent=2
                 )
             )
+            if not device.info.calibration_valid:
+                _warn(device.info.calibration_line())
         else:
             print(f"{url}:")
             print(device.info.summary())
@@ -111,6 +118,7 @@ def cmd_record(args: argparse.Namespace) -> int:
             progress=progress,
             notice=print,
             no_reset=args.no_reset,
+            warning=_warn,
         )
     finally:
         if progress is not None:
@@ -180,6 +188,7 @@ def cmd_monitor(args: argparse.Namespace) -> int:
             no_reset=args.no_reset,
             reference_body=_record_body(mocap, args.reference),
             tip_body=_record_body(mocap, args.tip),
+            warning=_warn,
         )
     finally:
         if mocap is not None:
@@ -192,7 +201,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("ports", help="list serial ports, flagging the likely Arduino")
     p.set_defaults(func=cmd_ports)
 
-    p = sub.add_parser("info", help="firmware and protocol version, weights hash, sensor map, tick rate")
+    p = sub.add_parser(
+        "info", help="firmware and protocol version, weights hash, sensor map, tick rate, bus scan, calibration record"
+    )
     add_port_arguments(p, PORT_HELP)
     p.add_argument("--json", action="store_true", help="print the info frame as JSON")
     p.set_defaults(func=cmd_info)

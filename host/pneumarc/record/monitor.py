@@ -20,7 +20,7 @@ from typing import Any, TextIO
 import numpy as np
 
 from pneumarc import wire
-from pneumarc.calibration import Calibration
+from pneumarc.bench.board_calibration import board_calibration
 from pneumarc.device import connect
 from pneumarc.errors import PneumaError
 from pneumarc.record.readout_provenance import find_readout, outside_note
@@ -59,12 +59,15 @@ def monitor(
     reference_body: int = 1,
     tip_body: int = 3,
     no_reset: bool = False,
+    warning: Callable[[str], None] | None = None,
 ) -> int:
     """Watches the rig on ``port`` until ``duration_s`` of host time (None: until Ctrl-C), calling
     ``on_snapshot`` every ``every_s``; with ``waveform`` it starts that waveform first (to see the
     sensors respond). It keeps the firmware's watchdog fed, and the outputs are stopped on the way
     out (duration over, Ctrl-C, a lost link: the Device's close). ``mocap``: an open NatNet client
-    (its ``drain()`` is read), or None. Returns the frame count. ``no_reset``: see connect()."""
+    (its ``drain()`` is read), or None. Returns the frame count. ``no_reset``: see connect().
+    Pressures in psi through the board's calibration record; ``warning`` gets the info frame's
+    WARNING line when the record is not valid and the nominal calibration is used instead."""
     from pneumarc.mocap.angle import bending_angle_deg
 
     if duration_s is not None and not duration_s > 0:
@@ -78,7 +81,9 @@ def monitor(
     next_shot = start
     first_us: int | None = None
     try:
-        cal = Calibration.nominal(device.info.fields["adc_pga"])
+        cal = board_calibration(device)[0]  # the board's record; nominal when it has none
+        if not device.info.calibration_valid and warning is not None:
+            warning(device.info.calibration_line())
         known = find_readout(device.info.fields["weights_hash"])  # to say which pouch left the training range
         checked = bool(device.info.fields.get("readout_range_check"))
         if waveform is not None:

@@ -22,6 +22,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from pneumarc import __version__, wire
+from pneumarc.bench.board_calibration import board_calibration
 from pneumarc.calibration import DAC_UNKNOWN, Calibration
 from pneumarc.device import Device, LinkLost, connect
 from pneumarc.errors import PneumaError
@@ -279,6 +280,7 @@ def _metadata(
         "readout": readout_metadata(device.info.fields, find_readout(device.info.fields["weights_hash"])),
         "host": {"version": __version__, "python": sys.version.split()[0], "platform": platform.platform()},
         "calibration": calibration.to_dict(),
+        "calibration_board": device.info.calibration_board(),
         "mocap": {
             "endpoint": mocap_url,
             "bodies": list(bodies),
@@ -605,6 +607,7 @@ def record_trial(
     reconnect_s: float = 5.0,
     notice: Callable[[str], None] | None = None,
     no_reset: bool = False,
+    warning: Callable[[str], None] | None = None,
 ) -> RecordResult:
     """Records one trial from ``port`` into ``out``: connects (waiting for the info frame after the
     DTR reset), starts the waveform on the firmware, and then, until the firmware reports the
@@ -630,6 +633,10 @@ def record_trial(
     once connected (tests use it to inject faults); ``notice`` gets a line when the duration is
     rounded to whole ticks (the metadata keeps both). ``no_reset`` opens the port (and reopens
     it after a pulled cable) without the DTR reset where the OS allows it (:func:`pneumarc.link.open_port`).
+    The psi columns use ``calibration``, else the board's own record (its EEPROM,
+    ``shared/eeprom_layout.md``); when that record is not valid, the nominal calibration, and
+    ``warning`` gets the info frame's WARNING line once the trial has started. The metadata keeps the numbers used
+    (``calibration``) and the board's record status, serial, date and CRC (``calibration_board``).
     Returns how it ended; raises PneumaError for what prevents starting (no firmware, bad spec,
     existing output, a start the firmware refuses), after which nothing was written.
     """
@@ -651,7 +658,9 @@ def record_trial(
                     f"--duration {asked.duration_s:.10g} s is not a whole number of the firmware's "
                     f"{1000 / device.info.tick_hz:g} ms ticks: recording {spec.duration_s:.10g} s"
                 )
-        cal = calibration or Calibration.nominal(device.info.fields["adc_pga"])
+        cal = calibration or board_calibration(device)[0]
+        # Said once the trial runs (a trial the firmware refuses has no psi columns to warn about).
+        nominal = None if calibration is not None or device.info.calibration_valid else device.info.calibration_line()
         meta = _metadata(spec, device, cal, mocap_url, bodies, reference_body, tip_body, max_gap_s)
         if spec is not asked:
             meta["trial"]["duration_requested_s"] = asked.duration_s
@@ -678,6 +687,8 @@ def record_trial(
             if not isinstance(e, LinkLost):
                 not_started = e
             raise
+        if nominal is not None and warning is not None:
+            warning(nominal)
         keep.start()
         last = time.monotonic()
         while not rec.finished():
