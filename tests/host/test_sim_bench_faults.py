@@ -135,9 +135,14 @@ def test_the_operator_actions_are_logged_at_their_step(bench_run: dict) -> None:
     assert at == pytest.approx([VENT_AT, CHARGE_AT, SEAL_AT, SEAL_AT + 2.0], abs=0.006)
 
 
-def test_a_missing_adc_makes_p5_stale_and_bad_operator_lines_name_the_valid_forms(native: list[str], tmp_path) -> None:
+def found(bus_found: tuple[int, ...]) -> set[int]:
+    """wire_format.json, info.bus_found: bit (a & 7) of byte (a >> 3) for address a."""
+    return {a for a in range(0x80) if bus_found[a >> 3] >> (a & 7) & 1}
+
+
+def test_a_missing_adc_an_extra_device_and_bad_operator_lines(native: list[str], tmp_path) -> None:
     eeprom = tmp_path / "board" / "rig.eeprom"
-    with rig_running(native, missing=(0x49,), eeprom_path=eeprom) as (rig, _records, _lines):
+    with rig_running(native, missing=(0x49,), extra_devices=(0x50,), eeprom_path=eeprom) as (rig, _records, _lines):
         assert eeprom.parent.is_dir(), "the board was given the EEPROM file (it makes its folder at start)"
         for line, message in (
             ("open", "expected one of vent | charge PSI | seal"),
@@ -149,8 +154,10 @@ def test_a_missing_adc_makes_p5_stale_and_bad_operator_lines_name_the_valid_form
             with pytest.raises(PneumaError, match=message):
                 rig.operator(line)
         with Link.open(rig.serial_url, timeout=0.5) as link:
-            read_until(link, lambda f: f.type == "info", limit_s=10)
+            info = read_until(link, lambda f: f.type == "info", limit_s=10)[-1]
             tel = telemetry_to(link, 0.6)
+    # The firmware's scan at boot: 0x49 absent, the extra device at 0x50 there.
+    assert found(info.fields["bus_found"]) == {0x48, 0x50, 0x60, 0x61, 0x62}
     # --missing 0x49: the second ADS1115 is absent from power-up, and after the connection's reset.
     flags = wire.FLAGS["faults"]
     assert len(tel) >= 50

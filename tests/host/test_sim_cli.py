@@ -145,10 +145,14 @@ def test_operator_actions_on_stdin_act_on_the_rig_and_its_end_leaves_it_serving(
     zero, half_psi = 0.5 / 187.5e-6, 0.5 / 1.40625e-3  # calibration.md: 2666.7 counts at 0 psi, 356 in 0.5 psi
     flags = wire.FLAGS["faults"]
     eeprom = tmp_path / "eeprom" / "rig.eeprom"
-    with host_sim("--sensor-offset", "2:0.5", "--missing", "0x49", "--eeprom", str(eeprom)) as sim:
+    with host_sim(
+        "--sensor-offset", "2:0.5", "--missing", "0x49", "--extra-device", "0x50", "--eeprom", str(eeprom)
+    ) as sim:
         assert eeprom.parent.is_dir(), "the board got --eeprom (it makes the file's folder at start)"
         with Link.open(sim.serial_url, timeout=0.5) as link:
-            read_until(link, lambda f: f.type == "info", limit_s=10)
+            info = read_until(link, lambda f: f.type == "info", limit_s=10)[-1]
+            bus = info.fields["bus_found"]  # bit (a & 7) of byte (a >> 3): 0x49 is missing, 0x50 extra
+            assert {a for a in range(0x80) if bus[a >> 3] >> (a & 7) & 1} == {0x48, 0x50, 0x60, 0x61, 0x62}
             sim.operator("vent")
             vented = read_until(
                 link, lambda f: f.type == "telemetry" and abs(f.fields["adc_counts"][0] - zero) < 10, limit_s=20
