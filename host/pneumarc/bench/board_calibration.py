@@ -116,13 +116,14 @@ def refresh_info(device: Device) -> DeviceInfo:
 
 
 def read_record(device: Device, *, fresh: bool = True) -> BoardRecord:
-    """Every channel of the board's record (get_calibration 0..7), with the info frame's status,
-    serial, date and CRC (asked for again unless ``fresh`` is False)."""
+    """Every channel of the board's record (get_calibration 0..7, asked again while a write
+    still runs: storage_busy), with the info frame's status, serial, date and CRC (asked for
+    again unless ``fresh`` is False)."""
     info = refresh_info(device) if fresh else device.info
     channels = []
     stored_serial = 0
     for ch in range(CHANNELS):
-        f = device.request("get_calibration", "calibration", channel=ch).fields
+        f = device.request("get_calibration", "calibration", busy_retry_s=BUSY_RETRY_S, channel=ch).fields
         if f["channel"] != ch:
             raise PneumaError(f"get_calibration {ch} was answered with channel {f['channel']}")
         channels.append(BoardChannel(ch, _int(f, "offset_mcounts"), _int(f, "gain_npsi_per_count")))
