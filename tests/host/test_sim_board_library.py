@@ -32,8 +32,24 @@ def _drive(board: BoardProcess, steps: int = 900) -> list:
         "start_waveform", 0, 0, {"waveform": "circular", "pmax_mpsi": 10_000, "duration_ms": 0, "period_ms": 2_000}
     )
     ping = wire.encode_frame("ping", 1, 0, {})
+    # Three channels back to back (the EEPROM takes 3.4 ms a byte: some are refused storage_busy),
+    # a commit, a read, and an erase after the reset.
+    calibration = {
+        100: b"".join(
+            wire.encode_frame(
+                "set_calibration", 10 + ch, 0, {"channel": ch, "offset_mcounts": -5 * ch, "gain_npsi_per_count": 7 + ch}
+            )
+            for ch in range(3)
+        ),
+        130: wire.encode_frame("set_calibration", 20, 0, {"channel": 1, "offset_mcounts": 9, "gain_npsi_per_count": 1}),
+        150: wire.encode_frame("commit_calibration", 21, 0, {"serial": 3, "unix_s": 1_700_000_000}),
+        200: wire.encode_frame("get_calibration", 22, 0, {"channel": 1}),
+        700: wire.encode_frame("erase_calibration", 23, 0, {}),
+    }
     results = []
     for i in range(steps):
+        if i in calibration:
+            board.queue_rx(calibration[i])
         if i == 5:
             board.queue_rx(start)
         if i % 30 == 29:
@@ -59,9 +75,11 @@ def _drive(board: BoardProcess, steps: int = 900) -> list:
     return results
 
 
-def test_the_library_answers_exactly_as_the_process(native: list[str], process: list[str]) -> None:
+def test_the_library_answers_exactly_as_the_process(native: list[str], process: list[str], tmp_path: Path) -> None:
     assert is_library(native) and not is_library(process)
-    library, proc = open_board(native), open_board(process)
+    library_eeprom, process_eeprom = tmp_path / "library.eeprom", tmp_path / "process.eeprom"
+    library = open_board(native, eeprom_path=library_eeprom)
+    proc = open_board(process, eeprom_path=process_eeprom)
     assert isinstance(library, LibraryBoard) and not isinstance(proc, LibraryBoard)
     try:
         got, want = _drive(library), _drive(proc)
@@ -69,6 +87,10 @@ def test_the_library_answers_exactly_as_the_process(native: list[str], process: 
         library.close()
         proc.close()
     assert got == want
+    # Both wrote the same EEPROM: the committed record, its magic erased again.
+    written = process_eeprom.read_bytes()
+    assert library_eeprom.read_bytes() == written
+    assert len(written) == 4096 and written[:4] == b"\xff\xff\x01\x08" and written[78:] == b"\xff" * (4096 - 78)
     codes = {r.dac_codes for r in want}
     assert len(codes) > 100, "the waveform ran: the DAC codes changed"
     assert sum(len(r.uart) for r in want) > 700 * 25, "about 8 s of telemetry at 100 Hz, 25+ bytes a frame"

@@ -77,6 +77,15 @@ def host_frame(name: str, seq: int, time_us: int = 0, payload: bytes = b"") -> b
     return cobs.encode(body + struct.pack("<H", crc16(body))) + b"\x00"
 
 
+def host_command(name: str, seq: int, **fields: int) -> bytes:
+    """A host frame whose payload is ``fields`` laid out as shared/wire_format.json says (scalars only)."""
+    layout = FRAMES[name]["fields"]
+    if sorted(fields) != sorted(f["name"] for f in layout):
+        raise KeyError(f"{name} has fields {[f['name'] for f in layout]}, got {sorted(fields)}")
+    payload = b"".join(struct.pack("<" + _STRUCT_CODES[f["type"]], fields[f["name"]]) for f in layout)
+    return host_frame(name, seq, 0, payload)
+
+
 class Frame:
     """One device frame, checked: COBS, CRC, a known type and that type's payload length.
 
@@ -229,6 +238,39 @@ class Board:
         self.host_seq += 1
         self.write_uart(host_frame("ping", self.host_seq))
         return self.host_seq
+
+    def command(self, name: str, **fields: int) -> int:
+        """Sends host command ``name`` with the next seq (shared with ping()); returns the seq."""
+        self.host_seq += 1
+        self.write_uart(host_command(name, self.host_seq, **fields))
+        return self.host_seq
+
+    def request(self, name: str, reply: str = "ack", busy_retries: int = 200, limit_s: float = 2.0, **fields: int):
+        """Sends ``name`` and steps until its answer: the ack or error that names its seq, or for
+        ``reply`` other than ack the first such frame after it. An error storage_busy (the EEPROM
+        still writing earlier bytes) is retried a step later, up to ``busy_retries`` times. Returns
+        the answer (an error frame other than storage_busy included)."""
+        busy = WIRE["enums"]["error_code"]["storage_busy"]
+        for _ in range(busy_retries + 1):
+            mark = len(self.frames)
+            seq = self.command(name, **fields)
+            answer = None
+            for _ in range(round(limit_s * 1e6 / STEP_US)):
+                self.step()
+                for f in self.frames[mark:]:
+                    if f.name in ("ack", "error") and f.fields["cmd_seq"] == seq:
+                        answer = f
+                    elif reply != "ack" and f.name == reply:
+                        answer = f
+                    if answer is not None:
+                        break
+                if answer is not None:
+                    break
+            if answer is None:
+                raise AssertionError(f"no answer to {name} (seq {seq}) in {limit_s} s; frames {self.frames[mark:]}")
+            if answer.name != "error" or answer.fields["code"] != busy:
+                return answer
+        raise AssertionError(f"{name}: storage_busy {busy_retries + 1} times")
 
     def fault(self, kind: int, addr: int, arg: int) -> None:
         self.send(b"F", struct.pack("<BBI", kind, addr, arg))

@@ -167,16 +167,12 @@ def test_stuck_adc0_times_out_and_recovers(board, backend):
     timeout_bit = 1 << FAULT_BIT["adc_timeout"]
     faults = [t.fields["faults"] for t in telemetry]
     hit = next(i for i, f in enumerate(faults) if f & timeout_bit)
-    if backend == "native":
-        # The native board's steps start on the tick grid: the second frame sees the timeout,
-        # with all of ADC#0's pouches stale.
-        assert hit == 1 and faults[1] == stale_p1_p4 | timeout_bit, faults[:5]
-    else:
-        # On the Mega, which frame sees the timeout, and which of P1..P4 that round had already
-        # read, depends on where in the tick the fault landed: one of the first three frames,
-        # with only ADC#0's pouches stale.
-        assert hit < 3, faults[:5]
-        assert faults[hit] & ~timeout_bit and not faults[hit] & ~(timeout_bit | stale_p1_p4), faults[:5]
+    # Which frame sees the timeout, and which of P1..P4 that round had already read, depends on
+    # where in the tick the fault landed (the tick grid starts when begin() is done, after the
+    # boot's bus scan: not on a step boundary on either board): one of the first three frames,
+    # with only ADC#0's pouches stale.
+    assert hit < 3, faults[:5]
+    assert faults[hit] & ~timeout_bit and not faults[hit] & ~(timeout_bit | stale_p1_p4), faults[:5]
     for f in faults[hit + 1 :]:
         assert f == stale_p1_p4 | (1 << FAULT_BIT["adc0_error"]), faults
     assert board.of("stats", mark)[-1].fields["adc_timeouts"] >= 1
@@ -195,9 +191,11 @@ def test_reset_restarts_the_firmware(backend):
     assert s["sim_us"] == 510_000  # the rig's time runs on
     if backend == "native":
         assert s["dac"] == [0, 0, 0]
-    else:
-        assert s["flags"] & 1
-        board.run(0.05)  # the Mega's begin() takes 5 ms, and the info frame 4 ms on the line
+    # begin() zeroes the DACs and scans the bus (112 addresses; on the native board 112 x 32.5 us
+    # = 3.6 ms, on the Mega about 9 ms) before the boot event; the info frame then takes about 7 ms
+    # on the line (78 bytes at 86.8 us).
+    board.run(0.05)
+    assert board.last_step["flags"] & 1
     # A telemetry frame on the line at the power cycle may be cut short: at most one bad
     # frame. The firmware sends a delimiter before its boot event, so the fragment never
     # swallows it: the boot event and the info frame always arrive.
@@ -258,6 +256,8 @@ def test_boot_sends_step_zero_then_info(native_board):
     assert s["sim_us"] == STEP_US
     assert s["dac"] == [0, 0, 0]  # begin() zeroes every DAC
     assert s["flags"] & 1
+    # The boot event follows the bus scan (3.6 ms); the info frame after it takes 7 ms on the line.
+    assert native_board.step()["sim_us"] == 2 * STEP_US
     events = native_board.of("event")
     assert events and events[0].fields["code"] == EVENT["boot"] and events[0].fields["arg"] == 0
     info = native_board.of("info")
@@ -366,7 +366,8 @@ def test_session_steps_are_the_orchestrators_time(session):
     b, _ = session
     assert b.first == {"sim_us": 0, "dac": [UNWRITTEN] * 3, "flags": 0, "frames": 0}
     assert [s["sim_us"] for s in b.steps] == [STEP_US * (i + 1) for i in range(len(b.steps))]
-    assert all(s["flags"] & 1 for s in b.steps)  # the Mega sketch prints its boot frames at once
+    # The Mega sketch prints its boot frames once begin() has scanned the bus, within 20 ms.
+    assert all(s["flags"] & 1 for s in b.steps[2:])
 
 
 @pytest.mark.avr
@@ -648,3 +649,215 @@ def test_an_eeprom_file_that_cannot_be_used_is_fatal_and_named(backend, tmp_path
     command = [board_driver.NATIVE_BOARD] if backend == "native" else [AVR_BOARD, AVR_ELF]
     with pytest.raises(BoardError, match=re.escape(str(path)) + ".*" + re.escape(message)):
         board_driver.Board([*command, "--eeprom", path], capture_stderr=True)
+
+
+# ---- the calibration record in the EEPROM file, through the firmware's commands --------------
+# shared/eeprom_layout.md: magic "PC", layout version 1, 8 channels, serial u32, unix_s u32,
+# 8 x (offset_mcounts i32, gain_npsi_per_count u32), CRC-16/CCITT-FALSE of bytes 0..75; 78 bytes.
+
+CAL_STATUS = WIRE["enums"]["calibration_status"]
+# Channel values a fit could give: nominal 2666667 mcounts and 1406250 npsi/count (eeprom_layout.md)
+# moved apart per channel, a negative offset, and channel 7 not fitted (gain 0).
+CAL_CHANNELS = [(2_666_667 + 1_111 * i, 1_406_250 - 777 * i) for i in range(7)] + [(-12_345, 0)]
+CAL_SERIAL, CAL_UNIX_S = 42, 1_766_300_000
+RIG_DEVICES = {0x48, 0x49, 0x60, 0x61, 0x62}
+
+
+def calibration_record(channels=CAL_CHANNELS, serial=CAL_SERIAL, unix_s=CAL_UNIX_S, version=1) -> bytes:
+    """The record as eeprom_layout.md lays it out, with its CRC."""
+    body = b"PC" + bytes([version, 8]) + struct.pack("<II", serial, unix_s)
+    body += b"".join(struct.pack("<iI", offset, gain) for offset, gain in channels)
+    assert len(body) == 76
+    return body + struct.pack("<H", board_driver.crc16(body))
+
+
+def eeprom_image(record: bytes = b"") -> bytes:
+    return record + b"\xff" * (EEPROM_BYTES - len(record))
+
+
+def needs_calibration_commands() -> None:
+    if "commit_calibration" not in FRAMES:
+        pytest.skip("shared/wire_format.json has no calibration commands")
+
+
+def eeprom_board(backend: str, eeprom: Path | None, image: Path | None = None) -> board_driver.Board:
+    """A board on the EEPROM file ``eeprom`` (None: the board's default beside ``image``)."""
+    extra = ["--eeprom", eeprom] if eeprom is not None else []
+    if backend == "native":
+        return board_driver.Board([image or board_driver.NATIVE_BOARD, *extra], strict=False, timeout_s=10)
+    return AvrBoard(image or AVR_ELF, *extra)
+
+
+def boot(board: board_driver.Board, since: int = 0) -> tuple[list[Frame], Frame]:
+    """Steps until the boot's info frame; the events and the info frame from ``since`` on."""
+    for _ in range(100):
+        infos = board.of("info", since)
+        if infos:
+            board.run(0.05)  # the events that follow the info frame
+            return board.of("event", since), infos[0]
+        board.step()
+    raise AssertionError(f"no info frame in 1 s: {board.frames[since:]}")
+
+
+def nominal_events(events: list[Frame]) -> list[int]:
+    return [e.fields["arg"] for e in events if e.fields["code"] == EVENT["calibration_nominal"]]
+
+
+def assert_valid(info: Frame, record: bytes = b"") -> None:
+    record = record or calibration_record()
+    assert info.fields["calibration_status"] == CAL_STATUS["valid"], info
+    assert info.fields["calibration_serial"] == struct.unpack_from("<I", record, 4)[0]
+    assert info.fields["calibration_unix_s"] == struct.unpack_from("<I", record, 8)[0]
+    assert info.fields["calibration_crc"] == struct.unpack_from("<H", record, 76)[0]
+
+
+def write_record(board: board_driver.Board) -> None:
+    """set_calibration for each channel and commit_calibration, storage_busy retried; returns once
+    the record has landed (get_calibration is refused while bytes are still being written)."""
+    for channel, (offset, gain) in enumerate(CAL_CHANNELS):
+        answer = board.request("set_calibration", channel=channel, offset_mcounts=offset, gain_npsi_per_count=gain)
+        assert answer.name == "ack", answer
+    answer = board.request("commit_calibration", serial=CAL_SERIAL, unix_s=CAL_UNIX_S)
+    assert answer.name == "ack", answer
+    reply = board.request("get_calibration", reply="calibration", channel=0)
+    assert reply.name == "calibration", reply
+
+
+def test_a_record_written_by_commands_lands_in_the_file_and_survives_reset_and_restart(backend, tmp_path):
+    needs_calibration_commands()
+    path = tmp_path / "board.eeprom"
+    b = eeprom_board(backend, path)
+    events, info = boot(b)
+    assert info.fields["calibration_status"] == CAL_STATUS["missing"]  # no file: an erased EEPROM
+    assert nominal_events(events) == [CAL_STATUS["missing"]]
+    assert not path.exists()
+    write_record(b)
+    assert path.read_bytes() == eeprom_image(calibration_record())
+    for channel, (offset, gain) in enumerate(CAL_CHANNELS):
+        cal = b.request("get_calibration", reply="calibration", channel=channel)
+        assert cal.fields == {
+            "channel": channel,
+            "status": CAL_STATUS["valid"],
+            "offset_mcounts": offset,
+            "gain_npsi_per_count": gain,
+            "serial": CAL_SERIAL,
+            "unix_s": CAL_UNIX_S,
+        }
+    assert_valid(b.request("get_info", reply="info"))
+
+    mark = len(b.frames)
+    b.fault(FAULT_RESET, 0, 0)  # the power cycle keeps the chip's EEPROM
+    events, info = boot(b, mark)
+    assert_valid(info)
+    assert nominal_events(events) == []
+    assert b.close() == 0
+
+    again = eeprom_board(backend, path)  # a restart of the board process loads the file
+    events, info = boot(again)
+    assert_valid(info)
+    assert nominal_events(events) == []
+    assert again.close() == 0
+    assert path.read_bytes() == eeprom_image(calibration_record())
+
+
+def test_the_default_eeprom_beside_the_image_survives_a_reflash(backend, tmp_path):
+    needs_calibration_commands()
+    source = board_driver.NATIVE_BOARD if backend == "native" else AVR_ELF
+    image = tmp_path / source.name
+    shutil.copy2(source, image)
+    default = tmp_path / ("board_native.eeprom" if backend == "native" else f"{source.name}.eeprom")
+    b = eeprom_board(backend, None, image)
+    _, info = boot(b)
+    assert info.fields["calibration_status"] == CAL_STATUS["missing"]
+    write_record(b)
+    assert b.close() == 0
+    assert default.read_bytes() == eeprom_image(calibration_record())
+    # A reflash: a new image replaces the old one at the same path (as host flash does), and the
+    # board starts from it on the same EEPROM.
+    fresh = tmp_path / "new-image"
+    shutil.copy2(source, fresh)
+    fresh.replace(image)
+    again = eeprom_board(backend, None, image)
+    events, info = boot(again)
+    assert_valid(info)
+    assert nominal_events(events) == []
+    assert again.close() == 0
+
+
+@pytest.mark.parametrize(
+    ("change", "status"),
+    [
+        (None, "valid"),  # the test's own record, byte for byte: the firmware accepts it
+        (20, "corrupt"),  # one bit of channel 1's offset flipped
+        (77, "corrupt"),  # one bit of the CRC flipped
+        (2, "unsupported_version"),  # layout version 1 -> 0
+        (0, "missing"),  # the magic's P -> Q
+        ("missing", "missing"),  # no file at all
+        ("erased", "missing"),  # a file of 0xFF
+    ],
+)
+def test_the_status_of_a_record_in_the_file(backend, tmp_path, change, status):
+    needs_calibration_commands()
+    path = tmp_path / "board.eeprom"
+    record = bytearray(calibration_record())
+    if change == "erased":
+        path.write_bytes(eeprom_image())
+    elif change != "missing":
+        if change is not None:
+            record[change] ^= 0x01
+        path.write_bytes(eeprom_image(bytes(record)))
+    before = path.read_bytes() if path.exists() else None
+    b = eeprom_board(backend, path)
+    events, info = boot(b)
+    assert info.fields["calibration_status"] == CAL_STATUS[status], info
+    if status == "valid":
+        assert_valid(info)
+        assert nominal_events(events) == []
+    else:
+        assert info.fields["calibration_serial"] == info.fields["calibration_crc"] == 0
+        assert nominal_events(events) == [CAL_STATUS[status]]
+    assert b.close() == 0
+    assert (path.read_bytes() if path.exists() else None) == before  # reading writes nothing
+
+
+def test_erase_calibration_leaves_the_record_missing(backend, tmp_path):
+    needs_calibration_commands()
+    path = tmp_path / "board.eeprom"
+    path.write_bytes(eeprom_image(calibration_record()))
+    b = eeprom_board(backend, path)
+    _, info = boot(b)
+    assert_valid(info)
+    assert b.request("erase_calibration").name == "ack"
+    b.request("get_calibration", reply="calibration", channel=0)  # refused until the erase has landed
+    mark = len(b.frames)
+    b.fault(FAULT_RESET, 0, 0)
+    events, info = boot(b, mark)
+    assert info.fields["calibration_status"] == CAL_STATUS["missing"]
+    assert nominal_events(events) == [CAL_STATUS["missing"]]
+    assert b.close() == 0
+    data = path.read_bytes()
+    assert data[:2] == b"\xff\xff" and data[2:] == eeprom_image(calibration_record())[2:]
+
+
+def found(info: Frame) -> set[int]:
+    """The addresses bus_found marks: bit (a & 7) of byte (a >> 3), shared/wire_format.md."""
+    return {a for a in range(128) if info.fields["bus_found"][a >> 3] >> (a & 7) & 1}
+
+
+def test_an_extra_device_shows_in_the_bus_scan(backend, tmp_path):
+    if "scan_bus" not in FRAMES:
+        pytest.skip("shared/wire_format.json has no scan_bus")
+    b = eeprom_board(backend, tmp_path / "board.eeprom")
+    _, info = boot(b)
+    assert found(info) == RIG_DEVICES
+    b.fault(FAULT_EXTRA_DEVICE, 0x23, 1)
+    assert found(b.request("scan_bus", reply="info")) == RIG_DEVICES | {0x23}
+    mark = len(b.frames)
+    b.fault(FAULT_RESET, 0, 0)  # it stays on the bus through a power cycle
+    _, info = boot(b, mark)
+    assert found(info) == RIG_DEVICES | {0x23}
+    b.fault(FAULT_EXTRA_DEVICE, 0x77, 1)  # the last address the scan probes
+    b.fault(FAULT_EXTRA_DEVICE, 0x23, 0)
+    b.fault(FAULT_NACK, 0x61, 1)
+    assert found(b.request("scan_bus", reply="info")) == (RIG_DEVICES - {0x61}) | {0x77}
+    assert b.close() == 0
