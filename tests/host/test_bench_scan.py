@@ -103,8 +103,10 @@ def test_a_healthy_rig_passes_and_a_device_added_later_is_unexpected(native, cap
 
 
 def test_a_missing_adc_fails_naming_its_address(native, capsys, tmp_path) -> None:
-    with running_rig(mocap=False, eeprom_path=tmp_path / "board.eeprom", missing=[0x49]) as run:
+    # The ADS1115 of 0x49 gone, and a device at 0x4A from power-up: as if its ADDR pin went to SDA.
+    with running_rig(mocap=False, eeprom_path=tmp_path / "board.eeprom", missing=[0x49], extra_devices=[0x4A]) as run:
         code, lines = _scan(capsys, run.port, tmp_path / "bench")
     assert code == 1, lines
     assert "MISSING" in _row(lines, "0x49") and "P5" in _row(lines, "0x49") and "FAIL" in _row(lines, "0x49")
-    assert lines[-1] == "bench scan: FAIL (1 of 6 checks: 0x49)"
+    assert "UNEXPECTED" in _row(lines, "0x4A") and "while a mapped ADS1115 is MISSING" in _row(lines, "0x4A")
+    assert lines[-1] == "bench scan: FAIL (1 of 7 checks: 0x49)"
