@@ -1,14 +1,19 @@
 """The board's calibration record on the host: units (shared/eeprom_layout.md: offset in 1/1000 count,
 gain in 1e-9 psi per count, psi = gain * (counts - offset)), rounding, range checks, the record's
-channels into a Calibration and back, its source text, the next serial. Expected values by hand."""
+channels into a Calibration and back, its source text, the next serial (expected values by hand);
+Device.request against a scripted board."""
 
 from __future__ import annotations
 
 import math
+import queue
+import time
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
+from pneumarc import wire
 from pneumarc.bench.board_calibration import BoardChannel, BoardRecord
 from pneumarc.calibration import (
     Calibration,
@@ -17,7 +22,7 @@ from pneumarc.calibration import (
     npsi_to_gain,
     offset_to_mcounts,
 )
-from pneumarc.device import DeviceInfo, addresses_found
+from pneumarc.device import Device, DeviceInfo, Refused, addresses_found
 from pneumarc.errors import PneumaError
 
 # eeprom_layout.md: nominal at PGA +/-6.144 V is 2 666 667 mcounts (0.5 V / 187.5 uV) and 1 406 250 npsi/count
@@ -162,3 +167,88 @@ def test_the_bus_bitmap_decodes_bit_a_and_7_of_byte_a_shift_3() -> None:
     bitmap[12] = 0b0000_1111  # 0x60..0x63: byte 12 bits 0..3
     bitmap[1] = 0b0000_0001  # 0x08, the first probed address
     assert addresses_found(bitmap) == [0x08, 0x48, 0x49, 0x60, 0x61, 0x62, 0x63]
+
+
+# --- Device.request against a scripted board: what answers a command, what is kept, storage_busy retried ----
+class ScriptedLink:
+    """A link whose device answers each command with the frames ``script(sent)`` returns."""
+
+    def __init__(self, frames: queue.Queue, script) -> None:
+        self.frames_out, self.script, self.seq, self.sent = frames, script, 0, []
+        self.commands = self
+
+    def send(self, frame_type: str, fields: dict) -> wire.Frame:
+        spec = wire.FRAME_TYPES[frame_type]
+        frame = wire.Frame(frame_type, spec.id, self.seq, 1000 * self.seq, dict(fields))
+        self.seq += 1
+        self.sent.append(frame_type)
+        for reply in self.script(frame):
+            self.frames_out.put((0.0, reply))
+        return frame
+
+
+def device_frame(name: str, seq: int = 500, **fields) -> wire.Frame:
+    return wire.Frame(name, wire.FRAME_TYPES[name].id, seq, 0, fields)
+
+
+def scripted_device(script) -> tuple[Device, ScriptedLink]:
+    frames: queue.Queue = queue.Queue()
+    link = ScriptedLink(frames, script)
+    reader = SimpleNamespace(bytes=0, stop=None)
+    return Device("scripted://", link, _info(), reader, frames, []), link  # type: ignore[arg-type]
+
+
+def answer(frame: wire.Frame, kind: str, code: int = 0) -> wire.Frame:
+    if kind == "ack":
+        return device_frame("ack", cmd_type=frame.type_id, cmd_seq=frame.seq, cmd_time_us=frame.time_us)
+    return device_frame("error", cmd_type=frame.type_id, cmd_seq=frame.seq, code=code, detail=5)
+
+
+def test_request_returns_the_reply_keeps_other_frames_and_retries_storage_busy() -> None:
+    busy = wire.ErrorCode.storage_busy
+    refusals = iter([True, True, False])  # twice busy, then accepted
+
+    def script(sent: wire.Frame) -> list[wire.Frame]:
+        tele = device_frame("telemetry", seq=7)
+        other_ack = device_frame("ack", cmd_type=sent.type_id, cmd_seq=(sent.seq + 100) % 65536, cmd_time_us=0)
+        if sent.type == "set_calibration":
+            return [tele, other_ack, answer(sent, "error", busy) if next(refusals) else answer(sent, "ack")]
+        if sent.type == "get_info":
+            return [tele, device_frame("info", **{**_info().fields, "calibration_status": 1})]
+        return [answer(sent, "error", wire.ErrorCode.channel_out_of_range)]
+
+    device, link = scripted_device(script)
+    ack = device.request("set_calibration", "ack", busy_retry_s=1.0, channel=0, offset_mcounts=0, gain_npsi_per_count=0)
+    assert ack.type == "ack" and link.sent == ["set_calibration"] * 3
+    kept = [f.type for _, f in device.poll(0.0)]
+    assert kept == ["telemetry", "ack"] * 3  # every telemetry frame and the ack of another command, in order
+
+    assert device.info.calibration_valid
+    device.request("get_info", "info")
+    assert device.info.calibration_status == "missing"  # an info answer becomes Device.info
+
+    with pytest.raises(Refused) as e:
+        device.request("get_calibration", "calibration", busy_retry_s=1.0, channel=9)
+    assert e.value.code == "channel_out_of_range" and link.sent[-1] == "get_calibration"
+    assert str(e.value) == "the firmware refused get_calibration: channel_out_of_range (detail 5)"
+
+
+def test_storage_busy_is_raised_when_no_retry_is_asked_or_the_retries_run_out() -> None:
+    def script(sent: wire.Frame) -> list[wire.Frame]:
+        return [answer(sent, "error", wire.ErrorCode.storage_busy)]
+
+    device, link = scripted_device(script)
+    with pytest.raises(Refused, match="storage_busy"):
+        device.request("erase_calibration", "ack")
+    assert link.sent == ["erase_calibration"]
+    started = time.monotonic()
+    with pytest.raises(Refused, match="storage_busy"):
+        device.request("erase_calibration", "ack", busy_retry_s=0.1)
+    assert 0.1 <= time.monotonic() - started < 1.0 and len(link.sent) > 2
+
+
+def test_no_reply_of_the_type_asked_for_times_out_naming_it() -> None:
+    device, _ = scripted_device(lambda sent: [answer(sent, "ack")])  # an ack where a calibration frame is due
+    with pytest.raises(PneumaError, match="no calibration answering get_calibration from scripted:// within 0.1 s"):
+        device.request("get_calibration", "calibration", timeout=0.1, channel=0)
+    assert [f.type for _, f in device.poll(0.0)] == ["ack"]
