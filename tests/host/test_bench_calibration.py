@@ -149,3 +149,42 @@ def test_an_uncommitted_channel_is_corrupt_and_an_erased_record_is_nominal_loudl
     assert meta["calibration"]["sensor_offset_counts"] == [2666.6666666666665] * 5  # 0.5 V / 187.5 uV
     assert meta["calibration"]["fitted"] == [False] * 8
     assert meta["calibration_board"] == {"status": "missing", "serial": 0, "unix_s": 0, "crc": "0x0000"}
+
+
+# --- without a rig: the file --import reads, and what it refuses ----------------------------------
+def test_import_reads_an_export_or_a_trials_metadata_with_the_fit_date(tmp_path) -> None:
+    from pneumarc.bench.calibration_cmd import load_calibration_file
+
+    cal, unix_s = load_calibration_file(calibration_file(tmp_path / "fit.json"))
+    assert unix_s == FIT_DATE and cal.sensor_offset_counts == tuple(OFFSETS) and cal.fitted[6]
+    assert cal.to_record()[:5] == list(zip(OFFSET_MCOUNTS, GAIN_NPSI, strict=True))
+    trial = tmp_path / "t.json"
+    trial.write_text(
+        json.dumps({"format": "pneumarc-trial", "calibration": json.loads((tmp_path / "fit.json").read_text())})
+    )
+    assert load_calibration_file(trial)[0] == cal
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (
+            {"sensor_gain_psi_per_count": [1.4e-3, -1e-3, 1.4e-3, 1.4e-3, 1.4e-3]},
+            "calibration P2: gain -0.001 psi/count",
+        ),
+        (
+            {"sensor_offset_counts": [2700.0, 2700.0, 40000.0, 2700.0, 2700.0]},
+            "calibration P3: offset 40000 counts is outside",
+        ),
+        ({"colour": "blue"}, "calibration: "),
+    ],
+)
+def test_import_refuses_what_the_record_cannot_hold_in_one_line(tmp_path, edit: dict, message: str) -> None:
+    from pneumarc.bench.calibration_cmd import load_calibration_file
+    from pneumarc.errors import PneumaError
+
+    path = calibration_file(tmp_path / "fit.json")
+    path.write_text(json.dumps({**json.loads(path.read_text()), **edit}))
+    with pytest.raises(PneumaError) as e:
+        load_calibration_file(path)[0].to_record()
+    assert message in str(e.value) and "\n" not in str(e.value)
