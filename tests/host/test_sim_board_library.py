@@ -9,6 +9,7 @@ with the same bytes, and the library's own error paths are checked.
 from __future__ import annotations
 
 import ctypes.util
+import shutil
 from pathlib import Path
 
 import pytest
@@ -94,6 +95,18 @@ def test_the_library_answers_exactly_as_the_process(native: list[str], process: 
     codes = {r.dac_codes for r in want}
     assert len(codes) > 100, "the waveform ran: the DAC codes changed"
     assert sum(len(r.uart) for r in want) > 700 * 25, "about 8 s of telemetry at 100 Hz, 25+ bytes a frame"
+
+
+def test_the_librarys_default_eeprom_is_beside_it(native: list[str], tmp_path: Path) -> None:
+    copy = tmp_path / "libboard_native.so"
+    shutil.copyfile(native[0], copy)
+    board = LibraryBoard([str(copy)])  # eeprom_path None: the library's default
+    try:
+        _drive(board, steps=300)  # the record is committed at step 150
+    finally:
+        board.close()
+    written = (tmp_path / "board_native.eeprom").read_bytes()
+    assert len(written) == 4096 and written[:4] == b"PC\x01\x08"
 
 
 def test_after_an_error_the_library_board_is_closed(native: list[str]) -> None:
