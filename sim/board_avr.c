@@ -39,11 +39,15 @@
  *   - sleep: the raw sleep callback would usleep() to wall time; it is replaced by nothing.
  *   - EEPROM: simavr keeps it in a buffer of its eeprom io (0xFF at start), which
  *     AVR_IOCTL_EEPROM_GET with a NULL `ee` hands out; the file is copied into that buffer
- *     before the first instruction. A firmware write lands in the buffer at once (EEPE reads
- *     clear again at once; only the EE_READY interrupt waits 3.4 ms), so the board compares the
- *     buffer with the file after every step and writes back what changed. avr_reset leaves the
- *     buffer alone (the eeprom io has no reset); the board puts the file's bytes back after a
- *     reset all the same.
+ *     before the first instruction. A firmware write lands in the buffer at once, so the board
+ *     compares the buffer with the file after every step and writes back what changed.
+ *     avr_reset leaves the buffer alone (the eeprom io has no reset); the board puts the file's
+ *     bytes back after a reset all the same.
+ *   - EEPROM write time: simavr clears EEPE at once after a write (only its EE_READY interrupt
+ *     waits 3.4 ms), so eeprom_is_ready() would never say busy. After a write (EEMPE then EEPE;
+ *     simavr's handler has written the byte when it has cleared EEMPE) EEPE is set again, after
+ *     every EECR write, until 3.4 ms later, as the datasheet's "EEPROM Write" (Table 8-2) has it:
+ *     the firmware then finds its EEPROM busy as on the Mega. A reset ends the write.
  */
 #include <errno.h>
 #include <simavr/avr_eeprom.h>
@@ -81,6 +85,7 @@ enum {
   kUcsrBRxenBit = 4,          /* RXENn in UCSRnB (ATmega2560 datasheet, 22.10.3) */
   kWgmPhaseCorrect8 = 1,      /* WGM 0001: PWM, phase correct, 8-bit (datasheet, Tables 17-2, 20-8) */
   kPhaseCorrect8Clocks = 510, /* up 0..255 and down again: 2 * 255 timer clocks per period */
+  kEepromWriteUs = 3400,      /* one EEPROM byte (datasheet "EEPROM Write", Table 8-2) */
 };
 
 static const uint8_t kAdcAddress[kAdcCount] = {0x48, 0x49};
@@ -104,6 +109,8 @@ typedef struct board {
   /* EEPROM: simavr's buffer, and the file that keeps it. */
   uint8_t* eeprom;
   eeprom_file eeprom_file;
+  avr_eeprom_t* eeprom_io;
+  int eeprom_busy; /* a byte write is running: EEPE reads 1 */
   /* UART. */
   avr_uart_t* uart0;
   avr_irq_t* uart_in;
@@ -325,6 +332,32 @@ static void devices_init(board* b) {
   for (int i = 0; i < ACK_DEVICE_POOL; ++i) ack_device_init(&b->extra[i]);
 }
 
+static avr_cycle_count_t eeprom_write_done(avr_t* avr, avr_cycle_count_t when, void* param) {
+  (void)when;
+  board* b = (board*)param;
+  const avr_regbit_t eepe = b->eeprom_io->eepe;
+  avr->data[eepe.reg] &= (uint8_t) ~(eepe.mask << eepe.bit);
+  b->eeprom_busy = 0;
+  return 0;
+}
+
+/* After simavr's handler of every EECR write: a byte write started (EEMPE and EEPE written, and
+ * EEMPE cleared by the handler's write), or one running, keeps EEPE set until it is done. */
+static void on_eecr_write(avr_irq_t* irq, uint32_t value, void* param) {
+  (void)irq;
+  board* b = (board*)param;
+  avr_t* avr = b->avr;
+  const avr_eeprom_t* p = b->eeprom_io;
+  const uint8_t v = (uint8_t)value;
+  const int wrote = avr_regbit_from_value(avr, p->eepe, v) && avr_regbit_from_value(avr, p->eempe, v) &&
+                    !avr_regbit_get(avr, p->eempe);
+  if (wrote && !b->eeprom_busy) {
+    b->eeprom_busy = 1;
+    avr_cycle_timer_register(avr, (avr_cycle_count_t)kEepromWriteUs * kCyclesPerUs, eeprom_write_done, b);
+  }
+  if (b->eeprom_busy) avr->data[p->eepe.reg] |= (uint8_t)(p->eepe.mask << p->eepe.bit);
+}
+
 /* simavr's EEPROM buffer, loaded from the file at `path` ("": memory only). */
 static void eeprom_setup(board* b, const char* path) {
   avr_eeprom_t* io = NULL;
@@ -337,7 +370,9 @@ static void eeprom_setup(board* b, const char* path) {
   }
   if (eeprom_file_open(&b->eeprom_file, path, io->size) != 0) board_fatal("%s", b->eeprom_file.error);
   b->eeprom = desc.ee;
+  b->eeprom_io = io;
   memcpy(b->eeprom, b->eeprom_file.bytes, io->size);
+  avr_irq_register_notify(avr_iomem_getirq(b->avr, io->r_eecr, NULL, AVR_IOMEM_IRQ_ALL), on_eecr_write, b);
 }
 
 /* Writes back to the file whatever the firmware wrote since the last call. */
@@ -396,7 +431,8 @@ static void board_reset(board* b) {
   eeprom_save(b);
   avr_reset(b->avr);
   memcpy(b->eeprom, b->eeprom_file.bytes, b->eeprom_file.size); /* the chip's EEPROM keeps its bytes */
-  b->cycle_base += before - b->avr->cycle;                      /* whether or not avr_reset zeroes the count */
+  b->eeprom_busy = 0;                      /* EECR is 0 again and avr_reset has cancelled the write's timer */
+  b->cycle_base += before - b->avr->cycle; /* whether or not avr_reset zeroes the count */
   i2c_bus_reset(&b->bus);
   b->restart_cycle = board_cycles(b);
   b->uart_seen = 0;

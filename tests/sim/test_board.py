@@ -619,6 +619,48 @@ def test_avr_eeprom_file_survives_reset_and_restart(eeprom_counter_elf, tmp_path
     assert path.read_bytes() == erased_with(a0=0x02, a4095=0x5A)
 
 
+# A Mega program that times its EEPROM: it writes a byte, sends whether the EEPROM is ready (0),
+# waits until it is and sends 2, writes two more bytes (the second waits for the first) and sends 3.
+EEPROM_TIMING_C = r"""
+#include <avr/eeprom.h>
+#include <avr/io.h>
+static void tx(uint8_t c) { while (!(UCSR0A & (1 << UDRE0))) {} UDR0 = c; }
+int main(void) {
+  UBRR0H = 0; UBRR0L = 16; UCSR0A = 1 << U2X0; UCSR0B = 1 << TXEN0; UCSR0C = 3 << UCSZ00;
+  eeprom_write_byte((uint8_t*)1, 0x11);
+  tx(eeprom_is_ready() ? 1 : 0);
+  eeprom_busy_wait();
+  tx(2);
+  eeprom_write_byte((uint8_t*)2, 0x22);
+  eeprom_write_byte((uint8_t*)3, 0x33);
+  tx(3);
+  for (;;) {}
+}
+"""
+
+
+@pytest.mark.avr
+def test_avr_eeprom_write_takes_3400_us(eeprom_counter_elf, tmp_path):
+    src = tmp_path / "timing.c"
+    src.write_text(EEPROM_TIMING_C)
+    elf = tmp_path / "timing.elf"
+    subprocess.run(["avr-gcc", "-mmcu=atmega2560", "-DF_CPU=16000000UL", "-Os", str(src), "-o", str(elf)], check=True)
+    path = tmp_path / "timing.eeprom"
+    b = RawAvrBoard(elf, "--eeprom", path)
+    arrived: dict[int, int] = {}
+    for step in range(200):  # 100 us steps: when each byte was sent, to 0.1 ms
+        b.step(step_us=100)
+        for byte in b.raw:
+            arrived.setdefault(byte, step)
+    assert b.close() == 0
+    assert sorted(arrived) == [0, 2, 3]  # busy right after the write
+    # A byte takes 3.4 ms (ATmega2560 datasheet, "EEPROM Write", Table 8-2: 3.3-3.4 ms): ready
+    # 3.4 ms after the write; the third write starts when the second is done.
+    assert 33 <= arrived[2] - arrived[0] <= 35, arrived
+    assert 33 <= arrived[3] - arrived[2] <= 35, arrived
+    assert path.read_bytes()[:4] == b"\xff\x11\x22\x33"
+
+
 @pytest.mark.avr
 def test_avr_eeprom_defaults_to_a_file_beside_the_elf(eeprom_counter_elf, tmp_path):
     elf = tmp_path / "image.elf"
