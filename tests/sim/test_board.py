@@ -5,9 +5,11 @@ simavr). The scenarios both boards share are parametrised over the backend; the 
 Standard library (and the PyPI `cobs` package) only, through tests/sim/board_driver.py: frame layouts
 come from shared/wire_format.json, COBS is the `cobs` package and the CRC-16/CCITT-FALSE is
 `binascii.crc_hqx(data, 0xFFFF)` (shared/wire_format.md); host commands are the golden frames of
-shared/golden/frames.tsv. Expected values come from the datasheets and the paper, not from the firmware:
-1.0 V at the ADS1115's +-6.144 V range is round(1e6 uV / 187.5 uV) = 5333 counts (SBAS444D §9.3.3), and
-the circular waveform is Eq. 4 with Table 1's phases at 136.5 codes/psi (shared/calibration.md). Run with
+shared/golden/frames.tsv or laid out from the JSON. Expected values come from the datasheets and the paper,
+not from the firmware: 1.0 V at the ADS1115's +-6.144 V range is round(1e6 uV / 187.5 uV) = 5333 counts
+(SBAS444D §9.3.3), the circular waveform is Eq. 4 with Table 1's phases at 136.5 codes/psi
+(shared/calibration.md), the EEPROM's calibration record is laid out here from shared/eeprom_layout.md and
+an EEPROM byte takes 3.4 ms (ATmega2560 datasheet, Table 8-2). Run with
     python3 -m pytest -q tests/sim/test_board.py
 The fixtures build each board with `make -C sim native` or `make -C sim avr` first; the avr cases skip
 when libsimavr-dev or the AVR toolchain is missing. PNEUMARC_AVR_ELF=path runs another image on the
