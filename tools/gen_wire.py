@@ -158,23 +158,12 @@ def render(spec: dict) -> str:
         w("}")
         w(f'static_assert(kHeaderSize + k{name}PayloadSize + kCrcSize <= kMaxFrameBytes, "{fr["name"]} too long");')
         w("")
-    w("// Payload size of a frame type, or -1 for an unknown type. One switch per direction: avr-gcc")
-    w("// turns a switch whose cases fill enough of their range into a lookup table it keeps in RAM,")
-    w("// and one over both ranges (1..139) would cost the Uno that many bytes.")
-    for side in ("device", "host"):
-        w(f"inline int {side}PayloadSize(uint8_t type) {{")
-        w("  switch (type) {")
-        for fr in spec["frames"]:
-            if fr["direction"] != side:
-                continue
-            w(f"    case {fr['id']}:")
-            w(f"      return static_cast<int>(k{pascal(fr['name'])}PayloadSize);")
-        w("    default:")
-        w("      return -1;")
-        w("  }")
-        w("}")
+    w("// Payload size of a frame type, or -1 for an unknown type. Comparisons, not a switch: avr-gcc")
+    w("// turns a switch whose cases fill enough of their range into a lookup table it keeps in RAM.")
     w("inline int payloadSize(uint8_t type) {")
-    w("  return isHostFrame(type) ? hostPayloadSize(type) : devicePayloadSize(type);")
+    for fr in spec["frames"]:
+        w(f"  if (type == {fr['id']}) return static_cast<int>(k{pascal(fr['name'])}PayloadSize);")
+    w("  return -1;")
     w("}")
     w("")
     w("}  // namespace wire")

@@ -100,7 +100,7 @@ std::vector<uint8_t> randomWellFormed(Rng& rng, uint16_t seq) {
     len = f.payloadBytes;
     if (rng.below(5) == 0) len += static_cast<int>(rng.below(5)) - 2;
   } else if (pick < 9) {
-    type = static_cast<uint8_t>(1 + rng.below(6));
+    type = static_cast<uint8_t>(1 + rng.below(7));
     len = static_cast<int>(rng.below(12));
   } else {
     type = rng.byte();
@@ -176,7 +176,7 @@ struct Counts {
   uint64_t verdicts[5] = {};
   uint64_t mutations[kMutationCount] = {};
   uint64_t dacWritesByCommands = 0;
-  uint64_t acks = 0, errors[8] = {};  // the replies, errors by code (1..7, 0: another)
+  uint64_t acks = 0, errors[10] = {};  // the replies, errors by code (1..9, 0: another)
 };
 
 uint64_t rxTotal(const wire::Stats& s) {
@@ -266,7 +266,7 @@ int main(int argc, char** argv) {
     for (const auto& f : rig->link.frames) {
       if (f.header.type == static_cast<uint8_t>(wire::FrameType::kAck)) ++c.acks;
       if (f.header.type == static_cast<uint8_t>(wire::FrameType::kError))
-        ++c.errors[f.payload[3] < 8 ? f.payload[3] : 0];
+        ++c.errors[f.payload[3] < 10 ? f.payload[3] : 0];
     }
     rig->link.frames.clear();
   }
@@ -281,8 +281,8 @@ int main(int argc, char** argv) {
   printf("  inputs:");
   for (int m = 0; m < kMutationCount; ++m)
     printf("%s %llu %s", m ? "," : "", static_cast<unsigned long long>(c.mutations[m]), kMutationNames[m]);
-  printf("\n  replies: %llu acks, errors by code 1-7:", static_cast<unsigned long long>(c.acks));
-  for (int k = 1; k < 8; ++k) printf(" %llu", static_cast<unsigned long long>(c.errors[k]));
+  printf("\n  replies: %llu acks, errors by code 1-9:", static_cast<unsigned long long>(c.acks));
+  for (int k = 1; k < 10; ++k) printf(" %llu", static_cast<unsigned long long>(c.errors[k]));
   printf("; DAC writes by valid commands: %llu\n", static_cast<unsigned long long>(c.dacWritesByCommands));
   return 0;
 }

@@ -15,13 +15,14 @@ constexpr size_t kHeaderBytes = 7;         // type u8, seq u16, time_us u32
 constexpr size_t kCrcBytes = 2;            // little-endian
 constexpr size_t kMaxHostFrameBytes = 20;  // start_waveform: 7 + 11 + 2, the longest host frame
 
-// shared/wire_format.json: host frames (id, payload bytes). Device frames have ids 1..6.
+// shared/wire_format.json: host frames (id, payload bytes). Device frames have ids 1..7.
 struct FrameSpec {
   uint8_t id;
   uint8_t payloadBytes;
 };
-constexpr FrameSpec kHostFrames[] = {{129, 0}, {130, 0}, {131, 11}, {132, 0}, {133, 10}, {134, 0}};
-constexpr FrameSpec kDeviceFrames[] = {{1, 24}, {2, 38}, {3, 7}, {4, 8}, {5, 60}, {6, 5}};
+constexpr FrameSpec kHostFrames[] = {{129, 0}, {130, 0}, {131, 11}, {132, 0}, {133, 10}, {134, 0},
+                                     {135, 0}, {136, 1}, {137, 9},  {138, 8}, {139, 0}};
+constexpr FrameSpec kDeviceFrames[] = {{1, 24}, {2, 66}, {3, 7}, {4, 8}, {5, 60}, {6, 5}, {7, 18}};
 
 enum class Verdict { kOk, kFraming, kCrc, kLength, kType };
 

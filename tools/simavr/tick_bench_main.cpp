@@ -180,11 +180,24 @@ class BenchSink : public ByteSink {
   uint32_t bytes = 0;
 };
 
-// An erased EEPROM that is always ready (the bench writes no calibration record).
+// The EEPROM of a calibrated rig, always ready: a valid record (shared/eeprom_layout.md),
+// serial 1, every channel nominal (2666667 mcounts, 1406250 npsi/count), its CRC 0x8CA1 from
+// Python's binascii.crc_hqx over bytes 0..75. On an erased one the boot frames (with event
+// calibration_nominal) would take the link's whole first period, and the start_waveform sent
+// at once would not be answered. The bench writes no record.
 class BenchNv : public pneumarc::NvStore {
  public:
   size_t size() const override { return 1024; }
-  uint8_t read(uint16_t) override { return 0xFF; }
+  uint8_t read(uint16_t addr) override {  // no table: a const array would sit in the bench's RAM
+    if (addr < 12) return addr == 0 ? 0x50 : addr == 1 ? 0x43 : addr == 2 ? 1 : addr == 3 ? 8 : addr == 4 ? 1 : 0;
+    if (addr < 76) {
+      const uint8_t i = static_cast<uint8_t>((addr - 12) & 7);
+      return static_cast<uint8_t>((i < 4 ? 2666667u : 1406250u) >> (8 * (i & 3)));
+    }
+    if (addr == 76) return 0xA1;
+    if (addr == 77) return 0x8C;
+    return 0xFF;
+  }
   bool ready() override { return true; }
   void write(uint16_t, uint8_t) override {}
 };
@@ -402,8 +415,30 @@ constexpr size_t kTelemetryWireBytes =
 
 // The pieces of a tick, each measured on its own objects with the tick's inputs, so that the
 // reader can see where the start and finishing polls spend their cycles. Printed as rows.
+// The TX queue push on a queue of the firmware's size: a function of its own, called after
+// timePieces(), so that queue is not on the stack beside its objects (on the atmega328p the
+// two would not fit).
+__attribute__((noinline)) void timeQueuePush() {
+  Stat queuePush;
+  uint8_t frameBytes[kTelemetryWireBytes] = {};
+  for (uint16_t k = 0; k < 60; ++k) {
+    pneumarc::TxQueue<Firmware::kTxQueueBytes> queue;  // fresh, as the firmware's is after a drain
+    for (uint8_t i = 0; i <= k % 4; ++i) {             // and at a few different positions
+      if (!queue.push(frameBytes, sizeof frameBytes)) FAIL("standalone queue full", kTicks);
+      queue.drain(gSink);
+    }
+    gSink.spanCount = 0;
+    mark(kMarkStart);
+    const bool pushed = queue.push(frameBytes, sizeof frameBytes);
+    mark(kMarkLatch);
+    queuePush.add(bench::latched());
+    if (!pushed) FAIL("standalone queue refused a frame", kTicks);
+  }
+  ROW("piece_queue_push", queuePush);
+}
+
 __attribute__((noinline)) void timePieces() {
-  Stat waveform, regulator, adcStart, adcCollect, queuePush;
+  Stat waveform, regulator, adcStart, adcCollect;
   pneumarc::WaveformGenerator gen;
   const uint16_t periodTicks = static_cast<uint16_t>(kPeriodMs * kConfig.tickHz / 1000u);
   if (gen.start(pneumarc::WaveformKind::kCircular, kPmaxMpsi, periodTicks) != Status::kOk) {
@@ -411,7 +446,6 @@ __attribute__((noinline)) void timePieces() {
   }
   pneumarc::RegulatorMap map;
   pneumarc::Ads1115 adc(gBus, gClock, kConfig.adcAddress[0], kConfig.adcPga, kConfig.adcDataRate);
-  uint8_t frameBytes[kTelemetryWireBytes] = {};
   const uint32_t readyUs = pneumarc::ads1115EarliestReadyUs(kConfig.adcDataRate);
   for (uint16_t k = 0; k < 60; ++k) {
     uint16_t mpsi[pneumarc::kRegulatorChannels];
@@ -438,24 +472,11 @@ __attribute__((noinline)) void timePieces() {
     mark(kMarkLatch);
     adcCollect.add(bench::latched());
     if (st != Status::kOk || sc != Status::kOk) FAIL("standalone ADS1115 start or collect failed", kTicks);
-
-    pneumarc::TxQueue<Firmware::kTxQueueBytes> queue;  // fresh, as the firmware's is after a drain
-    for (uint8_t i = 0; i <= k % 4; ++i) {             // and at a few different positions
-      if (!queue.push(frameBytes, sizeof frameBytes)) FAIL("standalone queue full", kTicks);
-      queue.drain(gSink);
-    }
-    gSink.spanCount = 0;
-    mark(kMarkStart);
-    const bool pushed = queue.push(frameBytes, sizeof frameBytes);
-    mark(kMarkLatch);
-    queuePush.add(bench::latched());
-    if (!pushed) FAIL("standalone queue refused a frame", kTicks);
   }
   ROW("piece_waveform", waveform);
   ROW("piece_regulator", regulator);
   ROW("piece_adc_start", adcStart);
   ROW("piece_adc_collect", adcCollect);
-  ROW("piece_queue_push", queuePush);
 }
 
 // Deepest stack use since reset. If even the first byte past .bss was written, the stack ran
@@ -606,6 +627,7 @@ int main() {
   ROW("finish", f.finish);
   ROW1("frame_build", f.frameBuild);
   timePieces();
+  timeQueuePush();
   ROW("idle_running", f.idleRunning);
   ROW("idle_between", f.idleBetween);
   ROW1("rx_start_waveform", f.rxStart);

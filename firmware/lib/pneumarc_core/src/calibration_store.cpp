@@ -56,8 +56,8 @@ void CalibrationStore::validate() {
   crc_ = stored;
 }
 
-void CalibrationStore::poll() {
-  if (!writing_ || !nv_.ready()) return;
+void CalibrationStore::step() {
+  if (!nv_.ready()) return;
   if (queuePos_ == queueLen_ && crcQueued_) {  // the header has landed: the CRC goes last
     crcQueued_ = false;
     queue_[0] = static_cast<uint8_t>(commitCrc_);

@@ -42,8 +42,10 @@ class CalibrationStore {
   // date and CRC are kept for the info frame.
   void validate();
   // Starts the next queued byte when the store is ready; once all have landed, checks the
-  // record again. Cheap when nothing is queued: call it from every poll.
-  void poll();
+  // record again. Inline, one test when nothing is queued: call it from every poll.
+  void poll() {
+    if (writing_) step();
+  }
   // True from a queued write until it has landed and the record has been checked again.
   bool busy() const { return writing_; }
   // Bytes still to write (the storage_busy error's detail).
@@ -74,6 +76,7 @@ class CalibrationStore {
   // rest as the EEPROM holds them.
   uint16_t recordCrc(const uint8_t* head, uint8_t headLen);
   uint32_t readU32(uint16_t addr);
+  void step();                             // poll() while writing
   void queue(uint16_t addr, uint8_t len);  // queue_[0..len) goes to addr.. from the next poll
 
   NvStore& nv_;

@@ -467,6 +467,19 @@ void Firmware::finishTick() {
 
 template <typename Frame>
 void Firmware::send(wire::FrameType type, const Frame& frame, uint32_t timeUs, TxClass c) {
+  // Sized for the longest device frame, not the protocol maximum: this is the deepest stack
+  // use of the tick, and the Uno has about 420 bytes of stack. One buffer for the body and its
+  // encoding: the body goes one byte in, and COBS encodes it in place (cobs.h). Only the
+  // encode is per frame type; the rest is shared (one copy of it per type would cost the Uno
+  // about 3 KB of flash).
+  uint8_t out[kFrameBufferBytes];
+  const size_t bodyLen = beginFrame(type, timeUs, c, out + 1);
+  if (bodyLen == 0) return;
+  wire::encode(frame, out + 1 + wire::kHeaderSize);
+  queueFrame(out, bodyLen);
+}
+
+size_t Firmware::beginFrame(wire::FrameType type, uint32_t timeUs, TxClass c, uint8_t* body) {
   const size_t bodyLen = wire::kHeaderSize + static_cast<size_t>(wire::payloadSize(static_cast<uint8_t>(type)));
   // Judged before it is built, so a flood costs little CPU: every device frame is shorter than
   // 254 bytes, so COBS adds exactly one byte, and the delimiter one more.
@@ -474,18 +487,15 @@ void Firmware::send(wire::FrameType type, const Frame& frame, uint32_t timeUs, T
   if (c == TxClass::kReply && !replyFits(cobsMaxEncodedSize(bodyLen + wire::kCrcSize) + 1)) {
     // Dropped before it took a seq number: a gap in the host's seq still means a frame lost.
     stats_.repliesDropped = saturatingAdd(stats_.repliesDropped, 1);
-    return;
+    return 0;
   }
-  // Sized for the longest device frame, not the protocol maximum: this is the deepest stack
-  // use of the tick, and the Uno has about 420 bytes of stack. One buffer for the body and its
-  // encoding: the body goes one byte in, and COBS encodes it in place (cobs.h).
-  uint8_t out[cobsMaxEncodedSize(wire::kMaxDeviceFrameBytes) + 1];
-  uint8_t* const body = out + 1;
-  static_assert(sizeof out - 1 >= wire::kMaxDeviceFrameBytes, "the body fits after the code byte");
   const wire::Header h{static_cast<uint8_t>(type), txSeq_++, timeUs};
   wire::encodeHeader(h, body);
-  wire::encode(frame, body + wire::kHeaderSize);
-  const size_t n = finishFrame(body, bodyLen, out, sizeof out);
+  return bodyLen;
+}
+
+void Firmware::queueFrame(uint8_t* out, size_t bodyLen) {
+  const size_t n = finishFrame(out + 1, bodyLen, out, kFrameBufferBytes);
   if (n == 0 || !tx_.push(out, n)) {
     stats_.txDropped = saturatingAdd(stats_.txDropped, 1);
     pendingFaults_ |= wire::faults_bit::kTxOverflow;

@@ -637,59 +637,28 @@ inline void decode(const uint8_t* /*in*/, EraseCalibration* /*f*/) {
 }
 static_assert(kHeaderSize + kEraseCalibrationPayloadSize + kCrcSize <= kMaxFrameBytes, "erase_calibration too long");
 
-// Payload size of a frame type, or -1 for an unknown type. One switch per direction: avr-gcc
-// turns a switch whose cases fill enough of their range into a lookup table it keeps in RAM,
-// and one over both ranges (1..139) would cost the Uno that many bytes.
-inline int devicePayloadSize(uint8_t type) {
-  switch (type) {
-    case 1:
-      return static_cast<int>(kTelemetryPayloadSize);
-    case 2:
-      return static_cast<int>(kInfoPayloadSize);
-    case 3:
-      return static_cast<int>(kAckPayloadSize);
-    case 4:
-      return static_cast<int>(kErrorPayloadSize);
-    case 5:
-      return static_cast<int>(kStatsPayloadSize);
-    case 6:
-      return static_cast<int>(kEventPayloadSize);
-    case 7:
-      return static_cast<int>(kCalibrationPayloadSize);
-    default:
-      return -1;
-  }
-}
-inline int hostPayloadSize(uint8_t type) {
-  switch (type) {
-    case 129:
-      return static_cast<int>(kPingPayloadSize);
-    case 130:
-      return static_cast<int>(kGetInfoPayloadSize);
-    case 131:
-      return static_cast<int>(kStartWaveformPayloadSize);
-    case 132:
-      return static_cast<int>(kStopPayloadSize);
-    case 133:
-      return static_cast<int>(kSetPressuresPayloadSize);
-    case 134:
-      return static_cast<int>(kGetStatsPayloadSize);
-    case 135:
-      return static_cast<int>(kScanBusPayloadSize);
-    case 136:
-      return static_cast<int>(kGetCalibrationPayloadSize);
-    case 137:
-      return static_cast<int>(kSetCalibrationPayloadSize);
-    case 138:
-      return static_cast<int>(kCommitCalibrationPayloadSize);
-    case 139:
-      return static_cast<int>(kEraseCalibrationPayloadSize);
-    default:
-      return -1;
-  }
-}
+// Payload size of a frame type, or -1 for an unknown type. Comparisons, not a switch: avr-gcc
+// turns a switch whose cases fill enough of their range into a lookup table it keeps in RAM.
 inline int payloadSize(uint8_t type) {
-  return isHostFrame(type) ? hostPayloadSize(type) : devicePayloadSize(type);
+  if (type == 1) return static_cast<int>(kTelemetryPayloadSize);
+  if (type == 2) return static_cast<int>(kInfoPayloadSize);
+  if (type == 3) return static_cast<int>(kAckPayloadSize);
+  if (type == 4) return static_cast<int>(kErrorPayloadSize);
+  if (type == 5) return static_cast<int>(kStatsPayloadSize);
+  if (type == 6) return static_cast<int>(kEventPayloadSize);
+  if (type == 7) return static_cast<int>(kCalibrationPayloadSize);
+  if (type == 129) return static_cast<int>(kPingPayloadSize);
+  if (type == 130) return static_cast<int>(kGetInfoPayloadSize);
+  if (type == 131) return static_cast<int>(kStartWaveformPayloadSize);
+  if (type == 132) return static_cast<int>(kStopPayloadSize);
+  if (type == 133) return static_cast<int>(kSetPressuresPayloadSize);
+  if (type == 134) return static_cast<int>(kGetStatsPayloadSize);
+  if (type == 135) return static_cast<int>(kScanBusPayloadSize);
+  if (type == 136) return static_cast<int>(kGetCalibrationPayloadSize);
+  if (type == 137) return static_cast<int>(kSetCalibrationPayloadSize);
+  if (type == 138) return static_cast<int>(kCommitCalibrationPayloadSize);
+  if (type == 139) return static_cast<int>(kEraseCalibrationPayloadSize);
+  return -1;
 }
 
 }  // namespace wire
