@@ -4,16 +4,38 @@ the prompts and their parsing; on the virtual rig, a healthy sensor and gains at
 from __future__ import annotations
 
 import argparse
+import binascii
+import json
 import math
+import struct
+import time
+from collections.abc import Callable
+from functools import partial
+from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
+from bench_helpers import act, bench_sim, column_to, failures, run_bench
 from pneumarc.bench import limits as L
+from pneumarc.bench import zero
 from pneumarc.bench.analysis import GainPoint, average_point, fit_gain, fitted_calibration, gain_checks
-from pneumarc.bench.gain import check_arguments, parse_reading, psi_list
+from pneumarc.bench.gain import (
+    check_arguments,
+    enter_prompt,
+    gauge_reading,
+    measure,
+    parse_reading,
+    psi_list,
+    reading_prompt,
+)
+from pneumarc.bench.operator import ask_while_alive
+from pneumarc.bench.session import run_check
 from pneumarc.calibration import Calibration
+from pneumarc.cli import build_parser
 from pneumarc.errors import PneumaError
+from pneumarc.sim.spawn import HostSim
 
 LSB_PSI = 187.5e-6 * 30 / 4  # 1.40625 mpsi per count
 ZERO_COUNTS = 0.5 / 187.5e-6  # 2666.67 counts
@@ -83,6 +105,20 @@ def test_two_readings_skip_the_residual_and_flat_counts_fail() -> None:
     )
 
 
+def test_counts_that_fall_as_the_pressure_rises_fail_saying_so() -> None:
+    per_pouch = [counts_for(READINGS, LSB_PSI, ZERO_COUNTS) for _ in range(5)]
+    per_pouch[3] = per_pouch[3][::-1]  # P4 wired backwards, or its readings typed in the wrong order
+    fits = [fit_gain(f"P{i + 1}", READINGS, per_pouch[i]) for i in range(5)]
+    assert fits[3].gain_psi_per_count == pytest.approx(-LSB_PSI) and not fits[3].ok
+    failed = [c for c in gain_checks(points(READINGS, per_pouch), fits, None) if c.verdict == "FAIL"]
+    assert {(c.subject, c.quantity) for c in failed} == {
+        ("P4", "gain error"),
+        ("P4", "fitted zero"),
+        ("P4", "fit residual"),
+    }
+    assert all(c.note == "the counts did not rise with the readings" for c in failed)
+
+
 def test_a_stored_fit_is_compared_in_the_note() -> None:
     stored = Calibration.nominal().with_channel(0, ZERO_COUNTS, LSB_PSI * 1.005)
     per_pouch = [counts_for(READINGS, LSB_PSI * 1.015, ZERO_COUNTS) for _ in range(5)]
@@ -127,3 +163,180 @@ def test_readings_and_lists_parse_or_say_what_they_expected() -> None:
         check_arguments(argparse.Namespace(points=(1.0, 1.0), readings=None))
     with pytest.raises(PneumaError, match="3 readings for 4 --points"):
         check_arguments(argparse.Namespace(points=READINGS, readings=(0.0, 1.0, 2.0)))
+
+
+class QuietBoard:
+    """Stands in for a Device at the prompt: each poll waits its timeout and brings one telemetry
+    frame of a clock that runs 50 ms per poll; the pings it is asked for are counted."""
+
+    def __init__(self) -> None:
+        self.time_us = 0
+        self.keep_alive_calls: list[int | None] = []
+
+    def poll(self, timeout: float) -> list[tuple[float, SimpleNamespace]]:
+        time.sleep(timeout)
+        self.time_us += 50_000
+        return [(0.0, SimpleNamespace(type="telemetry", time_us=self.time_us))]
+
+    def keep_alive(self, device_time_us: int | None = None) -> None:
+        self.keep_alive_calls.append(device_time_us)
+
+
+def test_the_board_is_kept_alive_while_the_operator_thinks() -> None:
+    board = QuietBoard()
+
+    def slow_operator(prompt: str) -> str:
+        time.sleep(0.5)
+        return "1.25"
+
+    assert ask_while_alive(board, slow_operator, "reading? ") == "1.25"  # type: ignore[arg-type]
+    assert len(board.keep_alive_calls) >= 5 and board.keep_alive_calls[-1] == board.time_us
+
+
+def test_a_reading_that_is_not_a_number_is_asked_again_and_the_end_of_input_is_an_error(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    answers = iter(["", "one psi", "1.5 psi"])
+    assert gauge_reading(QuietBoard(), lambda _p: next(answers), 1.0) == 1.5  # type: ignore[arg-type]
+    assert capsys.readouterr().err.count("try again") == 2
+
+    def closed(_prompt: str) -> str:
+        raise EOFError
+
+    with pytest.raises(PneumaError, match="no answer at the prompt"):
+        gauge_reading(QuietBoard(), closed, 1.0)  # type: ignore[arg-type]
+
+
+# --- on the virtual rig (native board, an EEPROM file of its own) ------------------------------
+RIG_ARGS = ("--seconds", "1", "--settle", "0.3")  # per point: 0.3 s after the column got there, then 1 s of counts
+POINTS = (0.0, 1.0, 2.0, 3.0)
+
+
+def gain_args(sim: HostSim, out: Path, *extra: str) -> argparse.Namespace:
+    return build_parser().parse_args(["bench", "gain", "--port", sim.serial_url, "--out", str(out), *RIG_ARGS, *extra])
+
+
+def operator_reading(sim: HostSim, asked: list[str]) -> Callable[[str], str]:
+    """The operator at the prompt: brings the column to each set point in turn and reads it off an exact gauge."""
+    points = iter(POINTS)
+
+    def answer(prompt: str) -> str:
+        asked.append(prompt)
+        psi = next(points)
+        column_to(sim, psi)
+        return f"{psi:g}"
+
+    return answer
+
+
+def read_report(out: Path) -> dict:
+    (path,) = out.rglob("*_gain.json")
+    return json.loads(path.read_text())
+
+
+def eeprom_record(path: Path) -> dict:
+    """The record in the board's EEPROM file, decoded by shared/eeprom_layout.md."""
+    data = path.read_bytes()[:78]
+    magic, version, count, serial, unix_s = struct.unpack_from("<2sBBII", data)
+    channels = [struct.unpack_from("<iI", data, 12 + 8 * i) for i in range(8)]
+    (crc,) = struct.unpack_from("<H", data, 76)
+    return {
+        "magic": magic,
+        "version": version,
+        "count": count,
+        "serial": serial,
+        "unix_s": unix_s,
+        "channels": channels,
+        "crc": crc,
+        "crc_ok": binascii.crc_hqx(data[:76], 0xFFFF) == crc,  # CRC-16/CCITT-FALSE
+    }
+
+
+def test_a_healthy_rig_passes_its_fit_is_stored_and_the_vented_zero_then_passes_against_it(
+    native: list[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The healthy case of both checks on one rig (test_bench_zero.py has the offset faults)."""
+    asked: list[str] = []
+    with bench_sim(tmp_path) as sim:  # it starts charged at 2 psi and sealed
+        code = run_check(
+            gain_args(sim, tmp_path / "bench", "--store"), partial(measure, ask=operator_reading(sim, asked))
+        )
+        report = read_report(tmp_path / "bench")
+
+        def vent_at_the_prompt(prompt: str) -> str:
+            asked.append(prompt)
+            act(sim, "vent")
+            return ""
+
+        monkeypatch.setattr("builtins.input", vent_at_the_prompt)
+        # 8 s: the drift's standard error at the twin's 2 mpsi noise is 0.0018 psi/min, a fifth of its limit
+        zero_code, zero_report = run_bench("zero", sim, tmp_path / "zero", "--seconds", "8", "--settle", "0.3")
+    assert asked == [reading_prompt(p) for p in POINTS] + [zero.PROMPT]
+    assert code == 0 and report["verdict"] == "PASS", capsys.readouterr().out
+    for fit in report["data"]["fits"]:
+        # a healthy transducer on the nominal line: 1.40625 mpsi per count from 0.5 V (2666.67 counts)
+        assert fit["gain_psi_per_count"] == pytest.approx(LSB_PSI, rel=1e-3)
+        assert fit["offset_counts"] == pytest.approx(ZERO_COUNTS, abs=1.0)
+        assert fit["max_residual_psi"] < 2 * LSB_PSI
+    stored = report["data"]["stored"]
+    assert stored["status"] == "valid" and stored["serial"] == 1  # a new board: no serial before
+    record = eeprom_record(tmp_path / "board.eeprom")
+    assert record["magic"] == b"PC" and record["version"] == 1 and record["count"] == 8 and record["crc_ok"]
+    assert record["serial"] == 1 and stored["crc"] == f"0x{record['crc']:04X}"
+    for i, fit in enumerate(report["data"]["fits"]):
+        assert record["channels"][i] == (
+            math.floor(fit["offset_counts"] * 1000 + 0.5),
+            math.floor(fit["gain_psi_per_count"] * 1e9 + 0.5),
+        )
+    assert [gain for _, gain in record["channels"][5:]] == [0, 0, 0]  # segment sensors: not fitted
+    # the zero that follows is against the stored fit, held to its tighter limit
+    assert zero_code == 0, zero_report["checks"]
+    assert zero_report["data"]["calibration"]["source"].startswith("board record serial 1")
+    offsets = [c for c in zero_report["checks"] if c["quantity"] == "zero offset"]
+    assert [c["subject"] for c in offsets] == ["P1", "P2", "P3", "P4", "P5"]
+    assert all(c["limit"]["value"] == pytest.approx(0.05) and abs(c["value"]) < 2 * LSB_PSI for c in offsets)
+    # the twin's pouch noise is 2 mpsi (its calibration.json), the counts' rounding adds 1.41 / sqrt(12) mpsi
+    expected_sd = math.hypot(0.002, LSB_PSI / math.sqrt(12))
+    noise = [c["value"] for c in zero_report["checks"] if c["quantity"] == "noise SD"]
+    assert all(abs(sd - expected_sd) < 0.25 * expected_sd for sd in noise), noise
+    assert abs(zero_report["data"]["frames"] - 800) <= 2  # 8 s at 100 Hz
+    assert list((tmp_path / "zero").rglob("*_zero.png")) and list((tmp_path / "bench").rglob("*_gain.png"))
+
+
+def test_a_gain_at_half_the_limit_passes_with_readings_given_on_the_command_line(
+    native: list[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    prompts: list[str] = []
+    with bench_sim(tmp_path, "--sensor-gain", "2:1.01") as sim:
+        points = iter(POINTS)
+
+        def operator(prompt: str) -> str:  # Enter once the column is there
+            prompts.append(prompt)
+            column_to(sim, next(points))
+            return ""
+
+        monkeypatch.setattr("builtins.input", operator)
+        code, report = run_bench("gain", sim, tmp_path / "bench", "--readings", "0,1,2,3", *RIG_ARGS)
+    assert prompts == [enter_prompt(p, p) for p in POINTS]
+    assert code == 0, capsys.readouterr().out
+    p2 = next(c for c in report["checks"] if c["subject"] == "P2" and c["quantity"] == "gain error")
+    # the transducer reads 1.01 x the pressure: 1.01 x the counts per psi, so psi per count is 1/1.01 of nominal
+    assert p2["value"] == pytest.approx((1 / 1.01 - 1) * 100, abs=0.05)  # -0.99 %
+    assert report["data"]["stored"] is None
+
+
+def test_a_gain_at_twice_the_limit_fails_naming_its_pouch_and_is_not_stored(
+    native: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with bench_sim(tmp_path, "--sensor-gain", "2:1.04") as sim:
+        args = gain_args(sim, tmp_path / "bench", "--store")
+        code = run_check(args, partial(measure, ask=operator_reading(sim, [])))
+    out, err = capsys.readouterr()
+    report = read_report(tmp_path / "bench")
+    assert code == 1 and failures(report) == {("P2", "gain error")}
+    assert out.splitlines()[-1] == "bench gain: FAIL (1 of 20 checks: P2)"
+    p2 = next(c for c in report["checks"] if c["subject"] == "P2" and c["quantity"] == "gain error")
+    assert p2["value"] == pytest.approx((1 / 1.04 - 1) * 100, abs=0.05)  # -3.85 %
+    assert "NOT STORED" in err and report["data"]["stored"] == {"refused": "the gain check failed"}
+    eeprom = tmp_path / "board.eeprom"
+    assert not eeprom.exists() or eeprom.read_bytes()[:2] != b"PC"

@@ -1,13 +1,16 @@
 """``host bench zero``: the analysis on arrays whose mean, SD about a line and slope are worked
-out by hand here; on the virtual rig, a healthy column and sensor offsets at half and twice the limit."""
+out by hand here; on the virtual rig, sensor offsets at half and twice the limit (the healthy rig:
+test_bench_gain.py, whose stored fit the zero is then held to)."""
 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from bench_helpers import act, bench_sim, failures, run_bench
 from pneumarc.bench import limits as L
 from pneumarc.bench.analysis import analyse_zero, line_fit, zero_checks
 from pneumarc.calibration import Calibration
@@ -108,3 +111,25 @@ def test_a_fitted_record_is_held_to_the_tighter_offset_limit() -> None:
     failed = [c for c in checks if c.verdict == "FAIL"]
     assert [(c.subject, c.quantity) for c in failed] == [("P2", "zero offset")]
     assert "board's fit (board record serial 7)" in failed[0].note
+
+
+# --- on the virtual rig (native board, an EEPROM file of its own) ------------------------------
+# 8 s: the drift's standard error at the twin's 2 mpsi noise is 0.0018 psi/min, a fifth of its limit
+RIG_ARGS = ("--seconds", "8", "--settle", "0.3")
+
+
+@pytest.mark.parametrize(("offset_psi", "failed"), [(0.3, set()), (1.2, {("P3", "zero offset")})])
+def test_a_sensor_offset_passes_at_half_the_limit_and_fails_naming_its_pouch_at_twice(
+    native: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str], offset_psi: float, failed: set
+) -> None:
+    with bench_sim(tmp_path, "--sensor-offset", f"3:{offset_psi:g}") as sim:
+        act(sim, "vent")
+        code, report = run_bench("zero", sim, tmp_path / "bench", "--yes", *RIG_ARGS)
+    out = capsys.readouterr().out
+    assert failures(report) == failed
+    p3 = next(c for c in report["checks"] if c["subject"] == "P3" and c["quantity"] == "zero offset")
+    assert p3["value"] == pytest.approx(offset_psi, abs=2 * LSB_PSI)
+    if failed:
+        assert code == 1 and out.splitlines()[-1] == "bench zero: FAIL (1 of 20 checks: P3)"
+    else:
+        assert code == 0 and out.splitlines()[-1] == "bench zero: PASS (20 checks)"
