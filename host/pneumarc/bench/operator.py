@@ -15,9 +15,9 @@ Ask = Callable[[str], str]
 
 
 def ask_while_alive(device: Device, ask: Ask | None, prompt: str) -> str:
-    """``ask(prompt)`` (None: ``input``, looked up now) in a thread while this one drains the board's frames and pings it, so its
-    watchdog never trips and no telemetry piles up however long the operator takes; PneumaError
-    when the input ends (EOF) or ``ask`` raises."""
+    """``ask(prompt)`` (None: ``input``, looked up now) in a thread while this one drains the
+    board's frames and pings it, so its watchdog never trips and no telemetry piles up however
+    long the operator takes; PneumaError when the input ends (EOF), or what ``ask`` raised."""
     answer_with = input if ask is None else ask
     answer: list[str] = []
     failed: list[BaseException] = []
