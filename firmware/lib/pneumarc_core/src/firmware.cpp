@@ -83,8 +83,8 @@ Status Firmware::begin() {
   }
   tx_.drain(link_);  // what the UART takes now leaves room for the DACs' events
   zeroDacEeproms();
-  // The schedule starts when begin() is done: the weights check and the DAC set-up above take
-  // about 6 ms on the AVR, and a grid started at entry would make the first tick late.
+  // The schedule starts when begin() is done: the weights check, the bus scan and the DAC set-up
+  // above take about 10 ms on the AVR, and a grid started at entry would make the first tick late.
   const uint32_t readyUs = clock_.nowUs();
   scheduler_.begin(readyUs, periodUs);
   watchdog_.feed(readyUs);
@@ -185,8 +185,8 @@ void Firmware::handleFrame(const ParsedFrame& frame) {
       break;
     }
     case wire::FrameType::kScanBus:
-      // Only with the outputs at zero: the probes take the bus for about 4 ms, and a DAC
-      // writing its EEPROM may not answer.
+      // Only with the outputs at zero: the probes take the bus for about 4 ms (the tick they fall
+      // in may be late or cut short, and says so), and a DAC writing its EEPROM may not answer.
       if (mode_ != Mode::kIdle) return sendError(h, wire::ErrorCode::kOutputsBusy, 0);
       if (outputsBusy(clock_.nowUs())) return sendError(h, wire::ErrorCode::kOutputsBusy, mcp4725::kEepromWriteMaxUs);
       scanBus();
