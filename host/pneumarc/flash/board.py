@@ -12,7 +12,7 @@ from pathlib import Path
 from pneumarc import paths
 from pneumarc.errors import PneumaError
 from pneumarc.flash.build import Log, find_platformio, run_build, write_atomic
-from pneumarc.flash.check import FlashResult, check_reported, wait_for_board
+from pneumarc.flash.check import FlashResult, check_reported, wait_for_info
 from pneumarc.flash.header import HEADER_IN_PROJECT, Header
 
 DEFAULT_ENV = "megaatmega2560"
@@ -86,6 +86,7 @@ def flash_board(
             raise PneumaError(f"{e}; {kept}") from None
         raise
     log("uploaded; waiting for the board to boot")
-    reported = wait_for_board(url, reboot_timeout_s)
+    info = wait_for_info(url, reboot_timeout_s)
+    reported = int(info.fields["weights_hash"])
     check_reported(reported, header, f"the board on {url}")
-    return FlashResult(url, target, header, None, reported, time.monotonic() - started)
+    return FlashResult(url, target, header, None, reported, time.monotonic() - started, info)

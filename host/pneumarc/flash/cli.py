@@ -10,6 +10,7 @@ from pneumarc import paths
 from pneumarc.flash import target as _flash
 from pneumarc.flash.board import DEFAULT_ENV
 from pneumarc.flash.build import PIO_ENV_VAR
+from pneumarc.flash.calibrate import CALIBRATIONS
 from pneumarc.ports import PORT_ENV
 
 EPILOG = f"""\
@@ -32,6 +33,19 @@ installs nothing; if the board then reports another hash, the previous image is 
 the board restarted from it.
 
 Either way the board's info frame must then report the header's weights hash.
+
+a model over psi (a `host train --out` folder or model.json whose input is psi): the firmware
+reads ADC counts, so the model is quantised for the board it goes to. host flash connects to the
+board first, reads its calibration record (host bench calibration --show) and folds the float
+model through it (counts = offset + psi / gain per pouch, shared/calibration.md section 2), with
+the overflow proof checked before anything is built; a board whose record is missing or corrupt
+gets the nominal calibration, with a WARNING line. The header's banner names the record (serial,
+CRC) or the nominal fallback, and the header and a flash.json are kept in DIR/flashed/0xHASH/
+(PNEUMARC_HEADERS=DIR/flashed lets host info find them). host info warns when the board's record
+has changed since: flash the model again. --calibration nominal does not read the board: the
+model's own header when host train quantised it through the nominal calibration, else the model
+quantised through it now (as host export --calibration nominal).
+A model over counts is flashed as it is: the board's calibration does not change what it computes.
 """
 
 
@@ -67,12 +81,25 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="DIR",
         help="the PlatformIO project to build (default: this checkout)",
     )
+    p.add_argument(
+        "--calibration",
+        choices=CALIBRATIONS,
+        default="board",
+        help="for a model over psi: quantise it through the board's calibration record (default; nominal when "
+        "the board has none, with a warning) or through the nominal one without reading the board; a counts "
+        "model ignores it",
+    )
     p.set_defaults(func=cmd_flash)
 
 
 def cmd_flash(args: argparse.Namespace) -> int:
     result = _flash.flash(
-        args.model, port=args.port, env=args.env, project=args.project, log=lambda line: print(line, flush=True)
+        args.model,
+        port=args.port,
+        env=args.env,
+        project=args.project,
+        log=lambda line: print(line, flush=True),
+        calibration=args.calibration,
     )
     was = f" (was 0x{result.previous_hash:08X})" if result.previous_hash is not None else ""
     print(

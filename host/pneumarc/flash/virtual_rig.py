@@ -15,12 +15,13 @@ from pneumarc import paths
 from pneumarc.errors import PneumaError
 from pneumarc.flash.board import DEFAULT_ENV
 from pneumarc.flash.build import Log, find_platformio, locked, run_build, write_atomic
-from pneumarc.flash.check import FlashResult, check_reported, read_info_hash, wait_for_board
+from pneumarc.flash.check import FlashResult, check_reported, read_info_hash, wait_for_board, wait_for_info
 from pneumarc.flash.header import HEADER_NAME, Header
 from pneumarc.sim import rigs
 from pneumarc.sim.board import NATIVE_LIBRARY
 
 SIM_AVR_ENV = "offline_megaatmega2560"  # the env whose image the simavr board runs (sim/avr.mk)
+ONE_CLIENT = "one client at a time: is host record or host monitor connected?"
 
 
 def build_sim_image(header: Header, backend: str, build_root: Path | None = None, log: Log | None = None) -> Path:
@@ -101,6 +102,18 @@ def _check_compiled(what: str, header: Path, image: Path, objects: Path) -> None
         )
 
 
+def find_rig(url: str, env: str | None, rigs_dir: Path = rigs.RIGS_DIR) -> rigs.RigEntry:
+    """The ``host sim`` serving ``url``; PneumaError when there is none or ``env`` is not its board's."""
+    rig = rigs.find(url, rigs_dir)
+    if env is not None and not (rig.backend == "avr" and env in (DEFAULT_ENV, SIM_AVR_ENV)):
+        raise PneumaError(
+            f"--env {env}: a virtual rig's board is built for its backend ({rig.backend}: "
+            f"{'the Mega image' if rig.backend == 'avr' else 'the firmware core on the PC'}); "
+            "drop --env"
+        )
+    return rig
+
+
 def flash_virtual_rig(
     header: Header,
     url: str,
@@ -108,6 +121,7 @@ def flash_virtual_rig(
     log: Log = print,
     rigs_dir: Path = rigs.RIGS_DIR,
     build_root: Path | None = None,
+    previous_hash: int | None = None,
 ) -> FlashResult:
     """Flashes the virtual rig serving ``url`` (``socket://127.0.0.1:PORT``, the first line
     ``host sim`` prints).
@@ -153,11 +167,12 @@ def flash_virtual_rig(
         "installed it as the rig's image; resetting the board"
     )
     try:
-        reported = wait_for_board(url, 10.0)
+        info = wait_for_info(url, 10.0)
+        reported = int(info.fields["weights_hash"])
         check_reported(reported, header, f"the virtual rig at {url}")
     except PneumaError as e:
         raise PneumaError(f"{e}; {_restore_image(image, previous_image, mode, url, previous)}") from None
-    return FlashResult(url, target, header, previous, reported, time.monotonic() - started)
+    return FlashResult(url, target, header, previous, reported, time.monotonic() - started, info)
 
 
 def _restore_image(image: Path, data: bytes, mode: int, url: str, previous_hash: int) -> str:

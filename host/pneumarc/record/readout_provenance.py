@@ -2,12 +2,15 @@
 
 The firmware reports only its ``weights_hash``; the headers ``host train`` writes carry their
 training range and trials (``shared/readout_format.md`` §8). ``host info``, ``host monitor`` and
-``host record`` look the hash up here (:func:`find_readout`).
+``host record`` look the hash up here (:func:`find_readout`). A header of a psi model names the
+calibration it was quantised through (:func:`header_calibration`), which is compared with the board's
+record (:func:`calibration_notes`).
 """
 
 from __future__ import annotations
 
 import os
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,13 +35,79 @@ folders (``DIR/readout_weights.h`` and ``DIR/*/readout_weights.h``), e.g. the la
 
 
 @dataclass(frozen=True)
+class QuantisedWith:
+    """The counts -> psi calibration a psi model's header was quantised through, as its banner
+    names it: a board record (its serial and CRC), the nominal one because a board had no valid
+    record (``board_status``), or another (the nominal one, a trial's: neither is set)."""
+
+    source: str
+    serial: int | None = None
+    crc: int | None = None
+    board_status: str | None = None  # "missing", "corrupt", ...: the record the board had then
+
+
+_BANNER_CAL = re.compile(r"pressures \(psi\), psi through calibration: (.+?)(?: fit: |$)")
+_RECORD = re.compile(r"^board record serial (\d+), .*?crc 0x([0-9A-Fa-f]{4})\b")
+_FALLBACK = re.compile(r"^nominal: board record (\w+)")
+
+
+def header_calibration(text: str) -> QuantisedWith | None:
+    """The calibration a header's banner says its psi model was quantised through (``input:``
+    line, ``shared/readout_format.md`` §5); None for a counts model or a header that names none."""
+    banner = " ".join(line[2:].strip() for line in text.splitlines() if line.startswith("//"))
+    found = _BANNER_CAL.search(" ".join(banner.split()))
+    if found is None:
+        return None
+    source = found[1].strip()
+    record = _RECORD.match(source)
+    if record:
+        return QuantisedWith(source, int(record[1]), int(record[2], 16), "valid")
+    fallback = _FALLBACK.match(source)
+    return QuantisedWith(source, board_status=fallback[1] if fallback else None)
+
+
+def calibration_notes(quantised_with: QuantisedWith | None, info: Mapping[str, Any]) -> list[str]:
+    """Lines on the calibration a psi readout was quantised through, beside the board's record
+    now (``info``'s ``calibration_*`` fields): a WARNING when the record it was quantised with
+    is no longer the board's, or the nominal fallback was used and the board has a record now."""
+    if quantised_with is None:
+        return []
+    q = quantised_with
+    lines = [f"readout quantised for psi through: {q.source}"]
+    if "calibration_status" not in info or q.board_status is None:
+        return lines
+    from pneumarc.device import calibration_status_name
+
+    status = calibration_status_name(int(info["calibration_status"]))
+    now = (
+        f"board record serial {info['calibration_serial']}, crc 0x{int(info['calibration_crc']):04X}"
+        if status == "valid"
+        else f"{status} (nominal)"
+    )
+    again = "flash the model again (host flash --model DIR) to quantise it with the board's record as it is now"
+    if q.crc is not None and (status != "valid" or int(info["calibration_crc"]) != q.crc):
+        lines.append(
+            f"WARNING: the readout was quantised with board record serial {q.serial}, crc 0x{q.crc:04X}, an "
+            f"older record than this board's ({now}): {again}"
+        )
+    elif q.crc is None and status == "valid":
+        lines.append(
+            f"WARNING: the readout was quantised through the NOMINAL calibration (the board's record was "
+            f"{q.board_status}); this board now has {now}: {again}"
+        )
+    return lines
+
+
+@dataclass(frozen=True)
 class KnownReadout:
-    """A header whose weights hash is the board's: where it is, its training range and trials."""
+    """A header whose weights hash is the board's: where it is, its training range and trials, and
+    the calibration a psi model was quantised through."""
 
     weights_hash: int
     source: str
     input_range: InputRange | None
     provenance: tuple[str, ...]
+    quantised_with: QuantisedWith | None = None
 
 
 def _env_headers(environ: Mapping[str, str]) -> list[Path]:
@@ -61,12 +130,15 @@ def find_readout(
     env = _env_headers(os.environ if environ is None else environ)
     for path in [*extra, *env, *(project / h for h in HEADERS)]:
         try:
-            parsed = parse_header(Path(path).read_text(encoding="utf-8"), str(path))
+            text = Path(path).read_text(encoding="utf-8")
+            parsed = parse_header(text, str(path))
         except (OSError, UnicodeDecodeError, PneumaError):
             continue
         if parsed.hash == weights_hash:
             shown = Path(path).relative_to(project) if Path(path).is_relative_to(project) else Path(path)
-            found.append(KnownReadout(weights_hash, str(shown), parsed.input_range, parsed.provenance))
+            found.append(
+                KnownReadout(weights_hash, str(shown), parsed.input_range, parsed.provenance, header_calibration(text))
+            )
     with_range = [k for k in found if k.input_range is not None]
     picked = with_range or found
     return picked[0] if picked else None
@@ -95,7 +167,7 @@ def describe(info: Mapping[str, Any], known: KnownReadout | None) -> list[str]:
     lines += [f"  {p}" for p in known.provenance] or ["  (the header names no trials)"]
     if known.input_range is not None:
         lines.append(f"  training range (counts): {known.input_range.describe()}")
-    return lines
+    return lines + calibration_notes(known.quantised_with, info)
 
 
 def metadata(info: Mapping[str, Any], known: KnownReadout | None) -> dict[str, Any]:
@@ -106,6 +178,12 @@ def metadata(info: Mapping[str, Any], known: KnownReadout | None) -> dict[str, A
         "header": known.source if known else None,
         "trained_on": list(known.provenance) if known else None,
         "input_range": known.input_range.to_dict() if known and known.input_range else None,
+        "quantised_with": known.quantised_with.source if known and known.quantised_with else None,
+        "quantised_with_outdated": any(
+            line.startswith("WARNING") for line in calibration_notes(known.quantised_with, info)
+        )
+        if known and known.quantised_with
+        else None,
     }
 
 

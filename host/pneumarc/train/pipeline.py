@@ -415,24 +415,43 @@ def load(path: str | os.PathLike[str]) -> TrainedReadout:
     )
 
 
-def with_calibration(readout: TrainedReadout, which: str = "nominal") -> TrainedReadout:
+def with_calibration(
+    readout: TrainedReadout, which: str | Calibration = "nominal", command: str | None = None
+) -> TrainedReadout:
     """A psi model quantised after the fact through the ``nominal`` calibration (``host export
-    --calibration nominal``); its fixed-point scores are unknown (the trials are not at hand)."""
+    --calibration nominal``) or through a given :class:`Calibration` (a board's record: ``host
+    flash``), with the ``nearest`` scheme; its fixed-point scores are unknown (the trials are not
+    at hand). ``command``, when given, is the command the header's banner names (default: the
+    training command with ``--calibration nominal``)."""
     if readout.float_model.input != "psi":
         raise PneumaError("--calibration applies to a model over psi; this one reads ADC counts already")
-    if which != "nominal":
+    if isinstance(which, Calibration):
+        cal = which
+    elif which != "nominal":
         raise PneumaError(
             f"--calibration {which!r}: a saved model can only be folded through the nominal one "
             "(train again with --calibration trial to use the trials' own)"
         )
-    cal = Calibration.nominal(0)
+    else:
+        cal = Calibration.nominal(0)
     q = quantise(readout.float_model, cal)
-    metrics = {**readout.metrics, "nmse_test_fixed": None, "nmse_rel_increase": None, "max_abs_delta_deg": None}
+    targets = readout.metrics.get("targets")
+    metrics = {
+        **readout.metrics,
+        "nmse_test_fixed": None,
+        "nmse_rel_increase": None,
+        "max_abs_delta_deg": None,
+        "saturated_test_samples": None,
+        "input_rounding_max_deg": None,
+        "targets": {**targets, "met": None} if isinstance(targets, dict) else targets,  # not evaluated
+    }
+    if command is None:
+        command = f"{readout.command} --calibration {which if isinstance(which, str) else cal.source}"
     return TrainedReadout(
         readout.float_model,
         q,
         None,
-        f"{readout.command} --calibration {which}",
+        command,
         readout.trials,
         metrics,
         cal,
