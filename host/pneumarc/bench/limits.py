@@ -28,6 +28,10 @@ DRIFT_SPAN_S = 10.0
 """The span the drift limit is chosen for: ``host bench zero``'s default --seconds."""
 TELEMETRY_HZ = 100.0
 """One telemetry frame per tick of the firmware's 100 Hz loop."""
+PAPER_P0_PSI = (1.0, 2.0, 3.0)
+"""The paper's sensing-column charges: its NMSE differs between them."""
+LEAK_TRIAL_LOSS = 0.15
+"""The share of its charge a pouch may lose over one of the paper's trials (below 1/6: see LEAK_TAU)."""
 
 _ONE_DEG_PSI = PAPER_SENSITIVITY_PSI_PER_DEG[0]
 _CLASS_PSI = TRANSDUCER_ACCURACY_FS * TRANSDUCER_SPAN_PSI
@@ -78,6 +82,34 @@ FIT_RESIDUAL = Limit(
     0.05,
     "psi",
     "lab: sensors calibrated at 1 psi; 5 % of that point (and of the paper's lowest P0, 1 psi)",
+)
+LEAK_TAU = Limit(
+    "leak time constant (minimum)",
+    round(-PAPER_TRIAL_S / math.log(1.0 - LEAK_TRIAL_LOSS)),
+    "s",
+    f"paper: at most {LEAK_TRIAL_LOSS * 100:g} % of the charge lost over its {PAPER_TRIAL_S:g} s trial, "
+    "1 - exp(-200 s / tau); a 3 psi charge that loses 1/6 ends nearer its 2 psi level than its own, and NMSE differs "
+    "between P0 1, 2, 3 psi",
+)
+LEAK_MIN_CHARGE = Limit(
+    "charged pouch (minimum)",
+    0.5,
+    "psi",
+    "paper: half its lowest P0 (1 psi)",
+)
+CHARGE_TOLERANCE = Limit(
+    "charge tolerance",
+    0.05,
+    "psi",
+    "paper: 5 % of its lowest P0 (1 psi), a twentieth of the step between its P0 levels; lab: the sensors are "
+    "calibrated at 1 psi to the same 5 %",
+)
+CHARGE_HOLD_DROP = Limit(
+    "hold drop",
+    5.0,
+    "%",
+    "twin (calibrated on the lab's 36 trials): a coupled column relaxes by 6-11 % of its charge with a 13-18 s time "
+    "constant once its valves close, at most 3.5 % in 5 s; a sealed one at the leak limit 0.4 %",
 )
 
 
@@ -138,6 +170,30 @@ LIMITS: tuple[LimitRow, ...] = (
         "gain",
         FIT_RESIDUAL,
         "a set point further off the line is a misread gauge, a column not settled, or a non-linear sensor",
+    ),
+    LimitRow(
+        "leak",
+        LEAK_TAU,
+        "the twin's own leak (the lab's 36 trials) is 2531-3928 s sealed and 5780 s coupled, losing 5-8 % and 3 % per "
+        "trial: about half the limit; 15 % per trial is 0.049 psi/min at 1 psi, 0.097 at 2, 0.146 at 3",
+    ),
+    LimitRow(
+        "leak",
+        LEAK_MIN_CHARGE,
+        "a pouch below it is vented or open to the room, and its decay says nothing of a leak",
+    ),
+    LimitRow(
+        "charge (default of --tolerance)",
+        CHARGE_TOLERANCE,
+        "a charge nearer P0 than that is within what the sensors are calibrated to; the live view also waits until "
+        "each pouch moves less than half of it, SD and drift, over --steady-s",
+    ),
+    LimitRow(
+        "charge",
+        CHARGE_HOLD_DROP,
+        "the drop in the 5 s after the operator closed the valves, as a share of the charge: above the 3.9 % a healthy "
+        "column loses at most then (3.5 % relaxation, 0.4 % leak); a pouch that loses more is open to the room or "
+        "leaks with a time constant under about 100 s",
     ),
 )
 
