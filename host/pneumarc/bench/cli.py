@@ -13,6 +13,8 @@ CHECK_MODULES: tuple[str, ...] = (
     "pneumarc.bench.zero",
     "pneumarc.bench.gain",
     "pneumarc.bench.calibration_cmd",
+    "pneumarc.bench.charge",
+    "pneumarc.bench.leak",
 )
 
 DESCRIPTION = """\

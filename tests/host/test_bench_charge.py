@@ -1,0 +1,240 @@
+"""``host bench charge`` and the latest charge it keeps for ``host record``: the window and hold
+numbers on synthetic pressures worked out by hand; the kept charge, its age and the warnings a
+trial gets; on the virtual rig, a charge the operator makes to P0 and seals passes (and a leak test
+after it passes on the twin's own leak), a pouch that leaks fast once sealed fails the hold, named,
+and a column that never reaches P0 times out naming its pouches."""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterator
+from datetime import datetime, timedelta, timezone
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bench_helpers import act, bench_sim, failures, run_bench
+from pneumarc.bench import charge
+from pneumarc.bench import limits as L
+from pneumarc.bench.charge import Hold, analyse_hold, charge_checks, window_stats
+from pneumarc.bench.state import ChargeState, charge_for_trial, latest_charge, read_latest_charge, write_latest_charge
+from pneumarc.errors import PneumaError
+from pneumarc.sim.spawn import HostSim
+
+N = 500  # 5 s at 100 Hz, a multiple of 4
+DT = 0.01
+PATTERN = np.tile([1.0, -1.0, -1.0, 1.0], N // 4)  # orthogonal to a constant and to t (test_bench_zero.py)
+
+
+def frames(means: list[float], slopes: list[float], noise: list[float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    t = np.arange(N) * DT
+    psi = np.column_stack([m + k * (t - t.mean()) + a * PATTERN for m, k, a in zip(means, slopes, noise, strict=True)])
+    return t, psi, np.zeros_like(psi, dtype=bool)
+
+
+def test_a_pouch_is_ready_within_the_tolerance_of_p0_and_with_sd_and_drift_under_half_of_it() -> None:
+    # tolerance 0.05 psi: SD and drift over the 4.99 s window each at most 0.025 psi
+    t, psi, stale = frames(
+        [2.03, 2.06, 2.0, 2.0, 2.0],  # P2 0.06 psi off P0
+        [0.0, 0.0, 0.006, 0.0, 0.0],  # P3 drifts 0.006 psi/s: 0.03 psi over 5 s
+        [0.002, 0.0, 0.0, 0.03, 0.0],  # P4: SD 0.03 * sqrt(N / (N - 2)) about its line
+    )
+    stale[100, 4] = True  # P5: one stale frame in the window
+    p1, p2, p3, p4, p5 = window_stats(t, psi, stale, 2.0, 0.05, 4.99)
+    assert (
+        p1.ready and p1.mean_psi == pytest.approx(2.03) and p1.sd_psi == pytest.approx(0.002 * math.sqrt(N / (N - 2)))
+    )
+    assert not p2.within and p2.steady
+    assert p3.within and not p3.steady and p3.drift_psi == pytest.approx(0.006 * 4.99)
+    assert p4.within and not p4.steady and p4.sd_psi == pytest.approx(0.03 * math.sqrt(N / (N - 2)))
+    assert p5.within and not p5.steady and p5.stale_frames == 1
+    # a window shorter than --steady-s is never steady
+    assert not any(p.steady for p in window_stats(t, psi, stale, 2.0, 0.05, 6.0))
+
+
+def test_the_hold_drop_is_between_the_means_of_its_first_and_last_half_second() -> None:
+    t = np.arange(N) * DT  # 0 .. 4.99 s
+    psi = np.column_stack([2.0 - 0.01 * t, np.full(N, 2.0), 2.0 * np.exp(-t / 30.0), np.full(N, 1.0), np.zeros(N)])
+    stale = np.zeros_like(psi, dtype=bool)
+    holds = analyse_hold(t, psi, stale)
+    # P1: the first 0.5 s (t = 0 .. 0.50, 51 frames) has mean t 0.25, the last (4.49 .. 4.99) 4.74
+    # (whether the frame at 4.49 s is in the last half second is float rounding: 5e-5 psi either way)
+    assert holds[0].start_psi == pytest.approx(2.0 - 0.01 * 0.25)
+    assert holds[0].end_psi == pytest.approx(2.0 - 0.0474, abs=1e-4)
+    assert holds[0].drop_psi == pytest.approx(0.01 * 4.49, abs=1e-4)
+    assert holds[0].drop_pct == pytest.approx(100 * 0.0449 / 1.9975, abs=0.01)
+    assert holds[1].drop_pct == 0.0
+    # P3 leaks with a 30 s time constant: about 1 - exp(-4.49 / 30) = 13.9 % between the two means
+    assert holds[2].drop_pct == pytest.approx(100 * (1 - math.exp(-4.49 / 30)), rel=0.01)
+    assert math.isnan(holds[4].drop_pct)  # an empty pouch has no share to lose
+
+
+def test_the_verdicts_name_the_pouch_off_p0_and_the_one_that_does_not_hold() -> None:
+    t, psi, stale = frames([2.0, 2.0, 2.0, 2.08, 2.0], [0.0] * 5, [0.002] * 5)
+    pouches = window_stats(t, psi, stale, 2.0, 0.05, 4.99)
+    holds = [Hold(p.pouch, N, 0, 2.0, 2.0 - d) for p, d in zip(pouches, [0.0, 0.09, 0.2, 0.0, -0.02], strict=True)]
+    checks = charge_checks(2.0, L.CHARGE_TOLERANCE, pouches, holds, 12.0)
+    # P2 drops 4.5 %, P3 10 %: over the 5 % limit; P5 rises 1 %; P4 0.08 psi off P0
+    assert {(c.subject, c.quantity) for c in checks if c.verdict == "FAIL"} == {
+        ("P3", "hold drop"),
+        ("P4", "P0 reached"),
+    }
+    p3 = next(c for c in checks if c.subject == "P3" and c.quantity == "hold drop")
+    assert p3.value == pytest.approx(10.0) and p3.limit == L.CHARGE_HOLD_DROP
+    timed_out = charge_checks(2.0, L.CHARGE_TOLERANCE, pouches, None, 600.0)
+    assert [c.subject for c in timed_out if c.verdict == "FAIL"] == ["P4"]
+    assert "not within 0.05 psi of P0 and steady after 600 s" in next(c.note for c in timed_out if c.verdict == "FAIL")
+
+
+def test_the_charge_limits_say_where_they_come_from() -> None:
+    assert L.CHARGE_TOLERANCE.value == 0.05 and "paper" in L.CHARGE_TOLERANCE.source
+    # the coupled column's fast relaxation, at most 11 % with 13 s: 0.11 * (1 - exp(-5 / 13)) = 3.5 % in 5 s
+    assert 100 * 0.11 * (1 - math.exp(-5 / 13)) == pytest.approx(3.5, abs=0.05)
+    # and a leak at the limit (1231 s) 0.4 %: together under the 5 % limit
+    assert 100 * (1 - math.exp(-5 / 1231)) == pytest.approx(0.41, abs=0.01)
+    assert L.CHARGE_HOLD_DROP.value == 5.0 and L.CHARGE_HOLD_DROP.unit == "%" and charge.HOLD_S == 5.0
+    assert charge.close_prompt("sealed").count("each pouch's own line") == 1
+    assert "common manifold line" in charge.close_prompt("coupled")
+
+
+# --- the latest charge, for host record ---------------------------------------------------------
+WHEN = datetime(2026, 12, 21, 9, 30, tzinfo=timezone.utc)
+
+
+def kept(**changes: object) -> ChargeState:
+    fields: dict = dict(
+        written=WHEN,
+        topology="sealed",
+        p0_psi=2.0,
+        achieved_psi=(2.001, 1.999, 2.0, 2.002, 1.998),
+        tolerance_psi=0.05,
+        calibration_board={"status": "valid", "serial": 7, "unix_s": 1_797_811_200, "crc": "0x1234"},
+        report="bench/2026-12-21/093000_charge.json",
+    )
+    fields.update(changes)
+    return ChargeState(**fields)
+
+
+def test_the_latest_charge_round_trips_with_its_age(tmp_path: Path) -> None:
+    assert read_latest_charge(tmp_path) is None and latest_charge(tmp_path) is None
+    path = write_latest_charge(tmp_path / "bench", kept())
+    assert path == tmp_path / "bench" / "latest-charge.json"
+    on_disk = json.loads(path.read_text())
+    assert on_disk["written_utc"] == "2026-12-21T09:30:00+00:00" and on_disk["achieved_psi"][3] == 2.002
+    assert on_disk["calibration_board"]["serial"] == 7
+    state, age = latest_charge(tmp_path / "bench", now=WHEN + timedelta(hours=2, seconds=5))
+    assert state == kept() and age == 7205.0
+
+
+def test_a_trial_records_the_charge_and_is_warned_when_it_disagrees_or_the_charge_is_old(tmp_path: Path) -> None:
+    write_latest_charge(tmp_path, kept())
+    soon = WHEN + timedelta(minutes=10)
+    meta, warnings = charge_for_trial(tmp_path, 2.0, "sealed", now=soon)
+    assert warnings == []
+    assert meta is not None and meta["age_s"] == 600.0 and meta["p0_psi"] == 2.0
+    assert meta["file"] == str(tmp_path / "latest-charge.json")
+    assert charge_for_trial(tmp_path, None, None, now=soon)[1] == []  # nothing declared: nothing to disagree with
+    _, warnings = charge_for_trial(tmp_path, 3.0, "coupled", now=WHEN + timedelta(hours=25))
+    assert len(warnings) == 3
+    assert "25.0 h old, more than a day" in warnings[0]
+    assert "--topology coupled, the latest charge was sealed" in warnings[1]
+    assert "--p0 3 psi, the latest charge asked 2 psi and reached P1 2.001" in warnings[2]
+    # a pouch further than the tolerance from a declared P0 the charge asked for
+    write_latest_charge(tmp_path, kept(achieved_psi=(2.0, 2.0, 1.94, 2.0, 2.0)))
+    assert len(charge_for_trial(tmp_path, 2.0, "sealed", now=soon)[1]) == 1
+
+
+def test_a_charge_record_that_cannot_be_read_is_recorded_as_its_error_and_warned(tmp_path: Path) -> None:
+    (tmp_path / "latest-charge.json").write_text('{"topology": "sealed"}')
+    with pytest.raises(PneumaError, match="latest-charge.json: not a bench charge record"):
+        read_latest_charge(tmp_path)
+    meta, warnings = charge_for_trial(tmp_path, 2.0, "sealed")
+    assert meta is not None and "not a bench charge record" in meta["error"]
+    assert len(warnings) == 1 and warnings[0].startswith("WARNING: bench charge:")
+
+
+# --- on the virtual rig (native board, an EEPROM file of its own) ------------------------------
+TWIN_TAU_S = (3928, 3812, 2531, 3744, 2691)  # sim/README.md: the twin's own sealed leak, P1..P5
+
+
+@pytest.fixture(scope="module")
+def healthy(native: list[str], tmp_path_factory: pytest.TempPathFactory) -> Iterator[HostSim]:
+    with bench_sim(tmp_path_factory.mktemp("charge_rig")) as sim:
+        yield sim
+
+
+def operator_doing(sim: HostSim, monkeypatch: pytest.MonkeyPatch, *actions: str) -> list[str]:
+    """The operator at the prompts: the n-th answer carries out ``actions[n]`` on the rig first."""
+    prompts: list[str] = []
+
+    def answer(prompt: str) -> str:
+        prompts.append(prompt)
+        act(sim, actions[len(prompts) - 1])
+        return ""
+
+    monkeypatch.setattr("builtins.input", answer)
+    return prompts
+
+
+def test_a_charge_to_p0_sealed_by_the_operator_passes_and_keeps_its_p0_and_a_leak_test_after_it_passes(
+    healthy: HostSim, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bench = tmp_path / "bench"
+    prompts = operator_doing(healthy, monkeypatch, "charge 2", "seal")
+    code, report = run_bench("charge", healthy, bench, "--p0", "2", "--topology", "sealed")
+    out, err = capsys.readouterr()
+    assert prompts == [charge.open_prompt(2.0, "sealed"), charge.close_prompt("sealed")]
+    assert code == 0 and report["verdict"] == "PASS", out
+    assert out.splitlines()[-1] == "bench charge: PASS (15 checks)"
+    # the source holds every pouch at exactly 2 psi: the mean of 500 frames at 2 mpsi noise, within a count
+    assert report["data"]["achieved_psi"] == pytest.approx([2.0] * 5, abs=0.0015)
+    assert report["data"]["timed_out"] is False and report["data"]["source"] == "manual"
+    assert all(h["drop_pct"] < 0.5 for h in report["data"]["hold"])  # sealed: 5 s of a 2531-3928 s leak, 0.2 %
+    view = [line for line in err.splitlines() if line.startswith("t ")]
+    assert view and view[-1].endswith("[5/5 ready]") and "P3 2.0" in view[-1]
+    kept = json.loads((bench / "latest-charge.json").read_text())
+    assert kept["p0_psi"] == 2.0 and kept["topology"] == "sealed"
+    assert kept["achieved_psi"] == report["data"]["achieved_psi"]
+    assert kept["calibration_board"]["status"] == "missing"  # a fresh EEPROM file
+    assert kept["report"] and Path(kept["report"]).exists() and list(bench.rglob("*_charge.png"))
+
+    # the leak test after it, on the column as charged: the twin's own leak passes
+    code, report = run_bench("leak", healthy, bench, "--yes", "--settle", "2", "--seconds", "20")
+    out = capsys.readouterr().out
+    assert code == 0 and out.splitlines()[-1] == "bench leak: PASS (20 checks)"
+    assert report["data"]["pressure_psi"] == 2.0 and "latest charge" in report["data"]["pressure_from"]
+    taus = [p["tau_s"] for p in report["data"]["pouches"]]
+    assert taus == pytest.approx(TWIN_TAU_S, rel=0.15)
+
+
+def test_a_charge_that_never_reaches_p0_times_out_naming_its_pouches(
+    healthy: HostSim, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    prompts = operator_doing(healthy, monkeypatch, "charge 1.8")  # the source set 0.2 psi low
+    code, report = run_bench(
+        "charge", healthy, tmp_path / "bench", "--p0", "2", "--topology", "coupled", "--timeout", "3"
+    )
+    out, err = capsys.readouterr()
+    assert prompts == [charge.open_prompt(2.0, "coupled")] and "common manifold line" in prompts[0]
+    assert code == 1 and report["data"]["timed_out"] is True and report["data"]["hold"] is None
+    assert failures(report) == {(f"P{i}", "P0 reached") for i in range(1, 6)}
+    assert out.splitlines()[-1] == "bench charge: FAIL (5 of 10 checks: P1, P2, P3, P4, P5)"
+    assert "charge: timed out after 3 s of device time: P1 at 1.80" in err
+    assert not (tmp_path / "bench" / "latest-charge.json").exists()
+
+
+def test_a_pouch_that_leaks_fast_once_sealed_fails_the_hold_named(
+    native: list[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # a 30 s time constant loses 1 - exp(-4.5 / 30) = 14 % between the hold's ends: twice the 5 % limit and more
+    with bench_sim(tmp_path, "--leak", "3:30") as sim:
+        operator_doing(sim, monkeypatch, "charge 2", "seal")
+        code, report = run_bench("charge", sim, tmp_path / "bench", "--p0", "2", "--topology", "sealed")
+    out = capsys.readouterr().out
+    assert code == 1 and failures(report) == {("P3", "hold drop")}
+    assert out.splitlines()[-1] == "bench charge: FAIL (1 of 15 checks: P3)"
+    p3 = report["data"]["hold"][2]
+    assert 8.0 < p3["drop_pct"] < 16.0  # from 0 to 1.5 s of the relaxation delay inside the hold
+    assert not (tmp_path / "bench" / "latest-charge.json").exists()
