@@ -302,6 +302,9 @@ def test_a_psi_model_is_quantised_with_the_boards_record(sim: HostSim, psi_model
     assert main(["info", "--port", url]) == 0
     out = capsys.readouterr().out
     assert f"WARNING: the readout was quantised with board record serial 7, crc 0x{crc:04X}, an older record" in out
+    assert main(["flash", "--port", url, "--model", str(flashed / "readout_weights.h")]) == 0  # the header as it is
+    err = capsys.readouterr().err
+    assert f"WARNING: the readout was quantised with board record serial 7, crc 0x{crc:04X}, an older record" in err
 
 
 def test_with_the_record_erased_the_flash_warns_and_uses_nominal(sim: HostSim, psi_model: Path, capsys) -> None:

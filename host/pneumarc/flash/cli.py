@@ -42,7 +42,8 @@ the overflow proof checked before anything is built; a board whose record is mis
 gets the nominal calibration, with a WARNING line. The header's banner names the record (serial,
 CRC) or the nominal fallback, and the header and a flash.json are kept in DIR/flashed/0xHASH/
 (PNEUMARC_HEADERS=DIR/flashed lets host info find them). host info warns when the board's record
-has changed since: flash the model again. --calibration nominal does not read the board: the
+has changed since, and host flash of such a header (a .h file) says so: flash the model
+folder again. --calibration nominal does not read the board: the
 model's own header when host train quantised it through the nominal calibration, else the model
 quantised through it now (as host export --calibration nominal).
 A model over counts is flashed as it is: the board's calibration does not change what it computes.
