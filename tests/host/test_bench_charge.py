@@ -20,6 +20,7 @@ from pneumarc.bench import charge
 from pneumarc.bench import limits as L
 from pneumarc.bench.charge import Hold, analyse_hold, charge_checks, window_stats
 from pneumarc.bench.state import ChargeState, charge_for_trial, latest_charge, read_latest_charge, write_latest_charge
+from pneumarc.cli import main
 from pneumarc.errors import PneumaError
 from pneumarc.sim.spawn import HostSim
 
@@ -207,6 +208,16 @@ def test_a_charge_to_p0_sealed_by_the_operator_passes_and_keeps_its_p0_and_a_lea
     assert report["data"]["pressure_psi"] == 2.0 and "latest charge" in report["data"]["pressure_from"]
     taus = [p["tau_s"] for p in report["data"]["pouches"]]
     assert taus == pytest.approx(TWIN_TAU_S, rel=0.15)
+
+    # host record, run beside that bench folder, records the charge and warns of a P0 it was not
+    monkeypatch.chdir(tmp_path)
+    trial = tmp_path / "t1"
+    argv = ["record", "--port", healthy.serial_url, "--out", str(trial), "--duration", "0.5", "--no-progress"]
+    assert main([*argv, "--p0", "3", "--topology", "sealed"]) == 0
+    err = capsys.readouterr().err
+    meta = json.loads(trial.with_suffix(".json").read_text())
+    assert meta["bench_charge"]["achieved_psi"] == kept["achieved_psi"] and meta["bench_charge"]["age_s"] < 600
+    assert "WARNING: bench charge: the trial declares --p0 3 psi, the latest charge asked 2 psi" in err
 
 
 def test_a_charge_that_never_reaches_p0_times_out_naming_its_pouches(

@@ -23,6 +23,8 @@ import numpy as np
 
 from pneumarc import __version__, wire
 from pneumarc.bench.board_calibration import board_calibration
+from pneumarc.bench.session import DEFAULT_OUT as BENCH_FOLDER
+from pneumarc.bench.state import charge_for_trial
 from pneumarc.calibration import DAC_UNKNOWN, Calibration
 from pneumarc.device import Device, LinkLost, connect
 from pneumarc.errors import PneumaError
@@ -662,6 +664,7 @@ def record_trial(
         # Said once the trial runs (a trial the firmware refuses has no psi columns to warn about).
         nominal = None if calibration is not None or device.info.calibration_valid else device.info.calibration_line()
         meta = _metadata(spec, device, cal, mocap_url, bodies, reference_body, tip_body, max_gap_s)
+        meta["bench_charge"], charge_warnings = charge_for_trial(BENCH_FOLDER, spec.p0_psi, spec.topology)
         if spec is not asked:
             meta["trial"]["duration_requested_s"] = asked.duration_s
         writer = TrialWriter(out, meta, bodies=bodies, overwrite=overwrite, flush_every_s=flush_s)
@@ -689,6 +692,9 @@ def record_trial(
             raise
         if nominal is not None and warning is not None:
             warning(nominal)
+        if warning is not None:
+            for line in charge_warnings:
+                warning(line)
         keep.start()
         last = time.monotonic()
         while not rec.finished():
