@@ -374,8 +374,18 @@ def test_a_reset_starts_the_board_again_from_a_replaced_image(
         rig.close()
 
 
+def run_main(capsys, *argv: str) -> tuple[int, str, str]:
+    """``host ARGV`` in this process (the package is imported already): (exit code, stdout, stderr)."""
+    capsys.readouterr()
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
 @pytest.mark.parametrize("backend", ["native", "avr"])
-def test_host_flash_into_host_sim(backend: str, request: pytest.FixtureRequest) -> None:
+def test_host_flash_into_host_sim(backend: str, request: pytest.FixtureRequest, capsys) -> None:
+    """``host sim`` and the successful ``host flash`` are the commands a user runs, in subprocesses;
+    the refusals and ``host info`` run in this process (main(), the same code after the import)."""
     request.getfixturevalue(backend)  # skips, saying why, when that board cannot be built here
     header_before, board_before = HEADER.read_bytes(), (REPO / "build" / "sim" / "libboard_native.so").read_bytes()
     with host_sim("--backend", backend) as (port, _mocap, proc):
@@ -384,31 +394,31 @@ def test_host_flash_into_host_sim(backend: str, request: pytest.FixtureRequest) 
         image = Path(entry["images"][0])
         stamp = image.stat().st_mtime_ns
 
-        done = host("flash", "--port", port, "--model", str(P1P2P5.parent), "--env", "uno")
-        assert done.returncode == 2 and "--env uno: a virtual rig's board is built for its backend" in done.stderr
+        code, _, err = run_main(capsys, "flash", "--port", port, "--model", str(P1P2P5.parent), "--env", "uno")
+        assert code == 2 and "--env uno: a virtual rig's board is built for its backend" in err
         with socket.create_connection(("127.0.0.1", int(port.rsplit(":", 1)[1]))):  # another client holds the port
             time.sleep(0.3)
-            done = host("flash", "--port", port, "--model", str(P1P2P5.parent))
-        assert done.returncode == 2 and "cannot reach the virtual rig's board before flashing it" in done.stderr
-        assert done.stderr.count("\n") == 1 and image.stat().st_mtime_ns == stamp, "nothing was built or installed"
+            code, _, err = run_main(capsys, "flash", "--port", port, "--model", str(P1P2P5.parent))
+        assert code == 2 and "cannot reach the virtual rig's board before flashing it" in err
+        assert err.count("\n") == 1 and image.stat().st_mtime_ns == stamp, "nothing was built or installed"
 
         done = host("flash", "--port", port, "--model", str(P1P2P5.parent))
         assert done.returncode == 0, done.stderr
         want, was = stated_hash(P1P2P5.read_text()), stated_hash(HEADER.read_text())
         assert f"the board reports weights hash 0x{want:08X} (was 0x{was:08X})" in done.stdout
-        info = host("info", "--port", port, "--json")
-        assert info.returncode == 0 and json.loads(info.stdout)["weights_hash"] == f"0x{want:08X}"
-        assert json.loads(info.stdout)["readout_sensors"] == [1, 2, 5]
+        code, out, err = run_main(capsys, "info", "--port", port, "--json")
+        assert code == 0 and json.loads(out)["weights_hash"] == f"0x{want:08X}", err
+        assert json.loads(out)["readout_sensors"] == [1, 2, 5]
     assert proc.returncode == 0
     assert not (REPO / "build" / "sim" / "rigs" / f"{port.rsplit(':', 1)[1]}.json").exists(), "host sim cleaned up"
     assert not image.parent.exists()
     assert HEADER.read_bytes() == header_before, "the checked-in header is not touched"
     assert (REPO / "build" / "sim" / "libboard_native.so").read_bytes() == board_before, "nor the default board"
-    done = host("flash", "--port", port, "--model", str(P1P2P5.parent))
-    assert done.returncode == 2 and "no virtual rig of this checkout serves that port" in done.stderr
+    code, _, err = run_main(capsys, "flash", "--port", port, "--model", str(P1P2P5.parent))
+    assert code == 2 and "no virtual rig of this checkout serves that port" in err
 
 
-def test_a_virtual_rig_that_is_gone(tmp_path: Path) -> None:
+def test_a_virtual_rig_that_is_gone(tmp_path: Path, capsys) -> None:
     rigs_dir = REPO / "build" / "sim" / "rigs"
     rigs_dir.mkdir(parents=True, exist_ok=True)
     with socket.socket() as s:
@@ -428,10 +438,7 @@ def test_a_virtual_rig_that_is_gone(tmp_path: Path) -> None:
         )
     )
     try:
-        done = host("flash", "--port", f"socket://127.0.0.1:{port}", "--model", str(ALL5))
+        code, _, err = run_main(capsys, "flash", "--port", f"socket://127.0.0.1:{port}", "--model", str(ALL5))
     finally:
         entry.unlink(missing_ok=True)
-    assert (
-        done.returncode == 2
-        and f"the virtual rig that served it (host sim, pid {int(dead.stdout)}) is gone" in done.stderr
-    )
+    assert code == 2 and f"the virtual rig that served it (host sim, pid {int(dead.stdout)}) is gone" in err
