@@ -387,6 +387,8 @@ def charge_figure(
     tolerance_psi: float,
     window: tuple[np.ndarray, np.ndarray, np.ndarray],
     hold: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
+    pouches: Sequence[PouchWindow],
+    holds: Sequence[Hold] | None,
 ) -> Figure:
     """Per pouch, against device time: the last window before closing in the P0 +/- tolerance
     band, and the hold after the valves closed."""
@@ -409,6 +411,10 @@ def charge_figure(
                 fresh = ~stale[:, i]
                 ax.plot(t[fresh], psi[fresh, i], lw=0.6, color=color, label=label)
             ax.set_ylabel(f"{name} psi")
+            title = f"{name}: {pouches[i].mean_psi:.3f} psi on the source"
+            if holds is not None:
+                title += f", {holds[i].drop_pct:.2f} % lost in the {HOLD_S:g} s after closing"
+            ax.set_title(title, fontsize=8, loc="left")
         axes[0, 0].legend(fontsize=7, loc="upper right")
         axes[-1, 0].set_xlabel("device time (s)")
         fig.tight_layout()
@@ -467,7 +473,7 @@ def measure(device: Device, args: argparse.Namespace, ask: Ask | None = None) ->
             "calibration_board": device.info.calibration_board() if record is None else record.board(),
         },
     )
-    return report, charge_figure(p0, tolerance.value, window, hold_frames)
+    return report, charge_figure(p0, tolerance.value, window, hold_frames, pouches, holds)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -244,7 +244,8 @@ def leak_figure(t_s: np.ndarray, psi: np.ndarray, stale: np.ndarray, decays: Seq
                 )
             ax.set_ylabel(f"{d.pouch} psi")
             tau = "inf" if math.isinf(d.tau_s) else f"{d.tau_s:.0f} s"
-            ax.set_title(f"{d.pouch}: {d.rate_psi_per_min:.4f} psi/min, tau {tau}", fontsize=8, loc="left")
+            verdict = at_least(d.tau_s, L.LEAK_TAU)
+            ax.set_title(f"{d.pouch}: {d.rate_psi_per_min:.4f} psi/min, tau {tau}: {verdict}", fontsize=8, loc="left")
         axes[0, 0].legend(fontsize=7, loc="upper right")
         axes[-1, 0].set_xlabel("device time after the settle (s)")
         fig.tight_layout()
