@@ -1,6 +1,7 @@
-"""The limits ``host bench zero`` and ``host bench gain`` hold the transducers to, each with where
-it comes from and why it has its value: :data:`LIMITS`, rendered for the README and the closing
-note by :func:`markdown_table`. Conversions in ``shared/calibration.md`` section 2.
+"""The limits ``host bench zero`` and ``host bench gain`` hold the transducers to (and ``leak`` and
+``charge`` the sensing column), each with where it comes from and why it has its value: :data:`LIMITS`,
+rendered for the README and the closing note by :func:`markdown_table`. Conversions in
+``shared/calibration.md`` section 2.
 """
 
 from __future__ import annotations
