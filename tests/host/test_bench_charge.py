@@ -91,8 +91,9 @@ def test_the_verdicts_name_the_pouch_off_p0_and_the_one_that_does_not_hold() -> 
 
 def test_the_charge_limits_say_where_they_come_from() -> None:
     assert L.CHARGE_TOLERANCE.value == 0.05 and "paper" in L.CHARGE_TOLERANCE.source
-    # the coupled column's fast relaxation, at most 11 % with 13 s: 0.11 * (1 - exp(-5 / 13)) = 3.5 % in 5 s
-    assert 100 * 0.11 * (1 - math.exp(-5 / 13)) == pytest.approx(3.5, abs=0.05)
+    # the coupled column's fast relaxation, at most 11.5 % with 12.75 s (the twin's at 1 psi):
+    # 0.115 * (1 - exp(-5 / 12.75)) = 3.7 % in 5 s
+    assert 100 * 0.115 * (1 - math.exp(-5 / 12.75)) == pytest.approx(3.7, abs=0.05)
     # and a leak at the limit (1231 s) 0.4 %: together under the 5 % limit
     assert 100 * (1 - math.exp(-5 / 1231)) == pytest.approx(0.41, abs=0.01)
     assert L.CHARGE_HOLD_DROP.value == 5.0 and L.CHARGE_HOLD_DROP.unit == "%" and charge.HOLD_S == 5.0

@@ -39,12 +39,13 @@ def test_the_limit_is_15_percent_of_the_charge_over_the_papers_trial() -> None:
 
 
 def test_the_default_settle_lets_the_coupled_columns_fast_relaxation_fade_below_a_tenth_of_the_limit() -> None:
-    # 11 % of the charge with an 18 s time constant from 1.5 s after the seal: its rate 0.11 / 18 *
-    # exp(-(t - 1.5) / 18) of the charge per second is 0.1 / 1231 at t = 1.5 + 18 * ln(0.11 * 1231 / 1.8)
-    expected = 1.5 + 18 * math.log(0.11 * 1231 / (18 * 0.1))
-    assert expected == pytest.approx(79.3, abs=0.05)
-    assert settle_for(0.11, 18.0, 1.5, 1231, 0.1) == pytest.approx(expected)
-    assert leak.DEFAULT_SETTLE_S == 80
+    # 11.5 % of the charge (the twin's at 1 psi) with an 18.5 s time constant (about its 18.46 s at 3 psi)
+    # from 1.5 s after the seal: its rate 0.115 / 18.5 * exp(-(t - 1.5) / 18.5) of the charge per second
+    # is 0.1 / 1231 at t = 1.5 + 18.5 * ln(0.115 * 1231 / 1.85)
+    expected = 1.5 + 18.5 * math.log(0.115 * 1231 / (18.5 * 0.1))
+    assert expected == pytest.approx(81.75, abs=0.01)
+    assert settle_for(0.115, 18.5, 1.5, 1231, 0.1) == pytest.approx(expected)
+    assert leak.DEFAULT_SETTLE_S == 82
 
 
 def test_a_straight_decay_gives_its_slope_as_the_rate_and_the_mean_over_it_as_the_time_constant() -> None:

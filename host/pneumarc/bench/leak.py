@@ -32,10 +32,11 @@ DEFAULT_PRESSURE_PSI = 2.0
 """The paper's middle P0, when no charge was recorded (``host bench charge``)."""
 MIN_FRAMES = 3
 
-# The coupled column's fast relaxation once sealed, as the twin has it from the lab's trials
-# (sim/README.md): the largest share, its slowest time constant, and when it starts.
-FAST_RELAXATION_SHARE = 0.11
-FAST_RELAXATION_TAU_S = 18.0
+# The coupled column's fast relaxation once sealed, as the twin has it from the lab's trials (its
+# calibration at P0 1, 2, 3 psi: 11.5 % in 12.75 s, 8.5 % in 16.6 s, 5.9 % in 18.46 s): the largest
+# share with the slowest time constant, a bound on all three, and when it starts.
+FAST_RELAXATION_SHARE = 0.115
+FAST_RELAXATION_TAU_S = 18.5
 RELAXATION_DELAY_S = 1.5
 RELAXATION_BIAS = 0.1
 """How much of the limit's rate the fast relaxation may still add to a fit after the settle."""
@@ -51,7 +52,7 @@ def settle_for(share: float, tau_s: float, delay_s: float, limit_tau_s: float, b
 DEFAULT_SETTLE_S = math.ceil(
     settle_for(FAST_RELAXATION_SHARE, FAST_RELAXATION_TAU_S, RELAXATION_DELAY_S, L.LEAK_TAU.value, RELAXATION_BIAS)
 )
-"""80 s: the coupled column's fast relaxation (11 %, 18 s, from 1.5 s after the seal) then adds
+"""82 s: the coupled column's fast relaxation (11.5 %, 18.5 s, from 1.5 s after the seal) then adds
 less than a tenth of the limit's rate; a sealed column needs only the 1.5 s."""
 
 
@@ -334,7 +335,7 @@ def register(checks: argparse._SubParsersAction) -> None:
         default=DEFAULT_SETTLE_S,
         metavar="S",
         help=f"device seconds to wait after the seal before that (default: {DEFAULT_SETTLE_S:g}: a coupled column's "
-        "fast relaxation, 6-11 %% of its charge in 13-18 s, then adds under a tenth of the limit's rate; a sealed "
+        "fast relaxation, 6-11.5 %% of its charge in 13-18.5 s, then adds under a tenth of the limit's rate; a sealed "
         "column needs 2)",
     )
     p.add_argument(
