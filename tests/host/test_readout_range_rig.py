@@ -13,9 +13,6 @@ trial's metadata how many ticks were flagged.
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +20,7 @@ import pandas as pd
 import pytest
 
 from pneumarc import wire
+from pneumarc.cli import main
 from pneumarc.train import generate_header, parse_header, train
 from record_helpers import running_rig
 from sim_helpers import build_native_board, circular_trial, run_trial
@@ -72,58 +70,46 @@ def test_the_firmware_flags_exactly_the_ticks_the_host_emulation_flags(
         assert share < 0.02 and not want[1000:].all()
 
 
-def test_host_info_monitor_and_record_show_the_readouts_provenance_and_the_flag(ranged_board, tmp_path) -> None:
+def test_host_info_monitor_and_record_show_the_readouts_provenance_and_the_flag(
+    ranged_board, tmp_path, capsys, monkeypatch
+) -> None:
+    """The three commands run host's main() in this process (a subprocess adds only its imports)."""
     board, include, parsed = ranged_board
-    env = {**os.environ, "PNEUMARC_HEADERS": str(include / "readout_weights.h")}
+    monkeypatch.setenv("PNEUMARC_HEADERS", str(include / "readout_weights.h"))
     out = tmp_path / "far"
+
+    def host(*argv: str) -> tuple[int, str, str]:
+        capsys.readouterr()
+        code = main(list(argv))
+        return (code, *capsys.readouterr())
+
     with running_rig(command=board, mocap=False, p0_psi=1.0) as run:
-        info = subprocess.run(
-            [sys.executable, "-m", "pneumarc.cli", "info", "--port", run.port],
-            env=env,
-            capture_output=True,
-            text=True,
-            timeout=60,
+        info = host("info", "--port", run.port)
+        mon = host("monitor", "--port", run.port, "--duration", "1", "--no-plot")
+        rec = host(
+            "record",
+            "--port",
+            run.port,
+            "--out",
+            str(out),
+            "--no-progress",
+            "--duration",
+            "2",
+            "--topology",
+            "sealed",
+            "--p0",
+            "1",
         )
-        mon = subprocess.run(
-            [sys.executable, "-m", "pneumarc.cli", "monitor", "--port", run.port, "--duration", "1", "--no-plot"],
-            env=env,
-            capture_output=True,
-            text=True,
-            timeout=60,
-        )
-        rec = subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "pneumarc.cli",
-                "record",
-                "--port",
-                run.port,
-                "--out",
-                str(out),
-                "--no-progress",
-                "--duration",
-                "2",
-                "--topology",
-                "sealed",
-                "--p0",
-                "1",
-            ],
-            env=env,
-            capture_output=True,
-            text=True,
-            timeout=60,
-        )
-    assert info.returncode == 0, info.stderr
-    assert "readout range check: on" in info.stdout
-    assert f"readout provenance: {include / 'readout_weights.h'} (hash 0x{parsed.hash:08X}), trained on:" in info.stdout
-    assert parsed.provenance[0] in info.stdout and "P0 2 psi" in parsed.provenance[0]
-    assert mon.returncode == 0, mon.stderr
-    shown = [line for line in mon.stdout.splitlines() if "θ̂" in line]
+    assert info[0] == 0, info[2]
+    assert "readout range check: on" in info[1]
+    assert f"readout provenance: {include / 'readout_weights.h'} (hash 0x{parsed.hash:08X}), trained on:" in info[1]
+    assert parsed.provenance[0] in info[1] and "P0 2 psi" in parsed.provenance[0]
+    assert mon[0] == 0, mon[2]
+    shown = [line for line in mon[1].splitlines() if "θ̂" in line]
     assert shown and all(
         "OUT OF TRAINING RANGE (P1 below, P2 below, P3 below, P4 below, P5 below)" in line for line in shown
-    ), mon.stdout[-500:]
-    assert rec.returncode == 0, rec.stderr
+    ), mon[1][-500:]
+    assert rec[0] == 0, rec[2]
     meta = json.loads(out.with_suffix(".json").read_text())
     r = meta["readout"]
     assert r["range_check"] is True and r["weights_hash"] == f"0x{parsed.hash:08X}"

@@ -100,12 +100,12 @@ pytestmark_rig = pytest.mark.usefixtures("native")
 
 
 @pytestmark_rig
-def test_a_rounded_duration_is_stated_and_recorded(tmp_path) -> None:
+def test_a_rounded_duration_is_stated_and_recorded(tmp_path, capsys) -> None:
     out = tmp_path / "t"
-    with running_rig(mocap=False, speed=None) as run:
-        proc = host_record(out, run.port, "--duration", "1.004")
-        stdout, stderr = proc.communicate(timeout=120)
-    assert proc.returncode == 0, stderr
+    with running_rig(mocap=False, speed=None) as run:  # in this process; two tests below run the subprocess
+        code = main(["record", "--port", run.port, "--out", str(out), "--no-progress", "--duration", "1.004"])
+        stdout, stderr = capsys.readouterr()
+    assert code == 0, stderr
     assert "--duration 1.004 s is not a whole number of the firmware's 10 ms ticks: recording 1 s" in stdout
     trial = json.loads(out.with_suffix(".json").read_text())["trial"]
     assert trial["duration_s"] == 1.0 and trial["duration_requested_s"] == 1.004

@@ -295,10 +295,11 @@ def test_an_incomplete_trial_fails(tool: ModuleType) -> None:
         tool.analyse(trial, DISCARD)
 
 
-def test_a_trial_too_short_for_its_discards_is_a_usage_error() -> None:
-    run = subprocess.run([sys.executable, str(SCRIPT), "--seconds", "20"], capture_output=True, text=True, timeout=60)
-    assert run.returncode == 2
-    assert "leaves 0 s after discarding 10 s at each end" in run.stderr
+def test_a_trial_too_short_for_its_discards_is_a_usage_error(tool: ModuleType, capsys) -> None:
+    with pytest.raises(SystemExit) as e:  # the script's main() in this process; the next test runs the script
+        tool.main(["--seconds", "20"])
+    assert e.value.code == 2
+    assert "leaves 0 s after discarding 10 s at each end" in capsys.readouterr().err
 
 
 # --- the check script on the virtual rig --------------------------------------------------------
