@@ -13,6 +13,8 @@ trial's metadata how many ticks were flagged.
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +23,7 @@ import pytest
 
 from pneumarc import wire
 from pneumarc.cli import main
+from pneumarc.sim.spawn import package_env
 from pneumarc.train import generate_header, parse_header, train
 from record_helpers import running_rig
 from sim_helpers import build_native_board, circular_trial, run_trial
@@ -73,7 +76,8 @@ def test_the_firmware_flags_exactly_the_ticks_the_host_emulation_flags(
 def test_host_info_monitor_and_record_show_the_readouts_provenance_and_the_flag(
     ranged_board, tmp_path, capsys, monkeypatch
 ) -> None:
-    """The three commands run host's main() in this process (a subprocess adds only its imports)."""
+    """host info and host record run host's main() in this process (a subprocess adds only its
+    imports); host monitor a subprocess (its terminal view writes to the sys.stdout of its import)."""
     board, include, parsed = ranged_board
     monkeypatch.setenv("PNEUMARC_HEADERS", str(include / "readout_weights.h"))
     out = tmp_path / "far"
@@ -85,7 +89,14 @@ def test_host_info_monitor_and_record_show_the_readouts_provenance_and_the_flag(
 
     with running_rig(command=board, mocap=False, p0_psi=1.0) as run:
         info = host("info", "--port", run.port)
-        mon = host("monitor", "--port", run.port, "--duration", "1", "--no-plot")
+        done = subprocess.run(
+            [sys.executable, "-m", "pneumarc.cli", "monitor", "--port", run.port, "--duration", "1", "--no-plot"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            env=package_env(),
+        )
+        mon = (done.returncode, done.stdout, done.stderr)
         rec = host(
             "record",
             "--port",
