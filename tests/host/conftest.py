@@ -171,7 +171,6 @@ MARKS: dict[str, tuple[str, ...]] = {
     "test_flash.py::test_a_model_too_big_for_the_uno_does_not_link": ("slow",),  # a PlatformIO build
     "test_flash.py::test_offline_platformio_builds_the_header_but_cannot_upload": ("slow",),
     "test_flash_rig_safety.py::test_a_copied_checkout_rebuilds_against_its_own_sources": ("slow",),
-    "test_session_end.py::test_every_command_sends_stop_last": ("slow",),  # five `host` subprocesses
     "test_train_cli.py::test_search_prints_nmse_beside_the_cost": ("slow",),
     "test_study_report.py::test_host_study_writes_the_report": ("slow",),
     "test_paths.py::test_the_rigs_registry_is_written_and_read_under_the_build_dir_setting": ("slow",),  # 7 s idle

@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 
 from flash_helpers import HEADER, REPO, TEST_WEIGHTS, fake_platformio, host, stated_hash
+from pneumarc.cli import main
 from pneumarc.device import connect
 from pty_board import PtyBoard
 from record_helpers import running_rig
@@ -54,13 +55,20 @@ def _project(tmp_path: Path) -> Path:
     ],
     ids=["info", "info-json", "monitor", "monitor-waveform", "flash-hash-check"],
 )
-def test_every_command_sends_stop_last(argv: list[str], board: PtyBoard, tmp_path: Path) -> None:
-    env = None
-    if argv[0] == "flash":
-        env, _ = fake_platformio(tmp_path)
-        argv = [*argv, "--project", str(_project(tmp_path))]
-    done = host(*argv, "--port", board.path, timeout=60, env=env)
-    assert done.returncode == 0, done.stderr
+def test_every_command_sends_stop_last(argv: list[str], board: PtyBoard, tmp_path: Path, capsys, monkeypatch) -> None:
+    """info and flash run host's main() in this process (a subprocess adds seconds of imports);
+    monitor a subprocess (its terminal view writes to the sys.stdout of its import)."""
+    if argv[0] == "monitor":
+        done = host(*argv, "--port", board.path, timeout=60)
+        assert done.returncode == 0, done.stderr
+    else:
+        if argv[0] == "flash":
+            env, _ = fake_platformio(tmp_path)
+            for key in ("PNEUMARC_PIO", "FAKE_PIO_LOG"):
+                monkeypatch.setenv(key, env[key])
+            argv = [*argv, "--project", str(_project(tmp_path))]
+        code = main([*argv, "--port", board.path])
+        assert code == 0, capsys.readouterr().err
     time.sleep(0.1)  # the board's thread reads what is left in the pty
     assert board.received and board.received[-1] == "stop", board.received
 
