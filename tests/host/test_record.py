@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from pneumarc.cli import main
 from pneumarc.trial import read_trial
 from record_helpers import host_record, running_rig
 
@@ -28,10 +29,19 @@ def dac_truth(run) -> dict[int, tuple[int, int, int]]:
     return {r.device_us: r.dac_codes for _, r in run.steps()}
 
 
-def test_record_writes_every_frame_with_its_metadata(tmp_path) -> None:
+def record_here(capsys, out, port: str, *args: str) -> tuple[int, str, str]:
+    """``host record`` by its main() in this process (a subprocess adds seconds of imports; the
+    tests that kill or interrupt the recorder run it as one): (exit code, stdout, stderr)."""
+    capsys.readouterr()
+    code = main(["record", "--port", port, "--out", str(out), "--no-progress", *args])
+    return (code, *capsys.readouterr())
+
+
+def test_record_writes_every_frame_with_its_metadata(tmp_path, capsys) -> None:
     out = tmp_path / "t1"
     with running_rig(mocap=False) as run:
-        proc = host_record(
+        code, stdout, stderr = record_here(
+            capsys,
             out,
             run.port,
             "--duration",
@@ -45,9 +55,8 @@ def test_record_writes_every_frame_with_its_metadata(tmp_path) -> None:
             "--pmax",
             "8",
         )
-        stdout, stderr = proc.communicate(timeout=60)
         truth = dac_truth(run)
-    assert proc.returncode == 0, stderr
+    assert code == 0, stderr
     assert "complete" in stdout
     ticks = pd.read_csv(out.with_suffix(".csv"))
     meta = json.loads(out.with_suffix(".json").read_text())
@@ -125,17 +134,16 @@ def test_sigkill_leaves_a_readable_file_and_the_rig_goes_to_zero(tmp_path) -> No
     assert zero_from - killed_device_us <= (timeout_ms + 100) * 1000
 
 
-def test_corrupt_and_dropped_bytes_are_counted_never_recorded(tmp_path) -> None:
+def test_corrupt_and_dropped_bytes_are_counted_never_recorded(tmp_path, capsys) -> None:
     from pneumarc.sim.faults import LinkFaultRates
 
     out = tmp_path / "noisy"
     rates = LinkFaultRates(drop_d2h=2e-4, corrupt_d2h=2e-4)
     with running_rig(mocap=False, link_faults=rates) as run:
-        proc = host_record(out, run.port, "--duration", "4")
-        _, stderr = proc.communicate(timeout=60)
+        code, _, stderr = record_here(capsys, out, run.port, "--duration", "4")
         truth = dac_truth(run)
         injected = sum(run.rig.faults.dropped.values()) + sum(run.rig.faults.corrupted.values())
-    assert proc.returncode == 0, stderr
+    assert code == 0, stderr
     ticks = pd.read_csv(out.with_suffix(".csv"))
     c = json.loads(out.with_suffix(".json").read_text())["counts"]
     assert injected > 0
