@@ -303,17 +303,26 @@ QUICK_SUITES=(generated native clang_format ruff ruff_format mypy pytest)
 if [ "$QUICK" = 1 ]; then SUITES=("${QUICK_SUITES[@]}"); fi
 
 # ---- run ----------------------------------------------------------------------------------
+# Each suite's wall time, printed before the summary: where the test command's minutes go.
+TIMES=()
+started_all=$(now)
 for suite in "${SUITES[@]}"; do
   echo
   echo "==> suite: $suite"
   start=$(now)
   "suite_$suite"
   us=$(($(now) - start))
+  TIMES+=("$(printf '%-16s %7s' "$suite" "$(secs "$start")")")
   # PlatformIO's suites take seconds offline; far longer means it went looking for the registry.
   case $suite in native | native_asan | avr | weights_guard | simavr | simavr_waveform | simavr_stack | simavr_bench)
     if ((us > 45000000)); then echo "!! suite $suite took $(secs "$start"): did PlatformIO try the registry?"; fi ;;
   esac
 done
+
+echo
+echo "==> wall time per suite"
+printf '  %s\n' "${TIMES[@]}"
+printf '  %-16s %7s\n' "all (no setup)" "$(secs "$started_all")"
 
 echo
 echo "==> summary"
