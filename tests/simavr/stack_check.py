@@ -7,11 +7,13 @@
 For each board the sketch (firmware/src/main.cpp: Wire, Serial, the whole firmware) runs for
 5 simulated seconds in stack_run.c, twice: with the virtual rig's ADS1115 and MCP4725 models
 (sim/devices) answering on the I2C bus, and with nothing on the bus (every transaction NACKs:
-the fault paths). A host talks to it over USART0 meanwhile: pings every 250 ms, get_info, a
-circular start_waveform, get_stats, three malformed frames, set_pressures, a triangular
-start_waveform, stop, an axial start_waveform, then silence until the host watchdog fires. The
-firmware's replies are decoded and checked (telemetry every tick, the waveform really driving
-the DACs, every command answered), so the figure is for a run that did what it should.
+the fault paths). A host talks to it over USART0 meanwhile: pings every 250 ms, scan_bus,
+get_info, a circular start_waveform, during it the calibration commands (set_calibration of all
+8 channels, commit, get, erase, and two channels out of range), get_stats, three malformed
+frames, set_pressures, a triangular start_waveform, stop, an axial start_waveform, then silence
+until the host watchdog fires. The firmware's replies are decoded and checked (telemetry every
+tick, the waveform really driving the DACs, every command answered, the record read back as
+committed and then as erased), so the figure is for a run that did what it should.
 
 Prints per board `<board> stack: N bytes free of M at minimum` (N the smaller of the painted and
 the stack-pointer measure over both runs, M the RAM from the end of .bss/.noinit to RAMEND),
@@ -44,6 +46,8 @@ FRAMES_BY_ID = {f["id"]: f for f in SPEC["frames"]}
 TYPE = {f["name"]: f["id"] for f in SPEC["frames"]}
 STATUS_BIT = SPEC["flags"]["status"]
 EVENT = SPEC["enums"]["event_code"]
+ERROR = SPEC["enums"]["error_code"]
+CAL_STATUS = SPEC["enums"]["calibration_status"]
 SIZE = {"u8": 1, "i8": 1, "u16": 2, "i16": 2, "u32": 4, "i32": 4}
 
 MCU = {"uno": "atmega328p", "mega": "atmega2560"}
@@ -73,6 +77,8 @@ def host_schedule() -> list[tuple[int, bytes]]:
     frames.append((3_600_000, "stop", {}))
     frames.append((3_700_000, "start_waveform", {"waveform": 1, "pmax_mpsi": 8000, "duration_ms": 0, "period_ms": 500}))
     frames += [(t, "ping", {}) for t in range(100_000, 3_650_000, 250_000)]  # then silence: host timeout at 4.7 s
+    frames.append((120_000, "scan_bus", {}))  # before the waveform: the outputs are at zero
+    frames += calibration_schedule()
     frames.sort(key=lambda f: f[0])
     out = [(t, golden.wire(golden.frame_body(name, seq, t, values))) for seq, (t, name, values) in enumerate(frames, 1)]
     malformed = {name: raw for name, _, raw in golden.invalid()}
@@ -80,6 +86,35 @@ def host_schedule() -> list[tuple[int, bytes]]:
         out.append((t, malformed[name]))
     out.sort(key=lambda f: f[0])
     return out
+
+
+# The calibration commands, while the circular waveform runs: all 8 channels set (a byte takes
+# 3.4 ms on the ATmega, so 50 ms apart), the commit, a set and a get of a channel out of range, the
+# record read back, the erase, and a read of the erased record. (simavr's EEPROM finishes a write
+# at once, so storage_busy is not reached here: tests/firmware and the fuzzer cover it.)
+CAL_T0 = 1_100_000
+CAL_CHANNELS = [(2_666_667 + 1000 * c, 1_406_250 + 100 * c) for c in range(8)]
+CAL_SERIAL, CAL_UNIX_S = 41, 1_798_000_000
+CAL_READ = 3  # the channel read back while the record is valid
+
+
+def calibration_schedule() -> list[tuple[int, str, dict]]:
+    frames: list[tuple[int, str, dict]] = []
+    for c, (offset, gain) in enumerate(CAL_CHANNELS):
+        frames.append(
+            (
+                CAL_T0 + 50_000 * c,
+                "set_calibration",
+                {"channel": c, "offset_mcounts": offset, "gain_npsi_per_count": gain},
+            )
+        )
+    frames.append((1_550_000, "commit_calibration", {"serial": CAL_SERIAL, "unix_s": CAL_UNIX_S}))
+    frames.append((1_600_000, "set_calibration", {"channel": 8, "offset_mcounts": 0, "gain_npsi_per_count": 0}))
+    frames.append((1_650_000, "get_calibration", {"channel": CAL_READ}))
+    frames.append((1_700_000, "get_calibration", {"channel": 9}))
+    frames.append((1_750_000, "erase_calibration", {}))
+    frames.append((1_850_000, "get_calibration", {"channel": CAL_READ}))
+    return frames
 
 
 # ---- the firmware's side --------------------------------------------------------------------
@@ -134,6 +169,29 @@ def answered(out: DeviceOutput, cmd: str) -> int:
     return sum(1 for n, v in out.frames if n in ("ack", "error") and v["cmd_type"] == TYPE[cmd])
 
 
+def check_calibration(out: DeviceOutput) -> list[str]:
+    """The calibration commands' replies (calibration_schedule), as problems."""
+    problems = []
+    errors = {(v["cmd_type"], v["code"], v["detail"]) for v in out.named("error")}
+    for cmd, want in (("set_calibration", 9), ("commit_calibration", 1), ("erase_calibration", 1)):
+        if answered(out, cmd) != want:
+            problems.append(f"expected {want} ack/error replies to {cmd}, got {answered(out, cmd)}")
+    for cmd, channel in (("set_calibration", 8), ("get_calibration", 9)):
+        if (TYPE[cmd], ERROR["channel_out_of_range"], channel) not in errors:
+            problems.append(f"no channel_out_of_range error (detail {channel}) for {cmd} of channel {channel}")
+    offset, gain = CAL_CHANNELS[CAL_READ]
+    want = [
+        {"channel": CAL_READ, "status": CAL_STATUS["valid"], "offset_mcounts": offset, "gain_npsi_per_count": gain},
+        {"channel": CAL_READ, "status": CAL_STATUS["missing"]},
+    ]
+    got = out.named("calibration")
+    if len(got) != 2 or any(any(g[k] != v for k, v in w.items()) for g, w in zip(got, want, strict=False)):
+        problems.append(f"expected calibration replies {want}, got {got}")
+    elif (got[0]["serial"], got[0]["unix_s"]) != (CAL_SERIAL, CAL_UNIX_S):
+        problems.append(f"the committed record reads serial {got[0]['serial']}, date {got[0]['unix_s']}")
+    return problems
+
+
 def check_run(out: DeviceOutput, devices: bool) -> list[str]:
     """What the run did, as lines; raises CheckError when it did not do what it should."""
     problems = []
@@ -150,8 +208,9 @@ def check_run(out: DeviceOutput, devices: bool) -> list[str]:
     for cmd, want in (("ping", 15), ("start_waveform", 3), ("set_pressures", 1), ("stop", 1)):
         if answered(out, cmd) != want:
             problems.append(f"expected {want} ack/error replies to {cmd}, got {answered(out, cmd)}")
-    if len(out.named("info")) < 3:
-        problems.append(f"expected 3 info frames (boot and two get_info), got {len(out.named('info'))}")
+    if len(out.named("info")) < 4:
+        problems.append(f"expected 4 info frames (boot, scan_bus and two get_info), got {len(out.named('info'))}")
+    problems += check_calibration(out)
     stats = out.named("stats")
     if not stats or max(s["rx_crc_errors"] for s in stats) < 1:
         problems.append("no stats frame counting the bad-CRC frame")

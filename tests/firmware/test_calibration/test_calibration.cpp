@@ -190,7 +190,10 @@ TEST(CalibrationRecord, AChannelRoundTripsAndTheRecordReadsCorruptUntilCommitted
   EXPECT_EQ(nv.writeLog.back(), 77);
 }
 
-TEST(CalibrationRecord, CommittingOnAnErasedEepromSealsWhatItHolds) {
+// On an erased EEPROM a channel never written reads gain 0xFFFFFFFF (4.29 psi/count): a seal
+// over it would pass it off as fitted, so commit refuses while any channel's 8 bytes are all
+// 0xFF and names the first. A channel that is only partly 0xFF, or not fitted (gain 0), is fine.
+TEST(CalibrationRecord, CommittingIsRefusedWhileAChannelWasNeverWritten) {
   FakeNvStore nv(1024, 1);
   CalibrationStore store(nv);
   store.validate();
@@ -199,13 +202,34 @@ TEST(CalibrationRecord, CommittingOnAnErasedEepromSealsWhatItHolds) {
   EXPECT_EQ(store.status(), wire::CalibrationStatus::kMissing);  // no magic yet
   ASSERT_EQ(store.writeChannel(5, -1250, 1406250), Status::kOk);
   drain(store, nv);
-  ASSERT_EQ(store.commit(18, 1798003600), Status::kOk);
+  const int writesBefore = nv.writes;
+  uint8_t unset = 0xAA;
+  EXPECT_EQ(store.commit(18, 1798003600, &unset), Status::kInvalidArgument);
+  EXPECT_EQ(unset, 1);
+  EXPECT_EQ(store.commit(18, 1798003600), Status::kInvalidArgument);  // the channel is optional
+  EXPECT_FALSE(store.busy());
+  EXPECT_EQ(nv.writes, writesBefore);  // nothing queued
+  for (uint8_t c = 1; c <= 4; ++c) {
+    ASSERT_EQ(store.writeChannel(c, 2666667, 1406250), Status::kOk);
+    drain(store, nv);
+  }
+  ASSERT_EQ(store.writeChannel(6, -1, 0), Status::kOk);  // offset bytes all 0xFF, gain 0
+  drain(store, nv);
+  unset = 0xAA;
+  EXPECT_EQ(store.commit(18, 1798003600, &unset), Status::kInvalidArgument);
+  EXPECT_EQ(unset, 7);
+  EXPECT_EQ(nv.at(0), 0xFF);                            // still no magic
+  ASSERT_EQ(store.writeChannel(7, 0, 0), Status::kOk);  // not fitted
+  drain(store, nv);
+  ASSERT_EQ(store.commit(18, 1798003600, &unset), Status::kOk);
   drain(store, nv);
   EXPECT_EQ(store.status(), wire::CalibrationStatus::kValid);
-  // Channels 1-4, 6 and 7 still erased (0xFF); CRC 0x8DAA from binascii.crc_hqx over the 76.
-  EXPECT_EQ(store.crc(), 0x8DAA);
-  EXPECT_EQ(nv.at(76), 0xAA);
-  EXPECT_EQ(nv.at(77), 0x8D);
+  // CRC 0x6146 from binascii.crc_hqx(b"PC\x01\x08" + struct.pack("<II", 18, 1798003600)
+  //   + b"".join(struct.pack("<iI", o, g) for o, g in [N, N, N, N, N, (-1250, 1406250), (-1, 0), (0, 0)]),
+  //   0xFFFF) with N = (2666667, 1406250).
+  EXPECT_EQ(store.crc(), 0x6146);
+  EXPECT_EQ(nv.at(76), 0x46);
+  EXPECT_EQ(nv.at(77), 0x61);
   EXPECT_EQ(nv.at(0), 0x50);
   EXPECT_EQ(nv.at(1), 0x43);
   EXPECT_EQ(nv.at(2), 1);
@@ -417,6 +441,12 @@ TEST(FirmwareCalibration, TheHostWritesCommitsReadsAndErasesTheRecordWhileTheTic
   rig.run(8 * 3400 + 2000);
   setCalibration(rig, 1, 2600000, 1406250);
   rig.run(8 * 3400 + 2000);
+  commit(rig, 18, 1798003600);  // channels 2..7 never written: refused, naming channel 2
+  rig.run(2000);
+  for (uint8_t c = 2; c < 8; ++c) {
+    setCalibration(rig, c, 2666667, 1406250);
+    rig.run(8 * 3400 + 2000);
+  }
   commit(rig, 18, 1798003600);
   rig.run(14 * 3400 + 2000);
   getCalibration(rig, 1);
@@ -425,15 +455,18 @@ TEST(FirmwareCalibration, TheHostWritesCommitsReadsAndErasesTheRecordWhileTheTic
   rig.run(20000);
 
   const auto acks = rig.link.of(wire::FrameType::kAck);
-  ASSERT_EQ(acks.size(), 3u);  // the two channels and the commit
+  ASSERT_EQ(acks.size(), 9u);  // the eight channels and the second commit
   const auto errs = errors(rig);
-  ASSERT_EQ(errs.size(), 2u);
+  ASSERT_EQ(errs.size(), 3u);
   EXPECT_EQ(errs[0].cmdType, 137);
   EXPECT_EQ(errs[0].code, static_cast<uint8_t>(wire::ErrorCode::kStorageBusy));
   EXPECT_EQ(errs[0].detail, 8u);  // no byte had started yet: the command came in the same poll
-  EXPECT_EQ(errs[1].cmdType, 136);
+  EXPECT_EQ(errs[1].cmdType, 138);
   EXPECT_EQ(errs[1].code, static_cast<uint8_t>(wire::ErrorCode::kChannelOutOfRange));
-  EXPECT_EQ(errs[1].detail, 8u);
+  EXPECT_EQ(errs[1].detail, 2u);  // the first channel never written
+  EXPECT_EQ(errs[2].cmdType, 136);
+  EXPECT_EQ(errs[2].code, static_cast<uint8_t>(wire::ErrorCode::kChannelOutOfRange));
+  EXPECT_EQ(errs[2].detail, 8u);
 
   const auto cal = rig.link.of(wire::FrameType::kCalibration);
   ASSERT_EQ(cal.size(), 1u);
@@ -450,11 +483,11 @@ TEST(FirmwareCalibration, TheHostWritesCommitsReadsAndErasesTheRecordWhileTheTic
   EXPECT_EQ(info.calibrationSerial, 18u);
   EXPECT_EQ(rig.nv.misuse, 0);
   EXPECT_EQ(rig.nv.readsWhileBusy, 0);
-  // Channels 2..7 still erased: the CRC over the record as the EEPROM holds it, 0x54AB from
-  //   raw = bytearray(b"\xff" * 76); raw[0:12] = b"PC\x01\x08" + struct.pack("<II", 18, 1798003600)
-  //   raw[12:20] = struct.pack("<iI", 2666667, 1406250); raw[20:28] = struct.pack("<iI", 2600000, 1406250)
-  //   binascii.crc_hqx(bytes(raw), 0xFFFF)
-  EXPECT_EQ(info.calibrationCrc, 0x54AB);
+  // The CRC over the record as the EEPROM holds it, 0x44D1 from
+  //   n = struct.pack("<iI", 2666667, 1406250)
+  //   raw = b"PC\x01\x08" + struct.pack("<II", 18, 1798003600) + n + struct.pack("<iI", 2600000, 1406250) + n * 6
+  //   binascii.crc_hqx(raw, 0xFFFF)
+  EXPECT_EQ(info.calibrationCrc, 0x44D1);
   // The tick kept its slots while the EEPROM was written.
   const auto tf = rig.link.of(wire::FrameType::kTelemetry);
   for (size_t i = 1; i < tf.size(); ++i) ASSERT_EQ(tf[i].header.timeUs - tf[i - 1].header.timeUs, 10000u) << i;
@@ -464,7 +497,7 @@ TEST(FirmwareCalibration, TheHostWritesCommitsReadsAndErasesTheRecordWhileTheTic
   rig.run(3 * 3400 + 2000);
   rig.sendBytes(rig.raw(wire::FrameType::kGetInfo, nullptr, 0));
   rig.run(20000);
-  EXPECT_EQ(rig.link.of(wire::FrameType::kAck).size(), 4u);
+  EXPECT_EQ(rig.link.of(wire::FrameType::kAck).size(), 10u);
   EXPECT_EQ(lastInfo(rig).calibrationStatus, 1);  // missing
 }
 

@@ -105,8 +105,17 @@ Status CalibrationStore::writeChannel(uint8_t channel, int32_t offsetMcounts, ui
   return Status::kOk;
 }
 
-Status CalibrationStore::commit(uint32_t serial, uint32_t unixS) {
+Status CalibrationStore::commit(uint32_t serial, uint32_t unixS, uint8_t* unsetChannel) {
   if (writing_) return Status::kBusy;
+  for (uint8_t c = 0; c < rec::kChannelCount; ++c) {
+    const uint16_t at = rec::kAddress + rec::kChannelsOffset + c * rec::kChannelBytes;
+    bool erased = true;
+    for (uint8_t i = 0; i < rec::kChannelBytes && erased; ++i) erased = nv_.read(static_cast<uint16_t>(at + i)) == 0xFF;
+    if (erased) {
+      if (unsetChannel != nullptr) *unsetChannel = c;
+      return Status::kInvalidArgument;
+    }
+  }
   queue_[0] = rec::kMagic0;
   queue_[1] = rec::kMagic1;
   queue_[rec::kVersionOffset] = rec::kLayoutVersion;

@@ -64,8 +64,10 @@ class CalibrationStore {
   // kInvalidArgument for a channel >= 8; kBusy while busy().
   Status writeChannel(uint8_t channel, int32_t offsetMcounts, uint32_t gainNpsiPerCount) PNEUMARC_NODISCARD;
   // Queues magic, version, count, serial and date, then the CRC of that header and of the
-  // channels the EEPROM holds. kBusy while busy().
-  Status commit(uint32_t serial, uint32_t unixS) PNEUMARC_NODISCARD;
+  // channels the EEPROM holds. kBusy while busy(). kInvalidArgument, with the channel in
+  // *unsetChannel when given, if a channel was never written (its 8 bytes all 0xFF, as erased:
+  // a gain of 4.29 psi/count that a valid record would pass off as fitted).
+  Status commit(uint32_t serial, uint32_t unixS, uint8_t* unsetChannel = nullptr) PNEUMARC_NODISCARD;
   // Queues 0xFF over the magic (the record then reads missing). kBusy while busy().
   Status erase() PNEUMARC_NODISCARD;
 

@@ -211,9 +211,8 @@ void Firmware::handleCalibration(const wire::Header& h, const ParsedFrame& frame
       wire::GetCalibration cmd;
       wire::decode(frame.payload, &cmd);
       channel = cmd.channel;
-      wire::Calibration reply;
-      s = calibration_.readChannel(channel, &reply);
-      if (s == Status::kOk) return send(wire::FrameType::kCalibration, reply, clock_.nowUs(), TxClass::kReply);
+      s = sendCalibration(channel);
+      if (s == Status::kOk) return;
       break;
     }
     case wire::FrameType::kSetCalibration: {
@@ -226,7 +225,7 @@ void Firmware::handleCalibration(const wire::Header& h, const ParsedFrame& frame
     case wire::FrameType::kCommitCalibration: {
       wire::CommitCalibration cmd;
       wire::decode(frame.payload, &cmd);
-      s = calibration_.commit(cmd.serial, cmd.unixS);
+      s = calibration_.commit(cmd.serial, cmd.unixS, &channel);  // the first unset channel, if refused
       break;
     }
     default:  // kEraseCalibration
@@ -236,6 +235,13 @@ void Firmware::handleCalibration(const wire::Header& h, const ParsedFrame& frame
   if (s == Status::kInvalidArgument) return sendError(h, wire::ErrorCode::kChannelOutOfRange, channel);
   if (s == Status::kBusy) return sendError(h, wire::ErrorCode::kStorageBusy, calibration_.bytesLeft());
   sendAck(h);
+}
+
+Status Firmware::sendCalibration(uint8_t channel) {
+  wire::Calibration reply;
+  const Status s = calibration_.readChannel(channel, &reply);
+  if (s == Status::kOk) send(wire::FrameType::kCalibration, reply, clock_.nowUs(), TxClass::kReply);
+  return s;
 }
 
 uint32_t Firmware::msToTicks(uint32_t ms) const {

@@ -98,6 +98,10 @@ class Firmware {
   // Not inlined: its command and reply structs would otherwise sit in loop()'s own frame, under
   // every other call's stack (the Uno has about 420 bytes of it).
   __attribute__((noinline)) void handleCalibration(const wire::Header& h, const ParsedFrame& frame);
+  // get_calibration's reply, when the channel can be read. Not inlined either: its frame buffer
+  // would otherwise stay live in handleCalibration's frame under sendAck/sendError's own (the
+  // deepest path on the Uno, tests/simavr/stack_check.sh).
+  __attribute__((noinline)) Status sendCalibration(uint8_t channel);
   // Probes 0x08..0x77 with address-only writes into busFound_ (about 4 ms at 400 kHz).
   void scanBus();
   void enterSafeState();

@@ -76,7 +76,7 @@ enum class FrameType : uint8_t {
   kScanBus = 135,  // host: probe the I2C bus again (about 4 ms; only while the outputs are at zero); answered with info, or error outputs_busy
   kGetCalibration = 136,  // host: answered with calibration, or error channel_out_of_range, or storage_busy while a write is still running (the EEPROM cannot be read then)
   kSetCalibration = 137,  // host: write one channel of the EEPROM record (the record reads corrupt until commit_calibration); answered with ack, or error channel_out_of_range or storage_busy
-  kCommitCalibration = 138,  // host: seal the EEPROM record: its header, serial, date and CRC; answered with ack, or error storage_busy while earlier writes are still running
+  kCommitCalibration = 138,  // host: seal the EEPROM record: its header, serial, date and CRC; answered with ack, or error channel_out_of_range (detail: the first channel never written, its 8 bytes all 0xFF as erased; nothing is written) or storage_busy while earlier writes are still running
   kEraseCalibration = 139,  // host: blank the EEPROM record (status missing: the host falls back to nominal); answered with ack, or error storage_busy
 };
 
@@ -611,7 +611,7 @@ inline void decode(const uint8_t* in, SetCalibration* f) {
 }
 static_assert(kHeaderSize + kSetCalibrationPayloadSize + kCrcSize <= kMaxFrameBytes, "set_calibration too long");
 
-// commit_calibration (138, host): seal the EEPROM record: its header, serial, date and CRC; answered with ack, or error storage_busy while earlier writes are still running
+// commit_calibration (138, host): seal the EEPROM record: its header, serial, date and CRC; answered with ack, or error channel_out_of_range (detail: the first channel never written, its 8 bytes all 0xFF as erased; nothing is written) or storage_busy while earlier writes are still running
 struct CommitCalibration {
   uint32_t serial;
   uint32_t unixS;
