@@ -9,7 +9,9 @@
 //     kind of error (framing, crc, length, type), the same kind the reference gives it;
 //   - an input without a valid frame never reaches a DAC (no write at all) nor changes the mode;
 //   - no DAC code ever exceeds the regulator's maximum pressure (12 psi, 136.5 codes/psi);
-//   - every frame the firmware sends decodes.
+//   - every frame the firmware sends decodes;
+//   - the firmware never reads or writes the EEPROM while a byte write runs (the fake EEPROM's
+//     byte writes take kEepromWritePolls polls, 3.4 ms as on the ATmega, so commands arrive mid-write).
 // Prints the count, the rejects by kind and the wall time; exits 1 on the first broken invariant.
 //   fuzz_firmware [INPUTS] [SEED]
 #include <stdio.h>
@@ -177,7 +179,11 @@ struct Counts {
   uint64_t mutations[kMutationCount] = {};
   uint64_t dacWritesByCommands = 0;
   uint64_t acks = 0, errors[10] = {};  // the replies, errors by code (1..9, 0: another)
+  uint64_t eepromWrites = 0;           // bytes the firmware wrote to the EEPROM
 };
+
+// The ATmega's 3.4 ms per EEPROM byte, in polls of the run below (every 250 us).
+constexpr int kEepromWritePolls = 14;
 
 uint64_t rxTotal(const wire::Stats& s) {
   return uint64_t{s.rxFrames} + s.rxCrcErrors + s.rxFramingErrors + s.rxLengthErrors + s.rxTypeErrors;
@@ -191,6 +197,13 @@ int dacWrites(const bench::Rig& rig) { return rig.dac[0].writes + rig.dac[1].wri
   for (uint8_t b : bytes) fprintf(stderr, " %02x", b);
   fprintf(stderr, "\n");
   exit(1);
+}
+
+// The fake EEPROM's misuse counters must stay at 0: no write while a write runs, none past the
+// end, no read while a write runs (the ATmega cannot).
+void checkEeprom(uint64_t seed, uint64_t input, const std::vector<uint8_t>& bytes, const bench::Rig& rig) {
+  if (rig.nv.misuse != 0) fail(seed, input, bytes, "the firmware wrote the EEPROM while busy or past its end");
+  if (rig.nv.readsWhileBusy != 0) fail(seed, input, bytes, "the firmware read the EEPROM while a write ran");
 }
 
 }  // namespace
@@ -209,7 +222,9 @@ int main(int argc, char** argv) {
   uint16_t seq = 0;
   for (uint64_t i = 0; i < inputs; ++i) {
     if (i % 20000 == 0) {  // a fresh board now and then: a boot, and bounded memory in the fakes
+      if (rig) c.eepromWrites += static_cast<uint64_t>(rig->nv.writes);
       rig.reset(new bench::Rig());
+      rig->nv.busyPolls = kEepromWritePolls;
       if (rig->fw.begin() != Status::kOk) fail(seed, i, {}, "begin() failed on the default configuration");
     }
     const Mutation m = static_cast<Mutation>(rng.below(kMutationCount));
@@ -263,6 +278,7 @@ int main(int argc, char** argv) {
       if (d.code != 0xFFFF && d.code > maxCode) fail(seed, i, in, "a DAC code above the regulator's maximum pressure");
     }
     if (rig->link.bad != 0) fail(seed, i, in, "the firmware sent a frame that does not decode");
+    checkEeprom(seed, i, in, *rig);
     for (const auto& f : rig->link.frames) {
       if (f.header.type == static_cast<uint8_t>(wire::FrameType::kAck)) ++c.acks;
       if (f.header.type == static_cast<uint8_t>(wire::FrameType::kError))
@@ -270,6 +286,7 @@ int main(int argc, char** argv) {
     }
     rig->link.frames.clear();
   }
+  if (rig) c.eepromWrites += static_cast<uint64_t>(rig->nv.writes);
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
   printf("fuzz_firmware: %llu inputs (%llu frames, %llu bytes), seed %llu, %.1f s wall, worst input %.0f us\n",
          static_cast<unsigned long long>(c.inputs), static_cast<unsigned long long>(c.frames),
@@ -283,6 +300,7 @@ int main(int argc, char** argv) {
     printf("%s %llu %s", m ? "," : "", static_cast<unsigned long long>(c.mutations[m]), kMutationNames[m]);
   printf("\n  replies: %llu acks, errors by code 1-9:", static_cast<unsigned long long>(c.acks));
   for (int k = 1; k < 10; ++k) printf(" %llu", static_cast<unsigned long long>(c.errors[k]));
-  printf("; DAC writes by valid commands: %llu\n", static_cast<unsigned long long>(c.dacWritesByCommands));
+  printf("; DAC writes by valid commands: %llu; EEPROM bytes written: %llu\n",
+         static_cast<unsigned long long>(c.dacWritesByCommands), static_cast<unsigned long long>(c.eepromWrites));
   return 0;
 }
