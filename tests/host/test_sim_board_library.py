@@ -34,8 +34,16 @@ def _drive(board: BoardProcess, steps: int = 900) -> list:
     )
     ping = wire.encode_frame("ping", 1, 0, {})
     # Three channels back to back (the EEPROM takes 3.4 ms a byte: some are refused storage_busy),
-    # a commit, a read, and an erase after the reset.
+    # the rest one by one (commit refuses while a channel was never written), a commit, a read, and
+    # an erase after the reset.
     calibration = {
+        **{
+            104 + 5 * k: wire.encode_frame(
+                "set_calibration", 30 + ch, 0, {"channel": ch, "offset_mcounts": 0, "gain_npsi_per_count": 0}
+            )
+            for k, ch in enumerate((2, 3, 4, 5, 6))
+        },
+        135: wire.encode_frame("set_calibration", 35, 0, {"channel": 7, "offset_mcounts": 0, "gain_npsi_per_count": 0}),
         100: b"".join(
             wire.encode_frame(
                 "set_calibration", 10 + ch, 0, {"channel": ch, "offset_mcounts": -5 * ch, "gain_npsi_per_count": 7 + ch}
