@@ -6,7 +6,6 @@ an operator action that waits until the rig did it (:func:`act`), a check run in
 from __future__ import annotations
 
 import json
-import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -15,7 +14,6 @@ from pneumarc.cli import main
 from pneumarc.sim.spawn import HostSim, host_sim
 
 REPO = Path(__file__).resolve().parents[2]
-ACTED = "operator at t = "  # the rig's log line for each operator action it carried out
 
 
 @contextmanager
@@ -27,13 +25,7 @@ def bench_sim(tmp_path: Path, *args: str) -> Iterator[HostSim]:
 
 def act(sim: HostSim, line: str, timeout_s: float = 20.0) -> None:
     """Sends an operator line and returns once the rig logged that it carried it out."""
-    before = sim.stderr().count(ACTED)
-    sim.operator(line)
-    deadline = time.monotonic() + timeout_s
-    while sim.stderr().count(ACTED) <= before:
-        if time.monotonic() > deadline:
-            raise AssertionError(f"the rig did not carry out {line!r} within {timeout_s:g} s: {sim.stderr()[-800:]}")
-        time.sleep(0.02)
+    sim.act(line, timeout_s)
 
 
 def column_to(sim: HostSim, psi: float) -> None:

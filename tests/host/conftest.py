@@ -161,6 +161,8 @@ MARKS: dict[str, tuple[str, ...]] = {
     "test_sim_acceptance.py::test_dac_codes_are_the_same_tick_for_tick": ("rig", "avr"),
     "test_sim_acceptance.py::test_theta_is_the_same_where_the_count_histories_are": ("rig", "avr"),
     "test_sim_acceptance.py::test_a_trial_does_not_depend_on_the_host_timing": ("rig", "avr"),
+    "test_bench_all.py::test_a_healthy_rig_passes_every_step": ("rig",),  # host sim through tools/bench_day.py
+    "test_bench_all.py::test_a_faulty_rig_fails_each_step_naming_its_faults": ("rig",),
     "test_train_bench.py": ("slow",),  # 36 synthetic trials of 200 s, trained and timed
     "test_import_lab.py": ("slow",),  # the lab's logs (skipped when they are not beside the checkout)
     "test_train_lab.py": ("slow",),

@@ -487,20 +487,25 @@ def run(args: argparse.Namespace) -> int:
 
     code = run_check(args, measured)
     if code == 0 and reports:
-        report = reports[0]
-        json_path = day_folder(args.out, report.started) / f"{report.started:%H%M%S}_charge.json"
-        state = ChargeState(
-            written=report.started,
-            topology=report.data["topology"],
-            p0_psi=report.data["p0_psi"],
-            achieved_psi=tuple(report.data["achieved_psi"]),
-            tolerance_psi=report.data["tolerance_psi"],
-            calibration_board=report.data["calibration_board"],
-            report=str(json_path) if json_path.exists() else None,
-        )
-        path = write_latest_charge(args.out, state)
-        print(f"latest charge: {path} (host record puts it into the next trials' metadata)", file=sys.stderr)
+        keep_latest(args.out, reports[0])
     return code
+
+
+def keep_latest(out: Path, report: BenchReport) -> Path:
+    """A PASSing charge's achieved P0 as the latest charge under ``out``, for ``host record``."""
+    json_path = day_folder(out, report.started) / f"{report.started:%H%M%S}_charge.json"
+    state = ChargeState(
+        written=report.started,
+        topology=report.data["topology"],
+        p0_psi=report.data["p0_psi"],
+        achieved_psi=tuple(report.data["achieved_psi"]),
+        tolerance_psi=report.data["tolerance_psi"],
+        calibration_board=report.data["calibration_board"],
+        report=str(json_path) if json_path.exists() else None,
+    )
+    path = write_latest_charge(out, state)
+    print(f"latest charge: {path} (host record puts it into the next trials' metadata)", file=sys.stderr)
+    return path
 
 
 def register(checks: argparse._SubParsersAction) -> None:

@@ -12,6 +12,7 @@ import subprocess
 import sys
 import tempfile
 import threading
+import time
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -25,6 +26,8 @@ PACKAGE_ROOT = Path(__file__).resolve().parents[2]
 START_TIMEOUT_S = 120.0  # building a missing board (make -C sim) comes first
 STOP_TIMEOUT_S = 10.0
 TAIL_LINES = 10
+ACT_TIMEOUT_S = 20.0
+ACTED = "operator at t = "  # the rig's log line for each operator action it carried out (sim/rig.py)
 
 
 @dataclass
@@ -61,6 +64,18 @@ class HostSim:
             raise PneumaError(
                 f"host sim is gone (exit {self.proc.poll()}): the operator action {line!r} was lost"
             ) from e
+
+    def act(self, line: str, timeout_s: float = ACT_TIMEOUT_S) -> None:
+        """:meth:`operator`, then waits until the rig's log says it carried the action out."""
+        before = self.stderr().count(ACTED)
+        self.operator(line)
+        deadline = time.monotonic() + timeout_s
+        while self.stderr().count(ACTED) <= before:
+            if self.proc.poll() is not None:
+                raise PneumaError(f"host sim exited ({self.proc.returncode}) before the operator action {line!r}")
+            if time.monotonic() > deadline:
+                raise PneumaError(f"the rig did not carry out the operator action {line!r} within {timeout_s:g} s")
+            time.sleep(0.02)
 
     def stop(self, timeout_s: float = STOP_TIMEOUT_S) -> int:
         """SIGINT (``host sim`` then closes the rig), SIGKILL if it is not gone within

@@ -1,0 +1,119 @@
+"""``host bench all``: the virtual operator knows every prompt of the checks; options per step parse
+or say which steps there are; on the virtual rig (tools/bench_day.py: host sim, host bench all, the
+operator) a healthy rig passes every step and a faulty one fails each step naming its faults."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+from types import ModuleType
+
+import pytest
+
+from pneumarc.bench import charge, gain, leak, sequence, zero
+from pneumarc.errors import PneumaError
+from pneumarc.sim import bench_operator
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def bench_day() -> ModuleType:
+    spec = importlib.util.spec_from_file_location("bench_day", REPO / "tools" / "bench_day.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def operator_for(prompt: str) -> tuple[list[str], str]:
+    acted: list[str] = []
+    typed = bench_operator.answer(prompt, acted.append)
+    return acted, typed
+
+
+@pytest.mark.parametrize(
+    ("prompt", "acts", "typed"),
+    [
+        (zero.PROMPT, ["vent"], ""),
+        (gain.reading_prompt(0.0), ["vent"], "0"),
+        (gain.reading_prompt(1.5), ["charge 1.5"], "1.5"),
+        (gain.enter_prompt(2.0, 2.01), ["charge 2"], ""),
+        (charge.open_prompt(2.0, "sealed"), ["charge 2"], ""),
+        (charge.open_prompt(3.0, "coupled"), ["charge 3"], ""),
+        (charge.close_prompt("sealed"), ["seal"], ""),
+        (charge.close_prompt("coupled"), ["seal"], ""),
+        (leak.prompt(2.5), ["charge 2.5", "seal"], ""),
+    ],
+)
+def test_the_operator_knows_every_prompt_and_does_what_it_asks(prompt: str, acts: list[str], typed: str) -> None:
+    assert bench_operator.is_prompt(prompt)
+    assert operator_for(prompt) == (acts, typed)
+
+
+def test_half_a_prompt_is_not_one_and_an_unknown_prompt_is_an_error() -> None:
+    whole = charge.open_prompt(2.0, "sealed")
+    assert not bench_operator.is_prompt(whole[: len(whole) // 2])
+    with pytest.raises(PneumaError, match="does not know this prompt"):
+        bench_operator.answer("type the serial number: ", lambda line: None)
+
+
+def test_per_step_options_parse_and_bad_ones_name_the_steps() -> None:
+    assert sequence.parse_opts(["leak:--settle 2 --seconds 10", "zero:--seconds 8"]) == {
+        "leak": ["--settle", "2", "--seconds", "10"],
+        "zero": ["--seconds", "8"],
+    }
+    with pytest.raises(PneumaError, match="CHECK one of scan, calibration, zero, gain, charge, leak"):
+        sequence.parse_opts(["lek:--seconds 3"])
+    assert sequence.parse_skip("gain, leak") == {"gain", "leak"}
+    with pytest.raises(PneumaError, match="--skip gian: expected checks from scan"):
+        sequence.parse_skip("gian")
+    ns = sequence.step_args(sequence.STEPS[-1], ["--pressure", "2", "--yes", "--seconds", "10"])
+    assert (ns.check, ns.pressure, ns.yes, ns.seconds) == ("leak", 2.0, True, 10.0)
+
+
+def run_day(tmp_path: Path, *faults: str) -> tuple[int, dict[str, dict]]:
+    """tools/bench_day.py --quick on a fresh board; its exit code and each step's report by step."""
+    out = tmp_path / "bench"
+    code = bench_day().main(["--quick", "--out", str(out), "--", *faults])
+    (summary_path,) = out.rglob("*_all.json")
+    summary = json.loads(summary_path.read_text())
+    reports = {step: json.loads(Path(paths[0]).read_text()) for step, paths in summary["data"]["reports"].items()}
+    return code, {"all": summary, **reports}
+
+
+def failed(report: dict) -> set[tuple[str, str]]:
+    return {(c["subject"], c["quantity"]) for c in report["checks"] if c["verdict"] == "FAIL"}
+
+
+def test_a_healthy_rig_passes_every_step(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code, reports = run_day(tmp_path)
+    assert code == 0, capsys.readouterr().out[-3000:]
+    assert [c["subject"] for c in reports["all"]["checks"]] == list(sequence.NAMES)
+    assert all(c["verdict"] == "PASS" for c in reports["all"]["checks"])
+    assert all(not failed(r) for r in reports.values())
+    assert (tmp_path / "bench" / "latest-charge.json").exists()  # the charge passed: host record reads it
+    assert capsys.readouterr().out.rstrip().endswith("bench all: PASS (6 checks)")
+
+
+def test_a_faulty_rig_fails_each_step_naming_its_faults(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # each fault at twice (or more) its limit: a DAC gone, P3 reading 1.2 psi high (zero limit 0.6),
+    # P2's span 4 % high (gain limit 2 %), P4 leaking with tau 615 s (limit 1231 s)
+    faults = ("--missing", "0x61", "--sensor-offset", "3:1.2", "--sensor-gain", "2:1.04", "--leak", "4:615")
+    code, reports = run_day(tmp_path, *faults)
+    assert code == 1
+    assert failed(reports["scan"]) == {("0x61", "MCP4725, segment 3 regulator")}
+    assert failed(reports["zero"]) == {("P3", "zero offset")}
+    assert failed(reports["gain"]) == {("P2", "gain error"), ("P3", "fitted zero")}
+    assert failed(reports["charge"]) == {("P2", "P0 reached"), ("P3", "P0 reached")}  # they read wrong
+    assert failed(reports["leak"]) == {("P4", "leak rate"), ("P4", "time constant")}
+    assert {c["subject"]: c["verdict"] for c in reports["all"]["checks"]} == {
+        "scan": "FAIL",
+        "calibration": "PASS",
+        "zero": "FAIL",
+        "gain": "FAIL",
+        "charge": "FAIL",
+        "leak": "FAIL",
+    }
+    last = capsys.readouterr().out.rstrip().splitlines()[-1]
+    assert last == "bench all: FAIL (5 of 6 checks: charge, gain, leak, scan, zero)"
