@@ -120,7 +120,7 @@ def test_training_on_the_virtual_rig(trained) -> None:
 
 def test_the_firmware_streams_the_emulated_theta_frame_by_frame(trained, board: list[str]) -> None:
     _, _, r = trained
-    second = run_trial(board, "native", circular_trial(0.5, 40.5), topology="sealed", p0_psi=2.0, seed=6, limit_s=240.0)
+    second = run_trial(board, "native", circular_trial(0.5, 25.5), topology="sealed", p0_psi=2.0, seed=6, limit_s=240.0)
     info = second.info.fields
     assert info["weights_hash"] == r.fixed.hash, "the board runs the generated header"
     assert second.frames[0].fields["code"] == wire.EventCode.boot and second.frames[0].fields["arg"] == 0
