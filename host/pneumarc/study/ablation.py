@@ -8,8 +8,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from sklearn.linear_model import Ridge
-from sklearn.preprocessing import StandardScaler
 
 from pneumarc.errors import PneumaError
 from pneumarc.study.metrics import memory_from_r2
@@ -60,6 +58,9 @@ def reference_scores(
     """The same scores the straightforward way: for each subset, StandardScaler + Ridge(alpha)
     fitted on its columns of the training rows, predicting the test rows, scored by NMSE; MC
     by one multi-target fit of every delayed input (a Ridge fit is column by column)."""
+    from sklearn.linear_model import Ridge  # here: scikit-learn is 2 s of every `host` start
+    from sklearn.preprocessing import StandardScaler
+
     out = []
     for s in sets if sets is not None else all_subsets():
         e = mc = None

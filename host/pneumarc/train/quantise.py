@@ -9,7 +9,6 @@ from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from scipy.linalg import solve_triangular
 
 from pneumarc.calibration import Calibration
 from pneumarc.errors import PneumaError
@@ -202,6 +201,8 @@ def _error_feedback(target: np.ndarray, moments: np.ndarray) -> tuple[np.ndarray
     # unit = R Rᵀ with R upper (the Cholesky factor of the index-reversed matrix, reversed back), so
     # unit⁻¹ = Uᵀ U with U = R⁻¹ upper: the factor OPTQ needs, without inverting `unit` itself
     r = np.linalg.cholesky(unit[::-1, ::-1])[::-1, ::-1]
+    from scipy.linalg import solve_triangular  # here: scipy is 0.4 s of every `host` start
+
     u = solve_triangular(r, np.eye(n), lower=False) / scale[None, :]
     w = np.array(target, dtype=float)
     q = np.zeros(n, dtype=np.int64)

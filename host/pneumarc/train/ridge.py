@@ -13,8 +13,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from sklearn.linear_model import Ridge
-from sklearn.preprocessing import StandardScaler
 
 from pneumarc.errors import PneumaError
 
@@ -146,6 +144,10 @@ def fit(
         raise PneumaError(f"--alpha {alpha}: expected a finite value >= 0")
     if len(theta) < 2:
         raise PneumaError(f"{len(theta)} training samples: too few to fit")
+    # scikit-learn is imported here, not with the module: it is 2 s of every `host` start.
+    from sklearn.linear_model import Ridge
+    from sklearn.preprocessing import StandardScaler
+
     scaler = StandardScaler(copy=not overwrite)
     z = scaler.fit_transform(features)
     ridge = Ridge(alpha=alpha, fit_intercept=True, copy_X=not overwrite)
