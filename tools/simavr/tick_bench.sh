@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # One firmware tick's CPU work on AVR under simavr: cycles, microseconds at 16 MHz and share
-# of the 10 ms tick, for the atmega2560 and the atmega328p, built with Debian's avr-gcc -Os
+# of the 10 ms tick, for the atmega2560 and the atmega328p, built with Debian's avr-gcc -Os -flto
 # (no Arduino core). Called by bench.sh; runs on its own too:
 #
 #   bash tools/simavr/tick_bench.sh
@@ -54,7 +54,9 @@ BROKEN=0
 for mcu in "${BOARDS[@]}"; do
   elf="$WORK/tick_bench_$mcu.elf"
   log="$WORK/tick_bench_$mcu.log"
-  if ! avr-g++ -mmcu="$mcu" -DF_CPU=16000000UL -std=gnu++14 -Os -Wall -Wextra -Werror \
+  # -flto and --gc-sections as the Arduino core builds the real image (the 328p's bench image
+  # does not fit its 32 KiB without them); the measured calls are noinline, so their bounds hold.
+  if ! avr-g++ -mmcu="$mcu" -DF_CPU=16000000UL -std=gnu++14 -Os -Wall -Wextra -Werror -flto \
     -ffunction-sections -fdata-sections -Wl,--gc-sections \
     -I"$CORE" -Ifirmware/include -Itools/simavr \
     tools/simavr/tick_bench_main.cpp "$CORE"/*.cpp "$CORE"/*.S -o "$elf"; then
