@@ -237,11 +237,16 @@ def test_the_mega_image_runs_a_whole_period_on_the_twin(avr_default: list[str]) 
     assert t.link.seq_gaps == 0 and t.link.duplicates == 0 and t.link.reboots == 0, t.link
     assert all((b.seq - a.seq) % wire.SEQ_MODULUS == 1 for a, b in zip(frames, frames[1:], strict=False))
 
-    # Exactly one telemetry frame per 10 ms tick: 100 in each simulated second.
+    # Exactly one telemetry frame per 10 ms tick: 100 in each simulated second from the first tick
+    # (the grid starts after begin()'s boot work, the bus scan and the weights check, on the next
+    # multiple of the period).
     times = np.array([f.time_us for f in tel])
+    assert times[0] % TICK_US == 0 and times[0] <= 3 * TICK_US, f"first tick at {times[0]} us"
     assert times[-1] >= 10_500_000, "at least 10 s of telemetry"
     assert np.all(np.diff(times) == TICK_US)
-    per_second = [int(np.sum((times >= s * 1_000_000) & (times < (s + 1) * 1_000_000))) for s in range(10)]
+    per_second = [
+        int(np.sum((times >= times[0] + s * 1_000_000) & (times < times[0] + (s + 1) * 1_000_000))) for s in range(10)
+    ]
     assert per_second == [100] * 10
 
     # The waveform: Eq. 4 within one code, from the first frame that says it runs, for a whole period.

@@ -99,6 +99,7 @@ TEST(Firmware, TicksAtOneHundredHertzWithConsecutiveSequenceNumbers) {
   }
   const auto tf = rig.link.of(wire::FrameType::kTelemetry);
   for (size_t i = 1; i < tf.size(); ++i) EXPECT_EQ(tf[i].header.timeUs - tf[i - 1].header.timeUs, 10000u);
+  EXPECT_EQ(tf[0].header.timeUs, 10000u);  // the grid is on multiples of the period from reset
   EXPECT_GE(rig.link.of(wire::FrameType::kStats).size(), 1u);
   EXPECT_EQ(t.back().adcCounts[0], 3000);  // P1 = ADC 0 AIN0
   EXPECT_EQ(t.back().adcCounts[3], 3300);  // P4 = ADC 0 AIN3
@@ -436,6 +437,23 @@ TEST(Firmware, AStalePouchFlagsTheReadoutForAWholeWindow) {
   ASSERT_LT(firstStale, t.size());
   EXPECT_EQ(lastDegraded - firstStale + 1, 20u + (t[firstStale + 1].faults & wire::faults_bit::kPouch5Stale ? 1 : 0));
   EXPECT_FALSE(t.back().status & wire::status_bit::kReadoutDegraded);
+}
+
+TEST(Firmware, TheTickGridIsOnMultiplesOfThePeriodWhateverBeginCost) {
+  // begin() ends at some time after reset (bus scan, weights check): the first slot is the next
+  // multiple of the period, not that moment, so every board ticks at the same device times.
+  for (uint32_t startUs : {0u, 1u, 8999u, 9000u, 123456u}) {  // the rig's clock starts at 1000
+    Rig rig;
+    rig.clock.advance(startUs);
+    ASSERT_EQ(rig.fw.begin(), Status::kOk);
+    const uint32_t ready = rig.clock.nowUs();
+    rig.run(50000);
+    const auto tf = rig.link.of(wire::FrameType::kTelemetry);
+    ASSERT_FALSE(tf.empty());
+    EXPECT_EQ(tf[0].header.timeUs % 10000u, 0u) << startUs;
+    EXPECT_GE(tf[0].header.timeUs, ready) << startUs;
+    EXPECT_LT(tf[0].header.timeUs - ready, 10000u) << startUs;
+  }
 }
 
 TEST(Firmware, TheEepromBusyWindowSurvivesTheClockWrap) {

@@ -85,8 +85,10 @@ Status Firmware::begin() {
   zeroDacEeproms();
   // The schedule starts when begin() is done: the weights check, the bus scan and the DAC set-up
   // above take about 10 ms on the AVR, and a grid started at entry would make the first tick late.
+  // Its slots lie on multiples of the period from reset: the first at the next one after now, so
+  // tick times are the same on every board whatever begin() cost (the scan, the weights hash).
   const uint32_t readyUs = clock_.nowUs();
-  scheduler_.begin(readyUs, periodUs);
+  scheduler_.begin(readyUs + (periodUs - readyUs % periodUs) % periodUs, periodUs);
   watchdog_.feed(readyUs);
   if (!budgetOk_) sendEvent(wire::EventCode::kTickBudgetExceeded, acquisitionUs_);
   tx_.drain(link_);
