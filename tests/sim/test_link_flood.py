@@ -2,7 +2,7 @@
 
 The host writes one command back to back for 2 s of device time, as fast as 115200 baud 8N1
 carries it: ping, get_info or get_stats (11 bytes each: 7-byte header, no payload, 2-byte CRC, one
-COBS byte and the delimiter, from shared/wire_format.json), answered by an 18-byte ack, a 49-byte
+COBS byte and the delimiter, from shared/wire_format.json), answered by an 18-byte ack, a 77-byte
 info and a 71-byte stats frame; or set_pressures (7 + 10 + 2 + 1 + 1 = 21 bytes), acked. The line
 cannot answer them all: the firmware must keep telemetry (35 bytes every 10 ms) and the stats frame
 (71 bytes a second) and drop the replies that do not fit, counting them in stats.replies_dropped.
@@ -30,7 +30,7 @@ SET_PRESSURES_PAYLOAD = struct.pack("<3HI", 1000, 2000, 3000, 0)  # 1, 2, 3 psi 
 # command: (its wire bytes, its reply, the reply's wire bytes)
 FLOODS = {
     "ping": (11, "ack", 18),
-    "get_info": (11, "info", 49),
+    "get_info": (11, "info", 77),  # protocol 3: 66-byte payload
     "get_stats": (11, "stats", 71),
     "set_pressures": (21, "ack", 18),
 }
@@ -160,7 +160,10 @@ def test_dropped_replies_are_counted_and_add_up_with_the_replies(flood: Flood) -
     assert s["ticks_overrun"] == s["ticks_missed"] == 0, f"{flood}: the flood cost ticks"
     assert s["replies_dropped"] > 0
     assert got + s["replies_dropped"] == flood.sent
-    # The replies use the line's spare capacity: no more than it leaves, and most of it.
+    # The replies use the line's spare capacity: no more than it leaves, and most of it. The
+    # firmware's link credit (115 bytes a tick, held up to two ticks) carries over between ticks,
+    # so what a tick leaves after its telemetry is not lost when the next reply does not fit it:
+    # the bound is the same share of the spare bytes whatever the reply's length.
     spare = (LINK_BYTES_PER_S - 100 * TELEMETRY_BYTES - STATS_BYTES) / reply_bytes * FLOOD_S
     assert 0.75 * spare <= got <= spare + 10, f"{flood}: {got} replies, the spare line carries {spare:.0f}"
 
