@@ -7,8 +7,10 @@ nano-psi per count (:func:`offset_to_mcounts`, :func:`gain_to_npsi` and back).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field, replace
+import reprlib
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, field, fields, replace
+from numbers import Real
 from typing import Any
 
 import numpy as np
@@ -32,6 +34,28 @@ OFFSET_MCOUNTS_MIN, OFFSET_MCOUNTS_MAX = -32768 * MCOUNTS_PER_COUNT, 32767 * MCO
 """An offset is a count the ADS1115 can return (i16), in milli-counts."""
 GAIN_NPSI_MAX = 2**32 - 1
 """The record's gain is a u32 of nano-psi per count: at most 4.29 psi per count; 0 means not fitted."""
+
+
+_LISTS = {
+    "sensor_offset_counts": (POUCHES, "P1..P5"),
+    "sensor_gain_psi_per_count": (POUCHES, "P1..P5"),
+    "dac_offset_codes": (3, "the regulators of segments 2..4"),
+    "dac_gain_codes_per_psi": (3, "the regulators of segments 2..4"),
+    "segment_offset_counts": (SEGMENT_SENSORS, "S2..S4"),
+    "segment_gain_psi_per_count": (SEGMENT_SENSORS, "S2..S4"),
+    "fitted": (CHANNELS, ", ".join(CHANNEL_NAMES)),
+}
+"""The list fields of :class:`Calibration`'s dict: how many values each has, and which channels they are."""
+
+
+def _finite(v: Any) -> bool:
+    """A number (not a flag) that is not NaN or infinite, and that a float can hold."""
+    if isinstance(v, bool) or not isinstance(v, Real):
+        return False
+    try:
+        return math.isfinite(v)
+    except OverflowError:
+        return False
 
 
 def lsb_volts(pga: int) -> float:
@@ -168,12 +192,35 @@ class Calibration:
         return out
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> Calibration:
-        kwargs: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
-        try:
-            return cls(**kwargs)
-        except TypeError as e:
-            raise PneumaError(f"calibration: {e}") from e
+    def from_dict(cls, d: Mapping[str, Any]) -> Calibration:
+        """From :meth:`to_dict`'s dict (one without the segment sensors or ``fitted``, as older trials
+        have, gets the defaults); a one-line PneumaError naming the field for an unknown field, a
+        list of the wrong length, a number that is not finite, a flag that is not true or false."""
+        if not isinstance(d, Mapping):
+            raise PneumaError(f"calibration: expected an object of fields, got {type(d).__name__}")
+        known = [f.name for f in fields(cls)]
+        unknown = [str(k) for k in d if k not in known]
+        if unknown:
+            raise PneumaError(f"calibration: unknown field {', '.join(unknown)} (expected {', '.join(known)})")
+        kwargs: dict[str, Any] = {}
+        for name, value in d.items():
+            if name == "source":
+                if not isinstance(value, str):
+                    raise PneumaError(f"calibration: source must be text, got {reprlib.repr(value)}")
+                kwargs[name] = value
+                continue
+            length, kind = _LISTS[name]
+            if not isinstance(value, (list, tuple)) or len(value) != length:
+                got = f"{len(value)} values" if isinstance(value, (list, tuple)) else reprlib.repr(value)
+                raise PneumaError(f"calibration: {name} must be a list of {length} ({kind}), got {got}")
+            for i, v in enumerate(value):
+                if name == "fitted":
+                    if not isinstance(v, (bool, np.bool_)):
+                        raise PneumaError(f"calibration: fitted[{i}] must be true or false, got {reprlib.repr(v)}")
+                elif not _finite(v):
+                    raise PneumaError(f"calibration: {name}[{i}] must be a finite number, got {reprlib.repr(v)}")
+            kwargs[name] = tuple(value)
+        return cls(**kwargs)
 
     def to_dict(self) -> dict[str, Any]:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}

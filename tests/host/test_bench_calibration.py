@@ -5,6 +5,7 @@ trial's psi and named in its metadata; a channel written without a commit reads 
 
 from __future__ import annotations
 
+import argparse
 import binascii
 import io
 import json
@@ -12,6 +13,7 @@ import struct
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
@@ -120,6 +122,14 @@ def test_a_stored_record_reads_back_after_a_reset_and_calibrates_a_trial(rig: Ri
     code, _, _ = bench(capsys, rig, tmp_path, "--export", str(tmp_path / "again.json"))
     assert json.loads((tmp_path / "again.json").read_text())["board"]["serial"] == serial + 1  # the next fit counts up
 
+    # The trial's own metadata, as host record wrote it: the fit date is its calibration_board's, not today's.
+    code, out, err = bench(capsys, rig, tmp_path, "--import", str(tmp_path / "t.json"), "--yes")
+    assert code == 0, out + err
+    code, _, _ = bench(capsys, rig, tmp_path, "--export", str(tmp_path / "from_trial.json"))
+    from_trial = json.loads((tmp_path / "from_trial.json").read_text())
+    assert from_trial["board"]["unix_s"] == FIT_DATE and from_trial["board"]["serial"] == serial + 2
+    assert [(c["offset_mcounts"], c["gain_npsi_per_count"]) for c in from_trial["stored"]["channels"]] == channels
+
 
 def test_an_uncommitted_channel_is_corrupt_and_an_erased_record_is_nominal_loudly(
     rig: RigRun, capsys, tmp_path, monkeypatch
@@ -177,6 +187,26 @@ def test_import_reads_an_export_or_a_trials_metadata_with_the_fit_date(tmp_path)
             "calibration P3: offset 40000 counts is outside",
         ),
         ({"colour": "blue"}, "calibration: "),
+        ({"fitted": [True] * 5}, "calibration: fitted must be a list of 8 (P1, P2, P3, P4, P5, S2, S3, S4), got 5"),
+        ({"fitted": [1, 1, 1, 1, 1, 0, 1, 0]}, "calibration: fitted[0] must be true or false, got 1"),
+        (
+            {"sensor_gain_psi_per_count": ["1.4e-3"] * 5},
+            "calibration: sensor_gain_psi_per_count[0] must be a finite number, got '1.4e-3'",
+        ),
+        (
+            {"segment_gain_psi_per_count": [1.4e-3, 1e-3, float("nan")]},  # S4, not fitted: to_record never reads it
+            "calibration: segment_gain_psi_per_count[2] must be a finite number, got nan",
+        ),
+        ({"dac_gain_codes_per_psi": [136.5, float("inf"), 136.5]}, "dac_gain_codes_per_psi[1] must be a finite number"),
+        (
+            {"segment_offset_counts": [2666.0, 1000.0]},
+            "calibration: segment_offset_counts must be a list of 3 (S2..S4)",
+        ),
+        (
+            {"sensor_offset_counts": 2700.0},
+            "calibration: sensor_offset_counts must be a list of 5 (P1..P5), got 2700.0",
+        ),
+        ({"source": 7}, "calibration: source must be text, got 7"),
     ],
 )
 def test_import_refuses_what_the_record_cannot_hold_in_one_line(tmp_path, edit: dict, message: str) -> None:
@@ -188,3 +218,88 @@ def test_import_refuses_what_the_record_cannot_hold_in_one_line(tmp_path, edit: 
     with pytest.raises(PneumaError) as e:
         load_calibration_file(path)[0].to_record()
     assert message in str(e.value) and "\n" not in str(e.value)
+
+
+def test_import_takes_the_fit_date_from_a_trials_calibration_board(tmp_path) -> None:
+    """A trial's metadata keeps ``calibration`` (Calibration.to_dict) and, beside it at the top level,
+    ``calibration_board`` (DeviceInfo.calibration_board), as record/session.py writes them."""
+    from pneumarc.bench.calibration_cmd import load_calibration_file
+    from pneumarc.device import DeviceInfo
+
+    fitted = {k: v for k, v in json.loads(calibration_file(tmp_path / "fit.json").read_text()).items() if k != "board"}
+    for status, code, expected in (("valid", 0, FIT_DATE), ("corrupt", 2, None)):
+        info = DeviceInfo(
+            {"calibration_status": code, "calibration_serial": 3, "calibration_unix_s": FIT_DATE, "calibration_crc": 1}
+        )
+        trial = tmp_path / f"{status}.json"
+        trial.write_text(
+            json.dumps(
+                {"trial": {"topology": "sealed"}, "calibration": fitted, "calibration_board": info.calibration_board()}
+            )
+        )
+        cal, unix_s = load_calibration_file(trial)
+        assert unix_s == expected, status
+        assert cal.sensor_offset_counts == tuple(OFFSETS) and cal.fitted == (True,) * 5 + (False, True, False)
+
+
+class PromptBoard:
+    """Stands in for the Device at a --reset question: each poll waits its timeout and brings one
+    telemetry frame of a clock 50 ms on; the pings it is asked for are counted."""
+
+    url = "socket://prompt-board"
+
+    def __init__(self) -> None:
+        self.time_us, self.pings = 0, 0
+
+    def poll(self, timeout: float = 0.05, *_args, **_kwargs):
+        time.sleep(timeout)
+        self.time_us += 50_000
+        return [(0.0, SimpleNamespace(type="telemetry", time_us=self.time_us))]
+
+    def keep_alive(self, *_args, **_kwargs) -> None:
+        self.pings += 1
+
+
+@pytest.mark.parametrize(
+    ("answer", "refusal"),
+    [
+        ("y\n", None),
+        ("n\n", "not confirmed: the record is as it was (--yes skips the question)"),
+        (EOFError(), "not confirmed (no answer at the prompt (end of input): erase the calibration record"),
+    ],
+)
+def test_reset_asks_while_the_board_is_kept_alive(answer, refusal: str | None, monkeypatch, capsys) -> None:
+    from pneumarc.bench import board_calibration
+    from pneumarc.bench.board_calibration import BoardChannel, BoardRecord
+    from pneumarc.bench.calibration_cmd import measure_with
+    from pneumarc.errors import PneumaError
+
+    erased = BoardRecord("missing", 0, 0, 0, tuple(BoardChannel(i, -1, 0xFFFFFFFF) for i in range(8)), 4)
+    valid = BoardRecord("valid", 4, FIT_DATE, 0x1A2B, tuple(BoardChannel(i, 2_700_000, 1_400_000) for i in range(8)), 4)
+    erases: list[object] = []
+    monkeypatch.setattr(board_calibration, "read_record", lambda device: valid)
+    monkeypatch.setattr(board_calibration, "erase_calibration", lambda device: erases.append(device) or erased)
+    prompts: list[str] = []
+    board = PromptBoard()
+
+    def slow_operator(prompt: str) -> str:
+        prompts.append(prompt)
+        time.sleep(0.6)  # more than a 1 s watchdog's quarter, twice over
+        pings.append(board.pings)
+        if isinstance(answer, BaseException):
+            raise answer
+        return answer
+
+    pings: list[int] = []
+    args = argparse.Namespace(reset=True, import_file=None, export=None, yes=False)
+    if refusal is None:
+        report, _ = measure_with(slow_operator)(board, args)  # type: ignore[arg-type]
+        assert erases == [board] and report.data["action"] == "reset"
+    else:  # no, or the end of input: nothing is erased
+        with pytest.raises(PneumaError) as e:
+            measure_with(slow_operator)(board, args)  # type: ignore[arg-type]
+        assert str(e.value).startswith(refusal) and "\n" not in str(e.value)
+        assert erases == []
+    assert prompts == ["erase the calibration record (serial 4) of the board on socket://prompt-board? [y/N] "]
+    assert pings[0] >= 3  # pinged while the operator was still thinking (every poll, 50 ms)
+    capsys.readouterr()

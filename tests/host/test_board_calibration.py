@@ -5,6 +5,7 @@ Device.request against a scripted board."""
 
 from __future__ import annotations
 
+import binascii
 import math
 import queue
 import time
@@ -14,7 +15,7 @@ import numpy as np
 import pytest
 
 from pneumarc import wire
-from pneumarc.bench.board_calibration import BoardChannel, BoardRecord
+from pneumarc.bench.board_calibration import BoardChannel, BoardRecord, write_calibration
 from pneumarc.calibration import (
     Calibration,
     gain_to_npsi,
@@ -252,3 +253,119 @@ def test_no_reply_of_the_type_asked_for_times_out_naming_it() -> None:
     with pytest.raises(PneumaError, match="no calibration answering get_calibration from scripted:// within 0.1 s"):
         device.request("get_calibration", "calibration", timeout=0.1, channel=0)
     assert [f.type for _, f in device.poll(0.0)] == ["ack"]
+
+
+# --- write_calibration against a scripted firmware that keeps a record ---------------------------------------
+def hand_record_crc(serial: int, unix_s: int, channels: list[tuple[int, int]]) -> int:
+    """eeprom_layout.md by hand: "PC", version 1, 8 channels, serial, date, then (i32 offset, u32 gain) per
+    channel, all little-endian; CRC-16/CCITT-FALSE (binascii.crc_hqx from 0xFFFF) over those 76 bytes."""
+    body = b"\x50\x43\x01\x08" + serial.to_bytes(4, "little") + unix_s.to_bytes(4, "little")
+    for offset, gain in channels:
+        body += offset.to_bytes(4, "little", signed=True) + gain.to_bytes(4, "little")
+    assert len(body) == 76
+    return binascii.crc_hqx(body, 0xFFFF)
+
+
+class RecordBoard:
+    """A firmware's calibration record as eeprom_layout.md writes it: set_calibration stores a channel,
+    commit_calibration seals serial, date and CRC; its info frame goes on reporting the record as last
+    checked for ``lag`` answers after the commit (the bytes still landing). ``fault``: ``date`` stores
+    a date a day later than sent, ``stale_crc`` goes on reporting the previous record's CRC."""
+
+    def __init__(self, *, serial: int = 0, unix_s: int = 0, channels=None, fault: str = "", lag: int = 2) -> None:
+        self.channels = list(channels or [(-1, 0xFFFFFFFF)] * 8)  # erased bytes 0xFF: i32 -1, u32 0xFFFFFFFF
+        self.serial, self.unix_s = serial, unix_s
+        self.valid = channels is not None
+        self.crc = hand_record_crc(serial, unix_s, self.channels) if self.valid else 0
+        self.fault, self.lag, self.landing = fault, lag, 0
+
+    def info(self) -> dict:
+        return {
+            **_info().fields,
+            "adc_pga": 0,
+            "calibration_status": 0 if self.valid else 1,
+            "calibration_serial": self.serial if self.valid else 0,
+            "calibration_unix_s": self.unix_s if self.valid else 0,
+            "calibration_crc": self.crc if self.valid else 0,
+        }
+
+    def script(self, sent: wire.Frame) -> list[wire.Frame]:
+        f = sent.fields
+        if sent.type == "get_info":
+            if self.landing:
+                self.landing -= 1
+                return [device_frame("info", **self.checked)]
+            return [device_frame("info", **self.info())]
+        if sent.type == "get_calibration":
+            offset, gain = self.channels[f["channel"]]
+            status = 0 if self.valid else 1
+            fields = {"status": status, "serial": self.serial, "unix_s": self.unix_s}
+            return [
+                device_frame(
+                    "calibration", channel=f["channel"], offset_mcounts=offset, gain_npsi_per_count=gain, **fields
+                )
+            ]
+        if sent.type == "set_calibration":
+            self.channels[f["channel"]] = (f["offset_mcounts"], f["gain_npsi_per_count"])
+            return [answer(sent, "ack")]
+        if sent.type == "commit_calibration":
+            self.checked, self.landing = self.info(), self.lag
+            old_crc = self.crc
+            self.serial, self.unix_s = f["serial"], f["unix_s"] + (86_400 if self.fault == "date" else 0)
+            self.valid = True
+            self.crc = (
+                old_crc if self.fault == "stale_crc" else hand_record_crc(self.serial, self.unix_s, self.channels)
+            )
+            return [answer(sent, "ack")]
+        return [answer(sent, "error", wire.ErrorCode.channel_out_of_range)]
+
+
+# P1 and S3 fitted: their numbers as stored, every other channel nominal offset and gain 0 (not fitted).
+STORED = [(2_700_125, 1_400_000)] + [(NOMINAL_MCOUNTS, 0)] * 5 + [(1_000_000, 1_000_000), (NOMINAL_MCOUNTS, 0)]
+BEFORE = [(2_600_000, 1_300_000)] * 8
+
+
+def fitted_p1_s3() -> Calibration:
+    return Calibration.nominal(0).with_channel(0, 2700.125, 1.4e-3).with_channel(6, 1000.0, 1e-3)
+
+
+def test_a_written_record_is_checked_for_its_channels_date_and_the_crc_computed_on_the_host() -> None:
+    board = RecordBoard(serial=4, unix_s=DEC_21_2026 - 86_400, channels=BEFORE)
+    device, link = scripted_device(board.script)
+    record = write_calibration(device, fitted_p1_s3(), unix_s=DEC_21_2026)
+    assert (record.status, record.serial, record.unix_s) == ("valid", 5, DEC_21_2026)  # the next serial
+    assert record.crc == hand_record_crc(5, DEC_21_2026, STORED)
+    assert [(c.offset_mcounts, c.gain_npsi_per_count) for c in record.channels] == STORED
+    assert link.sent.count("set_calibration") == 8 and link.sent.count("commit_calibration") == 1
+    assert link.sent.index("commit_calibration") > link.sent.index("set_calibration") + 7
+
+
+@pytest.mark.parametrize(
+    ("fault", "message"),
+    [
+        ("date", f"reads back dated {DEC_21_2026 + 86_400}, not the {DEC_21_2026} sent"),
+        (
+            "stale_crc",
+            f"has CRC 0x{hand_record_crc(4, DEC_21_2026 - 86_400, BEFORE):04X}, not the "
+            f"0x{hand_record_crc(5, DEC_21_2026, STORED):04X} of what was sent",
+        ),
+    ],
+)
+def test_a_record_that_reads_back_another_date_or_crc_is_refused(fault: str, message: str) -> None:
+    board = RecordBoard(serial=4, unix_s=DEC_21_2026 - 86_400, channels=BEFORE, fault=fault)
+    device, _ = scripted_device(board.script)
+    with pytest.raises(PneumaError) as e:
+        write_calibration(device, fitted_p1_s3(), unix_s=DEC_21_2026)
+    assert message in str(e.value) and "\n" not in str(e.value)
+
+
+def test_the_serial_of_the_boards_valid_record_is_refused_before_anything_is_written() -> None:
+    # Same serial, date and channels: the old record would pass every check while the new bytes still land.
+    board = RecordBoard(serial=7, unix_s=DEC_21_2026, channels=STORED)
+    device, link = scripted_device(board.script)
+    with pytest.raises(PneumaError, match="calibration serial 7 is the serial of the board's record now"):
+        write_calibration(device, fitted_p1_s3(), serial=7, unix_s=DEC_21_2026)
+    assert "set_calibration" not in link.sent and "commit_calibration" not in link.sent
+    erased = RecordBoard(serial=7)  # no valid record: its stored serial 7 cannot pass for a new one
+    device, _ = scripted_device(erased.script)
+    assert write_calibration(device, fitted_p1_s3(), serial=7, unix_s=DEC_21_2026).serial == 7

@@ -5,11 +5,13 @@
 
 from __future__ import annotations
 
+import struct
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from pneumarc import wire
 from pneumarc.calibration import CHANNEL_NAMES, CHANNELS, Calibration
 from pneumarc.device import Device, DeviceInfo, utc_text
 from pneumarc.errors import PneumaError
@@ -21,6 +23,21 @@ SETTLE_S = 3.0
 """How long, after commit or erase, the info frame may take to show the new record."""
 ERASED_U32 = 0xFFFFFFFF
 """A u32 of erased EEPROM (0xFF bytes): a serial that was never written."""
+MAGIC = b"PC"
+LAYOUT_VERSION = 1
+
+
+def record_bytes(serial: int, unix_s: int, channels: Sequence[tuple[int, int]]) -> bytes:
+    """Bytes 0..75 of the record as ``shared/eeprom_layout.md`` lays them out (little-endian):
+    magic, layout version, channel count, serial, date, then ``(offset_mcounts, gain_npsi_per_count)``
+    per channel."""
+    head = MAGIC + bytes([LAYOUT_VERSION, len(channels)]) + struct.pack("<II", serial, unix_s)
+    return head + b"".join(struct.pack("<iI", offset, gain) for offset, gain in channels)
+
+
+def record_crc(serial: int, unix_s: int, channels: Sequence[tuple[int, int]]) -> int:
+    """The record's CRC (bytes 76..77): CRC-16/CCITT-FALSE, the wire's, over :func:`record_bytes`."""
+    return wire.crc16(record_bytes(serial, unix_s, channels))
 
 
 @dataclass(frozen=True)
@@ -159,8 +176,10 @@ def write_calibration(
 ) -> BoardRecord:
     """Stores ``calibration`` as the board's record: set_calibration per channel (a channel that
     is not fitted as gain 0), then commit_calibration with ``serial`` (default: the previous one
-    plus 1) and ``unix_s`` (default: now); waits for the info frame to show it valid and returns
-    it read back. Range errors come before anything is written."""
+    plus 1) and ``unix_s`` (default: now); waits for the info frame to show it valid with that
+    serial, and returns it read back once its channels, date and CRC (computed here of what was
+    sent) are the ones sent. Range errors, and a serial the board's valid record has already
+    (its info frame would pass the check before the new bytes land), come before anything is written."""
     channels = calibration.to_record()
     if not any(gain for _, gain in channels):
         raise PneumaError("nothing to store: every channel of this calibration is nominal (none is fitted)")
@@ -170,6 +189,11 @@ def write_calibration(
     for name, value in (("serial", serial), ("date", unix_s)):
         if not 0 <= value <= ERASED_U32:
             raise PneumaError(f"calibration {name} {value}: the record stores a u32 (0..{ERASED_U32})")
+    if previous.valid and serial == previous.serial:
+        raise PneumaError(
+            f"calibration serial {serial} is the serial of the board's record now: the new record could not be "
+            "told from it once written (give another serial, or none to count up)"
+        )
     for ch, (offset_mcounts, gain_npsi) in enumerate(channels):
         device.request(
             "set_calibration",
@@ -187,6 +211,14 @@ def write_calibration(
         bad = [CHANNEL_NAMES[i] for i, (a, b) in enumerate(zip(stored, channels, strict=True)) if a != b]
         raise PneumaError(
             f"the board's record reads back different for {', '.join(bad)} (status {info.calibration_status})"
+        )
+    if record.unix_s != unix_s:
+        raise PneumaError(f"the board's record serial {serial} reads back dated {record.unix_s}, not the {unix_s} sent")
+    crc = record_crc(serial, unix_s, channels)
+    if record.crc != crc:
+        raise PneumaError(
+            f"the board's record serial {serial} has CRC 0x{record.crc:04X}, not the 0x{crc:04X} of what was sent "
+            "(shared/eeprom_layout.md): it does not hold the record written"
         )
     return record
 

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from pneumarc.bench import board_calibration as _board
+from pneumarc.bench.operator import ask_while_alive
 from pneumarc.bench.report import BenchReport, Check, Figure, format_table
 from pneumarc.bench.session import EXIT_CODES, add_bench_arguments, run_check
 from pneumarc.calibration import Calibration
@@ -26,18 +27,23 @@ segment sensors). One of:
   --reset        erase it (asks first unless --yes): the host then uses the nominal calibration;
   --export FILE  write it as JSON: the calibration the host uses (as in a trial's metadata), the
                  board's status, serial, date and CRC, and the channels as stored;
-  --import FILE  store the fitted channels of such a file (or of a trial's "calibration") on this
-                 board, with the next serial and the file's fit date (asks first unless --yes).
+  --import FILE  store the fitted channels of such a file (or of a trial's metadata, or a flash.json)
+                 on this board, with the next serial and the file's fit date (asks first unless --yes).
 The record's status is a row of its own: valid PASS; missing (none stored) SKIP, the host uses the
 nominal numbers; corrupt or unsupported_version FAIL: a record was there and cannot be trusted."""
 
-Ask = Callable[[str], bool]
+Ask = Callable[[str], str]
+"""Shows a prompt, returns the operator's line (None: the terminal's, :func:`ask_while_alive`'s own)."""
 
 
-def ask_stdin(question: str) -> bool:
-    """``question [y/N]`` on stderr, the answer from stdin; end of input is no."""
-    print(f"{question} [y/N] ", end="", file=sys.stderr, flush=True)
-    answer = sys.stdin.readline()
+def confirmed(device: Device, ask: Ask | None, question: str) -> bool:
+    """``question [y/N]`` answered yes, asked through :func:`ask_while_alive`, so the board is kept
+    alive (its watchdog would trip and its telemetry pile up while the operator thinks). No
+    answer (the end of input, or the link lost meanwhile) is a PneumaError: nothing was written."""
+    try:
+        answer = ask_while_alive(device, ask, f"{question} [y/N] ")
+    except PneumaError as e:
+        raise PneumaError(f"not confirmed ({e}): the record is as it was") from None
     return answer.strip().lower() in ("y", "yes")
 
 
@@ -90,39 +96,51 @@ def channel_table(record: _board.BoardRecord) -> str:
 
 
 def load_calibration_file(path: Path) -> tuple[Calibration, int | None]:
-    """A calibration from an export (or a trial's metadata, or its ``calibration``), with the fit
-    date it names (None when it names none)."""
+    """A calibration from an export (its ``board`` names the fit date), or from a trial's metadata or
+    a ``flash.json`` (their ``calibration``, the date in their top-level ``calibration_board``:
+    ``record/session.py``), with that date when the record it names was valid (else None)."""
     try:
         data: Any = json.loads(path.read_text())
     except (OSError, ValueError) as e:
         raise PneumaError(f"--import {path}: {getattr(e, 'strerror', None) or e}") from e
+    board: Any = None
     if isinstance(data, dict) and isinstance(data.get("calibration"), dict):
+        board = data.get("calibration_board")
         data = data["calibration"]
     if not isinstance(data, dict):
         raise PneumaError(f"--import {path}: expected a JSON object (host bench calibration --export writes one)")
-    board = data.get("board")
+    if not isinstance(board, dict):
+        board = data.get("board")
     board = board if isinstance(board, dict) else {}
     fields = {k: v for k, v in data.items() if k not in ("board", "stored")}
-    cal = Calibration.from_dict(fields)
+    try:
+        cal = Calibration.from_dict(fields)
+    except PneumaError as e:
+        raise PneumaError(f"--import {path}: {e}") from None
     unix_s = board.get("unix_s") if board.get("status") == "valid" else None
-    return cal, int(unix_s) if isinstance(unix_s, int) and unix_s > 0 else None
+    dated = isinstance(unix_s, int) and not isinstance(unix_s, bool) and unix_s > 0
+    return cal, unix_s if dated else None
 
 
-def measure_with(ask: Ask) -> Callable[[Device, argparse.Namespace], tuple[BenchReport, Figure | None]]:
+def measure_with(ask: Ask | None = None) -> Callable[[Device, argparse.Namespace], tuple[BenchReport, Figure | None]]:
+    """The check, its --reset and --import questions answered by ``ask`` (None: at the terminal)."""
+
     def measure(device: Device, args: argparse.Namespace) -> tuple[BenchReport, Figure | None]:
         record = _board.read_record(device)
         action = "show"
         if args.reset:
             action = "reset"
             what = f"serial {record.serial}" if record.valid else f"status {record.status}"
-            if not args.yes and not ask(f"erase the calibration record ({what}) of the board on {device.url}?"):
+            question = f"erase the calibration record ({what}) of the board on {device.url}?"
+            if not args.yes and not confirmed(device, ask, question):
                 raise PneumaError("not confirmed: the record is as it was (--yes skips the question)")
             record = _board.erase_calibration(device)
         elif args.import_file is not None:
             action = "import"
             cal, unix_s = load_calibration_file(args.import_file)
             cal.to_record()  # range errors before the question
-            if not args.yes and not ask(f"store {args.import_file} as the calibration of the board on {device.url}?"):
+            question = f"store {args.import_file} as the calibration of the board on {device.url}?"
+            if not args.yes and not confirmed(device, ask, question):
                 raise PneumaError("not confirmed: the record is as it was (--yes skips the question)")
             record = _board.write_calibration(device, cal, unix_s=unix_s)
         print(channel_table(record))
@@ -154,4 +172,4 @@ def register(checks: argparse._SubParsersAction) -> None:
     what.add_argument("--export", type=Path, metavar="FILE", help="write the record as JSON to FILE")
     what.add_argument("--import", dest="import_file", type=Path, metavar="FILE", help="store FILE on the board")
     p.add_argument("--yes", action="store_true", help="do not ask before --reset or --import")
-    p.set_defaults(func=lambda args: run_check(args, measure_with(ask_stdin)))
+    p.set_defaults(func=lambda args: run_check(args, measure_with()))
