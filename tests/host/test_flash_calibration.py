@@ -169,6 +169,7 @@ def test_a_real_board_without_a_record_gets_the_nominal_calibration(
         kept = json.loads((flashed / "flash.json").read_text())
         assert kept["calibration"]["source"] == "nominal: board record missing"
         assert kept["calibration_board"]["status"] == "missing"
+        assert kept["calibration_board_after"] == kept["calibration_board"] and kept["warning"] is None
     else:  # the board is not asked: as `host export --calibration nominal`
         kept_after = sorted((psi_model / "flashed").rglob("*")) if (psi_model / "flashed").exists() else []
         assert "WARNING" not in err and kept_after == kept_before, "nothing of the board's is kept"
@@ -195,6 +196,50 @@ def test_a_calibration_the_format_cannot_hold_is_refused_before_building(
     assert code == 2 and err.count("\n") == 1, err
     assert "cannot quantise it through board record serial 9" in err and "exceed int16" in err
     assert not log.exists() and not (project / "firmware" / "include" / "readout_weights.h").exists()
+
+
+def test_a_record_the_upload_erased_is_a_warning_and_kept_in_flash_json(
+    psi_model: Path, tmp_path: Path, capsys, ref_wire, monkeypatch
+) -> None:
+    """Read valid before the upload (serial 9, crc 0xBEEF), missing after it (as an ISP programmer's chip
+    erase leaves the EEPROM): the header was folded through a record the board no longer has."""
+    cal = replace(
+        record_calibration(OFFSET_MCOUNTS, GAIN_NPSI), source="board record serial 9, fitted 2026-12-21, crc 0xBEEF"
+    )
+    before = {
+        "calibration_status": 0,
+        "calibration_serial": 9,
+        "calibration_unix_s": FIT_DATE,
+        "calibration_crc": 0xBEEF,
+    }
+    monkeypatch.setattr(calibrate, "read_board_calibration", lambda *_a: (cal, DeviceInfo({**INFO, **before})))
+    project = tmp_path / "project"
+    (project / "firmware" / "include").mkdir(parents=True)
+    (project / "platformio.ini").write_text((REPO / "platformio.ini").read_text())
+    env, _log = fake_platformio(tmp_path)
+    monkeypatch.setenv("PNEUMARC_PIO", env["PNEUMARC_PIO"])
+    monkeypatch.setenv("FAKE_PIO_LOG", env["FAKE_PIO_LOG"])
+    want = by_hand(psi_model / "model.json", [m / 1000 for m in OFFSET_MCOUNTS], [g / 1e9 for g in GAIN_NPSI])
+    board = FakeBoard(ref_wire, want["hash"]).start()  # after the upload: calibration_status missing
+    try:
+        code = main(["flash", "--project", str(project), "--port", board.path, "--model", str(psi_model)])
+    finally:
+        board.close()
+    err = capsys.readouterr().err
+    assert code == 0, err
+    flashed = psi_model / "flashed" / f"0x{want['hash']:08X}"
+    warning = [line for line in err.splitlines() if line.startswith("WARNING")]
+    assert len(warning) == 1, err
+    assert warning[0].startswith(
+        "WARNING: the board's calibration record changed while flashing: board record serial 9, crc 0xBEEF "
+        "before, board record missing now (did the upload erase the EEPROM?)"
+    )
+    assert f"host bench calibration --import {flashed / 'flash.json'}" in warning[0]
+    kept = json.loads((flashed / "flash.json").read_text())
+    assert kept["calibration_board"] == {"status": "valid", "serial": 9, "unix_s": FIT_DATE, "crc": "0xBEEF"}
+    assert kept["calibration_board_after"] == {"status": "missing", "serial": 0, "unix_s": 0, "crc": "0x0000"}
+    assert kept["warning"] == warning[0]
+    assert header_numbers((flashed / "readout_weights.h").read_text()) == want  # quantised through the record before
 
 
 def test_host_info_compares_the_record_a_header_was_quantised_with() -> None:
@@ -288,6 +333,7 @@ def test_a_psi_model_is_quantised_with_the_boards_record(sim: HostSim, psi_model
     )
     kept = json.loads((flashed / "flash.json").read_text())
     assert kept["calibration_board"] == {"status": "valid", "serial": 7, "unix_s": FIT_DATE, "crc": f"0x{crc:04X}"}
+    assert kept["calibration_board_after"] == kept["calibration_board"] and kept["warning"] is None
     assert kept["weights_hash"] == f"0x{want['hash']:08X}"
     assert on_chip_matches_emulation(url, want) > 150
 

@@ -119,11 +119,52 @@ def read_board_calibration(
     return calibration, info
 
 
-def keep_flashed(psi: PsiModel, result: FlashResult, calibration: Calibration, board: dict[str, Any]) -> Path:
+def _record_text(board: dict[str, Any]) -> str:
+    if board.get("status") == "valid":
+        return f"board record serial {board.get('serial')}, crc {board.get('crc')}"
+    return f"board record {board.get('status')}"
+
+
+def flashed_folder(psi: PsiModel, result: FlashResult) -> Path:
+    """``DIR/flashed/0xHASH/``: where :func:`keep_flashed` keeps what was flashed."""
+    return psi.path.parent / FLASHED_DIR / f"0x{result.reported_hash:08X}"
+
+
+def record_changed(psi: PsiModel, result: FlashResult, before: dict[str, Any]) -> str | None:
+    """A WARNING line when the board's calibration record after flashing (``result.info``'s
+    :meth:`~pneumarc.device.DeviceInfo.calibration_board`) is not the one ``psi`` was quantised
+    through (``before``): an upload that erased the EEPROM (an ISP programmer's chip erase) leaves a
+    header folded through a record the board no longer has. None when they are the same, or when the
+    board's info after flashing is not known."""
+    if result.info is None:
+        return None
+    after = result.info.calibration_board()
+    if after == before:
+        return None
+    kept = flashed_folder(psi, result) / "flash.json"
+    again = "flash again"
+    if before.get("status") == "valid":
+        again = f"store it again (host bench calibration --import {kept}) and flash again"
+    return (
+        f"WARNING: the board's calibration record changed while flashing: {_record_text(before)} before, "
+        f"{_record_text(after)} now (did the upload erase the EEPROM?); {psi.shown} was quantised through the "
+        f"one before, so its psi are not this board's now: {again}"
+    )
+
+
+def keep_flashed(
+    psi: PsiModel,
+    result: FlashResult,
+    calibration: Calibration,
+    board: dict[str, Any],
+    warning: str | None = None,
+) -> Path:
     """Writes the flashed header and what it was quantised through into ``DIR/flashed/0xHASH/``
-    (``readout_weights.h``, ``flash.json``); returns that folder. ``$PNEUMARC_HEADERS=DIR/flashed``
-    lets ``host info`` find them."""
-    folder = psi.path.parent / FLASHED_DIR / f"0x{result.reported_hash:08X}"
+    (``readout_weights.h``, ``flash.json``: the record before flashing as ``calibration_board``, the
+    one the board reports after as ``calibration_board_after``, and :func:`record_changed`'s
+    ``warning``, None when they are the same); returns that folder. ``$PNEUMARC_HEADERS=DIR/flashed`` lets
+    ``host info`` find them."""
+    folder = flashed_folder(psi, result)
     record = {
         "weights_hash": f"0x{result.reported_hash:08X}",
         "model": str(psi.path),
@@ -132,6 +173,8 @@ def keep_flashed(psi: PsiModel, result: FlashResult, calibration: Calibration, b
         "flashed_utc": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC"),
         "calibration": calibration.to_dict(),
         "calibration_board": board,
+        "calibration_board_after": None if result.info is None else result.info.calibration_board(),
+        "warning": warning,
     }
     folder.mkdir(parents=True, exist_ok=True)
     write_atomic(folder / HEADER_NAME, result.header.text.encode())

@@ -48,7 +48,8 @@ def flash(
     valid), and the header and ``flash.json`` are kept in ``DIR/flashed/0xHASH/``; with ``"nominal"``
     the board's record is not read (:func:`pneumarc.flash.calibrate.nominal_header`). A counts model
     is flashed as it is. A header whose banner names a board record other than the board's now is
-    flashed with a WARNING line."""
+    flashed with a WARNING line; so is a psi model when the board's record after flashing is not the
+    one read before (an upload that erased the EEPROM), and ``flash.json`` says so."""
     if calibration not in calibrate.CALIBRATIONS:
         raise PneumaError(f"--calibration {calibration!r}: expected one of {', '.join(calibrate.CALIBRATIONS)}")
     psi = calibrate.psi_model(model)
@@ -75,8 +76,11 @@ def flash(
     else:
         result = flash_board(header, url, env or DEFAULT_ENV, project, log)
     if psi is not None and board_cal is not None:
+        changed = calibrate.record_changed(psi, result, board)
+        if changed is not None:
+            warn(changed)
         try:
-            kept = calibrate.keep_flashed(psi, result, board_cal, board)
+            kept = calibrate.keep_flashed(psi, result, board_cal, board, changed)
             log(f"kept the flashed header and its calibration in {kept}")
         except OSError as e:
             warn(f"WARNING: flashed, but cannot keep the header in {psi.path.parent}: {e.strerror}")
