@@ -4,6 +4,7 @@ README and the closing note quote."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import pytest
 
@@ -22,8 +23,13 @@ def test_each_limit_is_the_number_its_source_gives() -> None:
     # the slope of 10 s of 100 Hz frames at the noise limit: SE = 0.0044 / sqrt(1000 * 10^2 / 12) /s = 0.00289 psi/min
     assert L.drift_se_psi_per_min(0.0044, 10.0) == pytest.approx(0.0044 / math.sqrt(1000 * 100 / 12) * 60)
     assert L.DRIFT.value / L.drift_se_psi_per_min(0.0044, 10.0) == pytest.approx(3.04, abs=0.01)
-    # the lab's 1 psi calibration point: 5 % of it
+    # our choice: a twentieth of the paper's 1 psi step between P0 levels (5 % of the lab's 1 psi calibration
+    # point), 0.05 / 0.0044 = 11.4 deg of bending at the sealed sensitivity; the fitted zero and the charge the same
     assert L.FIT_RESIDUAL.value == pytest.approx(0.05) and L.ZERO_OFFSET_FITTED.value == pytest.approx(0.05)
+    assert L.CHARGE_TOLERANCE.value == pytest.approx(0.05) and L.P0_STEP_PSI == 1.0
+    assert "11 deg" in L.FIT_RESIDUAL.source and 0.05 / 0.0044 == pytest.approx(11.4, abs=0.05)
+    # half the 1 psi step between the paper's P0 levels
+    assert L.LEAK_PRESSURE_OFF.value == 0.5
     assert L.STALE.value == 0
 
 
@@ -43,7 +49,10 @@ def test_every_limit_says_where_it_comes_from_and_why() -> None:
     transducer = [r.limit for r in L.LIMITS if r.limit.source.startswith("transducer")]
     assert transducer and all("typical, not this part's datasheet" in lim.source for lim in transducer)
     assert "SBAS444D" in L.NOISE_SD.source and "paper" in L.NOISE_SD.source
-    assert L.FIT_RESIDUAL.source.startswith("lab") and "1 psi" in L.FIT_RESIDUAL.source
+    # the 5 % is ours, not the lab's: no limit that is our choice says it is theirs (or cites another that does)
+    for lim in (L.FIT_RESIDUAL, L.ZERO_OFFSET_FITTED, L.CHARGE_TOLERANCE, L.LEAK_PRESSURE_OFF):
+        assert lim.source.startswith("ours") and "lab:" not in lim.source, lim
+    assert "not theirs" in L.FIT_RESIDUAL.source
 
 
 def test_the_markdown_table_has_a_row_per_limit() -> None:
@@ -52,6 +61,11 @@ def test_the_markdown_table_has_a_row_per_limit() -> None:
     assert len(table) == 2 + len(L.LIMITS)
     assert "| zero | noise SD | 0.0044 psi | paper:" in table[2 + [r.limit for r in L.LIMITS].index(L.NOISE_SD)]
     assert any("| gain | gain error vs nominal | 2 % |" in row for row in table)
+
+
+def test_the_readme_quotes_the_table_as_it_is() -> None:
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    assert L.markdown_table() in readme
 
 
 @pytest.mark.parametrize(

@@ -1,7 +1,7 @@
 """The limits ``host bench zero`` and ``host bench gain`` hold the transducers to (and ``leak`` and
 ``charge`` the sensing column), each with where it comes from and why it has its value: :data:`LIMITS`,
-rendered for the README and the closing note by :func:`markdown_table`. Conversions in
-``shared/calibration.md`` section 2.
+rendered for the README and the closing note by :func:`markdown_table` (a source "ours" is this
+project's choice, with its reason). Conversions in ``shared/calibration.md`` section 2.
 """
 
 from __future__ import annotations
@@ -34,6 +34,9 @@ PAPER_P0_PSI = (1.0, 2.0, 3.0)
 LEAK_TRIAL_LOSS = 0.15
 """The share of its charge a pouch may lose over one of the paper's trials (below 1/6: see LEAK_TAU)."""
 
+P0_STEP_PSI = PAPER_P0_PSI[1] - PAPER_P0_PSI[0]
+"""1 psi between the paper's P0 levels."""
+
 _ONE_DEG_PSI = PAPER_SENSITIVITY_PSI_PER_DEG[0]
 _CLASS_PSI = TRANSDUCER_ACCURACY_FS * TRANSDUCER_SPAN_PSI
 _ADC_NOISE_PSI = ADS1115_NOISE_LSB_RMS * NOMINAL_GAIN_PSI_PER_COUNT
@@ -55,7 +58,8 @@ ZERO_OFFSET_FITTED = Limit(
     "zero offset vs fitted calibration",
     0.05,
     "psi",
-    "lab: sensors calibrated at 1 psi; 5 % of that point, the same as the gain fit's residual limit",
+    "ours: the gain fit's residual limit (below): a vented column read through a fit may be off its zero by as "
+    "much as a set point may be off the fit's line",
 )
 NOISE_SD = Limit(
     "noise SD",
@@ -82,7 +86,9 @@ FIT_RESIDUAL = Limit(
     "fit residual",
     0.05,
     "psi",
-    "lab: sensors calibrated at 1 psi; 5 % of that point (and of the paper's lowest P0, 1 psi)",
+    "ours, not the lab's (its scripts calibrate at 1 psi; the 5 % is not theirs): a twentieth of the 1 psi step "
+    "between the paper's P0 levels, 5 % of its lowest (1 psi); 11 deg of bending at its sealed sensitivity "
+    "(0.0044 psi/deg)",
 )
 LEAK_TAU = Limit(
     "leak time constant (minimum)",
@@ -98,12 +104,19 @@ LEAK_MIN_CHARGE = Limit(
     "psi",
     "paper: half its lowest P0 (1 psi)",
 )
+LEAK_PRESSURE_OFF = Limit(
+    "charge vs --pressure",
+    P0_STEP_PSI / 2,
+    "psi",
+    "ours: half the 1 psi step between the paper's P0 levels (1, 2, 3 psi): further off, the column is nearer "
+    "another P0 than the one asked",
+)
 CHARGE_TOLERANCE = Limit(
     "charge tolerance",
     0.05,
     "psi",
-    "paper: 5 % of its lowest P0 (1 psi), a twentieth of the step between its P0 levels; lab: the sensors are "
-    "calibrated at 1 psi to the same 5 %",
+    "ours: the fit residual limit (a twentieth of the paper's 1 psi P0 step): the pressure a fitted sensor may "
+    "be off by, so a tighter charge cannot be seen",
 )
 CHARGE_HOLD_DROP = Limit(
     "hold drop",
@@ -147,7 +160,7 @@ LIMITS: tuple[LimitRow, ...] = (
         "zero (board's fitted record in use)",
         ZERO_OFFSET_FITTED,
         "against a fit the vented column must read the fit's zero; off by more than the fit's own residual "
-        "limit, the fit no longer holds",
+        "limit, the fit no longer holds (the sensor drifted, or the record is another board's)",
     ),
     LimitRow(
         "zero",
@@ -171,7 +184,8 @@ LIMITS: tuple[LimitRow, ...] = (
     LimitRow(
         "gain",
         FIT_RESIDUAL,
-        "a set point further off the line is a misread gauge, a column not settled, or a non-linear sensor",
+        "a fit within it keeps the sensors' readings of one P0 level far from the next; a set point further off the "
+        "line is a misread gauge, a column not settled, or a non-linear sensor (it is 36 counts)",
     ),
     LimitRow(
         "leak",
@@ -185,9 +199,18 @@ LIMITS: tuple[LimitRow, ...] = (
         "a pouch below it is vented or open to the room, and its decay says nothing of a leak",
     ),
     LimitRow(
+        "leak (with --pressure; host bench all gives it)",
+        LEAK_PRESSURE_OFF,
+        "after a passing charge a healthy column's mean over leak's default span is below P0 by at most 0.29 psi: "
+        "the charge tolerance 0.05, a coupled column's relaxation (5.9 % of 3 psi, 0.18) and the twin's coupled leak "
+        "over the 82 s settle and half the 60 s span (0.06; sealed 0.13 with no relaxation); four times the charge "
+        "tolerance (0.2) would fail it. Further off: charged to another level, on a source at another, or a sensor "
+        "that far wrong",
+    ),
+    LimitRow(
         "charge (default of --tolerance)",
         CHARGE_TOLERANCE,
-        "a charge nearer P0 than that is within what the sensors are calibrated to; the live view also waits until "
+        "a charge nearer P0 than that is within what the sensors are fitted to; the live view also waits until "
         "each pouch moves less than half of it, SD and drift, over --steady-s",
     ),
     LimitRow(
