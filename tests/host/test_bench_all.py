@@ -12,6 +12,7 @@ from types import ModuleType
 import pytest
 
 from pneumarc.bench import charge, gain, leak, sequence, zero
+from pneumarc.bench.report import BenchReport, Check
 from pneumarc.errors import PneumaError
 from pneumarc.sim import bench_operator
 
@@ -72,6 +73,23 @@ def test_per_step_options_parse_and_bad_ones_name_the_steps() -> None:
     assert (ns.check, ns.pressure, ns.yes, ns.seconds) == ("leak", 2.0, True, 10.0)
 
 
+def calibration_report(status: str, verdict: str) -> BenchReport:
+    """What host bench calibration --show reports: the record's status row, then a row per channel."""
+    channels = [Check(f"P{i + 1}", "calibration", "nominal", "", "SKIP") for i in range(5)]
+    return BenchReport("calibration", [Check("record", "status", status, "", verdict), *channels])  # type: ignore[arg-type]
+
+
+def test_the_summary_says_loudly_when_the_nominal_calibration_is_in_use() -> None:
+    step = next(s for s in sequence.STEPS if s.name == "calibration")
+    missing = sequence.summary_row(step, calibration_report("missing", "SKIP"), None)
+    assert (missing.verdict, missing.value) == ("PASS", "0/6 passed, 6 skipped")
+    assert missing.note == "NOMINAL calibration in use (record missing)"
+    corrupt = sequence.summary_row(step, calibration_report("corrupt", "FAIL"), None)
+    assert corrupt.verdict == "FAIL" and corrupt.note == "NOMINAL calibration in use (record corrupt); record status"
+    valid = sequence.summary_row(step, calibration_report("valid", "PASS"), None)
+    assert valid.note == step.why == "the board's calibration record"
+
+
 def run_day(tmp_path: Path, *faults: str) -> tuple[int, dict[str, dict]]:
     """tools/bench_day.py --quick on a fresh board; its exit code and each step's report by step."""
     out = tmp_path / "bench"
@@ -91,6 +109,8 @@ def test_a_healthy_rig_passes_every_step(tmp_path: Path, capsys: pytest.CaptureF
     assert code == 0, capsys.readouterr().out[-3000:]
     assert [c["subject"] for c in reports["all"]["checks"]] == list(sequence.NAMES)
     assert all(c["verdict"] == "PASS" for c in reports["all"]["checks"])
+    calibration = next(c for c in reports["all"]["checks"] if c["subject"] == "calibration")
+    assert calibration["note"] == "NOMINAL calibration in use (record missing)"  # a fresh board: loud in the table
     assert all(not failed(r) for r in reports.values())
     assert (tmp_path / "bench" / "latest-charge.json").exists()  # the charge passed: host record reads it
     assert capsys.readouterr().out.rstrip().endswith("bench all: PASS (6 checks)")
@@ -106,7 +126,9 @@ def test_a_faulty_rig_fails_each_step_naming_its_faults(tmp_path: Path, capsys: 
     assert failed(reports["zero"]) == {("P3", "zero offset")}
     assert failed(reports["gain"]) == {("P2", "gain error"), ("P3", "fitted zero")}
     assert failed(reports["charge"]) == {("P2", "P0 reached"), ("P3", "P0 reached")}  # they read wrong
-    assert failed(reports["leak"]) == {("P4", "leak rate"), ("P4", "time constant")}
+    # leak at --pressure 2 (the charge failed, so the operator charged and sealed it when asked): P3 reads
+    # 1.2 psi high, more than half a P0 step (0.5 psi) off; P2's 4 % is 0.08 psi at 2 psi
+    assert failed(reports["leak"]) == {("P3", "charge"), ("P4", "leak rate"), ("P4", "time constant")}
     assert {c["subject"]: c["verdict"] for c in reports["all"]["checks"]} == {
         "scan": "FAIL",
         "calibration": "PASS",

@@ -176,7 +176,7 @@ def operator_doing(sim: HostSim, monkeypatch: pytest.MonkeyPatch, *actions: str)
         act(sim, actions[len(prompts) - 1])
         return ""
 
-    monkeypatch.setattr("builtins.input", answer)
+    monkeypatch.setattr("pneumarc.bench.operator.scripted", answer)
     return prompts
 
 

@@ -7,7 +7,13 @@ import argparse
 import binascii
 import json
 import math
+import os
+import select
+import signal
 import struct
+import subprocess
+import sys
+import threading
 import time
 from collections.abc import Callable
 from functools import partial
@@ -19,7 +25,7 @@ import pytest
 
 from bench_helpers import act, bench_sim, column_to, failures, run_bench
 from pneumarc.bench import limits as L
-from pneumarc.bench import zero
+from pneumarc.bench import operator, zero
 from pneumarc.bench.analysis import GainPoint, average_point, fit_gain, fitted_calibration, gain_checks
 from pneumarc.bench.gain import (
     check_arguments,
@@ -29,13 +35,16 @@ from pneumarc.bench.gain import (
     parse_reading,
     psi_list,
     reading_prompt,
+    refusal,
+    store,
 )
 from pneumarc.bench.operator import ask_while_alive
+from pneumarc.bench.report import BenchReport, Check
 from pneumarc.bench.session import run_check
 from pneumarc.calibration import Calibration
 from pneumarc.cli import build_parser
 from pneumarc.errors import PneumaError
-from pneumarc.sim.spawn import HostSim
+from pneumarc.sim.spawn import HostSim, package_env
 
 LSB_PSI = 187.5e-6 * 30 / 4  # 1.40625 mpsi per count
 ZERO_COUNTS = 0.5 / 187.5e-6  # 2666.67 counts
@@ -193,6 +202,113 @@ def test_the_board_is_kept_alive_while_the_operator_thinks() -> None:
     assert len(board.keep_alive_calls) >= 5 and board.keep_alive_calls[-1] == board.time_us
 
 
+def stdin_pipe(monkeypatch: pytest.MonkeyPatch) -> int:
+    """A pipe as sys.stdin (a real descriptor, as a script that drives host bench has); its write end."""
+    read_fd, write_fd = os.pipe()
+    monkeypatch.setattr("sys.stdin", os.fdopen(read_fd, "r"))
+    monkeypatch.setattr(operator, "_stdin", operator._Stdin())  # nothing left from another test
+    return write_fd
+
+
+def test_without_a_callback_the_line_comes_from_stdins_descriptor_while_the_board_is_kept_alive(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    write_fd = stdin_pipe(monkeypatch)
+    board = QuietBoard()
+    # two lines typed at once (the second answers the next prompt), then a last one with no newline
+    typed = threading.Timer(0.4, os.write, (write_fd, b"1.25\n0.5 psi\nlast"))
+    typed.start()
+    try:
+        assert ask_while_alive(board, None, "reading? ") == "1.25"  # type: ignore[arg-type]
+    finally:
+        typed.join()
+    assert len(board.keep_alive_calls) >= 4  # 0.4 s of 50 ms polls before the line came
+    assert ask_while_alive(board, None, "next? ") == "0.5 psi"  # type: ignore[arg-type]
+    os.close(write_fd)
+    assert ask_while_alive(board, None, "last? ") == "last"  # type: ignore[arg-type]
+    with pytest.raises(PneumaError, match=r"no answer at the prompt \(end of input\): after\?"):
+        ask_while_alive(board, None, "after? ")  # type: ignore[arg-type]
+    assert capsys.readouterr().out == "reading? next? last? after? "  # the prompts on stdout, as input() has them
+    assert not [t for t in threading.enumerate() if t.name == "bench-operator"]  # no thread was left reading
+    sys.stdin.close()
+
+
+PROMPT_SCRIPT = """
+import sys, time
+from types import SimpleNamespace
+from pneumarc.bench.operator import ask_while_alive
+from pneumarc.device import LinkLost
+from pneumarc.errors import PneumaError
+
+class Board:  # a board that sends telemetry, or loses its link after LOSE_AFTER polls
+    polls = 0
+    def poll(self, timeout):
+        time.sleep(timeout)
+        self.polls += 1
+        if self.polls == {lose_after}:
+            raise LinkLost("the link went away: test")
+        return [(time.monotonic(), SimpleNamespace(type="telemetry", time_us=self.polls * 50_000))]
+    def keep_alive(self, device_time_us=None):
+        pass
+
+try:
+    ask_while_alive(Board(), None, "type the gauge reading in psi: ")
+except PneumaError as e:  # as host's main: one line, exit 2
+    print(f"host bench: error: {{e}}", file=sys.stderr)
+    sys.exit(2)
+except KeyboardInterrupt:
+    print("host bench: interrupted", file=sys.stderr)
+    sys.exit(130)
+"""
+
+
+def prompt_in_a_subprocess(lose_after: int, interrupt: bool) -> tuple[int, str]:
+    """The script above with a pipe as its stdin (nothing typed): its exit status and stderr once
+    its prompt was up (and, with ``interrupt``, after a SIGINT then)."""
+    proc = subprocess.Popen(
+        [sys.executable, "-c", PROMPT_SCRIPT.format(lose_after=lose_after)],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        env=package_env(),
+    )
+    assert proc.stdout is not None
+    try:
+        shown = b""
+        while not shown.endswith(b"psi: "):
+            ready, _, _ = select.select([proc.stdout], [], [], 30.0)
+            assert ready, f"no prompt: {shown!r}"
+            chunk = os.read(proc.stdout.fileno(), 100)
+            assert chunk, f"no prompt: {shown!r}"
+            shown += chunk
+        if interrupt:
+            time.sleep(0.3)  # well inside the prompt's loop
+            proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=30)  # its stdin stays open: no end of input
+    finally:
+        proc.kill()
+        proc.wait()
+    assert proc.stderr is not None
+    err = proc.stderr.read().decode()
+    for pipe in (proc.stdin, proc.stdout, proc.stderr):
+        pipe.close()  # type: ignore[union-attr]
+    return proc.returncode, err
+
+
+def test_ctrl_c_at_a_prompt_read_from_a_pipe_exits_130_not_with_an_interpreter_abort() -> None:
+    # a thread blocked in input() holds stdin's buffered reader: at exit the interpreter aborts
+    # ("Fatal Python error: _enter_buffered_busy", status 134) instead of the 130 of Ctrl-C
+    code, err = prompt_in_a_subprocess(lose_after=0, interrupt=True)
+    assert "Fatal Python error" not in err and code == 130, err
+    assert err == "host bench: interrupted\n"
+
+
+def test_a_link_lost_at_a_prompt_read_from_a_pipe_is_one_line_and_exit_2() -> None:
+    code, err = prompt_in_a_subprocess(lose_after=10, interrupt=False)  # after 0.5 s at the prompt
+    assert "Fatal Python error" not in err and code == 2, err
+    assert err == "host bench: error: the link went away: test\n"
+
+
 def test_a_reading_that_is_not_a_number_is_asked_again_and_the_end_of_input_is_an_error(
     capsys: pytest.CaptureFixture[str],
 ) -> None:
@@ -268,7 +384,7 @@ def test_a_healthy_rig_passes_its_fit_is_stored_and_the_vented_zero_then_passes_
             act(sim, "vent")
             return ""
 
-        monkeypatch.setattr("builtins.input", vent_at_the_prompt)
+        monkeypatch.setattr("pneumarc.bench.operator.scripted", vent_at_the_prompt)
         # 8 s: the drift's standard error at the twin's 2 mpsi noise is 0.0018 psi/min, a fifth of its limit
         zero_code, zero_report = run_bench("zero", sim, tmp_path / "zero", "--seconds", "8", "--settle", "0.3")
     assert asked == [reading_prompt(p) for p in POINTS] + [zero.PROMPT]
@@ -315,7 +431,7 @@ def test_a_gain_at_half_the_limit_passes_with_readings_given_on_the_command_line
             column_to(sim, next(points))
             return ""
 
-        monkeypatch.setattr("builtins.input", operator)
+        monkeypatch.setattr("pneumarc.bench.operator.scripted", operator)
         code, report = run_bench("gain", sim, tmp_path / "bench", "--readings", "0,1,2,3", *RIG_ARGS)
     assert prompts == [enter_prompt(p, p) for p in POINTS]
     assert code == 0, capsys.readouterr().out
@@ -340,3 +456,44 @@ def test_a_gain_at_twice_the_limit_fails_naming_its_pouch_and_is_not_stored(
     assert "NOT STORED" in err and report["data"]["stored"] == {"refused": "the gain check failed"}
     eeprom = tmp_path / "board.eeprom"
     assert not eeprom.exists() or eeprom.read_bytes()[:2] != b"PC"
+
+
+class NoBoard:
+    """A board that must not be written: any use of it fails the test."""
+
+    def __getattr__(self, name: str) -> None:
+        raise AssertionError(f"the board was used: {name}")
+
+
+def test_two_readings_pass_but_are_not_stored_without_force(capsys: pytest.CaptureFixture[str]) -> None:
+    two = (0.0, 2.0)
+    per_pouch = [counts_for(two, LSB_PSI, ZERO_COUNTS) for _ in range(5)]
+    pts = points(two, per_pouch)
+    fits = [fit_gain(f"P{i + 1}", two, per_pouch[i]) for i in range(5)]
+    report = BenchReport("gain", gain_checks(pts, fits, None))
+    assert report.passed  # the residuals SKIP: two readings fit any line
+    store(NoBoard(), report, Calibration.nominal(), fits, force=False, readings=2)  # type: ignore[arg-type]
+    refused = report.data["stored"]["refused"]
+    assert refused.startswith("2 distinct gauge readings") and "linearity was never checked" in refused
+    assert capsys.readouterr().err == f"NOT STORED: {refused} (--force stores it anyway)\n"
+    assert refusal(report, 3) is None  # three readings check it
+    assert refusal(BenchReport("gain", [Check("P1", "gain error", 5.0, "%", "FAIL")]), 4) == "the gain check failed"
+
+
+def test_two_set_points_on_the_rig_pass_and_store_nothing_and_force_stores_them(
+    native: list[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with bench_sim(tmp_path) as sim:
+        points = iter((0.0, 2.0, 0.0, 2.0))
+        monkeypatch.setattr("pneumarc.bench.operator.scripted", lambda prompt: column_to(sim, next(points)) or "")
+        args = ("--points", "0,2", "--readings", "0,2", "--store", *RIG_ARGS)
+        code, report = run_bench("gain", sim, tmp_path / "bench", *args)
+        err = capsys.readouterr().err
+        eeprom = tmp_path / "board.eeprom"
+        assert not eeprom.exists() or eeprom.read_bytes()[:2] != b"PC"
+        forced_code, forced = run_bench("gain", sim, tmp_path / "forced", *args, "--force")
+    assert code == 0 and {c["verdict"] for c in report["checks"] if c["quantity"] == "fit residual"} == {"SKIP"}
+    assert "NOT STORED: 2 distinct gauge readings" in err
+    assert report["data"]["stored"]["refused"].startswith("2 distinct gauge readings")
+    assert forced_code == 0 and forced["data"]["stored"]["forced"] is True and forced["data"]["stored"]["serial"] == 1
+    assert eeprom_record(eeprom)["crc_ok"]

@@ -119,6 +119,68 @@ def test_the_verdicts_name_the_pouch_under_the_limit_and_one_not_charged() -> No
     assert p2.verdict == "PASS" and "7.8 %" in p2.note  # 1 - exp(-100 / 1230.6) = 0.0781
 
 
+def slope_se(a: float) -> float:
+    """The slope's standard error (psi/s) of a line + a * PATTERN over the N frames: the residuals are
+    a * PATTERN, their SD (n - 2 dof) a * sqrt(N / (N - 2)), over sqrt(sum (t - mean t)^2)."""
+    return a * math.sqrt(N / (N - 2)) / math.sqrt(DT**2 * N * (N**2 - 1) / 12)
+
+
+def verdicts(checks: list, pouch: str) -> dict[str, str]:
+    return {c.quantity: c.verdict for c in checks if c.subject == pouch}
+
+
+def test_a_pressure_that_rises_by_more_than_three_standard_errors_fails_as_not_sealed() -> None:
+    t = np.arange(N) * DT
+    a = 0.003
+    se = slope_se(a)  # 2.24e-6 psi/s: 3 mpsi of noise over 60 s of 100 Hz frames
+    rising = fit_decay("P2", t, 2.0 + 4 * se * t + a * PATTERN)  # 4 standard errors up
+    assert rising.rate_psi_per_min == pytest.approx(-4 * se * 60) and rising.tau_s == math.inf
+    assert rising.rate_se_psi_per_min == pytest.approx(se * 60) and rising.rising
+    within_noise = fit_decay("P3", t, 2.0 + 2 * se * t + a * PATTERN)  # 2 standard errors: noise can do that
+    flat = fit_decay("P4", t, 2.0 + a * PATTERN)
+    assert not within_noise.rising and not flat.rising
+    checks = leak_checks([rising, within_noise, flat])
+    assert verdicts(checks, "P2") == {
+        "stale frames": "PASS",
+        "charge": "PASS",
+        "leak rate": "FAIL",
+        "time constant": "FAIL",
+    }
+    note = next(c.note for c in checks if c.subject == "P2" and c.quantity == "time constant")
+    assert note.startswith("rising: the column is not sealed, or still on its source")
+    for pouch in ("P3", "P4"):  # a sealed column that keeps its charge
+        assert set(verdicts(checks, pouch).values()) == {"PASS"}
+
+
+def test_with_pressure_given_a_pouch_more_than_half_a_p0_step_from_it_fails_its_charge() -> None:
+    # the paper's P0 levels are 1 psi apart (1, 2, 3): more than 0.5 psi off, the column is nearer another
+    assert L.LEAK_PRESSURE_OFF.value == 0.5 and L.LEAK_PRESSURE_OFF.unit == "psi"
+    # a healthy coupled column after a charge at 3 psi: 0.05 psi under P0 (the charge tolerance), its
+    # relaxation (5.9 % of 3 psi) and the twin's coupled leak (tau 5780 s) to the middle of the default
+    # span, 82 s + 30 s: 0.285 psi under, inside 0.5 and outside four charge tolerances (0.2)
+    healthy_off = 0.05 + 0.059 * 3 + 3 * (1 - math.exp(-112 / 5780))
+    assert healthy_off == pytest.approx(0.285, abs=0.001) and 0.2 < healthy_off < L.LEAK_PRESSURE_OFF.value
+    t = np.arange(N) * DT
+    decays = [
+        fit_decay(f"P{i + 1}", t, np.full(N, mean) + 0.002 * PATTERN)
+        for i, mean in enumerate([2.0, 2.45, 1.55, 2.6, 1.3])
+    ]
+    checks = leak_checks(decays, 2.0)
+    charge = {c.subject: c for c in checks if c.quantity == "charge"}
+    assert {p: c.verdict for p, c in charge.items()} == {
+        "P1": "PASS",
+        "P2": "PASS",
+        "P3": "PASS",
+        "P4": "FAIL",
+        "P5": "FAIL",
+    }
+    assert charge["P4"].limit == L.LEAK_PRESSURE_OFF and "+0.600 psi from --pressure 2" in charge["P4"].note
+    assert "-0.700 psi from --pressure 2" in charge["P5"].note
+    assert {c.subject for c in checks if c.verdict == "FAIL"} == {"P4", "P5"}  # their decays are judged as ever
+    # without --pressure only the charge itself is judged
+    assert all(c.verdict == "PASS" for c in leak_checks(decays))
+
+
 # --- on the virtual rig (native board, an EEPROM file of its own) ------------------------------
 RIG_ARGS = ("--settle", "2", "--seconds", "10")  # a sealed column relaxes from 1.5 s after the seal
 
@@ -147,7 +209,7 @@ def test_a_leak_passes_at_half_the_limit_rate_and_fails_naming_its_pouch_at_twic
             act(sim, "seal")
             return ""
 
-        monkeypatch.setattr("builtins.input", operator)
+        monkeypatch.setattr("pneumarc.bench.operator.scripted", operator)
         code, report = run_bench("leak", sim, tmp_path / "bench", "--pressure", "2.5", *RIG_ARGS)
     out = capsys.readouterr().out
     assert prompts == [leak.prompt(2.5)]

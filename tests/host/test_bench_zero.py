@@ -1,11 +1,19 @@
 """``host bench zero``: the analysis on arrays whose mean, SD about a line and slope are worked
-out by hand here; on the virtual rig, sensor offsets at half and twice the limit (the healthy rig:
+out by hand here; the span of telemetry every check measures (session.collect) on frames given by
+hand; on the virtual rig, sensor offsets at half and twice the limit (the healthy rig:
 test_bench_gain.py, whose stored fit the zero is then held to)."""
 
 from __future__ import annotations
 
 import math
+import os
+import select
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -13,7 +21,10 @@ import pytest
 from bench_helpers import act, bench_sim, failures, run_bench
 from pneumarc.bench import limits as L
 from pneumarc.bench.analysis import analyse_zero, line_fit, zero_checks
+from pneumarc.bench.session import collect
 from pneumarc.calibration import Calibration
+from pneumarc.errors import PneumaError
+from pneumarc.sim.spawn import package_env
 
 LSB_PSI = 187.5e-6 * 30 / 4  # 1.40625 mpsi per count (shared/calibration.md section 2)
 ZERO_COUNTS = 0.5 / 187.5e-6  # 2666.67 counts at 0 psi
@@ -113,6 +124,69 @@ def test_a_fitted_record_is_held_to_the_tighter_offset_limit() -> None:
     assert "board's fit (board record serial 7)" in failed[0].note
 
 
+# --- collect: the span of telemetry every check measures ------------------------------------------
+class Board:
+    """Stands in for a Device: ``queued`` frames (rx, frame) were received before the call, then each
+    poll brings the next of ``frames``, received now."""
+
+    def __init__(self, queued: list, frames: list) -> None:
+        self.queued, self.frames = list(queued), list(frames)
+        self.url = "test://"
+        self.info = SimpleNamespace(host_timeout_s=1.0, tick_hz=100)
+
+    def poll(self, timeout: float) -> list:
+        out, self.queued = self.queued, []
+        if self.frames:
+            out.append((time.monotonic(), self.frames.pop(0)))
+        return out
+
+    def keep_alive(self, device_time_us: int | None = None) -> None:
+        pass
+
+
+def tel(time_us: int, counts: int) -> SimpleNamespace:
+    fields = {"adc_counts": (counts,) * 5, "dac_code": (0, 0, 0), "status": 0, "faults": 0}
+    return SimpleNamespace(type="telemetry", time_us=time_us, fields=fields)
+
+
+def ticks(start_us: int, n: int, counts: int) -> list:
+    return [tel(start_us + 10_000 * k, counts) for k in range(n)]
+
+
+def test_a_span_starts_at_the_call_not_at_frames_queued_before_it() -> None:
+    old = time.monotonic() - 5.0  # frames received 5 s ago: the column as it was then (at 9000 counts)
+    board = Board([(old, f) for f in ticks(1_000_000, 50, 9000)], ticks(2_000_000, 120, 3000))
+    got = collect(board, 1.0)  # type: ignore[arg-type]
+    # 1 s of the new frames only: 100 ticks of 10 ms from the first one after the call
+    assert len(got.t_s) == 100 and set(got.counts.ravel()) == {3000.0}
+    assert got.t_s[0] == 0.0 and got.t_s[-1] == pytest.approx(0.99)
+
+
+def test_a_board_reset_within_the_span_is_an_error_naming_it() -> None:
+    back = ticks(5_000_000, 30, 3000) + ticks(20_000, 100, 3000)  # its clock from 5.29 s back to 0.02 s
+    with pytest.raises(PneumaError, match=r"the board reset 0.29 s into the span \(its clock went back from 5.290"):
+        collect(Board([], back), 1.0)  # type: ignore[arg-type]
+    boot = SimpleNamespace(type="event", time_us=20_000, fields={"code": 1, "arg": 0})  # wire: event_code boot = 1
+    frames = [*ticks(5_000_000, 30, 3000), boot, *ticks(5_300_000, 100, 3000)]
+    with pytest.raises(PneumaError, match=r"the board reset 0.29 s into the span \(a boot event\)"):
+        collect(Board([], frames), 1.0)  # type: ignore[arg-type]
+
+
+def test_a_span_whose_frames_stop_short_of_the_seconds_asked_is_an_error() -> None:
+    # 0.50 s of frames, then none until 1.2 s: 51 frames cover 0.5 s of the 1 s asked
+    frames = ticks(0, 51, 3000) + ticks(1_200_000, 5, 3000)
+    with pytest.raises(PneumaError, match=r"the telemetry covers 0.500 s of the 1 s asked \(51 frames\)"):
+        collect(Board([], frames), 1.0)  # type: ignore[arg-type]
+    # the last tick lost: 99 frames cover 0.98 s, two ticks short (one tick short is what 100 frames span)
+    frames = ticks(0, 99, 3000) + ticks(1_000_000, 5, 3000)
+    with pytest.raises(PneumaError, match=r"covers 0.980 s of the 1 s asked \(99 frames\)"):
+        collect(Board([], frames), 1.0)  # type: ignore[arg-type]
+    # after a 0.5 s settle the first tick of the span 4 ms late: 0.986 s covered, jitter within half a tick
+    frames = [*ticks(0, 50, 3000), tel(504_000, 3000), *ticks(510_000, 100, 3000)]
+    got = collect(Board([], frames), 1.0, settle_s=0.5)  # type: ignore[arg-type]
+    assert len(got.t_s) == 100 and got.t_s[0] == pytest.approx(0.004) and got.t_s[-1] == pytest.approx(0.99)
+
+
 # --- on the virtual rig (native board, an EEPROM file of its own) ------------------------------
 # 8 s: the drift's standard error at the twin's 2 mpsi noise is 0.0018 psi/min, a fifth of its limit
 RIG_ARGS = ("--seconds", "8", "--settle", "0.3")
@@ -133,3 +207,37 @@ def test_a_sensor_offset_passes_at_half_the_limit_and_fails_naming_its_pouch_at_
         assert code == 1 and out.splitlines()[-1] == "bench zero: FAIL (1 of 20 checks: P3)"
     else:
         assert code == 0 and out.splitlines()[-1] == "bench zero: PASS (20 checks)"
+
+
+def test_ctrl_c_at_the_vent_prompt_with_stdin_a_pipe_exits_130(native: list[str], tmp_path: Path) -> None:
+    """host bench zero as a script runs it (stdin a pipe, nothing typed): Ctrl-C at the prompt is exit 130
+    and one line, not the interpreter's abort at exit over a thread blocked in stdin (status 134)."""
+    with bench_sim(tmp_path) as sim:
+        cmd = [sys.executable, "-m", "pneumarc.cli", "bench", "zero", "--port", sim.serial_url]
+        proc = subprocess.Popen(
+            [*cmd, "--out", str(tmp_path / "bench")],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            env=package_env(),
+        )
+        assert proc.stdout is not None
+        try:
+            shown = b""
+            while not shown.endswith(b"press Enter "):
+                ready, _, _ = select.select([proc.stdout], [], [], 60.0)
+                chunk = os.read(proc.stdout.fileno(), 1000) if ready else b""
+                assert chunk, f"no prompt: {shown!r}"
+                shown += chunk
+            time.sleep(0.5)  # at the prompt, the board kept alive meanwhile
+            proc.send_signal(signal.SIGINT)
+            proc.wait(timeout=30)  # its stdin stays open: no end of input
+        finally:
+            proc.kill()
+            proc.wait()
+    assert proc.stderr is not None
+    text = proc.stderr.read().decode()
+    for pipe in (proc.stdin, proc.stdout, proc.stderr):
+        pipe.close()  # type: ignore[union-attr]
+    assert "Fatal Python error" not in text and proc.returncode == 130, text
+    assert text.splitlines()[-1] == "host bench: interrupted"

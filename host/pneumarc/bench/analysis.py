@@ -19,6 +19,8 @@ from pneumarc.calibration import POUCHES, Calibration
 POUCH_NAMES = tuple(f"P{i + 1}" for i in range(POUCHES))
 MIN_ZERO_FRAMES = 3
 """A line and the SD about it need at least three fresh samples."""
+MIN_LINEARITY_READINGS = 3
+"""A line fits any two readings exactly: its residuals check the sensor's linearity from three on."""
 
 
 def within(value: float, limit: Limit) -> Verdict:
@@ -255,10 +257,15 @@ def fit_gain(pouch: str, readings_psi: Sequence[float], counts: Sequence[float])
     )
 
 
+def distinct_readings(points: Sequence[GainPoint]) -> int:
+    """How many different gauge readings (to a micro-psi) the set points have."""
+    return len({round(p.reading_psi, 6) for p in points})
+
+
 def gain_checks(points: Sequence[GainPoint], fits: Sequence[GainFit], stored: Calibration | None) -> list[Check]:
     """The verdicts of a reference-gauge run; ``stored``: the board's record, when it is fitted, for the notes."""
     checks = []
-    distinct = len({round(p.reading_psi, 6) for p in points})
+    distinct = distinct_readings(points)
     for i, fit in enumerate(fits):
         stale = sum(p.stale_frames[i] for p in points)
         checks.append(stale_check(fit.pouch, stale, sum(p.frames for p in points)))
@@ -301,7 +308,7 @@ def gain_checks(points: Sequence[GainPoint], fits: Sequence[GainFit], stored: Ca
                 f"offset {fit.offset_counts:.1f} counts (nominal {L.NOMINAL_OFFSET_COUNTS:.1f})",
             )
         )
-        if distinct < 3:
+        if distinct < MIN_LINEARITY_READINGS:
             checks.append(
                 Check(
                     fit.pouch,

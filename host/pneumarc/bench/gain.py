@@ -16,10 +16,12 @@ from dataclasses import asdict
 import numpy as np
 
 from pneumarc.bench.analysis import (
+    MIN_LINEARITY_READINGS,
     POUCH_NAMES,
     GainFit,
     GainPoint,
     average_point,
+    distinct_readings,
     fit_gain,
     fitted_calibration,
     gain_checks,
@@ -144,23 +146,44 @@ def measure(device: Device, args: argparse.Namespace, ask: Ask | None = None) ->
         },
     )
     if args.store:
-        store(device, report, calibration, fits, force=args.force)
+        store(device, report, calibration, fits, force=args.force, readings=distinct_readings(points))
     return report, gain_figure(fits)
 
 
+def refusal(report: BenchReport, readings: int) -> str | None:
+    """Why the fit must not be stored without --force: the check failed, or too few distinct
+    readings to check its linearity (its residuals SKIP); None when it may be."""
+    if not report.passed:
+        return "the gain check failed"
+    if readings < MIN_LINEARITY_READINGS:
+        return (
+            f"{readings} distinct gauge readings: a line fits them exactly, so the sensors' linearity was never "
+            f"checked (the residuals need {MIN_LINEARITY_READINGS} or more)"
+        )
+    return None
+
+
 def store(
-    device: Device, report: BenchReport, calibration: Calibration, fits: Sequence[GainFit], *, force: bool
+    device: Device,
+    report: BenchReport,
+    calibration: Calibration,
+    fits: Sequence[GainFit],
+    *,
+    force: bool,
+    readings: int,
 ) -> None:
-    """Writes the fit to the board after a PASS (a FAIL only with ``force``); the record's serial
-    and CRC go into ``report.data["stored"]``."""
-    if not report.passed and not force:
-        print("NOT STORED: the gain check failed (--force stores it anyway)", file=sys.stderr)
-        report.data["stored"] = {"refused": "the gain check failed"}
+    """Writes the fit to the board after a PASS with at least :data:`MIN_LINEARITY_READINGS`
+    distinct ``readings`` (else only with ``force``); the record's serial and CRC go into
+    ``report.data["stored"]``."""
+    why = refusal(report, readings)
+    if why is not None and not force:
+        print(f"NOT STORED: {why} (--force stores it anyway)", file=sys.stderr)
+        report.data["stored"] = {"refused": why}
         return
     when = utc_now()
     fitted = fitted_calibration(calibration, fits, f"bench gain fit of {when:%Y-%m-%d %H:%M:%S} UTC")
     stored = write_calibration(device, fitted, unix_s=int(when.timestamp()))
-    report.data["stored"] = {**stored.board(), "forced": not report.passed}
+    report.data["stored"] = {**stored.board(), "forced": why is not None}
     report.board = device.info.to_metadata()
     print(f"stored on the board: calibration serial {stored.serial}, crc 0x{stored.crc:04X}", file=sys.stderr)
 
@@ -178,7 +201,8 @@ def register(checks: argparse._SubParsersAction) -> None:
         "to about that pressure and types the gauge's reading (or --readings gives them); the\n"
         "counts of each pouch are averaged over --seconds and fitted, psi = gain * (counts - offset),\n"
         "by least squares; the gain against nominal, the fitted zero and the residuals are judged\n"
-        "against pneumarc.bench.limits. --store writes the fit to the board's EEPROM after a PASS.",
+        "against pneumarc.bench.limits. --store writes the fit to the board's EEPROM after a PASS\n"
+        "with 3 or more distinct readings (two fit any line: the residuals are not checked).",
         epilog=EXIT_CODES,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -219,7 +243,12 @@ def register(checks: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--store",
         action="store_true",
-        help="after a PASS, write the fit to the board's calibration record (serial: the previous one + 1)",
+        help="after a PASS with 3 or more distinct readings, write the fit to the board's calibration record "
+        "(serial: the previous one + 1)",
     )
-    p.add_argument("--force", action="store_true", help="with --store: store the fit even when the check failed")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="with --store: store the fit even when the check failed or its linearity was not checked",
+    )
     p.set_defaults(func=run)

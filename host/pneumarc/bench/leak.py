@@ -1,6 +1,7 @@
 """``host bench leak``: with the sensing column charged and sealed, each pouch's decay over N seconds
 after a settling time: its leak rate (psi/min, a line through the pressure) and time constant (a
-line through log pressure), held to :data:`pneumarc.bench.limits.LEAK_TAU` (README "Bench day").
+line through log pressure), held to :data:`pneumarc.bench.limits.LEAK_TAU`; a pressure that rises
+fails (README "Bench day").
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from pneumarc.bench import limits as L
-from pneumarc.bench.analysis import POUCH_NAMES, Line, line_fit, stale_check
+from pneumarc.bench.analysis import POUCH_NAMES, Line, line_fit, stale_check, within
 from pneumarc.bench.board_calibration import board_calibration
 from pneumarc.bench.operator import Ask, ask_while_alive
 from pneumarc.bench.report import BenchReport, Check, Figure, Limit, Verdict
@@ -31,6 +32,8 @@ DEFAULT_SECONDS = 60.0
 DEFAULT_PRESSURE_PSI = 2.0
 """The paper's middle P0, when no charge was recorded (``host bench charge``)."""
 MIN_FRAMES = 3
+RISING_SE = 3.0
+"""A pressure that rises by more than this many standard errors of its slope is not a sealed column's."""
 
 # The coupled column's fast relaxation once sealed, as the twin has it from the lab's trials (its
 # calibration at P0 1, 2, 3 psi: 11.5 % in 12.75 s, 8.5 % in 16.6 s, 5.9 % in 18.46 s): the largest
@@ -83,6 +86,12 @@ class Decay:
     def trial_loss_pct(self) -> float:
         """The share of its charge lost over the paper's trial at this time constant, in percent."""
         return trial_loss_pct(self.tau_s)
+
+    @property
+    def rising(self) -> bool:
+        """Its pressure rises by more than :data:`RISING_SE` standard errors of the slope: a sealed
+        column only loses charge, so it is still on its source or its valves are open."""
+        return self.rate_psi_per_min < -RISING_SE * self.rate_se_psi_per_min  # False with NaN
 
 
 def trial_loss_pct(tau_s: float, trial_s: float = L.PAPER_TRIAL_S) -> float:
@@ -150,59 +159,67 @@ def limit_rate_psi_per_min(pressure_psi: float, tau_s: float = L.LEAK_TAU.value)
     return pressure_psi / tau_s * 60.0
 
 
-def leak_checks(decays: Sequence[Decay]) -> list[Check]:
-    """Per pouch: its stale frames, that it is charged, its leak rate and its time constant; the
-    rate is judged through the time constant (the same decay; its limit depends on the pressure)."""
+def charge_check(d: Decay, pressure_psi: float | None) -> Check:
+    """That the pouch is charged (its mean at least :data:`~pneumarc.bench.limits.LEAK_MIN_CHARGE`)
+    and, with ``pressure_psi`` (--pressure), within :data:`~pneumarc.bench.limits.LEAK_PRESSURE_OFF` of it."""
+    if at_least(d.mean_psi, L.LEAK_MIN_CHARGE) == "FAIL":
+        why = "not charged: vented or open, nothing to judge a leak by"
+        return Check(d.pouch, "charge", d.mean_psi, "psi", "FAIL", L.LEAK_MIN_CHARGE, why)
+    if pressure_psi is None:
+        return Check(d.pouch, "charge", d.mean_psi, "psi", "PASS", L.LEAK_MIN_CHARGE, "mean over the span")
+    off = d.mean_psi - pressure_psi
+    verdict = within(off, L.LEAK_PRESSURE_OFF)
+    why = f"mean over the span, {off:+.3f} psi from --pressure {pressure_psi:g}"
+    if verdict == "FAIL":
+        why += ": charged to another pressure, still on a source at another, or a sensor that reads wrong"
+    return Check(d.pouch, "charge", d.mean_psi, "psi", verdict, L.LEAK_PRESSURE_OFF, why)
+
+
+def leak_checks(decays: Sequence[Decay], pressure_psi: float | None = None) -> list[Check]:
+    """Per pouch: its stale frames, that it is charged (near ``pressure_psi`` when given), its leak
+    rate and its time constant; the rate is judged through the time constant (the same decay; its
+    limit depends on the pressure), and a pressure that rises fails both."""
     checks = []
     for d in decays:
         checks.append(stale_check(d.pouch, d.stale_frames, d.frames))
-        charged = at_least(d.mean_psi, L.LEAK_MIN_CHARGE)
-        checks.append(
-            Check(
-                d.pouch,
-                "charge",
-                d.mean_psi,
-                "psi",
-                charged,
-                L.LEAK_MIN_CHARGE,
-                "mean over the span"
-                if charged == "PASS"
-                else "not charged: vented or open, nothing to judge a leak by",
-            )
-        )
-        verdict = at_least(d.tau_s, L.LEAK_TAU) if charged == "PASS" else "FAIL"
-        loss = d.trial_loss_pct
+        charge = charge_check(d, pressure_psi)
+        checks.append(charge)
         if math.isnan(d.rate_psi_per_min):
             why = f"fewer than {MIN_FRAMES} fresh frames"
             checks.append(Check(d.pouch, "leak rate", math.nan, "psi/min", "FAIL", None, why))
             checks.append(Check(d.pouch, "time constant", math.nan, "s", "FAIL", L.LEAK_TAU, why))
             continue
+        charged = at_least(d.mean_psi, L.LEAK_MIN_CHARGE) == "PASS"
+        verdict = at_least(d.tau_s, L.LEAK_TAU) if charged and not d.rising else "FAIL"
         limit_rate = limit_rate_psi_per_min(d.mean_psi)
-        checks.append(
-            Check(
-                d.pouch,
-                "leak rate",
-                d.rate_psi_per_min,
-                "psi/min",
-                verdict,
-                None,
-                f"+/- {d.rate_se_psi_per_min:.2g}; at {d.mean_psi:.3f} psi the time constant's limit is "
-                f"{limit_rate:.3g} psi/min",
+        rate_note = (
+            f"+/- {d.rate_se_psi_per_min:.2g}; at {d.mean_psi:.3f} psi the time constant's limit is "
+            f"{limit_rate:.3g} psi/min"
+        )
+        if d.rising:
+            rising = (
+                f"rising: the column is not sealed, or still on its source ({-d.rate_psi_per_min:+.3g} psi/min, "
+                f"over {RISING_SE:g} standard errors of {d.rate_se_psi_per_min:.2g})"
             )
-        )
-        tau_note = (
-            "no decay: it does not lose charge"
-            if math.isinf(d.tau_s)
-            else f"+/- {d.tau_se_s:.2g}; {loss:.1f} % of its charge lost over the paper's {L.PAPER_TRIAL_S:g} s "
-            f"trial (at most {L.LEAK_TRIAL_LOSS * 100:g} %)"
-        )
+            rate_note = tau_note = rising
+        elif math.isinf(d.tau_s):
+            tau_note = "no decay: it does not lose charge"
+        else:
+            tau_note = (
+                f"+/- {d.tau_se_s:.2g}; {d.trial_loss_pct:.1f} % of its charge lost over the paper's "
+                f"{L.PAPER_TRIAL_S:g} s trial (at most {L.LEAK_TRIAL_LOSS * 100:g} %)"
+            )
+        checks.append(Check(d.pouch, "leak rate", d.rate_psi_per_min, "psi/min", verdict, None, rate_note))
         checks.append(Check(d.pouch, "time constant", d.tau_s, "s", verdict, L.LEAK_TAU, tau_note))
     return checks
 
 
-def leak_figure(t_s: np.ndarray, psi: np.ndarray, stale: np.ndarray, decays: Sequence[Decay]) -> Figure:
+def leak_figure(
+    t_s: np.ndarray, psi: np.ndarray, stale: np.ndarray, decays: Sequence[Decay], checks: Sequence[Check]
+) -> Figure:
     """Per pouch, against time: its pressure (fresh frames), the fitted line and the fitted
-    exponential, and what a leak at the limit would lose from the same start."""
+    exponential, what a leak at the limit would lose from the same start, and its verdict (from ``checks``)."""
+    failed = {c.subject for c in checks if c.verdict == "FAIL"}
 
     def draw(path: Path) -> None:
         import matplotlib
@@ -245,7 +262,7 @@ def leak_figure(t_s: np.ndarray, psi: np.ndarray, stale: np.ndarray, decays: Seq
                 )
             ax.set_ylabel(f"{d.pouch} psi")
             tau = "inf" if math.isinf(d.tau_s) else f"{d.tau_s:.0f} s"
-            verdict = at_least(d.tau_s, L.LEAK_TAU)
+            verdict = "FAIL" if d.pouch in failed else "PASS"
             ax.set_title(f"{d.pouch}: {d.rate_psi_per_min:.4f} psi/min, tau {tau}: {verdict}", fontsize=8, loc="left")
         axes[0, 0].legend(fontsize=7, loc="upper right")
         axes[-1, 0].set_xlabel("device time after the settle (s)")
@@ -285,9 +302,10 @@ def measure(device: Device, args: argparse.Namespace, ask: Ask | None = None) ->
     stale = np.column_stack([tel.stale(i) for i in range(POUCHES)])
     psi = calibration.counts_to_psi(tel.counts)
     decays = [fit_decay(name, tel.t_s, psi[:, i], stale[:, i]) for i, name in enumerate(POUCH_NAMES)]
+    checks = leak_checks(decays, args.pressure)
     report = BenchReport(
         "leak",
-        leak_checks(decays),
+        checks,
         data={
             "pressure_psi": pressure,
             "pressure_from": why,
@@ -296,10 +314,10 @@ def measure(device: Device, args: argparse.Namespace, ask: Ask | None = None) ->
             "frames": len(tel.t_s),
             "calibration": calibration.to_dict(),
             "calibration_board": None if record is None else record.board(),
-            "pouches": [{**asdict(d), "trial_loss_pct": d.trial_loss_pct} for d in decays],
+            "pouches": [{**asdict(d), "trial_loss_pct": d.trial_loss_pct, "rising": d.rising} for d in decays],
         },
     )
-    return report, leak_figure(tel.t_s, psi, stale, decays)
+    return report, leak_figure(tel.t_s, psi, stale, decays, checks)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -316,8 +334,9 @@ def register(checks: argparse._SubParsersAction) -> None:
         "through the pressure) and the time constant (a line through its log). A pouch passes\n"
         f"when it loses at most {L.LEAK_TRIAL_LOSS * 100:g} % of its charge over the paper's "
         f"{L.PAPER_TRIAL_S:g} s trial (a time\n"
-        f"constant of {L.LEAK_TAU.value:g} s or more; pneumarc.bench.limits). A report JSON and a PNG of "
-        "each\npouch's pressure with the fits.",
+        f"constant of {L.LEAK_TAU.value:g} s or more; pneumarc.bench.limits); a pouch whose pressure rises\n"
+        f"(more than {RISING_SE:g} standard errors of its slope) fails: the column is not sealed. A report JSON\n"
+        "and a PNG of each pouch's pressure with the fits.",
         epilog=EXIT_CODES,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -344,7 +363,7 @@ def register(checks: argparse._SubParsersAction) -> None:
         default=None,
         metavar="PSI",
         help=f"the charge to ask the operator for (default: the latest host bench charge's P0, else "
-        f"{DEFAULT_PRESSURE_PSI:g})",
+        f"{DEFAULT_PRESSURE_PSI:g}); given, each pouch's mean must be within {L.LEAK_PRESSURE_OFF.value:g} psi of it",
     )
     p.add_argument("--yes", action="store_true", help="the column is charged and sealed already: do not ask")
     p.set_defaults(func=run)

@@ -98,7 +98,19 @@ def summary_row(step: Step, report: BenchReport | None, error: str | None) -> Ch
     value = f"{len(report.checks) - len(bad) - skipped}/{len(report.checks)} passed"
     value += f", {skipped} skipped" if skipped else ""
     note = ", ".join(sorted({f"{c.subject} {c.quantity}" for c in bad}))
+    nominal = nominal_note(report) if step.name == "calibration" else None
+    if nominal is not None:
+        note = f"{nominal}; {note}" if note else nominal
     return Check(step.name, "result", value, "", "FAIL" if bad else "PASS", note=note or step.why)
+
+
+def nominal_note(report: BenchReport) -> str | None:
+    """The note "NOMINAL calibration in use (record STATUS)" when the calibration step's record is not
+    valid (a missing record passes the step with every channel SKIP: the table must say it loudly)."""
+    status = next((c.value for c in report.checks if c.subject == "record" and c.quantity == "status"), None)
+    if status is None or status == "valid":
+        return None
+    return f"NOMINAL calibration in use (record {status})"
 
 
 def run(args: argparse.Namespace, ask: Ask | None = None) -> int:

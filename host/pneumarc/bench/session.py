@@ -86,16 +86,21 @@ class Telemetry:
 
 def collect(device: Device, seconds: float, *, settle_s: float = 0.0, max_wall_s: float | None = None) -> Telemetry:
     """The telemetry of ``seconds`` of device time after ``settle_s`` more, keeping the link alive.
-    Device time, not the host's: a virtual rig may run faster than real time. Raises when no
-    telemetry comes for the board's watchdog period, or after ``max_wall_s`` of wall time."""
+    Device time, not the host's: a virtual rig may run faster than real time. Frames received
+    before the call (left by a request, or queued while a report was drawn) are discarded, so the
+    span starts now. Raises when no telemetry comes for the board's watchdog period, after
+    ``max_wall_s`` of wall time, when the board resets within the span (a boot event, or its clock
+    going back), or when the frames cover less than ``seconds`` minus a tick (and half a tick of jitter)."""
     import time
 
     want_us = int(round((settle_s + seconds) * 1e6))
     skip_us = int(round(settle_s * 1e6))
+    tick_us = 1e6 / device.info.tick_hz
     wall_limit = max_wall_s if max_wall_s is not None else max(30.0, 10.0 * (settle_s + seconds))
     start_wall = time.monotonic()
     last_frame_wall = start_wall
     first_us: int | None = None
+    previous_us: int | None = None
     elapsed_us = 0
     rows: list[tuple[int, tuple[int, ...], tuple[int, ...], int, int]] = []
     silent_s = max(1.0, device.info.host_timeout_s)
@@ -106,10 +111,23 @@ def collect(device: Device, seconds: float, *, settle_s: float = 0.0, max_wall_s
         if now - last_frame_wall > silent_s:
             raise PneumaError(f"no telemetry from {device.url} for {silent_s:g} s")
         latest: int | None = None
-        for _, frame in device.poll(0.05):
+        for rx, frame in device.poll(0.05):
+            if rx < start_wall:
+                continue  # queued before the call: an older state of the column
+            if frame.type == "event" and frame.fields["code"] == wire.EventCode.boot:
+                raise PneumaError(
+                    f"the board reset {elapsed_us / 1e6:.2f} s into the span (a boot event): its outputs "
+                    "and state started over, so the span is not one measurement; run the check again"
+                )
             if frame.type != "telemetry":
                 continue
             last_frame_wall = time.monotonic()
+            if previous_us is not None and (frame.time_us - previous_us) % wire.TIME_MODULUS >= wire.TIME_MODULUS // 2:
+                raise PneumaError(
+                    f"the board reset {elapsed_us / 1e6:.2f} s into the span (its clock went back from "
+                    f"{previous_us / 1e6:.3f} s to {frame.time_us / 1e6:.3f} s); run the check again"
+                )
+            previous_us = frame.time_us
             if first_us is None:
                 first_us = frame.time_us
             elapsed_us = (frame.time_us - first_us) % wire.TIME_MODULUS
@@ -117,9 +135,17 @@ def collect(device: Device, seconds: float, *, settle_s: float = 0.0, max_wall_s
             if skip_us <= elapsed_us < want_us:
                 f = frame.fields
                 rows.append((elapsed_us - skip_us, f["adc_counts"], f["dac_code"], f["status"], f["faults"]))  # type: ignore[arg-type]
+            elif elapsed_us >= want_us:
+                break  # the span is over: what came after it is not its
         device.keep_alive(device_time_us=latest)
     if not rows:
         raise PneumaError("no telemetry frames in the span")
+    covered_us = rows[-1][0] - rows[0][0]
+    if covered_us < seconds * 1e6 - 1.5 * tick_us:
+        raise PneumaError(
+            f"the telemetry covers {covered_us / 1e6:.3f} s of the {seconds:g} s asked ({len(rows)} frames): "
+            "frames are missing at its start or its end"
+        )
     return Telemetry(
         t_s=np.array([r[0] for r in rows], dtype=float) / 1e6,
         counts=np.array([r[1] for r in rows], dtype=float),
