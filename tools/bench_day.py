@@ -24,6 +24,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "host"))
 
+from pneumarc.bench import leak  # noqa: E402
 from pneumarc.sim import bench_operator  # noqa: E402
 from pneumarc.sim.spawn import HostSim, host_sim, package_env  # noqa: E402
 
@@ -34,7 +35,18 @@ QUICK_OPTS = (
     "leak:--settle 2 --seconds 10",
 )
 """Shorter spans than the checks' defaults, long enough for their limits (each check's tests say
-why: 8 s resolves zero's drift limit; 10 s of decay resolves leak's time-constant limit)."""
+why: 8 s resolves zero's drift limit; 10 s of decay resolves leak's time-constant limit). A sealed
+column relaxes from 1.5 s after the seal, so leak settles 2 s; a coupled one: :func:`quick_opts`."""
+
+
+def quick_opts(topology: str) -> tuple[str, ...]:
+    """:data:`QUICK_OPTS`; for a coupled column leak settles its default, until the column's fast
+    relaxation (6-11.5 % of the charge in 13-18.5 s once sealed) adds under a tenth of the limit's rate."""
+    if topology != "coupled":
+        return QUICK_OPTS
+    return tuple(
+        f"leak:--settle {leak.DEFAULT_SETTLE_S:g} --seconds 10" if o.startswith("leak:") else o for o in QUICK_OPTS
+    )
 
 
 UNANSWERED_S = 30.0
@@ -95,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
         ) as sim:
             cmd = [sys.executable, "-m", "pneumarc.cli", "bench", "all", "--port", sim.serial_url]
             cmd += ["--out", str(args.out), "--p0", f"{args.p0:g}", "--topology", args.topology]
-            for opt in QUICK_OPTS if args.quick else ():
+            for opt in quick_opts(args.topology) if args.quick else ():
                 cmd += ["--opts", opt]
             return play(sim, cmd)
 
