@@ -82,7 +82,7 @@ def parse_skip(text: str | None) -> set[str]:
 def _measure(step: Step, device: Device, ns: argparse.Namespace, ask: Ask | None) -> tuple[BenchReport, Figure | None]:
     module = importlib.import_module(step.module)
     if step.name == "calibration":
-        return module.measure_with(lambda question: True)(device, ns)  # --show asks nothing
+        return module.measure_with(ask)(device, ns)  # --show asks nothing
     if step.name == "scan":
         return module.measure(device, ns)
     return module.measure(device, ns, ask)
