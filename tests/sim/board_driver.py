@@ -33,6 +33,7 @@ EVENT = WIRE["enums"]["event_code"]
 _STRUCT_CODES = {"u8": "B", "u16": "H", "i16": "h", "u32": "I", "i32": "i"}
 
 STEP_US = 10_000
+POWER_CYCLE = 3  # board-protocol fault kind 3 (sim/PROTOCOL.md): reset the board
 ONE_VOLT_UV = 1_000_000
 UNWRITTEN = 0xFFFF  # what a board's DAC model reports before the firmware writes it
 MAX_UART_MESSAGE = 512  # bytes in one U message, sim/PROTOCOL.md
@@ -155,6 +156,7 @@ class Board:
         self.step_frames = step_frames
         self.timeout_s = timeout_s
         self.bad_frames: list[bytes] = []
+        self.cut_by_reset: list[bytes] = []  # partial frames a power-cycle fault cut short
         self.proc = subprocess.Popen(
             [str(arg) for arg in command],
             stdin=subprocess.PIPE,
@@ -274,6 +276,12 @@ class Board:
 
     def fault(self, kind: int, addr: int, arg: int) -> None:
         self.send(b"F", struct.pack("<BBI", kind, addr, arg))
+        if kind == POWER_CYCLE and self.rx:
+            # The bytes of a frame the power cycle cuts short: the rest never comes, and the
+            # firmware's boot delimiter would end this fragment as if it were a frame. A host's
+            # reader drops it there too (it counts a bad frame); here it is counted apart.
+            self.cut_by_reset.append(bytes(self.rx))
+            self.rx.clear()
 
     def of(self, name: str, since: int = 0) -> list[Frame]:
         return [f for f in self.frames[since:] if f.name == name]

@@ -274,7 +274,9 @@ def test_constant_inputs_give_5333_counts_at_100_hz(native_board):
     steps = native_board.run(2.0)
     assert [s["sim_us"] for s in steps] == [STEP_US * (i + 1) for i in range(200)]
     telemetry = native_board.of("telemetry")
-    assert 199 <= len(telemetry) <= 201
+    # Ticks lie on multiples of 10 ms from the reset, the first after begin() (its bus scan takes
+    # 3.6 ms): 10, 20, ..., 1990 ms; the last one's frame may still be on the wire at 2.0 s.
+    assert 198 <= len(telemetry) <= 199
     for t in telemetry:
         assert t.fields["adc_counts"] == [COUNTS_AT_1V] * 5, t
         assert t.fields["faults"] == 0, t
@@ -393,7 +395,9 @@ def test_telemetry_at_100_hz_on_the_device_clock(session):
     b, _ = session
     telemetry = b.of("telemetry")
     seconds = b.steps[-1]["sim_us"] / 1e6
-    assert abs(len(telemetry) - seconds * TICK_HZ) <= 2, (len(telemetry), seconds)
+    # The first tick is at the first multiple of 10 ms after begin() (about 13 ms on the Mega: the
+    # weights hash and the bus scan), so two slots go before it; the last frame may be on the wire.
+    assert 0 <= seconds * TICK_HZ - len(telemetry) <= 3, (len(telemetry), seconds)
     times = [t.time_us for t in telemetry]
     assert all(later - earlier == STEP_US for earlier, later in zip(times, times[1:], strict=False))
     # Every whole simulated second of the session brings 100 of them (the last may be cut).
